@@ -1,0 +1,1 @@
+"""Run outputs: MCAP logs (signals + Foxglove 3D scene), videos, figures, run folders."""

@@ -1,0 +1,376 @@
+"""MuJoCo simulator of a tensegrity: reset, step at the control rate, full state.
+
+The control rate is given in seconds at the API (default 10 Hz, §6.3.3); the number of physics
+substeps is derived once and checked. An unstable simulation raises :class:`SimulationUnstable`
+with advice instead of returning numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..model.structure import Tensegrity
+from ..model.topology import EQUILATERAL, bottom_face, face_normals, faces
+from .mjcf import Variant, World, build_mjcf, rod_frame_quat
+from .terrain import Flat, Terrain
+
+#: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
+SPEED_LIMIT = 100.0
+
+
+class SimulationUnstable(RuntimeError):
+    """The physics integration diverged; the message says when, why and what to change."""
+
+
+def substeps(control_dt: float, physics_dt: float) -> int:
+    """Physics steps per control step; ``control_dt`` must be a whole multiple of ``physics_dt``."""
+    if not (control_dt > 0 and physics_dt > 0 and math.isfinite(control_dt) and math.isfinite(physics_dt)):
+        raise ValueError(f"control_dt = {control_dt} s and physics_dt = {physics_dt} s must be finite and > 0")
+    n = round(control_dt / physics_dt)
+    if n < 1 or abs(n * physics_dt - control_dt) > 1e-9 * control_dt:
+        raise ValueError(
+            f"control_dt = {control_dt} s is not a whole multiple of physics_dt = {physics_dt} s; "
+            f"choose e.g. physics_dt = {control_dt / max(1, math.ceil(control_dt / physics_dt)):.6g} s"
+        )
+    return n
+
+
+@dataclass(frozen=True)
+class SimState:
+    """Full state after a step (all SI).
+
+    Attributes:
+        time: simulated time since reset [s].
+        node_pos / node_vel: rod-end positions [m] / velocities [m/s], (n_nodes, 3).
+        payload_pos: payload positions [m], (n_payloads, 3).
+        com: centre of mass of the whole robot [m], (3,).
+        cable_length / cable_tension / rest_length: per cable [m] / [N] / [m], (n_cables,).
+        motor_position: cable reeled in by each motor relative to nominal [m], (n_motors,).
+        contacts: names of the end caps touching the terrain.
+        bottom_face: index into ``Simulator.faces`` of the face pointing along gravity.
+    """
+
+    time: float
+    node_pos: np.ndarray
+    node_vel: np.ndarray
+    payload_pos: np.ndarray
+    com: np.ndarray
+    cable_length: np.ndarray
+    cable_tension: np.ndarray
+    rest_length: np.ndarray
+    motor_position: np.ndarray
+    contacts: tuple[str, ...]
+    bottom_face: int
+
+
+class Simulator:
+    """One MuJoCo simulation of ``robot`` on ``terrain``.
+
+    Args:
+        robot: the tensegrity description.
+        terrain: ground (default flat).
+        world: gravity and numerical settings.
+        variant: heavy robot, dead motors, failed end caps.
+        control_dt: control period [s] (default 0.1 = 10 Hz).
+    """
+
+    def __init__(self, robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
+                 variant: Variant | None = None, control_dt: float = 0.1):  # fmt: skip
+        self.terrain, self.world, self.variant = terrain or Flat(), world or World(), variant or Variant()
+        self.robot = robot.scaled_mass(self.variant.mass_scale) if self.variant.mass_scale != 1.0 else robot
+        self.control_dt = control_dt
+        self.n_sub = substeps(control_dt, self.world.physics_dt)
+        self.xml = build_mjcf(robot, self.terrain, self.world, self.variant)
+        try:
+            self.model = mujoco.MjModel.from_xml_string(self.xml)
+        except ValueError as e:
+            raise ValueError(f"MuJoCo could not compile the model of {robot.name} ({robot.source}): {e}") from None
+        self.data = mujoco.MjData(self.model)
+        self._resolve_ids()
+        self.faces = faces(self.robot)
+        self._settled: dict = {}
+        self.time = 0.0
+
+    # ---- set-up ------------------------------------------------------------------
+    def _resolve_ids(self) -> None:
+        m, r = self.model, self.robot
+        body = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, rod.name) for rod in r.rods]
+        self._rod_body = np.array(body)
+        self._rod_qadr = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in body])
+        self._rod_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in body])
+        pb = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.name) for p in r.payloads]
+        self._pay_qadr = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in pb], dtype=int)
+        self._pay_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in pb], dtype=int)
+        idx = r.rod_node_index
+        self._half = np.array([r.rod_length(rod) / 2 for rod in r.rods])
+        self._node_rod = np.empty(r.n_nodes, int)
+        self._node_sign = np.empty(r.n_nodes)
+        self._node_rod[idx[:, 0]], self._node_sign[idx[:, 0]] = np.arange(len(r.rods)), -1.0
+        self._node_rod[idx[:, 1]], self._node_sign[idx[:, 1]] = np.arange(len(r.rods)), 1.0
+        self._rod_mass = np.array([rod.mass for rod in r.rods])
+        self._pay_mass = np.array([p.mass for p in r.payloads])
+        points = list(r.node_names) + [p.name for p in r.payloads]
+        self._cable_ends = np.array([[points.index(e) for e in c.ends] for c in r.cables])
+        self._k = np.array([c.stiffness for c in r.cables])
+        self._c = np.array([c.damping for c in r.cables])
+        self._act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, c.name) for c in r.cables])
+        self._actadr = m.actuator_actadr[self._act]
+        self._force_max = -m.actuator_forcerange[self._act, 0]
+        self.motor_index = np.array([k for k, c in enumerate(r.cables) if c.actuated], dtype=int)
+        self.motor_names = tuple(r.cables[k].name for k in self.motor_index)
+        self.nominal_rest = np.array([r.cable_rest_length(r.cables[k]) for k in self.motor_index])
+        self.rest_limits = m.actuator_actrange[self._act[self.motor_index]].T.copy()  # (2, n_motors)
+        self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
+        self._node_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
+        cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
+        self._cap_geoms = cap
+        self._terrain_geoms = {
+            i for i in range(m.ngeom) if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or "").startswith("terrain")
+        }
+
+    @property
+    def n_motors(self) -> int:
+        return len(self.motor_index)
+
+    @property
+    def down(self) -> np.ndarray:
+        return np.array([0.0, 0.0, -1.0])
+
+    # ---- reset ---------------------------------------------------------------------
+    def default_face(self) -> int:
+        """Resting face used when none is given: the first ring face (v1) or first equilateral face."""
+        ring = self.robot.meta.get("ring")
+        if ring:
+            return int(ring[0])
+        return next(f.index for f in self.faces if f.kind == EQUILATERAL)
+
+    def face_rotation(self, face: int, yaw: float = 0.0) -> np.ndarray:
+        """Rotation (3, 3) that puts ``face`` of the design geometry flat on the ground, then yaws [rad]."""
+        n = face_normals(self.robot.node_positions, self.faces)[face]
+        align, _ = Rotation.align_vectors([self.down], [n])
+        rot = Rotation.from_rotvec([0, 0, yaw]) * align
+        return rot.as_matrix()
+
+    def reset(self, seed: int | None = None, face: int | str | None = None, orientation=None, yaw: float | str = 0.0,
+              position=(0.0, 0.0), velocity=(0.0, 0.0, 0.0), height: float | None = None,
+              settle: bool | None = None, settle_time: float = 2.0) -> SimState:  # fmt: skip
+        """Place the robot and return its state.
+
+        Args:
+            seed: seeds the random choices (``face="random"``, ``yaw="random"``).
+            face: resting face index, ``"random"`` (an equilateral face) or None (default face).
+            orientation: (3, 3) rotation matrix or (w, x, y, z) quaternion of the design geometry;
+                overrides ``face`` and ``yaw``.
+            yaw: heading rotation about the vertical after placing the face [rad] or ``"random"``.
+            position: (x, y) [m] of the centre of the design geometry; z is set so the lowest
+                end cap touches the terrain, unless ``height`` [m] of the lowest cap is given.
+            velocity: initial linear velocity of every body [m/s], (3,).
+            settle: let the robot come to rest under gravity for ``settle_time`` [s] before t = 0
+                (default: when the initial velocity is zero and no height is given).
+        """
+        rng = np.random.default_rng(seed)
+        rot = self._initial_rotation(rng, face, orientation, yaw)
+        centre = self.robot.node_positions.mean(axis=0)
+        nodes = (self.robot.node_positions - centre) @ rot.T
+        shift = np.zeros(3)
+        shift[:2] = np.asarray(position, float)[:2]
+        caps = np.array([self.robot.rods[self._node_rod[i]].cap_radius for i in range(len(nodes))])
+        ground = self.terrain.height(nodes[:, 0] + shift[0], nodes[:, 1] + shift[1])
+        clearance = 1e-3 if height is None else height
+        shift[2] = clearance - np.min(nodes[:, 2] - caps - ground)
+        self._place(rot, shift, np.asarray(velocity, float))
+        if settle is None:
+            settle = not np.any(velocity) and height is None
+        if settle:
+            self._settle(settle_time)
+        self.time = 0.0
+        return self.state()
+
+    def _initial_rotation(self, rng, face, orientation, yaw) -> np.ndarray:
+        if orientation is not None:
+            o = np.asarray(orientation, float)
+            return o if o.shape == (3, 3) else Rotation.from_quat(o[[1, 2, 3, 0]]).as_matrix()
+        if face == "random":
+            face = int(rng.choice([f.index for f in self.faces if f.kind == EQUILATERAL]))
+        elif face is None:
+            face = self.default_face()
+        if not 0 <= int(face) < len(self.faces):
+            raise ValueError(f"face = {face}: allowed 0..{len(self.faces) - 1} or 'random'")
+        if yaw == "random":
+            yaw = float(rng.uniform(-np.pi, np.pi))
+        return self.face_rotation(int(face), self._heading_yaw(int(face)) + float(yaw))
+
+    def _heading_yaw(self, face: int) -> float:
+        """Yaw that points the rolling direction (towards the next ring face) along +x; 0 without a ring."""
+        ring = self.robot.meta.get("ring")
+        if not ring or face not in ring:
+            return 0.0
+        nxt = ring[(list(ring).index(face) + 1) % len(ring)]
+        rot = self.face_rotation(face)
+        p = self.robot.node_positions @ rot.T
+        d = p[list(self.faces[nxt].nodes)].mean(axis=0) - p[list(self.faces[face].nodes)].mean(axis=0)
+        return -math.atan2(d[1], d[0])
+
+    def _place(self, rot: np.ndarray, shift: np.ndarray, velocity: np.ndarray) -> None:
+        """Set qpos/qvel for the design geometry rotated by ``rot`` about its centre, then shifted."""
+        m, d, r = self.model, self.data, self.robot
+        mujoco.mj_resetData(m, d)
+        centre = r.node_positions.mean(axis=0)
+        nodes = (r.node_positions - centre) @ rot.T + shift
+        idx = r.rod_node_index
+        for k in range(len(r.rods)):
+            a, b = nodes[idx[k, 0]], nodes[idx[k, 1]]
+            q, v = self._rod_qadr[k], self._rod_vadr[k]
+            d.qpos[q : q + 3] = (a + b) / 2
+            d.qpos[q + 3 : q + 7] = rod_frame_quat(b - a)
+            d.qvel[v : v + 3] = velocity
+        for j, p in enumerate(r.payloads):
+            q, v = self._pay_qadr[j], self._pay_vadr[j]
+            d.qpos[q : q + 3] = (np.array(p.position) - centre) @ rot.T + shift
+            d.qpos[q + 3 : q + 7] = Rotation.from_matrix(rot).as_quat()[[3, 0, 1, 2]]
+            d.qvel[v : v + 3] = velocity
+        d.act[self._actadr] = [r.cable_rest_length(c) for c in r.cables]
+        mujoco.mj_forward(m, d)
+        self._v0 = float(np.linalg.norm(velocity))
+        self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+
+    def _settle(self, duration: float) -> None:
+        """Come to rest: 3/4 of ``duration`` with strong extra damping on the bodies, then free."""
+        self.data.ctrl[:] = 0.0
+        damping = self.model.dof_damping.copy()
+        heavy = np.concatenate([self._rod_mass, self._pay_mass])
+        for adr, mass in zip(np.concatenate([self._rod_vadr, self._pay_vadr]), heavy):
+            self.model.dof_damping[adr : adr + 3] += 20.0 * mass  # 50 ms velocity time constant
+        n = max(1, round(duration / self.control_dt))
+        try:
+            for _ in range(n - n // 4):
+                self._advance()
+        finally:
+            self.model.dof_damping[:] = damping
+        for _ in range(n // 4):
+            self._advance()
+
+    # ---- stepping ------------------------------------------------------------------
+    def step(self, targets: np.ndarray | None = None) -> SimState:
+        """Advance one control period towards motor rest-length ``targets`` [m], (n_motors,).
+
+        Each motor moves its rest length towards its target at up to its cable speed, within
+        its stroke. ``None`` holds the current rest lengths.
+        """
+        self.advance(targets)
+        return self.state()
+
+    def advance(self, targets: np.ndarray | None = None) -> None:
+        """Like :meth:`step` without building the state (fast path for rollouts)."""
+        self.apply(targets)
+        self._advance()
+        self.time += self.control_dt
+
+    def apply(self, targets: np.ndarray | None) -> None:
+        """Set the motor rate controls that move the rest lengths towards ``targets`` [m] in one period."""
+        if targets is not None:
+            t = np.asarray(targets, float)
+            if t.shape != (self.n_motors,) or not np.all(np.isfinite(t)):
+                raise ValueError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
+            t = np.clip(t, self.rest_limits[0], self.rest_limits[1])
+            current = self.data.act[self._actadr[self.motor_index]]
+            rate = np.clip((t - current) / self.control_dt, -self.max_speed, self.max_speed)
+            self.data.ctrl[self._act[self.motor_index]] = rate
+        else:
+            self.data.ctrl[:] = 0.0
+
+    def _advance(self) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+        self._check_stable()
+
+    def _check_stable(self) -> None:
+        d = self.data
+        bad = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > self._warn0
+        reason = None
+        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            reason = "non-finite accelerations (MuJoCo reset the state)"
+        else:
+            speed = np.abs(d.qvel).max()
+            if speed > SPEED_LIMIT + 2 * self._v0:
+                reason = f"a body reached {speed:.3g} m/s (limit {SPEED_LIMIT + 2 * self._v0:.3g})"
+        if reason:
+            w = self.world
+            raise SimulationUnstable(
+                f"{self.robot.name} on {self.terrain.name}: simulation unstable at t = {self.time + d.time:.3f} s: "
+                f"{reason}. Physics step {w.physics_dt * 1e3:g} ms, integrator {w.integrator}. "
+                f"Try a smaller step (--physics-dt {w.physics_dt / 4:g}), the implicitfast integrator, "
+                "softer contact (contact_timeconst >= 2 x step), or lower cable stiffness/damping."
+            )
+
+    # ---- state -----------------------------------------------------------------------
+    def state(self) -> SimState:
+        """The current full state (computed from qpos/qvel, so it is exact after a step)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them one step old)
+        qa, va = self._rod_qadr[:, None], self._rod_vadr[:, None]
+        centre = d.qpos[qa + np.arange(3)]
+        rmat = d.xmat[self._rod_body].reshape(-1, 3, 3)
+        vel = d.qvel[va + np.arange(3)]
+        omega_local = d.qvel[va + np.arange(3, 6)]
+        rod = self._node_rod
+        arm = (self._node_sign * self._half[rod])[:, None]
+        zaxis = rmat[rod, :, 2]
+        node_pos = centre[rod] + arm * zaxis
+        w_cross_z = omega_local[rod, 1:2] * rmat[rod, :, 0] - omega_local[rod, 0:1] * rmat[rod, :, 1]
+        node_vel = vel[rod] + arm * w_cross_z
+        pay_pos = d.qpos[self._pay_qadr[:, None] + np.arange(3)] if len(self._pay_qadr) else np.zeros((0, 3))
+        pay_vel = d.qvel[self._pay_vadr[:, None] + np.arange(3)] if len(self._pay_vadr) else np.zeros((0, 3))
+        mass = np.concatenate([self._rod_mass, self._pay_mass])
+        com = (mass[:, None] * np.vstack([centre, pay_pos])).sum(axis=0) / mass.sum()
+        pts, pvel = np.vstack([node_pos, pay_pos]), np.vstack([node_vel, pay_vel])
+        delta = pts[self._cable_ends[:, 1]] - pts[self._cable_ends[:, 0]]
+        length = np.linalg.norm(delta, axis=1)
+        rate = np.einsum("ij,ij->i", delta, pvel[self._cable_ends[:, 1]] - pvel[self._cable_ends[:, 0]]) / length
+        rest = d.act[self._actadr].copy()
+        tension = np.clip(self._k * (length - rest) + self._c * rate, 0.0, self._force_max)
+        return SimState(
+            time=self.time,
+            node_pos=node_pos,
+            node_vel=node_vel,
+            payload_pos=pay_pos,
+            com=com,
+            cable_length=length,
+            cable_tension=tension,
+            rest_length=rest,
+            motor_position=self.nominal_rest - rest[self.motor_index],
+            contacts=self._contacts(),
+            bottom_face=bottom_face(node_pos, self.faces, self.down),
+        )
+
+    def com(self) -> np.ndarray:
+        """Centre of mass [m], (3,), from qpos (cheap)."""
+        d = self.data
+        centre = d.qpos[self._rod_qadr[:, None] + np.arange(3)]
+        total = self._rod_mass @ centre
+        if len(self._pay_qadr):
+            total = total + self._pay_mass @ d.qpos[self._pay_qadr[:, None] + np.arange(3)]
+        return total / (self._rod_mass.sum() + self._pay_mass.sum())
+
+    def peak_tension(self) -> float:
+        """Largest cable tension of the last physics step [N] (the engine's clamped force)."""
+        return float(-self.data.actuator_force[self._act].min())
+
+    def current_bottom_face(self) -> int:
+        """Bottom face of the current configuration."""
+        mujoco.mj_kinematics(self.model, self.data)
+        return bottom_face(self.data.site_xpos[self._node_site], self.faces, self.down)
+
+    def _contacts(self) -> tuple[str, ...]:
+        d, caps, ter = self.data, self._cap_geoms, self._terrain_geoms
+        out = set()
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+            for a, b in ((g1, g2), (g2, g1)):
+                if a in caps and b in ter:
+                    out.add(caps[a])
+        return tuple(sorted(out))

@@ -1,0 +1,150 @@
+"""One simulation run into a run folder: config, summary, MCAP log, figure, optional video."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .control import make_controller
+from .model import Tensegrity
+from .physics.mjcf import Variant, World
+from .physics.mujoco_sim import SimulationUnstable, Simulator
+from .physics.terrain import Terrain
+
+
+@dataclass
+class RunConfig:
+    """Settings of ``superball sim`` (all SI).
+
+    Attributes:
+        controller: controller spec, e.g. ``roll`` or ``flop:amount=0.3``.
+        duration: simulated time [s].
+        seed: seed of the reset's random choices.
+        face: starting face index, ``"random"`` or None (the robot's default face).
+        yaw: heading offset at reset [rad].
+        video: also render an MP4.
+    """
+
+    controller: str = "roll"
+    duration: float = 30.0
+    seed: int = 0
+    face: int | str | None = None
+    yaw: float = 0.0
+    video: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+def _meta() -> dict:
+    import mujoco
+
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return {"git_sha": sha, "mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version()}
+
+
+def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant, cfg: RunConfig,
+             out: str | Path, progress: bool = True) -> dict:  # fmt: skip
+    """Run ``cfg.controller`` on ``robot`` for ``cfg.duration`` s; write the run folder; return the summary.
+
+    On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
+    """
+    from .io.mcap_log import RunLog
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sim = Simulator(robot, terrain, world, variant)
+    controller = make_controller(cfg.controller, sim.robot)
+    config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
+              "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
+    (out / "config.json").write_text(json.dumps(config, indent=2, default=str))
+    state = sim.reset(seed=cfg.seed, face=cfg.face, yaw=cfg.yaw)
+    n_steps = int(round(cfg.duration / sim.control_dt))
+    coms, faces, peak, error, interrupted = [state.com], [state.bottom_face], 0.0, None, False
+    video = None
+    if cfg.video:
+        from .io.video import VideoWriter
+
+        video = VideoWriter(out / "video.mp4", sim, fps=int(round(1 / sim.control_dt)))
+    t0 = time.perf_counter()
+    with RunLog(out / "log.mcap", sim) as log:
+        targets = controller(0.0, state)
+        log.write(state, targets)
+        try:
+            for _ in tqdm(range(n_steps), desc="sim", unit="step", disable=not progress, leave=False):
+                targets = controller(sim.time, state)
+                state = sim.step(targets)
+                log.write(state, targets)
+                if video:
+                    video.capture()
+                coms.append(state.com)
+                peak = max(peak, float(state.cable_tension.max()))
+                if state.bottom_face != faces[-1]:
+                    faces.append(state.bottom_face)
+        except SimulationUnstable as e:
+            error = str(e)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if video:
+                video.close()
+    wall = time.perf_counter() - t0
+    coms = np.array(coms)
+    summary = _summary(robot, sim, coms, faces, peak, wall, error, interrupted)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "meta.json").write_text(json.dumps({**_meta(), "wall_time_s": wall}, indent=2))
+    plot_com_path(coms, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
+    return summary
+
+
+def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> dict:
+    sim_time = (len(coms) - 1) * sim.control_dt
+    distance = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
+    limits = [c.motor.safe_tension for c in robot.motors if np.isfinite(c.motor.safe_tension)]
+    return {
+        "robot": robot.name,
+        "terrain": sim.terrain.name,
+        "simulated_time_s": round(sim_time, 6),
+        "distance_m": distance,
+        "forward_m": float(coms[-1, 0] - coms[0, 0]),
+        "speed_m_per_min": distance / sim_time * 60 if sim_time > 0 else 0.0,
+        "faces_visited": faces,
+        "face_changes": len(faces) - 1,
+        "peak_tension_N": peak,
+        "safe_tension_N": max(limits) if limits else None,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "unstable": error,
+        "interrupted": interrupted,
+    }
+
+
+def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
+    """PNG of the centre-of-mass path in the ground plane, (n, 3) [m]."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.plot(coms[:, 0], coms[:, 1], lw=1.5)
+    ax.plot(coms[0, 0], coms[0, 1], "go", label="start")
+    ax.plot(coms[-1, 0], coms[-1, 1], "rs", label="end")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
