@@ -13,26 +13,51 @@ EPILOG = "All quantities are SI (m, kg, s, N). Errors name the file, field and v
 
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="superball-v1",
-                   help="built-in robot name (see `superball robots`) or a robot YAML file (default: superball-v1)")
-    p.add_argument("--rod-length", type=float, default=None,
-                   help="rod length [m] for the built-in 'probe' (default: 1.5)")
-    p.add_argument("--terrain", default="flat",
-                   help="terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG "
-                        "(default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,"
-                        "seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG "
-                        "(defaults 5 m, 1 m, 20 deg) (default: flat)")
+    p.add_argument(
+        "--robot",
+        default="superball-v1",
+        help="built-in robot name (see `superball robots`) or a robot YAML file (default: superball-v1)",
+    )
+    p.add_argument(
+        "--rod-length", type=float, default=None, help="rod length [m] for the built-in 'probe' (default: 1.5)"
+    )
+    p.add_argument(
+        "--terrain",
+        default="flat",
+        help="terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG "
+        "(default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,"
+        "seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG "
+        "(defaults 5 m, 1 m, 20 deg) (default: flat)",
+    )
     p.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
-    p.add_argument("--physics-dt", type=float, default=0.01,
-                   help="physics step [s]; must divide the 0.1 s control period (default: 0.01)")
-    p.add_argument("--integrator", default="Euler", choices=["Euler", "implicitfast", "implicit", "RK4"],
-                   help="MuJoCo integrator (default: Euler)")
+    p.add_argument(
+        "--physics-dt",
+        type=float,
+        default=0.01,
+        help="physics step [s]; must divide the 0.1 s control period (default: 0.01)",
+    )
+    p.add_argument(
+        "--integrator",
+        default="Euler",
+        choices=["Euler", "implicitfast", "implicit", "RK4"],
+        help="MuJoCo integrator (default: Euler)",
+    )
     p.add_argument("--mass-scale", type=float, default=1.0, help="multiply all masses, 'heavy robot' (default: 1.0)")
-    p.add_argument("--dead-motor", action="append", default=[], metavar="CABLE=MODE",
-                   help="make a motor dead: MODE held (locked at reset position), passive (nominal rest length) "
-                        "or slack (cable carries no tension); repeatable")
-    p.add_argument("--failed-end-cap", action="append", default=[], metavar="NODE",
-                   help="end cap whose MTR failed (its motor goes passive); repeatable")
+    p.add_argument(
+        "--dead-motor",
+        action="append",
+        default=[],
+        metavar="CABLE=MODE",
+        help="make a motor dead: MODE held (locked at reset position), passive (nominal rest length) "
+        "or slack (cable carries no tension); repeatable",
+    )
+    p.add_argument(
+        "--failed-end-cap",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="end cap whose MTR failed (its motor goes passive); repeatable",
+    )
 
 
 def _build(args):
@@ -109,7 +134,9 @@ def cmd_sim(args) -> int:
           f"in {s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time)")  # fmt: skip
     print(f"  distance {s['distance_m']:.2f} m ({s['speed_m_per_min']:.2f} m/min), {s['face_changes']} face changes, "
           f"peak cable tension {s['peak_tension_N']:.0f} N (safe limit {s['safe_tension_N']} N)")  # fmt: skip
-    files = ["summary.json", "config.json", "meta.json", "log.mcap", "com_path.png"] + (["video.mp4"] if args.video else [])
+    files = ["summary.json", "config.json", "meta.json", "log.mcap", "com_path.png"] + (
+        ["video.mp4"] if args.video else []
+    )
     print(f"  files in {out}/: {', '.join(files)}  (open log.mcap in Foxglove to replay)")
     if s["unstable"]:
         print(f"  UNSTABLE: {s['unstable']}", file=sys.stderr)
@@ -146,10 +173,13 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_export)
     s = sub.add_parser("sim", help="simulate a controller and write a run folder", epilog=EPILOG)
     _robot_args(s)
-    s.add_argument("--controller", default="roll",
-                   help="roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; "
-                        "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
-                        "sines[:amplitude=M,frequency=HZ]; hold (default: roll)")
+    s.add_argument(
+        "--controller",
+        default="roll",
+        help="roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; "
+        "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
+        "sines[:amplitude=M,frequency=HZ]; hold (default: roll)",
+    )
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default: 30)")
     s.add_argument("--seed", type=int, default=0, help="seed for random reset choices (default: 0)")
     s.add_argument("--face", default=None, help="starting face index or 'random' (default: robot's default face)")

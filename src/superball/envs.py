@@ -29,6 +29,8 @@ from .physics.terrain import Flat, Terrain, terrain_from_spec
 
 ENV_ID = "superball/Roll-v0"
 OBS_MODES = ("full", "limited")
+#: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
+ACC_RANGE = 16 * 9.81
 
 
 class SuperballRollEnv(gym.Env):
@@ -58,14 +60,14 @@ class SuperballRollEnv(gym.Env):
         self.heading = h / np.linalg.norm(h)
         lo, hi = self.sim.rest_limits
         self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
-        n, nm = self.sim.robot.n_nodes, self.sim.n_motors
+        n = self.sim.robot.n_nodes
         if obs_mode == "full":
             stroke = self.sim.nominal_rest - lo
             ext = hi - self.sim.nominal_rest
             low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
             high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
-        else:
-            low, high = np.full(n, -np.inf), np.full(n, np.inf)
+        else:  # the MPU6000 accelerometer range is +-16 g
+            low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
         self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self._acc_adr = self._sensor_adr("acc")
         self._renderer = None
@@ -79,7 +81,8 @@ class SuperballRollEnv(gym.Env):
 
     def _observe(self, state) -> np.ndarray:
         if self.obs_mode == "limited":
-            return self.sim.data.sensordata[self._acc_adr + 2].astype(np.float32)  # site z = bar axis
+            acc = self.sim.data.sensordata[self._acc_adr + 2]  # site z = bar axis
+            return np.clip(acc, -ACC_RANGE, ACC_RANGE).astype(np.float32)
         rod, sign = self.sim._node_rod, self.sim._node_sign
         other = self.sim.robot.rod_node_index[rod, (sign < 0).astype(int)]
         axis = state.node_pos - state.node_pos[other]

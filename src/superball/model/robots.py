@@ -6,13 +6,15 @@ revision. Old revisions stay registered so that results made with them keep repr
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .structure import Cable, Motor, Payload, Rod, Tensegrity
+from .structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from .topology import icosahedron_geometry, v1_actuation_pattern
 from .validate import _rod_forces, validate
 
@@ -48,6 +50,16 @@ class IcosahedronParams:
     safe_tension: float = 250.0
     rod_radius: float = 0.0175
     cap_radius: float = 0.04
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            zero_ok = f.name in ("extension", "damping", "end_mass_fraction", "stroke")
+            if not (math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+                need = ">= 0" if zero_ok else "> 0"
+                raise TensegrityError("icosahedron", f.name, v, f"must be a finite number {need}")
+        if self.end_mass_fraction > 1:
+            raise TensegrityError("icosahedron", "end_mass_fraction", self.end_mass_fraction, "must be in [0, 1]")
 
 
 def _icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str) -> Tensegrity:
@@ -99,7 +111,9 @@ def superball_v2_r1() -> Tensegrity:
     return _icosahedron("superball-v2-r1", p, "all", "SUPERball v2, 24 actuators (Table 7.2)")
 
 
-def probe_r1(rod_length: float = 1.5, outer_pretension: float = 2000.0, payload_pretension: float = 500.0) -> Tensegrity:
+def probe_r1(
+    rod_length: float = 1.5, outer_pretension: float = 2000.0, payload_pretension: float = 500.0
+) -> Tensegrity:
     """Landing probe (§3.3-3.5): 6 x 5 kg uniform rods, 70 kg payload on 12 payload cables.
 
     Outer cables 44 kN/m, payload cables 10 kN/m (thesis). The pretensions are not in the thesis;

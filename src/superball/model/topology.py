@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from .structure import Tensegrity
 
@@ -82,7 +82,10 @@ def cable_node_pairs(t: Tensegrity) -> dict[tuple[int, int], int]:
 
 def faces(t: Tensegrity) -> tuple[Face, ...]:
     """Triangles of the convex hull of the rod-end nodes of the design geometry, sorted."""
-    hull = ConvexHull(t.node_positions)
+    try:
+        hull = ConvexHull(t.node_positions)
+    except QhullError:  # flat or collinear structure: no faces
+        return ()
     pairs = cable_node_pairs(t)
     tris = sorted(tuple(sorted(int(v) for v in s)) for s in hull.simplices)
     out = []
@@ -109,7 +112,9 @@ def _face_array(fcs: tuple[Face, ...]) -> np.ndarray:
 
 
 def bottom_face(positions: np.ndarray, fcs: tuple[Face, ...], down=(0.0, 0.0, -1.0)) -> int:
-    """Index of the face whose outward normal points most along ``down`` (gravity)."""
+    """Index of the face whose outward normal points most along ``down`` (gravity); -1 without faces."""
+    if not fcs:
+        return -1
     return int(np.argmax(face_normals(positions, fcs) @ np.asarray(down, float)))
 
 

@@ -61,7 +61,9 @@ def _check_rods(t: Tensegrity) -> None:
         if not 0.0 <= rod.end_mass_fraction <= 1.0:
             raise TensegrityError(t.source, f"{where}.end_mass_fraction", rod.end_mass_fraction, "must be in [0, 1]")
         if rod.sensor_offset >= length / 2:
-            raise TensegrityError(t.source, f"{where}.sensor_offset", rod.sensor_offset, "must be < half the rod length")
+            raise TensegrityError(
+                t.source, f"{where}.sensor_offset", rod.sensor_offset, "must be < half the rod length"
+            )
     free = [n for n in t.node_names if n not in used]
     if free:
         raise TensegrityError(t.source, "nodes", free, "every node must end exactly one rod")
@@ -95,7 +97,9 @@ def _check_cable(t: Tensegrity, i: int, c: Cable) -> None:
         if m.stroke >= t.cable_rest_length(c):
             raise TensegrityError(t.source, f"{where}.motor.stroke", m.stroke, "must be shorter than the rest length")
         if m.node not in c.ends:
-            raise TensegrityError(t.source, f"{where}.motor.node", m.node, f"must be one of the cable ends {list(c.ends)}")
+            raise TensegrityError(
+                t.source, f"{where}.motor.node", m.node, f"must be one of the cable ends {list(c.ends)}"
+            )
 
 
 def _points(t: Tensegrity) -> tuple[list[str], np.ndarray]:

@@ -157,14 +157,20 @@ def to_yaml(t: Tensegrity) -> str:
         "name": t.name,
         "description": t.description,
         "nodes": {n: [round(float(x), 9) for x in p] for n, p in zip(t.node_names, t.node_positions)},
-        "rods": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(r).items()} for r in t.rods],
+        "rods": [
+            {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(r).items()} for r in t.rods
+        ],
         "cables": [],
     }
     for c in t.cables:
         d = {"name": c.name, "ends": list(c.ends), "stiffness": c.stiffness, "damping": c.damping,
              "rest_length": round(t.cable_rest_length(c), 12)}  # fmt: skip
         if c.motor:
-            d["motor"] = {k: v for k, v in dataclasses.asdict(c.motor).items() if math.isfinite(v if not isinstance(v, str) else 0)}
+            d["motor"] = {
+                k: v
+                for k, v in dataclasses.asdict(c.motor).items()
+                if math.isfinite(v if not isinstance(v, str) else 0)
+            }
         doc["cables"].append(d)
     if t.payloads:
         doc["payloads"] = [dict(dataclasses.asdict(p), position=list(p.position)) for p in t.payloads]

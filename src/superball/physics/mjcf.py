@@ -126,9 +126,9 @@ def _terrain_xml(world_el: ET.Element, asset: ET.Element, terrain: Terrain) -> N
             elevation=_fmt(rows[::-1].ravel()),  # MJCF lists rows from +y to -y
         )
         ET.SubElement(world_el, "geom", type="hfield", hfield="terrain", pos=_fmt([0, 0, lo]), **common)
-        outside = 0.0 if isinstance(terrain, Rocky) else terrain.depth
+        # beyond the patch: a plane just under its lowest point (the edge of the modelled world)
         ET.SubElement(
-            world_el, "geom", name="terrain_outside", type="plane", size="0 0 0.05", pos=_fmt([0, 0, outside - 1e-3]),
+            world_el, "geom", name="terrain_outside", type="plane", size="0 0 0.05", pos=_fmt([0, 0, lo - 1e-3]),
             friction=fr, material="ground", condim="3", rgba="0.5 0.5 0.5 0",
         )  # fmt: skip
     else:  # pragma: no cover - exhaustive
@@ -166,7 +166,7 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
     ET.SubElement(wb, "light", pos="0 0 10", dir="0 0 -1", directional="true")
     _terrain_xml(wb, asset, terrain)
     cap_friction = f"1 {world.torsional_friction:g} {world.rolling_friction:g}"
-    for k, rod in enumerate(robot.rods):
+    for rod in robot.rods:
         ia, ib = (robot.node_index(n) for n in rod.nodes)
         pa, pb = robot.node_positions[ia], robot.node_positions[ib]
         length = float(np.linalg.norm(pb - pa))

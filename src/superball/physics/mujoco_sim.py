@@ -195,6 +195,8 @@ class Simulator:
         if orientation is not None:
             o = np.asarray(orientation, float)
             return o if o.shape == (3, 3) else Rotation.from_quat(o[[1, 2, 3, 0]]).as_matrix()
+        if not self.faces:  # flat or collinear structure: keep the design orientation
+            return Rotation.from_rotvec([0, 0, 0.0 if yaw == "random" else float(yaw)]).as_matrix()
         if face == "random":
             face = int(rng.choice([f.index for f in self.faces if f.kind == EQUILATERAL]))
         elif face is None:

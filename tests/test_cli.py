@@ -1,0 +1,48 @@
+"""Command line: robots table, MJCF export, a sim run folder, clear errors."""
+
+import json
+
+import mujoco
+
+from superball.cli import main
+from superball.io.mcap_log import read_metadata, read_states
+
+
+def test_robots_table(capsys):
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert "superball-v1-r1" in out and "probe-r1" in out and "998.0/2850.0" in out
+
+
+def test_export_mjcf_compiles(tmp_path):
+    path = tmp_path / "v1.xml"
+    assert main(["export-mjcf", "--robot", "superball-v1", "--terrain", "rocky:extent=5", "-o", str(path)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert model.nu == 24 and model.ntendon == 24 and model.nhfield == 1
+
+
+def test_sim_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["sim", "--duration", "6", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["face_changes"] >= 2 and summary["distance_m"] > 0.8
+    assert summary["peak_tension_N"] < 250.0
+    states = read_states(out / "log.mcap")
+    assert len(states) == 61 and states[-1]["time"] > 5.9
+    assert read_metadata(out / "log.mcap")["robot"] == "superball-v1-r1"
+    assert (out / "com_path.png").stat().st_size > 1000
+    assert "distance" in capsys.readouterr().out
+
+
+def test_errors_are_clear(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nnodes: {a: [0, 0, 0]}\nrods: []\ncables: []\n")
+    assert main(["sim", "--robot", str(bad), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "rods" in err
+    assert main(["sim", "--terrain", "lava", "--out", str(tmp_path / "r")]) == 2
+    assert "unknown terrain" in capsys.readouterr().err
+    assert main(["sim", "--physics-dt", "0.03", "--out", str(tmp_path / "r")]) == 2
+    assert "whole multiple" in capsys.readouterr().err
+    assert main(["sim", "--robot", "nosuchbot", "--out", str(tmp_path / "r")]) == 2
+    assert "unknown robot" in capsys.readouterr().err

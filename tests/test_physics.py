@@ -1,0 +1,235 @@
+"""MuJoCo backend against closed form, conservation, equilibrium and convergence."""
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from superball.control.flop import FlopSequence, SingleFlop
+from superball.model import Cable, Rod, Tensegrity, builtin, load_robot
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator, substeps
+
+G = 9.81
+
+
+def test_free_fall_matches_closed_form(v1):
+    """Centre of mass of the whole robot falls as z0 - g t^2 / 2 (internal forces cancel)."""
+    dt = 0.001
+    sim = Simulator(v1, world=World(physics_dt=dt))
+    s0 = sim.reset(height=10.0)
+    for _ in range(10):  # 1 s
+        s = sim.step()
+    drop = s0.com[2] - s.com[2]
+    # semi-implicit Euler lags the exact parabola by g dt t / 2
+    assert drop == pytest.approx(0.5 * G * 1.0**2, abs=0.5 * G * dt * 1.0 + 1e-6)
+    assert s.contacts == ()
+
+
+def test_free_fall_impact_time(v1):
+    h = 1.0
+    sim = Simulator(v1, world=World(physics_dt=0.001), control_dt=0.001)
+    sim.reset(height=h)
+    t = 0.0
+    while not sim.step().contacts:
+        t += 0.001
+    assert t == pytest.approx(math.sqrt(2 * h / G), abs=0.005)
+
+
+def _two_rods(stretch: float, k: float = 1000.0, m: float = 2.0) -> Tensegrity:
+    """Two collinear rods joined end to end by one cable stretched by ``stretch``."""
+    pos = np.array([[-1.5, 0, 0], [-0.5, 0, 0], [0.5, 0, 0], [1.5, 0, 0]], float)
+    rods = (Rod("a", ("n0", "n1"), m, 0.0, 0.01, 0.02), Rod("b", ("n2", "n3"), m, 0.0, 0.01, 0.02))
+    cable = Cable("c", ("n1", "n2"), k, 0.0, rest_length=1.0 - stretch)
+    return Tensegrity("two-rods", ("n0", "n1", "n2", "n3"), pos, rods, (cable,))
+
+
+def test_one_cable_mass_spring_quarter_period_and_pull_only():
+    """Released from rest the pair contracts harmonically (omega^2 = 2k/m) until the cable goes
+    slack, then coasts: no force in the dead band."""
+    k, m, a = 1000.0, 2.0, 0.1
+    omega = math.sqrt(2 * k / m)
+    dt = 1e-4
+    sim = Simulator(_two_rods(a, k, m), world=World(gravity_scale=0, physics_dt=dt, integrator="RK4",
+                                                    rod_angular_damping=0), control_dt=dt)  # fmt: skip
+    sim.reset(height=1.0, settle=False)
+    t, lengths = 0.0, []
+    while True:
+        s = sim.step()
+        t += dt
+        lengths.append(s.cable_length[0])
+        if s.cable_length[0] <= 0.9:
+            break
+    assert t == pytest.approx(math.pi / (2 * omega), abs=2 * dt)
+    rate = s.node_vel[2, 0] - s.node_vel[1, 0]
+    assert rate == pytest.approx(-a * omega, rel=2e-3)
+    for _ in range(200):  # slack: constant closing speed
+        s = sim.step()
+    assert s.node_vel[2, 0] - s.node_vel[1, 0] == pytest.approx(rate, rel=1e-6)
+    assert s.cable_tension[0] == 0.0
+
+
+def _energy(sim: Simulator) -> float:
+    d, r = sim.data, sim.robot
+    e = 0.0
+    for k, rod in enumerate(r.rods):
+        v, w = d.qvel[sim._rod_vadr[k] : sim._rod_vadr[k] + 3], d.qvel[sim._rod_vadr[k] + 3 : sim._rod_vadr[k] + 6]
+        it, ia = rod.inertia(r.rod_length(rod))
+        e += 0.5 * rod.mass * v @ v + 0.5 * (it * (w[0] ** 2 + w[1] ** 2) + ia * w[2] ** 2)
+    s = sim.state()
+    stretch = np.maximum(s.cable_length - s.rest_length, 0.0)
+    return e + 0.5 * float(sim._k @ stretch**2)
+
+
+def test_energy_conserved_without_damping_or_contact(v1):
+    undamped = dataclasses.replace(v1, cables=tuple(dataclasses.replace(c, damping=0.0) for c in v1.cables))
+    world = World(gravity_scale=0, physics_dt=0.0005, integrator="RK4", rod_angular_damping=0)
+    sim = Simulator(undamped, world=world)
+    sim.reset(height=5.0, settle=False)
+    rng = np.random.default_rng(1)
+    sim.data.qvel[:] = rng.normal(0, 0.3, sim.model.nv)
+    e0 = _energy(sim)
+    energies = [_energy(sim) for _ in range(30) if sim.step() is not None]
+    assert e0 > 5.0  # a real oscillation: joules of kinetic and elastic energy
+    assert max(abs(e - e0) for e in energies) < 1e-3 * e0
+
+
+def test_static_equilibrium_on_equilateral_face(v1):
+    sim = Simulator(v1)
+    s = sim.reset()
+    assert sim.faces[s.bottom_face].kind == "equilateral"
+    assert len(s.contacts) == 3
+    assert np.abs(s.node_vel).max() < 2e-3
+    assert s.cable_tension.min() > 20.0  # every cable taut
+    assert s.cable_tension.mean() == pytest.approx(100.0, rel=0.1)  # near the 100 N pretension
+    normal = sum(_contact_normal(sim, i) for i in range(sim.data.ncon))
+    assert normal == pytest.approx(v1.total_mass * G, rel=0.01)  # the ground carries the weight
+
+
+def _contact_normal(sim, i) -> float:
+    f = np.zeros(6)
+    mujoco.mj_contactForce(sim.model, sim.data, i, f)
+    return f[0]
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_flop_lands_on_next_ring_face(v1, k):
+    ring, ring_cable = v1.meta["ring"], v1.meta["ring_cable"]
+    sim = Simulator(v1)
+    s = sim.reset(face=ring[k])
+    start = s.com.copy()
+    ctl = SingleFlop(v1, ring_cable[k], amount=0.35, duration=2.5)
+    peak = 0.0
+    for _ in range(60):
+        s = sim.step(ctl(sim.time))
+        peak = max(peak, s.cable_tension.max())
+    assert s.bottom_face == ring[(k + 1) % 6]
+    assert s.com[0] - start[0] > 0.6  # rolled forward along +x
+    assert peak < 250.0  # within the safe tension limit
+
+
+def test_roll_sequence_visits_ring_in_order(v1):
+    sim = Simulator(v1)
+    s = sim.reset()
+    ctl = FlopSequence(v1)
+    visited = [s.bottom_face]
+    for _ in range(250):
+        s = sim.step(ctl(sim.time))
+        if s.bottom_face != visited[-1]:
+            visited.append(s.bottom_face)
+    ring_visits = [f for f in visited if f in v1.meta["ring"]]
+    ring = list(v1.meta["ring"])
+    assert len(ring_visits) >= 6
+    for a, b in zip(ring_visits, ring_visits[1:]):
+        assert ring.index(b) == (ring.index(a) + 1) % 6
+
+
+def test_converges_as_step_halves(v1):
+    def final(dt):
+        sim = Simulator(v1, world=World(physics_dt=dt))
+        sim.reset()
+        ctl = FlopSequence(v1)
+        for _ in range(40):
+            s = sim.step(ctl(sim.time))
+        return s.node_pos
+
+    ref = final(0.000625)
+    errs = [np.abs(final(dt) - ref).max() for dt in (0.01, 0.005, 0.0025)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[0] < 0.03  # 10 ms default within 3 cm of a 0.625 ms reference through a flop
+
+
+def test_same_seed_same_run(v1):
+    def run(seed):
+        sim = Simulator(v1)
+        sim.reset(seed=seed, face="random", yaw="random")
+        ctl = FlopSequence(v1)
+        for _ in range(30):
+            s = sim.step(ctl(sim.time))
+        return s.node_pos
+
+    assert np.array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+
+
+def test_prism_from_yaml_stands(tmp_path):
+    prism = load_robot("examples/prism-3bar.yaml")
+    sim = Simulator(prism)
+    s = sim.reset()
+    for _ in range(20):
+        s = sim.step()
+    assert np.abs(s.node_vel).max() < 1e-3
+    assert len(s.contacts) == 3 and s.cable_tension.min() > 5.0
+    assert s.com[2] == pytest.approx(0.25 + 0.02, abs=0.02)
+
+
+def test_motor_limits_enforced(v1):
+    sim = Simulator(v1)
+    sim.reset()
+    j = 0
+    target = sim.nominal_rest.copy()
+    target[j] -= 10.0  # far beyond the 0.4 m stroke
+    s = sim.step(target)
+    assert s.motor_position[j] == pytest.approx(0.2 * 0.1, rel=1e-6)  # 0.2 m/s for one 0.1 s step
+    for _ in range(40):
+        s = sim.step(target)
+    assert s.motor_position[j] == pytest.approx(0.4, abs=1e-9)  # stroke
+
+
+def test_dead_motor_ignores_commands(v1):
+    name = v1.motors[0].name
+    sim = Simulator(v1, variant=Variant(dead_motors={name: "held"}))
+    sim.reset()
+    target = sim.nominal_rest - 0.3
+    for _ in range(10):
+        s = sim.step(target)
+    assert abs(s.motor_position[0]) < 1e-6 and s.motor_position[1] > 0.15
+    slack = Simulator(v1, variant=Variant(dead_motors={name: "slack"}))
+    assert slack.reset().cable_tension[v1.cables.index(v1.motors[0])] == 0.0
+    with pytest.raises(ValueError, match="not an actuated cable"):
+        Simulator(v1, variant=Variant(dead_motors={"c1": "held"}))
+
+
+def test_heavy_and_gravity_variants_sag_more(v1):
+    base = Simulator(v1).reset().com[2]
+    heavy = Simulator(v1, variant=Variant(mass_scale=2.0)).reset().com[2]
+    strong_g = Simulator(v1, world=World(gravity_scale=2.0)).reset().com[2]
+    # same cable loads; they differ only by MuJoCo's mass-scaled soft contact (a few mm)
+    assert heavy < base - 0.02 and strong_g == pytest.approx(heavy, abs=0.01)
+
+
+def test_instability_is_detected_with_advice():
+    probe = builtin("probe")
+    sim = Simulator(probe, world=World(physics_dt=0.02), control_dt=0.1)
+    with pytest.raises(SimulationUnstable, match="smaller step"):
+        sim.reset(velocity=(0, 0, -15.0), height=0.01)
+        for _ in range(20):
+            sim.step()
+
+
+def test_substeps_checked():
+    assert substeps(0.1, 0.01) == 10
+    with pytest.raises(ValueError, match="whole multiple"):
+        substeps(0.1, 0.03)
