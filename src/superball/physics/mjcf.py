@@ -41,6 +41,8 @@ class World:
         rolling_friction: rolling friction of the end caps [m] (torque per normal force).
         torsional_friction: torsional friction of the end caps [m].
         rod_angular_damping: damping of the rods' free joints [N m s/rad].
+        rod_terrain_contact: whether the rod tubes (not only the end caps) collide with the
+            terrain. Tube-heightfield collisions cost ~35 % of the speed on rocky ground.
     """
 
     gravity_scale: float = 1.0
@@ -51,6 +53,7 @@ class World:
     rolling_friction: float = 0.04
     torsional_friction: float = 0.01
     rod_angular_damping: float = 0.01
+    rod_terrain_contact: bool = True
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,8 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
     ET.SubElement(wb, "light", pos="0 0 10", dir="0 0 -1", directional="true")
     _terrain_xml(wb, asset, terrain)
     cap_friction = f"1 {world.torsional_friction:g} {world.rolling_friction:g}"
+    # collision bits: terrain 1; caps and payload 3 (everything); tubes 3, or 2 to skip the terrain
+    tube_bits = "3" if world.rod_terrain_contact else "2"
     for rod in robot.rods:
         ia, ib = (robot.node_index(n) for n in rod.nodes)
         pa, pb = robot.node_positions[ia], robot.node_positions[ib]
@@ -176,19 +181,21 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
         it, iax = rod.inertia(length)
         ET.SubElement(body, "inertial", pos="0 0 0", mass=f"{rod.mass:.10g}", diaginertia=_fmt([it, it, iax]))
         ET.SubElement(body, "geom", name=f"{rod.name}_tube", type="capsule", fromto=_fmt([0, 0, -h, 0, 0, h]),
-                      size=f"{rod.radius:g}", rgba="0.75 0.75 0.8 1", condim="3", friction="0.5 0 0")  # fmt: skip
+                      size=f"{rod.radius:g}", rgba="0.75 0.75 0.8 1", condim="3", friction="0.5 0 0",
+                      contype=tube_bits, conaffinity=tube_bits)  # fmt: skip
         for node, z in ((rod.nodes[0], -h), (rod.nodes[1], h)):
             s = 1.0 if z > 0 else -1.0
             ET.SubElement(body, "geom", name=f"{node}_cap", type="sphere", pos=_fmt([0, 0, z]),
                           size=f"{rod.cap_radius:g}", rgba="0.9 0.45 0.1 1", condim="6",
-                          friction=cap_friction)  # fmt: skip
+                          friction=cap_friction, contype="3", conaffinity="3")  # fmt: skip
             ET.SubElement(body, "site", name=node, pos=_fmt([0, 0, z]), size="0.01")
             ET.SubElement(body, "site", name=f"{node}_sensor", pos=_fmt([0, 0, z - s * rod.sensor_offset]), size="0.01")
     for p in robot.payloads:
         body = ET.SubElement(wb, "body", name=p.name, pos=_fmt(p.position))
         ET.SubElement(body, "freejoint", name=p.name)
         ET.SubElement(body, "inertial", pos="0 0 0", mass=f"{p.mass:.10g}", diaginertia=_fmt([p.inertia] * 3))
-        ET.SubElement(body, "geom", name=f"{p.name}_geom", type="sphere", size=f"{p.radius:g}", rgba="0.2 0.6 0.9 1")
+        ET.SubElement(body, "geom", name=f"{p.name}_geom", type="sphere", size=f"{p.radius:g}",
+                      rgba="0.2 0.6 0.9 1", contype="3", conaffinity="3")  # fmt: skip
         ET.SubElement(body, "site", name=p.name, pos="0 0 0", size="0.01")
     tendon = ET.SubElement(root, "tendon")
     act = ET.SubElement(root, "actuator")
