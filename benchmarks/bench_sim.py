@@ -78,7 +78,11 @@ def main() -> None:
     rows, results = [], {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
                          "physics_dt_s": World().physics_dt, "integrator": World().integrator}  # fmt: skip
     rocky = Rocky(roughness=0.05, feature_size=0.5, seed=0)
-    cases = (("flat", Flat(), None), ("rocky", rocky, None), ("rocky, caps-only contact", rocky, World(rod_terrain_contact=False)))
+    cases = (
+        ("flat", Flat(), None),
+        ("rocky", rocky, None),
+        ("rocky, caps-only contact", rocky, World(rod_terrain_contact=False)),
+    )
     for name, terrain, world in cases:
         for full in (True, False):
             r = speed(terrain, 60.0, a.repeats, full, world)

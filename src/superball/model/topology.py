@@ -96,10 +96,11 @@ def faces(t: Tensegrity) -> tuple[Face, ...]:
     return tuple(out)
 
 
-def face_normals(positions: np.ndarray, fcs: tuple[Face, ...]) -> np.ndarray:
-    """Outward unit normals of ``fcs`` for node ``positions`` (n, 3) [m] -> (n_faces, 3)."""
+def face_normals(positions: np.ndarray, fcs) -> np.ndarray:
+    """Outward unit normals of faces ``fcs`` (Faces or an (F, 3) node-index array) for node
+    ``positions`` (n, 3) [m] -> (F, 3)."""
     centre = positions.mean(axis=0)
-    tri = positions[_face_array(fcs)]  # (F, 3, 3)
+    tri = positions[fcs if isinstance(fcs, np.ndarray) else _face_array(fcs)]  # (F, 3, 3)
     u, v = (tri[:, 1] - tri[:, 0]).T, (tri[:, 2] - tri[:, 0]).T
     n = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]], axis=1)
     n /= np.sqrt((n * n).sum(axis=1, keepdims=True))
@@ -111,9 +112,9 @@ def _face_array(fcs: tuple[Face, ...]) -> np.ndarray:
     return np.array([f.nodes for f in fcs])
 
 
-def bottom_face(positions: np.ndarray, fcs: tuple[Face, ...], down=(0.0, 0.0, -1.0)) -> int:
+def bottom_face(positions: np.ndarray, fcs, down=(0.0, 0.0, -1.0)) -> int:
     """Index of the face whose outward normal points most along ``down`` (gravity); -1 without faces."""
-    if not fcs:
+    if len(fcs) == 0:
         return -1
     return int(np.argmax(face_normals(positions, fcs) @ np.asarray(down, float)))
 

@@ -93,6 +93,8 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self._resolve_ids()
         self.faces = faces(self.robot)
+        self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
+        self._down = np.array([0.0, 0.0, -1.0])
         self._settled: dict = {}
         self.time = 0.0
 
@@ -346,7 +348,7 @@ class Simulator:
             rest_length=rest,
             motor_position=self.nominal_rest - rest[self.motor_index],
             contacts=self._contacts(),
-            bottom_face=bottom_face(node_pos, self.faces, self.down),
+            bottom_face=bottom_face(node_pos, self._face_idx, self._down),
         )
 
     def com(self) -> np.ndarray:
@@ -365,14 +367,17 @@ class Simulator:
     def current_bottom_face(self) -> int:
         """Bottom face of the current configuration."""
         mujoco.mj_kinematics(self.model, self.data)
-        return bottom_face(self.data.site_xpos[self._node_site], self.faces, self.down)
+        return bottom_face(self.data.site_xpos[self._node_site], self._face_idx, self._down)
 
     def _contacts(self) -> tuple[str, ...]:
+        """End caps touching the terrain in the last physics step."""
         d, caps, ter = self.data, self._cap_geoms, self._terrain_geoms
+        if d.ncon == 0:
+            return ()
         out = set()
-        for i in range(d.ncon):
-            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
-            for a, b in ((g1, g2), (g2, g1)):
-                if a in caps and b in ter:
-                    out.add(caps[a])
+        for g1, g2 in np.asarray(d.contact.geom)[: d.ncon].tolist():
+            if g1 in caps and g2 in ter:
+                out.add(caps[g1])
+            elif g2 in caps and g1 in ter:
+                out.add(caps[g2])
         return tuple(sorted(out))
