@@ -95,7 +95,6 @@ class Simulator:
         self.faces = faces(self.robot)
         self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
         self._down = np.array([0.0, 0.0, -1.0])
-        self._settled: dict = {}
         self.time = 0.0
 
     # ---- set-up ------------------------------------------------------------------
