@@ -188,21 +188,17 @@ def v1_actuation_pattern(t: Tensegrity) -> ActuationPattern:
     flank_nodes = set(fcs[first].nodes) | set(fcs[opposite].nodes)
     ring_set = [k for k in sorted(adj) if k not in flank]
     ring = _ring_order(adj, ring_set)
-    pairs = cable_node_pairs(t)
-    ring_cable = []
-    for k in ring:
-        free = [n for n in fcs[k].nodes if n not in flank_nodes]
-        if len(free) != 2:
-            raise ValueError(f"ring face {k} has {len(free)} non-flank nodes; the pattern rules need 2")
-        ring_cable.append(pairs[tuple(sorted(free))])
-    ring = _orient_ring(t, fcs, ring, ring_cable)
+    ring = _orient_ring(t, fcs, ring, [ring_cable_for(t, fcs, k, flank_nodes) for k in ring])
     ring_cable = [ring_cable_for(t, fcs, k, flank_nodes) for k in ring]
     actuated = sorted(set(ring_cable) | set(fcs[first].cables) | set(fcs[opposite].cables))
     return ActuationPattern(flank, tuple(ring), tuple(ring_cable), tuple(actuated), _motor_nodes(t, actuated))
 
 
 def ring_cable_for(t: Tensegrity, fcs, k: int, flank_nodes: set[int]) -> int:
+    """The one cable of ring face ``k`` that joins its two non-flank nodes."""
     free = tuple(sorted(n for n in fcs[k].nodes if n not in flank_nodes))
+    if len(free) != 2:
+        raise ValueError(f"ring face {k} has {len(free)} non-flank nodes; the pattern rules need 2")
     return cable_node_pairs(t)[free]
 
 
