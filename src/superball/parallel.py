@@ -1,0 +1,182 @@
+"""One executor for studies made of many independent, deterministic tasks.
+
+`run_tasks` evaluates ``fn(*args)`` for every task, on a local process pool over all cores by
+default or on a Ray cluster (``ray_address="auto"`` or ``"ray://host:10001"``). Each task's result
+is appended to a JSON-lines checkpoint as soon as it finishes, so an interrupted study (Ctrl-C, a
+killed job, a lost node) resumes where it stopped without recomputing finished tasks. A task that
+raises is recorded with its key and arguments and does not stop the study. Tasks are pure
+functions of their arguments (explicit seeds), so results do not depend on where they ran.
+
+Checkpoint format (one JSON object per line)::
+
+    {"key": "17", "result": {...}}              finished task
+    {"key": "18", "error": "ValueError: ...", "args": "..."}   failed task
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import traceback
+from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that raised: its key, the error line and the traceback."""
+
+    key: str
+    error: str
+    detail: str = ""
+
+
+class Checkpoint:
+    """Append-only JSON-lines store of finished tasks (see the module docstring)."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+
+    def load(self) -> dict[str, dict]:
+        """Finished entries by key; a torn last line (killed mid-write) is ignored."""
+        done: dict[str, dict] = {}
+        if not self.path.exists():
+            return done
+        with self.path.open() as f:
+            for line in f:
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if isinstance(entry, dict) and "key" in entry:
+                    done[str(entry["key"])] = entry
+        return done
+
+    def append(self, entry: dict) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps(entry, separators=(",", ":")) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def _call(fn, key, args):
+    try:
+        return key, fn(*args), None
+    except Exception as e:  # a failing task is reported, not fatal
+        return key, None, (f"{type(e).__name__}: {e}", traceback.format_exc())
+
+
+def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: int | None = None,
+              ray_address: str | None = None, checkpoint: str | os.PathLike | None = None,
+              progress: str | None = "tasks", retry_failed: bool = False) -> tuple[dict, list[TaskFailure]]:  # fmt: skip
+    """Run ``fn(*args)`` for each ``(key, args)`` and return ``(results by key, failures)``.
+
+    Args:
+        fn: a picklable module-level function returning a JSON-serialisable result.
+        tasks: ``(key, args)`` pairs; keys must be unique (they are stored as strings).
+        workers: local processes (default: all cores; 1 runs in this process).
+        ray_address: run on Ray instead (``"auto"``, ``"local"`` for a fresh local Ray, or an address).
+        checkpoint: JSON-lines file; finished keys found there are not recomputed.
+        progress: progress-bar label, or None for no bar.
+        retry_failed: recompute tasks recorded as failed in the checkpoint.
+    """
+    keys = [str(k) for k, _ in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("run_tasks: task keys must be unique")
+    store = Checkpoint(checkpoint) if checkpoint is not None else None
+    results: dict[str, object] = {}
+    failures: dict[str, TaskFailure] = {}
+    if store is not None:
+        for key, entry in store.load().items():
+            if "result" in entry:
+                results[key] = entry["result"]
+            elif not retry_failed:
+                failures[key] = TaskFailure(key, entry.get("error", "?"), entry.get("detail", ""))
+    todo = [(str(k), a) for k, a in tasks if str(k) not in results and str(k) not in failures]
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=progress, disable=progress is None,
+               unit="task", dynamic_ncols=True)  # fmt: skip
+
+    def record(key, result, err, args):
+        if err is None:
+            results[key] = result
+            entry = {"key": key, "result": result}
+        else:
+            failures[key] = TaskFailure(key, err[0], err[1])
+            entry = {"key": key, "error": err[0], "detail": err[1], "args": repr(args)[:2000]}
+        if store is not None:
+            store.append(entry)
+        bar.update(1)
+        if failures:
+            bar.set_postfix(failed=len(failures))
+
+    try:
+        if not todo:
+            pass
+        elif ray_address is not None:
+            _run_ray(fn, todo, ray_address, record)
+        elif (workers or os.cpu_count() or 1) <= 1 or len(todo) == 1:
+            for key, args in todo:
+                record(*_call(fn, key, args), args)
+        else:
+            _run_pool(fn, todo, workers or os.cpu_count() or 1, record)
+    finally:
+        bar.close()
+    order = {k: i for i, k in enumerate(keys)}
+    return dict(sorted(results.items(), key=lambda kv: order.get(kv[0], 0))), list(failures.values())
+
+
+def _run_pool(fn, todo, workers, record) -> None:
+    args_of = dict(todo)
+    pending = set()
+    it = iter(todo)
+    with ProcessPoolExecutor(min(workers, len(todo))) as pool:
+        try:
+            for key, args in it:  # keep a bounded queue so Ctrl-C stops quickly
+                pending.add(pool.submit(_call, fn, key, args))
+                if len(pending) >= 4 * workers:
+                    break
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    key, result, err = fut.result()
+                    record(key, result, err, args_of[key])
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        pending.add(pool.submit(_call, fn, *nxt))
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+
+
+def _run_ray(fn, todo, address, record) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError(
+            "--ray needs the Ray package: pip install 'superball[cluster]' (or pip install ray)"
+        ) from None
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    remote = ray.remote(_call)
+    args_of = dict(todo)
+    refs = {remote.remote(fn, key, args): key for key, args in todo}
+    try:
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=min(len(refs), 16), timeout=1.0)
+            for ref in done:
+                key, result, err = ray.get(ref)
+                record(key, result, err, args_of[key])
+                del refs[ref]
+    except BaseException:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise

@@ -1,0 +1,64 @@
+"""The study executor: same results in a pool, sequentially and on Ray; failures and resume."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from superball.parallel import Checkpoint, run_tasks
+
+
+def _noisy_sum(seed: int, n: int) -> float:
+    if seed == 3:
+        raise ValueError("seed 3 is bad on purpose")
+    return float(np.random.default_rng(seed).normal(size=n).sum())
+
+
+TASKS = [(s, (s, 1000)) for s in range(8)]
+
+
+def test_pool_equals_sequential_and_failures_are_reported(tmp_path):
+    seq, fail_seq = run_tasks(_noisy_sum, TASKS, workers=1, progress=None)
+    pool, fail_pool = run_tasks(_noisy_sum, TASKS, workers=2, progress=None, checkpoint=tmp_path / "c.jsonl")
+    assert seq == pool and list(pool) == [str(s) for s in range(8) if s != 3]
+    assert [f.key for f in fail_seq] == ["3"] and "bad on purpose" in fail_pool[0].error
+    entries = Checkpoint(tmp_path / "c.jsonl").load()
+    assert entries["3"]["error"].startswith("ValueError") and "(3, 1000)" in entries["3"]["args"]
+
+
+def test_resume_skips_finished_and_recorded_failures(tmp_path):
+    path = tmp_path / "c.jsonl"
+    run_tasks(_noisy_sum, TASKS[:5], workers=1, progress=None, checkpoint=path)
+    calls = []
+
+    def counting(seed, n):
+        calls.append(seed)
+        return _noisy_sum(seed, n)
+
+    res, fails = run_tasks(counting, TASKS, workers=1, progress=None, checkpoint=path)
+    assert calls == [5, 6, 7] and len(res) == 7 and len(fails) == 1
+    res2, _ = run_tasks(counting, TASKS, workers=1, progress=None, checkpoint=path, retry_failed=True)
+    assert calls[-1] == 3 and res2 == res
+
+
+def test_duplicate_keys_rejected():
+    with pytest.raises(ValueError, match="unique"):
+        run_tasks(_noisy_sum, [(1, (1, 2)), (1, (1, 3))], progress=None)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
+def test_ray_gives_the_same_drops_as_the_pool():
+    import ray
+
+    from superball.landing.drop import DropConfig
+    from superball.landing.orientations import _drop_task, sample_orientations
+    from superball.model import builtin
+
+    probe = builtin("probe", rod_length=4.0)
+    tasks = [(i, (probe, tuple(q), DropConfig())) for i, q in enumerate(sample_orientations(3, seed=5))]
+    try:
+        res, fails = run_tasks(_drop_task, tasks, ray_address="local", progress=None)
+    finally:
+        ray.shutdown()
+    pool, _ = run_tasks(_drop_task, tasks, workers=2, progress=None)
+    assert not fails and res == pool
