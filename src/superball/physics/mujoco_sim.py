@@ -20,7 +20,8 @@ from .mjcf import Variant, World, build_mjcf, rod_frame_quat
 from .terrain import Flat, Terrain
 
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
-SPEED_LIMIT = 100.0
+SPEED_LIMIT = 100.0  # m/s of any body centre, beyond the initial speed: a sure sign of blow-up
+SPIN_LIMIT = 5000.0  # rad/s (a thin rod may legitimately spin fast about its own axis)
 
 
 class SimulationUnstable(RuntimeError):
@@ -114,6 +115,9 @@ class Simulator:
         self._node_rod[idx[:, 0]], self._node_sign[idx[:, 0]] = np.arange(len(r.rods)), -1.0
         self._node_rod[idx[:, 1]], self._node_sign[idx[:, 1]] = np.arange(len(r.rods)), 1.0
         self._rod_mass = np.array([rod.mass for rod in r.rods])
+        free = np.concatenate([self._rod_vadr, self._pay_vadr]).astype(int)
+        self._lin_dofs = (free[:, None] + np.arange(3)).ravel()
+        self._ang_dofs = (free[:, None] + np.arange(3, 6)).ravel()
         self._pay_mass = np.array([p.mass for p in r.payloads])
         points = list(r.node_names) + [p.name for p in r.payloads]
         self._cable_ends = np.array([[points.index(e) for e in c.ends] for c in r.cables])
@@ -298,9 +302,12 @@ class Simulator:
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             reason = "non-finite accelerations (MuJoCo reset the state)"
         else:
-            speed = np.abs(d.qvel).max()
+            speed = np.abs(d.qvel[self._lin_dofs]).max()
+            spin = np.abs(d.qvel[self._ang_dofs]).max()
             if speed > SPEED_LIMIT + 2 * self._v0:
                 reason = f"a body reached {speed:.3g} m/s (limit {SPEED_LIMIT + 2 * self._v0:.3g})"
+            elif spin > SPIN_LIMIT:
+                reason = f"a body spins at {spin:.3g} rad/s (limit {SPIN_LIMIT:g})"
         if reason:
             w = self.world
             raise SimulationUnstable(
