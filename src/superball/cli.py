@@ -1,4 +1,4 @@
-"""``superball`` command line: robots, export-mjcf, sim, view."""
+"""``superball`` command line: robots, export-mjcf, sim, view, landing."""
 
 from __future__ import annotations
 
@@ -191,12 +191,16 @@ def parser() -> argparse.ArgumentParser:
     v = sub.add_parser("view", help="open the interactive MuJoCo viewer (needs a display)", epilog=EPILOG)
     _robot_args(v)
     v.set_defaults(func=cmd_view)
+    from .landing.study import add_parser as add_landing
+
+    add_landing(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from .model import TensegrityError
+    from .physics.mujoco_sim import SimulationUnstable
     from .physics.terrain import TerrainError
 
     try:
@@ -205,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"error: {msg}", file=sys.stderr)
         return 2
+    except SimulationUnstable as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -1,0 +1,364 @@
+"""``superball landing xval | drop | rods | orientations``: run folders, figures and summaries."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .drop import HUYGENS_G, SAFE_G, THESIS_G_AT_1P5, DropConfig, drop_test, orientation_matrix
+
+EPILOG = (
+    "All quantities are SI (m, kg, s, N); accelerations in G = 9.81 m/s^2. The G load is the payload's "
+    "specific force |a - g| (what an accelerometer in it reads), SAE J211 CFC-filtered."
+)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _robot(args, rod_length=None):
+    from ..model import get_robot
+
+    params = {}
+    length = rod_length if rod_length is not None else args.rod_length
+    if args.robot.split("-r")[0] == "probe":
+        params = {"rod_length": length, "outer_pretension": args.outer_pretension,
+                  "payload_pretension": args.payload_pretension}  # fmt: skip
+    elif rod_length is not None:
+        raise ValueError(f"--robot {args.robot}: a rod-length sweep needs the built-in 'probe'")
+    return get_robot(args.robot, **params)
+
+
+def _config(args, **over) -> DropConfig:
+    kw = dict(speed=args.speed, physics_dt=args.physics_dt, contact_timeconst=args.contact_timeconst,
+              friction=args.friction, gravity_scale=args.gravity, cfc=args.cfc, g_limit=args.g_limit,
+              max_duration=args.max_duration)  # fmt: skip
+    kw.update(over)
+    return DropConfig(**kw)
+
+
+def _orientation(spec: str, robot):
+    """``DEGX,DEGZ`` (thesis convention), ``face`` (an equilateral face down) or ``quat:w,x,y,z``."""
+    if spec == "face":
+        from .xval import bottom_face_rotation
+
+        return bottom_face_rotation(robot)[0]
+    try:
+        if spec.startswith("quat:"):
+            return orientation_matrix([float(x) for x in spec[5:].split(",")])
+        return orientation_matrix([float(x) for x in spec.split(",")])
+    except ValueError:
+        raise ValueError(
+            f"--orientation {spec!r}: allowed 'DEGX,DEGZ' (rotate about X then Z, degrees), 'face', or 'quat:w,x,y,z'"
+        ) from None
+
+
+def _write(out: Path, name: str, obj) -> None:
+    (out / name).write_text(json.dumps(obj, indent=2, default=float))
+
+
+def _begin(args) -> Path:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = {k: v for k, v in vars(args).items() if k != "func"}
+    _write(out, "config.json", cfg)
+    return out
+
+
+# ---- xval ---------------------------------------------------------------------------------------
+def cmd_xval(args) -> int:
+    from .xval import TARGETS, cross_validate
+
+    out = _begin(args)
+    robot = _robot(args)
+    t0 = time.perf_counter()
+    r = cross_validate(robot, speed=args.speed, physics_dt=args.physics_dt, el_dt=args.el_dt,
+                       contact_timeconst=args.contact_timeconst, gravity_scale=args.gravity)  # fmt: skip
+    wall = time.perf_counter() - t0
+    passed = r.passed()
+    summary = {"robot": robot.name, **r.settings, "t_compression_s": r.t_compression, "t_window_s": r.t_window,
+               "payload_contact": r.payload_contact, "payload_contact_time_s": r.payload_contact_time,
+               "first_extra_ground_contact_s": r.first_extra_contact, "diameter_m": r.diameter, "errors": r.errors,
+               "targets": TARGETS, "passed": passed, "peaks_g": r.peaks, "el_rk4_error_estimate_m": r.el_error_estimate,
+               "wall_time_s": wall}  # fmt: skip
+    _write(out, "summary.json", summary)
+    with open(out / "trajectories.csv", "w") as f:
+        f.write("t,z_mujoco,vz_mujoco,az_mujoco,az_fd_mujoco,z_el,vz_el,az_el\n")
+        for row in zip(r.t, r.mujoco["z"], r.mujoco["vz"], r.mujoco["az"], r.mujoco["az_fd"], r.lagrange["z"],
+                       r.lagrange["vz"], r.lagrange["az"]):  # fmt: skip
+            f.write(",".join(f"{x:.9g}" for x in row) + "\n")
+    _plot_xval(r, out / "xval.png", robot.name)
+    e = r.errors
+    print(f"E-L vs MuJoCo, {robot.name}, {args.speed:g} m/s impact on an equilateral face "
+          f"(compared 0-{r.t_window * 1e3:.1f} ms; compression ends at {r.t_compression * 1e3:.1f} ms)")  # fmt: skip
+    if r.payload_contact:
+        print(f"  MuJoCo payload hits {r.payload_contact} at {r.payload_contact_time * 1e3:.1f} ms: the window stops "
+              "there (the E-L model has no collisions)")  # fmt: skip
+    print(f"  position error  {e['position'] * 100:6.3f} % of diameter ({r.diameter:.2f} m)   target <= "
+          f"{TARGETS['position'] * 100:g} %  {'ok' if passed['position'] else 'MISSED'}")  # fmt: skip
+    print(f"  velocity error  {e['velocity'] * 100:6.3f} % of impact speed            target <= "
+          f"{TARGETS['velocity'] * 100:g} %  {'ok' if passed['velocity'] else 'MISSED'}")  # fmt: skip
+    print(f"  peak accel      MuJoCo {r.peaks['mujoco_g']:.2f} G, E-L {r.peaks['lagrange_g']:.2f} G: "
+          f"{e['peak_acceleration'] * 100:.2f} % (finite differences {e['peak_acceleration_fd'] * 100:.2f} %)  "
+          f"target <= {TARGETS['peak_acceleration'] * 100:g} %  {'ok' if passed['peak_acceleration'] else 'MISSED'}")  # fmt: skip
+    print(
+        "  thesis (Figs 3.4-3.6): position and velocity error 'close to zero'; accelerations differ (NTRT used "
+        "finite differences)"
+    )
+    print(f"  files in {out}/: summary.json, config.json, trajectories.csv, xval.png")
+    return 0
+
+
+def _plot_xval(r, path: Path, name: str) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    ms = r.t * 1e3
+    for ax, key, label, scale in ((axes[0], "z", "payload z [m]", 1), (axes[1], "vz", "payload v_z [m/s]", 1),
+                                  (axes[2], "az", "payload a_z [G]", 1 / 9.81)):  # fmt: skip
+        ax.plot(ms, r.mujoco[key] * scale, label="MuJoCo", lw=2)
+        ax.plot(ms, r.lagrange[key] * scale, "--", label="Euler-Lagrange (pinned contact nodes)", lw=1.5)
+        if key == "az":
+            ax.plot(ms, r.mujoco["az_fd"] * scale, ":", label="MuJoCo, finite differences", lw=1)
+        ax.axvline(r.t_window * 1e3, color="0.5", lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[2].legend(fontsize=8)
+    axes[2].set_xlabel("time after contact [ms] (grey line: end of compared window)")
+    e = r.errors
+    fig.suptitle(f"{name}: position err {e['position'] * 100:.2f} % of diameter, velocity err "
+                 f"{e['velocity'] * 100:.2f} % of impact speed, peak accel {e['peak_acceleration'] * 100:.1f} %",
+                 fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---- drop ---------------------------------------------------------------------------------------
+def _drop_line(r) -> str:
+    hit = f"payload hits {r.payload_contact} at {r.contact_time * 1e3:.1f} ms" if r.payload_contact else "no collision"
+    return (f"peak {r.peak_g:.1f} G (unfiltered {r.peak_g_raw:.1f} G) at {r.t_peak * 1e3:.1f} ms, "
+            f"peak cable {r.peak_tension / 1e3:.2f} kN, stroke {r.stroke:.2f} m, {hit}, "
+            f"{'SAFE' if r.safe else 'UNSAFE'}")  # fmt: skip
+
+
+def cmd_drop(args) -> int:
+    out = _begin(args)
+    robot = _robot(args)
+    rot = _orientation(args.orientation, robot)
+    r = drop_test(robot, rot, _config(args), record=True)
+    summary = {"robot": robot.name, "orientation": args.orientation, **r.to_dict(),
+               "thesis_peak_g_at_1p5m": THESIS_G_AT_1P5}  # fmt: skip
+    _write(out, "summary.json", summary)
+    s = r.series
+    with open(out / "timeseries.csv", "w") as f:
+        f.write("t,payload_z,payload_vz,g_load,g_load_raw,max_tension\n")
+        for row in zip(s["t"], s["pos"][:, 2], s["vel"][:, 2], s["g_load"], s["g_load_raw"], s["tension_max"]):
+            f.write(",".join(f"{x:.9g}" for x in row) + "\n")
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    ms = s["t"] * 1e3
+    axes[0].plot(ms, s["g_load_raw"], color="0.7", lw=0.8, label="unfiltered")
+    axes[0].plot(ms, s["g_load"], lw=1.8, label=f"CFC {args.cfc:g}")
+    axes[0].axhline(args.g_limit, color="r", lw=0.8, label=f"{args.g_limit:g} G limit")
+    axes[0].set_ylabel("payload G load")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(ms, s["pos"][:, 2], label="payload centre")
+    axes[1].plot(ms, s["nodes"][:, :, 2].min(axis=1), label="lowest node")
+    axes[1].set_ylabel("height [m]")
+    axes[1].legend(fontsize=8)
+    axes[2].plot(ms, s["tension_max"] / 1e3)
+    axes[2].set_ylabel("max cable tension [kN]")
+    axes[2].set_xlabel("time after contact [ms]")
+    if r.contact_time is not None:
+        for ax in axes:
+            ax.axvline(r.contact_time * 1e3, color="m", ls="--", lw=0.8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{robot.name}, {args.speed:g} m/s, orientation {args.orientation}: {r.peak_g:.1f} G", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "drop.png", dpi=120)
+    plt.close(fig)
+    print(f"drop {robot.name} at {args.speed:g} m/s, orientation {args.orientation}:")
+    print(f"  {_drop_line(r)}")
+    print(f"  thesis: {THESIS_G_AT_1P5} G at 1.5 m rods, no collision (their orientation frame is not published)")
+    print(f"  files in {out}/: summary.json, config.json, timeseries.csv, drop.png")
+    return 0
+
+
+# ---- rods ---------------------------------------------------------------------------------------
+def cmd_rods(args) -> int:
+    from tqdm.auto import tqdm
+
+    out = _begin(args)
+    lengths = [float(x) for x in args.lengths.split(",")] if args.lengths else list(
+        np.round(np.arange(args.min, args.max + 1e-9, args.step), 6)
+    )  # fmt: skip
+    if any(v <= 0 for v in lengths):
+        raise ValueError(f"--lengths/--min: rod lengths must be > 0 m, got {lengths}")
+    cfg = _config(args)
+    rows = []
+    for length in tqdm(lengths, desc="rod lengths", disable=args.quiet):
+        robot = _robot(args, rod_length=length)
+        r = drop_test(robot, _orientation(args.orientation, robot), cfg)
+        rows.append({"rod_length": length, **r.to_dict()})
+    _write(out, "results.json", rows)
+    with open(out / "results.csv", "w") as f:
+        keys = list(rows[0])
+        f.write(",".join(keys) + "\n")
+        for row in rows:
+            f.write(",".join(str(row[k]) for k in keys) + "\n")
+    at = min(rows, key=lambda r: abs(r["rod_length"] - 1.5))
+    safe = [r["rod_length"] for r in rows if r["safe"]]
+    summary = {"orientation": args.orientation, "speed_m_s": args.speed, "results": rows,
+               "shortest_safe_rod_m": min(safe) if safe else None,
+               "at_1p5m": {"peak_g": at["peak_g"], "payload_contact": at["payload_contact"]},
+               "thesis_peak_g_at_1p5m": THESIS_G_AT_1P5}  # fmt: skip
+    _write(out, "summary.json", summary)
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    L = np.array([r["rod_length"] for r in rows])
+    g = np.array([r["peak_g"] for r in rows])
+    hit = np.array([r["payload_contact"] is not None for r in rows])
+    a1.plot(L, g, "-o", ms=4, label="superball (MuJoCo)")
+    a1.plot(L[hit], g[hit], "rx", ms=9, label="payload collides")
+    a1.plot([1.5], [THESIS_G_AT_1P5], "k*", ms=12, label=f"thesis: {THESIS_G_AT_1P5} G at 1.5 m")
+    a1.axhline(args.g_limit, color="r", lw=0.8, ls="--")
+    a1.set_yscale("log")
+    a1.set_xlabel("rod length [m]")
+    a1.set_ylabel("peak payload G load")
+    a1.legend(fontsize=8)
+    a2.plot(L, [r["peak_tension"] / 1e3 for r in rows], "-o", ms=4)
+    a2.set_xlabel("rod length [m]")
+    a2.set_ylabel("peak cable tension [kN]")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"drop tests at {args.speed:g} m/s, orientation {args.orientation} (cf. thesis Fig. 3.7)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "rods.png", dpi=120)
+    plt.close(fig)
+    print(f"rod-length sweep at {args.speed:g} m/s, orientation {args.orientation}:")
+    print("  rod [m]   peak G   G before collision   peak cable [kN]   payload collision")
+    for r in rows:
+        print(f"  {r['rod_length']:7.2f}  {r['peak_g']:7.1f}  {r['peak_g_before_contact']:14.1f}  "
+              f"{r['peak_tension'] / 1e3:16.2f}      {r['payload_contact'] or '-'}")  # fmt: skip
+    print(f"  at 1.5 m: {at['peak_g']:.1f} G ({at['payload_contact'] or 'no collision'}); thesis {THESIS_G_AT_1P5} G")
+    print(f"  files in {out}/: summary.json, results.csv, results.json, rods.png")
+    return 0
+
+
+# ---- orientations -------------------------------------------------------------------------------
+def cmd_orientations(args) -> int:
+    from .orientations import orientation_map, plot_map, write_csv
+
+    out = _begin(args)
+    robot = _robot(args)
+    t0 = time.perf_counter()
+    try:
+        res = orientation_map(robot, args.count, args.seed, _config(args), workers=args.workers,
+                              ray_address=args.ray, out=out, progress=not args.quiet)  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished orientations are in {out}/results.jsonl; run the same command again to "
+              "resume", file=sys.stderr)  # fmt: skip
+        return 130
+    wall = time.perf_counter() - t0
+    summary = {**res.summary(), "wall_time_s": wall, "workers": args.workers, "ray": args.ray,
+               "thesis_claim": f"< {SAFE_G:g} G at 15 m/s vs Huygens {HUYGENS_G:g} G"}  # fmt: skip
+    _write(out, "summary.json", summary)
+    write_csv(res, out / "results.csv")
+    plot_map(res, out / "orientation_map.png")
+    s = summary
+    print(f"landing-orientation map: {robot.name}, {s['orientations']} orientations at {args.speed:g} m/s "
+          f"({wall:.1f} s)")  # fmt: skip
+    print(f"  safe (< {args.g_limit:g} G, no payload collision): {s['safe_fraction'] * 100:.1f} %; payload collides "
+          f"in {s['collision_fraction'] * 100:.1f} %; over {args.g_limit:g} G in {s['over_g_limit_fraction'] * 100:.1f} %")  # fmt: skip
+    p = s["peak_g_percentiles"]
+    print(f"  peak G: min {p[0]:.1f}, median {p[50]:.1f}, 95th pct {p[95]:.1f}, max {p[100]:.1f}")
+    for key in ("best", "worst"):
+        w = s[key]
+        print(f"  {key}: {w['peak_g']:.1f} G, lands on a {w['first_contact']}, body-frame down "
+              f"({', '.join(f'{x:+.2f}' for x in w['down'])}), quat (w,x,y,z) "
+              f"({', '.join(f'{x:+.3f}' for x in w['quat'])}), collision {w['payload_contact'] or 'none'}")  # fmt: skip
+    print(
+        f"  thesis: 4 m rods, < {SAFE_G:g} G claimed (vs Huygens {HUYGENS_G:g} G at a third of the speed); "
+        "Fig. 3.8 shows the safe set, no fraction is given"
+    )
+    if res.failures:
+        print(f"  {len(res.failures)} orientations failed (see results.jsonl), e.g. {res.failures[0].error}",
+              file=sys.stderr)  # fmt: skip
+    print(f"  files in {out}/: summary.json, results.csv, results.jsonl (resume), orientation_map.png")
+    return 0
+
+
+# ---- parser -------------------------------------------------------------------------------------
+def _common(p: argparse.ArgumentParser, out: str, speed: float = 15.0, rod_length: float = 1.5,
+            physics_dt: float = 2.5e-4, contact_timeconst: float = 1e-3) -> None:  # fmt: skip
+    p.add_argument(
+        "--robot", default="probe", help="built-in probe or a probe YAML file with a payload (default: probe)"
+    )
+    p.add_argument(
+        "--rod-length", type=float, default=rod_length, help=f"probe rod length [m] (default: {rod_length:g})"
+    )
+    p.add_argument("--outer-pretension", type=float, default=2000.0,
+                   help="probe outer-cable pretension [N] (not in the thesis; default: 2000)")  # fmt: skip
+    p.add_argument("--payload-pretension", type=float, default=500.0,
+                   help="probe payload-cable pretension [N] (not in the thesis; default: 500)")  # fmt: skip
+    p.add_argument("--speed", type=float, default=speed, help=f"impact speed [m/s] (default: {speed:g})")
+    p.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
+    p.add_argument("--physics-dt", type=float, default=physics_dt, help=f"MuJoCo step [s] (default: {physics_dt:g})")
+    p.add_argument("--contact-timeconst", type=float, default=contact_timeconst,
+                   help=f"ground contact time constant [s], >= 2 x physics-dt (default: {contact_timeconst:g})")  # fmt: skip
+    p.add_argument("--friction", type=float, default=1.0, help="ground friction coefficient (default: 1.0)")
+    p.add_argument("--cfc", type=float, default=60.0,
+                   help="SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)")  # fmt: skip
+    p.add_argument("--g-limit", type=float, default=SAFE_G, help=f"safe peak G load (default: {SAFE_G:g})")
+    p.add_argument("--max-duration", type=float, default=0.6, help="longest simulated time per drop [s] (default: 0.6)")
+    p.add_argument("--out", default=out, help=f"run folder (default: {out})")
+
+
+def add_parser(sub) -> None:
+    land = sub.add_parser("landing", help="landing studies: E-L cross-validation, drop tests, rod sweep, orientation "
+                          "map (thesis ch. 3)", epilog=EPILOG)  # fmt: skip
+    ls = land.add_subparsers(dest="landing_command", required=True)
+    from .xval import XVAL_ROD_LENGTH, XVAL_SPEED
+
+    x = ls.add_parser("xval", help="MuJoCo vs Euler-Lagrange payload trajectories at impact (Figs 3.4-3.6)",
+                      epilog=EPILOG)  # fmt: skip
+    _common(x, "runs/landing-xval", XVAL_SPEED, XVAL_ROD_LENGTH, 5e-5, 2e-4)
+    x.add_argument("--el-dt", type=float, default=5e-5, help="Euler-Lagrange RK4 step [s] (default: 5e-05)")
+    x.set_defaults(func=cmd_xval)
+    d = ls.add_parser("drop", help="one drop test: G load, cable forces, payload collisions (§3.4)", epilog=EPILOG)
+    _common(d, "runs/landing-drop")
+    d.add_argument("--orientation", default="35,45",
+                   help="DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or "
+                   "quat:w,x,y,z (default: 35,45)")  # fmt: skip
+    d.set_defaults(func=cmd_drop)
+    r = ls.add_parser("rods", help="peak G and cable force vs rod length (Fig. 3.7)", epilog=EPILOG)
+    _common(r, "runs/landing-rods")
+    r.add_argument("--orientation", default="35,45", help="as for `landing drop` (default: 35,45)")
+    r.add_argument("--min", type=float, default=1.0, help="shortest rod [m] (default: 1.0)")
+    r.add_argument("--max", type=float, default=4.0, help="longest rod [m] (default: 4.0)")
+    r.add_argument("--step", type=float, default=0.25, help="rod-length step [m] (default: 0.25)")
+    r.add_argument("--lengths", default=None, help="explicit comma-separated rod lengths [m] (overrides min/max/step)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_rods)
+    o = ls.add_parser("orientations", help="landing-orientation map over SO(3) (Fig. 3.8); resumable", epilog=EPILOG)
+    _common(o, "runs/landing-orientations", rod_length=4.0)
+    o.add_argument("--count", type=int, default=2000, help="orientations, uniform over SO(3) (default: 2000)")
+    o.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
+    o.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    o.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run on a Ray cluster: 'auto', 'local' or ray://HOST:PORT (needs superball[cluster])")  # fmt: skip
+    o.add_argument("--quiet", action="store_true", help="no progress bar")
+    o.set_defaults(func=cmd_orientations)
