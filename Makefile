@@ -34,6 +34,7 @@ format: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_sim.py
+	$(BIN)/python benchmarks/bench_landing.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
