@@ -148,6 +148,14 @@ def cfc_filter(x: np.ndarray, dt: float, cfc: float) -> np.ndarray:
     return filtfilt([a0, 2 * a0, a0], [1.0, -b1, -b2], np.asarray(x, float), axis=0)
 
 
+def _before(acc: np.ndarray, dt: float, cfc: float) -> float:
+    """Peak filtered G load of a series cut at the payload collision (so the phaseless filter does not
+    smear the collision spike backwards)."""
+    if len(acc) < 16:
+        return float(np.linalg.norm(acc, axis=1).max() / G)
+    return float(np.linalg.norm(cfc_filter(acc, dt, cfc), axis=1).max() / G)
+
+
 def orientation_matrix(orientation) -> np.ndarray:
     """(3, 3) rotation from a matrix, a scipy Rotation, a (w, x, y, z) quaternion, or
     ``(deg_x, deg_z)``: the thesis convention "35 deg about X then 45 deg about Z" (extrinsic)."""
@@ -262,7 +270,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
         peak_tension=float(max(tmax)), payload_contact=contact, contact_time=contact_time, ground_gap=ground_gap,
         rod_gap=rod_gap, stroke=float(pos[0, 2] - pos[:, 2].min()), duration=float(len(acc) * dt),
         safe=bool(peak < cfg.g_limit and contact is None), note=note,
-        peak_g_before_contact=float(g_load[: k_hit].max()) if k_hit else peak,
+        peak_g_before_contact=_before(acc_pad[: pad + k_hit] - g_vec, dt, cfg.cfc) if k_hit else peak,
     )  # fmt: skip
     if record:
         result.series = dict(t=t, pos=pos, vel=vel, acc=acc, g_load=g_load, g_load_raw=g_raw,

@@ -233,6 +233,9 @@ def cmd_rods(args) -> int:
     hit = np.array([r["payload_contact"] is not None for r in rows])
     a1.plot(L, g, "-o", ms=4, label="superball (MuJoCo)")
     a1.plot(L[hit], g[hit], "rx", ms=9, label="payload collides")
+    a1.plot(
+        L, [r["peak_g_before_contact"] for r in rows], "--", color="0.4", label="before the collision (cables only)"
+    )
     a1.plot([1.5], [THESIS_G_AT_1P5], "k*", ms=12, label=f"thesis: {THESIS_G_AT_1P5} G at 1.5 m")
     a1.axhline(args.g_limit, color="r", lw=0.8, ls="--")
     a1.set_yscale("log")
