@@ -124,3 +124,12 @@ def test_cli_bad_input_is_named(capsys):
     assert "physics_dt" in capsys.readouterr().err
     assert main(["landing", "drop", "--robot", "superball-v1", "--out", "/tmp/unused-superball"]) == 2
     assert "need a payload" in capsys.readouterr().err
+
+
+def test_models_agree_on_whether_the_cables_can_stop_the_payload():
+    """15 m/s face down: at 1.5 m the E-L payload would pass the ground and MuJoCo's hits something;
+    at 2.5 m the E-L payload stops above the ground and MuJoCo's landing has no collision."""
+    short = cross_validate(builtin("probe", rod_length=1.5), speed=15.0)
+    assert short.el_min_ground_gap < 0 and short.payload_contact is not None
+    long = cross_validate(builtin("probe", rod_length=2.5), speed=15.0)
+    assert long.el_min_ground_gap > 0 and long.payload_contact is None

@@ -91,6 +91,7 @@ def cmd_xval(args) -> int:
                "payload_contact": r.payload_contact, "payload_contact_time_s": r.payload_contact_time,
                "first_extra_ground_contact_s": r.first_extra_contact, "diameter_m": r.diameter, "errors": r.errors,
                "targets": TARGETS, "passed": passed, "peaks_g": r.peaks, "el_rk4_error_estimate_m": r.el_error_estimate,
+               "el_stroke_m": r.el_stroke, "el_min_ground_gap_m": r.el_min_ground_gap, "el_stop_time_s": r.el_stop_time,
                "wall_time_s": wall}  # fmt: skip
     _write(out, "summary.json", summary)
     with open(out / "trajectories.csv", "w") as f:
@@ -100,8 +101,9 @@ def cmd_xval(args) -> int:
             f.write(",".join(f"{x:.9g}" for x in row) + "\n")
     _plot_xval(r, out / "xval.png", robot.name)
     e = r.errors
+    stop = f"{r.el_stop_time * 1e3:.1f} ms" if r.el_stop_time is not None else "not reached"
     print(f"E-L vs MuJoCo, {robot.name}, {args.speed:g} m/s impact on an equilateral face "
-          f"(compared 0-{r.t_window * 1e3:.1f} ms; compression ends at {r.t_compression * 1e3:.1f} ms)")  # fmt: skip
+          f"(compared 0-{r.t_window * 1e3:.1f} ms; the E-L payload stops at {stop})")  # fmt: skip
     if r.payload_contact:
         print(f"  MuJoCo payload hits {r.payload_contact} at {r.payload_contact_time * 1e3:.1f} ms: the window stops "
               "there (the E-L model has no collisions)")  # fmt: skip
@@ -112,6 +114,9 @@ def cmd_xval(args) -> int:
     print(f"  peak accel      MuJoCo {r.peaks['mujoco_g']:.2f} G, E-L {r.peaks['lagrange_g']:.2f} G: "
           f"{e['peak_acceleration'] * 100:.2f} % (finite differences {e['peak_acceleration_fd'] * 100:.2f} %)  "
           f"target <= {TARGETS['peak_acceleration'] * 100:g} %  {'ok' if passed['peak_acceleration'] else 'MISSED'}")  # fmt: skip
+    gap = r.el_min_ground_gap
+    print(f"  E-L payload stroke {r.el_stroke:.3f} m; lowest payload surface {gap:+.3f} m above the ground"
+          + (" (the cables alone cannot stop it in time)" if gap < 0 else ""))  # fmt: skip
     print(
         "  thesis (Figs 3.4-3.6): position and velocity error 'close to zero'; accelerations differ (NTRT used "
         "finite differences)"

@@ -53,6 +53,10 @@ class XvalResult:
         t_window: end of the compared window [s]: the compression phase, cut short at the first
             MuJoCo event the E-L model does not have (extra ground contact, payload collision).
         payload_contact, payload_contact_time: first payload collision in MuJoCo, if any.
+        el_stroke: payload travel until it stops in the E-L model [m] (which has no collisions).
+        el_min_ground_gap: lowest payload surface height above the ground in the E-L run [m];
+            negative = the cables alone cannot stop the payload before the ground.
+        el_stop_time: when the E-L payload stops [s] (None: not within the simulated time).
         peaks: ``mujoco_g``/``lagrange_g`` peak upward accelerations [G].
         el_error_estimate: RK4 step-doubling estimate of the E-L position error [m].
     """
@@ -68,6 +72,9 @@ class XvalResult:
     t_window: float = 0.0
     payload_contact: str | None = None
     payload_contact_time: float | None = None
+    el_stroke: float = 0.0
+    el_min_ground_gap: float = 0.0
+    el_stop_time: float | None = None
     el_error_estimate: float | None = None
     settings: dict = field(default_factory=dict)
 
@@ -109,16 +116,22 @@ def cross_validate(robot: Tensegrity, speed: float = XVAL_SPEED, duration: float
     v[:, 2] = -speed
     y0 = el.state_from_nodes(nodes0, v, s["pos"][:1], np.array([[0.0, 0.0, -speed]]))
     y0 = el.pin(y0, list(contact_nodes))
-    t_end = float(s["t"][-1])
-    every = max(1, round(physics_dt / el_dt))
-    traj = el.integrate(y0, t_end, dt=physics_dt / every, record_dt=physics_dt, estimate_error=True)
+    el_dt_used = physics_dt / max(1, round(physics_dt / el_dt))
+    t_stop = _el_stop_time(el, y0, 4 * el_dt_used, max_t=cfg.max_duration)  # coarse pass: when the payload stops
+    t_end = max(float(s["t"][-1]), (t_stop or cfg.max_duration) * 1.2)
+    traj = el.integrate(y0, t_end, dt=el_dt_used, record_dt=physics_dt, estimate_error=True)
+    ez_all, ev_all, _ = (a[:, 2] for a in traj.payload())
+    k_stop = np.flatnonzero(ev_all >= 0.0)
+    el_stops = bool(k_stop.size)
+    k_e = int(k_stop[0]) if el_stops else len(ev_all) - 1
+    el_stroke = float(ez_all[0] - ez_all[k_e])
+    el_min_gap = float(ez_all[: k_e + 1].min() - robot.payloads[0].radius)
     n = min(len(traj.t), len(s["t"]))
     t = s["t"][:n]
     ez, ev, ea = (a[:n, 2] for a in traj.payload())
     mz, mv, ma = s["pos"][:n, 2], s["vel"][:n, 2], s["acc"][:n, 2]
     ma_fd = np.gradient(mv, t)
-    stop = np.flatnonzero(ev >= 0.0)
-    k_c = int(stop[0]) if stop.size else n - 1
+    k_c = min(k_e, n - 1)  # end of the compression phase (or of the MuJoCo data)
     extra = _first_extra_contact(robot, s["nodes"][: k_c + 1], contact_nodes, t[: k_c + 1])
     events = [e for e in (extra, mj.contact_time) if e is not None and e < t[k_c]]
     k_w = max(1, int(np.searchsorted(t, min(events))) - 1) if events else k_c  # comparison window end
@@ -140,10 +153,24 @@ def cross_validate(robot: Tensegrity, speed: float = XVAL_SPEED, duration: float
         t_compression=float(t[min(k_c, len(t) - 1)]), t_window=float(t[k_w]), payload_contact=mj.payload_contact,
         payload_contact_time=mj.contact_time, diameter=diameter, errors=errors, first_extra_contact=extra,
         peaks=dict(mujoco_g=float(peak_mj / G), lagrange_g=float(peak_el / G), mujoco_fd_g=float(peak_fd / G)),
-        el_error_estimate=traj.error_estimate,
-        settings=dict(speed=speed, physics_dt=physics_dt, el_dt=physics_dt / every, contact_timeconst=contact_timeconst,
+        el_error_estimate=traj.error_estimate, el_stroke=el_stroke, el_min_ground_gap=el_min_gap,
+        el_stop_time=float(traj.t[k_e]) if el_stops else None,
+        settings=dict(speed=speed, physics_dt=physics_dt, el_dt=el_dt_used, contact_timeconst=contact_timeconst,
                       gravity_scale=gravity_scale, pinned=[robot.node_names[i] for i in contact_nodes]),
     )  # fmt: skip
+
+
+def _el_stop_time(el: LagrangeModel, y0: np.ndarray, dt: float, max_t: float, chunk: float = 0.02) -> float | None:
+    """First time the E-L payload's vertical velocity reaches zero (coarse RK4 pass), or None."""
+    y, t = y0, 0.0
+    while t < max_t:
+        tr = el.integrate(y, chunk, dt=dt)
+        vz = tr.payload()[1][:, 2]
+        hit = np.flatnonzero(vz >= 0.0)
+        if hit.size:
+            return t + float(tr.t[hit[0]])
+        y, t = tr.y[-1], t + chunk
+    return None
 
 
 def _first_extra_contact(robot, nodes, pinned, t) -> float | None:
