@@ -64,6 +64,16 @@ def _orientation(spec: str, robot):
         ) from None
 
 
+def _finish(fig, axes, title: str, path: Path) -> None:
+    """Grid every axis, title the figure, save it as PNG and close it."""
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+
+
 def _write(out: Path, name: str, obj) -> None:
     (out / name).write_text(json.dumps(obj, indent=2, default=float))
 
@@ -189,12 +199,8 @@ def cmd_drop(args) -> int:
     if r.contact_time is not None:
         for ax in axes:
             ax.axvline(r.contact_time * 1e3, color="m", ls="--", lw=0.8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{robot.name}, {args.speed:g} m/s, orientation {args.orientation}: {r.peak_g:.1f} G", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "drop.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, axes, f"{robot.name}, {args.speed:g} m/s, orientation {args.orientation}: {r.peak_g:.1f} G",
+            out / "drop.png")  # fmt: skip
     print(f"drop {robot.name} at {args.speed:g} m/s, orientation {args.orientation}:")
     print(f"  {_drop_line(r)}")
     print(f"  thesis: {THESIS_G_AT_1P5} G at 1.5 m rods, no collision (their orientation frame is not published)")
@@ -250,12 +256,8 @@ def cmd_rods(args) -> int:
     a2.plot(L, [r["peak_tension"] / 1e3 for r in rows], "-o", ms=4)
     a2.set_xlabel("rod length [m]")
     a2.set_ylabel("peak cable tension [kN]")
-    for ax in (a1, a2):
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"drop tests at {args.speed:g} m/s, orientation {args.orientation} (cf. thesis Fig. 3.7)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "rods.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, (a1, a2), f"drop tests at {args.speed:g} m/s, orientation {args.orientation} (cf. thesis Fig. 3.7)",
+            out / "rods.png")  # fmt: skip
     print(f"rod-length sweep at {args.speed:g} m/s, orientation {args.orientation}:")
     print("  rod [m]   peak G   G before collision   peak cable [kN]   payload collision")
     for r in rows:
