@@ -133,3 +133,14 @@ def test_models_agree_on_whether_the_cables_can_stop_the_payload():
     assert short.el_min_ground_gap < 0 and short.payload_contact is not None
     long = cross_validate(builtin("probe", rod_length=2.5), speed=15.0)
     assert long.el_min_ground_gap > 0 and long.payload_contact is None
+
+
+def test_landing_feature_classification(probe4):
+    from scipy.spatial.transform import Rotation
+
+    rot, _ = bottom_face_rotation(probe4)
+    assert om.first_contact_kind(probe4, Rotation.from_matrix(rot).as_quat()[[3, 0, 1, 2]]) == "face:equilateral"
+    # node 0 straight down: a vertex landing
+    v = probe4.node_positions[0] - probe4.node_positions.mean(axis=0)
+    r, _ = Rotation.align_vectors([[0, 0, -1]], [v])
+    assert om.first_contact_kind(probe4, r.as_quat()[[3, 0, 1, 2]]) == "vertex"

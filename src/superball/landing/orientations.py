@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from ..model.structure import Tensegrity
 from ..parallel import run_tasks
-from .drop import DropConfig, drop_test, orientation_matrix
+from .drop import DropConfig, drop_test
 
 
 def sample_orientations(n: int, seed: int = 0) -> np.ndarray:
@@ -41,12 +41,31 @@ def landing_direction(quat_wxyz: np.ndarray) -> np.ndarray:
     return rot.inv().apply(np.array([0.0, 0.0, -1.0]))
 
 
-def first_contact_kind(robot: Tensegrity, quat_wxyz, tol: float = 0.01) -> str:
-    """``vertex``, ``edge`` or ``face``: how many end caps are within ``tol`` [m] of the lowest."""
-    rot = orientation_matrix(np.asarray(quat_wxyz, float))
-    z = (robot.node_positions @ rot.T)[:, 2]
-    n = int(np.sum(z <= z.min() + tol))
-    return {1: "vertex", 2: "edge"}.get(n, "face")
+def first_contact_kind(robot: Tensegrity, quat_wxyz) -> str:
+    """The hull feature the landing direction is nearest to: ``vertex``, ``edge`` or
+    ``face:equilateral`` / ``face:isosceles`` (largest cosine between the body-frame down direction
+    and the directions of the nodes, hull-edge midpoints and face centroids from the centre)."""
+    d = landing_direction(np.asarray(quat_wxyz, float))[0]
+    best, kind = -2.0, "vertex"
+    for name, dirs in _feature_directions(robot):
+        c = float((dirs @ d).max()) if len(dirs) else -2.0
+        if c > best:
+            best, kind = c, name
+    return kind
+
+
+def _feature_directions(robot: Tensegrity):
+    from ..model.topology import faces
+
+    pos = robot.node_positions - robot.node_positions.mean(axis=0)
+    fs = faces(robot)
+    edges = sorted({tuple(sorted(e)) for f in fs for e in ((f.nodes[0], f.nodes[1]), (f.nodes[1], f.nodes[2]),
+                                                             (f.nodes[0], f.nodes[2]))})  # fmt: skip
+    groups = [("vertex", pos), ("edge", np.array([(pos[i] + pos[j]) / 2 for i, j in edges]).reshape(-1, 3))]
+    for kind in ("equilateral", "isosceles"):
+        cen = [pos[list(f.nodes)].mean(axis=0) for f in fs if f.kind == kind]
+        groups.append((f"face:{kind}", np.array(cen).reshape(-1, 3)))
+    return [(k, v / np.linalg.norm(v, axis=1, keepdims=True)) for k, v in groups if len(v)]
 
 
 def _drop_task(robot: Tensegrity, quat: tuple, cfg: DropConfig) -> dict:
@@ -80,7 +99,7 @@ class MapResult:
         i_worst, i_best = int(np.argmax(g)), int(np.argmin(g))
         collide = np.array([r["payload_contact"] is not None for r in self.rows])
         by_kind = {}
-        for kind in ("vertex", "edge", "face"):
+        for kind in ("vertex", "edge", "face:equilateral", "face:isosceles"):
             sel = np.array([r["first_contact"] == kind for r in self.rows])
             if sel.any():
                 by_kind[kind] = {"count": int(sel.sum()), "safe_fraction": float(safe[sel].mean()),

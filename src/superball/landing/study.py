@@ -295,9 +295,11 @@ def cmd_orientations(args) -> int:
           f"in {s['collision_fraction'] * 100:.1f} %; over {args.g_limit:g} G in {s['over_g_limit_fraction'] * 100:.1f} %")  # fmt: skip
     p = s["peak_g_percentiles"]
     print(f"  peak G: min {p[0]:.1f}, median {p[50]:.1f}, 95th pct {p[95]:.1f}, max {p[100]:.1f}")
+    kinds = ", ".join(f"{k} {v['safe_fraction'] * 100:.1f} % of {v['count']}" for k, v in s["by_first_contact"].items())
+    print(f"  safe by the feature the landing direction is nearest: {kinds}")
     for key in ("best", "worst"):
         w = s[key]
-        print(f"  {key}: {w['peak_g']:.1f} G, lands on a {w['first_contact']}, body-frame down "
+        print(f"  {key}: {w['peak_g']:.1f} G, nearest feature {w['first_contact']}, body-frame down "
               f"({', '.join(f'{x:+.2f}' for x in w['down'])}), quat (w,x,y,z) "
               f"({', '.join(f'{x:+.3f}' for x in w['quat'])}), collision {w['payload_contact'] or 'none'}")  # fmt: skip
     print(
