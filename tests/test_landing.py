@@ -124,6 +124,10 @@ def test_cli_bad_input_is_named(capsys):
     assert "physics_dt" in capsys.readouterr().err
     assert main(["landing", "drop", "--robot", "superball-v1", "--out", "/tmp/unused-superball"]) == 2
     assert "need a payload" in capsys.readouterr().err
+    assert main(["landing", "rods", "--lengths", "1.5,abc", "--out", "/tmp/unused-superball"]) == 2
+    assert "--lengths '1.5,abc'" in capsys.readouterr().err
+    assert main(["landing", "orientations", "--count", "0", "--out", "/tmp/unused-superball-o"]) == 2
+    assert "count = 0" in capsys.readouterr().err
 
 
 def test_models_agree_on_whether_the_cables_can_stop_the_payload():

@@ -162,10 +162,17 @@ def _run_ray(fn, todo, address, record) -> None:
             "--ray needs the Ray package: pip install 'superball[cluster]' (or pip install ray)"
         ) from None
     if not ray.is_initialized():
-        if address == "local":
-            ray.init(include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
+        try:
+            if address == "local":
+                ray.init(include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise ValueError(
+                f"--ray {address!r}: could not start or reach Ray ({str(e).splitlines()[0]}). Start a cluster with "
+                "`ray start --head`, pass its address, use --ray local for a one-machine Ray, or leave --ray out "
+                "for the local process pool"
+            ) from None
     remote = ray.remote(_call)
     args_of = dict(todo)
     refs = {remote.remote(fn, key, args): key for key, args in todo}

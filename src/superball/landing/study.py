@@ -213,9 +213,17 @@ def cmd_rods(args) -> int:
     from tqdm.auto import tqdm
 
     out = _begin(args)
-    lengths = [float(x) for x in args.lengths.split(",")] if args.lengths else list(
-        np.round(np.arange(args.min, args.max + 1e-9, args.step), 6)
-    )  # fmt: skip
+    if args.lengths is not None:
+        try:
+            lengths = [float(x) for x in args.lengths.split(",")]
+        except ValueError:
+            raise ValueError(
+                f"--lengths {args.lengths!r}: give comma-separated rod lengths in m, e.g. 1.5,2,4"
+            ) from None
+    else:
+        if args.step <= 0 or args.max < args.min:
+            raise ValueError(f"--min {args.min} --max {args.max} --step {args.step}: need step > 0 and max >= min")
+        lengths = list(np.round(np.arange(args.min, args.max + 1e-9, args.step), 6))
     if any(v <= 0 for v in lengths):
         raise ValueError(f"--lengths/--min: rod lengths must be > 0 m, got {lengths}")
     cfg = _config(args)
