@@ -207,7 +207,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     contact, contact_time = None, None
     up_since, note = None, None
     acc_lin = d.qacc[vadr : vadr + 3]
-    pay_body = m.jnt_bodyid[m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, pay.name)]]
+    pay_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, pay.name)
     for i in range(n_max):
         # after mj_step, everything computed by its forward pass (positions, qacc, forces, contacts)
         # belongs to the state at t = i dt; qpos/qvel have moved on to t = (i + 1) dt
