@@ -258,7 +258,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     idx = robot.rod_node_index
     tube = _segment_gap(pos, nodes_arr[:, idx[:, 0]], nodes_arr[:, idx[:, 1]])
     tube -= np.array([r.radius for r in robot.rods])
-    caps = np.array([robot.rods[sim._node_rod[j]].cap_radius for j in range(robot.n_nodes)])
+    caps = robot.cap_radii
     cap_gap = np.linalg.norm(nodes_arr - pos[:, None, :], axis=-1) - caps
     rod_gap = float(min(tube.min(), cap_gap.min()) - pay.radius) if len(tube) else math.inf
     ground_gap = float((pos[:, 2] - pay.radius).min())

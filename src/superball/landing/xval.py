@@ -175,10 +175,7 @@ def _el_stop_time(el: LagrangeModel, y0: np.ndarray, dt: float, max_t: float, ch
 
 def _first_extra_contact(robot, nodes, pinned, t) -> float | None:
     """First time a non-pinned end cap reaches the ground in the MuJoCo run."""
-    caps = np.array([r.cap_radius for r in robot.rods for _ in (0, 1)])
-    order = [n for r in robot.rods for n in r.nodes]
-    cap = np.empty(robot.n_nodes)
-    cap[[robot.node_index(n) for n in order]] = caps
+    cap = robot.cap_radii
     free = np.setdiff1d(np.arange(robot.n_nodes), pinned)
     low = nodes[:, free, 2] - cap[free]
     hit = np.flatnonzero((low <= 1e-3).any(axis=1))

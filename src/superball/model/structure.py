@@ -191,6 +191,15 @@ class Tensegrity:
         """(n_rods, 2) node indices of each rod's ends."""
         return np.array([[self.node_index(a), self.node_index(b)] for a, b in (r.nodes for r in self.rods)])
 
+    @property
+    def cap_radii(self) -> np.ndarray:
+        """End-cap radius at each node [m], shape (n_nodes,) (0 for a node that ends no rod)."""
+        out = np.zeros(self.n_nodes)
+        for rod in self.rods:
+            for n in rod.nodes:
+                out[self.node_index(n)] = rod.cap_radius
+        return out
+
     def rod_length(self, rod: Rod) -> float:
         """Length of ``rod`` in the design geometry [m]."""
         a, b = (self.node_positions[self.node_index(n)] for n in rod.nodes)

@@ -184,7 +184,7 @@ class Simulator:
         nodes = (self.robot.node_positions - centre) @ rot.T
         shift = np.zeros(3)
         shift[:2] = np.asarray(position, float)[:2]
-        caps = np.array([self.robot.rods[self._node_rod[i]].cap_radius for i in range(len(nodes))])
+        caps = self.robot.cap_radii
         ground = self.terrain.height(nodes[:, 0] + shift[0], nodes[:, 1] + shift[1])
         clearance = 1e-3 if height is None else height
         shift[2] = clearance - np.min(nodes[:, 2] - caps - ground)
