@@ -92,7 +92,10 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: in
     results: dict[str, object] = {}
     failures: dict[str, TaskFailure] = {}
     if store is not None:
+        wanted = set(keys)
         for key, entry in store.load().items():
+            if key not in wanted:  # an entry of a task that is not part of this call
+                continue
             if "result" in entry:
                 results[key] = entry["result"]
             elif not retry_failed:
@@ -115,19 +118,16 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: in
             bar.set_postfix(failed=len(failures))
 
     try:
-        if not todo:
-            pass
-        elif ray_address is not None:
+        if todo and ray_address is not None:
             _run_ray(fn, todo, ray_address, record)
-        elif (workers or os.cpu_count() or 1) <= 1 or len(todo) == 1:
+        elif todo and ((workers or os.cpu_count() or 1) <= 1 or len(todo) == 1):
             for key, args in todo:
                 record(*_call(fn, key, args), args)
-        else:
+        elif todo:
             _run_pool(fn, todo, workers or os.cpu_count() or 1, record)
     finally:
         bar.close()
-    order = {k: i for i, k in enumerate(keys)}
-    return dict(sorted(results.items(), key=lambda kv: order.get(kv[0], 0))), list(failures.values())
+    return {k: results[k] for k in keys if k in results}, list(failures.values())
 
 
 def _run_pool(fn, todo, workers, record) -> None:
