@@ -178,7 +178,9 @@ def parser() -> argparse.ArgumentParser:
         default="roll",
         help="roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; "
         "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
-        "sines[:amplitude=M,frequency=HZ]; hold (default: roll)",
+        "sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop "
+        "v1 stepwise controller, packaged configurations); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
+        "from superball coevolve); hold (default: roll)",
     )
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default: 30)")
     s.add_argument("--seed", type=int, default=0, help="seed for random reset choices (default: 0)")
@@ -194,6 +196,9 @@ def parser() -> argparse.ArgumentParser:
     from .landing.study import add_parser as add_landing
 
     add_landing(sub)
+    from .learning.study import add_parser as add_locomotion
+
+    add_locomotion(sub)
     return p
 
 

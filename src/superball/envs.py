@@ -69,19 +69,11 @@ class SuperballRollEnv(gym.Env):
         else:  # the MPU6000 accelerometer range is +-16 g
             low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
         self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-        self._acc_adr = self._sensor_adr("acc")
         self._renderer = None
-
-    def _sensor_adr(self, kind: str) -> np.ndarray:
-        import mujoco
-
-        m = self.sim.model
-        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_{kind}") for n in self.sim.robot.node_names]
-        return np.array([m.sensor_adr[i] for i in ids])
 
     def _observe(self, state) -> np.ndarray:
         if self.obs_mode == "limited":
-            acc = self.sim.data.sensordata[self._acc_adr + 2]  # site z = bar axis
+            acc = self.sim.imu_acc()[:, 2]  # site z = bar axis
             return np.clip(acc, -ACC_RANGE, ACC_RANGE).astype(np.float32)
         rod, sign = self.sim._node_rod, self.sim._node_sign
         other = self.sim.robot.rod_node_index[rod, (sign < 0).astype(int)]

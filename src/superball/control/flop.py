@@ -121,8 +121,17 @@ CONTROLLERS = {"hold": Hold, "flop": SingleFlop, "roll": FlopSequence, "sines": 
 
 
 def make_controller(spec: str, robot: Tensegrity):
-    """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines."""
+    """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines,
+    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], or ``gait:PATH`` (a saved policy)."""
     name, _, args = spec.partition(":")
+    if name == "gait":
+        from ..learning.policies import load_policy
+
+        if not args:
+            raise ValueError("controller gait needs a file: gait:PATH (a policy file from superball coevolve/crater)")
+        return load_policy(args, robot)
+    if name == "stepwise":
+        return _stepwise(robot, args)
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
     kwargs = {}
@@ -151,3 +160,21 @@ def open_loop_targets(controller, control_dt: float, duration: float) -> np.ndar
         raise ValueError(f"{type(controller).__name__} is not open-loop")
     n = int(round(duration / control_dt))
     return np.array([controller(k * control_dt) for k in range(n)])
+
+
+def _stepwise(robot: Tensegrity, args: str):
+    """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
+    from .faces import train
+    from .stepwise import StepwiseController, load_configs, load_timing
+
+    kwargs = dict(load_timing())
+    for item in filter(None, args.split(",")):
+        key, eq, val = item.partition("=")
+        if not eq or key not in ("move_time", "relax_time", "wait_time", "steer", "steer_face", "seed"):
+            raise ValueError(f"controller stepwise: unknown option {item!r}; allowed move_time, relax_time, wait_time, "
+                             "steer, steer_face, seed")  # fmt: skip
+        try:
+            kwargs[key] = int(val) if key in ("steer_face", "seed") else float(val)
+        except ValueError:
+            raise ValueError(f"controller stepwise: {key} must be a number, got {val!r}") from None
+    return StepwiseController(robot, load_configs(None, robot), train(robot, progress=False), **kwargs)

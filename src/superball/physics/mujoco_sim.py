@@ -54,6 +54,9 @@ class SimState:
         motor_position: cable reeled in by each motor relative to nominal [m], (n_motors,).
         contacts: names of the end caps touching the terrain.
         bottom_face: index into ``Simulator.faces`` of the face pointing along gravity.
+        imu_acc: end-cap accelerometer readings [m/s^2], (n_nodes, 3): specific force in each
+            sensor frame (z along the bar, pointing to the end cap), noise-free, from the last
+            physics substep (one step of latency).
     """
 
     time: float
@@ -67,6 +70,7 @@ class SimState:
     motor_position: np.ndarray
     contacts: tuple[str, ...]
     bottom_face: int
+    imu_acc: np.ndarray | None = None
 
 
 class Simulator:
@@ -132,6 +136,8 @@ class Simulator:
         self.rest_limits = m.actuator_actrange[self._act[self.motor_index]].T.copy()  # (2, n_motors)
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
         self._node_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
+        acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
+        self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
         cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
         self._cap_geoms = cap
         self._terrain_geoms = {
@@ -278,6 +284,21 @@ class Simulator:
         self._advance()
         self.time += self.control_dt
 
+    def advance_peak(self, targets: np.ndarray | None = None) -> float:
+        """Like :meth:`advance`, returning the largest cable tension of every physics substep [N].
+
+        :meth:`peak_tension` after :meth:`advance` samples only the last substep; limit checks
+        (stepwise search, feasibility in learning) need the true peak.
+        """
+        self.apply(targets)
+        peak = 0.0
+        for _ in range(self.n_sub):
+            mujoco.mj_step(self.model, self.data)
+            peak = max(peak, -float(self.data.actuator_force[self._act].min()))
+        self._check_stable()
+        self.time += self.control_dt
+        return peak
+
     def apply(self, targets: np.ndarray | None) -> None:
         """Set the motor rate controls that move the rest lengths towards ``targets`` [m] in one period."""
         if targets is not None:
@@ -355,7 +376,12 @@ class Simulator:
             motor_position=self.nominal_rest - rest[self.motor_index],
             contacts=self._contacts(),
             bottom_face=bottom_face(node_pos, self._face_idx, self._down),
+            imu_acc=self.imu_acc(),
         )
+
+    def imu_acc(self) -> np.ndarray:
+        """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`."""
+        return self.data.sensordata[self._acc_adr[:, None] + np.arange(3)].copy()
 
     def com(self) -> np.ndarray:
         """Centre of mass [m], (3,), from qpos (cheap)."""

@@ -40,10 +40,16 @@ class Episode:
     Attributes:
         targets: motor rest-length targets per control step [m], (n_steps, n_motors).
         reset: keyword arguments of :meth:`Simulator.reset` (seed, face, yaw, position, ...).
+        stop_distance: end the episode early once the centre of mass is this far [m] from its
+            start in the ground plane (e.g. a crater escape); None runs every step.
+        exact_peak: track the cable tension at every physics substep (:meth:`Simulator.advance_peak`)
+            instead of sampling it at the control rate.
     """
 
     targets: np.ndarray
     reset: dict = field(default_factory=dict)
+    stop_distance: float | None = None
+    exact_peak: bool = False
 
 
 @dataclass
@@ -53,14 +59,17 @@ class EpisodeResult:
     Attributes:
         com: centre of mass after reset and after every control step [m], (n_steps + 1, 3).
         faces: bottom faces in the order visited (consecutive repeats removed).
-        peak_tension: largest cable tension, sampled at the control rate [N].
+        peak_tension: largest cable tension [N], sampled at the control rate unless the episode
+            asked for ``exact_peak``.
         error: the instability message if the simulation diverged (then ``com`` stops there).
+        stopped: the episode reached its ``stop_distance`` (then ``com`` stops there).
     """
 
     com: np.ndarray
     faces: list[int]
     peak_tension: float
     error: str | None = None
+    stopped: bool = False
 
     @property
     def distance(self) -> float:
@@ -74,14 +83,20 @@ def run_episode(sim: Simulator, episode: Episode) -> EpisodeResult:
     com = [sim.com()]
     faces = [sim.current_bottom_face()]
     peak = 0.0
+    stop = episode.stop_distance
     try:
         for targets in episode.targets:
-            sim.advance(targets)
+            if episode.exact_peak:
+                peak = max(peak, sim.advance_peak(targets))
+            else:
+                sim.advance(targets)
+                peak = max(peak, sim.peak_tension())
             com.append(sim.com())
-            peak = max(peak, sim.peak_tension())
             f = sim.current_bottom_face()
             if f != faces[-1]:
                 faces.append(f)
+            if stop is not None and np.hypot(*(com[-1][:2] - com[0][:2])) >= stop:
+                return EpisodeResult(np.array(com), faces, peak, stopped=True)
     except SimulationUnstable as e:
         return EpisodeResult(np.array(com), faces, peak, f"{e} (episode reset={episode.reset})")
     return EpisodeResult(np.array(com), faces, peak)

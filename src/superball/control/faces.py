@@ -1,0 +1,158 @@
+"""Which face is SUPERball resting on? k-nearest-neighbour classification of IMU readings (§6.2).
+
+Features: the accelerometer reading along the bar axis of every end cap [m/s^2], (n_nodes,). At
+rest each is the projection of gravity on its bar, and six bar directions pin down the direction
+of gravity in the robot's frame, hence the bottom face. The components across the bar are left
+out on purpose: a strut may turn about its own axis (caps roll), which changes them without
+changing the face.
+
+Training data come from simulation: the robot is placed on every face of the icosahedron with a
+random heading and random small motor offsets, settles, and the readings are taken with sensor
+noise and a per-sample bias. The model is saved as the training set (``.npz``: features, labels,
+k, robot name, noise settings) and rebuilt on load, which keeps files portable across
+scikit-learn versions (no pickle).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from sklearn.neighbors import KNeighborsClassifier
+from tqdm.auto import tqdm
+
+from ..model.structure import Tensegrity
+from ..physics.mujoco_sim import Simulator
+from ..physics.terrain import Flat, Terrain
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """Accelerometer errors of the MPU6000 (§4.2.2), per reading.
+
+    Attributes:
+        sigma: white noise standard deviation [m/s^2] (400 ug/sqrt(Hz) at ~100 Hz bandwidth ~ 0.04).
+        bias: standard deviation of a constant bias per sensor and sample [m/s^2].
+    """
+
+    sigma: float = 0.04
+    bias: float = 0.1
+
+    def apply(self, acc: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return acc + rng.normal(0.0, self.sigma, acc.shape) + rng.normal(0.0, self.bias, acc.shape)
+
+
+def features(imu_acc: np.ndarray) -> np.ndarray:
+    """Classifier features from accelerometer readings (n_nodes, 3) [m/s^2]: the bar-axis components."""
+    return np.asarray(imu_acc, float)[..., 2]
+
+
+def collect(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, terrain: Terrain | None = None,
+            motor_jitter: float = 0.05, noise: ImuNoise = ImuNoise(), position_range: float = 0.0,
+            progress: bool = True) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Simulated labelled IMU data: (features (n, n_nodes) [m/s^2], true bottom faces (n,)).
+
+    Args:
+        robot: the robot.
+        samples_per_face: placements per face of the icosahedron.
+        seed: seeds headings, motor offsets, positions and noise.
+        terrain: ground (default flat).
+        motor_jitter: largest random retraction of each motor while at rest [m] (within its stroke).
+        noise: accelerometer noise model.
+        position_range: half-size of the square of random start positions [m] (rocky ground).
+    The label is the face the robot actually rests on after settling (on rocky ground it may
+    differ from the face it was placed on).
+    """
+    sim = Simulator(robot, terrain or Flat())
+    rng = np.random.default_rng(seed)
+    stroke = np.array([c.motor.stroke for c in sim.robot.motors])
+    X, y = [], []
+    total = samples_per_face * len(sim.faces)
+    with tqdm(total=total, desc="face data", unit="pose", disable=not progress) as bar:
+        for face in range(len(sim.faces)):
+            for _ in range(samples_per_face):
+                pos = rng.uniform(-position_range, position_range, 2) if position_range > 0 else (0.0, 0.0)
+                sim.reset(face=face, yaw=float(rng.uniform(-np.pi, np.pi)), position=pos)
+                targets = sim.nominal_rest - rng.uniform(0.0, 1.0, sim.n_motors) * np.minimum(motor_jitter, stroke)
+                for _ in range(10):  # 1 s at the new motor positions, then read
+                    sim.advance(targets)
+                X.append(features(noise.apply(sim.imu_acc(), rng)))
+                y.append(sim.current_bottom_face())
+                bar.update()
+    return np.array(X), np.array(y)
+
+
+@dataclass
+class FaceClassifier:
+    """k-NN face classifier (scikit-learn) with its training set.
+
+    Attributes:
+        robot: name of the robot it was trained for; n_nodes: feature length.
+        X / y: training features [m/s^2] (n, n_nodes) and labels (face indices) (n,).
+        k: neighbours; info: how the data were made (seed, samples, noise).
+    """
+
+    robot: str
+    X: np.ndarray
+    y: np.ndarray
+    k: int = 3
+    info: dict | None = None
+
+    def __post_init__(self):
+        if len(self.X) == 0 or len(self.X) != len(self.y):
+            raise ValueError(f"FaceClassifier needs matching features and labels, got {len(self.X)} and {len(self.y)}")
+        self._knn = KNeighborsClassifier(n_neighbors=min(self.k, len(self.X))).fit(self.X, self.y)
+
+    @property
+    def n_nodes(self) -> int:
+        return self.X.shape[1]
+
+    def predict(self, feats: np.ndarray) -> np.ndarray:
+        """Faces of features (n, n_nodes) [m/s^2]."""
+        f = np.atleast_2d(np.asarray(feats, float))
+        if f.shape[1] != self.n_nodes:
+            raise ValueError(f"face classifier for {self.robot} expects {self.n_nodes} readings, got {f.shape[1]}")
+        return self._knn.predict(f)
+
+    def detect(self, imu_acc: np.ndarray) -> int:
+        """The face from one set of accelerometer readings (n_nodes, 3) [m/s^2]."""
+        return int(self.predict(features(imu_acc)[None])[0])
+
+    def accuracy(self, X: np.ndarray, y: np.ndarray) -> float:
+        return float(np.mean(self.predict(X) == np.asarray(y)))
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = json.dumps({"robot": self.robot, "k": self.k, "info": self.info or {}})
+        with path.open("wb") as f:
+            np.savez_compressed(f, X=self.X, y=self.y, meta=np.array(meta))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, robot: Tensegrity | None = None) -> FaceClassifier:
+        """Read a file written by :meth:`save`; checks it was trained for ``robot`` if given."""
+        path = Path(path)
+        if not path.exists():
+            raise ValueError(f"face classifier {path} does not exist; train one with `superball faces train`")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                X, y, meta = z["X"], z["y"], json.loads(str(z["meta"]))
+        except (OSError, ValueError, KeyError) as e:
+            raise ValueError(
+                f"face classifier {path} is not a superball face model (.npz with X, y, meta): {e}"
+            ) from None
+        clf = cls(meta["robot"], X, y, int(meta.get("k", 3)), meta.get("info"))
+        if robot is not None and (clf.robot != robot.name or clf.n_nodes != robot.n_nodes):
+            raise ValueError(f"face classifier {path} was trained for {clf.robot}, not {robot.name}")
+        return clf
+
+
+def train(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, k: int = 3, noise: ImuNoise = ImuNoise(),
+          motor_jitter: float = 0.05, progress: bool = True) -> FaceClassifier:  # fmt: skip
+    """Train on simulated flat-ground data for every face (see :func:`collect`)."""
+    X, y = collect(robot, samples_per_face, seed, None, motor_jitter, noise, progress=progress)
+    info = {"samples_per_face": samples_per_face, "seed": seed, "noise": asdict(noise), "motor_jitter_m": motor_jitter}
+    return FaceClassifier(robot.name, X, y, k, info)
