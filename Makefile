@@ -35,6 +35,7 @@ format: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_landing.py
+	$(BIN)/python benchmarks/bench_locomotion.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

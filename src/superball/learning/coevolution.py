@@ -180,7 +180,16 @@ def run(cfg: CoevoConfig, out: str | Path, resume: bool = False, workers: int | 
                 break
     finally:
         bar.close()
-    return _finish(cfg, state, robot, out)
+    return _finish(cfg, state, robot, out, workers, ray_address)
+
+
+def replay_headings(gait: StepSignals, spec: SimSpec, duration: float, n: int = 10, workers=None,
+                    ray_address=None) -> list[float]:  # fmt: skip
+    """Distances [m] of ``gait`` from ``n`` random start headings (seeds 0..n-1): how robust the
+    learned gait is (the fitness used one fixed start, as in the thesis)."""
+    jobs = [EpisodeJob(f"yaw{i}", gait, seed=i, reset={"yaw": "random"}) for i in range(n)]
+    outs, _ = evaluate(spec, jobs, duration, workers=workers, ray_address=ray_address, progress=None)
+    return [o.distance for o in outs]
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -189,11 +198,13 @@ def _atomic_write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path) -> dict:
+def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path, workers=None, ray_address=None) -> dict:
+    headings = []
     if state.best["values"] is not None:
         gait = StepSignals(tuple(map(tuple, state.best["values"])), cfg.period)
         save_policy(out / "best_gait.json", gait, robot.name, distance_m=state.best["score"],
                     generation=state.best["generation"], source="co-evolution")  # fmt: skip
+        headings = replay_headings(gait, SimSpec(robot), cfg.duration, workers=workers, ray_address=ray_address)
     curve = state.curve
     reach30 = next((c for c in curve if c["best_so_far_m"] >= 30.0), None)
     summary = {
@@ -203,6 +214,8 @@ def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path) -> dict:
         "first_generation": curve[0] if curve else None, "last_generation": curve[-1] if curve else None,
         "reached_30m": {"generation": reach30["generation"], "wall_s": round(reach30["wall_s"], 1)} if reach30 else None,
         "wall_time_s": round(curve[-1]["wall_s"], 1) if curve else 0.0,
+        "best_gait_random_headings_m": {"mean": float(np.mean(headings)), "std": float(np.std(headings)),
+                                        "all": headings} if headings else None,
         "thesis": {"distance_m": THESIS_DISTANCE, "infeasible_rate_end": 0.0},
     }  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

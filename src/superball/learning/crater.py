@@ -42,7 +42,10 @@ class CraterConfig:
 
     Attributes:
         robot: a fully actuated robot (default superball-v2).
-        radius / depth / wall_angle: crater rim radius [m], depth [m], wall slope [deg].
+        radius / depth / wall_angle: crater rim radius [m], depth [m], wall slope [deg]. The thesis
+            gives no crater geometry; ours is a shallow hole (0.5 m deep, 10 deg walls, floor
+            radius 2.2 m) that the policies of this class can get out of at all (a 1 m deep,
+            20 deg crater held every one of 747 random policies below its rim).
         escape: success distance [m] (thesis 25 m); duration: episode length [s].
         gen0 / perturbations / spread: stage sizes and the relative perturbation (0.005 = 0.5 %).
         compare: random policies in the full vs half-actuated comparison (0 skips it).
@@ -54,8 +57,8 @@ class CraterConfig:
 
     robot: str = "superball-v2"
     radius: float = 5.0
-    depth: float = 1.0
-    wall_angle: float = 20.0
+    depth: float = 0.5
+    wall_angle: float = 10.0
     escape: float = 25.0
     duration: float = 60.0
     gen0: int = 1000
@@ -232,7 +235,8 @@ def plot_study(gen0, gen1, full, half, cma_outs, cfg: CraterConfig, path: Path) 
                    label=f"{lab}: {sum(o.reached for o in outs)}/{len(outs)}")  # fmt: skip
     a.set_title("comparison (same random policies)")
     a.set_xlabel("largest displacement [m]")
-    a.legend()
+    if full or half:
+        a.legend()
     a = ax[1, 1]
     if cma_outs:
         d = np.array([o.max_distance for o in cma_outs])

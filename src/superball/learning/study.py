@@ -276,6 +276,12 @@ def cmd_coevolve(args) -> int:
           f"best {last['best_m']:.1f} / mean {last['mean_m']:.1f} m")  # fmt: skip
     print(f"  infeasible policies: {first['infeasible_rate']:.0%} in generation 0, {last['infeasible_rate']:.0%} in the "
           f"last (thesis: falls to 0 %)")  # fmt: skip
+    h = s["best_gait_random_headings_m"]
+    if h:
+        print(
+            f"  best gait from {len(h['all'])} random start headings: {h['mean']:.1f} +- {h['std']:.1f} m "
+            "(the fitness used one fixed start, as in the thesis)"
+        )
     r30 = s["reached_30m"]
     print("  30 m first reached: " + (f"generation {r30['generation']} after {r30['wall_s']:.0f} s" if r30 else "no"))
     print(
@@ -353,8 +359,8 @@ def add_parser(sub) -> None:
     _common(c, "runs/crater", robot="superball-v2")
     _parallel(c)
     c.add_argument("--radius", type=float, default=5.0, help="crater rim radius [m] (default: 5)")
-    c.add_argument("--depth", type=float, default=1.0, help="crater depth [m] (default: 1)")
-    c.add_argument("--wall-angle", type=float, default=20.0, help="wall slope [deg] (default: 20)")
+    c.add_argument("--depth", type=float, default=0.5, help="crater depth [m] (default: 0.5)")
+    c.add_argument("--wall-angle", type=float, default=10.0, help="wall slope [deg] (default: 10)")
     c.add_argument(
         "--escape", type=float, default=25.0, help="success distance from the start [m] (default: 25, thesis)"
     )
