@@ -209,3 +209,14 @@ def test_short_coevolution_improves_and_resumes(tmp_path):
     assert a["pops"] == b["pops"] and [c["mean_m"] for c in a["curve"]] == [c["mean_m"] for c in b["curve"]]
     gait = load_policy(tmp_path / "a" / "best_gait.json", get_robot("superball-v2"))
     assert isinstance(gait, StepSignals) and gait.period == 4.0
+
+
+def test_failing_episode_is_reported_with_seed_and_does_not_stop_the_others(v2):
+    spec = SimSpec(v2)
+    good = _sine_jobs(v2, 2)
+    bad = EpisodeJob("bad", StepSignals(((1.0, 1.1),) * 3, 2.0), seed=42)  # 3 motors for a 24-motor robot
+    outs, failures = evaluate(spec, [good[0], bad, good[1]], 2.0, workers=1, progress=None)
+    assert [o.key for o in outs] == ["e0", "e1"]
+    assert len(failures) == 1 and failures[0].key == "bad"
+    assert "seed=42" in failures[0].error and "targets must be 24" in failures[0].error
+    assert "step_signals" in failures[0].error  # the policy parameters are named

@@ -62,3 +62,26 @@ def test_ray_gives_the_same_drops_as_the_pool():
         ray.shutdown()
     pool, _ = run_tasks(_drop_task, tasks, workers=2, progress=None)
     assert not fails and res == pool
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
+def test_ray_gives_the_same_episodes_as_sequential():
+    import numpy as np
+    import ray
+
+    from superball.learning.executor import EpisodeJob, evaluate
+    from superball.learning.policies import SineClusters
+    from superball.model import builtin
+    from superball.physics.rollout import SimSpec
+
+    robot = builtin("superball-v2")
+    rng = np.random.default_rng(4)
+    jobs = [EpisodeJob(f"e{i}", SineClusters.from_vector(robot, SineClusters.unit_to_physical(rng.random(32))), seed=i)
+            for i in range(3)]  # fmt: skip
+    spec = SimSpec(robot)
+    try:
+        on_ray, fails = evaluate(spec, jobs, 3.0, ray_address="local", progress=None)
+    finally:
+        ray.shutdown()
+    seq, _ = evaluate(spec, jobs, 3.0, workers=1, progress=None)
+    assert not fails and on_ray == seq

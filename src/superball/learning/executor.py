@@ -77,11 +77,20 @@ class Outcome:
         return self.distance if self.feasible else 0.0
 
 
+def _quiet_mujoco() -> None:
+    """Keep MuJoCo's own "simulation is unstable" prints off the console during a study: the
+    simulator detects the same event and the episode's ``error`` says when, why and what to do."""
+    import mujoco
+
+    mujoco.set_mju_user_warning(lambda msg: None)
+
+
 def _sim_for(spec: SimSpec):
     key = hashlib.sha1(pickle.dumps(spec)).hexdigest()
     sim = _SIMS.get(key)
     if sim is None:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
+        _quiet_mujoco()
         if len(_SIMS) >= 8:  # bounded: a study uses few distinct models
             _SIMS.clear()
         sim = _SIMS[key] = spec.make()

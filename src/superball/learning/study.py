@@ -208,7 +208,9 @@ def cmd_steer(args) -> int:
     s = {"robot": robot.name, "squeeze_m": args.squeeze, "left_flank_face": left, "right_flank_face": right}
     for k, r in runs.items():
         dpsi, per_m = heading_change(r["path"])
+        end = (r["path"][-1] - r["path"][0])[:2]
         s[k] = {"distance_m": r["distance"], "heading_change_deg": dpsi, "heading_change_deg_per_m": per_m,
+                "left_of_straight_m": float(heading[0] * end[1] - heading[1] * end[0]),
                 "peak_tension_N": r["peak_tension"], "unstable": r["error"]}  # fmt: skip
     _write(out, "summary.json", s)
     _plot_paths({k: r["path"] for k, r in runs.items()}, out / "steering.png",
@@ -218,7 +220,8 @@ def cmd_steer(args) -> int:
     )
     for k in runs:
         print(f"  {k:8s} {s[k]['distance_m']:6.2f} m, {s[k]['heading_change_deg']:+7.1f} deg "
-              f"({s[k]['heading_change_deg_per_m']:+.2f} deg/m), peak {s[k]['peak_tension_N']:.0f} N")  # fmt: skip
+              f"({s[k]['heading_change_deg_per_m']:+.2f} deg/m), end {s[k]['left_of_straight_m']:+.2f} m left of the "
+              f"straight roll's line, peak {s[k]['peak_tension_N']:.0f} N")  # fmt: skip
     print(f"  figure: {out}/steering.png (thesis Fig. 6.4: wide left/right turns, a bias to one side)")
     return 0
 
