@@ -108,7 +108,8 @@ def _rates(outs: list[Outcome]) -> dict:
     ok = sum(o.reached for o in outs)
     return {"episodes": n, "successes": ok, "success_rate": ok / n if n else None,
             "unstable": sum(o.error is not None for o in outs),
-            "median_distance_m": float(np.median([o.max_distance for o in outs])) if n else None}  # fmt: skip
+            "median_distance_m": float(np.median([o.max_distance for o in outs])) if n else None,
+            "max_distance_m": float(max(o.max_distance for o in outs)) if n else None}  # fmt: skip
 
 
 def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ray_address: str | None = None,
