@@ -10,16 +10,13 @@ per second reported (no target).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
+from report import machine, report
 from superball.landing.drop import DropConfig, drop_test
 from superball.landing.orientations import orientation_map
 from superball.model import builtin
@@ -72,7 +69,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3, help="repeats of each measurement (default: 3)")
     p.add_argument("--out", default="benchmarks/results/bench_landing.json", help="JSON output path")
     a = p.parse_args()
-    results = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
+    results = {"machine": machine()}
     results["el"] = el = el_rate(max(a.repeats, 5))
     results["drop"] = dr = drop_rate(max(a.repeats, 5))
     results["map"] = mp = map_wall(a.count, a.workers, a.repeats)
@@ -86,13 +83,7 @@ def main() -> None:
          f"{mp['wall_s_median']:.1f} s wall (median of {len(mp['wall_s_all'])}), safe {mp['safe_fraction'] * 100:.1f} %",
          "<= 600 s"),
     ]  # fmt: skip
-    w = max(len(r[0]) for r in rows)
-    print(f"\n{'benchmark'.ljust(w)}  result  [target]")
-    for r in rows:
-        print(f"{r[0].ljust(w)}  {r[1]}  [{r[2]}]")
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(results, indent=2))
-    print(f"wrote {a.out}")
+    report(rows, results, a.out)
 
 
 if __name__ == "__main__":

@@ -11,16 +11,13 @@ the whole 60 s unless they escape; co-evolution reaching 30 m in <= 15 min on 2 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
+from report import machine, report
 from superball.learning.coevolution import CoevoConfig, run
 from superball.learning.crater import CraterConfig
 from superball.learning.executor import EpisodeJob, evaluate
@@ -64,7 +61,7 @@ def main() -> None:
     p.add_argument("--generations", type=int, default=200, help="co-evolution generation cap (default: 200)")
     p.add_argument("--out", default="benchmarks/results/bench_locomotion.json", help="JSON output path")
     a = p.parse_args()
-    results = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
+    results = {"machine": machine()}
     results["crater"] = cr = crater_rate(a.episodes, a.workers, a.repeats)
     results["coevolution"] = co = coevo_time(a.workers, a.generations)
     r30 = co["reached_30m"]
@@ -77,13 +74,7 @@ def main() -> None:
           f"not reached in {co['generations']} generations ({co['wall_s']:.0f} s), best {co['best_m']:.1f} m"),
          "<= 900 s"),
     ]  # fmt: skip
-    w = max(len(r[0]) for r in rows)
-    print(f"\n{'benchmark'.ljust(w)}  result  [target]")
-    for r in rows:
-        print(f"{r[0].ljust(w)}  {r[1]}  [{r[2]}]")
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(results, indent=2))
-    print(f"wrote {a.out}")
+    report(rows, results, a.out)
 
 
 if __name__ == "__main__":

@@ -10,15 +10,12 @@ episodes in <= 4 min on 2 cores. Reference: NTRT (Bullet) ran SUPERball at ~40x 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 
+from report import machine, report
 from superball.control.flop import FlopSequence, SineWaves, open_loop_targets
 from superball.model import builtin
 from superball.physics.mjcf import World
@@ -75,7 +72,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5, help="repeats of each speed run (default: 5)")
     p.add_argument("--out", default="benchmarks/results/bench_sim.json", help="JSON output path")
     a = p.parse_args()
-    rows, results = [], {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+    rows, results = [], {"machine": machine(),
                          "physics_dt_s": World().physics_dt, "integrator": World().integrator}  # fmt: skip
     rocky = Rocky(roughness=0.05, feature_size=0.5, seed=0)
     cases = (
@@ -95,14 +92,7 @@ def main() -> None:
     results["batch"] = b
     rows.append((f"{b['episodes']} x {b['duration_s']:.0f} s open-loop, {b['workers']} workers",
                  f"{b['wall_s']:.1f} s wall ({b['wall_s'] / 60:.2f} min), {b['unstable']} unstable", "<= 240 s"))  # fmt: skip
-    w = max(len(r[0]) for r in rows)
-    print(f"\n{'benchmark'.ljust(w)}  result  [target]")
-    for r in rows:
-        print(f"{r[0].ljust(w)}  {r[1]}  [{r[2]}]")
-    print("reference: NTRT (Bullet) ~40x real time at 1 ms on one core")
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(results, indent=2))
-    print(f"wrote {a.out}")
+    report(rows, results, a.out, "reference: NTRT (Bullet) ~40x real time at 1 ms on one core")
 
 
 if __name__ == "__main__":
