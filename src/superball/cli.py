@@ -199,6 +199,9 @@ def parser() -> argparse.ArgumentParser:
     from .learning.study import add_parser as add_locomotion
 
     add_locomotion(sub)
+    from .control.safety_cli import add_parser as add_safety
+
+    add_safety(sub)
     return p
 
 

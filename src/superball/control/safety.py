@@ -1,0 +1,247 @@
+"""Safety layer (§6.3.3): only motor commands whose static cable tensions stay below a limit reach the motors.
+
+* :class:`SafetyModel` — the exact check: the spring-net equilibrium without gravity or ground
+  for a vector of motor positions (:mod:`superball.physics.springnet`), max tension < 250 N by
+  default (v1's safe limit).
+* :func:`build_database` — safe motor-position vectors, built in parallel with the study executor
+  (:func:`superball.parallel.run_tasks`, checkpointed, resumable), stored as ``.npy`` chunks plus
+  a ``database.json`` manifest. Uniform samples of the motor box are almost all unsafe for v1
+  (0.85 % of 2000 were safe), so each sample ``x`` defines a ray from the nominal posture: a
+  batched bisection finds the largest safe scale ``t* x`` and the database keeps that boundary
+  point and one uniform point ``u t* x`` inside, both checked exactly.
+* :class:`SafeActionIndex` — the nearest safe action by L1 distance: faiss HNSW candidates
+  (L2, SIMD-fast) re-ranked by exact L1 distance, with measured recall against exact search
+  (``faiss.IndexFlat`` with ``METRIC_L1``).
+* :class:`SafeController` — wraps any controller: a command that passes the exact check goes
+  through, otherwise the nearest safe database action is sent.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..model.structure import Tensegrity
+from ..physics.springnet import SpringNet
+
+
+class SafetyModel:
+    """Exact static-tension check of motor positions for ``robot``.
+
+    Args:
+        robot: the robot; limit: tension limit [N] (default: the motors' smallest safe tension).
+    """
+
+    def __init__(self, robot: Tensegrity, limit: float | None = None):
+        self.robot = robot
+        self.net = SpringNet(robot)
+        motors = robot.motors
+        self.limit = float(min(c.motor.safe_tension for c in motors)) if limit is None else float(limit)
+        if not (math.isfinite(self.limit) and self.limit > 0):
+            raise ValueError(f"safety limit = {self.limit} N: must be a finite tension > 0")
+        self.lo = np.array([-c.motor.extension for c in motors])  # motor position = cable reeled in [m]
+        self.hi = np.array([c.motor.stroke for c in motors])
+        self.nominal = np.array([robot.cable_rest_length(c) for c in motors])
+
+    @property
+    def n_motors(self) -> int:
+        return len(self.lo)
+
+    def max_tension(self, motor_position: np.ndarray, X0=None) -> tuple[np.ndarray, np.ndarray]:
+        """(largest cable tension [N] (B,), equilibrium node positions (B, n, 3)) of motor positions (B, n_motors) [m]."""
+        mp = np.atleast_2d(np.asarray(motor_position, float))
+        rest = self.net.rest_lengths(mp)
+        eq = self.net.equilibrium(rest, X0)
+        T, X = eq.tension.max(axis=1), eq.nodes
+        if X0 is not None and not eq.converged.all():  # a warm start can be poor: retry from the design
+            bad = np.flatnonzero(~eq.converged)
+            again = self.net.equilibrium(rest[bad])
+            T[bad], X[bad] = again.tension.max(axis=1), again.nodes
+            eq.converged[bad] = again.converged
+        if not eq.converged.all():
+            bad = np.flatnonzero(~eq.converged)
+            raise RuntimeError(
+                f"spring-net equilibrium did not converge for {len(bad)} configurations (first {mp[bad[0]]})"
+            )
+        return T, X
+
+    def is_safe(self, motor_position: np.ndarray) -> np.ndarray:
+        """Exact check, (B,) bools: within the motor ranges and every static tension below the limit."""
+        mp = np.atleast_2d(np.asarray(motor_position, float))
+        inside = np.all((mp >= self.lo - 1e-12) & (mp <= self.hi + 1e-12), axis=1)
+        return inside & (self.max_tension(np.clip(mp, self.lo, self.hi))[0] < self.limit)
+
+
+def boundary_samples(model: SafetyModel, n: int, seed: int, bisections: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` rays from the nominal posture through uniform samples of the motor box; per ray the
+    largest safe point found by bisection and a uniform point inside it. Returns
+    (safe motor positions (m, n_motors) [m], their max tensions (m,) [N]), every one checked."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(model.lo, model.hi, (n, model.n_motors))
+    T1, X1 = model.max_tension(x)
+    lo_t, hi_t = np.zeros(n), np.ones(n)
+    safe1 = T1 < model.limit
+    lo_t[safe1] = 1.0
+    best_T = np.where(safe1, T1, 0.0)
+    X = X1.copy()
+    todo = ~safe1
+    for _ in range(bisections):
+        if not todo.any():
+            break
+        ia = np.flatnonzero(todo)
+        mid = 0.5 * (lo_t[ia] + hi_t[ia])
+        T, Xm = model.max_tension(mid[:, None] * x[ia], X[ia])
+        ok = T < model.limit
+        lo_t[ia[ok]], best_T[ia[ok]] = mid[ok], T[ok]
+        hi_t[ia[~ok]] = mid[~ok]
+        X[ia] = Xm
+    edge = lo_t[:, None] * x
+    inner_t = lo_t * rng.uniform(0.0, 1.0, n)
+    inner = inner_t[:, None] * x
+    T_in, _ = model.max_tension(inner)
+    pts = np.vstack([edge[lo_t > 0], inner[T_in < model.limit]])
+    tens = np.concatenate([best_T[lo_t > 0], T_in[T_in < model.limit]])
+    return pts, tens
+
+
+def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str) -> dict:
+    model = SafetyModel(robot, limit)
+    t0 = time.perf_counter()
+    pts, tens = boundary_samples(model, n, seed)
+    path = Path(folder) / f"chunk-{seed}.npy"
+    np.save(path, pts.astype(np.float32))
+    return {"file": path.name, "count": int(len(pts)), "max_tension_N": float(tens.max()) if len(tens) else None,
+            "rays": n, "wall_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2000, seed: int = 0,
+                   limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
+                   progress: bool = True) -> dict:  # fmt: skip
+    """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest."""
+    from ..parallel import run_tasks
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = SafetyModel(robot, limit)
+    ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
+    guard = out / "study.json"
+    if guard.exists() and json.loads(guard.read_text()) != ident:
+        raise ValueError(f"{out} holds a safety database with other settings ({guard}); use another --out")
+    guard.write_text(json.dumps(ident))
+    n_chunks = max(1, math.ceil(rays / chunk))
+    tasks = [(f"chunk-{seed * 100003 + i}", (robot, model.limit, chunk, seed * 100003 + i, str(out)))
+             for i in range(n_chunks)]  # fmt: skip
+    t0 = time.perf_counter()
+    res, fails = run_tasks(_chunk_task, tasks, workers=workers, ray_address=ray_address,
+                           checkpoint=out / "chunks.jsonl", progress="safety database" if progress else None)  # fmt: skip
+    wall = time.perf_counter() - t0
+    if fails:
+        raise RuntimeError(f"{len(fails)} database chunks failed; first: {fails[0].error}")
+    chunks = [res[k] for k, _ in tasks]
+    count = sum(c["count"] for c in chunks)
+    manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
+                "files": [c["file"] for c in chunks], "count": count, "rays": n_chunks * chunk,
+                "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
+    (out / "database.json").write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
+def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
+    """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder."""
+    folder = Path(folder)
+    mf = folder / "database.json"
+    if not mf.exists():
+        raise ValueError(
+            f"{folder} is not a safety database (no database.json); build one with `superball safety build`"
+        )
+    try:
+        manifest = json.loads(mf.read_text())
+        data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
+    except (json.JSONDecodeError, KeyError, OSError, ValueError) as e:
+        raise ValueError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
+    if robot is not None and manifest.get("robot") != robot.name:
+        raise ValueError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")
+    if data.ndim != 2 or data.shape[1] != len(manifest["motors"]):
+        raise ValueError(
+            f"safety database {folder}: data shape {data.shape} does not match {len(manifest['motors'])} motors"
+        )
+    return data, manifest
+
+
+@dataclass
+class SafeActionIndex:
+    """Nearest safe action by L1 distance.
+
+    Args:
+        data: safe motor positions (N, n_motors) [m].
+        candidates: HNSW (L2) candidates re-ranked by exact L1 distance.
+        hnsw_m / ef_search: faiss HNSW graph degree and search breadth.
+    """
+
+    data: np.ndarray
+    candidates: int = 16
+    hnsw_m: int = 32
+    ef_search: int = 64
+
+    def __post_init__(self):
+        import faiss
+
+        self.data = np.ascontiguousarray(self.data, dtype=np.float32)
+        if len(self.data) == 0:
+            raise ValueError("SafeActionIndex: the database is empty")
+        self._index = faiss.IndexHNSWFlat(self.data.shape[1], self.hnsw_m)
+        self._index.hnsw.efSearch = max(self.ef_search, self.candidates)
+        self._index.add(self.data)
+
+    def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(nearest safe actions (B, n_motors), their L1 distances (B,)) for queries (B, n_motors)."""
+        q = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float32)
+        _, cand = self._index.search(q, self.candidates)
+        cand = np.where(cand < 0, cand.max(axis=1, keepdims=True), cand)
+        d1 = np.abs(self.data[cand] - q[:, None, :]).sum(-1)
+        best = np.argmin(d1, axis=1)
+        rows = np.arange(len(q))
+        return self.data[cand[rows, best]], d1[rows, best]
+
+    def exact(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact L1 nearest neighbours (faiss flat scan with ``METRIC_L1``), for recall checks."""
+        import faiss
+
+        if not hasattr(self, "_flat"):
+            self._flat = faiss.IndexFlat(self.data.shape[1], faiss.METRIC_L1)
+            self._flat.add(self.data)
+        q = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float32)
+        d, i = self._flat.search(q, 1)
+        return self.data[i[:, 0]], d[:, 0]
+
+    def recall(self, queries: np.ndarray) -> float:
+        """Share of queries whose approximate answer is as close (L1) as the exact one."""
+        _, da = self.query(queries)
+        _, de = self.exact(queries)
+        return float(np.mean(da <= de * (1 + 1e-6) + 1e-7))
+
+
+class SafeController:
+    """Wrap a controller ``controller(t, state) -> rest-length targets [m]`` so that only safe
+    commands reach the motors. ``replaced`` counts the commands that were swapped."""
+
+    def __init__(self, controller, model: SafetyModel, index: SafeActionIndex):
+        self.controller, self.model, self.index = controller, model, index
+        self.replaced = 0
+        self.open_loop = False
+
+    def safe_targets(self, targets: np.ndarray) -> np.ndarray:
+        mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
+        if self.model.is_safe(mp)[0]:
+            return self.model.nominal - mp
+        self.replaced += 1
+        near, _ = self.index.query(mp)
+        return self.model.nominal - near[0].astype(float)
+
+    def __call__(self, t: float, state=None) -> np.ndarray:
+        return self.safe_targets(self.controller(t, state))

@@ -1,0 +1,79 @@
+"""Spring-net statics and the safety layer (issue 6, first part)."""
+
+import numpy as np
+import pytest
+
+from superball.control.safety import (
+    SafeActionIndex,
+    SafeController,
+    SafetyModel,
+    boundary_samples,
+    build_database,
+    load_database,
+)
+from superball.model import get_robot
+from superball.physics.mjcf import World
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.springnet import SpringNet
+
+
+@pytest.fixture(scope="module")
+def v1():
+    return get_robot("superball-v1")
+
+
+def test_nominal_rest_lengths_give_the_design_pretension(v1):
+    net = SpringNet(v1)
+    eq = net.equilibrium(net.rest)
+    assert eq.converged.all()
+    np.testing.assert_allclose(eq.tension[0], 100.0, atol=0.05)  # 100 N in every cable (A.1.2)
+    np.testing.assert_allclose(eq.nodes[0], v1.node_positions, atol=1e-4)
+
+
+def test_equilibrium_matches_mujoco_settled_tensions_without_gravity(v1):
+    net = SpringNet(v1)
+    mp = np.random.default_rng(0).uniform(0.0, 0.4, (2, 12))
+    eq = net.equilibrium(net.rest_lengths(mp))
+    assert eq.converged.all()
+    sim = Simulator(v1, world=World(gravity_scale=0.0))
+    for i in range(2):
+        sim.reset(height=1.0, settle=False)
+        for _ in range(300):  # 30 s: motors reach their targets, the structure comes to rest
+            state = sim.step(sim.nominal_rest - mp[i])
+        assert np.abs(state.cable_tension - eq.tension[i]).max() < 0.5  # N, of 130-360 N tensions
+    # equilibrium: zero net force on every node (bars carry the cable forces)
+    assert eq.residual.max() < 1e-3
+
+
+def test_boundary_samples_are_safe_and_reach_the_limit(v1):
+    model = SafetyModel(v1)
+    pts, tens = boundary_samples(model, 60, seed=3)
+    assert len(pts) >= 60 and np.all(tens < model.limit)
+    assert model.is_safe(pts).all()
+    assert tens.max() > 0.98 * model.limit  # the bisection gets to the boundary
+
+
+def test_index_returns_the_exact_l1_neighbour_on_a_small_database(v1):
+    rng = np.random.default_rng(1)
+    data = rng.uniform(0, 0.4, (300, 12)).astype(np.float32)
+    idx = SafeActionIndex(data, candidates=300, ef_search=300)  # every point a candidate: exact
+    q = rng.uniform(0, 0.4, (50, 12))
+    near, d = idx.query(q)
+    brute = np.abs(data[None] - q[:, None].astype(np.float32)).sum(-1)
+    np.testing.assert_allclose(d, brute.min(axis=1), rtol=1e-5)
+    np.testing.assert_array_equal(near, data[brute.argmin(axis=1)])
+    assert idx.recall(q) == 1.0
+
+
+def test_safe_controller_emits_only_safe_commands(v1, tmp_path):
+    model = SafetyModel(v1)
+    manifest = build_database(v1, tmp_path / "db", rays=200, chunk=100, workers=1, progress=False)
+    data, man = load_database(tmp_path / "db", v1)
+    assert len(data) == manifest["count"] == man["count"] >= 200
+    wrapped = SafeController(lambda t, s: model.nominal - np.random.default_rng(int(t)).uniform(0, 0.4, 12), model,
+                             SafeActionIndex(data))  # fmt: skip
+    out = np.array([model.nominal - wrapped(float(t)) for t in range(40)])
+    assert model.is_safe(out).all()
+    assert wrapped.replaced > 0  # random commands are mostly unsafe
+    with pytest.raises(ValueError, match="not a safety database"):
+        load_database(tmp_path)
