@@ -220,3 +220,14 @@ def test_failing_episode_is_reported_with_seed_and_does_not_stop_the_others(v2):
     assert len(failures) == 1 and failures[0].key == "bad"
     assert "seed=42" in failures[0].error and "targets must be 24" in failures[0].error
     assert "step_signals" in failures[0].error  # the policy parameters are named
+
+
+def test_table61_rows_run_and_unknown_columns_are_refused(tmp_path):
+    from superball.learning.table61 import TrialSpec, run_table, run_trial
+
+    r = run_trial(TrialSpec("gravity 200 %", "stepwise", seed=1, duration=8.0))
+    assert r["error"] is None and r["distance_m"] > 0.3  # at least one flop in 8 s
+    with pytest.raises(ValueError, match="not available yet"):
+        run_trial(TrialSpec("normal", "mdgps_full_6", seed=0, duration=1.0))
+    with pytest.raises(ValueError, match="unknown conditions"):
+        run_table(tmp_path, conditions=["mars"], progress=False)

@@ -1,8 +1,10 @@
 """Which face is SUPERball resting on? k-nearest-neighbour classification of IMU readings (§6.2).
 
-Features: the accelerometer reading along the bar axis of every end cap [m/s^2], (n_nodes,). At
-rest each is the projection of gravity on its bar, and six bar directions pin down the direction
-of gravity in the robot's frame, hence the bottom face. The components across the bar are left
+Features: the accelerometer reading along the bar axis of every end cap, divided by the mean
+magnitude of the readings, (n_nodes,). At rest each is the cosine between its bar and gravity,
+and six bar directions pin down the direction of gravity in the robot's frame, hence the bottom
+face; the normalisation makes the model independent of the gravity level (Table 6.1 runs at
+10 %-200 % of Earth gravity). The components across the bar are left
 out on purpose: a strut may turn about its own axis (caps roll), which changes them without
 changing the face.
 
@@ -45,8 +47,12 @@ class ImuNoise:
 
 
 def features(imu_acc: np.ndarray) -> np.ndarray:
-    """Classifier features from accelerometer readings (n_nodes, 3) [m/s^2]: the bar-axis components."""
-    return np.asarray(imu_acc, float)[..., 2]
+    """Classifier features from accelerometer readings (..., n_nodes, 3) [m/s^2]: the bar-axis
+    components divided by the mean reading magnitude (at rest, the cosines between the bars and
+    gravity), so that a model trained at 1 g also works at 0.1 g or 2 g."""
+    a = np.asarray(imu_acc, float)
+    scale = np.linalg.norm(a, axis=-1).mean(axis=-1, keepdims=True)
+    return a[..., 2] / np.maximum(scale, 1e-9)
 
 
 def collect(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, terrain: Terrain | None = None,
@@ -90,7 +96,7 @@ class FaceClassifier:
 
     Attributes:
         robot: name of the robot it was trained for; n_nodes: feature length.
-        X / y: training features [m/s^2] (n, n_nodes) and labels (face indices) (n,).
+        X / y: training features (normalised, see :func:`features`) (n, n_nodes) and labels (face indices) (n,).
         k: neighbours; info: how the data were made (seed, samples, noise).
     """
 
@@ -110,7 +116,7 @@ class FaceClassifier:
         return self.X.shape[1]
 
     def predict(self, feats: np.ndarray) -> np.ndarray:
-        """Faces of features (n, n_nodes) [m/s^2]."""
+        """Faces of features (n, n_nodes) (from :func:`features`)."""
         f = np.atleast_2d(np.asarray(feats, float))
         if f.shape[1] != self.n_nodes:
             raise ValueError(f"face classifier for {self.robot} expects {self.n_nodes} readings, got {f.shape[1]}")

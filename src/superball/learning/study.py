@@ -293,6 +293,24 @@ def cmd_coevolve(args) -> int:
     return 0
 
 
+def cmd_table61(args) -> int:
+    from .table61 import AVAILABLE, COLUMNS, run_table
+
+    ctls = [c for c in args.controllers.split(",") if c] if args.controllers else list(AVAILABLE)
+    conds = [c.strip() for c in args.conditions.split(",")] if args.conditions else None
+    out = _begin(args)
+    try:
+        run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; finished trials are in {out}/trials.jsonl - rerun the same command to resume")
+        return 130
+    print((out / "table61.md").read_text())
+    missing = [c for c in COLUMNS if c not in AVAILABLE]
+    print(f"not available yet (need the MDGPS policies of issue 6): {', '.join(missing)}")
+    print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl")
+    return 0
+
+
 # ---- parser -------------------------------------------------------------------------------------------
 def _common(p, out: str, robot: str = "superball-v1", seed: bool = True) -> None:
     p.add_argument("--robot", default=robot, help=f"built-in robot or YAML file (default: {robot})")
@@ -392,3 +410,15 @@ def add_parser(sub) -> None:
                    help="check tensions at the 10 Hz control rate only (faster; default: every physics step)")  # fmt: skip
     v.add_argument("--resume", action="store_true", help="continue the run in --out")
     v.set_defaults(func=cmd_coevolve)
+
+    t = sub.add_parser("table61", help="Table 6.1: distance per 60 s trial across terrains, gravities, failures; resumable",
+                       epilog=EPILOG)  # fmt: skip
+    t.add_argument("--out", default="runs/table61", help="run folder (default: runs/table61)")
+    t.add_argument("--controllers", default=None,
+                   help="comma-separated columns (default: every available one; now: stepwise)")  # fmt: skip
+    t.add_argument("--conditions", default=None, help="comma-separated rows, e.g. 'normal,rocky' (default: all)")
+    t.add_argument("--trials", type=int, default=5, help="trials per cell (default: 5)")
+    t.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default: 60)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    _parallel(t)
+    t.set_defaults(func=cmd_table61)

@@ -1,0 +1,197 @@
+"""Table 6.1: distance per 1-minute trial across terrains, gravities and robot failures.
+
+The conditions are ours where the thesis does not define them (slopes ±5°, rocky ground 5 cm RMS
+with 0.5 m features, heavy robot = twice the mass, end-cap failure = one MTR's motor dead and
+locked at its nominal length); every other setting stays as in normal conditions. Trials differ by
+seed: the start ring face, the heading (the roll starts towards +x, up or down the slope, within
+±0.2 rad), the start position (rocky ground) and the sensor noise.
+
+Controllers available now: ``stepwise`` (the hand-engineered column: the stepwise controller of
+§6.2 with the packaged configurations). The MDGPS columns and the open-loop mean of the best
+policy need the learned policies of issue 6 and are reported as missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..parallel import run_tasks
+
+#: thesis Table 6.1, mean [m] (± std) per 1-minute trial, hand-engineered column (REFERENCE §4)
+THESIS = {
+    "normal": {"mdgps_full_6": 25.307, "mdgps_limited_6": 24.141, "mdgps_limited_1": 20.008, "open_loop_mean": 25.076, "stepwise": 10.266},
+    "rocky": {"mdgps_full_6": 6.025, "mdgps_limited_6": 9.568, "mdgps_limited_1": 3.124, "open_loop_mean": 3.069, "stepwise": 1.734},
+    "uphill": {"mdgps_full_6": 18.547, "mdgps_limited_6": 16.107, "mdgps_limited_1": 13.573, "open_loop_mean": 7.721, "stepwise": 8.136},
+    "downhill": {"mdgps_full_6": 32.896, "mdgps_limited_6": 29.970, "mdgps_limited_1": 21.963, "open_loop_mean": 27.661, "stepwise": 11.264},
+    "gravity 10 %": {"mdgps_full_6": 19.505, "mdgps_limited_6": 16.966, "mdgps_limited_1": 13.927, "open_loop_mean": 18.024, "stepwise": 11.044},
+    "gravity 50 %": {"mdgps_full_6": 23.331, "mdgps_limited_6": 21.220, "mdgps_limited_1": 17.766, "open_loop_mean": 19.673, "stepwise": 10.310},
+    "gravity 200 %": {"mdgps_full_6": 27.600, "mdgps_limited_6": 26.715, "mdgps_limited_1": 21.680, "open_loop_mean": 24.865, "stepwise": 9.845},
+    "heavy robot": {"mdgps_full_6": 12.521, "mdgps_limited_6": 14.561, "mdgps_limited_1": 12.972, "open_loop_mean": 1.081, "stepwise": 10.550},
+    "end-cap failure": {"mdgps_full_6": 21.890, "mdgps_limited_6": 22.100, "mdgps_limited_1": None, "open_loop_mean": 10.291, "stepwise": 10.247},
+    "input noise 0 %": {"mdgps_full_6": 26.494, "mdgps_limited_6": 25.828, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None},
+    "input noise 20 %": {"mdgps_full_6": 7.725, "mdgps_limited_6": 19.212, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None},
+}  # fmt: skip
+COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise")
+AVAILABLE = ("stepwise",)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row: terrain spec, gravity multiple, mass multiple, dead end caps, input noise (fraction)."""
+
+    terrain: str = "flat"
+    gravity: float = 1.0
+    mass_scale: float = 1.0
+    failed_end_caps: tuple[str, ...] = ()
+    input_noise: float | None = None  # only for controllers with inputs (MDGPS); None: not applicable
+    random_position: float = 0.0  # half-size of the square of start positions [m]
+
+
+CONDITIONS = {
+    "normal": Condition(),
+    "rocky": Condition(terrain="rocky:roughness=0.05,feature_size=0.5,seed=0", random_position=5.0),
+    "uphill": Condition(terrain="uphill:angle=5"),
+    "downhill": Condition(terrain="downhill:angle=5"),
+    "gravity 10 %": Condition(gravity=0.1),
+    "gravity 50 %": Condition(gravity=0.5),
+    "gravity 200 %": Condition(gravity=2.0),
+    "heavy robot": Condition(mass_scale=2.0),
+    "end-cap failure": Condition(failed_end_caps=("n0",)),
+    "input noise 0 %": Condition(input_noise=0.0),
+    "input noise 20 %": Condition(input_noise=0.2),
+}
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial (picklable for the executor)."""
+
+    condition: str
+    controller: str
+    seed: int
+    duration: float = 60.0
+    heading: tuple[float, float] = field(default=(1.0, 0.0))
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """Run one trial; returns distance [m], progress along the roll [m], peak tension [N], path every 1 s."""
+    from ..control.faces import train
+    from ..control.stepwise import StepwiseController, load_configs, load_timing, run_controller
+    from ..model import get_robot
+    from ..physics.mjcf import Variant, World
+    from ..physics.mujoco_sim import Simulator
+    from ..physics.terrain import terrain_from_spec
+
+    if spec.controller not in AVAILABLE:
+        raise ValueError(f"controller {spec.controller!r} is not available yet; available: {AVAILABLE}")
+    cond = CONDITIONS[spec.condition]
+    robot = get_robot("superball-v1")
+    world = World(gravity_scale=cond.gravity)
+    variant = Variant(mass_scale=cond.mass_scale, failed_end_caps=cond.failed_end_caps)
+    sim = Simulator(robot, terrain_from_spec(cond.terrain), world, variant)
+    rng = np.random.default_rng(spec.seed)
+    ring = list(robot.meta["ring"])
+    # the roll starts towards +x (up the slope for uphill, down for downhill), within +-0.2 rad
+    reset = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
+    if cond.random_position:
+        reset["position"] = tuple(rng.uniform(-cond.random_position, cond.random_position, 2))
+    ctrl = StepwiseController(robot, load_configs(None, robot), _classifier(robot, train), **load_timing(),
+                              seed=spec.seed)  # fmt: skip
+    res = run_controller(sim, ctrl, spec.duration, reset)
+    return {"distance_m": res["distance"], "peak_tension_N": res["peak_tension"], "error": res["error"],
+            "path": np.round(res["path"][::10, :2], 3).tolist()}  # fmt: skip
+
+
+_CLF: dict = {}
+
+
+def _classifier(robot, train):
+    if robot.name not in _CLF:
+        _CLF[robot.name] = train(robot, samples_per_face=20, seed=0, progress=False)
+    return _CLF[robot.name]
+
+
+def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
+              workers: int | None = None, ray_address: str | None = None, progress: bool = True) -> dict:  # fmt: skip
+    """Run every (condition, controller, trial) into ``out`` (resumable); returns the table."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    conditions = list(conditions or CONDITIONS)
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        raise ValueError(f"unknown conditions {unknown}; choose from {list(CONDITIONS)}")
+    bad = [c for c in controllers if c not in COLUMNS]
+    if bad:
+        raise ValueError(f"unknown controllers {bad}; Table 6.1 columns: {COLUMNS}")
+    tasks = []
+    for cond in conditions:
+        for ctl in controllers:
+            if ctl not in AVAILABLE or (ctl == "stepwise" and CONDITIONS[cond].input_noise is not None):
+                continue
+            for s in range(trials):
+                tasks.append((f"{cond}|{ctl}|{s}", (TrialSpec(cond, ctl, s, duration),)))
+    res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,
+                           checkpoint=out / "trials.jsonl", progress="Table 6.1 trials" if progress else None)  # fmt: skip
+    table = {}
+    for cond in conditions:
+        row = {}
+        for ctl in COLUMNS:
+            d = [res[k]["distance_m"] for k, _ in tasks if k.startswith(f"{cond}|{ctl}|") and k in res]
+            row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d)} if d else None
+            row[ctl] = {**(row[ctl] or {}), "thesis_m": THESIS[cond][ctl]}
+        table[cond] = row
+    summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
+               "duration_s": duration, "failures": [f.error for f in fails],
+               "missing_columns": [c for c in COLUMNS if c not in AVAILABLE]}  # fmt: skip
+    (out / "table61.json").write_text(json.dumps(summary, indent=1))
+    (out / "table61.md").write_text(format_table(table))
+    _plot_paths(res, tasks, out / "paths.png")
+    return summary
+
+
+def format_table(table: dict) -> str:
+    """Markdown table: ours (mean ± std) / thesis per column."""
+    head = "| condition | " + " | ".join(COLUMNS) + " |\n|---|" + "---|" * len(COLUMNS) + "\n"
+    rows = []
+    for cond, row in table.items():
+        cells = []
+        for c in COLUMNS:
+            r = row[c]
+            ours = f"{r['mean_m']:.2f} ± {r['std_m']:.2f}" if "mean_m" in r else "–"
+            th = "–" if r["thesis_m"] is None else f"{r['thesis_m']:.2f}"
+            cells.append(f"{ours} / {th}")
+        rows.append(f"| {cond} | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows) + "\n\nEach cell: ours (mean ± std over the trials, m per 60 s) / thesis.\n"
+
+
+def _plot_paths(res: dict, tasks, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
+    if not conds:
+        return
+    cols = min(3, len(conds))
+    rows = math.ceil(len(conds) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.6 * rows), squeeze=False)
+    for ax, cond in zip(axes.ravel(), conds):
+        for k, _ in tasks:
+            if k.startswith(cond + "|") and k in res:
+                p = np.asarray(res[k]["path"])
+                ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
+        ax.set_title(cond)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(conds) :]:
+        ax.axis("off")
+    fig.suptitle("Table 6.1 conditions: centre-of-mass paths from the start (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
