@@ -56,7 +56,7 @@ def test_boundary_samples_are_safe_and_reach_the_limit(v1):
 def test_index_returns_the_exact_l1_neighbour_on_a_small_database(v1):
     rng = np.random.default_rng(1)
     data = rng.uniform(0, 0.4, (300, 12)).astype(np.float32)
-    idx = SafeActionIndex(data, candidates=300, ef_search=300)  # every point a candidate: exact
+    idx = SafeActionIndex(data)  # small: exact flat L1 scan
     q = rng.uniform(0, 0.4, (50, 12))
     near, d = idx.query(q)
     brute = np.abs(data[None] - q[:, None].astype(np.float32)).sum(-1)
@@ -77,3 +77,13 @@ def test_safe_controller_emits_only_safe_commands(v1, tmp_path):
     assert wrapped.replaced > 0  # random commands are mostly unsafe
     with pytest.raises(ValueError, match="not a safety database"):
         load_database(tmp_path)
+
+
+def test_inverted_file_index_recall_against_exact_search():
+    rng = np.random.default_rng(2)
+    data = rng.uniform(0, 0.4, (6000, 12))
+    idx = SafeActionIndex(data, nprobe=10**6)  # every cell probed: must equal exact search
+    q = rng.uniform(0, 0.4, (100, 12))
+    assert idx.recall(q) == 1.0
+    fast = SafeActionIndex(data, nprobe=4)
+    assert 0.2 < fast.recall(q) <= 1.0  # approximate, measured

@@ -9,9 +9,9 @@
   (0.85 % of 2000 were safe), so each sample ``x`` defines a ray from the nominal posture: a
   batched bisection finds the largest safe scale ``t* x`` and the database keeps that boundary
   point and one uniform point ``u t* x`` inside, both checked exactly.
-* :class:`SafeActionIndex` — the nearest safe action by L1 distance: faiss HNSW candidates
-  (L2, SIMD-fast) re-ranked by exact L1 distance, with measured recall against exact search
-  (``faiss.IndexFlat`` with ``METRIC_L1``).
+* :class:`SafeActionIndex` — the nearest safe action by L1 distance: faiss inverted-file index
+  with the L1 metric (exact flat scan for small databases), with measured recall against exact
+  search (``faiss.IndexFlat`` with ``METRIC_L1``).
 * :class:`SafeController` — wraps any controller: a command that passes the exact check goes
   through, otherwise the nearest safe database action is sent.
 """
@@ -175,52 +175,57 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
 
 @dataclass
 class SafeActionIndex:
-    """Nearest safe action by L1 distance.
+    """Nearest safe action by L1 distance (faiss, ``METRIC_L1``).
+
+    Up to ``exact_below`` entries: an exact flat scan. Above: an inverted-file index (IVF-Flat)
+    with ``nlist`` L1 k-means cells (default 4 sqrt(N)), of which ``nprobe`` are scanned exactly;
+    :meth:`recall` measures it against the exact scan.
 
     Args:
         data: safe motor positions (N, n_motors) [m].
-        candidates: HNSW (L2) candidates re-ranked by exact L1 distance.
-        hnsw_m / ef_search: faiss HNSW graph degree and search breadth.
     """
 
     data: np.ndarray
-    candidates: int = 16
-    hnsw_m: int = 32
-    ef_search: int = 64
+    nlist: int | None = None
+    nprobe: int = 64
+    exact_below: int = 2000
+    seed: int = 0
 
     def __post_init__(self):
         import faiss
 
         self.data = np.ascontiguousarray(self.data, dtype=np.float32)
-        if len(self.data) == 0:
-            raise ValueError("SafeActionIndex: the database is empty")
-        self._index = faiss.IndexHNSWFlat(self.data.shape[1], self.hnsw_m)
-        self._index.hnsw.efSearch = max(self.ef_search, self.candidates)
-        self._index.add(self.data)
+        if self.data.ndim != 2 or len(self.data) == 0:
+            raise ValueError(f"SafeActionIndex: need a non-empty (N, n_motors) database, got shape {self.data.shape}")
+        d = self.data.shape[1]
+        self._flat = faiss.IndexFlat(d, faiss.METRIC_L1)
+        self._flat.add(self.data)
+        if len(self.data) <= self.exact_below:
+            self._index = self._flat
+            return
+        nlist = self.nlist or max(16, int(4 * np.sqrt(len(self.data))))
+        self._quantizer = faiss.IndexFlat(d, faiss.METRIC_L1)
+        ivf = faiss.IndexIVFFlat(self._quantizer, d, nlist, faiss.METRIC_L1)
+        ivf.cp.seed = self.seed
+        ivf.train(self.data)
+        ivf.add(self.data)
+        ivf.nprobe = min(self.nprobe, nlist)
+        self._index = ivf
 
     def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(nearest safe actions (B, n_motors), their L1 distances (B,)) for queries (B, n_motors)."""
+        """(nearest safe actions (B, n_motors), their L1 distances (B,)) for queries (B, n_motors) [m]."""
         q = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float32)
-        _, cand = self._index.search(q, self.candidates)
-        cand = np.where(cand < 0, cand.max(axis=1, keepdims=True), cand)
-        d1 = np.abs(self.data[cand] - q[:, None, :]).sum(-1)
-        best = np.argmin(d1, axis=1)
-        rows = np.arange(len(q))
-        return self.data[cand[rows, best]], d1[rows, best]
+        d, i = self._index.search(q, 1)
+        return self.data[i[:, 0]], d[:, 0]
 
     def exact(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact L1 nearest neighbours (faiss flat scan with ``METRIC_L1``), for recall checks."""
-        import faiss
-
-        if not hasattr(self, "_flat"):
-            self._flat = faiss.IndexFlat(self.data.shape[1], faiss.METRIC_L1)
-            self._flat.add(self.data)
+        """Exact L1 nearest neighbours (flat scan), for recall checks."""
         q = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float32)
         d, i = self._flat.search(q, 1)
         return self.data[i[:, 0]], d[:, 0]
 
     def recall(self, queries: np.ndarray) -> float:
-        """Share of queries whose approximate answer is as close (L1) as the exact one."""
+        """Share of queries whose answer is as close (L1) as the exact nearest neighbour."""
         _, da = self.query(queries)
         _, de = self.exact(queries)
         return float(np.mean(da <= de * (1 + 1e-6) + 1e-7))
