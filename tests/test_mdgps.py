@@ -1,0 +1,82 @@
+"""MDGPS building blocks (issue 6): LQR against closed form, the KL bound, dynamics fitting."""
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from superball.learning.mdgps import (
+    GMMPrior,
+    LinearDynamics,
+    LinearGaussianPolicy,
+    QuadraticCost,
+    expected_cost,
+    fit_dynamics,
+    kl_bounded_update,
+    lqr_backward,
+    policy_kl,
+)
+
+DX, DU, T = 4, 2, 40
+
+
+def _system(seed=0, T=T):
+    rng = np.random.default_rng(seed)
+    A = np.eye(DX) + 0.1 * rng.normal(size=(DX, DX))
+    B = 0.5 * rng.normal(size=(DX, DU))
+    Qx, R = np.diag([1.0, 2.0, 0.5, 1.5]), 0.1 * np.eye(DU)
+    F = np.repeat(np.hstack([A, B])[None], T, axis=0)
+    dyn = LinearDynamics(F, np.zeros((T, DX)), np.repeat(1e-3 * np.eye(DX)[None], T, axis=0))
+    C = np.zeros((T, DX + DU, DX + DU))
+    C[:, :DX, :DX], C[:, DX:, DX:] = Qx, R
+    return A, B, Qx, R, dyn, QuadraticCost(C, np.zeros((T, DX + DU)))
+
+
+def test_lqr_matches_the_riccati_solution():
+    A, B, Qx, R, dyn, cost = _system(T=200)
+    pol = lqr_backward(dyn, cost, DX)
+    P = solve_discrete_are(A, B, Qx, R)  # infinite horizon: the early gains of a long horizon converge to it
+    K_inf = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    np.testing.assert_allclose(pol.K[0], K_inf, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(pol.Sigma[0], np.linalg.inv(R + B.T @ P @ B), rtol=1e-6)  # max-entropy covariance
+    np.testing.assert_allclose(pol.k, 0.0, atol=1e-12)
+
+
+def test_kl_bounded_update_respects_the_bound_and_lowers_the_cost():
+    A, B, Qx, R, dyn, cost = _system(1)
+    mu0, S0 = np.ones(DX), 0.01 * np.eye(DX)
+    prior = LinearGaussianPolicy(np.zeros((T, DU, DX)), np.zeros((T, DU)), np.repeat(np.eye(DU)[None], T, axis=0))
+    opt = lqr_backward(dyn, cost, DX)
+    kl_opt = policy_kl(dyn, opt, prior, mu0, S0).sum()
+    for eps in (0.05 * kl_opt, 0.3 * kl_opt):
+        step = kl_bounded_update(dyn, cost, prior, eps, mu0, S0)
+        kl = policy_kl(dyn, step.policy, prior, mu0, S0).sum()
+        assert kl <= eps * 1.05 and kl >= eps * 0.95  # the bound is active and met
+        c_prior = expected_cost(dyn, prior, cost, mu0, S0)
+        c_new = expected_cost(dyn, step.policy, cost, mu0, S0)
+        assert c_new < c_prior
+    loose = kl_bounded_update(dyn, cost, prior, 10 * kl_opt, mu0, S0)  # slack: the unconstrained optimum
+    np.testing.assert_allclose(loose.policy.K, opt.K, rtol=1e-3, atol=1e-6)
+    with pytest.raises(ValueError, match="epsilon"):
+        kl_bounded_update(dyn, cost, prior, 0.0, mu0, S0)
+
+
+def test_dynamics_fitting_recovers_a_known_linear_system():
+    A, B, *_ = _system(2)
+    rng = np.random.default_rng(3)
+    N = 40
+    X, U = np.zeros((N, T, DX)), rng.normal(size=(N, T, DU))
+    X[:, 0] = rng.normal(size=(N, DX))
+    c = np.array([0.1, -0.2, 0.0, 0.3])
+    for t in range(T - 1):
+        X[:, t + 1] = X[:, t] @ A.T + U[:, t] @ B.T + c + 1e-3 * rng.normal(size=(N, DX))
+    dyn = fit_dynamics(X, U)
+    np.testing.assert_allclose(dyn.F[5], np.hstack([A, B]), atol=2e-3)
+    np.testing.assert_allclose(dyn.f[5], c, atol=2e-3)
+    assert np.all(np.linalg.eigvalsh(dyn.W[5]) > 0) and np.trace(dyn.W[5]) < 1e-4 * 10
+    # with 5 samples per step the problem is underdetermined; the GMM prior over all steps fixes it
+    with pytest.raises(ValueError, match="without a prior"):
+        fit_dynamics(X[:5], U[:5])
+    prior = GMMPrior(components=2, strength=1.0)
+    prior.update(X, U)
+    few = fit_dynamics(X[:5], U[:5], prior)
+    np.testing.assert_allclose(few.F[5], np.hstack([A, B]), atol=0.05)
