@@ -80,3 +80,51 @@ def test_dynamics_fitting_recovers_a_known_linear_system():
     prior.update(X, U)
     few = fit_dynamics(X[:5], U[:5], prior)
     np.testing.assert_allclose(few.F[5], np.hstack([A, B]), atol=0.05)
+
+
+class PointMass:
+    """A 2-D point mass pushed by a force towards the origin: x = (p, v), u = force, dt = 0.1 s."""
+
+    dx, du, T, conditions = 4, 2, 20, (0, 1)
+
+    def __init__(self):
+        dt = 0.1
+        self.A = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
+        self.B = np.vstack([np.zeros((2, 2)), dt * np.eye(2)])
+        self.Q, self.R = np.diag([1.0, 1.0, 0.1, 0.1]), 0.01 * np.eye(2)
+
+    def reset(self, c, rng):
+        return np.array([[2.0, 0.0, 0, 0], [0.0, -2.0, 0, 0]][c]) + 0.01 * rng.normal(size=4)
+
+    def step(self, x, u):
+        return self.A @ x + self.B @ u
+
+    def observe(self, x):
+        return x
+
+    def cost(self, x, u):
+        return 0.5 * x @ self.Q @ x + 0.5 * u @ self.R @ u
+
+    def quadratic_cost(self):
+        C = np.zeros((self.T, 6, 6))
+        C[:, :4, :4], C[:, 4:, 4:] = self.Q, self.R
+        return QuadraticCost(C, np.zeros((self.T, 6)))
+
+
+def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
+    from superball.learning.mdgps.algorithm import ConditionState, collect, iteration
+    from superball.learning.mdgps.global_policy import MLPPolicy
+
+    env = PointMass()
+    rng = np.random.default_rng(0)
+    init = LinearGaussianPolicy(np.zeros((env.T, 2, 4)), np.zeros((env.T, 2)), np.repeat(np.eye(2)[None], env.T, 0))
+    states = {c: ConditionState(init, epsilon=5.0, prior=GMMPrior(components=2)) for c in env.conditions}
+    glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=200, sigma=np.full(2, 0.1))
+    first = iteration(env, states, glob, 10, rng)
+    after = {c: collect(env, c, states[c].policy, 10, rng).mean_cost for c in env.conditions}
+    for c in env.conditions:
+        assert after[c] < 0.7 * first[c], (c, first[c], after[c])
+    # the global policy imitates the local controllers (without their noise) on their own states
+    g = {c: collect(env, c, None, 10, rng, glob, use_global=True).mean_cost for c in env.conditions}
+    for c in env.conditions:
+        assert g[c] < first[c]

@@ -1,8 +1,11 @@
 """Mirror Descent Guided Policy Search (§6.3.3, Algs 2-3): building blocks.
 
 Done: time-varying linear-Gaussian controllers, the KL-bounded LQR step with its dual variable
-(:mod:`.lqr`), and per-step dynamics fitting with a GMM prior (:mod:`.dynamics`). The global
-policy (MLP), the sample collection on SUPERball and the training loop follow with issue 6.
+(:mod:`.lqr`), per-step dynamics fitting with a GMM prior (:mod:`.dynamics`), the MLP global
+policy in JAX + optax (:mod:`.global_policy`) and one MDGPS iteration in named steps with the
+step-size rule (:mod:`.algorithm`), tested on a linear system. Not yet: the SUPERball
+environment (96-D state, the bar-endpoint velocity cost, observations with noise and dropout),
+sequential local policies over 6 faces, checkpoints, the CLI and Table 6.1's learned columns.
 """
 
 from .dynamics import GMMPrior, fit_dynamics

@@ -1,0 +1,142 @@
+"""One MDGPS iteration in small named steps (§6.3.3, Alg. 2 with the C-step of Alg. 3).
+
+``collect`` → ``fit_dynamics`` (per condition, GMM prior) → ``linearize_global`` (the global
+policy as a TVLG controller, by regression of its actions on the sampled states) →
+``update_local`` (KL-bounded LQR towards lower cost) → ``update_global`` (precision-weighted
+regression of the MLP on the local controllers' mean actions) → ``adapt_step`` (the step size:
+predicted against actual improvement, in floating point).
+
+An environment provides ``dx``, ``du``, ``T``, ``conditions``, ``reset(condition, rng) -> x0``,
+``step(x, u) -> x_next``, ``observe(x) -> o``, ``cost(x, u) -> float`` and
+``quadratic_cost() -> QuadraticCost`` (the cost's quadratic expansion, constant over samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dynamics import GMMPrior, fit_dynamics
+from .global_policy import MLPPolicy
+from .lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded_update
+
+
+@dataclass
+class Samples:
+    """States X (N, T, dx), actions U (N, T, du), observations Ob (N, T, do), costs L (N, T)."""
+
+    X: np.ndarray
+    U: np.ndarray
+    Ob: np.ndarray
+    L: np.ndarray
+
+    @property
+    def mean_cost(self) -> float:
+        return float(self.L.sum(axis=1).mean())
+
+
+def collect(env, condition, policy, n: int, rng: np.random.Generator, global_policy: MLPPolicy | None = None,
+            use_global: bool = False) -> Samples:  # fmt: skip
+    """``n`` rollouts of the local TVLG ``policy`` (or of the noisy global policy)."""
+    T = env.T
+    X, U = np.zeros((n, T, env.dx)), np.zeros((n, T, env.du))
+    Ob, L = [], np.zeros((n, T))
+    for i in range(n):
+        x = env.reset(condition, rng)
+        obs = []
+        for t in range(T):
+            o = env.observe(x)
+            obs.append(o)
+            if use_global:
+                u = global_policy(o[None])[0] + rng.normal(0.0, global_policy.sigma)
+            else:
+                u = policy.act(t, x, rng)
+            X[i, t], U[i, t] = x, u
+            L[i, t] = env.cost(x, u)
+            if t < T - 1:
+                x = env.step(x, u)
+        Ob.append(obs)
+    return Samples(X, U, np.asarray(Ob, float), L)
+
+
+def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e-6) -> LinearGaussianPolicy:
+    """pibar_t(u|x) = N(Kbar_t x + kbar_t, Sbar_t): per-step least squares of the global policy's
+    mean actions on the sampled states; Sbar = its exploration covariance + the fit residual."""
+    N, T, dx = samples.X.shape
+    du = samples.U.shape[2]
+    K, k, S = np.zeros((T, du, dx)), np.zeros((T, du)), np.zeros((T, du, du))
+    for t in range(T):
+        x = samples.X[:, t]
+        u = global_policy(samples.Ob[:, t])
+        xm, um = x.mean(0), u.mean(0)
+        Cxx = (x - xm).T @ (x - xm) / N + reg * np.eye(dx)
+        Cux = (u - um).T @ (x - xm) / N
+        K[t] = np.linalg.solve(Cxx, Cux.T).T
+        k[t] = um - K[t] @ xm
+        r = u - x @ K[t].T - k[t]
+        S[t] = np.diag(np.asarray(global_policy.sigma, float) ** 2) + r.T @ r / N
+    return LinearGaussianPolicy(K, k, S)
+
+
+@dataclass
+class ConditionState:
+    """Per-condition state: the local policy, the KL step size and the dynamics prior."""
+
+    policy: LinearGaussianPolicy
+    epsilon: float
+    prior: GMMPrior = field(default_factory=GMMPrior)
+    dynamics: LinearDynamics | None = None
+    predicted_cost: float | None = None
+    last_cost: float | None = None
+
+
+def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy) -> float:
+    """Fit dynamics and take the KL-bounded step; returns the predicted expected cost of the new policy."""
+    cs.prior.update(samples.X, samples.U)
+    cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
+    x0 = samples.X[:, 0]
+    mu0, S0 = x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
+    step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0)
+    cs.policy = step.policy
+    cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
+    return cs.predicted_cost
+
+
+def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaussianPolicy]], seed: int = 0) -> float:
+    """Regress the MLP on the local controllers' mean actions at the sampled states (precision-weighted)."""
+    Ob, U, P = [], [], []
+    for s, pol in data:
+        N, T, _ = s.X.shape
+        for t in range(T):
+            Ob.append(s.Ob[:, t])
+            U.append(s.X[:, t] @ pol.K[t].T + pol.k[t])
+            P.append(np.repeat(np.linalg.inv(pol.Sigma[t])[None], N, axis=0))
+    return global_policy.fit(np.vstack(Ob), np.vstack(U), np.vstack(P), seed=seed)
+
+
+def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> float:
+    """Step-size rule: eps *= predicted / (2 (predicted - actual)), clipped to [0.1, 10]x and ``eps_range``.
+
+    All in floating point (the 2017 release accumulated costs in integers)."""
+    if cs.last_cost is not None and cs.predicted_cost is not None:
+        predicted = float(cs.last_cost) - float(cs.predicted_cost)
+        actual = float(cs.last_cost) - float(new_cost)
+        mult = predicted / (2.0 * max(1e-4, predicted - actual)) if predicted > 0 else 0.5
+        cs.epsilon = float(np.clip(cs.epsilon * np.clip(mult, 0.1, 10.0), *eps_range))
+    cs.last_cost = float(new_cost)
+    return cs.epsilon
+
+
+def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator) -> dict:
+    """One MDGPS iteration over all conditions; returns the mean sample cost per condition."""
+    costs, data = {}, []
+    for c, cs in states.items():
+        s = collect(env, c, cs.policy, n, rng)
+        costs[c] = s.mean_cost
+        adapt_step(cs, s.mean_cost)
+        pibar = linearize_global(global_policy, s) if global_policy.stats else cs.policy
+        update_local(env, cs, s, pibar)
+        data.append((s, cs.policy))
+    update_global(global_policy, data, seed=int(rng.integers(2**31)))
+    return costs
