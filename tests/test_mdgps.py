@@ -128,3 +128,34 @@ def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
     g = {c: collect(env, c, None, 10, rng, glob, use_global=True).mean_cost for c in env.conditions}
     for c in env.conditions:
         assert g[c] < first[c]
+
+
+def test_superball_mdgps_environment_state_cost_and_dropout():
+    from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+
+    env = SuperballMDGPSEnv(T=5, noise=0.0, dropout=0.5)
+    assert (env.dx, env.du) == (96, 12) and len(env.conditions) == 6  # 12 endpoints + 12 motors; 6 ring faces
+    rng = np.random.default_rng(0)
+    x = env.reset(env.conditions[0], rng)
+    np.testing.assert_allclose(x[:36].reshape(12, 3), env.sim.state().node_pos)
+    u = env.sim.nominal_rest.copy()
+    u[0] -= 0.2
+    x1 = env.step(x, u)
+    v = x1[36:72].reshape(12, 3)
+    assert env.cost(x1, env.sim.nominal_rest) == pytest.approx(-v[:, 0].mean())
+    np.testing.assert_allclose(x1[72:84], env.sim.state().motor_position)
+    assert x1[84] == pytest.approx(x1[72] / env.sim.control_dt)  # motor velocity from the position change
+    # the quadratic expansion equals the cost up to a constant
+    q = env.quadratic_cost()
+
+    def quad(xx, uu):
+        z = np.concatenate([xx, uu])
+        return 0.5 * z @ q.C[0] @ z + z @ q.c[0]
+
+    u2 = u + 0.05
+    assert env.cost(x1, u) - quad(x1, u) == pytest.approx(env.cost(x, u2) - quad(x, u2), abs=1e-9)
+    o1 = env.observe(x1)
+    env.step(x1, u)
+    o2 = env.observe(x1)
+    held = o2 == o1
+    assert 0 < held.sum() < len(o1)  # about half the readings dropped and held

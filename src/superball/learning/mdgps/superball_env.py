@@ -1,0 +1,83 @@
+"""SUPERball as an MDGPS environment (§6.3.3, "Experimental Setup").
+
+* State x (96,): the 12 bar-endpoint positions [m] and velocities [m/s] (72) and the 12 motor
+  positions [m] and velocities [m/s] (24).
+* Action u (12,): motor rest-length targets [m], sent at 10 Hz.
+* Cost l(x, u) = -(mean bar-endpoint velocity along the heading) [m/s] (+ a tiny action term so
+  that the LQR is well posed).
+* Observation (the global policy's input), from the gym environment: ``full`` (36: motor positions
+  and bar elevation/rotation angles) or ``limited`` (12: acceleration along each bar). Training
+  noise: Gaussian with standard deviation ``noise`` x the observation range (10 %); dropout: each
+  reading is dropped with probability ``dropout`` (10 %) and replaced by its last value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...envs import SuperballRollEnv
+from .lqr import QuadraticCost
+
+ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
+
+
+class SuperballMDGPSEnv:
+    """Stateful adapter: ``reset`` places the robot on ``conditions[c]`` (a bottom face), ``step``
+    advances the simulator (the ``x`` argument is the current state, kept for the interface)."""
+
+    def __init__(self, robot: str = "superball-v1", obs_mode: str = "limited", T: int = 50, heading=(1.0, 0.0),
+                 noise: float = 0.1, dropout: float = 0.1, conditions=None, terrain=None, world=None, variant=None):  # fmt: skip
+        self.gym = SuperballRollEnv(robot, terrain, obs_mode, heading, world, variant)
+        self.sim = self.gym.sim
+        if not 0 <= noise < 1 or not 0 <= dropout < 1:
+            raise ValueError(f"noise = {noise}, dropout = {dropout}: both must be in [0, 1)")
+        self.noise, self.dropout, self.T = float(noise), float(dropout), int(T)
+        self.heading = np.array([*self.gym.heading, 0.0])
+        ring = self.sim.robot.meta.get("ring")
+        self.conditions = tuple(conditions if conditions is not None else (ring or [self.sim.default_face()]))
+        n, m = self.sim.robot.n_nodes, self.sim.n_motors
+        self.dx, self.du = 6 * n + 2 * m, m
+        space = self.gym.observation_space
+        self._obs_range = (space.high - space.low).astype(float)
+        self._last_obs = None
+        self._rng = np.random.default_rng(0)
+
+    def _state_vector(self, state, prev_motor) -> np.ndarray:
+        mv = (state.motor_position - prev_motor) / self.sim.control_dt
+        return np.concatenate([state.node_pos.ravel(), state.node_vel.ravel(), state.motor_position, mv])
+
+    def reset(self, condition, rng: np.random.Generator) -> np.ndarray:
+        self._rng = rng
+        state = self.sim.reset(face=int(condition), seed=int(rng.integers(2**31)))
+        self._state, self._last_obs = state, None
+        return self._state_vector(state, state.motor_position)
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        prev = self._state.motor_position
+        self._state = self.sim.step(np.asarray(u, float))
+        return self._state_vector(self._state, prev)
+
+    def observe(self, x: np.ndarray) -> np.ndarray:
+        """The (noisy, drop-out) observation of the current simulator state."""
+        o = self.gym._observe(self._state).astype(float)
+        if self.noise:
+            o = o + self._rng.normal(0.0, self.noise * self._obs_range)
+        if self._last_obs is not None and self.dropout:
+            drop = self._rng.random(len(o)) < self.dropout
+            o[drop] = self._last_obs[drop]
+        self._last_obs = o
+        return o
+
+    def cost(self, x: np.ndarray, u: np.ndarray) -> float:
+        n = self.sim.robot.n_nodes
+        v = x[3 * n : 6 * n].reshape(n, 3)
+        du = np.asarray(u) - self.sim.nominal_rest
+        return float(-(v @ self.heading).mean() + 0.5 * ACTION_COST * du @ du)
+
+    def quadratic_cost(self) -> QuadraticCost:
+        n, dz = self.sim.robot.n_nodes, self.dx + self.du
+        C, c = np.zeros((self.T, dz, dz)), np.zeros((self.T, dz))
+        c[:, 3 * n : 6 * n] = -np.tile(self.heading, n) / n
+        C[:, self.dx :, self.dx :] = ACTION_COST * np.eye(self.du)
+        c[:, self.dx :] = -ACTION_COST * self.sim.nominal_rest
+        return QuadraticCost(C, c)
