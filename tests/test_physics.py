@@ -233,3 +233,20 @@ def test_substeps_checked():
     assert substeps(0.1, 0.01) == 10
     with pytest.raises(ValueError, match="whole multiple"):
         substeps(0.1, 0.03)
+
+
+def test_fast_bottom_face_equals_the_reference_along_a_tumbling_rollout():
+    from superball.learning.policies import SineClusters
+    from superball.model.topology import bottom_face
+
+    robot = builtin("superball-v2")
+    sim = Simulator(robot)
+    sim.reset(seed=0)
+    pol = SineClusters.from_vector(robot, SineClusters.unit_to_physical(np.random.default_rng(5).random(32)))
+    faces = set()
+    for targets in pol.targets(0.1, 150):
+        state = sim.step(targets)
+        ref = bottom_face(state.node_pos, sim._face_idx, (0.0, 0.0, -1.0))
+        assert sim.current_bottom_face() == ref == state.bottom_face
+        faces.add(ref)
+    assert len(faces) >= 2  # the check saw the robot change faces

@@ -130,11 +130,27 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: in
     return {k: results[k] for k in keys if k in results}, list(failures.values())
 
 
+_PRELOAD = ["numpy", "mujoco", "superball.parallel", "superball.physics.rollout", "superball.learning.executor"]
+
+
+def pool_context():
+    """Start method of the worker pools: ``forkserver`` on POSIX. Plain ``fork`` would copy the
+    threads of JAX (MDGPS) or BLAS into the workers and can deadlock them; the fork server is one
+    clean, single-threaded process (with superball and MuJoCo preloaded) that workers fork from."""
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(_PRELOAD)
+    return ctx
+
+
 def _run_pool(fn, todo, workers, record) -> None:
     args_of = dict(todo)
     pending = set()
     it = iter(todo)
-    with ProcessPoolExecutor(min(workers, len(todo))) as pool:
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=pool_context()) as pool:
         try:
             for key, args in it:  # keep a bounded queue so Ctrl-C stops quickly
                 pending.add(pool.submit(_call, fn, key, args))

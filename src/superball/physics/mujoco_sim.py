@@ -22,6 +22,7 @@ from .terrain import Flat, Terrain
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
 SPEED_LIMIT = 100.0  # m/s of any body centre, beyond the initial speed: a sure sign of blow-up
 SPIN_LIMIT = 5000.0  # rad/s (a thin rod may legitimately spin fast about its own axis)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 class SimulationUnstable(RuntimeError):
@@ -100,6 +101,11 @@ class Simulator:
         self.faces = faces(self.robot)
         self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
         self._down = np.array([0.0, 0.0, -1.0])
+        # winding sign that makes cross(b - a, c - a) point outwards (fixed for a convex structure)
+        tri = self.robot.node_positions[self._face_idx]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        self._face_sign = np.sign(((tri.mean(axis=1) - self.robot.node_positions.mean(axis=0)) * cross).sum(axis=1))
+        self._face_sites = self._node_site[self._face_idx.T]  # (3, F) site ids of the face corners
         self.time = 0.0
 
     # ---- set-up ------------------------------------------------------------------
@@ -135,6 +141,8 @@ class Simulator:
         self.nominal_rest = np.array([r.cable_rest_length(r.cables[k]) for k in self.motor_index])
         self.rest_limits = m.actuator_actrange[self._act[self.motor_index]].T.copy()  # (2, n_motors)
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
+        self._motor_act = self._act[self.motor_index]
+        self._motor_actadr = self._actadr[self.motor_index]
         self._node_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
@@ -305,10 +313,9 @@ class Simulator:
             t = np.asarray(targets, float)
             if t.shape != (self.n_motors,) or not np.all(np.isfinite(t)):
                 raise ValueError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
-            t = np.clip(t, self.rest_limits[0], self.rest_limits[1])
-            current = self.data.act[self._actadr[self.motor_index]]
-            rate = np.clip((t - current) / self.control_dt, -self.max_speed, self.max_speed)
-            self.data.ctrl[self._act[self.motor_index]] = rate
+            t = np.minimum(np.maximum(t, self.rest_limits[0]), self.rest_limits[1])
+            rate = (t - self.data.act[self._motor_actadr]) / self.control_dt
+            self.data.ctrl[self._motor_act] = np.minimum(np.maximum(rate, -self.max_speed), self.max_speed)
         else:
             self.data.ctrl[:] = 0.0
 
@@ -318,9 +325,9 @@ class Simulator:
 
     def _check_stable(self) -> None:
         d = self.data
-        bad = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > self._warn0
+        bad = int(d.warning[_BADQACC].number) > self._warn0
         reason = None
-        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if bad or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             reason = "non-finite accelerations (MuJoCo reset the state)"
         else:
             speed = np.abs(d.qvel[self._lin_dofs]).max()
@@ -397,9 +404,18 @@ class Simulator:
         return float(-self.data.actuator_force[self._act].min())
 
     def current_bottom_face(self) -> int:
-        """Bottom face of the current configuration."""
+        """Bottom face of the current configuration (fast path of :func:`~superball.model.topology.bottom_face`:
+        the faces' winding is fixed once from the design geometry; a test checks both agree)."""
+        if len(self._face_idx) == 0:
+            return -1
         mujoco.mj_kinematics(self.model, self.data)
-        return bottom_face(self.data.site_xpos[self._node_site], self._face_idx, self._down)
+        p = self.data.site_xpos
+        a = p[self._face_sites[0]]
+        u, v = p[self._face_sites[1]] - a, p[self._face_sites[2]] - a
+        nx = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+        ny = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+        nz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        return int(np.argmax(-nz * self._face_sign / np.sqrt(nx * nx + ny * ny + nz * nz)))
 
     def _contacts(self) -> tuple[str, ...]:
         """End caps touching the terrain in the last physics step."""

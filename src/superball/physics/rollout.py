@@ -134,7 +134,9 @@ def rollout(spec: SimSpec, episodes: list[Episode], workers: int | None = None,
         bar.close()
         return out
     chunk = max(1, len(episodes) // (workers * 8))
-    with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(spec,)) as pool:
+    from ..parallel import pool_context
+
+    with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context()) as pool:
         out = []
         for res in pool.map(_run_in_worker, episodes, chunksize=chunk):
             out.append(res)
