@@ -1,0 +1,330 @@
+"""Self-calibration of the UWB constellation (§5.1.3, Eqs 5.8–5.9) — in progress (issue 4).
+
+From recorded anchor-to-end-cap raw ranges m_ij[t] the anchor positions N^anchor, the pair
+offsets o_ij and every end-cap module position N^float[t] are estimated jointly by nonlinear
+least squares on
+
+    r_ijt = alpha_jt (||N_i^anchor - N_j^float[t]|| + o_ij - m_ij[t]) / sigma
+    r_kt  = (||N_a^float[t] - N_b^float[t]|| - l_k) / sigma_bar        (bar k joins modules a, b)
+
+with alpha_jt = 1 when module j has >= 4 anchor ranges at t (a bar counts where both its modules
+do). The solver is Levenberg–Marquardt with the Schur complement, as in bundle adjustment: the
+module positions are eliminated per (sample, bar) 6 x 6 block, leaving a small dense system in
+the free anchor coordinates and the offsets; robust losses (soft-L1, Huber) by iteratively
+reweighted least squares; exact derivatives. (SciPy's sparse trust-region solver with LSMR was
+tried first and did not converge on 400 samples in 200 evaluations.) The gauge is fixed by
+three or more hand-measured anchors (held), else by pinning anchor 0 (3 coordinates), anchor 1
+(y, z) and anchor 2 (z) at their initial values; compare with the truth after :func:`align`.
+Initial module positions: damped multilateration; modules without a fix are placed opposite
+their bar partner through the robot's centre.
+
+Known limitation: with 30-50 % of the ranges rejected the solver can stop in a wrong local
+minimum (anchors 0.2-0.3 m off from +-0.5 m initial anchors); with complete data it recovers
+anchors and offsets to ~2 cm (tests).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+@dataclass(frozen=True)
+class RangeData:
+    """Anchor ranges of a recording.
+
+    Attributes:
+        m: raw ranges [m], (T, n_modules, n_anchors), NaN where no measurement survived.
+        bars: (n_bars, 2) module index pairs on the same bar; bar_lengths [m], (n_bars,).
+    """
+
+    m: np.ndarray
+    bars: np.ndarray
+    bar_lengths: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.m.shape
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Estimated anchors (n_anchors, 3) [m], offsets (n_modules, n_anchors) [m], module positions
+    (T, n_modules, 3) [m], residual RMS [m] of the used ranges, the solver's report and warnings."""
+
+    anchors: np.ndarray
+    offsets: np.ndarray
+    modules: np.ndarray
+    residual_rms: float
+    used: int
+    nfev: int
+    warnings: tuple[str, ...] = ()
+
+
+def multilaterate(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """Damped Gauss-Newton positions (B, 3) from ranges (B, n_anchors) [m] (NaN = missing) to
+    ``anchors``; steps are capped at 1 m. Rows with fewer than 4 ranges are returned as NaN."""
+    x = np.array(np.broadcast_to(x0, (len(ranges), 3)), float)
+    ok = np.isfinite(ranges)
+    r = np.where(ok, ranges, 0.0)
+    for _ in range(iterations):
+        d = x[:, None, :] - anchors[None]
+        dist = np.linalg.norm(d, axis=2) + 1e-9
+        J = d / dist[..., None] * ok[..., None]
+        e = (dist - r) * ok
+        H = np.einsum("bai,baj->bij", J, J) + 1e-2 * np.eye(3)
+        g = np.einsum("bai,ba->bi", J, e)
+        step = np.linalg.solve(H, g[..., None])[..., 0]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        x -= step * np.minimum(1.0, 1.0 / np.maximum(norm, 1e-12))
+    x[ok.sum(axis=1) < 4] = np.nan
+    return x
+
+
+def _fill_gaps(X: np.ndarray, bars: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Initial positions for modules without a fix (NaN in (T, n, 3)): the two ends of a bar sit
+    about symmetrically around the robot's centre, so a module is placed opposite its bar partner
+    through the centre of the fixed modules of that sample; with no partner, at that centre; with
+    no fix at all in the sample, at the nearest sample's centre (or ``fallback``)."""
+    X = X.copy()
+    T, n, _ = X.shape
+    good = np.isfinite(X[..., 0])
+    cnt = good.sum(axis=1)
+    centre = np.where(
+        cnt[:, None] > 0, np.nansum(np.where(good[..., None], X, 0.0), axis=1) / np.maximum(cnt, 1)[:, None], np.nan
+    )
+    have = np.flatnonzero(cnt > 0)
+    if len(have) == 0:
+        X[:] = fallback
+        return X
+    near = have[np.clip(np.searchsorted(have, np.arange(T)), 0, len(have) - 1)]
+    centre = np.where(np.isfinite(centre), centre, centre[near])
+    partner, spoke = np.empty(n, int), np.zeros((n, 3))
+    partner[bars[:, 0]], partner[bars[:, 1]] = bars[:, 1], bars[:, 0]
+    for k, (a, b) in enumerate(bars):  # both ends unknown: a 0.5 m spoke, a different axis per bar
+        spoke[a, k % 3], spoke[b, k % 3] = 0.5, -0.5
+    for j in range(n):
+        miss = ~good[:, j]
+        p_ok = miss & good[:, partner[j]]
+        X[p_ok, j] = 2 * centre[p_ok] - X[p_ok, partner[j]]
+        rest = miss & ~p_ok
+        X[rest, j] = centre[rest] + spoke[j]
+    return X
+
+
+def _frame_check(anchors: np.ndarray) -> list[str]:
+    out = []
+    if len(anchors) < 4:
+        out.append(f"only {len(anchors)} anchors: positions in 3-D need at least 4")
+    sv = np.linalg.svd(anchors - anchors.mean(axis=0), compute_uv=False)
+    if len(sv) >= 3 and sv[2] < 0.05 * sv[0]:
+        out.append(f"anchors are nearly coplanar (spread {sv[2]:.2f} m out of plane vs {sv[0]:.2f} m): the height "
+                   "of the robot is poorly determined; place anchors at several heights")  # fmt: skip
+    return out
+
+
+def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray = 3.8, measured: dict | None = None,
+              sigma: float = 0.03, sigma_bar: float = 0.01, loss: str = "soft_l1", max_nfev: int = 100) -> Calibration:  # fmt: skip
+    """Jointly estimate anchors, offsets and module positions (see the module docstring).
+
+    Args:
+        data: the recording; anchors0: initial anchor positions (n_anchors, 3) [m] (a rough layout).
+        offset0: initial offsets [m] (a scalar: the typical antenna-delay offset, ~3.8 m raw).
+        measured: hand-measured anchors {index: (x, y, z)} [m]; three or more fix the frame.
+        sigma / sigma_bar: range noise and bar-length tolerance [m] (residual scales).
+        loss: robust loss of ``least_squares`` (``soft_l1``, ``huber``, ``linear``, ...).
+    """
+    m = np.asarray(data.m, float)
+    T, nm, na = m.shape
+    A0 = np.asarray(anchors0, float).copy()
+    if A0.shape != (na, 3):
+        raise ValueError(f"anchors0 must be ({na}, 3) for {na} anchors, got {A0.shape}")
+    measured = {int(k): np.asarray(v, float) for k, v in (measured or {}).items()}
+    for k, v in measured.items():
+        if not 0 <= k < na:
+            raise ValueError(f"measured anchor index {k}: allowed 0..{na - 1}")
+        A0[k] = v
+    warn = _frame_check(A0)
+    for w in warn:
+        warnings.warn(w, stacklevel=2)
+    seen = np.isfinite(m)
+    alpha = seen.sum(axis=2) >= 4  # (T, nm)
+    use = seen & alpha[..., None]
+    if use.sum() < 3 * (nm * na):
+        raise ValueError(f"only {int(use.sum())} usable ranges (modules seeing >= 4 anchors); record more motion")
+    Off0 = np.broadcast_to(np.asarray(offset0, float), (nm, na)).copy()
+    # initial module positions: multilaterate on offset-corrected ranges
+    start = A0.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.5])
+    X0 = _fill_gaps(multilaterate(A0, (m - Off0[None]).reshape(-1, na), start).reshape(T, nm, 3),
+                    np.asarray(data.bars, int), start)  # fmt: skip
+
+    # unknowns: free anchor coordinates and offsets (global), module positions (local, per sample and bar)
+    if len(measured) >= 3:
+        fixed = np.zeros((na, 3), bool)
+        fixed[list(measured)] = True
+    else:
+        fixed = np.zeros((na, 3), bool)
+        fixed[0] = True
+        fixed[1, 1:] = True
+        fixed[2, 2] = True
+    bars = np.asarray(data.bars, int)
+    bl = np.asarray(data.bar_lengths, float)
+    rod_of, side_of = np.full(nm, -1), np.zeros(nm, int)
+    for k, (a, b) in enumerate(bars):
+        rod_of[a], side_of[a], rod_of[b], side_of[b] = k, 0, k, 1
+    if np.any(rod_of < 0):
+        raise ValueError("every module must be on one bar (data.bars)")
+    problem = _Problem(m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss)
+    A, Off, X, nfev = problem.solve(Off0, X0, max_nfev)
+    t_idx, j_idx, i_idx = np.nonzero(use)
+    res = np.linalg.norm(A[i_idx] - X[t_idx, j_idx], axis=1) + Off[j_idx, i_idx] - m[t_idx, j_idx, i_idx]
+    return Calibration(A, Off, X, float(np.sqrt(np.mean(res**2))), len(res), nfev, tuple(warn))
+
+
+class _Problem:
+    """Levenberg–Marquardt on the calibration least squares with the Schur complement: the module
+    positions are eliminated per (sample, bar) 6 x 6 block, leaving a small dense system in the
+    free anchor coordinates and the offsets (as in bundle adjustment). Robust losses by iteratively
+    reweighted least squares."""
+
+    def __init__(self, m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss):
+        self.T, self.nm, self.na = m.shape
+        self.A0, self.fixed = A0, fixed
+        self.t, self.j, self.i = np.nonzero(use)
+        self.meas = m[self.t, self.j, self.i]
+        self.bars, self.bl = bars, bl
+        # a bar constrains only samples where both of its modules see >= 4 anchors (otherwise the
+        # unseen end has no other residual and would only slow the solver down)
+        seen = use.any(axis=2)
+        self.bar_mask = (seen[:, bars[:, 0]] & seen[:, bars[:, 1]]).astype(float)
+        self.sigma, self.sigma_bar, self.loss = sigma, sigma_bar, loss
+        self.a_free = np.flatnonzero(~fixed.ravel())
+        self.n_a = len(self.a_free)
+        self.n_g = self.n_a + self.nm * self.na
+        a_col = -np.ones(self.na * 3, int)
+        a_col[self.a_free] = np.arange(self.n_a)
+        self.acol = a_col[self.i[:, None] * 3 + np.arange(3)]  # (n_r, 3), -1 where fixed
+        self.ocol = self.n_a + self.j * self.na + self.i
+        self.nb = len(bars)
+        self.block = self.t * self.nb + rod_of[self.j]
+        self.lcol = side_of[self.j][:, None] * 3 + np.arange(3)  # (n_r, 3) within the 6-block
+        self.local_first = 8  # first iterations move only the module positions (anchors, offsets held)
+
+    def _weights(self, r):
+        if self.loss == "linear":
+            return np.ones_like(r)
+        z = r * r / 9.0  # f_scale 3 (in units of sigma)
+        if self.loss == "soft_l1":
+            return 1.0 / np.sqrt(1.0 + z)
+        if self.loss == "huber":
+            return np.where(z <= 1.0, 1.0, 1.0 / np.sqrt(z))
+        raise ValueError(f"loss = {self.loss!r}: allowed linear, soft_l1, huber")
+
+    def _rho(self, r):
+        z = r * r / 9.0
+        if self.loss == "linear":
+            return r * r
+        if self.loss == "soft_l1":
+            return 9.0 * 2.0 * (np.sqrt(1.0 + z) - 1.0)
+        return 9.0 * np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
+
+    def _anchors(self, g):
+        A = self.A0.ravel().copy()
+        A[self.a_free] = g[: self.n_a]
+        return A.reshape(self.na, 3), g[self.n_a :].reshape(self.nm, self.na)
+
+    def _eval(self, g, X):
+        A, Off = self._anchors(g)
+        diff = A[self.i] - X[self.t, self.j]
+        dist = np.linalg.norm(diff, axis=1)
+        r = (dist + Off[self.j, self.i] - self.meas) / self.sigma
+        db = X[:, self.bars[:, 0]] - X[:, self.bars[:, 1]]
+        lb = np.linalg.norm(db, axis=2)
+        rb = (lb - self.bl) / self.sigma_bar * self.bar_mask
+        return r, rb, diff / dist[:, None], db / lb[..., None]
+
+    def cost(self, g, X):
+        r, rb, _, _ = self._eval(g, X)
+        return float(self._rho(r).sum() + (rb * rb).sum())
+
+    def solve(self, Off0, X0, max_iter):
+        g = np.concatenate([self.A0.ravel()[self.a_free], Off0.ravel()])
+        X = X0.copy()
+        lam, cost, it = 1e-3, self.cost(g, X), 0
+        T, nb, ng = self.T, self.nb, self.n_g
+        for it in range(1, max_iter + 1):
+            r, rb, u, ub = self._eval(g, X)
+            w = np.sqrt(self._weights(r))
+            rw = r * w
+            Jl = -u / self.sigma * w[:, None]  # (n_r, 3) local entries
+            Ja = u / self.sigma * w[:, None]  # anchor entries (where free)
+            Jo = w / self.sigma  # offset entry
+            # global part: U (ng, ng), bg
+            gcols = np.concatenate([self.acol, self.ocol[:, None]], axis=1)  # (n_r, 4)
+            gvals = np.concatenate([Ja, Jo[:, None]], axis=1)
+            gvals = np.where(gcols >= 0, gvals, 0.0)
+            gc = np.where(gcols >= 0, gcols, 0)
+            U = np.zeros((ng, ng))
+            np.add.at(U, (gc[:, :, None], gc[:, None, :]), gvals[:, :, None] * gvals[:, None, :])
+            bg = np.zeros(ng)
+            np.add.at(bg, gc, gvals * rw[:, None])
+            # local blocks V (T nb, 6, 6), bl (T nb, 6), W (T nb, ng, 6)
+            V = np.zeros((T * nb, 6, 6))
+            np.add.at(
+                V,
+                (self.block[:, None, None], self.lcol[:, :, None], self.lcol[:, None, :]),
+                Jl[:, :, None] * Jl[:, None, :],
+            )
+            blv = np.zeros((T * nb, 6))
+            np.add.at(blv, (self.block[:, None], self.lcol), Jl * rw[:, None])
+            jb = (np.concatenate([ub, -ub], axis=2) * self.bar_mask[..., None]).reshape(T * nb, 6) / self.sigma_bar
+            V += jb[:, :, None] * jb[:, None, :]
+            blv += jb * rb.reshape(-1)[:, None]
+            W = np.zeros((T * nb, ng, 6))
+            np.add.at(
+                W,
+                (self.block[:, None, None], gc[:, :, None], self.lcol[:, None, :]),
+                gvals[:, :, None] * Jl[:, None, :],
+            )
+            while True:
+                dv = np.einsum("bii->bi", V)
+                # Marquardt scaling plus a floor, so that a module seen by no anchor (only its bar)
+                # cannot take huge steps along its null directions
+                Vd = V + lam * (dv + 1e-3 * dv.mean())[..., None] * np.eye(6)
+                Vi = np.linalg.inv(Vd)
+                WVi = W @ Vi
+                S = U + lam * np.diag(np.diag(U) + 1e-3 * np.diag(U).mean()) - np.einsum("bgk,bhk->gh", WVi, W)
+                rhs = -bg + np.einsum("bgk,bk->g", WVi, blv)
+                dg = np.linalg.solve(S, rhs) if it > self.local_first else np.zeros(ng)
+                dl = -np.einsum("bkl,bl->bk", Vi, blv + np.einsum("bgk,g->bk", W, dg))
+                g_new = g + dg
+                X_new = X.copy()
+                dlm = dl.reshape(T, nb, 2, 3)
+                X_new[:, self.bars[:, 0]] += dlm[:, :, 0]
+                X_new[:, self.bars[:, 1]] += dlm[:, :, 1]
+                c_new = self.cost(g_new, X_new)
+                if c_new < cost:
+                    g, X, lam = g_new, X_new, max(lam / 3.0, 1e-9)
+                    done = cost - c_new < 1e-9 * cost and it > self.local_first
+                    cost = c_new
+                    break
+                lam *= 5.0
+                if lam > 1e9:
+                    done = True
+                    break
+            if done:
+                break
+        A, Off = self._anchors(g)
+        return A, Off, X, it
+
+
+def align(estimate: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, float]:
+    """Rigidly align ``estimate`` (n, 3) to ``truth`` (rotation + translation, Kabsch); returns
+    (aligned points, RMS error [m])."""
+    ce, ct = estimate.mean(axis=0), truth.mean(axis=0)
+    rot, _ = Rotation.align_vectors(truth - ct, estimate - ce)
+    aligned = rot.apply(estimate - ce) + ct
+    return aligned, float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))

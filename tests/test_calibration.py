@@ -1,0 +1,55 @@
+"""UWB self-calibration (issue 4, in progress): recover known anchors and offsets from synthetic ranges."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from superball.estimation.calibration import RangeData, align, calibrate
+from superball.model import builtin
+from superball.sensors.uwb import default_anchors
+
+
+def _synthetic(T, noise, drop, seed=0):
+    robot = builtin("superball-v1")
+    rng = np.random.default_rng(seed)
+    idx = robot.rod_node_index
+    P0 = robot.node_positions - robot.node_positions.mean(axis=0)
+    S0 = P0.copy()  # sensor sites 0.1 m in from the strut ends
+    for a, b in idx:
+        u = (P0[b] - P0[a]) / np.linalg.norm(P0[b] - P0[a])
+        S0[a], S0[b] = P0[a] + 0.1 * u, P0[b] - 0.1 * u
+    centres = np.column_stack([rng.uniform(-4, 4, T), rng.uniform(-4, 4, T), np.full(T, 0.75)])
+    rots = Rotation.random(T, random_state=seed + 1)
+    P = np.array([rots[t].apply(S0) + centres[t] for t in range(T)])
+    anchors = default_anchors()
+    Off = rng.normal(3.8, 0.1, (12, 8))
+    m = np.linalg.norm(anchors[None, None] - P[:, :, None], axis=3) + Off[None] + rng.normal(0, noise, (T, 12, 8))
+    m[rng.random(m.shape) < drop] = np.nan
+    bl = np.array([np.linalg.norm(S0[a] - S0[b]) for a, b in idx])
+    return RangeData(m, idx, bl), anchors, Off, P, rng
+
+
+def test_noise_free_calibration_is_exact():
+    data, anchors, Off, P, rng = _synthetic(40, 0.0, 0.0)
+    cal = calibrate(data, anchors + rng.normal(0, 0.1, anchors.shape), loss="linear")
+    assert align(cal.anchors, anchors)[1] < 1e-6
+    assert np.abs(cal.offsets - Off).max() < 1e-6
+    assert cal.residual_rms < 1e-6
+
+
+def test_calibration_recovers_anchors_and_offsets_from_noisy_ranges():
+    data, anchors, Off, P, rng = _synthetic(100, 0.03, 0.0, seed=3)
+    cal = calibrate(data, anchors + rng.normal(0, 0.5, anchors.shape))
+    assert align(cal.anchors, anchors)[1] < 0.05  # issue target: <= 5 cm after rigid alignment
+    assert np.sqrt(np.mean((cal.offsets - Off) ** 2)) < 0.05
+    assert cal.residual_rms == pytest.approx(0.03, abs=0.01)  # down to the range noise
+
+
+def test_degenerate_constellation_is_reported():
+    data, anchors, Off, P, rng = _synthetic(20, 0.03, 0.0)
+    flat = anchors.copy()
+    flat[:, 2] = 1.0
+    with pytest.warns(UserWarning, match="coplanar"):
+        calibrate(data, flat, max_nfev=2)
+    with pytest.raises(ValueError, match="anchors0 must be"):
+        calibrate(data, anchors[:5])
