@@ -53,3 +53,12 @@ def test_degenerate_constellation_is_reported():
         calibrate(data, flat, max_nfev=2)
     with pytest.raises(ValueError, match="anchors0 must be"):
         calibrate(data, anchors[:5])
+
+
+def test_rigid_fit_places_the_robot_from_its_ranges():
+    from superball.estimation.calibration import rigid_fit
+
+    data, anchors, Off, P, rng = _synthetic(20, 0.0, 0.5, seed=4)
+    body = P[0] - P[0].mean(axis=0)  # the synthetic robot is rigid
+    X = rigid_fit(anchors, data.m - Off[None], body)
+    assert np.sqrt(np.mean(np.sum((X - P) ** 2, axis=2))) < 1e-3  # half the ranges missing

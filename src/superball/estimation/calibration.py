@@ -15,12 +15,13 @@ reweighted least squares; exact derivatives. (SciPy's sparse trust-region solver
 tried first and did not converge on 400 samples in 200 evaluations.) The gauge is fixed by
 three or more hand-measured anchors (held), else by pinning anchor 0 (3 coordinates), anchor 1
 (y, z) and anchor 2 (z) at their initial values; compare with the truth after :func:`align`.
-Initial module positions: damped multilateration; modules without a fix are placed opposite
-their bar partner through the robot's centre.
+Initial module positions: a rigid-body fit of the robot's shape per sample when
+``RangeData.body`` is given, else damped multilateration (modules without a fix are placed
+opposite their bar partner through the robot's centre).
 
-Known limitation: with 30-50 % of the ranges rejected the solver can stop in a wrong local
-minimum (anchors 0.2-0.3 m off from +-0.5 m initial anchors); with complete data it recovers
-anchors and offsets to ~2 cm (tests).
+Known limitation: with 50 % of the ranges rejected and no hand-measured anchors, the anchors end
+~15 cm off (residuals at the noise level: anchors and per-pair offsets trade off); three
+hand-measured anchors bring them to ~3 cm; with complete data they are recovered to ~2 cm.
 """
 
 from __future__ import annotations
@@ -39,11 +40,14 @@ class RangeData:
     Attributes:
         m: raw ranges [m], (T, n_modules, n_anchors), NaN where no measurement survived.
         bars: (n_bars, 2) module index pairs on the same bar; bar_lengths [m], (n_bars,).
+        body: optional module positions of the undeformed robot in its own frame [m], (n_modules, 3):
+            used to start every sample from a rigid-body fit to all its ranges.
     """
 
     m: np.ndarray
     bars: np.ndarray
     bar_lengths: np.ndarray
+    body: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -115,6 +119,49 @@ def _fill_gaps(X: np.ndarray, bars: np.ndarray, fallback: np.ndarray) -> np.ndar
     return X
 
 
+def rigid_fit(anchors: np.ndarray, ranges: np.ndarray, body: np.ndarray, starts: int = 12, iterations: int = 25,
+              seed: int = 0) -> np.ndarray:  # fmt: skip
+    """Per sample, the rigid placement R body + c that best fits all its ranges (T, n, n_anchors)
+    [m] (NaN = missing): batched Gauss-Newton on (rotation vector, translation) from ``starts``
+    random orientations, keeping the best; returns module positions (T, n, 3)."""
+    T, n, na = ranges.shape
+    ok = np.isfinite(ranges)
+    r = np.where(ok, ranges, 0.0)
+    body = body - body.mean(axis=0)
+    rng = np.random.default_rng(seed)
+    centre0 = np.broadcast_to(anchors.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + [0.0, 0.0, 0.7], (T, 3))
+    best_x, best_cost = None, np.full(T, np.inf)
+    for _start in range(starts):
+        R = Rotation.random(T, random_state=rng.integers(2**31)).as_matrix()
+        c = np.array(centre0, float)
+        for _ in range(iterations):
+            X = np.einsum("tij,nj->tni", R, body) + c[:, None]
+            d = X[:, :, None] - anchors[None, None]
+            dist = np.linalg.norm(d, axis=3) + 1e-9
+            u = d / dist[..., None]
+            e = (dist - r) * ok
+            arm = X - c[:, None]  # (T, n, 3)
+            # dX = dc + dw x arm  ->  d dist = u . dc + (arm x u) . dw
+            Jw = np.cross(arm[:, :, None], u)
+            J = np.concatenate([u, Jw], axis=3) * ok[..., None]  # (T, n, na, 6)
+            J = J.reshape(T, -1, 6)
+            e = e.reshape(T, -1)
+            H = np.einsum("tki,tkj->tij", J, J) + 1e-3 * np.eye(6)
+            g = np.einsum("tki,tk->ti", J, e)
+            step = -np.linalg.solve(H, g[..., None])[..., 0]
+            norm = np.linalg.norm(step, axis=1, keepdims=True)
+            step *= np.minimum(1.0, 1.0 / np.maximum(norm, 1e-12))
+            c = c + step[:, :3]
+            R = Rotation.from_rotvec(step[:, 3:]).as_matrix() @ R
+        X = np.einsum("tij,nj->tni", R, body) + c[:, None]
+        dist = np.linalg.norm(X[:, :, None] - anchors[None, None], axis=3)
+        cost = (((dist - r) * ok) ** 2).sum(axis=(1, 2))
+        better = cost < best_cost
+        best_cost[better] = cost[better]
+        best_x = X if best_x is None else np.where(better[:, None, None], X, best_x)
+    return best_x
+
+
 def _frame_check(anchors: np.ndarray) -> list[str]:
     out = []
     if len(anchors) < 4:
@@ -158,8 +205,11 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     Off0 = np.broadcast_to(np.asarray(offset0, float), (nm, na)).copy()
     # initial module positions: multilaterate on offset-corrected ranges
     start = A0.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.5])
-    X0 = _fill_gaps(multilaterate(A0, (m - Off0[None]).reshape(-1, na), start).reshape(T, nm, 3),
-                    np.asarray(data.bars, int), start)  # fmt: skip
+    if data.body is not None:
+        X0 = rigid_fit(A0, m - Off0[None], np.asarray(data.body, float))
+    else:
+        X0 = _fill_gaps(multilaterate(A0, (m - Off0[None]).reshape(-1, na), start).reshape(T, nm, 3),
+                        np.asarray(data.bars, int), start)  # fmt: skip
 
     # unknowns: free anchor coordinates and offsets (global), module positions (local, per sample and bar)
     if len(measured) >= 3:
