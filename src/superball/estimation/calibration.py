@@ -339,6 +339,7 @@ class _Problem:
                 (self.block[:, None, None], gc[:, :, None], self.lcol[:, None, :]),
                 gvals[:, :, None] * Jl[:, None, :],
             )
+            W2 = W.transpose(1, 0, 2).reshape(ng, -1)
             while True:
                 dv = np.einsum("bii->bi", V)
                 # Marquardt scaling plus a floor, so that a module seen by no anchor (only its bar)
@@ -346,10 +347,11 @@ class _Problem:
                 Vd = V + lam * (dv + 1e-3 * dv.mean())[..., None] * np.eye(6)
                 Vi = np.linalg.inv(Vd)
                 WVi = W @ Vi
-                S = U + lam * np.diag(np.diag(U) + 1e-3 * np.diag(U).mean()) - np.einsum("bgk,bhk->gh", WVi, W)
-                rhs = -bg + np.einsum("bgk,bk->g", WVi, blv)
+                WVi2 = WVi.transpose(1, 0, 2).reshape(ng, -1)  # one GEMM for the Schur complement
+                S = U + lam * np.diag(np.diag(U) + 1e-3 * np.diag(U).mean()) - WVi2 @ W2.T
+                rhs = -bg + WVi2 @ blv.reshape(-1)
                 dg = np.linalg.solve(S, rhs) if it > self.local_first else np.zeros(ng)
-                dl = -np.einsum("bkl,bl->bk", Vi, blv + np.einsum("bgk,g->bk", W, dg))
+                dl = -(Vi @ (blv + (W2.T @ dg).reshape(-1, 6))[..., None])[..., 0]
                 g_new = g + dg
                 X_new = X.copy()
                 dlm = dl.reshape(T, nb, 2, 3)
