@@ -146,7 +146,7 @@ class FaceClassifier:
         try:
             with np.load(path, allow_pickle=False) as z:
                 X, y, meta = z["X"], z["y"], json.loads(str(z["meta"]))
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, EOFError, ValueError, KeyError) as e:
             raise ValueError(
                 f"face classifier {path} is not a superball face model (.npz with X, y, meta): {e}"
             ) from None

@@ -162,7 +162,7 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
     try:
         manifest = json.loads(mf.read_text())
         data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
-    except (json.JSONDecodeError, KeyError, OSError, ValueError) as e:
+    except (json.JSONDecodeError, KeyError, OSError, EOFError, ValueError) as e:
         raise ValueError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
     if robot is not None and manifest.get("robot") != robot.name:
         raise ValueError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")

@@ -54,14 +54,18 @@ def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     return out
 
 
-def steering_sides(sim: Simulator, face: int, yaw: float = 0.0) -> dict[str, int]:
-    """Which flank face is on the left (+y) and right (-y) when starting on ``face`` heading +x."""
-    rot = sim.face_rotation(face, sim._heading_yaw(face) + yaw)
-    p = sim.robot.node_positions @ rot.T
-    flank = [int(f) for f in sim.robot.meta["flank"]]
-    y = {f: float(p[list(sim.faces[f].nodes)].mean(axis=0)[1] - p.mean(axis=0)[1]) for f in flank}
-    left = max(flank, key=lambda f: y[f])
-    return {"left": left, "right": min(flank, key=lambda f: y[f])}
+def steering_sides(sim: Simulator, face: int, heading=(1.0, 0.0)) -> dict[str, int]:
+    """Which flank face is on the left and right of ``heading`` (x, y) when resting on ``face``
+    (the simulator's reset placement of that face)."""
+    h = np.asarray(heading, float)[:2]
+    h = h / np.linalg.norm(h)
+    rot = sim.face_rotation(face, sim._heading_yaw(face))
+    p = (sim.robot.node_positions - sim.robot.node_positions.mean(axis=0)) @ rot.T
+    side = {}
+    for f in flank_motors(sim.robot):
+        c = p[list(sim.faces[f].nodes)].mean(axis=0)[:2]
+        side[f] = float(h[0] * c[1] - h[1] * c[0])  # > 0: left of the heading
+    return {"left": max(side, key=side.get), "right": min(side, key=side.get)}
 
 
 @dataclass
@@ -238,16 +242,21 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     return {"robot": robot.name, "motors": names, "settings": settings.__dict__, "configurations": out}
 
 
+def _config_text(path: str | Path | None) -> tuple[str, str]:
+    """(text, name for messages) of a configuration file, or of the packaged v1 data."""
+    if path is None:
+        return resources.files("superball.control").joinpath(
+            "data", DEFAULT_CONFIGS
+        ).read_text(), f"packaged {DEFAULT_CONFIGS}"
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"stepwise configuration file {p} does not exist")
+    return p.read_text(), str(p)
+
+
 def load_configs(path: str | Path | None, robot: Tensegrity) -> dict[int, np.ndarray]:
     """Ring face -> retractions from a search file (default: the packaged v1 data)."""
-    if path is None:
-        text = resources.files("superball.control").joinpath("data", DEFAULT_CONFIGS).read_text()
-        where = f"packaged {DEFAULT_CONFIGS}"
-    else:
-        p = Path(path)
-        if not p.exists():
-            raise ValueError(f"stepwise configuration file {p} does not exist")
-        text, where = p.read_text(), str(p)
+    text, where = _config_text(path)
     try:
         d = json.loads(text)
         if d["robot"] != robot.name:
@@ -312,9 +321,9 @@ def choose_timing(robot: Tensegrity, configs: dict, classifier: FaceClassifier, 
 
 def load_timing(path: str | Path | None = None) -> dict:
     """The ``timing`` entry of a configuration file (default: the packaged v1 data)."""
-    if path is None:
-        text = resources.files("superball.control").joinpath("data", DEFAULT_CONFIGS).read_text()
-    else:
-        text = Path(path).read_text()
-    t = json.loads(text).get("timing") or {}
+    text, where = _config_text(path)
+    try:
+        t = json.loads(text).get("timing") or {}
+    except (json.JSONDecodeError, AttributeError) as e:
+        raise ValueError(f"{where}: not a stepwise configuration file ({type(e).__name__}: {e})") from None
     return {"move_time": float(t.get("move_time", 2.0)), "relax_time": float(t.get("relax_time", 1.0))}

@@ -176,7 +176,7 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
 
 
 def cmd_steer(args) -> int:
-    from ..control.stepwise import StepwiseController, flank_motors, run_controller
+    from ..control.stepwise import StepwiseController, run_controller, steering_sides
     from ..model import get_robot
     from ..physics.mujoco_sim import Simulator
 
@@ -195,14 +195,8 @@ def cmd_steer(args) -> int:
     p = straight["path"]
     heading = (p[-1] - p[0])[:2]
     heading /= np.linalg.norm(heading)
-    centre = robot.node_positions.mean(axis=0)
-    rot = sim.face_rotation(sim.default_face(), sim._heading_yaw(sim.default_face()))
-    pos = (robot.node_positions - centre) @ rot.T
-    side = {}
-    for f in flank_motors(robot):
-        c = pos[list(sim.faces[f].nodes)].mean(axis=0)[:2]
-        side[f] = float(heading[0] * c[1] - heading[1] * c[0])  # > 0: left of the heading
-    left, right = max(side, key=side.get), min(side, key=side.get)
+    sides = steering_sides(sim, sim.default_face(), heading)
+    left, right = sides["left"], sides["right"]
     runs = {"straight": straight, "left": run_controller(sim, mk(left, args.squeeze), args.duration),
             "right": run_controller(sim, mk(right, args.squeeze), args.duration)}  # fmt: skip
     s = {"robot": robot.name, "squeeze_m": args.squeeze, "left_flank_face": left, "right_flank_face": right}

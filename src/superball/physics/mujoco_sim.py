@@ -105,7 +105,6 @@ class Simulator:
         tri = self.robot.node_positions[self._face_idx]
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self._face_sign = np.sign(((tri.mean(axis=1) - self.robot.node_positions.mean(axis=0)) * cross).sum(axis=1))
-        self._face_sites = self._node_site[self._face_idx.T]  # (3, F) site ids of the face corners
         self.time = 0.0
 
     # ---- set-up ------------------------------------------------------------------
@@ -404,14 +403,17 @@ class Simulator:
         return float(-self.data.actuator_force[self._act].min())
 
     def current_bottom_face(self) -> int:
-        """Bottom face of the current configuration (fast path of :func:`~superball.model.topology.bottom_face`:
-        the faces' winding is fixed once from the design geometry; a test checks both agree)."""
+        """Bottom face of the current configuration."""
+        mujoco.mj_kinematics(self.model, self.data)
+        return self._bottom_face(self.data.site_xpos[self._node_site])
+
+    def _bottom_face(self, node_pos: np.ndarray) -> int:
+        """Fast path of :func:`~superball.model.topology.bottom_face` for node positions (n, 3) [m]:
+        the faces' winding is fixed once from the design geometry (a test checks both agree)."""
         if len(self._face_idx) == 0:
             return -1
-        mujoco.mj_kinematics(self.model, self.data)
-        p = self.data.site_xpos
-        a = p[self._face_sites[0]]
-        u, v = p[self._face_sites[1]] - a, p[self._face_sites[2]] - a
+        a = node_pos[self._face_idx[:, 0]]
+        u, v = node_pos[self._face_idx[:, 1]] - a, node_pos[self._face_idx[:, 2]] - a
         nx = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
         ny = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
         nz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]

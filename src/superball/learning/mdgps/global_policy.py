@@ -137,6 +137,6 @@ class MLPPolicy:
                 n = len(meta["hidden"]) + 1
                 pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
                 pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, EOFError, KeyError, ValueError) as e:
             raise ValueError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
         return pol
