@@ -9,7 +9,7 @@ from superball.model import builtin
 from superball.sensors.uwb import default_anchors
 
 
-def _synthetic(T, noise, drop, seed=0):
+def _synthetic(T, noise, drop, seed=0, pair_offsets=False):
     robot = builtin("superball-v1")
     rng = np.random.default_rng(seed)
     idx = robot.rod_node_index
@@ -22,7 +22,10 @@ def _synthetic(T, noise, drop, seed=0):
     rots = Rotation.random(T, random_state=seed + 1)
     P = np.array([rots[t].apply(S0) + centres[t] for t in range(T)])
     anchors = default_anchors()
-    Off = rng.normal(3.8, 0.1, (12, 8))
+    if pair_offsets:
+        Off = rng.normal(3.8, 0.1, (12, 8))
+    else:  # o_ja = d_j + d_a: one antenna delay per device
+        Off = rng.normal(1.9, 0.07, 12)[:, None] + rng.normal(1.9, 0.07, 8)[None, :]
     m = np.linalg.norm(anchors[None, None] - P[:, :, None], axis=3) + Off[None] + rng.normal(0, noise, (T, 12, 8))
     m[rng.random(m.shape) < drop] = np.nan
     bl = np.array([np.linalg.norm(S0[a] - S0[b]) for a, b in idx])
@@ -35,6 +38,15 @@ def test_noise_free_calibration_is_exact():
     assert align(cal.anchors, anchors)[1] < 1e-6
     assert np.abs(cal.offsets - Off).max() < 1e-6
     assert cal.residual_rms < 1e-6
+
+
+def test_pair_offset_model_recovers_free_offsets():
+    data, anchors, Off, P, rng = _synthetic(40, 0.0, 0.0, seed=2, pair_offsets=True)
+    cal = calibrate(data, anchors + rng.normal(0, 0.1, anchors.shape), loss="linear", offsets="pair")
+    assert align(cal.anchors, anchors)[1] < 1e-6
+    assert np.abs(cal.offsets - Off).max() < 1e-6
+    with pytest.raises(ValueError, match="offsets = 'x'"):
+        calibrate(data, anchors, offsets="x")
 
 
 def test_calibration_recovers_anchors_and_offsets_from_noisy_ranges():

@@ -1,4 +1,4 @@
-"""``superball`` command line: robots, export-mjcf, sim, view, landing."""
+"""``superball`` command line: robots, export-mjcf, sim, view, landing, locomotion, safety, state estimation."""
 
 from __future__ import annotations
 
@@ -202,6 +202,9 @@ def parser() -> argparse.ArgumentParser:
     from .control.safety_cli import add_parser as add_safety
 
     add_safety(sub)
+    from .estimation.cli import add_parser as add_estimation
+
+    add_estimation(sub)
     return p
 
 

@@ -174,7 +174,8 @@ def _frame_check(anchors: np.ndarray) -> list[str]:
 
 
 def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray = 3.8, measured: dict | None = None,
-              sigma: float = 0.03, sigma_bar: float = 0.01, loss: str = "soft_l1", max_nfev: int = 100) -> Calibration:  # fmt: skip
+              sigma: float = 0.03, sigma_bar: float = 0.01, loss: str = "cauchy", max_nfev: int = 300,
+              offsets: str = "module") -> Calibration:  # fmt: skip
     """Jointly estimate anchors, offsets and module positions (see the module docstring).
 
     Args:
@@ -182,7 +183,12 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
         offset0: initial offsets [m] (a scalar: the typical antenna-delay offset, ~3.8 m raw).
         measured: hand-measured anchors {index: (x, y, z)} [m]; three or more fix the frame.
         sigma / sigma_bar: range noise and bar-length tolerance [m] (residual scales).
-        loss: robust loss of ``least_squares`` (``soft_l1``, ``huber``, ``linear``, ...).
+        offsets: ``module``: each offset is the sum of two antenna delays, o_ja = d_j + d_a (the
+            DWM1000's delay is a property of each device; 20 unknowns for 12 modules and 8
+            anchors); ``pair``: one free offset per module-anchor pair as in the thesis (96).
+        loss: robust loss: ``cauchy`` (default; redescending, so the late non-line-of-sight packets
+            that pass the signal-power test barely pull; solved after a soft-L1 stage, from its
+            result), ``soft_l1``, ``huber`` or ``linear``.
     """
     m = np.asarray(data.m, float)
     T, nm, na = m.shape
@@ -227,8 +233,20 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
         rod_of[a], side_of[a], rod_of[b], side_of[b] = k, 0, k, 1
     if np.any(rod_of < 0):
         raise ValueError("every module must be on one bar (data.bars)")
-    problem = _Problem(m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss)
-    A, Off, X, nfev = problem.solve(Off0, X0, max_nfev)
+    if offsets not in ("module", "pair"):
+        raise ValueError(f"offsets = {offsets!r}: allowed 'module' (o_ja = d_j + d_a), 'pair' (one per pair)")
+    problem = _Problem(m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss, offsets)
+    if loss == "cauchy":
+        # graduated non-convexity: the Cauchy scale shrinks 30 -> 10 -> 3 sigma, each stage from the
+        # last one's result (at 3 sigma from a rough layout every residual looks like an outlier)
+        nfev, Off, X = 0, Off0, X0
+        for scale, ftol in ((30.0, 1e-4), (10.0, 1e-4), (3.0, 1e-6)):  # early stages only warm-start
+            problem.f_scale, problem.ftol = scale, ftol
+            A, Off, X, n = problem.solve(Off, X, max(max_nfev - nfev, 1))
+            problem.A0, problem.local_first = A.copy(), 0  # later stages start from a good layout
+            nfev += n
+    else:
+        A, Off, X, nfev = problem.solve(Off0, X0, max_nfev)
     t_idx, j_idx, i_idx = np.nonzero(use)
     res = np.linalg.norm(A[i_idx] - X[t_idx, j_idx], axis=1) + Off[j_idx, i_idx] - m[t_idx, j_idx, i_idx]
     return Calibration(A, Off, X, float(np.sqrt(np.mean(res**2))), len(res), nfev, tuple(warn))
@@ -240,7 +258,8 @@ class _Problem:
     free anchor coordinates and the offsets (as in bundle adjustment). Robust losses by iteratively
     reweighted least squares."""
 
-    def __init__(self, m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss):
+    def __init__(self, m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss, offsets="module"):
+        self.offsets = offsets
         self.T, self.nm, self.na = m.shape
         self.A0, self.fixed = A0, fixed
         self.t, self.j, self.i = np.nonzero(use)
@@ -253,11 +272,15 @@ class _Problem:
         self.sigma, self.sigma_bar, self.loss = sigma, sigma_bar, loss
         self.a_free = np.flatnonzero(~fixed.ravel())
         self.n_a = len(self.a_free)
-        self.n_g = self.n_a + self.nm * self.na
         a_col = -np.ones(self.na * 3, int)
         a_col[self.a_free] = np.arange(self.n_a)
         self.acol = a_col[self.i[:, None] * 3 + np.arange(3)]  # (n_r, 3), -1 where fixed
-        self.ocol = self.n_a + self.j * self.na + self.i
+        if self.offsets == "pair":  # one unknown o_ja per module-anchor pair
+            self.n_g = self.n_a + self.nm * self.na
+            self.ocol = (self.n_a + self.j * self.na + self.i)[:, None]
+        else:  # o_ja = d_j + d_a: one delay per module and per anchor, anchor 0's held (the split is free)
+            self.n_g = self.n_a + self.nm + self.na - 1
+            self.ocol = np.column_stack([self.n_a + self.j, np.where(self.i > 0, self.n_a + self.nm + self.i - 1, -1)])
         self.nb = len(bars)
         self.block = self.t * self.nb + rod_of[self.j]
         self.lcol = side_of[self.j][:, None] * 3 + np.arange(3)  # (n_r, 3) within the 6-block
@@ -266,25 +289,43 @@ class _Problem:
     def _weights(self, r):
         if self.loss == "linear":
             return np.ones_like(r)
-        z = r * r / 9.0  # f_scale 3 (in units of sigma)
+        z = r * r / self.f_scale**2  # residuals in units of sigma
         if self.loss == "soft_l1":
             return 1.0 / np.sqrt(1.0 + z)
         if self.loss == "huber":
             return np.where(z <= 1.0, 1.0, 1.0 / np.sqrt(z))
-        raise ValueError(f"loss = {self.loss!r}: allowed linear, soft_l1, huber")
+        if self.loss == "cauchy":
+            return 1.0 / (1.0 + z)
+        raise ValueError(f"loss = {self.loss!r}: allowed linear, soft_l1, huber, cauchy")
 
     def _rho(self, r):
-        z = r * r / 9.0
+        f2 = self.f_scale**2
+        z = r * r / f2
         if self.loss == "linear":
             return r * r
         if self.loss == "soft_l1":
-            return 9.0 * 2.0 * (np.sqrt(1.0 + z) - 1.0)
-        return 9.0 * np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
+            return f2 * 2.0 * (np.sqrt(1.0 + z) - 1.0)
+        if self.loss == "cauchy":
+            return f2 * np.log1p(z)
+        return f2 * np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
 
     def _anchors(self, g):
         A = self.A0.ravel().copy()
         A[self.a_free] = g[: self.n_a]
-        return A.reshape(self.na, 3), g[self.n_a :].reshape(self.nm, self.na)
+        if self.offsets == "pair":
+            return A.reshape(self.na, 3), g[self.n_a :].reshape(self.nm, self.na)
+        d_mod = g[self.n_a : self.n_a + self.nm]
+        d_anc = np.concatenate([[self.d_anchor0], g[self.n_a + self.nm :]])
+        return A.reshape(self.na, 3), d_mod[:, None] + d_anc[None, :]
+
+    def _pack_offsets(self, Off):
+        """Offset unknowns of ``Off`` (nm, na): the pairs, or delays fitted to it (anchor 0 held)."""
+        if self.offsets == "pair":
+            return Off.ravel()
+        self.d_anchor0 = float(np.mean(Off)) / 2 if self.d_anchor0 is None else self.d_anchor0
+        d_mod = Off[:, 0] - self.d_anchor0
+        d_anc = (Off - d_mod[:, None]).mean(axis=0)[1:]
+        return np.concatenate([d_mod, d_anc])
 
     def _eval(self, g, X):
         A, Off = self._anchors(g)
@@ -300,8 +341,14 @@ class _Problem:
         r, rb, _, _ = self._eval(g, X)
         return float(self._rho(r).sum() + (rb * rb).sum())
 
+    ftol = 1e-6  # stop when an accepted step lowers the cost by less than this share
+    f_scale = 3.0  # robust-loss scale in units of sigma
+
+    offsets = "module"  # offset model: "module" (o_ja = d_j + d_a) or "pair" (free o_ja)
+    d_anchor0 = None  # held delay of anchor 0 [m] (module model)
+
     def solve(self, Off0, X0, max_iter):
-        g = np.concatenate([self.A0.ravel()[self.a_free], Off0.ravel()])
+        g = np.concatenate([self.A0.ravel()[self.a_free], self._pack_offsets(Off0)])
         X = X0.copy()
         lam, cost, it = 1e-3, self.cost(g, X), 0
         T, nb, ng = self.T, self.nb, self.n_g
@@ -313,8 +360,8 @@ class _Problem:
             Ja = u / self.sigma * w[:, None]  # anchor entries (where free)
             Jo = w / self.sigma  # offset entry
             # global part: U (ng, ng), bg
-            gcols = np.concatenate([self.acol, self.ocol[:, None]], axis=1)  # (n_r, 4)
-            gvals = np.concatenate([Ja, Jo[:, None]], axis=1)
+            gcols = np.concatenate([self.acol, self.ocol], axis=1)  # (n_r, 4 or 5)
+            gvals = np.concatenate([Ja, np.repeat(Jo[:, None], self.ocol.shape[1], axis=1)], axis=1)
             gvals = np.where(gcols >= 0, gvals, 0.0)
             gc = np.where(gcols >= 0, gcols, 0)
             U = np.zeros((ng, ng))
@@ -360,7 +407,7 @@ class _Problem:
                 c_new = self.cost(g_new, X_new)
                 if c_new < cost:
                     g, X, lam = g_new, X_new, max(lam / 3.0, 1e-9)
-                    done = cost - c_new < 1e-9 * cost and it > self.local_first
+                    done = cost - c_new < self.ftol * cost and it > self.local_first
                     cost = c_new
                     break
                 lam *= 5.0

@@ -98,6 +98,10 @@ class RangingNoise:
         nlos_bias: mean excess path of a non-line-of-sight packet [m] (exponential).
         reject_nlos / reject_los: probability that the signal-power test rejects a NLOS / LOS packet.
         offset_mean / offset_std: antenna-delay pair offsets o_ij [m] ([release]: raw ~3.8 m).
+        offset_model: ``module``: o_ij = d_i + d_j + e_ij with one antenna delay d per device
+            (std offset_std / sqrt 2, so o_ij still spreads by offset_std) and a small pair term e_ij
+            (std ``pair_std``: antenna orientation, board differences); ``pair``: every o_ij drawn
+            independently (the thesis's per-pair model taken literally).
     """
 
     sigma: float = 0.03
@@ -107,6 +111,8 @@ class RangingNoise:
     reject_los: float = 0.4
     offset_mean: float = 3.8
     offset_std: float = 0.1
+    offset_model: str = "module"
+    pair_std: float = 0.005
 
     @property
     def rejection_rate(self) -> float:
@@ -155,7 +161,8 @@ class UWBNetwork:
     Args:
         n_robot: modules on the robot (one per end cap); anchors: (n_anchors, 3) positions [m].
         mode: ``broadcast`` (15 Hz cycle, 1 ms slots) or ``pairwise``.
-        rate: cycle rate [Hz]; noise: error model; seed: clocks, offsets and noise.
+        rate: cycle rate [Hz]; noise: error model; seed: the hardware (clocks, pair offsets) and,
+        unless ``noise_seed`` is given, the noise; noise_seed: the per-run noise and packet losses.
     """
 
     n_robot: int
@@ -165,6 +172,7 @@ class UWBNetwork:
     noise: RangingNoise = field(default_factory=RangingNoise)
     seed: int = 0
     clock_drift_ppm: float = 20.0
+    noise_seed: int | None = None
 
     def __post_init__(self):
         self.anchors = np.asarray(self.anchors, float).reshape(-1, 3)
@@ -174,10 +182,19 @@ class UWBNetwork:
         self.clocks = [
             Clock(float(rng.uniform(0, 1e3)), float(rng.uniform(-1, 1) * self.clock_drift_ppm)) for _ in range(n)
         ]
-        off = rng.normal(self.noise.offset_mean, self.noise.offset_std, (n, n))
+        nz = self.noise
+        if nz.offset_model == "pair":
+            off = rng.normal(nz.offset_mean, nz.offset_std, (n, n))
+        elif nz.offset_model == "module":
+            d = rng.normal(nz.offset_mean / 2, nz.offset_std / np.sqrt(2), n)
+            off = d[:, None] + d[None, :] + rng.normal(0.0, nz.pair_std, (n, n))
+        else:
+            raise ValueError(f"offset_model = {nz.offset_model!r}: allowed 'module', 'pair'")
         self.offsets = np.triu(off, 1) + np.triu(off, 1).T  # o_ij = o_ji
         self.robot_ids = list(range(self.n_robot))
         self.anchor_ids = list(range(self.n_robot, n))
+        if self.noise_seed is not None:
+            self._rng = np.random.default_rng(self.noise_seed)
         self.pairs = schedule_pairs(self.robot_ids, self.anchor_ids, self.mode)
         dur = cycle_duration(n, len(self.pairs), self.mode)
         if dur > 1.0 / self.rate:

@@ -1,0 +1,193 @@
+"""Spring-mass process model of the UKF (§5.2.1), batched over many states at once.
+
+Point masses at the nodes (each strut's mass split over its two ends), linear spring-dampers for the
+cables that only pull,
+
+    tension_k = max(0, K_k (L_k - L0_k) + c_k dL_k/dt)     (= q_k L_k of the thesis, q = K(1 - L0/L) + ...)
+
+rigid struts, gravity, and a flat ground at z = 0 touching the end-cap spheres, with Coulomb
+friction. Integrated by semi-implicit Euler with a fixed internal step (5 ms, [release]):
+
+1. v += dt F_cables / m + dt g,
+2. ground contact at the velocity level: the downward speed of a cap is limited so that it ends
+   the step on the ground (or stops sinking when it already penetrates), and the normal impulse
+   this takes, j_n, bounds the Coulomb friction impulse: the tangential speed is cut by at most
+   mu j_n (stick when that stops it, slip otherwise). Unlike a penalty spring this is stable at any
+   step and any penetration (sigma points and poor initial states often start below ground),
+3. x += dt v, then a penetrating cap is moved out by a share of its depth (a position
+   correction that adds no energy),
+4. each strut is projected back to its length (centre kept, relative velocity along the strut
+   removed). Struts share no nodes in a class-1 tensegrity, so one projection per strut is exact.
+
+The same code runs on NumPy arrays and, jitted, on JAX arrays (``backend``); a batch of S states
+(S, n, 3) goes through in one call, so the UKF propagates all sigma points together. JAX runs in
+64-bit (the sigma points of alpha = 0.0139 differ from the mean by ~1e-3 of the state spread, and
+the mean weight is ~-5000).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.structure import Tensegrity
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class Ground:
+    """Flat ground at ``height`` [m] with Coulomb ``friction``; a penetrating cap is moved out by
+    ``restitution_depth`` of its depth per step (a position correction: inelastic, no bounce)."""
+
+    friction: float = 1.0
+    height: float = 0.0
+    restitution_depth: float = 0.5
+
+
+class SpringMass:
+    """Spring-mass net of ``robot`` (payload-free).
+
+    Args:
+        robot: the tensegrity description; dt: internal step [s]; ground: contact model;
+        gravity: [m/s^2] (down = -z); backend: ``jax`` (jitted, 64-bit) or ``numpy``.
+
+    Attributes: n (nodes), mass (n,) [kg], ends/k/c/rest (cables), motor_index, bars, bar_length [m],
+    cap_radius (n,) [m].
+    """
+
+    def __init__(self, robot: Tensegrity, dt: float = 0.005, ground: Ground = Ground(), gravity: float = G,
+                 backend: str = "jax"):  # fmt: skip
+        if robot.payloads:
+            raise ValueError(f"{robot.name}: the spring-mass model handles payload-free robots only")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt} s: must be > 0")
+        if backend not in ("jax", "numpy"):
+            raise ValueError(f"backend = {backend!r}: allowed 'jax', 'numpy'")
+        self.robot, self.dt, self.backend, self.gravity = robot, float(dt), backend, float(gravity)
+        idx = {n: i for i, n in enumerate(robot.node_names)}
+        self.n = robot.n_nodes
+        self.ends = np.array([[idx[e] for e in c.ends] for c in robot.cables])
+        self.k = np.array([c.stiffness for c in robot.cables], float)
+        self.c = np.array([c.damping for c in robot.cables], float)
+        self.rest = np.array([robot.cable_rest_length(c) for c in robot.cables], float)
+        self.motor_index = np.array([k for k, c in enumerate(robot.cables) if c.actuated], dtype=int)
+        self.bars = robot.rod_node_index.copy()
+        self.bar_length = np.array([robot.rod_length(r) for r in robot.rods], float)
+        self.mass = np.zeros(self.n)
+        self.cap_radius = np.zeros(self.n)
+        for rod, (a, b) in zip(robot.rods, self.bars):
+            self.mass[[a, b]] = rod.mass / 2
+            self.cap_radius[[a, b]] = rod.cap_radius
+        self.ground = ground
+        self.sweeps = 4
+        self._inc = np.zeros((self.n, len(self.ends)))  # node x cable: +1 at the first end, -1 at the second
+        self._inc[self.ends[:, 0], np.arange(len(self.ends))] = 1.0
+        self._inc[self.ends[:, 1], np.arange(len(self.ends))] = -1.0
+        self._jit = {}
+
+    def rest_lengths(self, motor_position: np.ndarray) -> np.ndarray:
+        """Cable rest lengths (n_cables,) [m] for motor positions (n_motors,) [m] (+ = reeled in)."""
+        mp = np.asarray(motor_position, float).reshape(-1)
+        if len(mp) != len(self.motor_index):
+            raise ValueError(f"motor positions must have {len(self.motor_index)} values, got {len(mp)}")
+        rest = self.rest.copy()
+        rest[self.motor_index] -= mp
+        return rest
+
+    # ---- one internal step, written once for NumPy and JAX -------------------------------------
+    def _step(self, xp, X, V, rest):
+        gnd = self.ground
+        d = X[:, self.ends[:, 1]] - X[:, self.ends[:, 0]]  # (S, C, 3)
+        L = xp.sqrt((d * d).sum(-1))
+        u = d / L[..., None]
+        rate = (u * (V[:, self.ends[:, 1]] - V[:, self.ends[:, 0]])).sum(-1)
+        t = xp.where(L > rest, xp.maximum(self.k * (L - rest) + self.c * rate, 0.0), 0.0)  # (S, C)
+        F = xp.einsum("nc,scx->snx", self._inc, t[..., None] * u)  # cable pulls node 0 towards node 1
+        V = V + self.dt * F / self.mass[:, None]
+        V = xp.stack([V[..., 0], V[..., 1], V[..., 2] - self.dt * self.gravity], -1)
+        a, b = self.bars[:, 0], self.bars[:, 1]
+        order = np.argsort(np.concatenate([a, b]))
+        pen = self.cap_radius + gnd.height - X[..., 2]  # (S, n), > 0 = penetrating
+        floor = xp.minimum(pen, 0.0) / self.dt
+        # velocity constraints, a few Gauss-Seidel sweeps: rigid struts (no stretch rate), then the
+        # ground (a cap ends the step on the surface and does not sink further when it already
+        # penetrates) with a Coulomb friction impulse bounded by mu x the normal impulse
+        db = X[:, b] - X[:, a]
+        ub = db / xp.sqrt((db * db).sum(-1))[..., None]
+        for _ in range(self.sweeps):
+            vrel = ((V[:, b] - V[:, a]) * ub).sum(-1)[..., None] * ub
+            V = xp.concatenate([V[:, a] + 0.5 * vrel, V[:, b] - 0.5 * vrel], axis=1)[:, order]
+            vz = V[..., 2]
+            vz_new = xp.maximum(vz, floor)
+            jn = vz_new - vz  # normal impulse per unit mass [m/s], >= 0
+            vt = xp.sqrt(V[..., 0] ** 2 + V[..., 1] ** 2)
+            cut = gnd.friction * jn
+            scale = xp.where(vt > cut, 1.0 - cut / xp.maximum(vt, 1e-12), 0.0)
+            V = xp.stack([V[..., 0] * scale, V[..., 1] * scale, vz_new], -1)
+        X = X + self.dt * V
+        # position corrections (no velocity, so no energy is added): penetration, then strut lengths
+        pen = self.cap_radius + gnd.height - X[..., 2]
+        X = xp.stack([X[..., 0], X[..., 1], X[..., 2] + gnd.restitution_depth * xp.maximum(pen, 0.0)], -1)
+        ctr = 0.5 * (X[:, a] + X[:, b])
+        db = X[:, b] - X[:, a]
+        ub = db / xp.sqrt((db * db).sum(-1))[..., None]
+        half = 0.5 * self.bar_length[:, None]
+        X = xp.concatenate([ctr - half * ub, ctr + half * ub], axis=1)[:, order]
+        return X, V
+
+    def _run_numpy(self, X, V, rest, steps):
+        for _ in range(steps):
+            X, V = self._step(np, X, V, rest)
+        return X, V
+
+    def _jax_fn(self):
+        """One jitted function for every step count (a dynamic loop bound: compiled once per batch shape)."""
+        if "run" not in self._jit:
+            import jax
+            import jax.numpy as jnp
+
+            def run(X, V, rest, steps):
+                body = lambda _, s: self._step(jnp, s[0], s[1], rest)  # noqa: E731
+                return jax.lax.fori_loop(0, steps, body, (X, V))
+
+            self._jit["run"] = jax.jit(run)
+        return self._jit["run"]
+
+    def simulate(
+        self, X: np.ndarray, V: np.ndarray, rest: np.ndarray, duration: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance a batch of states by ``duration`` [s] (rounded to whole internal steps).
+
+        Args: X, V: node positions [m] and velocities [m/s], (S, n, 3) or (n, 3); rest: cable rest
+        lengths [m], (n_cables,). Returns the new (X, V) with the input's shape (NumPy arrays)."""
+        single = np.ndim(X) == 2
+        X = np.asarray(X, float).reshape(-1, self.n, 3)
+        V = np.asarray(V, float).reshape(-1, self.n, 3)
+        rest = np.asarray(rest, float)
+        steps = max(int(round(duration / self.dt)), 0)
+        if steps == 0:
+            out = (X, V)
+        elif self.backend == "numpy":
+            out = self._run_numpy(X, V, rest, steps)
+        else:
+            import jax
+
+            with jax.enable_x64(True):
+                Xo, Vo = self._jax_fn()(X, V, rest, np.int32(steps))
+                out = (np.asarray(Xo), np.asarray(Vo))
+        return (out[0][0], out[1][0]) if single else out
+
+    def propagate(self, states: np.ndarray, rest: np.ndarray, duration: float) -> np.ndarray:
+        """UKF process function: states (S, 6n) = [positions, velocities] flattened -> (S, 6n)."""
+        s = np.asarray(states, float)
+        S = len(s)
+        X, V = s[:, : 3 * self.n].reshape(S, self.n, 3), s[:, 3 * self.n :].reshape(S, self.n, 3)
+        X, V = self.simulate(X, V, rest, duration)
+        return np.concatenate([X.reshape(S, -1), V.reshape(S, -1)], axis=1)
+
+    def tensions(self, X: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        """Static cable tensions [N] (no damping term) for positions (..., n, 3)."""
+        d = X[..., self.ends[:, 1], :] - X[..., self.ends[:, 0], :]
+        return self.k * np.maximum(np.linalg.norm(d, axis=-1) - rest, 0.0)

@@ -1,0 +1,321 @@
+"""SUPERball state estimation (§5.2): a UKF on the spring-mass net fusing UWB ranges and IMU bar axes.
+
+State y = [node positions N (n, 3), node velocities dN/dt (n, 3)] flattened, L = 6n (72 for
+SUPERball, so 145 sigma points). At every fused ranging message (10 Hz) the filter
+
+1. predicts with the spring-mass model (:mod:`.springmass`, 5 ms internal steps) from the last
+   message, with the cable rest lengths from the motor encoders, all sigma points in one call;
+2. updates with whatever arrived: anchor ranges |site_j - A_a| + o_ja, end-cap-to-end-cap ranges
+   |site_j - site_i| + o_ji (sites = the UWB modules, ``sensor_offset`` in from the strut ends) and
+   the strut axes from the Madgwick orientations of the end-cap IMUs, each scalar gated on its
+   normalised innovation.
+
+It reads only a sensor log and a calibration, so it runs the same on simulated and real recordings.
+Settings of §5.3.3: ``full``, ``no_imu``, ``constant_offsets``, ``four_anchors``.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from ..io.sensor_log import ENCODERS, IMU, UWB, SensorLog
+from ..model.structure import Tensegrity
+from ..model.topology import bottom_face, faces
+from ..sensors.imu import bar_axes, madgwick
+from .calibration import rigid_fit
+from .springmass import SpringMass
+from .ukf import UKF, UKFParams
+
+SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What the filter needs from the calibration: anchors (A, 3) [m], anchor-module offsets
+    (n, A) [m] and module-module offsets (n, n) [m] (NaN = never seen, the median is used)."""
+
+    anchors: np.ndarray
+    anchor_offsets: np.ndarray
+    robot_offsets: np.ndarray
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Filter options (SI).
+
+    Attributes:
+        use_imu: fuse the IMU strut axes; anchors: anchor indices used (None = all);
+        constant_offsets: replace every calibrated offset by their median; robot_ranges: fuse
+            end-cap-to-end-cap ranges.
+        sigma_range: range noise std [m] (3 cm, [release]); sigma_axis: strut-axis noise std (unit vector
+            components, ~rad).
+        q_pos / q_vel: process noise std per second^0.5 of positions [m] and velocities [m/s]
+            (covariance q^2 dt I per prediction of dt seconds).
+        gate: drop scalars whose |innovation| exceeds gate x predicted std (None = no gating).
+        internal_dt: spring-mass step [s]; ukf: alpha, beta, kappa; backend: ``jax`` or ``numpy``.
+        init: ``rigid`` (a rigid fit of the robot to the first message's anchor ranges) or ``design``
+            (the design shape at ``init_position`` [m], a poor start).
+        init_std: initial position std [m] (velocity std 0.5 m/s).
+        reinit_after / reinit_level: divergence monitor: when the median |innovation| of the anchor
+            ranges stays above ``reinit_level`` [m] for ``reinit_after`` updates in a row (~1 s),
+            the filter restarts from a rigid fit to the current ranges (0 = never).
+        per_cycle: update once per ranging cycle at the cycle's time (a fused message carries one or
+            two cycles up to 0.1 s old); False = one update per message at its time.
+    """
+
+    use_imu: bool = True
+    anchors: tuple[int, ...] | None = None
+    constant_offsets: bool = False
+    robot_ranges: bool = True
+    sigma_range: float = 0.03
+    sigma_axis: float = 0.05
+    q_pos: float = 0.02
+    q_vel: float = 0.3
+    gate: float | None = 4.0
+    internal_dt: float = 0.005
+    ukf: UKFParams = field(default_factory=UKFParams)
+    backend: str = "jax"
+    init: str = "rigid"
+    init_position: tuple[float, float, float] = (0.0, 0.0, 0.9)
+    init_std: float = 0.3
+    per_cycle: bool = True
+    reinit_after: int = 15
+    reinit_level: float = 0.15
+
+    @staticmethod
+    def named(name: str, n_anchors: int = 8, **kw) -> FilterSettings:
+        """The settings of §5.3.3: full, no_imu, constant_offsets, four_anchors (every other anchor)."""
+        base = FilterSettings(**kw)
+        if name == "full":
+            return base
+        if name == "no_imu":
+            return replace(base, use_imu=False)
+        if name == "constant_offsets":
+            return replace(base, constant_offsets=True)
+        if name == "four_anchors":
+            return replace(base, anchors=tuple(range(0, n_anchors, 2)))
+        raise ValueError(f"filter setting {name!r}: allowed {', '.join(SETTINGS)}")
+
+
+class Tracker:
+    """The UKF of §5.2 for ``robot`` with a calibration (see the module docstring)."""
+
+    def __init__(self, robot: Tensegrity, calib: CalibrationResult, settings: FilterSettings = FilterSettings(),
+                 sensor_offset: float | None = None):  # fmt: skip
+        if settings.init not in ("rigid", "design"):
+            raise ValueError(f"init = {settings.init!r}: allowed 'rigid', 'design'")
+        self.robot, self.s = robot, settings
+        self.model = SpringMass(robot, dt=settings.internal_dt, backend=settings.backend)
+        self.n = robot.n_nodes
+        self.A = np.asarray(calib.anchors, float)
+        self.na = len(self.A)
+        oa = np.asarray(calib.anchor_offsets, float)
+        orr = np.asarray(calib.robot_offsets, float)
+        med = float(np.nanmedian(np.concatenate([oa.ravel(), orr.ravel()])))
+        self.offset_a = np.where(np.isfinite(oa), oa, med)
+        self.offset_r = np.where(np.isfinite(orr), orr, med)
+        if settings.constant_offsets:
+            self.offset_a = np.full_like(self.offset_a, med)
+            self.offset_r = np.full_like(self.offset_r, med)
+        use = np.zeros(self.na, bool)
+        use[list(range(self.na)) if settings.anchors is None else list(settings.anchors)] = True
+        self.anchor_used = use
+        self.bars = robot.rod_node_index
+        self.partner = np.empty(self.n, int)
+        self.partner[self.bars[:, 0]], self.partner[self.bars[:, 1]] = self.bars[:, 1], self.bars[:, 0]
+        so = robot.rods[0].sensor_offset if sensor_offset is None else sensor_offset
+        blen = np.array([robot.rod_length(r) for r in robot.rods])
+        self.site_frac = np.empty(self.n)
+        for k, (a, b) in enumerate(self.bars):
+            self.site_frac[[a, b]] = so / blen[k]
+        self.faces = faces(robot)
+        self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
+        self.ukf: UKF | None = None
+
+    # ---- geometry --------------------------------------------------------------------------------
+    def sites(self, P: np.ndarray) -> np.ndarray:
+        """UWB module positions (..., n, 3) from node positions (..., n, 3) [m]."""
+        return P + self.site_frac[:, None] * (P[..., self.partner, :] - P)
+
+    def nodes_from_sites(self, S: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`sites` for rigid struts: node positions from module positions (n, 3)."""
+        P = np.empty_like(S)
+        for a, b in self.bars:
+            u = S[b] - S[a]
+            f = self.site_frac[a]
+            # S_a = P_a + f (P_b - P_a), S_b = P_b - f (P_b - P_a)  =>  P_b - P_a = (S_b - S_a) / (1 - 2f)
+            d = u / (1 - 2 * f)
+            P[a] = S[a] - f * d
+            P[b] = S[b] + f * d
+        return P
+
+    # ---- the filter ------------------------------------------------------------------------------
+    def initial_state(self, first_ranges: np.ndarray, force_rigid: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Initial mean (L,) and covariance from ``first_ranges`` (n, A) (raw, NaN = missing)."""
+        s, n = self.s, self.n
+        body = self.robot.node_positions - self.robot.node_positions.mean(axis=0)
+        rigid = s.init == "rigid" or force_rigid
+        if rigid and np.isfinite(first_ranges[:, self.anchor_used]).sum() >= 6:
+            r = np.where(self.anchor_used[None], first_ranges - self.offset_a, np.nan)
+            sites = rigid_fit(self.A, r[None], self.sites(body))[0]
+            P = self.nodes_from_sites(sites)
+        else:
+            P = body + np.asarray(s.init_position, float)
+        x0 = np.concatenate([P.ravel(), np.zeros(3 * n)])
+        std = 0.3 if force_rigid else s.init_std
+        P0 = np.diag(np.concatenate([np.full(3 * n, std**2), np.full(3 * n, 0.5**2)]))
+        return x0, P0
+
+    def _q(self, dt: float) -> np.ndarray:
+        n = self.n
+        return np.diag(np.concatenate([np.full(3 * n, self.s.q_pos**2 * dt), np.full(3 * n, self.s.q_vel**2 * dt)]))
+
+    def measurement(self, ranges: list, axes: np.ndarray | None):
+        """(z, h, R) for this step's ranges [[t, reporter, other, m], ...] and strut axes (n_rods, 3)."""
+        n, s = self.n, self.s
+        r = np.asarray(ranges, float).reshape(-1, 4)
+        j, i, m = r[:, 1].astype(int), r[:, 2].astype(int), r[:, 3]
+        is_anchor = i >= n
+        keep = np.where(is_anchor, self.anchor_used[np.clip(i - n, 0, self.na - 1)], s.robot_ranges)
+        keep &= (j < n) & (i < n + self.na)
+        j, i, m, is_anchor = j[keep], i[keep], m[keep], is_anchor[keep]
+        ja, ia = j[is_anchor], i[is_anchor] - n
+        jr, ir = j[~is_anchor], i[~is_anchor]
+        z = np.concatenate([m[is_anchor] - self.offset_a[ja, ia], m[~is_anchor] - self.offset_r[jr, ir]])
+        Rv = np.full(len(z), s.sigma_range**2)
+        use_axes = axes is not None and s.use_imu
+        ok_axes = np.isfinite(axes).all(1) if use_axes else np.zeros(0, bool)
+        if use_axes:
+            z = np.concatenate([z, axes[ok_axes].ravel()])
+            Rv = np.concatenate([Rv, np.full(3 * int(ok_axes.sum()), s.sigma_axis**2)])
+        A, bars = self.A[ia], self.bars[ok_axes] if use_axes else None
+
+        def h(X):
+            P = X[:, : 3 * n].reshape(len(X), n, 3)
+            S = self.sites(P)
+            out = [np.linalg.norm(S[:, ja] - A, axis=-1), np.linalg.norm(S[:, jr] - S[:, ir], axis=-1)]
+            if use_axes:
+                d = P[:, bars[:, 1]] - P[:, bars[:, 0]]
+                out.append((d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(len(X), -1))
+            return np.concatenate(out, axis=1)
+
+        return z, h, Rv, int(is_anchor.sum())
+
+    def run(self, log: SensorLog, progress: bool = True) -> dict:
+        """Filter a whole sensor log. Returns times (T,), node_pos (T, n, 3), node_vel, position_std
+        (T, n), bottom_face (T,), ranges used / gated per step and the wall time per update [s].
+
+        BLAS runs single-threaded here: the matrices are small (72 x 72, ~200 x 145) and a thread
+        pool next to JAX's made every update ~2.5 x slower on 2 cores."""
+        with threadpool_limits(1):
+            return self._run(log, progress)
+
+    def _run(self, log: SensorLog, progress: bool) -> dict:
+        n, s = self.n, self.s
+        msgs = log.topic(UWB)
+        if not msgs:
+            raise ValueError(f"{log.path}: no {UWB} messages to filter")
+        enc_t, enc = log.times(ENCODERS), log.array(ENCODERS, "motor_position")
+        if len(enc_t) == 0:
+            raise ValueError(f"{log.path}: no {ENCODERS} messages (the filter needs the cable rest lengths)")
+        quats = imu_t = None
+        if s.use_imu and log.topic(IMU):
+            imu_t = log.times(IMU)
+            quats = madgwick(imu_t, log.array(IMU, "acc"), log.array(IMU, "gyro"), log.array(IMU, "mag"))
+        first = np.full((n, self.na), np.nan)
+        for _, j, i, m in msgs[0]["ranges"]:
+            if int(i) >= n and int(j) < n:
+                first[int(j), int(i) - n] = m
+        x0, P0 = self.initial_state(first)
+        self.ukf = ukf = UKF(x0, P0, self._q(0.1), s.ukf)
+        t_prev = float(msgs[0]["time"])
+        out = {k: [] for k in ("time", "node_pos", "node_vel", "position_std", "bottom_face", "used", "gated")}
+        wall, window, reinits = [], [], []
+        for msg in tqdm(msgs, desc="UKF", unit="update", disable=not progress, mininterval=0.5):
+            t = float(msg["time"])
+            w0 = _time.perf_counter()
+            k = int(np.searchsorted(enc_t, t, side="right")) - 1
+            rest = self.model.rest_lengths(enc[max(k, 0)])
+            ranges = np.asarray(msg["ranges"], float).reshape(-1, 4)
+            # one update per ranging cycle, at the cycle's own time; the IMU axes with the last one
+            groups = [ranges[ranges[:, 0] == tc] for tc in np.unique(ranges[:, 0])] if s.per_cycle else [ranges]
+            times = [float(g[0, 0]) if s.per_cycle and len(g) else t for g in groups] or [t]
+            used_n = gated_n = 0
+            for gi, (g, tg) in enumerate(zip(groups or [ranges], times)):
+                last = gi == len(times) - 1
+                tg = t if last else max(tg, t_prev)
+                dt = tg - t_prev
+                if dt > 1e-9:
+                    ukf.predict(lambda X, dt=dt, rest=rest: self.model.propagate(X, rest, dt), self._q(dt))
+                    t_prev = tg
+                axes = None
+                if last and quats is not None:
+                    q = quats[min(int(np.searchsorted(imu_t, t)), len(imu_t) - 1)]
+                    axes = bar_axes(q, self.bars)
+                z, h, Rv, n_anchor = self.measurement(g, axes)
+                used = ukf.update(z, h, Rv, gate=s.gate)
+                used_n += int(used.sum())
+                gated_n += int((~used).sum())
+                if n_anchor:
+                    window.append(float(np.median(np.abs(ukf.last_innovation[:n_anchor]))))
+                if s.reinit_after and len(window) >= s.reinit_after and min(window[-s.reinit_after :]) > s.reinit_level:
+                    # the filter sits in a wrong state: restart from a rigid fit to this cycle's anchor ranges
+                    cur = np.full((n, self.na), np.nan)
+                    for _, j, i, m in g:
+                        if n <= int(i) < n + self.na and int(j) < n:
+                            cur[int(j), int(i) - n] = m
+                    if np.isfinite(cur[:, self.anchor_used]).sum() >= 6:
+                        x0, P0 = self.initial_state(cur, force_rigid=True)
+                        ukf.x, ukf.P = x0, P0
+                        window.clear()
+                        reinits.append(tg)
+            wall.append(_time.perf_counter() - w0)
+            P = ukf.x[: 3 * n].reshape(n, 3)
+            out["time"].append(t)
+            out["node_pos"].append(P.copy())
+            out["node_vel"].append(ukf.x[3 * n :].reshape(n, 3).copy())
+            out["position_std"].append(np.sqrt(np.diag(ukf.P)[: 3 * n].reshape(n, 3).sum(1)))
+            out["bottom_face"].append(bottom_face(P, self._face_idx, np.array([0.0, 0.0, -1.0])))
+            out["used"].append(used_n)
+            out["gated"].append(gated_n)
+        res = {k: np.array(v) for k, v in out.items()}
+        res["wall_per_update_s"] = np.array(wall)
+        res["reinit_times"] = np.array(reinits)
+        return res
+
+
+def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: np.ndarray, settle: float = 5.0,
+             threshold: float = 0.1) -> dict:  # fmt: skip
+    """Accuracy of an estimate against the truth (both at the message times).
+
+    Returns end-cap RMSE [m] after ``settle`` seconds and over the whole run, centre-of-mass error
+    (mean, RMS, max) [m] after ``settle``, time to converge [s] (after which the 1 s running
+    end-cap RMS error stays below ``threshold``) and the share of steps with the right bottom face."""
+    idx = np.clip(np.searchsorted(truth_t, est["time"] - 1e-6), 0, len(truth_t) - 1)
+    P, T = est["node_pos"], truth_pos[idx]
+    err = np.linalg.norm(P - T, axis=-1)  # (K, n)
+    t = est["time"] - est["time"][0]
+    late = t >= settle
+    com_err = np.linalg.norm(P.mean(1) - T.mean(1), axis=-1)
+    per_step = np.sqrt((err**2).mean(1))
+    win = max(int(round(1.0 / max(np.median(np.diff(t)), 1e-3))), 1)
+    run = np.sqrt(np.convolve(per_step**2, np.ones(win) / win, mode="same"))
+    bad = np.nonzero(run >= threshold)[0]
+    conv = 0.0 if len(bad) == 0 else (float(t[bad[-1]]) if bad[-1] + 1 < len(t) else float("nan"))
+    face_ok = est["bottom_face"] == truth_face[idx]
+    return {
+        "endcap_rmse_m": float(np.sqrt((err[late] ** 2).mean())) if late.any() else float("nan"),
+        "endcap_rmse_all_m": float(np.sqrt((err**2).mean())),
+        "com_error_mean_m": float(com_err[late].mean()) if late.any() else float("nan"),
+        "com_error_rms_m": float(np.sqrt((com_err[late] ** 2).mean())) if late.any() else float("nan"),
+        "com_error_max_m": float(com_err[late].max()) if late.any() else float("nan"),
+        "converge_s": conv,
+        "bottom_face_correct": float(face_ok[late].mean()) if late.any() else float("nan"),
+        "settle_s": settle,
+        "steps": int(len(t)),
+    }
