@@ -36,6 +36,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_landing.py
 	$(BIN)/python benchmarks/bench_locomotion.py
+	$(BIN)/python benchmarks/bench_estimation.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

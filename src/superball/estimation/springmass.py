@@ -52,13 +52,15 @@ class SpringMass:
     Args:
         robot: the tensegrity description; dt: internal step [s]; ground: contact model;
         gravity: [m/s^2] (down = -z); backend: ``jax`` (jitted, 64-bit) or ``numpy``.
+        sweeps: Gauss-Seidel sweeps over the strut and ground velocity constraints per step (2: the
+            one-step prediction error against MuJoCo over 0.1 s is 5.3 mm median; 4: 4.6 mm; 1: 6.9 mm).
 
     Attributes: n (nodes), mass (n,) [kg], ends/k/c/rest (cables), motor_index, bars, bar_length [m],
     cap_radius (n,) [m].
     """
 
     def __init__(self, robot: Tensegrity, dt: float = 0.005, ground: Ground = Ground(), gravity: float = G,
-                 backend: str = "jax"):  # fmt: skip
+                 backend: str = "jax", sweeps: int = 2):  # fmt: skip
         if robot.payloads:
             raise ValueError(f"{robot.name}: the spring-mass model handles payload-free robots only")
         if not (np.isfinite(dt) and dt > 0):
@@ -81,10 +83,8 @@ class SpringMass:
             self.mass[[a, b]] = rod.mass / 2
             self.cap_radius[[a, b]] = rod.cap_radius
         self.ground = ground
-        self.sweeps = 4
-        self._inc = np.zeros((self.n, len(self.ends)))  # node x cable: +1 at the first end, -1 at the second
-        self._inc[self.ends[:, 0], np.arange(len(self.ends))] = 1.0
-        self._inc[self.ends[:, 1], np.arange(len(self.ends))] = -1.0
+        self.sweeps = int(sweeps)
+        self._int = self._internal()
         self._jit = {}
 
     def rest_lengths(self, motor_position: np.ndarray) -> np.ndarray:
@@ -97,50 +97,74 @@ class SpringMass:
         return rest
 
     # ---- one internal step, written once for NumPy and JAX -------------------------------------
+    # Internally the nodes are ordered strut by strut (a0, b0, a1, b1, ...), so that the strut
+    # constraints are reshapes, not gathers; simulate() converts at entry and exit.
+    def _internal(self):
+        perm = self.bars.ravel()
+        inv = np.argsort(perm)
+        ends = inv[self.ends]
+        inc = np.zeros((self.n, len(ends)))
+        inc[ends[:, 0], np.arange(len(ends))] = 1.0
+        inc[ends[:, 1], np.arange(len(ends))] = -1.0
+        return perm, inv, ends, inc, self.mass[perm], self.cap_radius[perm]
+
     def _step(self, xp, X, V, rest):
-        gnd = self.ground
-        d = X[:, self.ends[:, 1]] - X[:, self.ends[:, 0]]  # (S, C, 3)
-        L = xp.sqrt((d * d).sum(-1))
-        u = d / L[..., None]
-        rate = (u * (V[:, self.ends[:, 1]] - V[:, self.ends[:, 0]])).sum(-1)
-        t = xp.where(L > rest, xp.maximum(self.k * (L - rest) + self.c * rate, 0.0), 0.0)  # (S, C)
-        F = xp.einsum("nc,scx->snx", self._inc, t[..., None] * u)  # cable pulls node 0 towards node 1
-        V = V + self.dt * F / self.mass[:, None]
-        V = xp.stack([V[..., 0], V[..., 1], V[..., 2] - self.dt * self.gravity], -1)
-        a, b = self.bars[:, 0], self.bars[:, 1]
-        order = np.argsort(np.concatenate([a, b]))
-        pen = self.cap_radius + gnd.height - X[..., 2]  # (S, n), > 0 = penetrating
-        floor = xp.minimum(pen, 0.0) / self.dt
+        """One step on component-first arrays X, V (3, n, S): the batch is the fast axis, so every
+        operation vectorises over the sigma points (the thesis's column-wise stacking)."""
+        gnd, dt = self.ground, self.dt
+        _, _, ends, inc, mass, cap = self._int
+        n, S, nb = self.n, X.shape[2], len(self.bars)
+        m = mass[:, None]
+        d = X[:, ends[:, 1]] - X[:, ends[:, 0]]  # (3, C, S)
+        L = xp.sqrt((d * d).sum(0))
+        u = d / L
+        rate = (u * (V[:, ends[:, 1]] - V[:, ends[:, 0]])).sum(0)
+        t = xp.where(
+            L > rest[:, None], xp.maximum(self.k[:, None] * (L - rest[:, None]) + self.c[:, None] * rate, 0.0), 0.0
+        )
+        F = xp.matmul(inc, t * u)  # (n, C) @ (3, C, S): the cable pulls node 0 towards node 1
+        V = V + dt * F / m
+        V = xp.stack([V[0], V[1], V[2] - dt * self.gravity])
+        pen = cap[:, None] + gnd.height - X[2]  # (n, S), > 0 = penetrating
+        floor = xp.minimum(pen, 0.0) / dt
         # velocity constraints, a few Gauss-Seidel sweeps: rigid struts (no stretch rate), then the
         # ground (a cap ends the step on the surface and does not sink further when it already
         # penetrates) with a Coulomb friction impulse bounded by mu x the normal impulse
-        db = X[:, b] - X[:, a]
-        ub = db / xp.sqrt((db * db).sum(-1))[..., None]
+        X4 = X.reshape(3, nb, 2, S)
+        db = X4[:, :, 1] - X4[:, :, 0]
+        ub = (db / xp.sqrt((db * db).sum(0)))[:, :, None]  # (3, nb, 1, S)
+        sign = np.array([0.5, -0.5])[:, None]  # a gets +vrel/2, b gets -vrel/2
         for _ in range(self.sweeps):
-            vrel = ((V[:, b] - V[:, a]) * ub).sum(-1)[..., None] * ub
-            V = xp.concatenate([V[:, a] + 0.5 * vrel, V[:, b] - 0.5 * vrel], axis=1)[:, order]
-            vz = V[..., 2]
-            vz_new = xp.maximum(vz, floor)
-            jn = vz_new - vz  # normal impulse per unit mass [m/s], >= 0
-            vt = xp.sqrt(V[..., 0] ** 2 + V[..., 1] ** 2)
-            cut = gnd.friction * jn
+            V4 = V.reshape(3, nb, 2, S)
+            vrel = ((V4[:, :, 1:] - V4[:, :, :1]) * ub).sum(0) * ub  # (3, nb, 1, S)
+            V = (V4 + sign * vrel).reshape(3, n, S)
+            vz_new = xp.maximum(V[2], floor)
+            cut = gnd.friction * (vz_new - V[2])  # mu x the normal impulse per unit mass [m/s]
+            vt = xp.sqrt(V[0] ** 2 + V[1] ** 2)
             scale = xp.where(vt > cut, 1.0 - cut / xp.maximum(vt, 1e-12), 0.0)
-            V = xp.stack([V[..., 0] * scale, V[..., 1] * scale, vz_new], -1)
-        X = X + self.dt * V
+            V = xp.stack([V[0] * scale, V[1] * scale, vz_new])
+        X = X + dt * V
         # position corrections (no velocity, so no energy is added): penetration, then strut lengths
-        pen = self.cap_radius + gnd.height - X[..., 2]
-        X = xp.stack([X[..., 0], X[..., 1], X[..., 2] + gnd.restitution_depth * xp.maximum(pen, 0.0)], -1)
-        ctr = 0.5 * (X[:, a] + X[:, b])
-        db = X[:, b] - X[:, a]
-        ub = db / xp.sqrt((db * db).sum(-1))[..., None]
-        half = 0.5 * self.bar_length[:, None]
-        X = xp.concatenate([ctr - half * ub, ctr + half * ub], axis=1)[:, order]
+        pen = cap[:, None] + gnd.height - X[2]
+        X = xp.stack([X[0], X[1], X[2] + gnd.restitution_depth * xp.maximum(pen, 0.0)])
+        X4 = X.reshape(3, nb, 2, S)
+        ctr = 0.5 * (X4[:, :, 0] + X4[:, :, 1])
+        db = X4[:, :, 1] - X4[:, :, 0]
+        ub = db / xp.sqrt((db * db).sum(0))
+        half = (0.5 * self.bar_length)[:, None]
+        X = xp.stack([ctr - half * ub, ctr + half * ub], axis=2).reshape(3, n, S)
         return X, V
 
-    def _run_numpy(self, X, V, rest, steps):
-        for _ in range(steps):
-            X, V = self._step(np, X, V, rest)
-        return X, V
+    def _run(self, xp, states, rest, steps, loop):
+        """states (S, 6n) [positions, velocities] -> the same after ``steps`` internal steps; the
+        component-first, strut-ordered layout lives only inside (for JAX: inside the compiled code)."""
+        n, S = self.n, states.shape[0]
+        perm, inv = self._int[0], self._int[1]
+        X = states[:, : 3 * n].reshape(S, n, 3)[:, perm].transpose(2, 1, 0)
+        V = states[:, 3 * n :].reshape(S, n, 3)[:, perm].transpose(2, 1, 0)
+        X, V = loop(X, V)
+        X, V = X.transpose(2, 1, 0)[:, inv], V.transpose(2, 1, 0)[:, inv]
+        return xp.concatenate([X.reshape(S, -1), V.reshape(S, -1)], axis=1)
 
     def _jax_fn(self):
         """One jitted function for every step count (a dynamic loop bound: compiled once per batch shape)."""
@@ -148,12 +172,33 @@ class SpringMass:
             import jax
             import jax.numpy as jnp
 
-            def run(X, V, rest, steps):
+            def run(states, rest, steps):
                 body = lambda _, s: self._step(jnp, s[0], s[1], rest)  # noqa: E731
-                return jax.lax.fori_loop(0, steps, body, (X, V))
+                return self._run(jnp, states, rest, steps, lambda X, V: jax.lax.fori_loop(0, steps, body, (X, V)))
 
             self._jit["run"] = jax.jit(run)
         return self._jit["run"]
+
+    def propagate(self, states: np.ndarray, rest: np.ndarray, duration: float) -> np.ndarray:
+        """UKF process function: states (S, 6n) = [positions, velocities] flattened -> (S, 6n), after
+        ``duration`` [s] (rounded to whole internal steps); rest: cable rest lengths [m], (n_cables,)."""
+        s = np.ascontiguousarray(states, dtype=float)
+        rest = np.asarray(rest, float)
+        steps = max(int(round(duration / self.dt)), 0)
+        if steps == 0:
+            return s.copy()
+        if self.backend == "numpy":
+
+            def loop(X, V):
+                for _ in range(steps):
+                    X, V = self._step(np, X, V, rest)
+                return X, V
+
+            return self._run(np, s, rest, steps, loop)
+        import jax
+
+        with jax.enable_x64(True):
+            return np.asarray(self._jax_fn()(s, rest, np.int32(steps)))
 
     def simulate(
         self, X: np.ndarray, V: np.ndarray, rest: np.ndarray, duration: float
@@ -165,27 +210,10 @@ class SpringMass:
         single = np.ndim(X) == 2
         X = np.asarray(X, float).reshape(-1, self.n, 3)
         V = np.asarray(V, float).reshape(-1, self.n, 3)
-        rest = np.asarray(rest, float)
-        steps = max(int(round(duration / self.dt)), 0)
-        if steps == 0:
-            out = (X, V)
-        elif self.backend == "numpy":
-            out = self._run_numpy(X, V, rest, steps)
-        else:
-            import jax
-
-            with jax.enable_x64(True):
-                Xo, Vo = self._jax_fn()(X, V, rest, np.int32(steps))
-                out = (np.asarray(Xo), np.asarray(Vo))
-        return (out[0][0], out[1][0]) if single else out
-
-    def propagate(self, states: np.ndarray, rest: np.ndarray, duration: float) -> np.ndarray:
-        """UKF process function: states (S, 6n) = [positions, velocities] flattened -> (S, 6n)."""
-        s = np.asarray(states, float)
-        S = len(s)
-        X, V = s[:, : 3 * self.n].reshape(S, self.n, 3), s[:, 3 * self.n :].reshape(S, self.n, 3)
-        X, V = self.simulate(X, V, rest, duration)
-        return np.concatenate([X.reshape(S, -1), V.reshape(S, -1)], axis=1)
+        S = len(X)
+        out = self.propagate(np.concatenate([X.reshape(S, -1), V.reshape(S, -1)], axis=1), rest, duration)
+        Xo, Vo = out[:, : 3 * self.n].reshape(S, self.n, 3), out[:, 3 * self.n :].reshape(S, self.n, 3)
+        return (Xo[0], Vo[0]) if single else (Xo, Vo)
 
     def tensions(self, X: np.ndarray, rest: np.ndarray) -> np.ndarray:
         """Static cable tensions [N] (no damping term) for positions (..., n, 3)."""

@@ -114,10 +114,10 @@ class UKF:
             return used
         Pzz = 0.5 * (Pzz + Pzz.T)
         try:
-            cf = cho_factor(Pzz, lower=True)
+            cf = cho_factor(Pzz, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
             cf = (robust_cholesky(Pzz), True)
-        K = cho_solve(cf, Pxz.T).T  # (L, m)
+        K = cho_solve(cf, Pxz.T, check_finite=False).T  # (L, m)
         self.x = self.x + K @ nu
         self.P = self.P - K @ Pxz.T
         self.P = 0.5 * (self.P + self.P.T)

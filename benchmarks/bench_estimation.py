@@ -1,0 +1,90 @@
+"""State-estimation benchmarks (`make bench`): UKF updates per second on one core, calibration time.
+
+Prints a table and writes benchmarks/results/bench_estimation.json. Medians of repeated runs on a
+shared, noisy machine: compare ratios, not single numbers.
+
+Targets (issue #4): >= 200 filter updates per second on one core with 145 sigma points and 5 ms
+internal steps (one update = the spring-mass prediction over one 0.1 s message, 20 internal steps
+for all 145 sigma points, plus the measurement update with that message's ranges and IMU strut
+axes); self-calibration of 400 samples in <= 10 s. The process is pinned to one CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from report import machine, report
+from superball.estimation.logs import calibrate_log, truth_calibration
+from superball.estimation.record import RecordConfig, record
+from superball.estimation.study import run_filter
+from superball.estimation.tracker import FilterSettings
+from superball.io.sensor_log import read_sensor_log
+from superball.model import get_robot
+
+
+def ukf_rate(log, robot, repeats: int, **kw) -> dict:
+    """Messages filtered per second (steady state: the first messages, which compile, are left out)."""
+    rates, err = [], None
+    for _ in range(repeats):
+        est, ev = run_filter(log, robot, truth_calibration(log), FilterSettings(**kw))
+        w = est["wall_per_update_s"][10:]
+        rates.append(1.0 / float(np.median(w)))
+        err = ev["endcap_rmse_m"]
+    return {"updates_per_s": statistics.median(rates), "runs": rates, "endcap_rmse_m": err}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each measurement (default: 3)")
+    ap.add_argument("--duration", type=float, default=20.0, help="global run filtered [s] (default: 20)")
+    ap.add_argument("--out", default="benchmarks/results/bench_estimation.json", help="JSON output")
+    args = ap.parse_args()
+    os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    robot = get_robot("superball-v1")
+    with tempfile.TemporaryDirectory() as tmp:
+        g, c = Path(tmp) / "global.mcap", Path(tmp) / "cal.mcap"
+        record(g, RecordConfig(duration=args.duration, seed=3), progress=False)
+        record(c, RecordConfig(scenario="calibration", duration=200.0, seed=1), progress=False)
+        log = read_sensor_log(g)
+        res = {
+            "jax_per_message": ukf_rate(log, robot, args.repeats, per_cycle=False),
+            "jax_per_cycle": ukf_rate(log, robot, args.repeats),
+            "numpy_per_message": ukf_rate(log, robot, 1, per_cycle=False, backend="numpy"),
+        }
+        cal_log = read_sensor_log(c, topics=["/sensors/uwb"])
+        cal = {}
+        for model in ("module", "pair"):
+            walls, last = [], None
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                last = calibrate_log(cal_log, robot, offsets=model)
+                walls.append(time.perf_counter() - t0)
+            cal[model] = {"wall_s": statistics.median(walls), "runs": walls, "samples": last["samples"],
+                          "anchor_rms_m": last["truth"]["anchor_rms_aligned_m"], "iterations": last["iterations"]}  # fmt: skip
+    pm, pc, nm = res["jax_per_message"], res["jax_per_cycle"], res["numpy_per_message"]
+    rows = [
+        ("UKF, 145 sigma points, 5 ms steps, one 0.1 s message per update (JAX, 1 core)",
+         f"{pm['updates_per_s']:.0f} updates/s (end caps {pm['endcap_rmse_m'] * 100:.1f} cm)", ">= 200 /s"),
+        ("same, NumPy spring-mass", f"{nm['updates_per_s']:.0f} updates/s", "JAX / NumPy = "
+         f"{pm['updates_per_s'] / nm['updates_per_s']:.1f}x"),
+        ("UKF, one update per ranging cycle (default)",
+         f"{pc['updates_per_s']:.0f} messages/s (end caps {pc['endcap_rmse_m'] * 100:.1f} cm)", "real time = 10 /s"),
+        (f"self-calibration, {cal['module']['samples']} samples, per-device delays",
+         f"{cal['module']['wall_s']:.1f} s (anchors {cal['module']['anchor_rms_m'] * 100:.1f} cm)", "<= 10 s"),
+        (f"self-calibration, {cal['pair']['samples']} samples, per-pair offsets",
+         f"{cal['pair']['wall_s']:.1f} s (anchors {cal['pair']['anchor_rms_m'] * 100:.1f} cm)", "<= 10 s"),
+    ]  # fmt: skip
+    report(rows, {"machine": machine(), "one_core": True, "ukf": res, "calibration": cal}, args.out,
+           footer=f"medians of {args.repeats} runs, one CPU")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
