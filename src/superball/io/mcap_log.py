@@ -61,14 +61,34 @@ def _tension_color(t: float, limit: float) -> Color:
     return Color(r=f, g=1.0 - f, b=0.1, a=1.0)
 
 
-class RunLog:
-    """Writes a run to MCAP. Use as a context manager; call :meth:`write` once per control step."""
+class McapFile:
+    """An MCAP file being written (``self._w``), closed by :meth:`close` or the ``with`` block."""
 
-    def __init__(self, path: str | Path, sim, terrain_extent: float = 10.0):
-        self.path, self.sim = Path(path), sim
+    def _open(self, path: str | Path) -> None:
+        self.path = Path(path)
         self._fh = open(self.path, "wb")
         self._w = Writer(self._fh)
         self._w.start(profile="", library="superball")
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._w.finish()
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class RunLog(McapFile):
+    """Writes a run to MCAP. Use as a context manager; call :meth:`write` once per control step."""
+
+    def __init__(self, path: str | Path, sim, terrain_extent: float = 10.0):
+        self.sim = sim
+        self._open(path)
         robot = sim.robot
         self._w.add_metadata("superball", {
             "robot": robot.name, "terrain": repr(sim.terrain), "nodes": json.dumps(list(robot.node_names)),
@@ -142,18 +162,6 @@ class RunLog:
                 tri.points.extend(Point3(x=gx[a, b], y=gy[a, b], z=gz[a, b]) for a, b in q)
         ent.triangles.append(tri)
         return ent
-
-    def close(self) -> None:
-        if self._fh is not None:
-            self._w.finish()
-            self._fh.close()
-            self._fh = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def read_states(path: str | Path) -> list[dict]:

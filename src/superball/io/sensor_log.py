@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
-from mcap.writer import Writer
+
+from .mcap_log import McapFile
 
 SCHEMA = "superball.sensors/1"
 IMU, UWB, ENCODERS, TRUTH, ESTIMATE = (
@@ -82,17 +83,14 @@ def _clean(v):
     return v
 
 
-class SensorLogWriter:
+class SensorLogWriter(McapFile):
     """Writes a sensor log. ``setup`` is the ``superball.sensors`` metadata (see the module docstring)."""
 
     def __init__(self, path: str | Path, setup: dict, truth: dict | None = None, channels=(IMU, UWB, ENCODERS, TRUTH)):
         missing = {"robot", "modules", "n_anchors", "anchors_nominal", "sensor_offset"} - set(setup)
         if missing:
             raise ValueError(f"sensor log setup: missing fields {sorted(missing)}")
-        self.path = Path(path)
-        self._fh = open(self.path, "wb")
-        self._w = Writer(self._fh)
-        self._w.start(profile="", library="superball")
+        self._open(path)
         self._w.add_metadata(
             "superball.sensors", {k: json.dumps(_clean(v)) for k, v in {"schema": SCHEMA, **setup}.items()}
         )
@@ -110,18 +108,6 @@ class SensorLogWriter:
         t = int(round(float(msg["time"]) * 1e9))
         self._w.add_message(self._ch[topic], t, json.dumps(_clean(msg)).encode(), t, self._seq)
         self._seq += 1
-
-    def close(self) -> None:
-        if self._fh is not None:
-            self._w.finish()
-            self._fh.close()
-            self._fh = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 class SensorLog:
