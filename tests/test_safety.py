@@ -82,8 +82,13 @@ def test_safe_controller_emits_only_safe_commands(v1, tmp_path):
 def test_inverted_file_index_recall_against_exact_search():
     rng = np.random.default_rng(2)
     data = rng.uniform(0, 0.4, (6000, 12))
-    idx = SafeActionIndex(data, nprobe=10**6)  # every cell probed: must equal exact search
+    idx = SafeActionIndex(data, nprobe=10**6, kind="ivf")  # every cell probed: must equal exact search
     q = rng.uniform(0, 0.4, (100, 12))
     assert idx.recall(q) == 1.0
-    fast = SafeActionIndex(data, nprobe=4)
+    fast = SafeActionIndex(data, nprobe=4, kind="ivf")
     assert 0.2 < fast.recall(q) <= 1.0  # approximate, measured
+    graph = SafeActionIndex(data, ef=512)  # HNSW with a wide search: (almost) exact
+    assert graph.recall(q) >= 0.98
+    assert SafeActionIndex(data, ef=8).recall(q) < graph.recall(q)
+    with pytest.raises(ValueError, match="kind = 'x'"):
+        SafeActionIndex(data, kind="x")

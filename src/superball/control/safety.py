@@ -177,9 +177,13 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
 class SafeActionIndex:
     """Nearest safe action by L1 distance (faiss, ``METRIC_L1``).
 
-    Up to ``exact_below`` entries: an exact flat scan. Above: an inverted-file index (IVF-Flat)
-    with ``nlist`` L1 k-means cells (default 4 sqrt(N)), of which ``nprobe`` are scanned exactly;
-    :meth:`recall` measures it against the exact scan.
+    Up to ``exact_below`` entries: an exact flat scan. Above: ``kind="hnsw"`` (default) a
+    hierarchical navigable small-world graph searched directly in L1 (``M`` links per node,
+    ``ef`` candidates per search), or ``kind="ivf"`` an inverted-file index (IVF-Flat) with
+    ``nlist`` L1 k-means cells (default 4 sqrt(N)), of which ``nprobe`` are scanned exactly.
+    :meth:`recall` measures either against the exact scan. On 40 000 v1 entries, single queries,
+    one thread (``superball safety bench``): HNSW M 16, ef 80: 51 us, recall 0.994 / 0.992 (near /
+    uniform commands); ef 64: 43 us, 0.992 / 0.980; IVF nprobe 64 of 800: 45 us, 0.992 / 0.988.
 
     Args:
         data: safe motor positions (N, n_motors) [m].
@@ -190,6 +194,9 @@ class SafeActionIndex:
     nprobe: int = 64
     exact_below: int = 2000
     seed: int = 0
+    kind: str = "hnsw"
+    M: int = 16
+    ef: int = 80
 
     def __post_init__(self):
         import faiss
@@ -203,6 +210,15 @@ class SafeActionIndex:
         if len(self.data) <= self.exact_below:
             self._index = self._flat
             return
+        if self.kind == "hnsw":
+            h = faiss.IndexHNSWFlat(d, self.M, faiss.METRIC_L1)
+            h.hnsw.efConstruction = 200
+            h.add(self.data)
+            h.hnsw.efSearch = self.ef
+            self._index = h
+            return
+        if self.kind != "ivf":
+            raise ValueError(f"SafeActionIndex kind = {self.kind!r}: allowed 'hnsw', 'ivf'")
         nlist = self.nlist or max(16, int(4 * np.sqrt(len(self.data))))
         self._quantizer = faiss.IndexFlat(d, faiss.METRIC_L1)
         ivf = faiss.IndexIVFFlat(self._quantizer, d, nlist, faiss.METRIC_L1)

@@ -35,7 +35,11 @@ def _load(args):
 
     robot = get_robot(args.robot)
     data, manifest = load_database(args.database, robot)
-    return SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, nprobe=args.nprobe), data
+    return (
+        SafetyModel(robot, manifest["limit_N"]),
+        SafeActionIndex(data, nprobe=args.nprobe, kind=args.index, ef=args.ef),
+        data,
+    )
 
 
 def cmd_query(args) -> int:
@@ -72,7 +76,7 @@ def cmd_bench(args) -> int:
         index.query(q)
     per_query = (time.perf_counter() - t0) / args.queries
     s = {"entries": len(data), "queries": args.queries, "query_us": per_query * 1e6,
-         "recall_near": index.recall(near), "recall_uniform": index.recall(uniform), "nprobe": args.nprobe,
+         "recall_near": index.recall(near), "recall_uniform": index.recall(uniform), "nprobe": args.nprobe, "index": args.index, "ef": args.ef,
          "thesis_query_us": 200.0, "target_query_us": 20.0, "target_recall": 0.99}  # fmt: skip
     print(f"{len(data)} safe actions: {s['query_us']:.0f} us per single query (target <= 20 us; thesis FLANN ~200 us), "
           f"recall {s['recall_near']:.3f} for commands near the safe set, {s['recall_uniform']:.3f} for uniform "
@@ -103,7 +107,10 @@ def add_parser(sub) -> None:
         q = ps.add_parser(name, help=hlp, epilog=EPILOG)
         q.add_argument("--robot", default="superball-v1", help="robot of the database (default: superball-v1)")
         q.add_argument("--database", default="runs/safety", help="database folder (default: runs/safety)")
-        q.add_argument("--nprobe", type=int, default=64, help="index cells scanned per query (default: 64)")
+        q.add_argument("--index", default="hnsw", choices=["hnsw", "ivf"],
+                       help="hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)")  # fmt: skip
+        q.add_argument("--ef", type=int, default=80, help="HNSW candidates per search (default: 80)")
+        q.add_argument("--nprobe", type=int, default=64, help="IVF cells scanned per query (default: 64)")
         if name == "query":
             q.add_argument("--motor-position", required=True, help="comma-separated motor positions [m]")
         else:
