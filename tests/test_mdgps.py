@@ -159,3 +159,36 @@ def test_superball_mdgps_environment_state_cost_and_dropout():
     o2 = env.observe(x1)
     held = o2 == o1
     assert 0 < held.sum() < len(o1)  # about half the readings dropped and held
+
+
+def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
+    from superball.cli import main
+    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.train import TrainConfig, load_policy_controller, train
+
+    kw = dict(conditions=2, T=5, samples=2, epochs=2, init="nominal", hidden=(16, 16, 16), prior_tuples=200)
+    full = train(TrainConfig(iterations=2, **kw), tmp_path / "a", progress=False)
+    train(TrainConfig(iterations=1, **kw), tmp_path / "b", progress=False)
+    resumed = train(TrainConfig(iterations=2, **kw), tmp_path / "b", resume=True, progress=False)
+    assert [h["cost"] for h in full["history"]] == [h["cost"] for h in resumed["history"]]
+    with np.load(tmp_path / "a" / "state.npz") as za, np.load(tmp_path / "b" / "state.npz") as zb:
+        assert sorted(za.files) == sorted(zb.files)
+        for k in za.files:
+            assert np.array_equal(za[k], zb[k]), k
+    pa, pb = MLPPolicy.load(tmp_path / "a" / "policy.npz"), MLPPolicy.load(tmp_path / "b" / "policy.npz")
+    for (Wa, ba), (Wb, bb) in zip(pa.params, pb.params):
+        assert np.array_equal(np.asarray(Wa), np.asarray(Wb)) and np.array_equal(np.asarray(ba), np.asarray(bb))
+    assert full["env_steps"] == 2 * 2 * 2 * 5
+    # other settings on resume are refused; the policy file drives the simulator as policy:FILE
+    with pytest.raises(ValueError, match="other settings"):
+        train(TrainConfig(iterations=3, **{**kw, "samples": 3}), tmp_path / "b", resume=True, progress=False)
+    from superball.model import builtin
+
+    ctrl = load_policy_controller(tmp_path / "a" / "policy.npz", builtin("superball-v1"))
+    assert ctrl.obs_mode == "limited"
+    out = tmp_path / "sim"
+    assert (
+        main(["sim", "--controller", f"policy:{tmp_path / 'a' / 'policy.npz'}", "--duration", "1", "--out", str(out)])
+        == 0
+    )
+    assert main(["sim", "--controller", f"policy:{tmp_path / 'none.npz'}", "--duration", "1", "--out", str(out)]) == 2

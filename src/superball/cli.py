@@ -180,7 +180,8 @@ def parser() -> argparse.ArgumentParser:
         "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
         "sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop "
         "v1 stepwise controller, packaged configurations); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
-        "from superball coevolve); hold (default: roll)",
+        "from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold "
+        "(default: roll)",
     )
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default: 30)")
     s.add_argument("--seed", type=int, default=0, help="seed for random reset choices (default: 0)")
@@ -205,6 +206,9 @@ def parser() -> argparse.ArgumentParser:
     from .estimation.cli import add_parser as add_estimation
 
     add_estimation(sub)
+    from .learning.mdgps.cli import add_parser as add_mdgps
+
+    add_mdgps(sub)
     return p
 
 

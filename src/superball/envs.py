@@ -33,6 +33,38 @@ OBS_MODES = ("full", "limited")
 ACC_RANGE = 16 * 9.81
 
 
+def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the observation of ``obs_mode`` for ``robot`` (see the module docstring)."""
+    n = robot.n_nodes
+    if obs_mode == "full":
+        stroke = np.array([c.motor.stroke for c in robot.motors])
+        ext = np.array([c.motor.extension for c in robot.motors])
+        low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
+        high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
+    elif obs_mode == "limited":  # the MPU6000 accelerometer range is +-16 g
+        low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
+    else:
+        raise ValueError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The observation of a ``SimState`` (float32), clipped to ``bounds``; the same for the Gymnasium
+    environment, MDGPS training and a learned policy running as a controller."""
+    if obs_mode == "limited":
+        acc = state.imu_acc[:, 2]  # site z = bar axis
+        return np.clip(acc, bounds[0], bounds[1]).astype(np.float32)
+    idx = robot.rod_node_index
+    other = np.empty(robot.n_nodes, int)
+    other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
+    axis = state.node_pos - state.node_pos[other]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    elevation = np.arcsin(np.clip(axis[:, 2], -1, 1))
+    rotation = np.arctan2(axis[:, 1], axis[:, 0])
+    obs = np.concatenate([state.motor_position, elevation, rotation])
+    return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)
+
+
 class SuperballRollEnv(gym.Env):
     """Rolling locomotion of a tensegrity on a terrain.
 
@@ -60,29 +92,12 @@ class SuperballRollEnv(gym.Env):
         self.heading = h / np.linalg.norm(h)
         lo, hi = self.sim.rest_limits
         self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
-        n = self.sim.robot.n_nodes
-        if obs_mode == "full":
-            stroke = self.sim.nominal_rest - lo
-            ext = hi - self.sim.nominal_rest
-            low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
-            high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
-        else:  # the MPU6000 accelerometer range is +-16 g
-            low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
-        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        low, high = observation_bounds(self.sim.robot, obs_mode)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._renderer = None
 
     def _observe(self, state) -> np.ndarray:
-        if self.obs_mode == "limited":
-            acc = self.sim.imu_acc()[:, 2]  # site z = bar axis
-            return np.clip(acc, -ACC_RANGE, ACC_RANGE).astype(np.float32)
-        rod, sign = self.sim._node_rod, self.sim._node_sign
-        other = self.sim.robot.rod_node_index[rod, (sign < 0).astype(int)]
-        axis = state.node_pos - state.node_pos[other]
-        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-        elevation = np.arcsin(np.clip(axis[:, 2], -1, 1))
-        rotation = np.arctan2(axis[:, 1], axis[:, 0])
-        obs = np.concatenate([state.motor_position, elevation, rotation])
-        return np.clip(obs, self.observation_space.low, self.observation_space.high).astype(np.float32)
+        return observe(self.sim.robot, state, self.obs_mode, (self.observation_space.low, self.observation_space.high))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

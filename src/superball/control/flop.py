@@ -122,7 +122,8 @@ CONTROLLERS = {"hold": Hold, "flop": SingleFlop, "roll": FlopSequence, "sines": 
 
 def make_controller(spec: str, robot: Tensegrity):
     """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines,
-    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], or ``gait:PATH`` (a saved policy)."""
+    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], ``gait:PATH`` (a saved open-loop
+    gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
     name, _, args = spec.partition(":")
     if name == "gait":
         from ..learning.policies import load_policy
@@ -132,6 +133,12 @@ def make_controller(spec: str, robot: Tensegrity):
         return load_policy(args, robot)
     if name == "stepwise":
         return _stepwise(robot, args)
+    if name == "policy":
+        from ..learning.mdgps.train import load_policy_controller
+
+        if not args:
+            raise ValueError("controller policy needs a file: policy:PATH (a policy.npz from superball mdgps train)")
+        return load_policy_controller(args, robot)
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
     kwargs = {}

@@ -1,11 +1,12 @@
 """Mirror Descent Guided Policy Search (§6.3.3, Algs 2-3): building blocks.
 
-Done: time-varying linear-Gaussian controllers, the KL-bounded LQR step with its dual variable
+Time-varying linear-Gaussian controllers, the KL-bounded LQR step with its dual variable
 (:mod:`.lqr`), per-step dynamics fitting with a GMM prior (:mod:`.dynamics`), the MLP global
-policy in JAX + optax (:mod:`.global_policy`) and one MDGPS iteration in named steps with the
-step-size rule (:mod:`.algorithm`), tested on a linear system. Not yet: the SUPERball
-environment (96-D state, the bar-endpoint velocity cost, observations with noise and dropout),
-sequential local policies over 6 faces, checkpoints, the CLI and Table 6.1's learned columns.
+policy in JAX + optax (:mod:`.global_policy`), one MDGPS iteration in named steps with the
+step-size rule (:mod:`.algorithm`), the SUPERball environment (:mod:`.superball_env`), and the
+training loop with sequential local policies, checkpoints, ``--resume`` and the ``policy:FILE``
+controller (:mod:`.train`, CLI :mod:`.cli`). Not yet: a learned policy that rolls, and Table
+6.1's learned columns (see ``docs/notes/issue-6-progress.md``).
 """
 
 from .dynamics import GMMPrior, fit_dynamics

@@ -115,15 +115,19 @@ class MLPPolicy:
             for i in range(0, n, self.batch):
                 j = order[i : i + self.batch]
                 params, state, val = step(params, state, On[j], Un[j], P[j])
-        self.params = params
+        # host copies: a resumed run (weights read from the .npz) then evaluates exactly the same arrays
+        self.params = [(np.asarray(W), np.asarray(b)) for W, b in params]
         return float(val)
 
-    def save(self, path: str | Path) -> Path:
+    def save(self, path: str | Path, info: dict | None = None) -> Path:
+        """Weights, normalisation and exploration noise as ``.npz`` (no pickle); ``info`` = metadata
+        such as the robot and observation mode (read back as ``.info``)."""
         path = Path(path)
         arrays = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
         arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
         arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
-        meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden)}
+        meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
+                "info": info if info is not None else getattr(self, "info", {})}  # fmt: skip
         with path.open("wb") as f:
             np.savez(f, sigma=self.sigma, meta=np.array(json.dumps(meta)), **arrays)
         return path
@@ -137,6 +141,7 @@ class MLPPolicy:
                 n = len(meta["hidden"]) + 1
                 pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
                 pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
+                pol.info = meta.get("info", {})
         except (OSError, EOFError, KeyError, ValueError) as e:
             raise ValueError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
         return pol

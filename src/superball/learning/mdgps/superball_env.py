@@ -41,16 +41,42 @@ class SuperballMDGPSEnv:
         self._obs_range = (space.high - space.low).astype(float)
         self._last_obs = None
         self._rng = np.random.default_rng(0)
+        self.starts: dict = {}  # condition -> snapshot to start from (sequential local policies)
+        self.faces: dict = {}  # condition -> start face when there is no snapshot
 
     def _state_vector(self, state, prev_motor) -> np.ndarray:
         mv = (state.motor_position - prev_motor) / self.sim.control_dt
         return np.concatenate([state.node_pos.ravel(), state.node_vel.ravel(), state.motor_position, mv])
 
     def reset(self, condition, rng: np.random.Generator) -> np.ndarray:
+        """Start condition ``condition``: from its snapshot in ``starts`` when there is one
+        (sequential local policies), else resting on face ``faces[condition]`` (or the face
+        ``condition`` itself when ``faces`` is not set)."""
         self._rng = rng
-        state = self.sim.reset(face=int(condition), seed=int(rng.integers(2**31)))
+        seed = int(rng.integers(2**31))
+        if condition in self.starts:
+            state = self.restore(self.starts[condition])
+        else:
+            state = self.sim.reset(face=int(self.faces.get(condition, condition)), seed=seed)
         self._state, self._last_obs = state, None
         return self._state_vector(state, state.motor_position)
+
+    def snapshot(self) -> dict:
+        """The simulator's full state (qpos, qvel, act, warm start, time) as arrays."""
+        d = self.sim.data
+        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
+                "qacc_warmstart": d.qacc_warmstart.copy(), "time": np.array(self.sim.time)}  # fmt: skip
+
+    def restore(self, snap: dict):
+        """Put the simulator back into a :meth:`snapshot`; returns the state."""
+        import mujoco
+
+        d = self.sim.data
+        d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
+        d.qacc_warmstart[:] = snap["qacc_warmstart"]
+        mujoco.mj_forward(self.sim.model, d)
+        self.sim.time = float(snap["time"])
+        return self.sim.state()
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         prev = self._state.motor_position
@@ -60,6 +86,7 @@ class SuperballMDGPSEnv:
     def observe(self, x: np.ndarray) -> np.ndarray:
         """The (noisy, drop-out) observation of the current simulator state."""
         o = self.gym._observe(self._state).astype(float)
+        self.clean_obs = o.copy()
         if self.noise:
             o = o + self._rng.normal(0.0, self.noise * self._obs_range)
         if self._last_obs is not None and self.dropout:

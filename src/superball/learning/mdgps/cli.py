@@ -1,0 +1,151 @@
+"""``superball mdgps train | eval``: Mirror Descent Guided Policy Search on SUPERball (§6.3.3)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+EPILOG = "Actions are motor rest-length targets [m] at 10 Hz; distances in m, speeds in m/min. Same seed, same result."
+
+
+def cmd_train(args) -> int:
+    from .train import TrainConfig, train
+
+    cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
+                      samples=args.samples, iterations=args.iterations, sequential=not args.independent,
+                      init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
+                      dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed)  # fmt: skip
+    out = Path(args.out)
+    if (out / "state.json").exists() and not args.resume:
+        raise ValueError(
+            f"{out} already holds a run (state.json); pass --resume to continue it or choose another --out"
+        )
+    try:
+        s = train(cfg, out, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; the last finished iteration is saved in {out} - rerun with --resume to continue")
+        return 130
+    h = s["history"]
+    if h:
+        best = max(h, key=lambda r: r["chain_speed_m_per_min"])
+        print(f"MDGPS ({args.obs}): {len(h)} iterations, {s['env_steps']} environment steps "
+              f"(budget {args.max_env_steps}), {sum(r['wall_s'] for r in h):.0f} s; local-policy chain "
+              f"{h[0]['chain_speed_m_per_min']:.1f} -> {h[-1]['chain_speed_m_per_min']:.1f} m/min (best "
+              f"{best['chain_speed_m_per_min']:.1f} at iteration {best['iteration']}); policy -> {s['policy']}")  # fmt: skip
+        print(f"evaluate it: superball mdgps eval {s['policy']}   (thesis: limited 24.1, full 25.3 m/min)")
+    return 0
+
+
+class OpenLoop:
+    """Replays recorded targets (n, n_motors) step by step: the open-loop mean actions of a policy."""
+
+    def __init__(self, targets, dt: float = 0.1):
+        self.targets, self.dt = np.asarray(targets, float), dt
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        return self.targets[min(int(round(t / self.dt)), len(self.targets) - 1)]
+
+
+def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
+                    noise: float = 0.0, open_loop: bool = False, seed: int = 0) -> dict:  # fmt: skip
+    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol)."""
+    from ...control.stepwise import run_controller
+    from ...model import get_robot
+    from ...physics.mjcf import World
+    from ...physics.mujoco_sim import Simulator
+    from ...physics.terrain import terrain_from_spec
+    from .train import load_policy_controller
+
+    robot = get_robot(robot_name)
+    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
+    ring = list(robot.meta.get("ring") or [sim.default_face()])
+    out = []
+    for k in range(trials):
+        ctrl = load_policy_controller(path, robot, noise=noise, seed=seed + k)
+        reset = {"face": ring[k % len(ring)], "seed": seed + k}
+        if open_loop:
+            rec = []
+
+            def record(t, state, ctrl=ctrl, rec=rec):
+                u = ctrl(t, state)
+                rec.append(u)
+                return u
+
+            run_controller(sim, record, duration, reset)
+            ctrl = OpenLoop(rec, sim.control_dt)
+        r = run_controller(sim, ctrl, duration, reset)
+        out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
+                    "faces": len(r["faces"]) - 1, "error": r["error"]})  # fmt: skip
+    d = np.array([o["distance_m"] for o in out])
+    return {
+        "trials": out,
+        "mean_m": float(d.mean()),
+        "std_m": float(d.std()),
+        "mean_m_per_min": float(d.mean() / duration * 60),
+    }
+
+
+def cmd_eval(args) -> int:
+    t0 = time.perf_counter()
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
+                          args.open_loop, args.seed)  # fmt: skip
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(res, indent=1))
+    mode = "open-loop mean actions" if args.open_loop else "closed loop"
+    print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
+          f"{res['mean_m']:.2f} +- {res['std_m']:.2f} m per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over "
+          f"{args.trials} trials; peak tension {max(t['peak_tension_N'] for t in res['trials']):.0f} N; "
+          f"{time.perf_counter() - t0:.0f} s. Thesis normal: limited 24.1, full 25.3 m/min; stepwise 10.3")  # fmt: skip
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("mdgps", help="Mirror Descent Guided Policy Search (§6.3.3): train and evaluate", epilog=EPILOG)
+    ps = p.add_subparsers(dest="mdgps_command", required=True)
+    t = ps.add_parser("train", help="train local policies and the global MLP policy (checkpointed)", epilog=EPILOG)
+    t.add_argument("--robot", default="superball-v1", help="robot (default: superball-v1)")
+    t.add_argument("--obs", default="limited", choices=["limited", "full"],
+                   help="global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles (default: limited)")  # fmt: skip
+    t.add_argument(
+        "--conditions", type=int, default=6, help="local policies in the chain (default: 6, one per ring face)"
+    )
+    t.add_argument("--steps", type=int, default=30, help="time steps per local policy at 10 Hz (default: 30 = 3 s)")
+    t.add_argument("--samples", type=int, default=5, help="rollouts per local policy and iteration (default: 5)")
+    t.add_argument("--iterations", type=int, default=20, help="MDGPS iterations (default: 20)")
+    t.add_argument("--independent", action="store_true", help="every local policy starts on the first ring face "
+                   "instead of where the previous one ended")  # fmt: skip
+    t.add_argument("--init", default="stepwise", choices=["stepwise", "nominal"],
+                   help="initial local policies: the stepwise controller's commands, or nominal rest lengths (default: stepwise)")  # fmt: skip
+    t.add_argument(
+        "--init-std", type=float, default=0.02, help="initial exploration std of the local policies [m] (default: 0.02)"
+    )
+    t.add_argument("--kl-step", type=float, default=2.0, help="initial KL bound per local policy (default: 2)")
+    t.add_argument(
+        "--noise", type=float, default=0.1, help="observation noise during training, share of the range (default: 0.1)"
+    )
+    t.add_argument(
+        "--dropout", type=float, default=0.1, help="probability that a reading holds its last value (default: 0.1)"
+    )
+    t.add_argument("--epochs", type=int, default=30, help="MLP training epochs per iteration (default: 30)")
+    t.add_argument("--max-env-steps", type=int, default=600_000, help="environment-step budget (default: 600000)")
+    t.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    t.add_argument("--out", default="runs/mdgps", help="run folder (default: runs/mdgps)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last iteration")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train)
+    e = ps.add_parser("eval", help="distance of a learned policy per trial (Table 6.1 protocol)", epilog=EPILOG)
+    e.add_argument("policy", help="policy.npz from superball mdgps train")
+    e.add_argument("--robot", default="superball-v1", help="robot (default: superball-v1)")
+    e.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default: 60)")
+    e.add_argument("--trials", type=int, default=5, help="trials, starting on the ring faces in turn (default: 5)")
+    e.add_argument("--terrain", default="flat", help="terrain spec (default: flat)")
+    e.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1)")
+    e.add_argument("--noise", type=float, default=0.0, help="input noise, share of the observation range (default: 0)")
+    e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
+    e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    e.add_argument("--out", default=None, help="write the results as JSON here")
+    e.set_defaults(func=cmd_eval)

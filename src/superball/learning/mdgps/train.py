@@ -1,0 +1,280 @@
+"""MDGPS training on SUPERball (``superball mdgps train``): sequential local policies, checkpoints.
+
+The chain of conditions (§6.3.3): condition 0 starts resting on the first ring face; with
+``sequential`` each further condition starts where the previous condition's last sample ended,
+so the local policies together cover a continuous roll over ``conditions`` x T steps. Local
+policies start as the hand-engineered stepwise controller's commands along that chain
+(``init="stepwise"``, K = 0, exploration ``init_std``) or at the nominal rest lengths
+(``init="nominal"``). Every iteration (Alg. 2):
+
+1. collect ``samples`` rollouts of every local policy (the chain's starts are updated),
+2. adapt each KL step size from the predicted vs actual cost change,
+3. fit per-step linear dynamics with the GMM prior, linearise the global policy on the samples,
+   and take the KL-bounded LQR step towards lower cost,
+4. regress the global MLP on all local policies' mean actions (precision-weighted), from the
+   noisy, drop-out observations the robot would see.
+
+After every iteration the whole state (local policies, step sizes, dynamics priors, the chain's
+start snapshots, the MLP, the random generator, the history) is written to ``out``; ``resume``
+continues from there bit-identically. Environment steps are counted against ``max_env_steps``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .algorithm import ConditionState, adapt_step, collect, linearize_global, update_global, update_local
+from .global_policy import MLPPolicy
+from .lqr import LinearGaussianPolicy
+from .superball_env import SuperballMDGPSEnv
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """MDGPS settings (SI; actions are rest-length targets [m]).
+
+    Attributes:
+        robot; obs_mode: ``limited`` (12 bar-axis accelerations) or ``full`` (36);
+        conditions: local policies in the chain (6: one per ring face); T: steps per local
+            policy (10 Hz); samples: rollouts per local policy and iteration; iterations.
+        sequential: chain the conditions (each starts where the previous one ended).
+        init: ``stepwise`` or ``nominal``; init_std: initial exploration std [m].
+        kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
+            of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
+            iteration; max_env_steps: budget; seed.
+    """
+
+    robot: str = "superball-v1"
+    obs_mode: str = "limited"
+    conditions: int = 6
+    T: int = 30
+    samples: int = 5
+    iterations: int = 20
+    sequential: bool = True
+    init: str = "stepwise"
+    init_std: float = 0.02
+    kl_step: float = 2.0
+    noise: float = 0.1
+    dropout: float = 0.1
+    hidden: tuple[int, ...] = (64, 64, 64)
+    epochs: int = 30
+    max_env_steps: int = 600_000
+    seed: int = 0
+    prior_tuples: int = 4000
+
+    def __post_init__(self):
+        if self.init not in ("stepwise", "nominal"):
+            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
+        for name in ("conditions", "T", "samples", "iterations", "epochs"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
+        if not self.init_std > 0:
+            raise ValueError(f"init_std = {self.init_std} m: must be > 0")
+
+
+def _stepwise_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
+    """The stepwise controller's commands (T, du) per condition and the chain's start snapshots."""
+    from ...control.flop import make_controller
+
+    ctrl = make_controller(f"stepwise:seed={cfg.seed}", env.sim.robot)
+    ctrl.reset()
+    state = env.sim.reset(face=face, seed=cfg.seed)
+    cmds, starts = [], []
+    for _c in range(cfg.conditions):
+        starts.append(env.snapshot())
+        U = []
+        for _ in range(cfg.T):
+            u = ctrl(env.sim.time, state)
+            U.append(u)
+            state = env.sim.step(u)
+        cmds.append(np.array(U))
+    return cmds, starts
+
+
+def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
+    face = env.conditions[0]
+    if cfg.init == "stepwise":
+        cmds, starts = _stepwise_chain(env, cfg, face)
+    else:
+        cmds = [np.repeat(env.sim.nominal_rest[None], cfg.T, 0) for _ in range(cfg.conditions)]
+        starts = [None] * cfg.conditions
+    states = {}
+    for c in range(cfg.conditions):
+        K = np.zeros((cfg.T, env.du, env.dx))
+        S = np.repeat((cfg.init_std**2 * np.eye(env.du))[None], cfg.T, 0)
+        states[c] = ConditionState(LinearGaussianPolicy(K, cmds[c].copy(), S), cfg.kl_step)
+        states[c].prior.max_tuples = cfg.prior_tuples
+    env.faces = {c: face for c in range(cfg.conditions)}
+    env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c == 0)}
+    return states
+
+
+def _distance(env: SuperballMDGPSEnv, X: np.ndarray) -> float:
+    """Mean displacement of the bar endpoints along the heading over a rollout [m], averaged over samples."""
+    n = env.sim.robot.n_nodes
+    P0, P1 = X[:, 0, : 3 * n].reshape(-1, n, 3), X[:, -1, : 3 * n].reshape(-1, n, 3)
+    return float(((P1 - P0).mean(1) @ env.heading).mean())
+
+
+# ---- checkpoints --------------------------------------------------------------------------------------
+def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy, env, rng, history: list) -> None:
+    arrays = {}
+    for c, cs in states.items():
+        arrays.update({f"K{c}": cs.policy.K, f"k{c}": cs.policy.k, f"S{c}": cs.policy.Sigma})
+        if cs.prior._data is not None:
+            arrays[f"prior{c}"] = cs.prior._data
+    for c, snap in env.starts.items():
+        arrays.update({f"start{c}_{k}": v for k, v in snap.items()})
+    tmp = out / "state.tmp.npz"
+    with tmp.open("wb") as f:
+        np.savez(f, **arrays)
+    tmp.replace(out / "state.npz")
+    policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy.npz")
+    meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
+            "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost,
+                                    "predicted_cost": cs.predicted_cost} for c, cs in states.items()}}  # fmt: skip
+    (out / "state.tmp.json").write_text(json.dumps(meta, indent=1, default=float))
+    (out / "state.tmp.json").replace(out / "state.json")
+
+
+def _policy_info(cfg: TrainConfig, env) -> dict:
+    return {"kind": "mdgps", "robot": env.sim.robot.name, "obs_mode": cfg.obs_mode, "heading": env.heading[:2].tolist()}
+
+
+def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
+    meta = json.loads((out / "state.json").read_text())
+    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
+    if {k: v for k, v in saved.items() if k != "iterations"} != {
+        k: v for k, v in asdict(cfg).items() if k != "iterations"
+    }:
+        raise ValueError(f"{out}/state.json: the run was started with other settings {saved}; use a new --out "
+                         "or the same options (only --iterations may change)")  # fmt: skip
+    with np.load(out / "state.npz", allow_pickle=False) as z:
+        states = {}
+        for c in range(cfg.conditions):
+            m = meta["conditions"][str(c)]
+            cs = ConditionState(LinearGaussianPolicy(z[f"K{c}"], z[f"k{c}"], z[f"S{c}"]), m["epsilon"])
+            cs.last_cost, cs.predicted_cost = m["last_cost"], m["predicted_cost"]
+            cs.prior.max_tuples = cfg.prior_tuples
+            if f"prior{c}" in z.files:
+                cs.prior._data = z[f"prior{c}"]
+                cs.prior.update(np.zeros((0, 2, env.dx)), np.zeros((0, 2, env.du)))  # refit the GMM on the kept data
+            states[c] = cs
+        env.starts = {}
+        for c in range(cfg.conditions):
+            keys = [k for k in z.files if k.startswith(f"start{c}_")]
+            if keys:
+                env.starts[c] = {k[len(f"start{c}_") :]: z[k] for k in keys}
+    policy = MLPPolicy.load(out / "policy.npz")
+    policy.epochs = cfg.epochs
+    rng = np.random.default_rng()
+    rng.bit_generator.state = meta["rng"]
+    return int(meta["iteration"]) + 1, states, policy, rng, meta["history"]
+
+
+# ---- the loop -------------------------------------------------------------------------------------------
+def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or continue) MDGPS; returns the summary (also in ``out``/summary.json)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = SuperballMDGPSEnv(cfg.robot, cfg.obs_mode, T=cfg.T, noise=cfg.noise, dropout=cfg.dropout)
+    ring_face = env.conditions[0]
+    env.conditions = tuple(range(cfg.conditions))
+    env.faces = {c: ring_face for c in env.conditions}
+    if resume and (out / "state.json").exists():
+        start, states, policy, rng, history = _load(out, cfg, env)
+    else:
+        rng = np.random.default_rng(cfg.seed)
+        obs_dim = len(env.gym.observation_space.low)
+        policy = MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
+                           sigma=np.full(env.du, cfg.init_std))  # fmt: skip
+        env.conditions = (ring_face,)
+        states = _initial(env, cfg)
+        env.conditions = tuple(range(cfg.conditions))
+        start, history = 0, []
+    steps_per_it = cfg.conditions * cfg.samples * cfg.T
+    used = sum(h["env_steps"] for h in history)
+    bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
+               total=cfg.iterations)  # fmt: skip
+    t0 = time.perf_counter()
+    for it in bar:
+        if used + steps_per_it > cfg.max_env_steps:
+            print(f"stopping before iteration {it}: the budget of {cfg.max_env_steps} environment steps is used")
+            break
+        w0 = time.perf_counter()
+        costs, dists, data = {}, {}, []
+        for c in env.conditions:
+            s = collect(env, c, states[c].policy, cfg.samples, rng)
+            if cfg.sequential and c + 1 < cfg.conditions:
+                env.starts[c + 1] = env.snapshot()  # the next condition continues from here
+            costs[c], dists[c] = s.mean_cost, _distance(env, s.X)
+            adapt_step(states[c], s.mean_cost)
+            pibar = linearize_global(policy, s) if policy.stats else states[c].policy
+            update_local(env, states[c], s, pibar)
+            data.append((s, states[c].policy))
+        loss = update_global(policy, data, seed=int(rng.integers(2**31)))
+        used += steps_per_it
+        total = sum(dists.values())
+        rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
+               "chain_speed_m_per_min": total / (cfg.conditions * cfg.T * env.sim.control_dt) * 60,
+               "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
+               "epsilon": [states[c].epsilon for c in env.conditions]}  # fmt: skip
+        history.append(rec)
+        bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
+        _save(out, cfg, it, states, policy, env, rng, history)
+    summary = {"iterations_done": len(history), "env_steps": used, "wall_s_this_run": time.perf_counter() - t0,
+               "history": history, "policy": str(out / "policy.npz")}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    return summary
+
+
+@dataclass
+class PolicyController:
+    """A learned MDGPS policy as a controller ``(t, state) -> rest-length targets [m]`` (``policy:FILE``).
+
+    Reads the clean observation of ``obs_mode`` from the state (add ``noise`` x range for the
+    input-noise conditions of Table 6.1) and clips the action to the motors' range."""
+
+    policy: MLPPolicy
+    robot: object
+    obs_mode: str
+    noise: float = 0.0
+    seed: int = 0
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        from ...envs import observation_bounds
+
+        self.bounds = observation_bounds(self.robot, self.obs_mode)
+        nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
+        self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
+        self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
+        self.reset()
+
+    def reset(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        from ...envs import observe
+
+        o = observe(self.robot, state, self.obs_mode, self.bounds).astype(float)
+        if self.noise:
+            o = o + self._rng.normal(0.0, self.noise * (self.bounds[1] - self.bounds[0]))
+        return np.clip(self.policy(o[None])[0], self.lo, self.hi)
+
+
+def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0) -> PolicyController:
+    """``policy:FILE``: a policy file from ``superball mdgps train`` for ``robot``."""
+    pol = MLPPolicy.load(path)
+    info = getattr(pol, "info", {}) or {}
+    if info.get("kind") != "mdgps":
+        raise ValueError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
+    if info.get("robot") not in (robot.name, None):
+        raise ValueError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
+    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info)
