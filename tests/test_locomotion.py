@@ -227,7 +227,7 @@ def test_table61_rows_run_and_unknown_columns_are_refused(tmp_path):
 
     r = run_trial(TrialSpec("gravity 200 %", "stepwise", seed=1, duration=8.0))
     assert r["error"] is None and r["distance_m"] > 0.3  # at least one flop in 8 s
-    with pytest.raises(ValueError, match="not available yet"):
+    with pytest.raises(ValueError, match="needs a policy file"):
         run_trial(TrialSpec("normal", "mdgps_full_6", seed=0, duration=1.0))
     with pytest.raises(ValueError, match="unknown conditions"):
         run_table(tmp_path, conditions=["mars"], progress=False)

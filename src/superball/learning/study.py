@@ -288,19 +288,25 @@ def cmd_coevolve(args) -> int:
 
 
 def cmd_table61(args) -> int:
-    from .table61 import AVAILABLE, COLUMNS, run_table
+    from .table61 import AVAILABLE, run_table
 
-    ctls = [c for c in args.controllers.split(",") if c] if args.controllers else list(AVAILABLE)
+    policies = {"mdgps_full_6": args.policy_full, "mdgps_limited_6": args.policy_limited,
+                "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy}  # fmt: skip
+    given = [k for k, v in policies.items() if v]
+    ctls = [c for c in args.controllers.split(",") if c] if args.controllers else [*AVAILABLE, *given]
     conds = [c.strip() for c in args.conditions.split(",")] if args.conditions else None
     out = _begin(args)
     try:
-        run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet)
+        s = run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet,
+                      policies=policies)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished trials are in {out}/trials.jsonl - rerun the same command to resume")
         return 130
     print((out / "table61.md").read_text())
-    missing = [c for c in COLUMNS if c not in AVAILABLE]
-    print(f"not available yet (need the MDGPS policies of issue 6): {', '.join(missing)}")
+    missing = s["missing_columns"]
+    if missing:
+        print(f"columns without a policy (pass --policy-full / --policy-limited / --policy-limited-1 / "
+              f"--open-loop-policy FILE from superball mdgps train): {', '.join(missing)}")  # fmt: skip
     print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl")
     return 0
 
@@ -409,7 +415,13 @@ def add_parser(sub) -> None:
                        epilog=EPILOG)  # fmt: skip
     t.add_argument("--out", default="runs/table61", help="run folder (default: runs/table61)")
     t.add_argument("--controllers", default=None,
-                   help="comma-separated columns (default: every available one; now: stepwise)")  # fmt: skip
+                   help="comma-separated columns: stepwise, mdgps_full_6, mdgps_limited_6, mdgps_limited_1, "
+                        "open_loop_mean (default: stepwise and every column given a policy)")  # fmt: skip
+    for opt, col in (("--policy-full", "mdgps_full_6"), ("--policy-limited", "mdgps_limited_6"),
+                     ("--policy-limited-1", "mdgps_limited_1")):  # fmt: skip
+        t.add_argument(opt, default=None, metavar="FILE", help=f"policy.npz of column {col} (default: none)")
+    t.add_argument("--open-loop-policy", default=None, metavar="FILE",
+                   help="policy whose normal-condition actions are replayed open loop (column open_loop_mean)")  # fmt: skip
     t.add_argument("--conditions", default=None, help="comma-separated rows, e.g. 'normal,rocky' (default: all)")
     t.add_argument("--trials", type=int, default=5, help="trials per cell (default: 5)")
     t.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default: 60)")

@@ -6,9 +6,11 @@ locked at its nominal length); every other setting stays as in normal conditions
 seed: the start ring face, the heading (the roll starts towards +x, up or down the slope, within
 ±0.2 rad), the start position (rocky ground) and the sensor noise.
 
-Controllers available now: ``stepwise`` (the hand-engineered column: the stepwise controller of
-§6.2 with the packaged configurations). The MDGPS columns and the open-loop mean of the best
-policy need the learned policies of issue 6 and are reported as missing.
+Controllers: ``stepwise`` (the hand-engineered column: the stepwise controller of §6.2 with the
+packaged configurations); ``mdgps_full_6``, ``mdgps_limited_6``, ``mdgps_limited_1`` when a policy
+file from ``superball mdgps train`` is given for them (``policies``); ``open_loop_mean``: the
+actions of the ``open_loop_policy`` recorded closed loop in normal conditions from the trial's
+start, replayed open loop in the trial's condition. Columns without a policy are reported missing.
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ class TrialSpec:
     seed: int
     duration: float = 60.0
     heading: tuple[float, float] = field(default=(1.0, 0.0))
+    policy: str | None = None  # policy file of an MDGPS column (or the open-loop column's source)
 
 
 def run_trial(spec: TrialSpec) -> dict:
@@ -87,8 +90,8 @@ def run_trial(spec: TrialSpec) -> dict:
     from ..physics.mujoco_sim import Simulator
     from ..physics.terrain import terrain_from_spec
 
-    if spec.controller not in AVAILABLE:
-        raise ValueError(f"controller {spec.controller!r} is not available yet; available: {AVAILABLE}")
+    if spec.controller not in AVAILABLE and spec.policy is None:
+        raise ValueError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
     cond = CONDITIONS[spec.condition]
     robot = get_robot("superball-v1")
     world = World(gravity_scale=cond.gravity)
@@ -100,8 +103,19 @@ def run_trial(spec: TrialSpec) -> dict:
     reset = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
     if cond.random_position:
         reset["position"] = tuple(rng.uniform(-cond.random_position, cond.random_position, 2))
-    ctrl = StepwiseController(robot, load_configs(None, robot), _classifier(robot, train), **load_timing(),
-                              seed=spec.seed)  # fmt: skip
+    if spec.controller == "stepwise":
+        ctrl = StepwiseController(robot, load_configs(None, robot), _classifier(robot, train), **load_timing(),
+                                  seed=spec.seed)  # fmt: skip
+    else:
+        from .mdgps.cli import OpenLoop
+        from .mdgps.train import load_policy_controller
+
+        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise or 0.0, seed=spec.seed)
+        if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
+            rec = []
+            normal = Simulator(robot)
+            run_controller(normal, lambda t, st: rec.append(ctrl(t, st)) or rec[-1], spec.duration, reset)
+            ctrl = OpenLoop(rec, normal.control_dt)
     res = run_controller(sim, ctrl, spec.duration, reset)
     return {"distance_m": res["distance"], "peak_tension_N": res["peak_tension"], "error": res["error"],
             "path": np.round(res["path"][::10, :2], 3).tolist()}  # fmt: skip
@@ -117,8 +131,18 @@ def _classifier(robot, train):
 
 
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
-              workers: int | None = None, ray_address: str | None = None, progress: bool = True) -> dict:  # fmt: skip
-    """Run every (condition, controller, trial) into ``out`` (resumable); returns the table."""
+              workers: int | None = None, ray_address: str | None = None, progress: bool = True,
+              policies: dict | None = None) -> dict:  # fmt: skip
+    """Run every (condition, controller, trial) into ``out`` (resumable); returns the table.
+
+    ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``."""
+    policies = {k: str(v) for k, v in (policies or {}).items() if v}
+    for k, v in policies.items():
+        if k not in COLUMNS or k == "stepwise":
+            raise ValueError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c != 'stepwise']}")
+        if not Path(v).is_file():
+            raise FileNotFoundError(f"policy file {v} (column {k}): no such file")
+    available = set(AVAILABLE) | set(policies)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conditions = list(conditions or CONDITIONS)
@@ -131,10 +155,12 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     tasks = []
     for cond in conditions:
         for ctl in controllers:
-            if ctl not in AVAILABLE or (ctl == "stepwise" and CONDITIONS[cond].input_noise is not None):
+            if ctl not in available or (
+                ctl in ("stepwise", "open_loop_mean") and CONDITIONS[cond].input_noise is not None
+            ):
                 continue
             for s in range(trials):
-                tasks.append((f"{cond}|{ctl}|{s}", (TrialSpec(cond, ctl, s, duration),)))
+                tasks.append((f"{cond}|{ctl}|{s}", (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl)),)))
     res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,
                            checkpoint=out / "trials.jsonl", progress="Table 6.1 trials" if progress else None)  # fmt: skip
     table = {}
@@ -147,7 +173,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
         table[cond] = row
     summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
                "duration_s": duration, "failures": [f.error for f in fails],
-               "missing_columns": [c for c in COLUMNS if c not in AVAILABLE]}  # fmt: skip
+               "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies}  # fmt: skip
     (out / "table61.json").write_text(json.dumps(summary, indent=1))
     (out / "table61.md").write_text(format_table(table))
     _plot_paths(res, tasks, out / "paths.png")
