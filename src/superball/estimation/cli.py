@@ -20,6 +20,22 @@ def _pair(text: str, name: str) -> tuple[float, float]:
     return x, y
 
 
+def load_anchors(path: str) -> np.ndarray:
+    """Anchor positions (A, 3) [m] from a JSON list of [x, y, z] or a CSV with x,y,z per line."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"--anchors {path}: no such file")
+    try:
+        a = np.array(json.loads(p.read_text()), float) if p.suffix == ".json" else np.loadtxt(p, delimiter=",", ndmin=2)
+    except (ValueError, json.JSONDecodeError) as e:
+        raise ValueError(
+            f"--anchors {path}: expected [[x, y, z], ...] (JSON) or x,y,z lines (CSV) in metres ({e})"
+        ) from None
+    if a.ndim != 2 or a.shape[1] != 3 or len(a) < 4 or not np.isfinite(a).all():
+        raise ValueError(f"--anchors {path}: got shape {a.shape}; need at least 4 finite anchors of 3 coordinates [m]")
+    return a
+
+
 def cmd_record(args) -> int:
     from .record import RecordConfig, record
 
@@ -31,7 +47,7 @@ def cmd_record(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        s = record(out, cfg, progress=not args.quiet)
+        s = record(out, cfg, load_anchors(args.anchors) if args.anchors else None, progress=not args.quiet)
     except KeyboardInterrupt:
         print(f"\ninterrupted: {out} is incomplete; rerun the command to record it again")
         return 130
@@ -202,6 +218,9 @@ def add_parser(sub) -> None:
     r.add_argument("--sigma", type=float, default=0.03, help="range noise std [m] (default: 0.03)")
     r.add_argument("--rejection", type=float, default=0.5, help="share of packets rejected, 0-0.9 (default: 0.5)")
     r.add_argument("--start", default="-3,-3", help="X,Y start of the global run [m] (default: -3,-3)")
+    r.add_argument("--anchors", default=None, metavar="FILE",
+                   help="anchor positions [m]: JSON [[x, y, z], ...] or CSV x,y,z lines (default: 8 anchors over 91 m^2 "
+                        "at 0.2-2.5 m)")  # fmt: skip
     r.add_argument("--segment", type=float, default=20.0, help="length of each calibration segment [s] (default: 20)")
     r.add_argument(
         "--failed-imu", action="append", default=[], metavar="NODE", help="end cap whose IMU reads nothing; repeatable"
