@@ -179,6 +179,20 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     for (Wa, ba), (Wb, bb) in zip(pa.params, pb.params):
         assert np.array_equal(np.asarray(Wa), np.asarray(Wb)) and np.array_equal(np.asarray(ba), np.asarray(bb))
     assert full["env_steps"] == 2 * 2 * 2 * 5
+    # a snapshot restores the simulator exactly, also in a fresh environment (as on --resume)
+    from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+
+    e1 = SuperballMDGPSEnv(T=5)
+    e1.reset(e1.conditions[0], np.random.default_rng(0))
+    for _ in range(3):
+        e1.step(None, e1.sim.nominal_rest - 0.05)
+    snap = e1.snapshot()
+    x1 = [e1.step(None, e1.sim.nominal_rest - 0.1) for _ in range(3)][-1]
+    e2 = SuperballMDGPSEnv(T=5)
+    e2.starts = {0: snap}
+    e2.reset(0, np.random.default_rng(0))
+    x2 = [e2.step(None, e2.sim.nominal_rest - 0.1) for _ in range(3)][-1]
+    assert np.array_equal(x1, x2)
     # other settings on resume are refused; the policy file drives the simulator as policy:FILE
     with pytest.raises(ValueError, match="other settings"):
         train(TrainConfig(iterations=3, **{**kw, "samples": 3}), tmp_path / "b", resume=True, progress=False)

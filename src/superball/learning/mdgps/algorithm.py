@@ -60,9 +60,15 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
     return Samples(X, U, np.asarray(Ob, float), L)
 
 
-def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e-6) -> LinearGaussianPolicy:
+def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e-6,
+                     relative_reg: float | None = None) -> LinearGaussianPolicy:  # fmt: skip
     """pibar_t(u|x) = N(Kbar_t x + kbar_t, Sbar_t): per-step least squares of the global policy's
-    mean actions on the sampled states; Sbar = its exploration covariance + the fit residual."""
+    mean actions on the sampled states; Sbar = its exploration covariance + the fit residual.
+
+    ``relative_reg`` (default: 1 when there are fewer samples than state dimensions, else 0) adds
+    a ridge of that multiple of the mean state variance: with N samples and dx > N state
+    dimensions the plain fit interpolates the N points with arbitrary gains, and a local policy
+    held near that fit stops working (observed on SUPERball: 5 samples, 96-D state)."""
     N, T, dx = samples.X.shape
     du = samples.U.shape[2]
     K, k, S = np.zeros((T, du, dx)), np.zeros((T, du)), np.zeros((T, du, du))
@@ -70,7 +76,9 @@ def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e
         x = samples.X[:, t]
         u = global_policy(samples.Ob[:, t])
         xm, um = x.mean(0), u.mean(0)
-        Cxx = (x - xm).T @ (x - xm) / N + reg * np.eye(dx)
+        Cxx = (x - xm).T @ (x - xm) / N
+        rr = relative_reg if relative_reg is not None else (1.0 if N <= dx else 0.0)
+        Cxx = Cxx + (reg + rr * np.trace(Cxx) / dx) * np.eye(dx)
         Cux = (u - um).T @ (x - xm) / N
         K[t] = np.linalg.solve(Cxx, Cux.T).T
         k[t] = um - K[t] @ xm

@@ -76,6 +76,9 @@ class SuperballMDGPSEnv:
         d.qacc_warmstart[:] = snap["qacc_warmstart"]
         mujoco.mj_forward(self.sim.model, d)
         self.sim.time = float(snap["time"])
+        # the instability check's reference values, as Simulator.reset sets them
+        self.sim._v0 = 0.0
+        self.sim._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         return self.sim.state()
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:

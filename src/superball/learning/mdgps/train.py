@@ -48,6 +48,9 @@ class TrainConfig:
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
+        anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
+            policy) or ``local`` (ablation: around the previous local policy, as plain
+            trajectory optimisation; the global policy is still trained on the results).
     """
 
     robot: str = "superball-v1"
@@ -67,8 +70,11 @@ class TrainConfig:
     max_env_steps: int = 600_000
     seed: int = 0
     prior_tuples: int = 4000
+    anchor: str = "global"
 
     def __post_init__(self):
+        if self.anchor not in ("global", "local"):
+            raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.init not in ("stepwise", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
         for name in ("conditions", "T", "samples", "iterations", "epochs"):
@@ -215,7 +221,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                 env.starts[c + 1] = env.snapshot()  # the next condition continues from here
             costs[c], dists[c] = s.mean_cost, _distance(env, s.X)
             adapt_step(states[c], s.mean_cost)
-            pibar = linearize_global(policy, s) if policy.stats else states[c].policy
+            use_global = policy.stats and cfg.anchor == "global"
+            pibar = linearize_global(policy, s) if use_global else states[c].policy
             update_local(env, states[c], s, pibar)
             data.append((s, states[c].policy))
         loss = update_global(policy, data, seed=int(rng.integers(2**31)))
