@@ -17,7 +17,8 @@ def cmd_train(args) -> int:
     cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
                       samples=args.samples, iterations=args.iterations, sequential=not args.independent,
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
-                      dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed)  # fmt: skip
+                      dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
+                      anchor=args.anchor)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -123,6 +124,9 @@ def add_parser(sub) -> None:
     t.add_argument(
         "--init-std", type=float, default=0.02, help="initial exploration std of the local policies [m] (default: 0.02)"
     )
+    t.add_argument("--anchor", default="global", choices=["global", "local"],
+                   help="KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the "
+                        "previous local policy (ablation) (default: global)")  # fmt: skip
     t.add_argument("--kl-step", type=float, default=2.0, help="initial KL bound per local policy (default: 2)")
     t.add_argument(
         "--noise", type=float, default=0.1, help="observation noise during training, share of the range (default: 0.1)"
