@@ -30,7 +30,7 @@ def test_spring_mass_matches_mujoco_in_flight(v1):
         st = sim.step(sim.nominal_rest - u)
         X, V = sm.simulate(X, V, st.rest_length, 0.01)
         worst = max(worst, float(np.abs(X - st.node_pos).max()))
-    assert worst < 0.006  # observed 2.9 mm; the rods' mass is 80 % in the end caps, not 100 %
+    assert worst < 0.006  # observed 2.8 mm; the rods' mass is 80 % in the end caps, not 100 %
     assert np.abs(X - st.node_pos).max() > 0  # it did move independently
     # free fall of the centre of mass is exact: no external force but gravity
     assert X.mean(0)[2] == pytest.approx(st.node_pos.mean(0)[2], abs=3e-3)
