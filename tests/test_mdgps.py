@@ -206,3 +206,22 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
         == 0
     )
     assert main(["sim", "--controller", f"policy:{tmp_path / 'none.npz'}", "--duration", "1", "--out", str(out)]) == 2
+
+
+def test_ring_starts_put_each_condition_on_its_own_face(tmp_path):
+    from superball.learning.mdgps.train import TrainConfig, train
+
+    with pytest.raises(ValueError, match="sequential = False"):
+        TrainConfig(start_faces="ring")
+    with pytest.raises(ValueError, match="anchor = 'x'"):
+        TrainConfig(anchor="x")
+    cfg = TrainConfig(conditions=2, T=3, samples=1, iterations=1, epochs=1, init="nominal", hidden=(8, 8, 8),
+                      sequential=False, start_faces="ring", anchor="local", prior_tuples=50)  # fmt: skip
+    s = train(cfg, tmp_path, progress=False)
+    assert s["env_steps"] == 2 * 1 * 3
+    from superball.model import builtin
+
+    ring = builtin("superball-v1").meta["ring"]
+    assert s["start_faces"] == {0: ring[0], 1: ring[1]} and ring[0] != ring[1]
+    with np.load(tmp_path / "state.npz") as z:
+        assert not [k for k in z.files if k.startswith("start")]  # independent conditions keep no chain snapshots

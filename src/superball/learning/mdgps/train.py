@@ -48,6 +48,9 @@ class TrainConfig:
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
+        start_faces: ``first`` (every chain starts on the first ring face) or ``ring`` (with
+            ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
+            "6 initial states").
         anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
             policy) or ``local`` (ablation: around the previous local policy, as plain
             trajectory optimisation; the global policy is still trained on the results).
@@ -71,8 +74,15 @@ class TrainConfig:
     seed: int = 0
     prior_tuples: int = 4000
     anchor: str = "global"
+    start_faces: str = "first"
 
     def __post_init__(self):
+        if self.start_faces not in ("first", "ring"):
+            raise ValueError(f"start_faces = {self.start_faces!r}: allowed 'first', 'ring'")
+        if self.start_faces == "ring" and self.sequential:
+            raise ValueError(
+                "start_faces = 'ring' starts every condition on its own face: use it with sequential = False"
+            )
         if self.anchor not in ("global", "local"):
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.init not in ("stepwise", "nominal"):
@@ -104,8 +114,12 @@ def _stepwise_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tupl
 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
-    face = env.conditions[0]
-    if cfg.init == "stepwise":
+    face = env.faces[0]
+    if cfg.init == "stepwise" and cfg.start_faces == "ring":  # one stepwise start per condition and face
+        cmds, starts = [], [None] * cfg.conditions
+        for c in range(cfg.conditions):
+            cmds.append(_stepwise_chain(env, TrainConfig(**{**asdict(cfg), "conditions": 1}), env.faces[c])[0][0])
+    elif cfg.init == "stepwise":
         cmds, starts = _stepwise_chain(env, cfg, face)
     else:
         cmds = [np.repeat(env.sim.nominal_rest[None], cfg.T, 0) for _ in range(cfg.conditions)]
@@ -116,7 +130,6 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
         S = np.repeat((cfg.init_std**2 * np.eye(env.du))[None], cfg.T, 0)
         states[c] = ConditionState(LinearGaussianPolicy(K, cmds[c].copy(), S), cfg.kl_step)
         states[c].prior.max_tuples = cfg.prior_tuples
-    env.faces = {c: face for c in range(cfg.conditions)}
     env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c == 0)}
     return states
 
@@ -190,9 +203,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = SuperballMDGPSEnv(cfg.robot, cfg.obs_mode, T=cfg.T, noise=cfg.noise, dropout=cfg.dropout)
-    ring_face = env.conditions[0]
+    ring = list(env.conditions)
     env.conditions = tuple(range(cfg.conditions))
-    env.faces = {c: ring_face for c in env.conditions}
+    env.faces = {c: ring[c % len(ring)] if cfg.start_faces == "ring" else ring[0] for c in env.conditions}
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
     else:
@@ -200,9 +213,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         obs_dim = len(env.gym.observation_space.low)
         policy = MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
                            sigma=np.full(env.du, cfg.init_std))  # fmt: skip
-        env.conditions = (ring_face,)
         states = _initial(env, cfg)
-        env.conditions = tuple(range(cfg.conditions))
         start, history = 0, []
     steps_per_it = cfg.conditions * cfg.samples * cfg.T
     used = sum(h["env_steps"] for h in history)
@@ -236,7 +247,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history)
     summary = {"iterations_done": len(history), "env_steps": used, "wall_s_this_run": time.perf_counter() - t0,
-               "history": history, "policy": str(out / "policy.npz")}  # fmt: skip
+               "history": history, "policy": str(out / "policy.npz"),
+               "start_faces": {int(c): int(f) for c, f in env.faces.items()}}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
 
