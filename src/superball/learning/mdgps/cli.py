@@ -18,7 +18,8 @@ def cmd_train(args) -> int:
                       samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
-                      anchor=args.anchor, start_faces="ring" if args.ring_starts else "first")  # fmt: skip
+                      anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
+                      chains=args.chains)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -119,6 +120,8 @@ def add_parser(sub) -> None:
     t.add_argument("--iterations", type=int, default=20, help="MDGPS iterations (default: 20)")
     t.add_argument("--independent", action="store_true", help="every local policy starts on the first ring face "
                    "instead of where the previous one ended")  # fmt: skip
+    t.add_argument("--chains", type=int, default=1,
+                   help="sequential chains of --conditions local policies; chain j starts on ring face j (default: 1)")  # fmt: skip
     t.add_argument("--ring-starts", action="store_true",
                    help="condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies "
                         "--independent)")  # fmt: skip

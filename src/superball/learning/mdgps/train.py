@@ -48,7 +48,9 @@ class TrainConfig:
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
-        start_faces: ``first`` (every chain starts on the first ring face) or ``ring`` (with
+        chains: sequential chains of ``conditions`` local policies each; chain j starts resting on
+            ring face j mod 6.
+        start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
             ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
             "6 initial states").
         anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
@@ -75,6 +77,12 @@ class TrainConfig:
     prior_tuples: int = 4000
     anchor: str = "global"
     start_faces: str = "first"
+    chains: int = 1
+
+    @property
+    def total(self) -> int:
+        """All local policies: ``chains`` x ``conditions``."""
+        return self.chains * self.conditions
 
     def __post_init__(self):
         if self.start_faces not in ("first", "ring"):
@@ -87,7 +95,7 @@ class TrainConfig:
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.init not in ("stepwise", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
-        for name in ("conditions", "T", "samples", "iterations", "epochs"):
+        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
         if not self.init_std > 0:
@@ -114,23 +122,26 @@ def _stepwise_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tupl
 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
-    face = env.faces[0]
     if cfg.init == "stepwise" and cfg.start_faces == "ring":  # one stepwise start per condition and face
-        cmds, starts = [], [None] * cfg.conditions
-        for c in range(cfg.conditions):
+        cmds, starts = [], [None] * cfg.total
+        for c in range(cfg.total):
             cmds.append(_stepwise_chain(env, TrainConfig(**{**asdict(cfg), "conditions": 1}), env.faces[c])[0][0])
     elif cfg.init == "stepwise":
-        cmds, starts = _stepwise_chain(env, cfg, face)
+        cmds, starts = [], []
+        for j in range(cfg.chains):
+            cj, sj = _stepwise_chain(env, cfg, env.faces[j * cfg.conditions])
+            cmds += cj
+            starts += sj
     else:
-        cmds = [np.repeat(env.sim.nominal_rest[None], cfg.T, 0) for _ in range(cfg.conditions)]
-        starts = [None] * cfg.conditions
+        cmds = [np.repeat(env.sim.nominal_rest[None], cfg.T, 0) for _ in range(cfg.total)]
+        starts = [None] * cfg.total
     states = {}
-    for c in range(cfg.conditions):
+    for c in range(cfg.total):
         K = np.zeros((cfg.T, env.du, env.dx))
         S = np.repeat((cfg.init_std**2 * np.eye(env.du))[None], cfg.T, 0)
         states[c] = ConditionState(LinearGaussianPolicy(K, cmds[c].copy(), S), cfg.kl_step)
         states[c].prior.max_tuples = cfg.prior_tuples
-    env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c == 0)}
+    env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c % cfg.conditions == 0)}
     return states
 
 
@@ -176,7 +187,7 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
                          "or the same options (only --iterations may change)")  # fmt: skip
     with np.load(out / "state.npz", allow_pickle=False) as z:
         states = {}
-        for c in range(cfg.conditions):
+        for c in range(cfg.total):
             m = meta["conditions"][str(c)]
             cs = ConditionState(LinearGaussianPolicy(z[f"K{c}"], z[f"k{c}"], z[f"S{c}"]), m["epsilon"])
             cs.last_cost, cs.predicted_cost = m["last_cost"], m["predicted_cost"]
@@ -186,7 +197,7 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
                 cs.prior.update(np.zeros((0, 2, env.dx)), np.zeros((0, 2, env.du)))  # refit the GMM on the kept data
             states[c] = cs
         env.starts = {}
-        for c in range(cfg.conditions):
+        for c in range(cfg.total):
             keys = [k for k in z.files if k.startswith(f"start{c}_")]
             if keys:
                 env.starts[c] = {k[len(f"start{c}_") :]: z[k] for k in keys}
@@ -204,8 +215,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     out.mkdir(parents=True, exist_ok=True)
     env = SuperballMDGPSEnv(cfg.robot, cfg.obs_mode, T=cfg.T, noise=cfg.noise, dropout=cfg.dropout)
     ring = list(env.conditions)
-    env.conditions = tuple(range(cfg.conditions))
-    env.faces = {c: ring[c % len(ring)] if cfg.start_faces == "ring" else ring[0] for c in env.conditions}
+    env.conditions = tuple(range(cfg.total))
+    env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
     else:
@@ -215,7 +226,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                            sigma=np.full(env.du, cfg.init_std))  # fmt: skip
         states = _initial(env, cfg)
         start, history = 0, []
-    steps_per_it = cfg.conditions * cfg.samples * cfg.T
+    steps_per_it = cfg.total * cfg.samples * cfg.T
     used = sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
                total=cfg.iterations)  # fmt: skip
@@ -228,7 +239,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         costs, dists, data = {}, {}, []
         for c in env.conditions:
             s = collect(env, c, states[c].policy, cfg.samples, rng)
-            if cfg.sequential and c + 1 < cfg.conditions:
+            if cfg.sequential and (c + 1) % cfg.conditions:
                 env.starts[c + 1] = env.snapshot()  # the next condition continues from here
             costs[c], dists[c] = s.mean_cost, _distance(env, s.X)
             adapt_step(states[c], s.mean_cost)
@@ -240,7 +251,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         used += steps_per_it
         total = sum(dists.values())
         rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
-               "chain_speed_m_per_min": total / (cfg.conditions * cfg.T * env.sim.control_dt) * 60,
+               "chain_speed_m_per_min": total / (cfg.total * cfg.T * env.sim.control_dt) * 60,
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions]}  # fmt: skip
         history.append(rec)
