@@ -225,3 +225,18 @@ def test_ring_starts_put_each_condition_on_its_own_face(tmp_path):
     assert s["start_faces"] == {0: ring[0], 1: ring[1]} and ring[0] != ring[1]
     with np.load(tmp_path / "state.npz") as z:
         assert not [k for k in z.files if k.startswith("start")]  # independent conditions keep no chain snapshots
+
+
+def test_chains_start_on_successive_ring_faces_and_do_not_leak_into_each_other(tmp_path):
+    from superball.learning.mdgps.train import TrainConfig, train
+    from superball.model import builtin
+
+    cfg = TrainConfig(conditions=2, chains=2, T=3, samples=1, iterations=1, epochs=1, init="nominal",
+                      hidden=(8, 8, 8), anchor="local", prior_tuples=50)  # fmt: skip
+    s = train(cfg, tmp_path, progress=False)
+    ring = builtin("superball-v1").meta["ring"]
+    assert s["start_faces"] == {0: ring[0], 1: ring[0], 2: ring[1], 3: ring[1]}
+    assert s["env_steps"] == 4 * 1 * 3
+    with np.load(tmp_path / "state.npz") as z:
+        heads = sorted({int(k[5]) for k in z.files if k.startswith("start")})
+    assert heads == [1, 3]  # condition 1 continues condition 0, 3 continues 2; chain heads rest on faces
