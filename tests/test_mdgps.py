@@ -215,10 +215,12 @@ def test_ring_starts_put_each_condition_on_its_own_face(tmp_path):
         TrainConfig(start_faces="ring")
     with pytest.raises(ValueError, match="anchor = 'x'"):
         TrainConfig(anchor="x")
-    cfg = TrainConfig(conditions=2, T=3, samples=1, iterations=1, epochs=1, init="nominal", hidden=(8, 8, 8),
+    with pytest.raises(ValueError, match="samples = 1"):
+        TrainConfig(samples=1)
+    cfg = TrainConfig(conditions=2, T=3, samples=2, iterations=1, epochs=1, init="nominal", hidden=(8, 8, 8),
                       sequential=False, start_faces="ring", anchor="local", prior_tuples=50)  # fmt: skip
     s = train(cfg, tmp_path, progress=False)
-    assert s["env_steps"] == 2 * 1 * 3
+    assert s["env_steps"] == 2 * 2 * 3
     from superball.model import builtin
 
     ring = builtin("superball-v1").meta["ring"]
@@ -231,12 +233,12 @@ def test_chains_start_on_successive_ring_faces_and_do_not_leak_into_each_other(t
     from superball.learning.mdgps.train import TrainConfig, train
     from superball.model import builtin
 
-    cfg = TrainConfig(conditions=2, chains=2, T=3, samples=1, iterations=1, epochs=1, init="nominal",
+    cfg = TrainConfig(conditions=2, chains=2, T=3, samples=2, iterations=1, epochs=1, init="nominal",
                       hidden=(8, 8, 8), anchor="local", prior_tuples=50)  # fmt: skip
     s = train(cfg, tmp_path, progress=False)
     ring = builtin("superball-v1").meta["ring"]
     assert s["start_faces"] == {0: ring[0], 1: ring[0], 2: ring[1], 3: ring[1]}
-    assert s["env_steps"] == 4 * 1 * 3
+    assert s["env_steps"] == 4 * 2 * 3
     with np.load(tmp_path / "state.npz") as z:
         heads = sorted({int(k[5]) for k in z.files if k.startswith("start")})
     assert heads == [1, 3]  # condition 1 continues condition 0, 3 continues 2; chain heads rest on faces

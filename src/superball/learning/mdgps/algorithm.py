@@ -104,6 +104,8 @@ def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussia
     cs.prior.update(samples.X, samples.U)
     cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
     x0 = samples.X[:, 0]
+    if len(x0) < 2:
+        raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(x0)}")
     mu0, S0 = x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
     step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0)
     cs.policy = step.policy

@@ -98,6 +98,8 @@ class TrainConfig:
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
+        if self.samples < 2:
+            raise ValueError(f"samples = {self.samples}: MDGPS fits dynamics per step from the samples; need >= 2")
         if not self.init_std > 0:
             raise ValueError(f"init_std = {self.init_std} m: must be > 0")
 
