@@ -138,15 +138,23 @@ def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> fl
     return cs.epsilon
 
 
-def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator) -> dict:
-    """One MDGPS iteration over all conditions; returns the mean sample cost per condition."""
+def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
+              anchor_global: bool = True, on_samples=None) -> dict:  # fmt: skip
+    """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
+
+    ``anchor_global=False`` bounds each local step around the previous local policy instead of the
+    linearised global policy (an ablation); ``on_samples(condition, samples)`` is called right
+    after each condition's rollouts (e.g. to chain the next condition's start). The global
+    regression's final loss is left in ``global_policy.last_loss``."""
     costs, data = {}, []
     for c, cs in states.items():
         s = collect(env, c, cs.policy, n, rng)
+        if on_samples is not None:
+            on_samples(c, s)
         costs[c] = s.mean_cost
         adapt_step(cs, s.mean_cost)
-        pibar = linearize_global(global_policy, s) if global_policy.stats else cs.policy
+        pibar = linearize_global(global_policy, s) if global_policy.stats and anchor_global else cs.policy
         update_local(env, cs, s, pibar)
         data.append((s, cs.policy))
-    update_global(global_policy, data, seed=int(rng.integers(2**31)))
+    global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)))
     return costs

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .algorithm import ConditionState, adapt_step, collect, linearize_global, update_global, update_local
+from .algorithm import ConditionState, iteration
 from .global_policy import MLPPolicy
 from .lqr import LinearGaussianPolicy
 from .superball_env import SuperballMDGPSEnv
@@ -238,18 +238,15 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             print(f"stopping before iteration {it}: the budget of {cfg.max_env_steps} environment steps is used")
             break
         w0 = time.perf_counter()
-        costs, dists, data = {}, {}, []
-        for c in env.conditions:
-            s = collect(env, c, states[c].policy, cfg.samples, rng)
+        dists = {}
+
+        def chain(c, s, dists=dists):
             if cfg.sequential and (c + 1) % cfg.conditions:
                 env.starts[c + 1] = env.snapshot()  # the next condition continues from here
-            costs[c], dists[c] = s.mean_cost, _distance(env, s.X)
-            adapt_step(states[c], s.mean_cost)
-            use_global = policy.stats and cfg.anchor == "global"
-            pibar = linearize_global(policy, s) if use_global else states[c].policy
-            update_local(env, states[c], s, pibar)
-            data.append((s, states[c].policy))
-        loss = update_global(policy, data, seed=int(rng.integers(2**31)))
+            dists[c] = _distance(env, s.X)
+
+        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain)
+        loss = policy.last_loss
         used += steps_per_it
         total = sum(dists.values())
         rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
