@@ -130,10 +130,9 @@ def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> dict:
 
 def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
     """PNG of the centre-of-mass path in the ground plane, (n, 3) [m]."""
-    import matplotlib
+    from .io.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     ax.plot(coms[:, 0], coms[:, 1], lw=1.5)

@@ -20,19 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.figures import pyplot as _plt
 from ..io.sensor_log import ESTIMATE, TRUTH, SensorLog, SensorLogWriter, read_sensor_log
 from .logs import calibrate_log, load_calibration, save_calibration
 from .record import RecordConfig, record
 from .tracker import SETTINGS, FilterSettings, Tracker, evaluate
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def truth_arrays(log: SensorLog):

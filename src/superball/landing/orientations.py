@@ -184,10 +184,9 @@ def write_csv(result: MapResult, path: str | Path) -> None:
 
 def plot_map(result: MapResult, path: str | Path, title: str = "") -> None:
     """Mollweide map of landing directions coloured by peak G (safe ones black) + G histogram."""
-    import matplotlib
+    from ..io.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.colors import LogNorm
 
     d = np.array([r["down"] for r in result.rows])

@@ -10,21 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.figures import pyplot as _plt
 from .drop import HUYGENS_G, SAFE_G, THESIS_G_AT_1P5, DropConfig, drop_test, orientation_matrix
 
 EPILOG = (
     "All quantities are SI (m, kg, s, N); accelerations in G = 9.81 m/s^2. The G load is the payload's "
     "specific force |a - g| (what an accelerometer in it reads), SAE J211 CFC-filtered."
 )
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _robot(args, rod_length=None):

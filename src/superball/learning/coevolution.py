@@ -232,10 +232,9 @@ def plot_curve(curve: list, path: Path) -> None:
     """Fig. 6.10: distance per generation and the rate of infeasible policies."""
     if not curve:
         return
-    import matplotlib
+    from ..io.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     g = [c["generation"] for c in curve]
     fig, ax = plt.subplots(figsize=(8, 4.5))

@@ -217,10 +217,9 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
 
 def plot_study(gen0, gen1, full, half, cma_outs, cfg: CraterConfig, path: Path) -> None:
     """Histograms of displacement per generation (Fig. 6.7), full vs half (Fig. 6.8), CMA-ES curve."""
-    import matplotlib
+    from ..io.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 8))
     bins = np.linspace(0, cfg.escape, 26)

@@ -13,17 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.figures import pyplot as _plt
+
 EPILOG = "All quantities are SI (m, s, N). Same seed, same result; studies resume from their run folder."
 THESIS_STEPWISE = 10.3  # m/min (Table 6.1, hand-engineered)
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _begin(args, **extra) -> Path:

@@ -196,10 +196,9 @@ def format_table(table: dict) -> str:
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
-    import matplotlib
+    from ..io.figures import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
     if not conds:
