@@ -127,7 +127,7 @@ def cmd_sim(args) -> int:
 
     robot, terrain, world, variant = _build(args)
     face = args.face if args.face in (None, "random") else int(args.face)
-    cfg = RunConfig(args.controller, args.duration, args.seed, face, args.yaw, args.video)
+    cfg = RunConfig(args.controller, args.duration, args.seed, face, args.yaw, args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
     print(f"{s['robot']} on {s['terrain']}, controller {args.controller}: {s['simulated_time_s']:.1f} s simulated "
@@ -189,6 +189,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--yaw", type=float, default=0.0, help="heading offset at reset [rad] (default: 0)")
     s.add_argument("--out", default="runs/sim", help="run folder (default: runs/sim)")
     s.add_argument("--video", action="store_true", help="also render video.mp4 offscreen (needs EGL or OSMesa)")
+    s.add_argument("--safety", default=None, metavar="DIR",
+                   help="safety database (superball safety build): only commands with static cable tensions below "
+                        "its limit reach the motors (default: none)")  # fmt: skip
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sim)
     v = sub.add_parser("view", help="open the interactive MuJoCo viewer (needs a display)", epilog=EPILOG)

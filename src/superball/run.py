@@ -30,6 +30,8 @@ class RunConfig:
         face: starting face index, ``"random"`` or None (the robot's default face).
         yaw: heading offset at reset [rad].
         video: also render an MP4.
+        safety: safety database folder (``superball safety build``): the controller runs behind the
+            safety layer (only commands with static cable tensions below its limit reach the motors).
     """
 
     controller: str = "roll"
@@ -38,6 +40,7 @@ class RunConfig:
     face: int | str | None = None
     yaw: float = 0.0
     video: bool = False
+    safety: str | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -64,6 +67,10 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     out.mkdir(parents=True, exist_ok=True)
     sim = Simulator(robot, terrain, world, variant)
     controller = make_controller(cfg.controller, sim.robot)
+    if cfg.safety:
+        from .control.safety import safe_wrapper
+
+        controller = safe_wrapper(controller, sim.robot, cfg.safety)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
               "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
     (out / "config.json").write_text(json.dumps(config, indent=2, default=str))

@@ -253,10 +253,19 @@ class SafeController:
 
     def __init__(self, controller, model: SafetyModel, index: SafeActionIndex):
         self.controller, self.model, self.index = controller, model, index
-        self.replaced = 0
+        self.replaced = self.calls = 0
         self.open_loop = False
 
+    def reset(self) -> None:
+        """Reset the wrapped controller (if it has state) and the counters."""
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        self.replaced = self.calls = 0
+
     def safe_targets(self, targets: np.ndarray) -> np.ndarray:
+        """Rest-length targets (n_motors,) [m] -> the same if their static tensions are safe, else the
+        nearest (L1, in motor positions) safe database action."""
+        self.calls += 1
         mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
         if self.model.is_safe(mp)[0]:
             return self.model.nominal - mp
@@ -266,3 +275,17 @@ class SafeController:
 
     def __call__(self, t: float, state=None) -> np.ndarray:
         return self.safe_targets(self.controller(t, state))
+
+
+_WRAP_CACHE: dict = {}
+
+
+def safe_wrapper(controller, robot: Tensegrity, database: str | Path, **index_options) -> SafeController:
+    """``controller`` behind the safety layer of the database folder ``database`` (built by
+    ``superball safety build`` for ``robot``); the model and index are built once per process."""
+    key = (str(Path(database).resolve()), robot.name, tuple(sorted(index_options.items())))
+    if key not in _WRAP_CACHE:
+        data, manifest = load_database(database, robot)
+        _WRAP_CACHE[key] = (SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **index_options))
+    model, index = _WRAP_CACHE[key]
+    return SafeController(controller, model, index)

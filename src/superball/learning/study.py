@@ -291,7 +291,7 @@ def cmd_table61(args) -> int:
     out = _begin(args)
     try:
         s = run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet,
-                      policies=policies)  # fmt: skip
+                      policies=policies, safety=args.safety)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished trials are in {out}/trials.jsonl - rerun the same command to resume")
         return 130
@@ -415,6 +415,9 @@ def add_parser(sub) -> None:
         t.add_argument(opt, default=None, metavar="FILE", help=f"policy.npz of column {col} (default: none)")
     t.add_argument("--open-loop-policy", default=None, metavar="FILE",
                    help="policy whose normal-condition actions are replayed open loop (column open_loop_mean)")  # fmt: skip
+    t.add_argument("--safety", default=None, metavar="DIR",
+                   help="safety database (superball safety build): the learned columns run behind the safety layer, "
+                        "static cable tensions < its limit (default: none)")  # fmt: skip
     t.add_argument("--conditions", default=None, help="comma-separated rows, e.g. 'normal,rocky' (default: all)")
     t.add_argument("--trials", type=int, default=5, help="trials per cell (default: 5)")
     t.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default: 60)")

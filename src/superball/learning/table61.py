@@ -79,6 +79,7 @@ class TrialSpec:
     duration: float = 60.0
     heading: tuple[float, float] = field(default=(1.0, 0.0))
     policy: str | None = None  # policy file of an MDGPS column (or the open-loop column's source)
+    safety: str | None = None  # safety database folder: the learned columns run behind the safety layer
 
 
 def run_trial(spec: TrialSpec) -> dict:
@@ -110,7 +111,8 @@ def run_trial(spec: TrialSpec) -> dict:
         from .mdgps.cli import OpenLoop
         from .mdgps.train import load_policy_controller
 
-        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise or 0.0, seed=spec.seed)
+        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise or 0.0, seed=spec.seed,
+                                      safety=spec.safety)  # fmt: skip
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
             rec = []
             normal = Simulator(robot)
@@ -132,10 +134,17 @@ def _classifier(robot, train):
 
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
               workers: int | None = None, ray_address: str | None = None, progress: bool = True,
-              policies: dict | None = None) -> dict:  # fmt: skip
+              policies: dict | None = None, safety: str | Path | None = None) -> dict:  # fmt: skip
     """Run every (condition, controller, trial) into ``out`` (resumable); returns the table.
 
-    ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``."""
+    ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
+    database folder from ``superball safety build``: the learned columns (and the open-loop replay
+    of their actions) run behind the safety layer."""
+    if safety is not None:
+        from ..control.safety import load_database
+
+        load_database(safety)  # a clear error now rather than in every worker
+        safety = str(safety)
     policies = {k: str(v) for k, v in (policies or {}).items() if v}
     for k, v in policies.items():
         if k not in COLUMNS or k == "stepwise":
@@ -160,20 +169,25 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             ):
                 continue
             for s in range(trials):
-                tasks.append((f"{cond}|{ctl}|{s}", (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl)),)))
+                safe = safety if ctl != "stepwise" else None
+                key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "")
+                tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
     res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,
                            checkpoint=out / "trials.jsonl", progress="Table 6.1 trials" if progress else None)  # fmt: skip
     table = {}
     for cond in conditions:
         row = {}
         for ctl in COLUMNS:
-            d = [res[k]["distance_m"] for k, _ in tasks if k.startswith(f"{cond}|{ctl}|") and k in res]
-            row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d)} if d else None
+            keys = [k for k, _ in tasks if k.startswith(f"{cond}|{ctl}|") and k in res]
+            d = [res[k]["distance_m"] for k in keys]
+            row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d),
+                        "peak_tension_N": max(res[k]["peak_tension_N"] for k in keys)} if d else None  # fmt: skip
             row[ctl] = {**(row[ctl] or {}), "thesis_m": THESIS[cond][ctl]}
         table[cond] = row
     summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
                "duration_s": duration, "failures": [f.error for f in fails],
-               "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies}  # fmt: skip
+               "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies,
+               "safety": safety}  # fmt: skip
     (out / "table61.json").write_text(json.dumps(summary, indent=1))
     (out / "table61.md").write_text(format_table(table))
     _plot_paths(res, tasks, out / "paths.png")

@@ -39,6 +39,8 @@ class World:
         contact_timeconst: contact spring time constant [s] (soft foam caps); >= 2 physics_dt.
         contact_dampratio: contact damping ratio.
         rolling_friction: rolling friction of the end caps [m] (torque per normal force).
+        cap_friction: sliding friction coefficient of the end caps. MuJoCo uses the larger of the
+            two geoms' coefficients, so a terrain's ``friction`` below this has no effect.
         torsional_friction: torsional friction of the end caps [m].
         rod_angular_damping: damping of the rods' free joints [N m s/rad].
         rod_terrain_contact: whether the rod tubes (not only the end caps) collide with the
@@ -51,6 +53,7 @@ class World:
     contact_timeconst: float = 0.02
     contact_dampratio: float = 1.0
     rolling_friction: float = 0.04
+    cap_friction: float = 1.0
     torsional_friction: float = 0.01
     rod_angular_damping: float = 0.01
     rod_terrain_contact: bool = True
@@ -168,7 +171,7 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
     wb = ET.SubElement(root, "worldbody")
     ET.SubElement(wb, "light", pos="0 0 10", dir="0 0 -1", directional="true")
     _terrain_xml(wb, asset, terrain)
-    cap_friction = f"1 {world.torsional_friction:g} {world.rolling_friction:g}"
+    cap_friction = f"{world.cap_friction:g} {world.torsional_friction:g} {world.rolling_friction:g}"
     # collision bits: terrain 1; caps and payload 3 (everything); tubes 3, or 2 to skip the terrain
     tube_bits = "3" if world.rod_terrain_contact else "2"
     for rod in robot.rods:

@@ -52,8 +52,9 @@ class OpenLoop:
 
 
 def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
-                    noise: float = 0.0, open_loop: bool = False, seed: int = 0) -> dict:  # fmt: skip
-    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol)."""
+                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
+    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
+    with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
     from ...control.stepwise import run_controller
     from ...model import get_robot
     from ...physics.mjcf import World
@@ -66,7 +67,7 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
     ring = list(robot.meta.get("ring") or [sim.default_face()])
     out = []
     for k in range(trials):
-        ctrl = load_policy_controller(path, robot, noise=noise, seed=seed + k)
+        ctrl = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
         reset = {"face": ring[k % len(ring)], "seed": seed + k}
         if open_loop:
             rec = []
@@ -76,11 +77,14 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
                 rec.append(u)
                 return u
 
-            run_controller(sim, record, duration, reset)
+            r = run_controller(sim, record, duration, reset)
+            replaced = getattr(ctrl, "replaced", 0) / max(getattr(ctrl, "calls", 0), 1)
             ctrl = OpenLoop(rec, sim.control_dt)
         r = run_controller(sim, ctrl, duration, reset)
+        if not open_loop:
+            replaced = getattr(ctrl, "replaced", 0) / max(getattr(ctrl, "calls", 0), 1)
         out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
-                    "faces": len(r["faces"]) - 1, "error": r["error"]})  # fmt: skip
+                    "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced})  # fmt: skip
     d = np.array([o["distance_m"] for o in out])
     return {
         "trials": out,
@@ -93,7 +97,7 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
 def cmd_eval(args) -> int:
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
-                          args.open_loop, args.seed)  # fmt: skip
+                          args.open_loop, args.seed, args.safety)  # fmt: skip
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(res, indent=1))
@@ -101,7 +105,9 @@ def cmd_eval(args) -> int:
     print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
           f"{res['mean_m']:.2f} +- {res['std_m']:.2f} m per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over "
           f"{args.trials} trials; peak tension {max(t['peak_tension_N'] for t in res['trials']):.0f} N; "
-          f"{time.perf_counter() - t0:.0f} s. Thesis normal: limited 24.1, full 25.3 m/min; stepwise 10.3")  # fmt: skip
+          + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands; "
+             if args.safety else "")
+          + f"{time.perf_counter() - t0:.0f} s. Thesis normal: limited 24.1, full 25.3 m/min; stepwise 10.3")  # fmt: skip
     return 0
 
 
@@ -157,5 +163,54 @@ def add_parser(sub) -> None:
     e.add_argument("--noise", type=float, default=0.0, help="input noise, share of the observation range (default: 0)")
     e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
     e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    e.add_argument("--safety", default=None, metavar="DIR",
+                   help="safety database (superball safety build): run the policy behind the safety layer (default: none)")  # fmt: skip
     e.add_argument("--out", default=None, help="write the results as JSON here")
     e.set_defaults(func=cmd_eval)
+    _gap_parser(ps)
+
+
+def cmd_gap(args) -> int:
+    from ..reality_gap import Perturbation, format_summary, run_reality_gap
+
+    p = Perturbation(args.friction, args.rolling_friction, args.mass_scale, args.motor_speed, args.lag,
+                     args.packet_loss, args.sensor_noise)  # fmt: skip
+    ctls = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    t0 = time.perf_counter()
+    try:
+        s = run_reality_gap(args.policy, args.out, args.trials, args.duration, p, ctls, args.safety, args.workers,
+                            progress=not args.quiet)  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; finished trials are in {args.out}/trials.jsonl - rerun the same command to resume")
+        return 130
+    print(format_summary(s))
+    print(f"{time.perf_counter() - t0:.0f} s; files in {args.out}/: reality_gap.json, reality_gap_paths.png, trials.jsonl")
+    return 0
+
+
+def _gap_parser(ps) -> None:
+    from ..reality_gap import CONTROLLERS, Perturbation
+
+    d = Perturbation()
+    g = ps.add_parser("reality-gap", epilog=EPILOG,
+                      help="a policy and its open-loop mean on a perturbed robot (friction, mass, motor lag, packet "
+                           "loss, sensor noise), 100 s trials; resumable")  # fmt: skip
+    g.add_argument("policy", help="policy.npz from superball mdgps train")
+    g.add_argument("--trials", type=int, default=3, help="trials per controller, from the ring faces in turn (default: 3)")
+    g.add_argument("--duration", type=float, default=100.0, help="trial length [s] (default: 100, as on the hardware)")
+    g.add_argument("--controllers", default=",".join(CONTROLLERS),
+                   help=f"comma-separated, from {', '.join(CONTROLLERS)} (default: all)")  # fmt: skip
+    for name, unit, hlp in (("friction", "", "sliding friction coefficient, end caps on the ground (model 1.0)"),
+                            ("rolling-friction", " m", "rolling friction of the end caps [m] (model 0.04)"),
+                            ("mass-scale", "", "multiple of the robot's mass (model 1)"),
+                            ("motor-speed", "", "multiple of the motors' cable speed (model 1)"),
+                            ("lag", " s", "command latency [s], whole 0.1 s periods (model 0)"),
+                            ("packet-loss", "", "probability a 10 Hz sensor reading or motor command is lost (model 0)"),
+                            ("sensor-noise", "", "extra input noise, share of the observation range (model 0)")):  # fmt: skip
+        default = getattr(d, name.replace("-", "_"))
+        g.add_argument(f"--{name}", type=float, default=default, help=f"{hlp} (default: {default:g}{unit})")
+    g.add_argument("--safety", default=None, metavar="DIR", help="run the policy behind this safety database (default: none)")
+    g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    g.add_argument("--out", default="runs/reality-gap", help="run folder (default: runs/reality-gap)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=cmd_gap)

@@ -268,7 +268,8 @@ class PolicyController:
     """A learned MDGPS policy as a controller ``(t, state) -> rest-length targets [m]`` (``policy:FILE``).
 
     Reads the clean observation of ``obs_mode`` from the state (add ``noise`` x range for the
-    input-noise conditions of Table 6.1) and clips the action to the motors' range."""
+    input-noise conditions of Table 6.1; ``dropout``: each reading is lost with this probability and
+    its last value held, as a lost sensor packet) and clips the action to the motors' range."""
 
     policy: MLPPolicy
     robot: object
@@ -276,9 +277,13 @@ class PolicyController:
     noise: float = 0.0
     seed: int = 0
     info: dict = field(default_factory=dict)
+    dropout: float = 0.0
 
     def __post_init__(self):
         from ...envs import observation_bounds
+
+        if not (0.0 <= self.noise < 1.0 and 0.0 <= self.dropout < 1.0):
+            raise ValueError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
 
         self.bounds = observation_bounds(self.robot, self.obs_mode)
         nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
@@ -288,6 +293,7 @@ class PolicyController:
 
     def reset(self) -> None:
         self._rng = np.random.default_rng(self.seed)
+        self._last = None
 
     def __call__(self, t: float, state) -> np.ndarray:
         from ...envs import observe
@@ -295,15 +301,30 @@ class PolicyController:
         o = observe(self.robot, state, self.obs_mode, self.bounds).astype(float)
         if self.noise:
             o = o + self._rng.normal(0.0, self.noise * (self.bounds[1] - self.bounds[0]))
+        if self.dropout and self._last is not None:
+            lost = self._rng.random(len(o)) < self.dropout
+            o[lost] = self._last[lost]
+        self._last = o
         return np.clip(self.policy(o[None])[0], self.lo, self.hi)
 
 
-def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0) -> PolicyController:
-    """``policy:FILE``: a policy file from ``superball mdgps train`` for ``robot``."""
+def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,
+                           safety: str | Path | None = None):  # fmt: skip
+    """``policy:FILE``: a policy file from ``superball mdgps train`` for ``robot``; with ``safety`` (a
+    database folder from ``superball safety build``) behind the safety layer."""
+    ctrl = _policy_controller(path, robot, noise, seed, dropout)
+    if safety is None:
+        return ctrl
+    from ...control.safety import safe_wrapper
+
+    return safe_wrapper(ctrl, robot, safety)
+
+
+def _policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
     pol = MLPPolicy.load(path)
     info = getattr(pol, "info", {}) or {}
     if info.get("kind") != "mdgps":
         raise ValueError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
     if info.get("robot") not in (robot.name, None):
         raise ValueError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
-    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info)
+    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info, dropout)

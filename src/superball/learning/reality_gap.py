@@ -1,0 +1,242 @@
+"""Reality-gap check (§6.3.3, "hardware"): a learned policy and its open-loop mean on a perturbed robot.
+
+The thesis ran its limited-observation policy on the real SUPERball: 12, 9 and 8 m in 100 s
+trials (12 m was the range of the network), while the open-loop mean actions produced no useful
+motion. No hardware here, so the "real" robot is the simulator with what differs on hardware
+changed at once (:class:`Perturbation`): ground friction, the caps' rolling friction, mass,
+cable speed, a command latency, a lossy 10 Hz link (each sensor reading and each motor command
+lost with ``packet_loss``; a lost reading holds its last value, a motor whose command is lost
+keeps its last target) and extra sensor noise. Controllers, each ``trials`` x ``duration``:
+
+* ``policy``: the learned policy closed loop on the perturbed robot (through the link);
+* ``open_loop``: the policy's actions recorded closed loop on the *nominal* robot from the same
+  start, replayed open loop on the perturbed robot (through the link);
+* ``stepwise``: the hand-engineered stepwise controller on the perturbed robot (through the link);
+* ``policy_nominal``: the learned policy on the nominal robot (the simulator result, for scale).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..parallel import run_tasks
+
+CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
+#: thesis §6.3.3: the limited-observation policy on the real robot, 100 s trials [m]
+THESIS_HARDWARE_M = (12.0, 9.0, 8.0)
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """What the "real" robot does differently (defaults: our guess at SUPERball v1 against the model).
+
+    Attributes:
+        friction: sliding friction coefficient between the end caps and the ground (model 1.0).
+        rolling_friction: rolling friction of the end caps [m] (model 0.04).
+        mass_scale: multiple of every rod and payload mass (model 1).
+        motor_speed: multiple of the motors' no-load cable speed (model 1).
+        lag: command latency over WiFi/ROS [s], rounded to whole 0.1 s control periods.
+        packet_loss: probability that a sensor reading or a motor command of one 10 Hz period is lost.
+        sensor_noise: extra input noise, share of each observation's range.
+    """
+
+    friction: float = 0.7
+    rolling_friction: float = 0.06
+    mass_scale: float = 1.1
+    motor_speed: float = 0.8
+    lag: float = 0.1
+    packet_loss: float = 0.1
+    sensor_noise: float = 0.05
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"perturbation {f.name} = {v!r}: must be a finite number")
+        for name in ("friction", "mass_scale", "motor_speed"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"perturbation {name} = {getattr(self, name)}: must be > 0")
+        for name in ("packet_loss", "sensor_noise"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
+        if self.rolling_friction < 0 or self.lag < 0:
+            raise ValueError(f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0")
+
+
+class Link:
+    """The 10 Hz command link: commands of ``controller`` reach the motors ``lag_steps`` periods late,
+    and each motor's command is lost with probability ``loss`` (that motor keeps its last target).
+
+    Args:
+        controller: ``(t, state) -> rest-length targets (n_motors,) [m]``; initial: the targets the
+            motors hold before the first command arrives [m]; seed: of the losses.
+    """
+
+    def __init__(self, controller, initial: np.ndarray, lag_steps: int, loss: float, seed: int):
+        self.controller, self.initial = controller, np.asarray(initial, float)
+        self.lag_steps, self.loss, self.seed = int(lag_steps), float(loss), seed
+        self.reset()
+
+    def reset(self) -> None:
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        self._rng = np.random.default_rng(self.seed)
+        self._queue: list[np.ndarray] = []
+        self.last = self.initial.copy()
+        self.lost = self.sent = 0
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        self._queue.append(np.asarray(self.controller(t, state), float))
+        if len(self._queue) > self.lag_steps:
+            u = self._queue.pop(0)
+            ok = self._rng.random(len(u)) >= self.loss
+            self.last = np.where(ok, u, self.last)
+            self.lost += int((~ok).sum())
+            self.sent += len(u)
+        return self.last.copy()
+
+
+@dataclass(frozen=True)
+class GapTrial:
+    """One trial (picklable)."""
+
+    controller: str
+    seed: int
+    policy: str
+    duration: float = 100.0
+    perturbation: Perturbation = Perturbation()
+    safety: str | None = None
+    robot: str = "superball-v1"
+
+
+def _simulator(robot, p: Perturbation | None):
+    from ..physics.mjcf import Variant, World
+    from ..physics.mujoco_sim import Simulator
+    from ..physics.terrain import Flat
+
+    if p is None:
+        return Simulator(robot)
+    world = World(cap_friction=p.friction, rolling_friction=p.rolling_friction)  # MuJoCo takes the larger coefficient
+    sim = Simulator(robot, Flat(friction=p.friction), world, Variant(mass_scale=p.mass_scale))
+    sim.max_speed = sim.max_speed * p.motor_speed
+    return sim
+
+
+def run_gap_trial(spec: GapTrial) -> dict:
+    """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
+    from ..control.stepwise import StepwiseController, load_configs, load_timing, run_controller
+    from ..model import get_robot
+    from .mdgps.cli import OpenLoop
+    from .mdgps.train import load_policy_controller
+
+    if spec.controller not in CONTROLLERS:
+        raise ValueError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
+    robot = get_robot(spec.robot)
+    p = spec.perturbation
+    ring = list(robot.meta.get("ring") or [0])
+    reset = {"face": ring[spec.seed % len(ring)], "seed": spec.seed}
+    nominal = _simulator(robot, None)
+    if spec.controller == "policy_nominal":
+        ctrl = load_policy_controller(spec.policy, robot, seed=spec.seed, safety=spec.safety)
+        r = run_controller(nominal, ctrl, spec.duration, reset)
+        return _result(r, None)
+    sim = _simulator(robot, p)
+    if spec.controller == "policy":
+        ctrl = load_policy_controller(spec.policy, robot, noise=p.sensor_noise, seed=spec.seed, dropout=p.packet_loss,
+                                      safety=spec.safety)  # fmt: skip
+    elif spec.controller == "open_loop":
+        rec: list = []
+        src = load_policy_controller(spec.policy, robot, seed=spec.seed, safety=spec.safety)
+        run_controller(nominal, lambda t, st: rec.append(src(t, st)) or rec[-1], spec.duration, reset)
+        ctrl = OpenLoop(rec, nominal.control_dt)
+    else:
+        from ..control.faces import train
+
+        ctrl = StepwiseController(robot, load_configs(None, robot), train(robot, samples_per_face=20, seed=0, progress=False),
+                                  **load_timing(), seed=spec.seed)  # fmt: skip
+    link = Link(ctrl, sim.nominal_rest, round(p.lag / sim.control_dt), p.packet_loss, spec.seed + 1000)
+    r = run_controller(sim, link, spec.duration, reset)
+    return _result(r, link)
+
+
+def _result(r: dict, link: Link | None) -> dict:
+    return {"distance_m": r["distance"], "peak_tension_N": r["peak_tension"], "error": r["error"],
+            "faces": len(r["faces"]) - 1, "path": np.round(r["path"][::10, :2], 3).tolist(),
+            "commands_lost": (link.lost / link.sent) if link and link.sent else 0.0}  # fmt: skip
+
+
+def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, duration: float = 100.0,
+                    perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
+                    workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
+    """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
+    from .mdgps.train import load_policy_controller
+
+    from ..model import get_robot
+
+    if not Path(policy).is_file():
+        raise FileNotFoundError(f"policy file {policy}: no such file")
+    load_policy_controller(policy, get_robot("superball-v1"), safety=safety)  # clear errors before the workers
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise ValueError(f"unknown reality-gap controllers {bad}; allowed {CONTROLLERS}")
+    if trials < 1 or not duration > 0:
+        raise ValueError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = json.dumps([str(policy), asdict(perturbation), duration, str(safety)], sort_keys=True)
+    tasks = [(f"{c}|{s}|{tag}", (GapTrial(c, s, str(policy), duration, perturbation, None if safety is None else str(safety)),))
+             for c in controllers for s in range(trials)]  # fmt: skip
+    res, fails = run_tasks(run_gap_trial, tasks, workers=workers, checkpoint=out / "trials.jsonl",
+                           progress="reality-gap trials" if progress else None)  # fmt: skip
+    rows = {}
+    for c in controllers:
+        rs = [res[k] for k, _ in tasks if k.startswith(c + "|") and k in res]
+        d = [r["distance_m"] for r in rs]
+        rows[c] = {"distances_m": d, "mean_m": float(np.mean(d)) if d else None, "std_m": float(np.std(d)) if d else None,
+                   "peak_tension_N": max((r["peak_tension_N"] for r in rs), default=None),
+                   "commands_lost": float(np.mean([r["commands_lost"] for r in rs])) if rs else None,
+                   "errors": [r["error"] for r in rs if r["error"]]}  # fmt: skip
+    summary = {"policy": str(policy), "perturbation": asdict(perturbation), "duration_s": duration, "trials": trials,
+               "safety": None if safety is None else str(safety), "results": rows,
+               "thesis_hardware_m": list(THESIS_HARDWARE_M), "failures": [f.error for f in fails]}  # fmt: skip
+    (out / "reality_gap.json").write_text(json.dumps(summary, indent=1))
+    _plot(res, tasks, controllers, out / "reality_gap_paths.png", duration)
+    return summary
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"{'controller':16s} {'distance per trial [m]':32s} {'mean +- std':>14s} {'peak N':>7s}"]
+    for c, r in s["results"].items():
+        if r["mean_m"] is None:
+            continue
+        per = ", ".join(f"{d:.1f}" for d in r["distances_m"])
+        lines.append(f"{c:16s} {per:32s} {r['mean_m']:6.2f} +- {r['std_m']:4.2f} {r['peak_tension_N']:7.0f}")
+    th = ", ".join(f"{d:g}" for d in s["thesis_hardware_m"])
+    lines.append(f"thesis hardware ({s['duration_s']:g} s trials): limited-observation policy {th} m; open loop: no useful motion")
+    return "\n".join(lines)
+
+
+def _plot(res: dict, tasks, controllers, path: Path, duration: float) -> None:
+    from ..io.figures import pyplot
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(controllers), figsize=(4 * len(controllers), 3.8), squeeze=False)
+    for ax, c in zip(axes[0], controllers):
+        for k, _ in tasks:
+            if k.startswith(c + "|") and k in res:
+                p = np.asarray(res[k]["path"])
+                ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
+        ax.set_title(c)
+        ax.set_xlabel("x [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("y [m]")
+    fig.suptitle(f"Reality-gap check: centre-of-mass paths over {duration:g} s trials")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,82 @@
+"""Reality-gap check: the lossy, late command link, the perturbed robot, the policy's sensor channel,
+and the policy behind the safety layer."""
+
+import json
+
+import numpy as np
+import pytest
+
+from superball.learning.reality_gap import Link, Perturbation, _simulator, run_reality_gap
+from superball.model import builtin
+
+
+@pytest.fixture(scope="module")
+def v1():
+    return builtin("superball-v1")
+
+
+def test_link_delays_commands_by_whole_periods_and_holds_lost_ones():
+    initial = np.zeros(12)
+    link = Link(lambda t, s: np.full(12, t + 1.0), initial, lag_steps=2, loss=0.0, seed=0)
+    out = [link(float(t), None) for t in range(5)]
+    assert np.array_equal(out[0], initial) and np.array_equal(out[1], initial)
+    assert [o[0] for o in out[2:]] == [1.0, 2.0, 3.0]  # the command of period t arrives at t + 2
+    lossy = Link(lambda t, s: np.full(12, t + 1.0), initial, lag_steps=0, loss=0.3, seed=1)
+    prev = lossy(0.0, None)
+    held = 0
+    for t in range(1, 400):
+        u = lossy(float(t), None)
+        fresh = u == t + 1.0
+        assert np.array_equal(u[~fresh], prev[~fresh])  # a lost command: the motor keeps its last target
+        held += int((~fresh).sum())
+        prev = u
+    assert lossy.lost / lossy.sent == pytest.approx(0.3, abs=0.03)
+    lossy.reset()
+    assert lossy.lost == lossy.sent == 0 and np.array_equal(lossy.last, initial)
+
+
+def test_perturbation_changes_the_robot_and_rejects_bad_values(v1):
+    nominal, sim = _simulator(v1, None), _simulator(v1, Perturbation(friction=0.5, mass_scale=1.2, motor_speed=0.5))
+    np.testing.assert_allclose(sim.max_speed, 0.5 * nominal.max_speed)
+    assert sim.model.body_mass.sum() == pytest.approx(1.2 * nominal.model.body_mass.sum(), rel=1e-6)
+    caps = [g for g in range(sim.model.ngeom) if sim.model.geom_friction[g, 2] > 0]  # caps have rolling friction
+    assert caps and np.allclose(sim.model.geom_friction[caps, 0], 0.5)
+    for bad in (dict(packet_loss=1.0), dict(mass_scale=0.0), dict(lag=-0.1), dict(friction=float("nan"))):
+        with pytest.raises(ValueError, match="perturbation"):
+            Perturbation(**bad)
+
+
+def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
+    from superball.control.safety import SafeController, SafetyModel, build_database
+    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.train import load_policy_controller
+
+    build_database(v1, tmp_path / "db", rays=200, chunk=100, workers=1, progress=False)
+    pol = MLPPolicy(12, 12, (8, 8, 8), seed=0)
+    pol.params = [(W, b + (0.3 if i == len(pol.params) - 1 else 0.0)) for i, (W, b) in enumerate(pol.params)]
+    path = pol.save(tmp_path / "policy.npz", info={"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    ctrl = load_policy_controller(path, v1, safety=tmp_path / "db")
+    assert isinstance(ctrl, SafeController)
+    sim = _simulator(v1, None)
+    state = sim.reset()
+    model = SafetyModel(v1)
+    for _ in range(5):
+        u = ctrl(sim.time, state)
+        assert model.is_safe(model.nominal - u)[0]
+        state = sim.step(u)
+    # the sensor channel: a lost reading holds its last value
+    noisy = load_policy_controller(path, v1, noise=0.0, dropout=0.5, seed=3)
+    noisy(0.0, state)
+    first = noisy._last.copy()
+    noisy(0.1, sim.step(sim.nominal_rest - 0.1))
+    assert 0 < int((noisy._last == first).sum()) < len(first)
+    with pytest.raises(ValueError, match="dropout"):
+        load_policy_controller(path, v1, dropout=1.0)
+    s = run_reality_gap(path, tmp_path / "gap", trials=1, duration=1.0, safety=tmp_path / "db", workers=1,
+                        progress=False)  # fmt: skip
+    assert set(s["results"]) == {"policy", "open_loop", "stepwise", "policy_nominal"}
+    assert all(len(r["distances_m"]) == 1 for r in s["results"].values())
+    saved = json.loads((tmp_path / "gap" / "reality_gap.json").read_text())
+    assert saved["perturbation"]["packet_loss"] == 0.1 and (tmp_path / "gap" / "reality_gap_paths.png").exists()
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        run_reality_gap(tmp_path / "none.npz", tmp_path / "gap2", progress=False)
