@@ -37,6 +37,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_landing.py
 	$(BIN)/python benchmarks/bench_locomotion.py
 	$(BIN)/python benchmarks/bench_estimation.py
+	$(BIN)/python benchmarks/bench_mdgps.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

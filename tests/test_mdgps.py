@@ -120,7 +120,9 @@ def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
     init = LinearGaussianPolicy(np.zeros((env.T, 2, 4)), np.zeros((env.T, 2)), np.repeat(np.eye(2)[None], env.T, 0))
     states = {c: ConditionState(init, epsilon=5.0, prior=GMMPrior(components=2)) for c in env.conditions}
     glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=200, sigma=np.full(2, 0.1))
-    first = iteration(env, states, glob, 10, rng)
+    phases: dict = {}
+    first = iteration(env, states, glob, 10, rng, timings=phases)
+    assert set(phases) == {"collect", "linearize", "dynamics", "local", "global"} and min(phases.values()) >= 0
     after = {c: collect(env, c, states[c].policy, 10, rng).mean_cost for c in env.conditions}
     for c in env.conditions:
         assert after[c] < 0.7 * first[c], (c, first[c], after[c])
@@ -159,6 +161,12 @@ def test_superball_mdgps_environment_state_cost_and_dropout():
     o2 = env.observe(x1)
     held = o2 == o1
     assert 0 < held.sum() < len(o1)  # about half the readings dropped and held
+    # training noise is a share of the signal's range: 2 g for the bar-axis accelerations (not the
+    # accelerometer's 32 g full scale), the stroke and angle ranges for the full observation
+    noisy = SuperballMDGPSEnv(T=5, noise=0.1, dropout=0.0)
+    noisy.reset(noisy.conditions[0], np.random.default_rng(1))
+    d = np.array([noisy.observe(None) - noisy.clean_obs for _ in range(400)])
+    assert d.std() == pytest.approx(0.1 * 2 * 9.81, rel=0.1)
 
 
 def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):

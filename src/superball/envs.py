@@ -48,6 +48,19 @@ def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     return low.astype(np.float32), high.astype(np.float32)
 
 
+def observation_range(robot, obs_mode: str) -> np.ndarray:
+    """The range of each observation that training and input noise are a share of (\"10 % of range\").
+
+    ``full``: the motor stroke [m] and the angle ranges [rad] (the observation bounds). ``limited``:
+    2 g, the span of a bar-axis reading over all orientations at rest (-g..+g), not the
+    accelerometer's +-16 g full scale: 10 % of 32 g would be 3 g of noise on a 1 g signal.
+    """
+    if obs_mode == "limited":
+        return np.full(robot.n_nodes, 2 * 9.81)
+    low, high = observation_bounds(robot, obs_mode)
+    return (high - low).astype(float)
+
+
 def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The observation of a ``SimState`` (float32), clipped to ``bounds``; the same for the Gymnasium
     environment, MDGPS training and a learned policy running as a controller."""

@@ -13,6 +13,8 @@ An environment provides ``dx``, ``du``, ``T``, ``conditions``, ``reset(condition
 
 from __future__ import annotations
 
+import time
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,10 +101,14 @@ class ConditionState:
     last_cost: float | None = None
 
 
-def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy) -> float:
-    """Fit dynamics and take the KL-bounded step; returns the predicted expected cost of the new policy."""
+def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
+                 timings: dict | None = None) -> float:  # fmt: skip
+    """Fit dynamics and take the KL-bounded step; returns the predicted expected cost of the new policy.
+    ``timings``: seconds added under ``dynamics`` (GMM prior + fit) and ``local`` (KL-bounded LQR)."""
+    t0 = time.perf_counter()
     cs.prior.update(samples.X, samples.U)
     cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
+    t1 = time.perf_counter()
     x0 = samples.X[:, 0]
     if len(x0) < 2:
         raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(x0)}")
@@ -110,6 +116,9 @@ def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussia
     step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0)
     cs.policy = step.policy
     cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
+    if timings is not None:
+        timings["dynamics"] = timings.get("dynamics", 0.0) + t1 - t0
+        timings["local"] = timings.get("local", 0.0) + time.perf_counter() - t1
     return cs.predicted_cost
 
 
@@ -139,22 +148,34 @@ def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> fl
 
 
 def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
-              anchor_global: bool = True, on_samples=None) -> dict:  # fmt: skip
+              anchor_global: bool = True, on_samples=None, timings: dict | None = None) -> dict:  # fmt: skip
     """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
 
     ``anchor_global=False`` bounds each local step around the previous local policy instead of the
     linearised global policy (an ablation); ``on_samples(condition, samples)`` is called right
     after each condition's rollouts (e.g. to chain the next condition's start). The global
-    regression's final loss is left in ``global_policy.last_loss``."""
+    regression's final loss is left in ``global_policy.last_loss``. ``timings``: seconds per step
+    (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``) are added to this dict."""
     costs, data = {}, []
+    tm = timings if timings is not None else {}
+
+    def clock(key, t0):
+        tm[key] = tm.get(key, 0.0) + time.perf_counter() - t0
+
     for c, cs in states.items():
+        t0 = time.perf_counter()
         s = collect(env, c, cs.policy, n, rng)
         if on_samples is not None:
             on_samples(c, s)
+        clock("collect", t0)
         costs[c] = s.mean_cost
         adapt_step(cs, s.mean_cost)
+        t0 = time.perf_counter()
         pibar = linearize_global(global_policy, s) if global_policy.stats and anchor_global else cs.policy
-        update_local(env, cs, s, pibar)
+        clock("linearize", t0)
+        update_local(env, cs, s, pibar, tm)
         data.append((s, cs.policy))
+    t0 = time.perf_counter()
     global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)))
+    clock("global", t0)
     return costs

@@ -141,7 +141,8 @@ def add_parser(sub) -> None:
                         "previous local policy (ablation) (default: global)")  # fmt: skip
     t.add_argument("--kl-step", type=float, default=2.0, help="initial KL bound per local policy (default: 2)")
     t.add_argument(
-        "--noise", type=float, default=0.1, help="observation noise during training, share of the range (default: 0.1)"
+        "--noise", type=float, default=0.1, help="observation noise during training: std as a share of each observation's range (2 g for "
+        "limited accelerations, stroke and angle ranges for full) (default: 0.1)"
     )
     t.add_argument(
         "--dropout", type=float, default=0.1, help="probability that a reading holds its last value (default: 0.1)"
@@ -160,7 +161,7 @@ def add_parser(sub) -> None:
     e.add_argument("--trials", type=int, default=5, help="trials, starting on the ring faces in turn (default: 5)")
     e.add_argument("--terrain", default="flat", help="terrain spec (default: flat)")
     e.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1)")
-    e.add_argument("--noise", type=float, default=0.0, help="input noise, share of the observation range (default: 0)")
+    e.add_argument("--noise", type=float, default=0.0, help="input noise: std as a share of each observation's range (2 g for limited) (default: 0)")
     e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
     e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     e.add_argument("--safety", default=None, metavar="DIR",

@@ -7,7 +7,8 @@
   that the LQR is well posed).
 * Observation (the global policy's input), from the gym environment: ``full`` (36: motor positions
   and bar elevation/rotation angles) or ``limited`` (12: acceleration along each bar). Training
-  noise: Gaussian with standard deviation ``noise`` x the observation range (10 %); dropout: each
+  noise: Gaussian with standard deviation ``noise`` x the observation range
+  (:func:`superball.envs.observation_range`: 2 g for the accelerations) (10 %); dropout: each
   reading is dropped with probability ``dropout`` (10 %) and replaced by its last value.
 """
 
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...envs import SuperballRollEnv
+from ...envs import SuperballRollEnv, observation_range
 from .lqr import QuadraticCost
 
 ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
@@ -37,8 +38,7 @@ class SuperballMDGPSEnv:
         self.conditions = tuple(conditions if conditions is not None else (ring or [self.sim.default_face()]))
         n, m = self.sim.robot.n_nodes, self.sim.n_motors
         self.dx, self.du = 6 * n + 2 * m, m
-        space = self.gym.observation_space
-        self._obs_range = (space.high - space.low).astype(float)
+        self._obs_range = observation_range(self.sim.robot, obs_mode)
         self._last_obs = None
         self._rng = np.random.default_rng(0)
         self.starts: dict = {}  # condition -> snapshot to start from (sequential local policies)

@@ -245,14 +245,16 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                 env.starts[c + 1] = env.snapshot()  # the next condition continues from here
             dists[c] = _distance(env, s.X)
 
-        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain)
+        phases: dict = {}
+        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases)
         loss = policy.last_loss
         used += steps_per_it
         total = sum(dists.values())
         rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
                "chain_speed_m_per_min": total / (cfg.total * cfg.T * env.sim.control_dt) * 60,
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
-               "epsilon": [states[c].epsilon for c in env.conditions]}  # fmt: skip
+               "epsilon": [states[c].epsilon for c in env.conditions],
+               "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history)
@@ -280,12 +282,13 @@ class PolicyController:
     dropout: float = 0.0
 
     def __post_init__(self):
-        from ...envs import observation_bounds
+        from ...envs import observation_bounds, observation_range
 
         if not (0.0 <= self.noise < 1.0 and 0.0 <= self.dropout < 1.0):
             raise ValueError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
 
         self.bounds = observation_bounds(self.robot, self.obs_mode)
+        self.range = observation_range(self.robot, self.obs_mode)
         nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
         self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
         self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
@@ -300,7 +303,7 @@ class PolicyController:
 
         o = observe(self.robot, state, self.obs_mode, self.bounds).astype(float)
         if self.noise:
-            o = o + self._rng.normal(0.0, self.noise * (self.bounds[1] - self.bounds[0]))
+            o = o + self._rng.normal(0.0, self.noise * self.range)
         if self.dropout and self._last is not None:
             lost = self._rng.random(len(o)) < self.dropout
             o[lost] = self._last[lost]

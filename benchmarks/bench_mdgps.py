@@ -1,0 +1,110 @@
+"""Safety-layer and MDGPS benchmarks (`make bench`): database build rate, lookup time and recall,
+MDGPS learning time.
+
+Prints a table and writes benchmarks/results/bench_mdgps.json. Medians of repeated runs on a shared,
+noisy machine: compare ratios, not single numbers.
+
+Targets (issue #6): safe-action lookup <= 20 us per single query with recall >= 0.99 against exact
+L1 search (thesis: ~200 us with FLANN); database build rate reported in configurations per second;
+MDGPS learned with <= 0.6 M environment steps in <= 2 h on 2 cores. The learning time is measured
+on a few iterations of the training configuration and projected to the step budget and to the
+iterations of the reported runs (each run also records its own wall time per iteration in
+state.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from report import machine, report
+from superball.control.safety import SafeActionIndex, SafetyModel, build_database, load_database
+from superball.learning.mdgps.train import TrainConfig, train
+from superball.model import get_robot
+
+
+def lookup(data: np.ndarray, model: SafetyModel, kind: str, queries: int, repeats: int, seed: int = 0) -> dict:
+    """Single-query time [us] (one thread) and recall on commands near the safe set and uniform in the box."""
+    import faiss
+
+    faiss.omp_set_num_threads(1)
+    index = SafeActionIndex(data, kind=kind)
+    rng = np.random.default_rng(seed)
+    near = np.clip(data[rng.integers(0, len(data), queries)] + rng.normal(0, 0.05, (queries, model.n_motors)),
+                   model.lo, model.hi)  # fmt: skip
+    uniform = rng.uniform(model.lo, model.hi, (queries, model.n_motors))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for q in near:
+            index.query(q)
+        times.append((time.perf_counter() - t0) / queries * 1e6)
+    return {"query_us": statistics.median(times), "runs_us": times, "recall_near": index.recall(near),
+            "recall_uniform": index.recall(uniform)}  # fmt: skip
+
+
+def learning(iterations: int, obs: str) -> dict:
+    """Wall time of ``iterations`` MDGPS iterations of the 6-chain training configuration."""
+    cfg = TrainConfig(obs_mode=obs, chains=6, epochs=300, iterations=iterations)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        s = train(cfg, tmp, progress=False)
+        total = time.perf_counter() - t0
+    h = s["history"]
+    it_s = [r["wall_s"] for r in h]
+    steps = sum(r["env_steps"] for r in h)
+    phases = {k: statistics.median(r["phase_s"].get(k, 0.0) for r in h) for k in h[0]["phase_s"]}
+    return {"config": {"obs_mode": obs, "chains": 6, "conditions": cfg.conditions, "T": cfg.T,
+                       "samples": cfg.samples, "epochs": cfg.epochs},
+            "iterations": len(h), "env_steps": steps, "iteration_s": it_s, "setup_s": total - sum(it_s),
+            "median_iteration_s": statistics.median(it_s), "env_steps_per_iteration": h[0]["env_steps"],
+            "phase_s": phases}  # fmt: skip
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rays", type=int, default=20000, help="rays of the safe-action database (default: 20000)")
+    ap.add_argument("--queries", type=int, default=2000, help="lookup queries (default: 2000)")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of the lookup timing (default: 3)")
+    ap.add_argument("--iterations", type=int, default=2, help="MDGPS iterations timed (default: 2)")
+    ap.add_argument("--budget", type=int, default=600_000, help="environment-step budget (default: 600000)")
+    ap.add_argument("--out", default="benchmarks/results/bench_mdgps.json", help="JSON output")
+    args = ap.parse_args()
+    robot = get_robot("superball-v1")
+    model = SafetyModel(robot)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        manifest = build_database(robot, Path(tmp) / "db", rays=args.rays, progress=False)
+        build_s = time.perf_counter() - t0
+        data, _ = load_database(Path(tmp) / "db", robot)
+    build = {"entries": int(manifest["count"]), "wall_s": build_s, "per_s": manifest["count"] / build_s}
+    look = {k: lookup(data, model, k, args.queries, args.repeats) for k in ("hnsw", "ivf")}
+    learn = learning(args.iterations, "limited")
+    per_step = learn["median_iteration_s"] / learn["env_steps_per_iteration"]
+    budget_h = (args.budget * per_step + learn["setup_s"]) / 3600
+    rows = [(f"safe-action database, {build['entries']} entries (all cores)", f"{build['per_s']:.0f} configurations/s",
+             "reported")]  # fmt: skip
+    for k, r in look.items():
+        rows.append((f"nearest safe action, {k.upper()} L1, {len(data)} entries, 1 thread",
+                     f"{r['query_us']:.0f} us, recall {r['recall_near']:.3f} near / {r['recall_uniform']:.3f} uniform",
+                     "<= 20 us, recall >= 0.99; thesis ~200 us"))  # fmt: skip
+    ph = ", ".join(f"{k} {v:.1f}" for k, v in learn["phase_s"].items())
+    rows += [
+        (f"MDGPS iteration, limited obs, 6 chains x 6 local policies, {learn['env_steps_per_iteration']} env steps",
+         f"{learn['median_iteration_s']:.1f} s ({ph} s)", "reported"),
+        (f"MDGPS projected to the {args.budget} env-step budget", f"{budget_h:.2f} h", "<= 2 h on 2 cores"),
+    ]  # fmt: skip
+    report(rows, {"machine": machine(), "database": build, "lookup": look, "learning": learn,
+                  "projected_budget_h": budget_h, "budget_env_steps": args.budget}, args.out,
+           footer=f"lookup: medians of {args.repeats} runs of {args.queries} single queries; MDGPS: median of "
+                  f"{learn['iterations']} iterations (setup {learn['setup_s']:.0f} s)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
