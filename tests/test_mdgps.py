@@ -130,6 +130,14 @@ def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
     g = {c: collect(env, c, None, 10, rng, glob, use_global=True).mean_cost for c in env.conditions}
     for c in env.conditions:
         assert g[c] < first[c]
+    # on-policy MDGPS: once trained, the rollouts come from the noisy global policy
+    res = []  # action minus the global policy's mean, taken before the iteration retrains the MLP
+
+    def residual(c, s):
+        res.append((s.U - glob(s.Ob.reshape(-1, s.Ob.shape[-1])).reshape(s.U.shape)).reshape(-1, 2))
+
+    iteration(env, states, glob, 10, rng, on_samples=residual, sample_global=True)
+    np.testing.assert_allclose(np.concatenate(res).std(0), glob.sigma, rtol=0.15)
 
 
 def test_superball_mdgps_environment_state_cost_and_dropout():

@@ -80,3 +80,15 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     assert saved["perturbation"]["packet_loss"] == 0.1 and (tmp_path / "gap" / "reality_gap_paths.png").exists()
     with pytest.raises(FileNotFoundError, match="no such file"):
         run_reality_gap(tmp_path / "none.npz", tmp_path / "gap2", progress=False)
+    # Table 6.1 with the policy behind the safety layer, and its Fig. 6.11
+    from superball.learning.table61 import run_table
+
+    t = run_table(tmp_path / "t61", ["mdgps_limited_6"], ["normal"], trials=1, duration=1.0, workers=1, progress=False,
+                  policies={"mdgps_limited_6": path}, safety=tmp_path / "db")  # fmt: skip
+    cell = t["table"]["normal"]["mdgps_limited_6"]
+    assert cell["trials"] == 1 and cell["peak_tension_N"] > 0 and t["safety"] == str(tmp_path / "db")
+    assert (tmp_path / "t61" / "fig6_11_mdgps_limited_6.png").exists()
+    with pytest.raises(ValueError, match="not a safety database"):
+        run_table(
+            tmp_path / "t61", ["mdgps_limited_6"], ["normal"], policies={"mdgps_limited_6": path}, safety=tmp_path
+        )

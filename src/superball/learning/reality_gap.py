@@ -65,7 +65,9 @@ class Perturbation:
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
         if self.rolling_friction < 0 or self.lag < 0:
-            raise ValueError(f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0")
+            raise ValueError(
+                f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0"
+            )
 
 
 class Link:
@@ -174,9 +176,8 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                     perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
                     workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
-    from .mdgps.train import load_policy_controller
-
     from ..model import get_robot
+    from .mdgps.train import load_policy_controller
 
     if not Path(policy).is_file():
         raise FileNotFoundError(f"policy file {policy}: no such file")
@@ -217,7 +218,9 @@ def format_summary(s: dict) -> str:
         per = ", ".join(f"{d:.1f}" for d in r["distances_m"])
         lines.append(f"{c:16s} {per:32s} {r['mean_m']:6.2f} +- {r['std_m']:4.2f} {r['peak_tension_N']:7.0f}")
     th = ", ".join(f"{d:g}" for d in s["thesis_hardware_m"])
-    lines.append(f"thesis hardware ({s['duration_s']:g} s trials): limited-observation policy {th} m; open loop: no useful motion")
+    lines.append(
+        f"thesis hardware ({s['duration_s']:g} s trials): limited-observation policy {th} m; open loop: no useful motion"
+    )
     return "\n".join(lines)
 
 

@@ -300,7 +300,8 @@ def cmd_table61(args) -> int:
     if missing:
         print(f"columns without a policy (pass --policy-full / --policy-limited / --policy-limited-1 / "
               f"--open-loop-policy FILE from superball mdgps train): {', '.join(missing)}")  # fmt: skip
-    print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl")
+    figs = sorted(p.name for p in out.glob("fig6_11_*.png"))
+    print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl" + "".join(f", {f}" for f in figs))
     return 0
 
 

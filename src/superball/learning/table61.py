@@ -191,6 +191,11 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     (out / "table61.json").write_text(json.dumps(summary, indent=1))
     (out / "table61.md").write_text(format_table(table))
     _plot_paths(res, tasks, out / "paths.png")
+    from .mdgps.cli import signals_figure
+
+    for col, pol in policies.items():  # Fig. 6.11 for each learned column
+        if col != "open_loop_mean" and col in controllers:
+            signals_figure(pol, "superball-v1", out / f"fig6_11_{col}.png", safety=safety)
     return summary
 
 

@@ -14,7 +14,6 @@ An environment provides ``dx``, ``du``, ``T``, ``conditions``, ``reset(condition
 from __future__ import annotations
 
 import time
-
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,12 +25,15 @@ from .lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded
 
 @dataclass
 class Samples:
-    """States X (N, T, dx), actions U (N, T, du), observations Ob (N, T, do), costs L (N, T)."""
+    """States X (N, T, dx), actions U (N, T, du), observations Ob (N, T, do) as the policy saw them
+    (with training noise and drop-out), costs L (N, T); Oc (N, T, do): the clean observations when
+    the environment gives them (``env.clean_obs``), else None."""
 
     X: np.ndarray
     U: np.ndarray
     Ob: np.ndarray
     L: np.ndarray
+    Oc: np.ndarray | None = None
 
     @property
     def mean_cost(self) -> float:
@@ -43,13 +45,14 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
     """``n`` rollouts of the local TVLG ``policy`` (or of the noisy global policy)."""
     T = env.T
     X, U = np.zeros((n, T, env.dx)), np.zeros((n, T, env.du))
-    Ob, L = [], np.zeros((n, T))
+    Ob, Oc, L = [], [], np.zeros((n, T))
     for i in range(n):
         x = env.reset(condition, rng)
-        obs = []
+        obs, clean = [], []
         for t in range(T):
             o = env.observe(x)
             obs.append(o)
+            clean.append(getattr(env, "clean_obs", o))
             if use_global:
                 u = global_policy(o[None])[0] + rng.normal(0.0, global_policy.sigma)
             else:
@@ -59,13 +62,17 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
             if t < T - 1:
                 x = env.step(x, u)
         Ob.append(obs)
-    return Samples(X, U, np.asarray(Ob, float), L)
+        Oc.append(clean)
+    return Samples(X, U, np.asarray(Ob, float), L, np.asarray(Oc, float))
 
 
 def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e-6,
                      relative_reg: float | None = None) -> LinearGaussianPolicy:  # fmt: skip
     """pibar_t(u|x) = N(Kbar_t x + kbar_t, Sbar_t): per-step least squares of the global policy's
     mean actions on the sampled states; Sbar = its exploration covariance + the fit residual.
+    The policy is evaluated on the clean observations (``samples.Oc``) when there are any: the
+    training noise is there to make the regression robust, not part of the policy the local
+    controllers are held near (with 10 % noise the fit on noisy inputs made the chain stop rolling).
 
     ``relative_reg`` (default: 1 when there are fewer samples than state dimensions, else 0) adds
     a ridge of that multiple of the mean state variance: with N samples and dx > N state
@@ -76,7 +83,7 @@ def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e
     K, k, S = np.zeros((T, du, dx)), np.zeros((T, du)), np.zeros((T, du, du))
     for t in range(T):
         x = samples.X[:, t]
-        u = global_policy(samples.Ob[:, t])
+        u = global_policy((samples.Oc if samples.Oc is not None else samples.Ob)[:, t])
         xm, um = x.mean(0), u.mean(0)
         Cxx = (x - xm).T @ (x - xm) / N
         rr = relative_reg if relative_reg is not None else (1.0 if N <= dx else 0.0)
@@ -148,12 +155,15 @@ def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> fl
 
 
 def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
-              anchor_global: bool = True, on_samples=None, timings: dict | None = None) -> dict:  # fmt: skip
+              anchor_global: bool = True, on_samples=None, timings: dict | None = None,
+              sample_global: bool = False) -> dict:  # fmt: skip
     """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
 
     ``anchor_global=False`` bounds each local step around the previous local policy instead of the
     linearised global policy (an ablation); ``on_samples(condition, samples)`` is called right
-    after each condition's rollouts (e.g. to chain the next condition's start). The global
+    after each condition's rollouts (e.g. to chain the next condition's start).
+    ``sample_global``: roll out the (noisy) global policy instead of the local ones, once it has been
+    trained (the on-policy variant of MDGPS; the first iteration samples the local policies). The global
     regression's final loss is left in ``global_policy.last_loss``. ``timings``: seconds per step
     (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``) are added to this dict."""
     costs, data = {}, []
@@ -164,7 +174,7 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
 
     for c, cs in states.items():
         t0 = time.perf_counter()
-        s = collect(env, c, cs.policy, n, rng)
+        s = collect(env, c, cs.policy, n, rng, global_policy, use_global=sample_global and bool(global_policy.stats))
         if on_samples is not None:
             on_samples(c, s)
         clock("collect", t0)

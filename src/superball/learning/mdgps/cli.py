@@ -19,7 +19,7 @@ def cmd_train(args) -> int:
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
-                      chains=args.chains)  # fmt: skip
+                      chains=args.chains, sample_from=args.sample_from)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -94,6 +94,43 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
     }
 
 
+def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=None, seed: int = 0) -> dict:
+    """Fig. 6.11: a policy's motor commands against the bar-axis accelerometer readings it acts on,
+    over ``duration`` [s] of one normal-condition trial from the first ring face; writes ``out`` (PNG)."""
+    from ...io.figures import pyplot
+    from ...model import get_robot
+    from ...physics.mujoco_sim import Simulator
+    from .train import load_policy_controller
+
+    robot = get_robot(robot_name)
+    sim = Simulator(robot)
+    ctrl = load_policy_controller(path, robot, seed=seed, safety=safety)
+    ring = list(robot.meta.get("ring") or [sim.default_face()])
+    state = sim.reset(face=ring[0], seed=seed)
+    t, cmd, acc = [], [], []
+    for _ in range(int(round(duration / sim.control_dt))):
+        u = ctrl(sim.time, state)
+        t.append(sim.time)
+        cmd.append(sim.nominal_rest - u)  # retraction [m]
+        acc.append(state.imu_acc[:, 2])
+        state = sim.step(u)
+    t, cmd, acc = np.array(t), np.array(cmd), np.array(acc)
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    a1.plot(t, cmd * 100, lw=0.9)
+    a1.set_ylabel("motor command:\nretraction [cm]")
+    a2.plot(t, acc, lw=0.8)
+    a2.set_ylabel("bar-axis acceleration\n[m/s$^2$]")
+    a2.set_xlabel("time [s]")
+    a1.set_title(f"{Path(path).name}: 12 motor commands (top) and the 12 end-cap accelerometers (bottom)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return {"time_s": t.tolist(), "retraction_m": cmd.tolist(), "bar_acc_m_s2": acc.tolist()}
+
+
 def cmd_eval(args) -> int:
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
@@ -101,6 +138,8 @@ def cmd_eval(args) -> int:
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(res, indent=1))
+    fig = Path(args.figure or Path(args.policy).with_name(Path(args.policy).stem + "_signals.png"))
+    signals_figure(args.policy, args.robot, fig, safety=args.safety, seed=args.seed)
     mode = "open-loop mean actions" if args.open_loop else "closed loop"
     print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
           f"{res['mean_m']:.2f} +- {res['std_m']:.2f} m per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over "
@@ -108,6 +147,7 @@ def cmd_eval(args) -> int:
           + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands; "
              if args.safety else "")
           + f"{time.perf_counter() - t0:.0f} s. Thesis normal: limited 24.1, full 25.3 m/min; stepwise 10.3")  # fmt: skip
+    print(f"motor commands against accelerometer readings (Fig. 6.11): {fig}")
     return 0
 
 
@@ -139,10 +179,16 @@ def add_parser(sub) -> None:
     t.add_argument("--anchor", default="global", choices=["global", "local"],
                    help="KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the "
                         "previous local policy (ablation) (default: global)")  # fmt: skip
+    t.add_argument("--sample-from", default="local", choices=["local", "global"],
+                   help="roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy "
+                        "(on-policy) (default: local)")  # fmt: skip
     t.add_argument("--kl-step", type=float, default=2.0, help="initial KL bound per local policy (default: 2)")
     t.add_argument(
-        "--noise", type=float, default=0.1, help="observation noise during training: std as a share of each observation's range (2 g for "
-        "limited accelerations, stroke and angle ranges for full) (default: 0.1)"
+        "--noise",
+        type=float,
+        default=0.1,
+        help="observation noise during training: std as a share of each observation's range (2 g for "
+        "limited accelerations, stroke and angle ranges for full) (default: 0.1)",
     )
     t.add_argument(
         "--dropout", type=float, default=0.1, help="probability that a reading holds its last value (default: 0.1)"
@@ -161,12 +207,20 @@ def add_parser(sub) -> None:
     e.add_argument("--trials", type=int, default=5, help="trials, starting on the ring faces in turn (default: 5)")
     e.add_argument("--terrain", default="flat", help="terrain spec (default: flat)")
     e.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1)")
-    e.add_argument("--noise", type=float, default=0.0, help="input noise: std as a share of each observation's range (2 g for limited) (default: 0)")
+    e.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        help="input noise: std as a share of each observation's range (2 g for limited) (default: 0)",
+    )
     e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
     e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     e.add_argument("--safety", default=None, metavar="DIR",
                    help="safety database (superball safety build): run the policy behind the safety layer (default: none)")  # fmt: skip
     e.add_argument("--out", default=None, help="write the results as JSON here")
+    e.add_argument("--figure", default=None,
+                   help="Fig. 6.11 (motor commands against accelerometer readings, 20 s) here (default: "
+                        "POLICY_signals.png next to the policy)")  # fmt: skip
     e.set_defaults(func=cmd_eval)
     _gap_parser(ps)
 
@@ -185,7 +239,9 @@ def cmd_gap(args) -> int:
         print(f"\ninterrupted; finished trials are in {args.out}/trials.jsonl - rerun the same command to resume")
         return 130
     print(format_summary(s))
-    print(f"{time.perf_counter() - t0:.0f} s; files in {args.out}/: reality_gap.json, reality_gap_paths.png, trials.jsonl")
+    print(
+        f"{time.perf_counter() - t0:.0f} s; files in {args.out}/: reality_gap.json, reality_gap_paths.png, trials.jsonl"
+    )
     return 0
 
 
@@ -197,7 +253,9 @@ def _gap_parser(ps) -> None:
                       help="a policy and its open-loop mean on a perturbed robot (friction, mass, motor lag, packet "
                            "loss, sensor noise), 100 s trials; resumable")  # fmt: skip
     g.add_argument("policy", help="policy.npz from superball mdgps train")
-    g.add_argument("--trials", type=int, default=3, help="trials per controller, from the ring faces in turn (default: 3)")
+    g.add_argument(
+        "--trials", type=int, default=3, help="trials per controller, from the ring faces in turn (default: 3)"
+    )
     g.add_argument("--duration", type=float, default=100.0, help="trial length [s] (default: 100, as on the hardware)")
     g.add_argument("--controllers", default=",".join(CONTROLLERS),
                    help=f"comma-separated, from {', '.join(CONTROLLERS)} (default: all)")  # fmt: skip
@@ -210,7 +268,9 @@ def _gap_parser(ps) -> None:
                             ("sensor-noise", "", "extra input noise, share of the observation range (model 0)")):  # fmt: skip
         default = getattr(d, name.replace("-", "_"))
         g.add_argument(f"--{name}", type=float, default=default, help=f"{hlp} (default: {default:g}{unit})")
-    g.add_argument("--safety", default=None, metavar="DIR", help="run the policy behind this safety database (default: none)")
+    g.add_argument(
+        "--safety", default=None, metavar="DIR", help="run the policy behind this safety database (default: none)"
+    )
     g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     g.add_argument("--out", default="runs/reality-gap", help="run folder (default: runs/reality-gap)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")

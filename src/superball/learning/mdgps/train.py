@@ -56,6 +56,8 @@ class TrainConfig:
         anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
             policy) or ``local`` (ablation: around the previous local policy, as plain
             trajectory optimisation; the global policy is still trained on the results).
+        sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
+            noisy global policy once trained, on-policy MDGPS).
     """
 
     robot: str = "superball-v1"
@@ -76,6 +78,7 @@ class TrainConfig:
     seed: int = 0
     prior_tuples: int = 4000
     anchor: str = "global"
+    sample_from: str = "local"
     start_faces: str = "first"
     chains: int = 1
 
@@ -93,6 +96,8 @@ class TrainConfig:
             )
         if self.anchor not in ("global", "local"):
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
+        if self.sample_from not in ("local", "global"):
+            raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
         if self.init not in ("stepwise", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains"):
@@ -181,7 +186,8 @@ def _policy_info(cfg: TrainConfig, env) -> dict:
 
 def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
     meta = json.loads((out / "state.json").read_text())
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
+    saved = {**asdict(TrainConfig()), **meta["config"]}  # settings added later: their defaults
+    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
     if {k: v for k, v in saved.items() if k != "iterations"} != {
         k: v for k, v in asdict(cfg).items() if k != "iterations"
     }:
@@ -246,7 +252,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             dists[c] = _distance(env, s.X)
 
         phases: dict = {}
-        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases)
+        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases,
+                          cfg.sample_from == "global")  # fmt: skip
         loss = policy.last_loss
         used += steps_per_it
         total = sum(dists.values())
