@@ -54,6 +54,11 @@ def test_kl_bounded_update_respects_the_bound_and_lowers_the_cost():
         c_prior = expected_cost(dyn, prior, cost, mu0, S0)
         c_new = expected_cost(dyn, step.policy, cost, mu0, S0)
         assert c_new < c_prior
+        # a warm start from a nearby eta (below or above) meets the same bound with fewer LQR solves
+        for f in (0.3, 3.0):
+            warm = kl_bounded_update(dyn, cost, prior, eps, mu0, S0, eta0=step.eta * f)
+            kl_w = policy_kl(dyn, warm.policy, prior, mu0, S0).sum()
+            assert eps * 0.95 <= kl_w <= eps * 1.05 and warm.iterations < step.iterations
     loose = kl_bounded_update(dyn, cost, prior, 10 * kl_opt, mu0, S0)  # slack: the unconstrained optimum
     np.testing.assert_allclose(loose.policy.K, opt.K, rtol=1e-3, atol=1e-6)
     with pytest.raises(ValueError, match="epsilon"):

@@ -105,6 +105,7 @@ class ConditionState:
     prior: GMMPrior = field(default_factory=GMMPrior)
     dynamics: LinearDynamics | None = None
     predicted_cost: float | None = None
+    eta: float | None = None  # the last KL step's dual variable (starts the next search)
     last_cost: float | None = None
 
 
@@ -120,8 +121,8 @@ def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussia
     if len(x0) < 2:
         raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(x0)}")
     mu0, S0 = x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
-    step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0)
-    cs.policy = step.policy
+    step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0, eta0=cs.eta)
+    cs.policy, cs.eta = step.policy, step.eta
     cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
     if timings is not None:
         timings["dynamics"] = timings.get("dynamics", 0.0) + t1 - t0

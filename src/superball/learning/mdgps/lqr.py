@@ -160,12 +160,14 @@ class KLStep:
 
 def kl_bounded_update(dyn: LinearDynamics, cost: QuadraticCost, prior: LinearGaussianPolicy, epsilon: float,
                       mu0: np.ndarray, S0: np.ndarray, eta_range=(1e-6, 1e16), tol: float = 0.05,
-                      max_iter: int = 60) -> KLStep:  # fmt: skip
+                      max_iter: int = 60, eta0: float | None = None) -> KLStep:  # fmt: skip
     """Minimise the expected cost within a KL ball of ``prior`` (summed over time) by dual bisection on eta.
 
     Large eta keeps the policy at the prior; small eta lets the cost dominate. The returned
     policy satisfies KL <= epsilon (1 + tol) unless even the largest eta cannot (then it is
-    the closest one found)."""
+    the closest one found). ``eta0`` (e.g. the previous iteration's eta) starts the search with
+    a bracket around it (a factor e^2 each way, widened until it holds the bound), which needs
+    fewer LQR solves than bisecting all of ``eta_range``."""
     if not epsilon > 0:
         raise ValueError(f"epsilon = {epsilon}: must be > 0")
     dx = len(mu0)
@@ -178,12 +180,51 @@ def kl_bounded_update(dyn: LinearDynamics, cost: QuadraticCost, prior: LinearGau
             return None, np.inf
         return pol, float(policy_kl(dyn, pol, prior, mu0, S0).sum())
 
-    pol_lo, kl_lo = solve(lo)
-    if kl_lo <= epsilon * (1 + tol):  # the bound is slack even at the smallest eta
-        return KLStep(pol_lo, float(np.exp(lo)), kl_lo, epsilon, 1)
     best = None
     it = 0
-    while it < max_iter:
+    if eta0 is not None and lo < np.log(eta0) < hi:
+        # bracket [infeasible lo, feasible hi] around eta0, widening by e^2, e^4, ... each way
+        e0 = float(np.log(eta0))
+        pol, kl = solve(e0)
+        it += 1
+        if kl <= epsilon * (1 + tol):
+            best = (pol, e0, kl)
+            if kl >= epsilon * (1 - tol):
+                return KLStep(pol, float(eta0), kl, epsilon, it)
+            width, top = 2.0, e0
+            while it < max_iter:
+                cand = max(lo, top - width)
+                pol, kl = solve(cand)
+                it += 1
+                if kl > epsilon * (1 + tol):
+                    lo, hi = cand, top
+                    break
+                best, top = (pol, cand, kl), cand
+                if kl >= epsilon * (1 - tol) or cand <= lo:
+                    return KLStep(pol, float(np.exp(cand)), kl, epsilon, it)
+                width *= 2.0
+        else:
+            width, bottom = 2.0, e0
+            while it < max_iter:
+                cand = min(hi, bottom + width)
+                pol, kl = solve(cand)
+                it += 1
+                if kl <= epsilon * (1 + tol):
+                    best, lo, hi = (pol, cand, kl), bottom, cand
+                    if kl >= epsilon * (1 - tol):
+                        return KLStep(pol, float(np.exp(cand)), kl, epsilon, it)
+                    break
+                bottom = cand
+                if cand >= hi:
+                    lo = hi
+                    break
+                width *= 2.0
+    else:
+        pol_lo, kl_lo = solve(lo)
+        it += 1
+        if kl_lo <= epsilon * (1 + tol):  # the bound is slack even at the smallest eta
+            return KLStep(pol_lo, float(np.exp(lo)), kl_lo, epsilon, it)
+    while it < max_iter and hi - lo > 1e-9:
         it += 1
         mid = 0.5 * (lo + hi)
         pol, kl = solve(mid)

@@ -174,7 +174,7 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     tmp.replace(out / "state.npz")
     policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy.npz")
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
-            "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost,
+            "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost} for c, cs in states.items()}}  # fmt: skip
     (out / "state.tmp.json").write_text(json.dumps(meta, indent=1, default=float))
     (out / "state.tmp.json").replace(out / "state.json")
@@ -198,7 +198,7 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
         for c in range(cfg.total):
             m = meta["conditions"][str(c)]
             cs = ConditionState(LinearGaussianPolicy(z[f"K{c}"], z[f"k{c}"], z[f"S{c}"]), m["epsilon"])
-            cs.last_cost, cs.predicted_cost = m["last_cost"], m["predicted_cost"]
+            cs.last_cost, cs.predicted_cost, cs.eta = m["last_cost"], m["predicted_cost"], m.get("eta")
             cs.prior.max_tuples = cfg.prior_tuples
             if f"prior{c}" in z.files:
                 cs.prior._data = z[f"prior{c}"]
