@@ -217,6 +217,12 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     # other settings on resume are refused; the policy file drives the simulator as policy:FILE
     with pytest.raises(ValueError, match="other settings"):
         train(TrainConfig(iterations=3, **{**kw, "samples": 3}), tmp_path / "b", resume=True, progress=False)
+    # a new run may start from another run's last iteration with other noise; its steps count
+    warm = train(TrainConfig(iterations=1, noise=0.05, init_from=str(tmp_path / "a"), **kw), tmp_path / "c",
+                 progress=False)  # fmt: skip
+    assert warm["inherited_env_steps"] == 40 and warm["env_steps"] == 60
+    with pytest.raises(ValueError, match="settings differ"):
+        train(TrainConfig(iterations=1, init_from=str(tmp_path / "a"), **{**kw, "T": 6}), tmp_path / "d", progress=False)
     from superball.model import builtin
 
     ctrl = load_policy_controller(tmp_path / "a" / "policy.npz", builtin("superball-v1"))

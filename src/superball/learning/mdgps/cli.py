@@ -19,7 +19,7 @@ def cmd_train(args) -> int:
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
-                      chains=args.chains, sample_from=args.sample_from)  # fmt: skip
+                      chains=args.chains, sample_from=args.sample_from, init_from=args.init_from)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -182,6 +182,10 @@ def add_parser(sub) -> None:
     t.add_argument("--sample-from", default="local", choices=["local", "global"],
                    help="roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy "
                         "(on-policy) (default: local)")  # fmt: skip
+    t.add_argument("--init-from", default=None, metavar="RUN",
+                   help="start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a "
+                        "noise-free run continued with training noise; its env steps count towards the budget "
+                        "(default: none)")  # fmt: skip
     t.add_argument("--kl-step", type=float, default=2.0, help="initial KL bound per local policy (default: 2)")
     t.add_argument(
         "--noise",

@@ -58,6 +58,10 @@ class TrainConfig:
             trajectory optimisation; the global policy is still trained on the results).
         sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
             noisy global policy once trained, on-policy MDGPS).
+        init_from: another run folder to start from (its local policies, dynamics priors, chain
+            starts and MLP; e.g. a noise-free run continued with training noise). It must have the
+            same robot, observation, chains, conditions, T, start faces and MLP widths; its
+            environment steps count towards ``max_env_steps``.
     """
 
     robot: str = "superball-v1"
@@ -79,6 +83,7 @@ class TrainConfig:
     prior_tuples: int = 4000
     anchor: str = "global"
     sample_from: str = "local"
+    init_from: str | None = None
     start_faces: str = "first"
     chains: int = 1
 
@@ -174,6 +179,7 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     tmp.replace(out / "state.npz")
     policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy.npz")
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
+            "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost} for c, cs in states.items()}}  # fmt: skip
     (out / "state.tmp.json").write_text(json.dumps(meta, indent=1, default=float))
@@ -225,8 +231,25 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     ring = list(env.conditions)
     env.conditions = tuple(range(cfg.total))
     env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
+    env.inherited_env_steps = 0
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
+        env.inherited_env_steps = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
+    elif cfg.init_from:
+        src = Path(cfg.init_from)
+        if not (src / "state.json").exists():
+            raise ValueError(f"init_from = {src}: no MDGPS run there (state.json); give a folder of superball mdgps train")
+        meta = json.loads((src / "state.json").read_text())
+        src_cfg = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                 for k, v in {**asdict(TrainConfig()), **meta["config"]}.items()})  # fmt: skip
+        same = ("robot", "obs_mode", "conditions", "chains", "T", "start_faces", "sequential", "hidden")
+        diff = {k: (getattr(src_cfg, k), getattr(cfg, k)) for k in same if getattr(src_cfg, k) != getattr(cfg, k)}
+        if diff:
+            raise ValueError(f"init_from = {src}: settings differ (theirs, ours): {diff}; these must match")
+        _, states, policy, _, src_hist = _load(src, src_cfg, env)
+        policy.epochs = cfg.epochs
+        rng, start, history = np.random.default_rng(cfg.seed), 0, []
+        env.inherited_env_steps = int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in src_hist)
     else:
         rng = np.random.default_rng(cfg.seed)
         obs_dim = len(env.gym.observation_space.low)
@@ -235,7 +258,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         states = _initial(env, cfg)
         start, history = 0, []
     steps_per_it = cfg.total * cfg.samples * cfg.T
-    used = sum(h["env_steps"] for h in history)
+    used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
                total=cfg.iterations)  # fmt: skip
     t0 = time.perf_counter()
@@ -265,7 +288,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history)
-    summary = {"iterations_done": len(history), "env_steps": used, "wall_s_this_run": time.perf_counter() - t0,
+    summary = {"iterations_done": len(history), "env_steps": used, "inherited_env_steps": env.inherited_env_steps, "wall_s_this_run": time.perf_counter() - t0,
                "history": history, "policy": str(out / "policy.npz"),
                "start_faces": {int(c): int(f) for c, f in env.faces.items()}}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
