@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from .algorithm import ConditionState, iteration
@@ -191,6 +192,11 @@ def _policy_info(cfg: TrainConfig, env) -> dict:
 
 
 def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
+    with threadpool_limits(1):  # the GMM priors are refitted here
+        return _load_state(out, cfg, env)
+
+
+def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
     meta = json.loads((out / "state.json").read_text())
     saved = {**asdict(TrainConfig()), **meta["config"]}  # settings added later: their defaults
     saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
@@ -275,8 +281,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             dists[c] = _distance(env, s.X)
 
         phases: dict = {}
-        costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases,
-                          cfg.sample_from == "global")  # fmt: skip
+        # one BLAS thread: the GMM prior and the LQR work on small matrices, where threads only
+        # contend (the GMM fits ran 2.7x faster with one thread on 2 busy cores)
+        with threadpool_limits(1):
+            costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases,
+                              cfg.sample_from == "global")  # fmt: skip
         loss = policy.last_loss
         used += steps_per_it
         total = sum(dists.values())
