@@ -7,9 +7,10 @@ noisy machine: compare ratios, not single numbers.
 Targets (issue #6): safe-action lookup <= 20 us per single query with recall >= 0.99 against exact
 L1 search (thesis: ~200 us with FLANN); database build rate reported in configurations per second;
 MDGPS learned with <= 0.6 M environment steps in <= 2 h on 2 cores. The learning time is measured
-on a few iterations of the training configuration and projected to the step budget and to the
-iterations of the reported runs (each run also records its own wall time per iteration in
-state.json).
+on the training configuration (limited observation, 6 chains x 6 local policies, 5 samples x 30
+steps) for enough iterations that the GMM dynamics priors hold their full 1200 tuples (their
+refit is the part that grows), and the steady-state iteration time is projected to the step
+budget (each run also records its own wall time per iteration and phase in state.json).
 """
 
 from __future__ import annotations
@@ -57,13 +58,14 @@ def learning(iterations: int, obs: str) -> dict:
         total = time.perf_counter() - t0
     h = s["history"]
     it_s = [r["wall_s"] for r in h]
+    steady = it_s[-3:] if len(it_s) >= 6 else it_s
     steps = sum(r["env_steps"] for r in h)
-    phases = {k: statistics.median(r["phase_s"].get(k, 0.0) for r in h) for k in h[0]["phase_s"]}
+    phases = {k: statistics.median(r["phase_s"].get(k, 0.0) for r in h[-len(steady) :]) for k in h[0]["phase_s"]}
     return {"config": {"obs_mode": obs, "chains": 6, "conditions": cfg.conditions, "T": cfg.T,
                        "samples": cfg.samples, "epochs": cfg.epochs},
             "iterations": len(h), "env_steps": steps, "iteration_s": it_s, "setup_s": total - sum(it_s),
-            "median_iteration_s": statistics.median(it_s), "env_steps_per_iteration": h[0]["env_steps"],
-            "phase_s": phases}  # fmt: skip
+            "first_iteration_s": it_s[0], "steady_iteration_s": statistics.median(steady),
+            "env_steps_per_iteration": h[0]["env_steps"], "phase_s": phases, "prior_tuples": cfg.prior_tuples}  # fmt: skip
 
 
 def main() -> int:
@@ -71,7 +73,8 @@ def main() -> int:
     ap.add_argument("--rays", type=int, default=20000, help="rays of the safe-action database (default: 20000)")
     ap.add_argument("--queries", type=int, default=2000, help="lookup queries (default: 2000)")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the lookup timing (default: 3)")
-    ap.add_argument("--iterations", type=int, default=2, help="MDGPS iterations timed (default: 2)")
+    ap.add_argument("--iterations", type=int, default=10,
+                    help="MDGPS iterations timed; the last 3 give the steady state (default: 10)")  # fmt: skip
     ap.add_argument("--budget", type=int, default=600_000, help="environment-step budget (default: 600000)")
     ap.add_argument("--out", default="benchmarks/results/bench_mdgps.json", help="JSON output")
     args = ap.parse_args()
@@ -85,7 +88,7 @@ def main() -> int:
     build = {"entries": int(manifest["count"]), "wall_s": build_s, "per_s": manifest["count"] / build_s}
     look = {k: lookup(data, model, k, args.queries, args.repeats) for k in ("hnsw", "ivf")}
     learn = learning(args.iterations, "limited")
-    per_step = learn["median_iteration_s"] / learn["env_steps_per_iteration"]
+    per_step = learn["steady_iteration_s"] / learn["env_steps_per_iteration"]
     budget_h = (args.budget * per_step + learn["setup_s"]) / 3600
     rows = [(f"safe-action database, {build['entries']} entries (all cores)", f"{build['per_s']:.0f} configurations/s",
              "reported")]  # fmt: skip
@@ -96,13 +99,13 @@ def main() -> int:
     ph = ", ".join(f"{k} {v:.1f}" for k, v in learn["phase_s"].items())
     rows += [
         (f"MDGPS iteration, limited obs, 6 chains x 6 local policies, {learn['env_steps_per_iteration']} env steps",
-         f"{learn['median_iteration_s']:.1f} s ({ph} s)", "reported"),
+         f"first {learn['first_iteration_s']:.1f} s, steady {learn['steady_iteration_s']:.1f} s ({ph} s)", "reported"),
         (f"MDGPS projected to the {args.budget} env-step budget", f"{budget_h:.2f} h", "<= 2 h on 2 cores"),
     ]  # fmt: skip
     report(rows, {"machine": machine(), "database": build, "lookup": look, "learning": learn,
                   "projected_budget_h": budget_h, "budget_env_steps": args.budget}, args.out,
-           footer=f"lookup: medians of {args.repeats} runs of {args.queries} single queries; MDGPS: median of "
-                  f"{learn['iterations']} iterations (setup {learn['setup_s']:.0f} s)")  # fmt: skip
+           footer=f"lookup: medians of {args.repeats} runs of {args.queries} single queries; MDGPS: {learn['iterations']} "
+                  f"iterations, steady state = median of the last 3 (setup {learn['setup_s']:.0f} s)")  # fmt: skip
     return 0
 
 

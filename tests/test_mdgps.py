@@ -222,7 +222,9 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
                  progress=False)  # fmt: skip
     assert warm["inherited_env_steps"] == 40 and warm["env_steps"] == 60
     with pytest.raises(ValueError, match="settings differ"):
-        train(TrainConfig(iterations=1, init_from=str(tmp_path / "a"), **{**kw, "T": 6}), tmp_path / "d", progress=False)
+        train(
+            TrainConfig(iterations=1, init_from=str(tmp_path / "a"), **{**kw, "T": 6}), tmp_path / "d", progress=False
+        )
     from superball.model import builtin
 
     ctrl = load_policy_controller(tmp_path / "a" / "policy.npz", builtin("superball-v1"))

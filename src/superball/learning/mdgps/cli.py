@@ -19,7 +19,8 @@ def cmd_train(args) -> int:
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
-                      chains=args.chains, sample_from=args.sample_from, init_from=args.init_from)  # fmt: skip
+                      chains=args.chains, sample_from=args.sample_from, init_from=args.init_from,
+                      prior_tuples=args.prior_tuples)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -197,6 +198,9 @@ def add_parser(sub) -> None:
     t.add_argument(
         "--dropout", type=float, default=0.1, help="probability that a reading holds its last value (default: 0.1)"
     )
+    t.add_argument("--prior-tuples", type=int, default=1200,
+                   help="(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200; "
+                        "runs before this option used 4000)")  # fmt: skip
     t.add_argument("--epochs", type=int, default=30, help="MLP training epochs per iteration (default: 30)")
     t.add_argument("--max-env-steps", type=int, default=600_000, help="environment-step budget (default: 600000)")
     t.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")

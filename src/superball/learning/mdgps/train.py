@@ -49,6 +49,8 @@ class TrainConfig:
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
+        prior_tuples: (x, u, x') tuples each condition's GMM dynamics prior keeps, the newest
+            (1200: about 8 iterations of 5 samples x 30 steps; the GMM refit grows with it).
         chains: sequential chains of ``conditions`` local policies each; chain j starts resting on
             ring face j mod 6.
         start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
@@ -81,7 +83,7 @@ class TrainConfig:
     epochs: int = 30
     max_env_steps: int = 600_000
     seed: int = 0
-    prior_tuples: int = 4000
+    prior_tuples: int = 1200
     anchor: str = "global"
     sample_from: str = "local"
     init_from: str | None = None
@@ -106,7 +108,7 @@ class TrainConfig:
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
         if self.init not in ("stepwise", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
-        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains"):
+        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
         if self.samples < 2:
@@ -244,7 +246,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     elif cfg.init_from:
         src = Path(cfg.init_from)
         if not (src / "state.json").exists():
-            raise ValueError(f"init_from = {src}: no MDGPS run there (state.json); give a folder of superball mdgps train")
+            raise ValueError(
+                f"init_from = {src}: no MDGPS run there (state.json); give a folder of superball mdgps train"
+            )
         meta = json.loads((src / "state.json").read_text())
         src_cfg = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
                                  for k, v in {**asdict(TrainConfig()), **meta["config"]}.items()})  # fmt: skip
