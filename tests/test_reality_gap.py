@@ -88,6 +88,7 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     cell = t["table"]["normal"]["mdgps_limited_6"]
     assert cell["trials"] == 1 and cell["peak_tension_N"] > 0 and t["safety"] == str(tmp_path / "db")
     assert (tmp_path / "t61" / "fig6_11_mdgps_limited_6.png").exists()
+    assert "behind the safety layer" in (tmp_path / "t61" / "table61.md").read_text()
     with pytest.raises(ValueError, match="not a safety database"):
         run_table(
             tmp_path / "t61", ["mdgps_limited_6"], ["normal"], policies={"mdgps_limited_6": path}, safety=tmp_path

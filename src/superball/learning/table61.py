@@ -189,7 +189,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
                "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies,
                "safety": safety}  # fmt: skip
     (out / "table61.json").write_text(json.dumps(summary, indent=1))
-    (out / "table61.md").write_text(format_table(table))
+    note = f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
+    (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
     from .mdgps.cli import signals_figure
 
