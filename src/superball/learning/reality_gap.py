@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.figures import paths_figure
 from ..parallel import run_tasks
 
 CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
@@ -131,10 +132,11 @@ def _simulator(robot, p: Perturbation | None):
 
 def run_gap_trial(spec: GapTrial) -> dict:
     """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
-    from ..control.stepwise import StepwiseController, load_configs, load_timing, run_controller
+    from ..control.stepwise import run_controller
     from ..model import get_robot
     from .mdgps.cli import OpenLoop
     from .mdgps.train import load_policy_controller
+    from .table61 import stepwise_controller
 
     if spec.controller not in CONTROLLERS:
         raise ValueError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
@@ -152,15 +154,10 @@ def run_gap_trial(spec: GapTrial) -> dict:
         ctrl = load_policy_controller(spec.policy, robot, noise=p.sensor_noise, seed=spec.seed, dropout=p.packet_loss,
                                       safety=spec.safety)  # fmt: skip
     elif spec.controller == "open_loop":
-        rec: list = []
         src = load_policy_controller(spec.policy, robot, seed=spec.seed, safety=spec.safety)
-        run_controller(nominal, lambda t, st: rec.append(src(t, st)) or rec[-1], spec.duration, reset)
-        ctrl = OpenLoop(rec, nominal.control_dt)
+        ctrl = OpenLoop.record(src, nominal, spec.duration, reset)
     else:
-        from ..control.faces import train
-
-        ctrl = StepwiseController(robot, load_configs(None, robot), train(robot, samples_per_face=20, seed=0, progress=False),
-                                  **load_timing(), seed=spec.seed)  # fmt: skip
+        ctrl = stepwise_controller(robot, spec.seed)
     link = Link(ctrl, sim.nominal_rest, round(p.lag / sim.control_dt), p.packet_loss, spec.seed + 1000)
     r = run_controller(sim, link, spec.duration, reset)
     return _result(r, link)
@@ -183,6 +180,8 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
         raise FileNotFoundError(f"policy file {policy}: no such file")
     load_policy_controller(policy, get_robot("superball-v1"), safety=safety)  # clear errors before the workers
     bad = [c for c in controllers if c not in CONTROLLERS]
+    if not controllers:
+        raise ValueError(f"reality-gap controllers: none given; choose from {CONTROLLERS}")
     if bad:
         raise ValueError(f"unknown reality-gap controllers {bad}; allowed {CONTROLLERS}")
     if trials < 1 or not duration > 0:
@@ -206,7 +205,9 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                "safety": None if safety is None else str(safety), "results": rows,
                "thesis_hardware_m": list(THESIS_HARDWARE_M), "failures": [f.error for f in fails]}  # fmt: skip
     (out / "reality_gap.json").write_text(json.dumps(summary, indent=1))
-    _plot(res, tasks, controllers, out / "reality_gap_paths.png", duration)
+    paths_figure({c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in controllers},
+                 out / "reality_gap_paths.png", f"Reality-gap check: centre-of-mass paths over {duration:g} s trials",
+                 cols=len(controllers))  # fmt: skip
     return summary
 
 
@@ -222,24 +223,3 @@ def format_summary(s: dict) -> str:
         f"thesis hardware ({s['duration_s']:g} s trials): limited-observation policy {th} m; open loop: no useful motion"
     )
     return "\n".join(lines)
-
-
-def _plot(res: dict, tasks, controllers, path: Path, duration: float) -> None:
-    from ..io.figures import pyplot
-
-    plt = pyplot()
-    fig, axes = plt.subplots(1, len(controllers), figsize=(4 * len(controllers), 3.8), squeeze=False)
-    for ax, c in zip(axes[0], controllers):
-        for k, _ in tasks:
-            if k.startswith(c + "|") and k in res:
-                p = np.asarray(res[k]["path"])
-                ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
-        ax.set_title(c)
-        ax.set_xlabel("x [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("y [m]")
-    fig.suptitle(f"Reality-gap check: centre-of-mass paths over {duration:g} s trials")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

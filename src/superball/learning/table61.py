@@ -16,7 +16,6 @@ start, replayed open loop in the trial's condition. Columns without a policy are
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -84,8 +83,7 @@ class TrialSpec:
 
 def run_trial(spec: TrialSpec) -> dict:
     """Run one trial; returns distance [m], progress along the roll [m], peak tension [N], path every 1 s."""
-    from ..control.faces import train
-    from ..control.stepwise import StepwiseController, load_configs, load_timing, run_controller
+    from ..control.stepwise import run_controller
     from ..model import get_robot
     from ..physics.mjcf import Variant, World
     from ..physics.mujoco_sim import Simulator
@@ -105,8 +103,7 @@ def run_trial(spec: TrialSpec) -> dict:
     if cond.random_position:
         reset["position"] = tuple(rng.uniform(-cond.random_position, cond.random_position, 2))
     if spec.controller == "stepwise":
-        ctrl = StepwiseController(robot, load_configs(None, robot), _classifier(robot, train), **load_timing(),
-                                  seed=spec.seed)  # fmt: skip
+        ctrl = stepwise_controller(robot, spec.seed)
     else:
         from .mdgps.cli import OpenLoop
         from .mdgps.train import load_policy_controller
@@ -114,10 +111,7 @@ def run_trial(spec: TrialSpec) -> dict:
         ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise or 0.0, seed=spec.seed,
                                       safety=spec.safety)  # fmt: skip
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
-            rec = []
-            normal = Simulator(robot)
-            run_controller(normal, lambda t, st: rec.append(ctrl(t, st)) or rec[-1], spec.duration, reset)
-            ctrl = OpenLoop(rec, normal.control_dt)
+            ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)
     res = run_controller(sim, ctrl, spec.duration, reset)
     return {"distance_m": res["distance"], "peak_tension_N": res["peak_tension"], "error": res["error"],
             "path": np.round(res["path"][::10, :2], 3).tolist()}  # fmt: skip
@@ -126,10 +120,15 @@ def run_trial(spec: TrialSpec) -> dict:
 _CLF: dict = {}
 
 
-def _classifier(robot, train):
+def stepwise_controller(robot, seed: int):
+    """The hand-engineered column: the stepwise controller with the packaged configurations and a
+    face classifier trained once per process (20 poses per face)."""
+    from ..control.faces import train
+    from ..control.stepwise import StepwiseController, load_configs, load_timing
+
     if robot.name not in _CLF:
         _CLF[robot.name] = train(robot, samples_per_face=20, seed=0, progress=False)
-    return _CLF[robot.name]
+    return StepwiseController(robot, load_configs(None, robot), _CLF[robot.name], **load_timing(), seed=seed)
 
 
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
@@ -216,27 +215,8 @@ def format_table(table: dict) -> str:
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
-    from ..io.figures import pyplot
-
-    plt = pyplot()
+    from ..io.figures import paths_figure
 
     conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
-    if not conds:
-        return
-    cols = min(3, len(conds))
-    rows = math.ceil(len(conds) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.6 * rows), squeeze=False)
-    for ax, cond in zip(axes.ravel(), conds):
-        for k, _ in tasks:
-            if k.startswith(cond + "|") and k in res:
-                p = np.asarray(res[k]["path"])
-                ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
-        ax.set_title(cond)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-    for ax in axes.ravel()[len(conds) :]:
-        ax.axis("off")
-    fig.suptitle("Table 6.1 conditions: centre-of-mass paths from the start (m)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    groups = {c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in conds}
+    paths_figure(groups, path, "Table 6.1 conditions: centre-of-mass paths from the start (m)")

@@ -51,6 +51,15 @@ class OpenLoop:
     def __call__(self, t: float, state) -> np.ndarray:
         return self.targets[min(int(round(t / self.dt)), len(self.targets) - 1)]
 
+    @classmethod
+    def record(cls, controller, sim, duration: float, reset: dict) -> OpenLoop:
+        """The actions of ``controller`` run closed loop on ``sim`` for ``duration`` [s] from ``reset``."""
+        from ...control.stepwise import run_controller
+
+        rec: list = []
+        run_controller(sim, lambda t, st: rec.append(controller(t, st)) or rec[-1], duration, reset)
+        return cls(rec, sim.control_dt)
+
 
 def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
                     noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
@@ -68,22 +77,11 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
     ring = list(robot.meta.get("ring") or [sim.default_face()])
     out = []
     for k in range(trials):
-        ctrl = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
+        policy = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
         reset = {"face": ring[k % len(ring)], "seed": seed + k}
-        if open_loop:
-            rec = []
-
-            def record(t, state, ctrl=ctrl, rec=rec):
-                u = ctrl(t, state)
-                rec.append(u)
-                return u
-
-            r = run_controller(sim, record, duration, reset)
-            replaced = getattr(ctrl, "replaced", 0) / max(getattr(ctrl, "calls", 0), 1)
-            ctrl = OpenLoop(rec, sim.control_dt)
+        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
         r = run_controller(sim, ctrl, duration, reset)
-        if not open_loop:
-            replaced = getattr(ctrl, "replaced", 0) / max(getattr(ctrl, "calls", 0), 1)
+        replaced = getattr(policy, "replaced", 0) / max(getattr(policy, "calls", 0), 1)  # of its closed-loop run
         out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
                     "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced})  # fmt: skip
     d = np.array([o["distance_m"] for o in out])
