@@ -271,3 +271,24 @@ def test_chains_start_on_successive_ring_faces_and_do_not_leak_into_each_other(t
     with np.load(tmp_path / "state.npz") as z:
         heads = sorted({int(k[5]) for k in z.files if k.startswith("start")})
     assert heads == [1, 3]  # condition 1 continues condition 0, 3 continues 2; chain heads rest on faces
+
+
+def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
+    from superball.control.rolling import load_rolling
+    from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+    from superball.learning.mdgps.train import TrainConfig, _controller_chain
+
+    with pytest.raises(ValueError, match="allowed 'stepwise', 'rolling', 'nominal'"):
+        TrainConfig(init="gait")
+    env = SuperballMDGPSEnv(T=30)
+    cfg = TrainConfig(conditions=2, T=30, init="rolling")
+    ring = env.sim.robot.meta["ring"]
+    x0 = env.sim.reset(face=ring[0]).com[0]
+    cmds, starts = _controller_chain(env, cfg, ring[0])
+    assert len(cmds) == len(starts) == 2 and cmds[0].shape == (30, env.du)
+    nominal = env.sim.nominal_rest
+    allowed = np.array([nominal] + [nominal - u for u in load_rolling(None, env.sim.robot).values()])
+    U = np.concatenate(cmds)
+    assert np.abs(U[:, None] - allowed[None]).max(axis=2).min(axis=1).max() < 1e-9  # only whole configurations
+    assert len({tuple(np.round(u, 9)) for u in U}) >= 3  # it switched configuration along the roll
+    assert env.sim.com()[0] - x0 > 1.0  # 6 s of rolling along +x

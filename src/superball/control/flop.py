@@ -122,7 +122,8 @@ CONTROLLERS = {"hold": Hold, "flop": SingleFlop, "roll": FlopSequence, "sines": 
 
 def make_controller(spec: str, robot: Tensegrity):
     """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines,
-    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], ``gait:PATH`` (a saved open-loop
+    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], rolling[:seed=0,configs=PATH] (the
+    face-triggered rolling gait of :mod:`superball.control.rolling`), ``gait:PATH`` (a saved open-loop
     gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
     name, _, args = spec.partition(":")
     if name == "gait":
@@ -133,6 +134,8 @@ def make_controller(spec: str, robot: Tensegrity):
         return load_policy(args, robot)
     if name == "stepwise":
         return _stepwise(robot, args)
+    if name == "rolling":
+        return _rolling(robot, args)
     if name == "policy":
         from ..learning.mdgps.train import load_policy_controller
 
@@ -185,3 +188,23 @@ def _stepwise(robot: Tensegrity, args: str):
         except ValueError:
             raise ValueError(f"controller stepwise: {key} must be a number, got {val!r}") from None
     return StepwiseController(robot, load_configs(None, robot), train(robot, progress=False), **kwargs)
+
+
+def _rolling(robot: Tensegrity, args: str):
+    """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
+    from .faces import train
+    from .rolling import RollingController, load_rolling
+
+    kwargs, path = {}, None
+    for item in filter(None, args.split(",")):
+        key, eq, val = item.partition("=")
+        if not eq or key not in ("seed", "configs"):
+            raise ValueError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH")
+        if key == "configs":
+            path = val
+            continue
+        try:
+            kwargs[key] = int(val)
+        except ValueError:
+            raise ValueError(f"controller rolling: seed must be an integer, got {val!r}") from None
+    return RollingController(robot, load_rolling(path, robot), train(robot, progress=False), **kwargs)

@@ -68,6 +68,16 @@ def steering_sides(sim: Simulator, face: int, heading=(1.0, 0.0)) -> dict[str, i
     return {"left": max(side, key=side.get), "right": min(side, key=side.get)}
 
 
+def check_configs(robot: Tensegrity, configs: dict) -> None:
+    """Raise ValueError unless every face configuration is ``n_motors`` retractions in [0, stroke] [m]."""
+    stroke = np.array([c.motor.stroke for c in robot.motors])
+    for f, u in configs.items():
+        u = np.asarray(u, float)
+        if u.shape != stroke.shape or not np.all(np.isfinite(u)) or np.any(u < -1e-12) or np.any(u > stroke + 1e-9):
+            raise ValueError(f"configuration of face {f} must be {len(stroke)} retractions in [0, stroke = "
+                             f"{stroke.max():g} m], got {np.round(u, 4).tolist()}")  # fmt: skip
+
+
 @dataclass
 class StepwiseController:
     """Detect-and-move / relax state machine (Fig. 6.5).
@@ -103,17 +113,13 @@ class StepwiseController:
             raise ValueError(f"move_time = {self.move_time} s and wait_time = {self.wait_time} s must be > 0, "
                              f"relax_time = {self.relax_time} s >= 0")  # fmt: skip
         self._nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
-        stroke = np.array([c.motor.stroke for c in self.robot.motors])
+        check_configs(self.robot, self.configs)
         self._steer = np.zeros(len(self._nominal))
         if self.steer:
             if self.steer_face is None:
                 raise ValueError("steer needs steer_face (a flank face index)")
             idx = flank_motors(self.robot)[int(self.steer_face)]
             self._steer[idx] = self.steer
-        for f, u in self.configs.items():
-            u = np.asarray(u, float)
-            if u.shape != self._nominal.shape or np.any(u < -1e-12) or np.any(u > stroke + 1e-9):
-                raise ValueError(f"stepwise configuration of face {f} must be {len(stroke)} retractions in [0, stroke]")
         self.reset()
 
     def reset(self) -> None:
@@ -242,30 +248,34 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     return {"robot": robot.name, "motors": names, "settings": settings.__dict__, "configurations": out}
 
 
-def _config_text(path: str | Path | None) -> tuple[str, str]:
-    """(text, name for messages) of a configuration file, or of the packaged v1 data."""
+def _config_text(path: str | Path | None, default: str = DEFAULT_CONFIGS) -> tuple[str, str]:
+    """(text, name for messages) of a configuration file, or of the packaged data file ``default``."""
     if path is None:
-        return resources.files("superball.control").joinpath(
-            "data", DEFAULT_CONFIGS
-        ).read_text(), f"packaged {DEFAULT_CONFIGS}"
+        return resources.files("superball.control").joinpath("data", default).read_text(), f"packaged {default}"
     p = Path(path)
     if not p.exists():
         raise ValueError(f"stepwise configuration file {p} does not exist")
     return p.read_text(), str(p)
 
 
-def load_configs(path: str | Path | None, robot: Tensegrity) -> dict[int, np.ndarray]:
-    """Ring face -> retractions from a search file (default: the packaged v1 data)."""
-    text, where = _config_text(path)
+def load_configs(path: str | Path | None, robot: Tensegrity, default: str = DEFAULT_CONFIGS) -> dict[int, np.ndarray]:
+    """Ring face -> retractions [m] from a search file (default: the packaged v1 data file ``default``:
+    the stepwise configurations, or ``rolling_v1.json`` for :mod:`superball.control.rolling`)."""
+    text, where = _config_text(path, default)
     try:
         d = json.loads(text)
         if d["robot"] != robot.name:
             raise ValueError(f"{where}: configurations are for {d['robot']}, not {robot.name}")
         if list(d["motors"]) != [c.name for c in robot.motors]:
             raise ValueError(f"{where}: field 'motors' {d['motors']} does not match {robot.name}'s motors")
-        return {int(c["face"]): np.asarray(c["retraction"], float) for c in d["configurations"]}
+        configs = {int(c["face"]): np.asarray(c["retraction"], float) for c in d["configurations"]}
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a stepwise configuration file ({type(e).__name__}: {e})") from None
+    try:
+        check_configs(robot, configs)
+    except ValueError as e:
+        raise ValueError(f"{where}: field 'configurations': {e}") from None
+    return configs
 
 
 def run_controller(sim: Simulator, controller, duration: float, reset: dict | None = None,

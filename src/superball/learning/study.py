@@ -1,4 +1,4 @@
-"""CLI of the locomotion studies: ``superball faces train|eval``, ``stepwise``, ``steer``, ``crater``, ``coevolve``.
+"""CLI of the locomotion studies: ``superball faces train|eval``, ``stepwise``, ``rolling``, ``steer``, ``crater``, ``coevolve``.
 
 Every command writes a run folder with ``config.json``, results, figures and ``summary.json``,
 and prints our numbers beside the thesis's.
@@ -152,6 +152,55 @@ def cmd_stepwise(args) -> int:
     print(f"  files in {out}/: config.json, summary.json, com_path.csv, com_path.png"
           + (", configurations.json" if search else ""))  # fmt: skip
     return 3 if res["error"] else 0
+
+
+def cmd_rolling(args) -> int:
+    from ..control.rolling import RollingController, RollingSearch, load_rolling, save_search, search_rolling
+    from ..control.stepwise import run_controller
+    from ..model import get_robot
+    from ..physics.mujoco_sim import Simulator
+
+    robot = get_robot(args.robot)
+    out = _begin(args)
+    search = None
+    if args.search:
+        settings = RollingSearch(duration=args.search_duration, popsize=args.popsize, generations=args.generations,
+                                 seed=args.seed)  # fmt: skip
+        ckpt = out / "search_state.pkl"
+        if ckpt.exists() and not args.resume:
+            ckpt.unlink()
+        t0 = time.perf_counter()
+        search = search_rolling(robot, settings, workers=args.workers, checkpoint=ckpt, progress=not args.quiet)
+        search["wall_s"] = time.perf_counter() - t0
+        save_search(search, out / "configurations.json")
+        configs = {int(c["face"]): np.asarray(c["retraction"]) for c in search["configurations"]}
+    else:
+        configs = load_rolling(args.configs, robot)
+    clf = _classifier(args, robot)
+    sim = Simulator(robot)
+    ring = robot.meta["ring"]
+    runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
+                           reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
+    speeds = [0.0 if r["error"] else r["speed_m_per_min"] for r in runs]
+    s = {"robot": robot.name, "duration_s": args.duration, "start_faces": list(map(int, ring)),
+         "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
+         "peak_tension_N": max(r["peak_tension"] for r in runs), "unstable": [r["error"] for r in runs if r["error"]],
+         "thesis_stepwise_m_per_min": THESIS_STEPWISE, "thesis_mdgps_limited_m_per_min": 24.141}  # fmt: skip
+    if search:
+        s["search"] = {k: search[k] for k in ("best_m_per_min", "best_speeds_m_per_min", "settings", "wall_s")}
+    _write(out, "summary.json", s)
+    _plot_paths({f"start face {f}": r["path"] for f, r in zip(ring, runs)}, out / "com_path.png",
+                f"{robot.name} face-triggered rolling: {s['mean_m_per_min']:.2f} m/min")  # fmt: skip
+    if search:
+        print(f"search: {len(search['history'])} generations x {search['settings']['popsize']} candidates, "
+              f"{search['wall_s']:.0f} s; best {search['best_m_per_min']:.2f} m/min over "
+              f"{search['settings']['duration']:g} s rolls")  # fmt: skip
+    print(f"{robot.name} face-triggered rolling, {args.duration:g} s from each of the {len(ring)} ring faces: "
+          f"{s['mean_m_per_min']:.2f} ± {s['std_m_per_min']:.2f} m/min (stepwise thesis {THESIS_STEPWISE}, "
+          f"MDGPS limited thesis 24.1)")  # fmt: skip
+    print(f"  peak cable tension {s['peak_tension_N']:.0f} N (dynamic; every configuration statically < 250 N)")
+    print(f"  files in {out}/: config.json, summary.json, com_path.png" + (", configurations.json" if search else ""))
+    return 3 if s["unstable"] else 0
 
 
 def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]:
@@ -363,6 +412,24 @@ def add_parser(sub) -> None:
     s.add_argument("--relax-time", type=float, default=None, help="relax state [s] (default: from the configs)")
     s.set_defaults(func=cmd_stepwise)
 
+    r = sub.add_parser("rolling", help="face-triggered rolling: ring-face configurations switched on landing, "
+                       "no relax; CMA-ES search for speed under the static 250 N limit", epilog=EPILOG)  # fmt: skip
+    _common(r, "runs/rolling")
+    r.add_argument("--configs", default=None, help="rolling configuration file (default: the packaged v1 data)")
+    r.add_argument("--search", action="store_true", help="search the configurations anew (CMA-ES from the stepwise "
+                   "ones; ~10 min on 2 cores with the defaults)")  # fmt: skip
+    r.add_argument("--generations", type=int, default=50, help="CMA-ES generations (default: 50)")
+    r.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per generation (default: 16)")
+    r.add_argument("--search-duration", type=float, default=20.0,
+                   help="simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)")  # fmt: skip
+    r.add_argument("--resume", action="store_true", help="continue the search saved in --out")
+    r.add_argument("--workers", type=int, default=None, help="processes for the search (default: all cores)")
+    r.add_argument("--classifier", default=None, help="face classifier .npz (default: train one, ~4 s)")
+    r.add_argument(
+        "--duration", type=float, default=60.0, help="simulated time of each evaluation roll [s] (default: 60)"
+    )
+    r.set_defaults(func=cmd_rolling)
+
     st = sub.add_parser("steer", help="left / straight / right rolls by squeezing a flank face (§6.1.2)", epilog=EPILOG)
     _common(st, "runs/steer")
     _stepwise_args(st)
@@ -409,8 +476,9 @@ def add_parser(sub) -> None:
                        epilog=EPILOG)  # fmt: skip
     t.add_argument("--out", default="runs/table61", help="run folder (default: runs/table61)")
     t.add_argument("--controllers", default=None,
-                   help="comma-separated columns: stepwise, mdgps_full_6, mdgps_limited_6, mdgps_limited_1, "
-                        "open_loop_mean (default: stepwise and every column given a policy)")  # fmt: skip
+                   help="comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, "
+                        "mdgps_limited_6, mdgps_limited_1, open_loop_mean (default: stepwise, rolling and every "
+                        "column given a policy)")  # fmt: skip
     for opt, col in (("--policy-full", "mdgps_full_6"), ("--policy-limited", "mdgps_limited_6"),
                      ("--policy-limited-1", "mdgps_limited_1")):  # fmt: skip
         t.add_argument(opt, default=None, metavar="FILE", help=f"policy.npz of column {col} (default: none)")

@@ -7,7 +7,8 @@ seed: the start ring face, the heading (the roll starts towards +x, up or down t
 ±0.2 rad), the start position (rocky ground) and the sensor noise.
 
 Controllers: ``stepwise`` (the hand-engineered column: the stepwise controller of §6.2 with the
-packaged configurations); ``mdgps_full_6``, ``mdgps_limited_6``, ``mdgps_limited_1`` when a policy
+packaged configurations); ``rolling`` (ours, not in the thesis: the face-triggered rolling gait of
+:mod:`superball.control.rolling`, the MDGPS seed); ``mdgps_full_6``, ``mdgps_limited_6``, ``mdgps_limited_1`` when a policy
 file from ``superball mdgps train`` is given for them (``policies``); ``open_loop_mean``: the
 actions of the ``open_loop_policy`` recorded closed loop in normal conditions from the trial's
 start, replayed open loop in the trial's condition. Columns without a policy are reported missing.
@@ -25,20 +26,22 @@ from ..parallel import run_tasks
 
 #: thesis Table 6.1, mean [m] (± std) per 1-minute trial, hand-engineered column (REFERENCE §4)
 THESIS = {
-    "normal": {"mdgps_full_6": 25.307, "mdgps_limited_6": 24.141, "mdgps_limited_1": 20.008, "open_loop_mean": 25.076, "stepwise": 10.266},
-    "rocky": {"mdgps_full_6": 6.025, "mdgps_limited_6": 9.568, "mdgps_limited_1": 3.124, "open_loop_mean": 3.069, "stepwise": 1.734},
-    "uphill": {"mdgps_full_6": 18.547, "mdgps_limited_6": 16.107, "mdgps_limited_1": 13.573, "open_loop_mean": 7.721, "stepwise": 8.136},
-    "downhill": {"mdgps_full_6": 32.896, "mdgps_limited_6": 29.970, "mdgps_limited_1": 21.963, "open_loop_mean": 27.661, "stepwise": 11.264},
-    "gravity 10 %": {"mdgps_full_6": 19.505, "mdgps_limited_6": 16.966, "mdgps_limited_1": 13.927, "open_loop_mean": 18.024, "stepwise": 11.044},
-    "gravity 50 %": {"mdgps_full_6": 23.331, "mdgps_limited_6": 21.220, "mdgps_limited_1": 17.766, "open_loop_mean": 19.673, "stepwise": 10.310},
-    "gravity 200 %": {"mdgps_full_6": 27.600, "mdgps_limited_6": 26.715, "mdgps_limited_1": 21.680, "open_loop_mean": 24.865, "stepwise": 9.845},
-    "heavy robot": {"mdgps_full_6": 12.521, "mdgps_limited_6": 14.561, "mdgps_limited_1": 12.972, "open_loop_mean": 1.081, "stepwise": 10.550},
-    "end-cap failure": {"mdgps_full_6": 21.890, "mdgps_limited_6": 22.100, "mdgps_limited_1": None, "open_loop_mean": 10.291, "stepwise": 10.247},
-    "input noise 0 %": {"mdgps_full_6": 26.494, "mdgps_limited_6": 25.828, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None},
-    "input noise 20 %": {"mdgps_full_6": 7.725, "mdgps_limited_6": 19.212, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None},
+    "normal": {"mdgps_full_6": 25.307, "mdgps_limited_6": 24.141, "mdgps_limited_1": 20.008, "open_loop_mean": 25.076, "stepwise": 10.266, "rolling": None},
+    "rocky": {"mdgps_full_6": 6.025, "mdgps_limited_6": 9.568, "mdgps_limited_1": 3.124, "open_loop_mean": 3.069, "stepwise": 1.734, "rolling": None},
+    "uphill": {"mdgps_full_6": 18.547, "mdgps_limited_6": 16.107, "mdgps_limited_1": 13.573, "open_loop_mean": 7.721, "stepwise": 8.136, "rolling": None},
+    "downhill": {"mdgps_full_6": 32.896, "mdgps_limited_6": 29.970, "mdgps_limited_1": 21.963, "open_loop_mean": 27.661, "stepwise": 11.264, "rolling": None},
+    "gravity 10 %": {"mdgps_full_6": 19.505, "mdgps_limited_6": 16.966, "mdgps_limited_1": 13.927, "open_loop_mean": 18.024, "stepwise": 11.044, "rolling": None},
+    "gravity 50 %": {"mdgps_full_6": 23.331, "mdgps_limited_6": 21.220, "mdgps_limited_1": 17.766, "open_loop_mean": 19.673, "stepwise": 10.310, "rolling": None},
+    "gravity 200 %": {"mdgps_full_6": 27.600, "mdgps_limited_6": 26.715, "mdgps_limited_1": 21.680, "open_loop_mean": 24.865, "stepwise": 9.845, "rolling": None},
+    "heavy robot": {"mdgps_full_6": 12.521, "mdgps_limited_6": 14.561, "mdgps_limited_1": 12.972, "open_loop_mean": 1.081, "stepwise": 10.550, "rolling": None},
+    "end-cap failure": {"mdgps_full_6": 21.890, "mdgps_limited_6": 22.100, "mdgps_limited_1": None, "open_loop_mean": 10.291, "stepwise": 10.247, "rolling": None},
+    "input noise 0 %": {"mdgps_full_6": 26.494, "mdgps_limited_6": 25.828, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None, "rolling": None},
+    "input noise 20 %": {"mdgps_full_6": 7.725, "mdgps_limited_6": 19.212, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None, "rolling": None},
 }  # fmt: skip
-COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise")
-AVAILABLE = ("stepwise",)
+COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise", "rolling")
+AVAILABLE = ("stepwise", "rolling")
+#: columns that are not learned: they run without the safety layer and have no input-noise rows
+FIXED = ("stepwise", "rolling")
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,8 @@ def run_trial(spec: TrialSpec) -> dict:
         reset["position"] = tuple(rng.uniform(-cond.random_position, cond.random_position, 2))
     if spec.controller == "stepwise":
         ctrl = stepwise_controller(robot, spec.seed)
+    elif spec.controller == "rolling":
+        ctrl = rolling_controller(robot, spec.seed)
     else:
         from .mdgps.cli import OpenLoop
         from .mdgps.train import load_policy_controller
@@ -131,6 +136,14 @@ def stepwise_controller(robot, seed: int):
     return StepwiseController(robot, load_configs(None, robot), _CLF[robot.name], **load_timing(), seed=seed)
 
 
+def rolling_controller(robot, seed: int):
+    """Our extra column: the face-triggered rolling gait (packaged configurations, the same classifier)."""
+    from ..control.rolling import RollingController, load_rolling
+
+    stepwise_controller(robot, seed)  # trains the shared classifier once
+    return RollingController(robot, load_rolling(None, robot), _CLF[robot.name], seed=seed)
+
+
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
               workers: int | None = None, ray_address: str | None = None, progress: bool = True,
               policies: dict | None = None, safety: str | Path | None = None) -> dict:  # fmt: skip
@@ -146,8 +159,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
         safety = str(safety)
     policies = {k: str(v) for k, v in (policies or {}).items() if v}
     for k, v in policies.items():
-        if k not in COLUMNS or k == "stepwise":
-            raise ValueError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c != 'stepwise']}")
+        if k not in COLUMNS or k in FIXED:
+            raise ValueError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c not in FIXED]}")
         if not Path(v).is_file():
             raise FileNotFoundError(f"policy file {v} (column {k}): no such file")
     available = set(AVAILABLE) | set(policies)
@@ -163,12 +176,10 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     tasks = []
     for cond in conditions:
         for ctl in controllers:
-            if ctl not in available or (
-                ctl in ("stepwise", "open_loop_mean") and CONDITIONS[cond].input_noise is not None
-            ):
+            if ctl not in available or (ctl in (*FIXED, "open_loop_mean") and CONDITIONS[cond].input_noise is not None):
                 continue
             for s in range(trials):
-                safe = safety if ctl != "stepwise" else None
+                safe = safety if ctl not in FIXED else None
                 key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "")
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
     res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,

@@ -170,8 +170,9 @@ def add_parser(sub) -> None:
     t.add_argument("--ring-starts", action="store_true",
                    help="condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies "
                         "--independent)")  # fmt: skip
-    t.add_argument("--init", default="stepwise", choices=["stepwise", "nominal"],
-                   help="initial local policies: the stepwise controller's commands, or nominal rest lengths (default: stepwise)")  # fmt: skip
+    t.add_argument("--init", default="stepwise", choices=["stepwise", "rolling", "nominal"],
+                   help="initial local policies: the commands of the stepwise controller or of the face-triggered "
+                        "rolling gait (superball rolling) along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
     t.add_argument(
         "--init-std", type=float, default=0.02, help="initial exploration std of the local policies [m] (default: 0.02)"
     )

@@ -3,8 +3,9 @@
 The chain of conditions (§6.3.3): condition 0 starts resting on the first ring face; with
 ``sequential`` each further condition starts where the previous condition's last sample ended,
 so the local policies together cover a continuous roll over ``conditions`` x T steps. Local
-policies start as the hand-engineered stepwise controller's commands along that chain
-(``init="stepwise"``, K = 0, exploration ``init_std``) or at the nominal rest lengths
+policies start as a seed controller's commands along that chain: the hand-engineered stepwise
+controller (``init="stepwise"``) or the face-triggered rolling gait (``init="rolling"``), with
+K = 0 and exploration ``init_std``; or at the nominal rest lengths
 (``init="nominal"``). Every iteration (Alg. 2):
 
 1. collect ``samples`` rollouts of every local policy (the chain's starts are updated),
@@ -45,7 +46,9 @@ class TrainConfig:
         conditions: local policies in the chain (6: one per ring face); T: steps per local
             policy (10 Hz); samples: rollouts per local policy and iteration; iterations.
         sequential: chain the conditions (each starts where the previous one ended).
-        init: ``stepwise`` or ``nominal``; init_std: initial exploration std [m].
+        init: ``stepwise`` (the hand-engineered stepwise controller), ``rolling`` (the face-triggered
+            rolling gait of :mod:`superball.control.rolling`) or ``nominal``; init_std: initial
+            exploration std [m].
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
@@ -106,8 +109,8 @@ class TrainConfig:
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.sample_from not in ("local", "global"):
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
-        if self.init not in ("stepwise", "nominal"):
-            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'nominal'")
+        if self.init not in ("stepwise", "rolling", "nominal"):
+            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'nominal'")
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
@@ -117,11 +120,19 @@ class TrainConfig:
             raise ValueError(f"init_std = {self.init_std} m: must be > 0")
 
 
-def _stepwise_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
-    """The stepwise controller's commands (T, du) per condition and the chain's start snapshots."""
+_SEEDS = {}
+
+
+def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
+    """The seed controller's (``cfg.init``: stepwise or rolling) commands (T, du) per condition and the
+    chain's start snapshots."""
     from ...control.flop import make_controller
 
-    ctrl = make_controller(f"stepwise:seed={cfg.seed}", env.sim.robot)
+    key = (cfg.init, env.sim.robot.name)
+    if key not in _SEEDS:  # one classifier per process
+        _SEEDS[key] = make_controller(cfg.init, env.sim.robot)
+    ctrl = _SEEDS[key]
+    ctrl.seed = cfg.seed
     ctrl.reset()
     state = env.sim.reset(face=face, seed=cfg.seed)
     cmds, starts = [], []
@@ -137,14 +148,14 @@ def _stepwise_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tupl
 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
-    if cfg.init == "stepwise" and cfg.start_faces == "ring":  # one stepwise start per condition and face
+    if cfg.init != "nominal" and cfg.start_faces == "ring":  # one seed-controller start per condition and face
         cmds, starts = [], [None] * cfg.total
         for c in range(cfg.total):
-            cmds.append(_stepwise_chain(env, TrainConfig(**{**asdict(cfg), "conditions": 1}), env.faces[c])[0][0])
-    elif cfg.init == "stepwise":
+            cmds.append(_controller_chain(env, TrainConfig(**{**asdict(cfg), "conditions": 1}), env.faces[c])[0][0])
+    elif cfg.init != "nominal":
         cmds, starts = [], []
         for j in range(cfg.chains):
-            cj, sj = _stepwise_chain(env, cfg, env.faces[j * cfg.conditions])
+            cj, sj = _controller_chain(env, cfg, env.faces[j * cfg.conditions])
             cmds += cj
             starts += sj
     else:
