@@ -292,3 +292,18 @@ def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
     assert np.abs(U[:, None] - allowed[None]).max(axis=2).min(axis=1).max() < 1e-9  # only whole configurations
     assert len({tuple(np.round(u, 9)) for u in U}) >= 3  # it switched configuration along the roll
     assert env.sim.com()[0] - x0 > 1.0  # 6 s of rolling along +x
+
+
+def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
+    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.train import TrainConfig, train
+
+    with pytest.raises(ValueError, match="needs a seed controller"):
+        TrainConfig(init="nominal", pretrain=1.0)
+    with pytest.raises(ValueError, match="pretrain = -1"):
+        TrainConfig(pretrain=-1)
+    cfg = TrainConfig(conditions=1, chains=2, T=3, samples=2, iterations=1, epochs=1, init="rolling", pretrain=0.5,
+                      hidden=(8, 8, 8), prior_tuples=50, noise=0, dropout=0)  # fmt: skip
+    s = train(cfg, tmp_path, progress=False)
+    assert s["inherited_env_steps"] == 2 * 5 and s["env_steps"] == 2 * 5 + 2 * 2 * 3
+    assert MLPPolicy.load(tmp_path / "policy.npz").stats  # the regression ran (normalisation set)

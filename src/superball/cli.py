@@ -179,7 +179,8 @@ def parser() -> argparse.ArgumentParser:
         help="roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; "
         "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
         "sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop "
-        "v1 stepwise controller, packaged configurations); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
+        "v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE] (face-triggered "
+        "rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
         "from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold "
         "(default: roll)",
     )

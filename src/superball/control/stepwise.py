@@ -254,7 +254,7 @@ def _config_text(path: str | Path | None, default: str = DEFAULT_CONFIGS) -> tup
         return resources.files("superball.control").joinpath("data", default).read_text(), f"packaged {default}"
     p = Path(path)
     if not p.exists():
-        raise ValueError(f"stepwise configuration file {p} does not exist")
+        raise ValueError(f"configuration file {p} does not exist")
     return p.read_text(), str(p)
 
 

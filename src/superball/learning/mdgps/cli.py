@@ -20,7 +20,7 @@ def cmd_train(args) -> int:
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
                       chains=args.chains, sample_from=args.sample_from, init_from=args.init_from,
-                      prior_tuples=args.prior_tuples)  # fmt: skip
+                      prior_tuples=args.prior_tuples, pretrain=args.pretrain)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -173,6 +173,9 @@ def add_parser(sub) -> None:
     t.add_argument("--init", default="stepwise", choices=["stepwise", "rolling", "nominal"],
                    help="initial local policies: the commands of the stepwise controller or of the face-triggered "
                         "rolling gait (superball rolling) along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
+    t.add_argument("--pretrain", type=float, default=0.0, metavar="S",
+                   help="before iteration 0, regress the global policy on S seconds of the --init controller run "
+                        "closed loop from each chain's start face (its env steps count) [s] (default: 0, none)")  # fmt: skip
     t.add_argument(
         "--init-std", type=float, default=0.02, help="initial exploration std of the local policies [m] (default: 0.02)"
     )

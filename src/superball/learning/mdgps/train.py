@@ -56,6 +56,10 @@ class TrainConfig:
             (1200: about 8 iterations of 5 samples x 30 steps; the GMM refit grows with it).
         chains: sequential chains of ``conditions`` local policies each; chain j starts resting on
             ring face j mod 6.
+        pretrain: before iteration 0, regress the global policy on this many seconds [s] of the
+            seed controller (``init``) run closed loop from each chain's start face, on the
+            observations it saw (with the training noise and drop-out); 0: no pretraining. Its
+            environment steps count towards ``max_env_steps``.
         start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
             ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
             "6 initial states").
@@ -92,6 +96,7 @@ class TrainConfig:
     init_from: str | None = None
     start_faces: str = "first"
     chains: int = 1
+    pretrain: float = 0.0
 
     @property
     def total(self) -> int:
@@ -118,20 +123,28 @@ class TrainConfig:
             raise ValueError(f"samples = {self.samples}: MDGPS fits dynamics per step from the samples; need >= 2")
         if not self.init_std > 0:
             raise ValueError(f"init_std = {self.init_std} m: must be > 0")
+        if not (0 <= self.pretrain < float("inf")) or (self.pretrain and self.init == "nominal"):
+            raise ValueError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
+                             "(init 'stepwise' or 'rolling')")  # fmt: skip
 
 
 _SEEDS = {}
 
 
+def _seed_controller(cfg: TrainConfig, robot):
+    """The seed controller ``cfg.init`` (stepwise or rolling), built once per process (one classifier)."""
+    key = (cfg.init, robot.name)
+    if key not in _SEEDS:
+        from ...control.flop import make_controller
+
+        _SEEDS[key] = make_controller(cfg.init, robot)
+    return _SEEDS[key]
+
+
 def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
     """The seed controller's (``cfg.init``: stepwise or rolling) commands (T, du) per condition and the
     chain's start snapshots."""
-    from ...control.flop import make_controller
-
-    key = (cfg.init, env.sim.robot.name)
-    if key not in _SEEDS:  # one classifier per process
-        _SEEDS[key] = make_controller(cfg.init, env.sim.robot)
-    ctrl = _SEEDS[key]
+    ctrl = _seed_controller(cfg, env.sim.robot)
     ctrl.seed = cfg.seed
     ctrl.reset()
     state = env.sim.reset(face=face, seed=cfg.seed)
@@ -145,6 +158,23 @@ def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tu
             state = env.sim.step(u)
         cmds.append(np.array(U))
     return cmds, starts
+
+
+def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: np.random.Generator) -> int:
+    """Regress ``policy`` on the seed controller's closed-loop (observation, command) pairs,
+    ``cfg.pretrain`` s from each chain's start face; returns the environment steps used."""
+    ctrl = _seed_controller(cfg, env.sim.robot)
+    obs, cmds = [], []
+    for j in range(cfg.chains):
+        ctrl.seed = cfg.seed + j
+        ctrl.reset()
+        x = env.reset(j * cfg.conditions, rng)
+        for _ in range(int(round(cfg.pretrain / env.sim.control_dt))):
+            obs.append(env.observe(x))
+            cmds.append(ctrl(env.sim.time, env._state))
+            x = env.step(x, cmds[-1])
+    policy.fit(np.array(obs), np.array(cmds), seed=int(rng.integers(2**31)))
+    return len(obs)
 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
@@ -278,6 +308,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                            sigma=np.full(env.du, cfg.init_std))  # fmt: skip
         states = _initial(env, cfg)
         start, history = 0, []
+        if cfg.pretrain:
+            with threadpool_limits(1):
+                env.inherited_env_steps = _pretrain(env, cfg, policy, rng)
     steps_per_it = cfg.total * cfg.samples * cfg.T
     used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
