@@ -278,7 +278,7 @@ def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
     from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
     from superball.learning.mdgps.train import TrainConfig, _controller_chain
 
-    with pytest.raises(ValueError, match="allowed 'stepwise', 'rolling', 'nominal'"):
+    with pytest.raises(ValueError, match="allowed 'stepwise', 'rolling', 'rolling-state', 'nominal'"):
         TrainConfig(init="gait")
     env = SuperballMDGPSEnv(T=30)
     cfg = TrainConfig(conditions=2, T=30, init="rolling")

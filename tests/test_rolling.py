@@ -54,8 +54,9 @@ def test_bad_configurations_are_refused_with_the_face_and_values(v1, tmp_path):
         load_rolling(path, v1)
 
 
-def test_packaged_rolling_gait_is_statically_safe_and_covers_the_ring(v1):
-    configs = load_rolling(None, v1)
+@pytest.mark.parametrize("detect", ["classifier", "state"])
+def test_packaged_rolling_gaits_are_statically_safe_and_cover_the_ring(v1, detect):
+    configs = load_rolling(None, v1, detect)
     assert sorted(configs) == sorted(v1.meta["ring"])
     assert SafetyModel(v1).is_safe(np.array(list(configs.values()))).all()
 
@@ -76,3 +77,16 @@ def test_search_keeps_every_configuration_safe_and_resumes_to_the_same_result(v1
     U = np.array([c["retraction"] for c in direct["configurations"]])
     assert SafetyModel(v1).is_safe(U).all()
     assert len(direct["history"]) == 2
+
+
+def test_state_detection_reads_the_true_bottom_face(v1):
+    configs = load_rolling(None, v1, detect="state")
+    ring = v1.meta["ring"]
+    nominal = np.array([v1.cable_rest_length(c) for c in v1.motors])
+    ctrl = RollingController(v1, configs, None)
+    u = ctrl(0.0, SimpleNamespace(bottom_face=ring[2], imu_acc=None))  # no accelerometers needed
+    np.testing.assert_allclose(u, nominal - configs[ring[2]])
+    with pytest.raises(ValueError, match="detect = 'imu'"):
+        load_rolling(None, v1, detect="imu")
+    with pytest.raises(ValueError, match="detect = 'imu'"):
+        RollingSearch(detect="imu")

@@ -122,7 +122,7 @@ CONTROLLERS = {"hold": Hold, "flop": SingleFlop, "roll": FlopSequence, "sines": 
 
 def make_controller(spec: str, robot: Tensegrity):
     """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines,
-    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], rolling[:seed=0,configs=PATH] (the
+    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], rolling[:seed=0,configs=PATH,detect=state] (the
     face-triggered rolling gait of :mod:`superball.control.rolling`), ``gait:PATH`` (a saved open-loop
     gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
     name, _, args = spec.partition(":")
@@ -195,16 +195,21 @@ def _rolling(robot: Tensegrity, args: str):
     from .faces import train
     from .rolling import RollingController, load_rolling
 
-    kwargs, path = {}, None
+    kwargs, path, detect = {}, None, "classifier"
     for item in filter(None, args.split(",")):
         key, eq, val = item.partition("=")
-        if not eq or key not in ("seed", "configs"):
-            raise ValueError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH")
+        if not eq or key not in ("seed", "configs", "detect"):
+            raise ValueError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH, "
+                             "detect=classifier|state")  # fmt: skip
         if key == "configs":
             path = val
+            continue
+        if key == "detect":
+            detect = val
             continue
         try:
             kwargs[key] = int(val)
         except ValueError:
             raise ValueError(f"controller rolling: seed must be an integer, got {val!r}") from None
-    return RollingController(robot, load_rolling(path, robot), train(robot, progress=False), **kwargs)
+    configs = load_rolling(path, robot, detect)  # checks detect
+    return RollingController(robot, configs, train(robot, progress=False) if detect == "classifier" else None, **kwargs)

@@ -36,6 +36,8 @@ from .faces import FaceClassifier, ImuNoise
 from .stepwise import check_configs, load_configs
 
 DEFAULT_ROLLING = "rolling_v1.json"
+#: configurations searched with the true bottom face (``detect="state"``), the privileged MDGPS seed
+DEFAULT_ROLLING_STATE = "rolling_v1_state.json"
 
 
 @dataclass
@@ -44,7 +46,9 @@ class RollingController:
 
     Args:
         robot: the robot (v1 pattern); configs: ring face -> retractions [m] (n_motors,) in [0, stroke].
-        classifier: face classifier on accelerometer readings; noise: accelerometer noise applied
+        classifier: face classifier on accelerometer readings, or None: the simulator's true
+            bottom face (``state.bottom_face``; privileged, simulation only: the local policies of
+            MDGPS may use it, a deployed controller may not); noise: accelerometer noise applied
             before classification (None: exact readings); seed: its seed.
     Commands are rest-length targets [m] (n_motors,): nominal minus the configuration (nominal
     lengths until the first ring face is detected). ``log`` records (time [s], ring face) per switch.
@@ -52,7 +56,7 @@ class RollingController:
 
     robot: Tensegrity
     configs: dict[int, np.ndarray]
-    classifier: FaceClassifier
+    classifier: FaceClassifier | None
     noise: ImuNoise | None = ImuNoise()
     seed: int = 0
     log: list = field(default_factory=list)
@@ -71,17 +75,26 @@ class RollingController:
         self.log = []
 
     def __call__(self, t: float, state) -> np.ndarray:
-        acc = state.imu_acc if self.noise is None else self.noise.apply(state.imu_acc, self._rng)
-        face = self.classifier.detect(acc)
+        if self.classifier is None:
+            face = int(state.bottom_face)
+        else:
+            acc = state.imu_acc if self.noise is None else self.noise.apply(state.imu_acc, self._rng)
+            face = self.classifier.detect(acc)
         if face in self.configs and face != self._face:
             self._face = face
             self.log.append((round(t, 6), face))
         return self._nominal - (self.configs[self._face] if self._face is not None else 0.0)
 
 
-def load_rolling(path: str | Path | None, robot: Tensegrity) -> dict[int, np.ndarray]:
-    """Ring face -> retractions [m] from a ``superball rolling --search`` file (default: packaged v1)."""
-    return load_configs(path, robot, default=DEFAULT_ROLLING)
+def load_rolling(path: str | Path | None, robot: Tensegrity, detect: str = "classifier") -> dict[int, np.ndarray]:
+    """Ring face -> retractions [m] from a ``superball rolling --search`` file (default: the packaged
+    v1 configurations searched with ``detect``: ``classifier`` or ``state``)."""
+    if detect not in DETECT:
+        raise ValueError(f"detect = {detect!r}: allowed {DETECT}")
+    return load_configs(path, robot, default=DEFAULT_ROLLING if detect == "classifier" else DEFAULT_ROLLING_STATE)
+
+
+DETECT = ("classifier", "state")
 
 
 # ---- search ---------------------------------------------------------------------------------------
@@ -94,6 +107,8 @@ class RollingSearch:
             starts from (its cost is the mean over them).
         popsize / generations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES and noise seed.
         tension_limit: static (spring-net) tension limit of every configuration [N].
+        detect: how the controller knows the bottom face: ``classifier`` (accelerometers, as
+            deployed) or ``state`` (the simulator's true face; the privileged MDGPS seed).
     """
 
     duration: float = 20.0
@@ -103,8 +118,11 @@ class RollingSearch:
     sigma0: float = 0.05
     seed: int = 3
     tension_limit: float = 250.0
+    detect: str = "classifier"
 
     def __post_init__(self):
+        if self.detect not in DETECT:
+            raise ValueError(f"detect = {self.detect!r}: allowed {DETECT}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
             raise ValueError(f"duration = {self.duration} s: must be > 0")
         if self.popsize < 2 or self.generations < 1 or not self.sigma0 > 0 or not self.starts:
@@ -126,16 +144,17 @@ def _worker_setup(robot: Tensegrity):
 
 
 def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, seed: int = 0,
-                     exact_peak: bool = False) -> dict:  # fmt: skip
-    """Run the rolling controller from each ring-face index in ``starts`` for ``duration`` [s];
-    returns the speeds [m/min] per start, their mean, the peak tension [N] and any instability."""
+                     exact_peak: bool = False, detect: str = "classifier") -> dict:  # fmt: skip
+    """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
+    for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
+    and any instability."""
     from .stepwise import run_controller
 
     sim, clf = _worker_setup(robot)
     ring = robot.meta["ring"]
     speeds, peak, error = [], 0.0, None
     for i in starts:
-        ctrl = RollingController(robot, configs, clf, seed=seed + int(i))
+        ctrl = RollingController(robot, configs, clf if detect == "classifier" else None, seed=seed + int(i))
         r = run_controller(sim, ctrl, duration, reset={"face": int(ring[int(i) % len(ring)])}, exact_peak=exact_peak)
         speeds.append(0.0 if r["error"] else r["speed_m_per_min"])
         peak, error = max(peak, r["peak_tension"]), error or r["error"]
@@ -186,7 +205,8 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
             "seed": settings.seed, "verbose": -9, "maxiter": settings.generations})  # fmt: skip
         best, history = {"cost": math.inf, "x": start, "speeds": None}, []
         if safe.max_tension(start.reshape(len(ring), n))[0].max() < settings.tension_limit:  # the start itself
-            r = evaluate_rolling(robot, _as_configs(ring, start, n), settings.starts, settings.duration, settings.seed)
+            r = evaluate_rolling(robot, _as_configs(ring, start, n), settings.starts, settings.duration, settings.seed,
+                                 detect=settings.detect)  # fmt: skip
             best = {"cost": -r["speed"], "x": start, "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
         start_speed = -best["cost"] if best["speeds"] is not None else None
     workers = workers or os.cpu_count() or 1
@@ -201,9 +221,8 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
             over = np.maximum(T.max(axis=1) - settings.tension_limit, 0.0)
             costs = [100.0 + float(o) / 10 for o in over]
             todo = [i for i in range(len(xs)) if over[i] == 0]
-            args = [
-                (robot, _as_configs(ring, xs[i], n), settings.starts, settings.duration, settings.seed) for i in todo
-            ]
+            args = [(robot, _as_configs(ring, xs[i], n), settings.starts, settings.duration, settings.seed, False,
+                     settings.detect) for i in todo]  # fmt: skip
             res = (
                 list(pool.map(evaluate_rolling, *zip(*args))) if pool and args else [evaluate_rolling(*a) for a in args]
             )

@@ -165,7 +165,7 @@ def cmd_rolling(args) -> int:
     search = None
     if args.search:
         settings = RollingSearch(duration=args.search_duration, popsize=args.popsize, generations=args.generations,
-                                 seed=args.seed)  # fmt: skip
+                                 seed=args.seed, detect=args.detect)  # fmt: skip
         ckpt = out / "search_state.pkl"
         if ckpt.exists() and not args.resume:
             ckpt.unlink()
@@ -175,14 +175,14 @@ def cmd_rolling(args) -> int:
         save_search(search, out / "configurations.json")
         configs = {int(c["face"]): np.asarray(c["retraction"]) for c in search["configurations"]}
     else:
-        configs = load_rolling(args.configs, robot)
-    clf = _classifier(args, robot)
+        configs = load_rolling(args.configs, robot, args.detect)
+    clf = _classifier(args, robot) if args.detect == "classifier" else None
     sim = Simulator(robot)
     ring = robot.meta["ring"]
     runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
                            reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
     speeds = [0.0 if r["error"] else r["speed_m_per_min"] for r in runs]
-    s = {"robot": robot.name, "duration_s": args.duration, "start_faces": list(map(int, ring)),
+    s = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
          "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
          "peak_tension_N": max(r["peak_tension"] for r in runs), "unstable": [r["error"] for r in runs if r["error"]],
          "thesis_stepwise_m_per_min": THESIS_STEPWISE, "thesis_mdgps_limited_m_per_min": 24.141}  # fmt: skip
@@ -195,7 +195,7 @@ def cmd_rolling(args) -> int:
         print(f"search: {len(search['history'])} generations x {search['settings']['popsize']} candidates, "
               f"{search['wall_s']:.0f} s; best {search['best_m_per_min']:.2f} m/min over "
               f"{search['settings']['duration']:g} s rolls")  # fmt: skip
-    print(f"{robot.name} face-triggered rolling, {args.duration:g} s from each of the {len(ring)} ring faces: "
+    print(f"{robot.name} face-triggered rolling ({args.detect}), {args.duration:g} s from each of the {len(ring)} ring faces: "
           f"{s['mean_m_per_min']:.2f} ± {s['std_m_per_min']:.2f} m/min (stepwise thesis {THESIS_STEPWISE}, "
           f"MDGPS limited thesis 24.1)")  # fmt: skip
     print(f"  peak cable tension {s['peak_tension_N']:.0f} N (dynamic; every configuration statically < 250 N)")
@@ -422,6 +422,9 @@ def add_parser(sub) -> None:
     r.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per generation (default: 16)")
     r.add_argument("--search-duration", type=float, default=20.0,
                    help="simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)")  # fmt: skip
+    r.add_argument("--detect", default="classifier", choices=["classifier", "state"],
+                   help="bottom face from the accelerometer classifier (as deployed) or from the simulator's true "
+                        "state (privileged: the MDGPS seed --init rolling-state) (default: classifier)")  # fmt: skip
     r.add_argument("--resume", action="store_true", help="continue the search saved in --out")
     r.add_argument("--workers", type=int, default=None, help="processes for the search (default: all cores)")
     r.add_argument("--classifier", default=None, help="face classifier .npz (default: train one, ~4 s)")

@@ -170,9 +170,10 @@ def add_parser(sub) -> None:
     t.add_argument("--ring-starts", action="store_true",
                    help="condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies "
                         "--independent)")  # fmt: skip
-    t.add_argument("--init", default="stepwise", choices=["stepwise", "rolling", "nominal"],
+    t.add_argument("--init", default="stepwise", choices=["stepwise", "rolling", "rolling-state", "nominal"],
                    help="initial local policies: the commands of the stepwise controller or of the face-triggered "
-                        "rolling gait (superball rolling) along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
+                        "rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) "
+                        "along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
     t.add_argument("--pretrain", type=float, default=0.0, metavar="S",
                    help="before iteration 0, regress the global policy on S seconds of the --init controller run "
                         "closed loop from each chain's start face (its env steps count) [s] (default: 0, none)")  # fmt: skip

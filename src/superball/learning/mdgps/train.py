@@ -47,7 +47,9 @@ class TrainConfig:
             policy (10 Hz); samples: rollouts per local policy and iteration; iterations.
         sequential: chain the conditions (each starts where the previous one ended).
         init: ``stepwise`` (the hand-engineered stepwise controller), ``rolling`` (the face-triggered
-            rolling gait of :mod:`superball.control.rolling`) or ``nominal``; init_std: initial
+            rolling gait of :mod:`superball.control.rolling`), ``rolling-state`` (the same gait
+            reading the true bottom face from the simulator, with the configurations searched that
+            way: privileged state, as GPS allows its local policies) or ``nominal``; init_std: initial
             exploration std [m].
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
@@ -114,8 +116,8 @@ class TrainConfig:
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.sample_from not in ("local", "global"):
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
-        if self.init not in ("stepwise", "rolling", "nominal"):
-            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'nominal'")
+        if self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
+            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal'")
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
@@ -137,7 +139,7 @@ def _seed_controller(cfg: TrainConfig, robot):
     if key not in _SEEDS:
         from ...control.flop import make_controller
 
-        _SEEDS[key] = make_controller(cfg.init, robot)
+        _SEEDS[key] = make_controller("rolling:detect=state" if cfg.init == "rolling-state" else cfg.init, robot)
     return _SEEDS[key]
 
 
