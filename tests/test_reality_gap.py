@@ -89,6 +89,13 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     assert cell["trials"] == 1 and cell["peak_tension_N"] > 0 and t["safety"] == str(tmp_path / "db")
     assert (tmp_path / "t61" / "fig6_11_mdgps_limited_6.png").exists()
     assert "behind the safety layer" in (tmp_path / "t61" / "table61.md").read_text()
+    # resuming the folder with another policy in the column runs it anew instead of reusing trials
+    pol.params = [(W, b + (0.1 if i == len(pol.params) - 1 else 0.0)) for i, (W, b) in enumerate(pol.params)]
+    other = pol.save(tmp_path / "policy.npz", info={"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    t2 = run_table(tmp_path / "t61", ["mdgps_limited_6"], ["normal"], trials=1, duration=1.0, workers=1,
+                   progress=False, policies={"mdgps_limited_6": other}, safety=tmp_path / "db")  # fmt: skip
+    lines = (tmp_path / "t61" / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and t2["table"]["normal"]["mdgps_limited_6"]["trials"] == 1
     with pytest.raises(ValueError, match="not a safety database"):
         run_table(
             tmp_path / "t61", ["mdgps_limited_6"], ["normal"], policies={"mdgps_limited_6": path}, safety=tmp_path

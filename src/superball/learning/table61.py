@@ -16,6 +16,7 @@ start, replayed open loop in the trial's condition. Columns without a policy are
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -164,6 +165,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
         if not Path(v).is_file():
             raise FileNotFoundError(f"policy file {v} (column {k}): no such file")
     available = set(AVAILABLE) | set(policies)
+    # a trial's key names its policy file's content: a resumed folder never mixes two policies
+    digests = {k: hashlib.sha1(Path(v).read_bytes()).hexdigest()[:10] for k, v in policies.items()}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conditions = list(conditions or CONDITIONS)
@@ -180,7 +183,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
                 continue
             for s in range(trials):
                 safe = safety if ctl not in FIXED else None
-                key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "")
+                key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "") + (f"|{digests[ctl]}" if ctl in digests else "")
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
     res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,
                            checkpoint=out / "trials.jsonl", progress="Table 6.1 trials" if progress else None)  # fmt: skip
