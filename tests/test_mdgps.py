@@ -302,8 +302,18 @@ def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
         TrainConfig(init="nominal", pretrain=1.0)
     with pytest.raises(ValueError, match="pretrain = -1"):
         TrainConfig(pretrain=-1)
-    cfg = TrainConfig(conditions=1, chains=2, T=3, samples=2, iterations=1, epochs=1, init="rolling", pretrain=0.5,
-                      hidden=(8, 8, 8), prior_tuples=50, noise=0, dropout=0)  # fmt: skip
+    with pytest.raises(ValueError, match="eval_every = -1"):
+        TrainConfig(eval_every=-1)
+    cfg = TrainConfig(conditions=1, chains=2, T=3, samples=2, iterations=2, epochs=1, init="rolling", pretrain=0.5,
+                      hidden=(8, 8, 8), prior_tuples=50, noise=0, dropout=0, eval_every=1, eval_trials=1)  # fmt: skip
     s = train(cfg, tmp_path, progress=False)
-    assert s["inherited_env_steps"] == 2 * 5 and s["env_steps"] == 2 * 5 + 2 * 2 * 3
+    assert s["inherited_env_steps"] == 2 * 5 and s["env_steps"] == 2 * 5 + 2 * 2 * 2 * 3
     assert MLPPolicy.load(tmp_path / "policy.npz").stats  # the regression ran (normalisation set)
+    # the global policy evaluated after every iteration; the best one kept apart, outside the budget
+    evals = [h["eval_m_per_60s"] for h in s["history"]]
+    assert len(evals) == 2 and s["eval_env_steps"] == 2 * 600
+    assert s["best_eval"]["m_per_60s"] == max(evals) and s["best_eval"]["iteration"] == int(np.argmax(evals))
+    best = MLPPolicy.load(tmp_path / "policy_best.npz")
+    obs = np.random.default_rng(0).normal(size=(4, 12))
+    same_as_last = np.allclose(best(obs), MLPPolicy.load(tmp_path / "policy.npz")(obs))
+    assert same_as_last == (s["best_eval"]["iteration"] == 1)

@@ -20,7 +20,8 @@ def cmd_train(args) -> int:
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
                       chains=args.chains, sample_from=args.sample_from, init_from=args.init_from,
-                      prior_tuples=args.prior_tuples, pretrain=args.pretrain)  # fmt: skip
+                      prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
+                      eval_trials=args.eval_trials)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -38,6 +39,10 @@ def cmd_train(args) -> int:
               f"(budget {args.max_env_steps}), {sum(r['wall_s'] for r in h):.0f} s; local-policy chain "
               f"{h[0]['chain_speed_m_per_min']:.1f} -> {h[-1]['chain_speed_m_per_min']:.1f} m/min (best "
               f"{best['chain_speed_m_per_min']:.1f} at iteration {best['iteration']}); policy -> {s['policy']}")  # fmt: skip
+        if s.get("best_eval"):
+            b = s["best_eval"]
+            print(f"best evaluated global policy: iteration {b['iteration']}, {b['m_per_60s']:.2f} m per 60 s "
+                  f"-> {b['policy']} ({s['eval_env_steps']} evaluation steps, not in the budget)")  # fmt: skip
         print(f"evaluate it: superball mdgps eval {s['policy']}   (thesis: limited 24.1, full 25.3 m/min)")
     return 0
 
@@ -174,6 +179,11 @@ def add_parser(sub) -> None:
                    help="initial local policies: the commands of the stepwise controller or of the face-triggered "
                         "rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) "
                         "along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
+    t.add_argument("--eval-every", type=int, default=0, metavar="K",
+                   help="every K iterations run the global policy for --eval-trials 60 s trials from the ring faces "
+                        "(no safety layer) and keep the best as policy_best.npz; these steps train nothing and are "
+                        "reported apart from the budget (default: 0, never)")  # fmt: skip
+    t.add_argument("--eval-trials", type=int, default=3, help="trials per evaluation (default: 3)")
     t.add_argument("--pretrain", type=float, default=0.0, metavar="S",
                    help="before iteration 0, regress the global policy on S seconds of the --init controller run "
                         "closed loop from each chain's start face (its env steps count) [s] (default: 0, none)")  # fmt: skip

@@ -62,6 +62,10 @@ class TrainConfig:
             seed controller (``init``) run closed loop from each chain's start face, on the
             observations it saw (with the training noise and drop-out); 0: no pretraining. Its
             environment steps count towards ``max_env_steps``.
+        eval_every / eval_trials: every ``eval_every`` iterations (0: never) run the global policy
+            for ``eval_trials`` 60 s trials from the ring faces in turn (Table 6.1's normal-condition
+            protocol, no safety layer) and keep the best one as ``policy_best.npz``; these
+            evaluation steps do not train anything and are reported apart from ``max_env_steps``.
         start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
             ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
             "6 initial states").
@@ -74,6 +78,10 @@ class TrainConfig:
             starts and MLP; e.g. a noise-free run continued with training noise). It must have the
             same robot, observation, chains, conditions, T, start faces and MLP widths; its
             environment steps count towards ``max_env_steps``.
+        eval_every / eval_trials: every ``eval_every`` iterations (0: never) run the global policy
+            for ``eval_trials`` 60 s trials from the ring faces in turn (Table 6.1's normal-condition
+            protocol, no safety layer) and keep the best one as ``policy_best.npz``; these
+            evaluation steps do not train anything and are reported apart from ``max_env_steps``.
     """
 
     robot: str = "superball-v1"
@@ -99,6 +107,8 @@ class TrainConfig:
     start_faces: str = "first"
     chains: int = 1
     pretrain: float = 0.0
+    eval_every: int = 0
+    eval_trials: int = 3
 
     @property
     def total(self) -> int:
@@ -118,7 +128,9 @@ class TrainConfig:
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
         if self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal'")
-        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples"):
+        if self.eval_every < 0:
+            raise ValueError(f"eval_every = {self.eval_every}: must be >= 0 (0: no evaluation)")
+        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples", "eval_trials"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
         if self.samples < 2:
@@ -201,6 +213,20 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
         states[c].prior.max_tuples = cfg.prior_tuples
     env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c % cfg.conditions == 0)}
     return states
+
+
+def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, history: list) -> dict:
+    """The global policy's distance in ``cfg.eval_trials`` normal-condition 60 s trials (m per 60 s)."""
+    from .cli import evaluate_policy
+
+    tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
+    try:
+        r = evaluate_policy(tmp, cfg.robot, 60.0, cfg.eval_trials, seed=cfg.seed)
+    finally:
+        tmp.unlink(missing_ok=True)
+    best = max((h["eval_m_per_60s"] for h in history if "eval_m_per_60s" in h), default=-np.inf)
+    return {"eval_m_per_60s": r["mean_m"], "eval_std_m": r["std_m"], "eval_env_steps": cfg.eval_trials * 600,
+            "best_so_far": bool(r["mean_m"] > best)}  # fmt: skip
 
 
 def _distance(env: SuperballMDGPSEnv, X: np.ndarray) -> float:
@@ -344,11 +370,20 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions],
                "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
+        if cfg.eval_every and ((it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations):
+            rec.update(_evaluate(out, cfg, policy, env, it, history))
+            if rec["best_so_far"]:  # written before the checkpoint that records it
+                policy.save(out / "policy_best.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy_best.npz")
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history)
+    evals = [h for h in history if "eval_m_per_60s" in h]
+    best = max(evals, key=lambda h: h["eval_m_per_60s"]) if evals else None
     summary = {"iterations_done": len(history), "env_steps": used, "inherited_env_steps": env.inherited_env_steps, "wall_s_this_run": time.perf_counter() - t0,
                "history": history, "policy": str(out / "policy.npz"),
+               "best_eval": {"iteration": best["iteration"], "m_per_60s": best["eval_m_per_60s"],
+                             "policy": str(out / "policy_best.npz")} if best else None,
+               "eval_env_steps": sum(h.get("eval_env_steps", 0) for h in history),
                "start_faces": {int(c): int(f) for c, f in env.faces.items()}}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
