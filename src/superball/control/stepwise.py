@@ -270,7 +270,9 @@ def load_configs(path: str | Path | None, robot: Tensegrity, default: str = DEFA
             raise ValueError(f"{where}: field 'motors' {d['motors']} does not match {robot.name}'s motors")
         configs = {int(c["face"]): np.asarray(c["retraction"], float) for c in d["configurations"]}
     except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise ValueError(f"{where}: not a stepwise configuration file ({type(e).__name__}: {e})") from None
+        raise ValueError(
+            f"{where}: not a configuration file of superball stepwise/rolling --search ({type(e).__name__}: {e})"
+        ) from None
     try:
         check_configs(robot, configs)
     except ValueError as e:
@@ -335,5 +337,7 @@ def load_timing(path: str | Path | None = None) -> dict:
     try:
         t = json.loads(text).get("timing") or {}
     except (json.JSONDecodeError, AttributeError) as e:
-        raise ValueError(f"{where}: not a stepwise configuration file ({type(e).__name__}: {e})") from None
+        raise ValueError(
+            f"{where}: not a configuration file of superball stepwise/rolling --search ({type(e).__name__}: {e})"
+        ) from None
     return {"move_time": float(t.get("move_time", 2.0)), "relax_time": float(t.get("relax_time", 1.0))}

@@ -139,7 +139,7 @@ class TrainConfig:
             raise ValueError(f"init_std = {self.init_std} m: must be > 0")
         if not (0 <= self.pretrain < float("inf")) or (self.pretrain and self.init == "nominal"):
             raise ValueError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
-                             "(init 'stepwise' or 'rolling')")  # fmt: skip
+                             "(init 'stepwise', 'rolling' or 'rolling-state')")  # fmt: skip
 
 
 _SEEDS = {}
