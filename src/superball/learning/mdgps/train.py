@@ -78,10 +78,6 @@ class TrainConfig:
             starts and MLP; e.g. a noise-free run continued with training noise). It must have the
             same robot, observation, chains, conditions, T, start faces and MLP widths; its
             environment steps count towards ``max_env_steps``.
-        eval_every / eval_trials: every ``eval_every`` iterations (0: never) run the global policy
-            for ``eval_trials`` 60 s trials from the ring faces in turn (Table 6.1's normal-condition
-            protocol, no safety layer) and keep the best one as ``policy_best.npz``; these
-            evaluation steps do not train anything and are reported apart from ``max_env_steps``.
     """
 
     robot: str = "superball-v1"
@@ -146,7 +142,7 @@ _SEEDS = {}
 
 
 def _seed_controller(cfg: TrainConfig, robot):
-    """The seed controller ``cfg.init`` (stepwise or rolling), built once per process (one classifier)."""
+    """The seed controller ``cfg.init`` (stepwise, rolling or rolling-state), built once per process."""
     key = (cfg.init, robot.name)
     if key not in _SEEDS:
         from ...control.flop import make_controller
@@ -156,8 +152,7 @@ def _seed_controller(cfg: TrainConfig, robot):
 
 
 def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
-    """The seed controller's (``cfg.init``: stepwise or rolling) commands (T, du) per condition and the
-    chain's start snapshots."""
+    """The seed controller's (``cfg.init``) commands (T, du) per condition and the chain's start snapshots."""
     ctrl = _seed_controller(cfg, env.sim.robot)
     ctrl.seed = cfg.seed
     ctrl.reset()
