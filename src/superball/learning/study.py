@@ -417,7 +417,7 @@ def add_parser(sub) -> None:
     _common(r, "runs/rolling")
     r.add_argument("--configs", default=None, help="rolling configuration file (default: the packaged v1 data)")
     r.add_argument("--search", action="store_true", help="search the configurations anew (CMA-ES from the stepwise "
-                   "ones; ~10 min on 2 cores with the defaults)")  # fmt: skip
+                   "ones; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)")  # fmt: skip
     r.add_argument("--generations", type=int, default=50, help="CMA-ES generations (default: 50)")
     r.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per generation (default: 16)")
     r.add_argument("--search-duration", type=float, default=20.0,
