@@ -162,3 +162,14 @@ def train(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, k: int =
     X, y = collect(robot, samples_per_face, seed, None, motor_jitter, noise, progress=progress)
     info = {"samples_per_face": samples_per_face, "seed": seed, "noise": asdict(noise), "motor_jitter_m": motor_jitter}
     return FaceClassifier(robot.name, X, y, k, info)
+
+
+_DEFAULT: dict = {}
+
+
+def default_classifier(robot: Tensegrity) -> FaceClassifier:
+    """The classifier the controllers use by default (20 flat-ground poses per face, seed 0),
+    trained once per process and robot (~4 s)."""
+    if robot.name not in _DEFAULT:
+        _DEFAULT[robot.name] = train(robot, samples_per_face=20, seed=0, progress=False)
+    return _DEFAULT[robot.name]

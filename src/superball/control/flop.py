@@ -174,7 +174,7 @@ def open_loop_targets(controller, control_dt: float, duration: float) -> np.ndar
 
 def _stepwise(robot: Tensegrity, args: str):
     """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
-    from .faces import train
+    from .faces import default_classifier
     from .stepwise import StepwiseController, load_configs, load_timing
 
     kwargs = dict(load_timing())
@@ -187,12 +187,12 @@ def _stepwise(robot: Tensegrity, args: str):
             kwargs[key] = int(val) if key in ("steer_face", "seed") else float(val)
         except ValueError:
             raise ValueError(f"controller stepwise: {key} must be a number, got {val!r}") from None
-    return StepwiseController(robot, load_configs(None, robot), train(robot, progress=False), **kwargs)
+    return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **kwargs)
 
 
 def _rolling(robot: Tensegrity, args: str):
     """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
-    from .faces import train
+    from .faces import default_classifier
     from .rolling import RollingController, load_rolling
 
     kwargs, path, detect = {}, None, "classifier"
@@ -212,4 +212,4 @@ def _rolling(robot: Tensegrity, args: str):
         except ValueError:
             raise ValueError(f"controller rolling: seed must be an integer, got {val!r}") from None
     configs = load_rolling(path, robot, detect)  # checks detect
-    return RollingController(robot, configs, train(robot, progress=False) if detect == "classifier" else None, **kwargs)
+    return RollingController(robot, configs, default_classifier(robot) if detect == "classifier" else None, **kwargs)

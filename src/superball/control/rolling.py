@@ -130,17 +130,7 @@ class RollingSearch:
                              f"sigma0 = {self.sigma0} m (> 0) and starts = {self.starts} (non-empty) are required")  # fmt: skip
 
 
-_WORKER: dict = {}
-
-
-def _worker_setup(robot: Tensegrity):
-    """(Simulator, classifier) of this process, built once per robot."""
-    if robot.name not in _WORKER:
-        from ..physics.mujoco_sim import Simulator
-        from .faces import train
-
-        _WORKER[robot.name] = (Simulator(robot), train(robot, samples_per_face=20, seed=0, progress=False))
-    return _WORKER[robot.name]
+_SIMS: dict = {}
 
 
 def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, seed: int = 0,
@@ -148,13 +138,18 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
     """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
     for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
     and any instability."""
+    from ..physics.mujoco_sim import Simulator
+    from .faces import default_classifier
     from .stepwise import run_controller
 
-    sim, clf = _worker_setup(robot)
+    if robot.name not in _SIMS:  # one simulator per process and robot
+        _SIMS[robot.name] = Simulator(robot)
+    sim = _SIMS[robot.name]
+    clf = default_classifier(robot) if detect == "classifier" else None  # "state" needs no classifier
     ring = robot.meta["ring"]
     speeds, peak, error = [], 0.0, None
     for i in starts:
-        ctrl = RollingController(robot, configs, clf if detect == "classifier" else None, seed=seed + int(i))
+        ctrl = RollingController(robot, configs, clf, seed=seed + int(i))
         r = run_controller(sim, ctrl, duration, reset={"face": int(ring[int(i) % len(ring)])}, exact_peak=exact_peak)
         speeds.append(0.0 if r["error"] else r["speed_m_per_min"])
         peak, error = max(peak, r["peak_tension"]), error or r["error"]

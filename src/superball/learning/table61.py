@@ -123,26 +123,21 @@ def run_trial(spec: TrialSpec) -> dict:
             "path": np.round(res["path"][::10, :2], 3).tolist()}  # fmt: skip
 
 
-_CLF: dict = {}
-
-
 def stepwise_controller(robot, seed: int):
-    """The hand-engineered column: the stepwise controller with the packaged configurations and a
-    face classifier trained once per process (20 poses per face)."""
-    from ..control.faces import train
+    """The hand-engineered column: the stepwise controller with the packaged configurations and the
+    default face classifier (trained once per process)."""
+    from ..control.faces import default_classifier
     from ..control.stepwise import StepwiseController, load_configs, load_timing
 
-    if robot.name not in _CLF:
-        _CLF[robot.name] = train(robot, samples_per_face=20, seed=0, progress=False)
-    return StepwiseController(robot, load_configs(None, robot), _CLF[robot.name], **load_timing(), seed=seed)
+    return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **load_timing(), seed=seed)
 
 
 def rolling_controller(robot, seed: int):
     """Our extra column: the face-triggered rolling gait (packaged configurations, the same classifier)."""
+    from ..control.faces import default_classifier
     from ..control.rolling import RollingController, load_rolling
 
-    stepwise_controller(robot, seed)  # trains the shared classifier once
-    return RollingController(robot, load_rolling(None, robot), _CLF[robot.name], seed=seed)
+    return RollingController(robot, load_rolling(None, robot), default_classifier(robot), seed=seed)
 
 
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
