@@ -250,3 +250,25 @@ def test_fast_bottom_face_equals_the_reference_along_a_tumbling_rollout():
         assert sim.current_bottom_face() == ref == state.bottom_face
         faces.add(ref)
     assert len(faces) >= 2  # the check saw the robot change faces
+
+
+def test_accelerometer_reads_the_period_mean_of_the_substep_readings(v1):
+    """``World.accelerometer = "mean"``: each control step's reading is the mean of its physics
+    substeps' readings (the 'last' model read every substep, same physics); at rest both read the
+    gravity reaction, +g along the bar axis projection; bad model names are refused."""
+    mean = Simulator(v1, world=World(), control_dt=0.1)
+    last = Simulator(v1, world=World(accelerometer="last"), control_dt=0.01)
+    assert mean.n_sub == 10 and last.n_sub == 1
+    for sim in (mean, last):
+        sim.reset(height=0.3)  # dropped: the impact makes the substep readings differ widely
+    fine = []
+    for _ in range(3):
+        mean.step(None)
+        fine.append(np.mean([last.step(None).imu_acc for _ in range(10)], axis=0))
+        assert np.allclose(mean.state().imu_acc, fine[-1], rtol=1e-9, atol=1e-9)
+    assert np.abs(np.diff(fine, axis=0)).max() > 1.0  # the readings did move
+    rest = Simulator(v1).reset()
+    acc = rest.imu_acc
+    assert np.allclose(np.linalg.norm(acc, axis=1), 9.81, rtol=0.02)  # the gravity reaction at rest
+    with pytest.raises(ValueError, match="World.accelerometer = 'avg'"):
+        Simulator(v1, world=World(accelerometer="avg"))

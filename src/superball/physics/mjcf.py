@@ -45,6 +45,11 @@ class World:
         rod_angular_damping: damping of the rods' free joints [N m s/rad].
         rod_terrain_contact: whether the rod tubes (not only the end caps) collide with the
             terrain. Tube-heightfield collisions cost ~35 % of the speed on rocky ground.
+        accelerometer: what an end-cap accelerometer reports at each control step: ``"mean"`` (the
+            mean specific force over the control period, i.e. read through an anti-aliasing
+            low-pass filter, as the MPU6000's digital low-pass filter does when set at or below the
+            5 Hz Nyquist frequency of 10 Hz reads) or ``"last"`` (the last physics substep, which
+            aliases the impact spikes of rolling into the 10 Hz readings).
     """
 
     gravity_scale: float = 1.0
@@ -57,6 +62,10 @@ class World:
     torsional_friction: float = 0.01
     rod_angular_damping: float = 0.01
     rod_terrain_contact: bool = True
+    accelerometer: str = "mean"
+
+
+ACCELEROMETER_MODELS = ("mean", "last")
 
 
 @dataclass(frozen=True)

@@ -56,8 +56,9 @@ class SimState:
         contacts: names of the end caps touching the terrain.
         bottom_face: index into ``Simulator.faces`` of the face pointing along gravity.
         imu_acc: end-cap accelerometer readings [m/s^2], (n_nodes, 3): specific force in each
-            sensor frame (z along the bar, pointing to the end cap), noise-free, from the last
-            physics substep (one step of latency).
+            sensor frame (z along the bar, pointing to the end cap), noise-free; with
+            ``World.accelerometer = "mean"`` (default) its mean over the last control period's
+            physics substeps, with ``"last"`` the last substep (one physics step of latency).
     """
 
     time: float
@@ -91,6 +92,11 @@ class Simulator:
         self.robot = robot.scaled_mass(self.variant.mass_scale) if self.variant.mass_scale != 1.0 else robot
         self.control_dt = control_dt
         self.n_sub = substeps(control_dt, self.world.physics_dt)
+        from .mjcf import ACCELEROMETER_MODELS
+
+        if self.world.accelerometer not in ACCELEROMETER_MODELS:
+            raise ValueError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")
+        self._acc_mean = None  # mean accelerometer reading over the last control period
         self.xml = build_mjcf(robot, self.terrain, self.world, self.variant)
         try:
             self.model = mujoco.MjModel.from_xml_string(self.xml)
@@ -145,6 +151,7 @@ class Simulator:
         self._node_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
+        self._acc_idx = (self._acc_adr[:, None] + np.arange(3)).ravel()
         cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
         self._cap_geoms = cap
         self._terrain_geoms = {
@@ -207,6 +214,7 @@ class Simulator:
         if settle:
             self._settle(settle_time)
         self.time = 0.0
+        self._acc_mean = None  # at rest: the reading of the current substep
         return self.state()
 
     def _initial_rotation(self, rng, face, orientation, yaw) -> np.ndarray:
@@ -298,10 +306,12 @@ class Simulator:
         (stepwise search, feasibility in learning) need the true peak.
         """
         self.apply(targets)
-        peak = 0.0
+        peak, acc = 0.0, 0.0
         for _ in range(self.n_sub):
             mujoco.mj_step(self.model, self.data)
             peak = max(peak, -float(self.data.actuator_force[self._act].min()))
+            acc = acc + self.data.sensordata[self._acc_idx]
+        self._acc_mean = acc / self.n_sub
         self._check_stable()
         self.time += self.control_dt
         return peak
@@ -319,7 +329,14 @@ class Simulator:
             self.data.ctrl[:] = 0.0
 
     def _advance(self) -> None:
-        mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+        if self.world.accelerometer == "mean":
+            acc = 0.0
+            for _ in range(self.n_sub):
+                mujoco.mj_step(self.model, self.data)
+                acc = acc + self.data.sensordata[self._acc_idx]
+            self._acc_mean = acc / self.n_sub
+        else:
+            mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
         self._check_stable()
 
     def _check_stable(self) -> None:
@@ -386,8 +403,20 @@ class Simulator:
         )
 
     def imu_acc(self) -> np.ndarray:
-        """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`."""
-        return self.data.sensordata[self._acc_adr[:, None] + np.arange(3)].copy()
+        """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over
+        the last control period (``World.accelerometer = "mean"``; right after a reset or
+        :meth:`set_accelerometer_mean` with None, the current substep's) or the last substep."""
+        if self.world.accelerometer == "mean" and self._acc_mean is not None:
+            return self._acc_mean.reshape(-1, 3).copy()
+        return self.data.sensordata[self._acc_idx].reshape(-1, 3).copy()
+
+    def accelerometer_mean(self) -> np.ndarray | None:
+        """The running period mean behind :meth:`imu_acc` (flat, or None), for exact snapshots."""
+        return None if self._acc_mean is None else self._acc_mean.copy()
+
+    def set_accelerometer_mean(self, value) -> None:
+        """Restore :meth:`accelerometer_mean` (after putting back a saved MuJoCo state)."""
+        self._acc_mean = None if value is None else np.asarray(value, float).ravel().copy()
 
     def com(self) -> np.ndarray:
         """Centre of mass [m], (3,), from qpos (cheap)."""

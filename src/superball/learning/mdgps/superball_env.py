@@ -64,8 +64,12 @@ class SuperballMDGPSEnv:
     def snapshot(self) -> dict:
         """The simulator's full state (qpos, qvel, act, warm start, time) as arrays."""
         d = self.sim.data
-        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
+        snap = {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
                 "qacc_warmstart": d.qacc_warmstart.copy(), "time": np.array(self.sim.time)}  # fmt: skip
+        acc = self.sim.accelerometer_mean()
+        if acc is not None:  # the accelerometers' period mean, so the next observation is the same
+            snap["acc_mean"] = acc
+        return snap
 
     def restore(self, snap: dict):
         """Put the simulator back into a :meth:`snapshot`; returns the state."""
@@ -75,6 +79,7 @@ class SuperballMDGPSEnv:
         d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
         d.qacc_warmstart[:] = snap["qacc_warmstart"]
         mujoco.mj_forward(self.sim.model, d)
+        self.sim.set_accelerometer_mean(snap.get("acc_mean"))
         self.sim.time = float(snap["time"])
         # the instability check's reference values, as Simulator.reset sets them
         self.sim._v0 = 0.0
