@@ -89,6 +89,16 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     assert cell["trials"] == 1 and cell["peak_tension_N"] > 0 and t["safety"] == str(tmp_path / "db")
     assert (tmp_path / "t61" / "fig6_11_mdgps_limited_6.png").exists()
     assert "behind the safety layer" in (tmp_path / "t61" / "table61.md").read_text()
+    # normal conditions are the thesis's training conditions: the policy's inputs carry 10 % noise
+    (line,) = (tmp_path / "t61" / "trials.jsonl").read_text().splitlines()
+    assert json.loads(line)["key"].endswith("|noise0.1")
+    from superball.learning.table61 import CONDITIONS, TrialSpec, run_trial
+
+    assert [c for c, v in CONDITIONS.items() if v.input_noise != 0.1] == ["input noise 0 %", "input noise 20 %"]
+    runs = {
+        c: run_trial(TrialSpec(c, "mdgps_limited_6", 0, 1.0, policy=str(path))) for c in ("normal", "input noise 0 %")
+    }
+    assert runs["normal"]["distance_m"] != runs["input noise 0 %"]["distance_m"]
     # resuming the folder with another policy in the column runs it anew instead of reusing trials
     pol.params = [(W, b + (0.1 if i == len(pol.params) - 1 else 0.0)) for i, (W, b) in enumerate(pol.params)]
     other = pol.save(tmp_path / "policy.npz", info={"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})

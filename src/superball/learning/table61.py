@@ -2,7 +2,10 @@
 
 The conditions are ours where the thesis does not define them (slopes ±5°, rocky ground 5 cm RMS
 with 0.5 m features, heavy robot = twice the mass, end-cap failure = one MTR's motor dead and
-locked at its nominal length); every other setting stays as in normal conditions. Trials differ by
+locked at its nominal length); every other setting stays as in normal conditions. Normal conditions
+are the thesis's training conditions, which include 10 % input noise (N(0, 10 % of each
+observation's range) on the learned policies' inputs, ``NORMAL_INPUT_NOISE``): every row but the
+two input-noise rows (0 % and 20 %) runs the learned columns with it. Trials differ by
 seed: the start ring face, the heading (the roll starts towards +x, up or down the slope, within
 ±0.2 rad), the start position (rocky ground) and the sensor noise.
 
@@ -45,15 +48,28 @@ AVAILABLE = ("stepwise", "rolling")
 FIXED = ("stepwise", "rolling")
 
 
+#: input noise of the learned columns in normal conditions, share of each observation's range (thesis
+#: §6.3.3: "Normal Conditions are the training conditions, which are flat terrain, 100% gravity, 10%
+#: added noise to the input, and normal robot parameters")
+NORMAL_INPUT_NOISE = 0.1
+
+
 @dataclass(frozen=True)
 class Condition:
-    """One row: terrain spec, gravity multiple, mass multiple, dead end caps, input noise (fraction)."""
+    """One row: terrain spec, gravity multiple, mass multiple, dead end caps, input noise of the learned
+    columns (fraction of the range; the fixed controllers have no such input)."""
 
     terrain: str = "flat"
     gravity: float = 1.0
     mass_scale: float = 1.0
     failed_end_caps: tuple[str, ...] = ()
-    input_noise: float | None = None  # only for controllers with inputs (MDGPS); None: not applicable
+    input_noise: float = NORMAL_INPUT_NOISE  # only for controllers with inputs (MDGPS)
+
+    @property
+    def noise_row(self) -> bool:
+        """A row that varies the input noise: the open-loop and fixed controllers have none to vary."""
+        return self.input_noise != NORMAL_INPUT_NOISE
+
     random_position: float = 0.0  # half-size of the square of start positions [m]
 
 
@@ -114,7 +130,7 @@ def run_trial(spec: TrialSpec) -> dict:
         from .mdgps.cli import OpenLoop
         from .mdgps.train import load_policy_controller
 
-        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise or 0.0, seed=spec.seed,
+        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
                                       safety=spec.safety)  # fmt: skip
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
             ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)
@@ -174,11 +190,13 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     tasks = []
     for cond in conditions:
         for ctl in controllers:
-            if ctl not in available or (ctl in (*FIXED, "open_loop_mean") and CONDITIONS[cond].input_noise is not None):
+            if ctl not in available or (ctl in (*FIXED, "open_loop_mean") and CONDITIONS[cond].noise_row):
                 continue
             for s in range(trials):
                 safe = safety if ctl not in FIXED else None
                 key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "") + (f"|{digests[ctl]}" if ctl in digests else "")
+                if ctl not in FIXED:  # the input noise it ran with (keys before it was named had none)
+                    key += f"|noise{CONDITIONS[cond].input_noise:g}"
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
     res, fails = run_tasks(run_trial, tasks, workers=workers, ray_address=ray_address,
                            checkpoint=out / "trials.jsonl", progress="Table 6.1 trials" if progress else None)  # fmt: skip
@@ -197,7 +215,11 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
                "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies,
                "safety": safety}  # fmt: skip
     (out / "table61.json").write_text(json.dumps(summary, indent=1))
-    note = f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
+    note = (
+        f"The learned columns ran with {NORMAL_INPUT_NOISE:.0%} input noise (the thesis's normal conditions) "
+        "except in the input-noise rows.\n"
+    )
+    note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
     (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
     from .mdgps.cli import signals_figure
