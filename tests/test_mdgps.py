@@ -208,10 +208,12 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     for _ in range(3):
         e1.step(None, e1.sim.nominal_rest - 0.05)
     snap = e1.snapshot()
+    o1 = e1.gym._observe(e1._state)  # the accelerometers' period mean travels with the snapshot
     x1 = [e1.step(None, e1.sim.nominal_rest - 0.1) for _ in range(3)][-1]
     e2 = SuperballMDGPSEnv(T=5)
     e2.starts = {0: snap}
     e2.reset(0, np.random.default_rng(0))
+    assert np.array_equal(e2.gym._observe(e2._state), o1)
     x2 = [e2.step(None, e2.sim.nominal_rest - 0.1) for _ in range(3)][-1]
     assert np.array_equal(x1, x2)
     # other settings on resume are refused; the policy file drives the simulator as policy:FILE
@@ -278,8 +280,10 @@ def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
     from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
     from superball.learning.mdgps.train import TrainConfig, _controller_chain
 
-    with pytest.raises(ValueError, match="allowed 'stepwise', 'rolling', 'rolling-state', 'nominal'"):
+    with pytest.raises(ValueError, match="allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', 'policy:PATH'"):
         TrainConfig(init="gait")
+    with pytest.raises(ValueError, match="no such policy file"):
+        TrainConfig(init="policy:/no/such/policy.npz")
     env = SuperballMDGPSEnv(T=30)
     cfg = TrainConfig(conditions=2, T=30, init="rolling")
     ring = env.sim.robot.meta["ring"]
@@ -307,8 +311,11 @@ def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
     cfg = TrainConfig(conditions=1, chains=2, T=3, samples=2, iterations=2, epochs=1, init="rolling", pretrain=0.5,
                       hidden=(8, 8, 8), prior_tuples=50, noise=0, dropout=0, eval_every=1, eval_trials=1)  # fmt: skip
     s = train(cfg, tmp_path, progress=False)
-    assert s["inherited_env_steps"] == 2 * 5 and s["env_steps"] == 2 * 5 + 2 * 2 * 2 * 3
+    # counted before iteration 0: the seed controller's run along the 2 chains (3 steps each) and
+    # 0.5 s of pretraining per chain
+    assert s["inherited_env_steps"] == 2 * 3 + 2 * 5 and s["env_steps"] == 2 * 3 + 2 * 5 + 2 * 2 * 2 * 3
     assert MLPPolicy.load(tmp_path / "policy.npz").stats  # the regression ran (normalisation set)
+    assert MLPPolicy.load(tmp_path / "policy.npz").info["env_steps"] == s["env_steps"]
     # the global policy evaluated after every iteration; the best one kept apart, outside the budget
     evals = [h["eval_m_per_60s"] for h in s["history"]]
     assert len(evals) == 2 and s["eval_env_steps"] == 2 * 600
@@ -317,3 +324,30 @@ def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
     obs = np.random.default_rng(0).normal(size=(4, 12))
     same_as_last = np.allclose(best(obs), MLPPolicy.load(tmp_path / "policy.npz")(obs))
     assert same_as_last == (s["best_eval"]["iteration"] == 1)
+
+
+def test_a_policy_seed_drives_the_chain_and_its_training_steps_count(tmp_path):
+    """``init="policy:PATH"``: another run's global policy gives the initial local commands (a
+    limited run seeded from a full-observation policy) and the steps that trained it count."""
+    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.train import PolicyController, TrainConfig, seed_env_steps, train
+
+    kw = dict(conditions=1, T=3, samples=2, iterations=1, epochs=1, hidden=(8, 8, 8), prior_tuples=50, noise=0,
+              dropout=0)  # fmt: skip
+    first = train(TrainConfig(obs_mode="full", init="nominal", **kw), tmp_path / "full", progress=False)
+    seed = tmp_path / "full" / "policy.npz"
+    assert MLPPolicy.load(seed).info["env_steps"] == first["env_steps"] == 2 * 3
+    cfg = TrainConfig(obs_mode="limited", init=f"policy:{seed}", **kw)
+    assert seed_env_steps(cfg) == 6
+    s = train(cfg, tmp_path / "limited", progress=False)
+    assert s["inherited_env_steps"] == 6 + 3 and s["env_steps"] == 6 + 3 + 2 * 3  # seed's training + its chain run
+    # the initial local policy's mean commands are the seed policy's along the chain
+    from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+    from superball.learning.mdgps.train import _controller_chain
+    from superball.model import get_robot
+
+    env = SuperballMDGPSEnv(T=3)
+    cmds, _ = _controller_chain(env, cfg, env.sim.robot.meta["ring"][0])
+    ctrl = PolicyController(MLPPolicy.load(seed), get_robot("superball-v1"), "full")
+    state = env.sim.reset(face=env.sim.robot.meta["ring"][0], seed=cfg.seed)
+    assert np.allclose(cmds[0][0], ctrl(0.0, state))

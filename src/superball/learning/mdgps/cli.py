@@ -21,7 +21,7 @@ def cmd_train(args) -> int:
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
                       chains=args.chains, sample_from=args.sample_from, init_from=args.init_from,
                       prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
-                      eval_trials=args.eval_trials)  # fmt: skip
+                      eval_trials=args.eval_trials, eval_noise=args.eval_noise)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -150,9 +150,32 @@ def cmd_eval(args) -> int:
           f"{args.trials} trials; peak tension {max(t['peak_tension_N'] for t in res['trials']):.0f} N; "
           + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands; "
              if args.safety else "")
-          + f"{time.perf_counter() - t0:.0f} s. Thesis normal: limited 24.1, full 25.3 m/min; stepwise 10.3")  # fmt: skip
+          + f"{time.perf_counter() - t0:.0f} s. {_thesis_line(args.noise)}")  # fmt: skip
     print(f"motor commands against accelerometer readings (Fig. 6.11): {fig}")
     return 0
+
+
+def _thesis_line(noise: float) -> str:
+    """The thesis's Table 6.1 numbers at this input noise (normal conditions include 10 %)."""
+    rows = {0.1: ("normal (10 % input noise)", 24.1, 25.3), 0.0: ("input noise 0 %", 25.8, 26.5),
+            0.2: ("input noise 20 %", 19.2, 7.7)}  # fmt: skip
+    if noise not in rows:
+        return "Thesis Table 6.1 has input noise 0, 10 (normal) and 20 %."
+    name, lim, full = rows[noise]
+    return f"Thesis, {name}: limited {lim}, full {full} m/min"
+
+
+def _init_spec(value: str) -> str:
+    """``--init``: a seed name, or ``policy:PATH`` naming an existing file."""
+    import argparse
+
+    if value.startswith("policy:"):
+        if not Path(value[len("policy:") :]).is_file():
+            raise argparse.ArgumentTypeError(f"{value!r}: no such policy file (a policy.npz of superball mdgps train)")
+        return value
+    if value not in ("stepwise", "rolling", "rolling-state", "nominal"):
+        raise argparse.ArgumentTypeError(f"{value!r}: choose stepwise, rolling, rolling-state, nominal or policy:PATH")
+    return value
 
 
 def add_parser(sub) -> None:
@@ -175,15 +198,20 @@ def add_parser(sub) -> None:
     t.add_argument("--ring-starts", action="store_true",
                    help="condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies "
                         "--independent)")  # fmt: skip
-    t.add_argument("--init", default="stepwise", choices=["stepwise", "rolling", "rolling-state", "nominal"],
-                   help="initial local policies: the commands of the stepwise controller or of the face-triggered "
-                        "rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) "
-                        "along the chain, or nominal rest lengths (default: stepwise)")  # fmt: skip
+    t.add_argument("--init", default="stepwise", type=_init_spec, metavar="{stepwise,rolling,rolling-state,nominal,policy:PATH}",
+                   help="initial local policies: the commands of the stepwise controller, of the face-triggered "
+                        "rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) or "
+                        "of a policy file of another MDGPS run (policy:PATH, e.g. a full-observation policy seeding a "
+                        "limited one; its training steps count in the budget) along the chain, or nominal rest "
+                        "lengths (default: stepwise)")  # fmt: skip
     t.add_argument("--eval-every", type=int, default=0, metavar="K",
                    help="every K iterations run the global policy for --eval-trials 60 s trials from the ring faces "
                         "(no safety layer) and keep the best as policy_best.npz; these steps train nothing and are "
                         "reported apart from the budget (default: 0, never)")  # fmt: skip
     t.add_argument("--eval-trials", type=int, default=3, help="trials per evaluation (default: 3)")
+    t.add_argument("--eval-noise", type=float, default=0.1,
+                   help="input noise of those trials, share of each observation's range (default: 0.1, Table 6.1's "
+                        "normal condition)")  # fmt: skip
     t.add_argument("--pretrain", type=float, default=0.0, metavar="S",
                    help="before iteration 0, regress the global policy on S seconds of the --init controller run "
                         "closed loop from each chain's start face (its env steps count) [s] (default: 0, none)")  # fmt: skip
@@ -231,8 +259,9 @@ def add_parser(sub) -> None:
     e.add_argument(
         "--noise",
         type=float,
-        default=0.0,
-        help="input noise: std as a share of each observation's range (2 g for limited) (default: 0)",
+        default=0.1,
+        help="input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's "
+        "normal condition (the thesis's training conditions) (default: 0.1)",
     )
     e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
     e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")

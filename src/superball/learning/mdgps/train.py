@@ -49,8 +49,10 @@ class TrainConfig:
         init: ``stepwise`` (the hand-engineered stepwise controller), ``rolling`` (the face-triggered
             rolling gait of :mod:`superball.control.rolling`), ``rolling-state`` (the same gait
             reading the true bottom face from the simulator, with the configurations searched that
-            way: privileged state, as GPS allows its local policies) or ``nominal``; init_std: initial
-            exploration std [m].
+            way: privileged state, as GPS allows its local policies), ``policy:PATH`` (a policy file
+            of another MDGPS run, e.g. a full-observation policy seeding a limited-observation run;
+            its own training steps count towards ``max_env_steps``) or ``nominal``; init_std:
+            initial exploration std [m].
         kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
             of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
             iteration; max_env_steps: budget; seed.
@@ -62,9 +64,10 @@ class TrainConfig:
             seed controller (``init``) run closed loop from each chain's start face, on the
             observations it saw (with the training noise and drop-out); 0: no pretraining. Its
             environment steps count towards ``max_env_steps``.
-        eval_every / eval_trials: every ``eval_every`` iterations (0: never) run the global policy
-            for ``eval_trials`` 60 s trials from the ring faces in turn (Table 6.1's normal-condition
-            protocol, no safety layer) and keep the best one as ``policy_best.npz``; these
+        eval_every / eval_trials / eval_noise: every ``eval_every`` iterations (0: never) run the
+            global policy for ``eval_trials`` 60 s trials from the ring faces in turn with input noise
+            ``eval_noise`` (share of the range; 0.1: Table 6.1's normal condition, the thesis's
+            training conditions; no safety layer) and keep the best one as ``policy_best.npz``; these
             evaluation steps do not train anything and are reported apart from ``max_env_steps``.
         start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
             ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
@@ -105,6 +108,7 @@ class TrainConfig:
     pretrain: float = 0.0
     eval_every: int = 0
     eval_trials: int = 3
+    eval_noise: float = 0.1
 
     @property
     def total(self) -> int:
@@ -122,8 +126,14 @@ class TrainConfig:
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.sample_from not in ("local", "global"):
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
-        if self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
-            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal'")
+        if self.init.startswith("policy:"):
+            if not Path(self.init[len("policy:") :]).is_file():
+                raise ValueError(f"init = {self.init!r}: no such policy file (a policy.npz of superball mdgps train)")
+        elif self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
+            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
+                             "'policy:PATH'")  # fmt: skip
+        if not 0.0 <= self.eval_noise < 1.0:
+            raise ValueError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
         if self.eval_every < 0:
             raise ValueError(f"eval_every = {self.eval_every}: must be >= 0 (0: no evaluation)")
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples", "eval_trials"):
@@ -135,14 +145,14 @@ class TrainConfig:
             raise ValueError(f"init_std = {self.init_std} m: must be > 0")
         if not (0 <= self.pretrain < float("inf")) or (self.pretrain and self.init == "nominal"):
             raise ValueError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
-                             "(init 'stepwise', 'rolling' or 'rolling-state')")  # fmt: skip
+                             "(init 'stepwise', 'rolling', 'rolling-state' or 'policy:PATH')")  # fmt: skip
 
 
 _SEEDS = {}
 
 
 def _seed_controller(cfg: TrainConfig, robot):
-    """The seed controller ``cfg.init`` (stepwise, rolling or rolling-state), built once per process."""
+    """The seed controller ``cfg.init`` (stepwise, rolling, rolling-state or policy:PATH), built once per process."""
     key = (cfg.init, robot.name)
     if key not in _SEEDS:
         from ...control.flop import make_controller
@@ -167,6 +177,24 @@ def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tu
             state = env.sim.step(u)
         cmds.append(np.array(U))
     return cmds, starts
+
+
+def seed_env_steps(cfg: TrainConfig) -> int:
+    """Environment steps that went into the seed controller itself: for ``policy:PATH`` the steps of
+    the MDGPS run that trained it (its ``env_steps`` field, or that run's ``state.json`` beside the
+    file), else 0 (the hand-made seeds and the rolling search are not counted: no learning data)."""
+    if not cfg.init.startswith("policy:"):
+        return 0
+    path = Path(cfg.init[len("policy:") :])
+    info = getattr(MLPPolicy.load(path), "info", {}) or {}
+    if "env_steps" in info:
+        return int(info["env_steps"])
+    state = path.parent / "state.json"
+    if not state.exists():
+        raise ValueError(f"init = {cfg.init!r}: the policy file has no field 'env_steps' and no state.json lies "
+                         "beside it, so its training steps cannot be counted in the budget")  # fmt: skip
+    meta = json.loads(state.read_text())
+    return int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in meta["history"])
 
 
 def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: np.random.Generator) -> int:
@@ -216,7 +244,7 @@ def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, hist
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
-        r = evaluate_policy(tmp, cfg.robot, 60.0, cfg.eval_trials, seed=cfg.seed)
+        r = evaluate_policy(tmp, cfg.robot, 60.0, cfg.eval_trials, noise=cfg.eval_noise, seed=cfg.seed)
     finally:
         tmp.unlink(missing_ok=True)
     best = max((h["eval_m_per_60s"] for h in history if "eval_m_per_60s" in h), default=-np.inf)
@@ -244,7 +272,8 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     with tmp.open("wb") as f:
         np.savez(f, **arrays)
     tmp.replace(out / "state.npz")
-    policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy.npz")
+    used = getattr(env, "inherited_env_steps", 0) + sum(h["env_steps"] for h in history)
+    policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "policy.npz")
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
@@ -253,8 +282,11 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     (out / "state.tmp.json").replace(out / "state.json")
 
 
-def _policy_info(cfg: TrainConfig, env) -> dict:
-    return {"kind": "mdgps", "robot": env.sim.robot.name, "obs_mode": cfg.obs_mode, "heading": env.heading[:2].tolist()}
+def _policy_info(cfg: TrainConfig, env, env_steps: int | None = None) -> dict:
+    info = {"kind": "mdgps", "robot": env.sim.robot.name, "obs_mode": cfg.obs_mode, "heading": env.heading[:2].tolist()}
+    if env_steps is not None:  # every environment step that trained this policy, inherited ones included
+        info["env_steps"] = int(env_steps)
+    return info
 
 
 def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
@@ -331,9 +363,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                            sigma=np.full(env.du, cfg.init_std))  # fmt: skip
         states = _initial(env, cfg)
         start, history = 0, []
+        # counted: the seed's own training, the seed controller's run along the chains, pretraining
+        env.inherited_env_steps = seed_env_steps(cfg) + (cfg.total * cfg.T if cfg.init != "nominal" else 0)
         if cfg.pretrain:
             with threadpool_limits(1):
-                env.inherited_env_steps = _pretrain(env, cfg, policy, rng)
+                env.inherited_env_steps += _pretrain(env, cfg, policy, rng)
     steps_per_it = cfg.total * cfg.samples * cfg.T
     used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
@@ -368,7 +402,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         if cfg.eval_every and ((it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations):
             rec.update(_evaluate(out, cfg, policy, env, it, history))
             if rec["best_so_far"]:  # written before the checkpoint that records it
-                policy.save(out / "policy_best.tmp.npz", info=_policy_info(cfg, env)).replace(out / "policy_best.npz")
+                best = policy.save(out / "policy_best.tmp.npz", info=_policy_info(cfg, env, used))
+                best.replace(out / "policy_best.npz")
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history)
