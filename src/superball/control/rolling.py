@@ -18,6 +18,11 @@ dynamic peaks while rolling are reported, not bounded (as with the thesis's safe
 
 The packaged result (``superball/control/data/rolling_v1.json``) seeds MDGPS
 (``superball mdgps train --init rolling``) and is the controller ``rolling`` of ``superball sim``.
+It is the configuration set searched with the true bottom face (``rolling_v1_state.json``, 120
+generations), which a further 50-generation search with the classifier in the loop, started from
+it, did not improve on (``superball rolling --search --configs .../rolling_v1_state.json``): with
+the period-mean accelerometers it rolls 25.3 m/min with the classifier (23.2 with last-substep
+readings, which the classifier misreads while rolling).
 """
 
 from __future__ import annotations

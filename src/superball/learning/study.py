@@ -170,7 +170,8 @@ def cmd_rolling(args) -> int:
         if ckpt.exists() and not args.resume:
             ckpt.unlink()
         t0 = time.perf_counter()
-        search = search_rolling(robot, settings, workers=args.workers, checkpoint=ckpt, progress=not args.quiet)
+        x0 = load_rolling(args.configs, robot) if args.configs else None  # default: the stepwise ones
+        search = search_rolling(robot, settings, x0, workers=args.workers, checkpoint=ckpt, progress=not args.quiet)
         search["wall_s"] = time.perf_counter() - t0
         save_search(search, out / "configurations.json")
         configs = {int(c["face"]): np.asarray(c["retraction"]) for c in search["configurations"]}
@@ -415,9 +416,10 @@ def add_parser(sub) -> None:
     r = sub.add_parser("rolling", help="face-triggered rolling: ring-face configurations switched on landing, "
                        "no relax; CMA-ES search for speed under the static 250 N limit", epilog=EPILOG)  # fmt: skip
     _common(r, "runs/rolling")
-    r.add_argument("--configs", default=None, help="rolling configuration file (default: the packaged v1 data)")
+    r.add_argument("--configs", default=None, help="rolling configuration file to run, or with --search to start the "
+                   "search from (default: the packaged v1 data; the search starts from the stepwise configurations)")  # fmt: skip
     r.add_argument("--search", action="store_true", help="search the configurations anew (CMA-ES from the stepwise "
-                   "ones; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)")  # fmt: skip
+                   "ones or --configs; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)")  # fmt: skip
     r.add_argument("--generations", type=int, default=50, help="CMA-ES generations (default: 50)")
     r.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per generation (default: 16)")
     r.add_argument("--search-duration", type=float, default=20.0,
