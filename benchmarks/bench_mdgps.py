@@ -28,25 +28,42 @@ from superball.control.safety import SafeActionIndex, SafetyModel, build_databas
 from superball.learning.mdgps.train import TrainConfig, train
 from superball.model import get_robot
 
+#: commands of the Table 6.1 policies that failed the exact check (``superball safety queries``, see
+#: the .json beside it): the lookups the safety layer makes in use
+POLICY_QUERIES = Path(__file__).parent / "data" / "policy_queries_v1.npy"
+#: index settings timed: the default, and a wider graph searched less deeply
+INDEXES = {"hnsw": {"kind": "hnsw"}, "hnsw-M32-ef32": {"kind": "hnsw", "M": 32, "ef": 32, "ef_construction": 400},
+           "ivf": {"kind": "ivf"}}  # fmt: skip
 
-def lookup(data: np.ndarray, model: SafetyModel, kind: str, queries: int, repeats: int, seed: int = 0) -> dict:
-    """Single-query time [us] (one thread) and recall on commands near the safe set and uniform in the box."""
+
+def lookup(data: np.ndarray, model: SafetyModel, settings: dict, queries: int, repeats: int, seed: int = 0) -> dict:
+    """Median single-query time [us] (one thread) and recall against exact search, on commands near
+    the safe set, uniform in the box and (when packaged) the policies' recorded unsafe commands."""
     import faiss
 
     faiss.omp_set_num_threads(1)
-    index = SafeActionIndex(data, kind=kind)
+    index = SafeActionIndex(data, **settings)
     rng = np.random.default_rng(seed)
-    near = np.clip(data[rng.integers(0, len(data), queries)] + rng.normal(0, 0.05, (queries, model.n_motors)),
-                   model.lo, model.hi)  # fmt: skip
-    uniform = rng.uniform(model.lo, model.hi, (queries, model.n_motors))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for q in near:
-            index.query(q)
-        times.append((time.perf_counter() - t0) / queries * 1e6)
-    return {"query_us": statistics.median(times), "runs_us": times, "recall_near": index.recall(near),
-            "recall_uniform": index.recall(uniform)}  # fmt: skip
+    sets = {"near": np.clip(data[rng.integers(0, len(data), queries)] + rng.normal(0, 0.05, (queries, model.n_motors)),
+                            model.lo, model.hi),
+            "uniform": rng.uniform(model.lo, model.hi, (queries, model.n_motors))}  # fmt: skip
+    if POLICY_QUERIES.exists():
+        sets["policy"] = np.load(POLICY_QUERIES)
+    out = {"settings": settings}
+    for name, Q in sets.items():
+        runs = []
+        for _ in range(repeats):
+            t = np.empty(len(Q))
+            for k, q in enumerate(Q):
+                t0 = time.perf_counter()
+                index.query(q)
+                t[k] = time.perf_counter() - t0
+            runs.append(float(np.median(t)) * 1e6)
+        out[f"query_us_{name}"] = statistics.median(runs)
+        out[f"runs_us_{name}"] = runs
+        out[f"recall_{name}"] = index.recall(Q)
+        out[f"queries_{name}"] = len(Q)
+    return out
 
 
 def learning(iterations: int, obs: str) -> dict:
@@ -86,15 +103,16 @@ def main() -> int:
         build_s = time.perf_counter() - t0
         data, _ = load_database(Path(tmp) / "db", robot)
     build = {"entries": int(manifest["count"]), "wall_s": build_s, "per_s": manifest["count"] / build_s}
-    look = {k: lookup(data, model, k, args.queries, args.repeats) for k in ("hnsw", "ivf")}
+    look = {k: lookup(data, model, v, args.queries, args.repeats) for k, v in INDEXES.items()}
     learn = learning(args.iterations, "limited")
     per_step = learn["steady_iteration_s"] / learn["env_steps_per_iteration"]
     budget_h = (args.budget * per_step + learn["setup_s"]) / 3600
     rows = [(f"safe-action database, {build['entries']} entries (all cores)", f"{build['per_s']:.0f} configurations/s",
              "reported")]  # fmt: skip
     for k, r in look.items():
-        rows.append((f"nearest safe action, {k.upper()} L1, {len(data)} entries, 1 thread",
-                     f"{r['query_us']:.0f} us, recall {r['recall_near']:.3f} near / {r['recall_uniform']:.3f} uniform",
+        sets = [n for n in ("near", "uniform", "policy") if f"recall_{n}" in r]
+        rows.append((f"nearest safe action, {k} (L1), {len(data)} entries, 1 thread; " + " / ".join(sets),
+                     " / ".join(f"{r[f'query_us_{n}']:.0f} us, recall {r[f'recall_{n}']:.3f}" for n in sets),
                      "<= 20 us, recall >= 0.99; thesis ~200 us"))  # fmt: skip
     ph = ", ".join(f"{k} {v:.1f}" for k, v in learn["phase_s"].items())
     rows += [
@@ -104,7 +122,8 @@ def main() -> int:
     ]  # fmt: skip
     report(rows, {"machine": machine(), "database": build, "lookup": look, "learning": learn,
                   "projected_budget_h": budget_h, "budget_env_steps": args.budget}, args.out,
-           footer=f"lookup: medians of {args.repeats} runs of {args.queries} single queries; MDGPS: {learn['iterations']} "
+           footer=f"lookup: medians over {args.repeats} runs of the median single-query time ({args.queries} near and "
+                  f"uniform queries, the packaged policy queries); MDGPS: {learn['iterations']} "
                   f"iterations, steady state = median of the last 3 (setup {learn['setup_s']:.0f} s)")  # fmt: skip
     return 0
 

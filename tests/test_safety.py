@@ -92,3 +92,25 @@ def test_inverted_file_index_recall_against_exact_search():
     assert SafeActionIndex(data, ef=8).recall(q) < graph.recall(q)
     with pytest.raises(ValueError, match="kind = 'x'"):
         SafeActionIndex(data, kind="x")
+
+
+def test_single_queries_match_batched_ones_and_bad_settings_are_refused(tmp_path):
+    rng = np.random.default_rng(3)
+    data = rng.uniform(0, 0.4, (4000, 12))
+    idx = SafeActionIndex(data, M=32, ef=32, ef_construction=400)
+    q = rng.uniform(0, 0.4, (20, 12))
+    near, d = idx.query(q)
+    for k in range(len(q)):  # the preallocated single-query path returns what the batch does
+        n1, d1 = idx.query(q[k])
+        assert np.array_equal(n1[0], near[k]) and d1[0] == d[k]
+    with pytest.raises(ValueError, match="ef_construction = 0"):
+        SafeActionIndex(data, ef_construction=0)
+    from superball.control.safety_cli import load_queries
+
+    np.save(tmp_path / "q.npy", q)
+    assert load_queries(tmp_path / "q.npy", 12).shape == (20, 12)
+    with pytest.raises(ValueError, match=r"expected a finite \(n, 24\) array"):
+        load_queries(tmp_path / "q.npy", 24)
+    (tmp_path / "bad.npy").write_text("not numpy")
+    with pytest.raises(ValueError, match="not a .npy array"):
+        load_queries(tmp_path / "bad.npy", 12)

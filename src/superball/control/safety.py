@@ -197,14 +197,19 @@ class SafeActionIndex:
     kind: str = "hnsw"
     M: int = 16
     ef: int = 80
+    ef_construction: int = 200
 
     def __post_init__(self):
         import faiss
 
         self.data = np.ascontiguousarray(self.data, dtype=np.float32)
+        for name in ("M", "ef", "ef_construction", "nprobe"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"SafeActionIndex {name} = {getattr(self, name)}: must be >= 1")
         if self.data.ndim != 2 or len(self.data) == 0:
             raise ValueError(f"SafeActionIndex: need a non-empty (N, n_motors) database, got shape {self.data.shape}")
         d = self.data.shape[1]
+        self._d1, self._i1 = np.empty((1, 1), np.float32), np.empty((1, 1), np.int64)
         self._flat = faiss.IndexFlat(d, faiss.METRIC_L1)
         self._flat.add(self.data)
         if len(self.data) <= self.exact_below:
@@ -212,7 +217,7 @@ class SafeActionIndex:
             return
         if self.kind == "hnsw":
             h = faiss.IndexHNSWFlat(d, self.M, faiss.METRIC_L1)
-            h.hnsw.efConstruction = 200
+            h.hnsw.efConstruction = self.ef_construction
             h.add(self.data)
             h.hnsw.efSearch = self.ef
             self._index = h
@@ -231,6 +236,9 @@ class SafeActionIndex:
     def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(nearest safe actions (B, n_motors), their L1 distances (B,)) for queries (B, n_motors) [m]."""
         q = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float32)
+        if len(q) == 1:  # the controller's case: preallocated outputs save the wrapper's allocations
+            self._index.search(q, 1, D=self._d1, I=self._i1)
+            return self.data[self._i1[:, 0]], self._d1[:, 0].copy()
         d, i = self._index.search(q, 1)
         return self.data[i[:, 0]], d[:, 0]
 

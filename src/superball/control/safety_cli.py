@@ -37,7 +37,9 @@ def _load(args):
     data, manifest = load_database(args.database, robot)
     return (
         SafetyModel(robot, manifest["limit_N"]),
-        SafeActionIndex(data, nprobe=args.nprobe, kind=args.index, ef=args.ef),
+        SafeActionIndex(
+            data, nprobe=args.nprobe, kind=args.index, ef=args.ef, M=args.M, ef_construction=args.ef_construction
+        ),
         data,
     )
 
@@ -62,27 +64,102 @@ def cmd_query(args) -> int:
     return 0
 
 
+def _time_queries(index, Q: np.ndarray) -> float:
+    """Median seconds per single query over ``Q`` (n, n_motors), each query timed alone."""
+    t = np.empty(len(Q))
+    for k, q in enumerate(Q):
+        t0 = time.perf_counter()
+        index.query(q)
+        t[k] = time.perf_counter() - t0
+    return float(np.median(t))
+
+
+def load_queries(path, n_motors: int) -> np.ndarray:
+    """Recorded safety-layer queries (``superball safety queries``): motor positions (n, n_motors) [m]."""
+    try:
+        Q = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"--policy-queries {path}: not a .npy array of motor positions ({e})") from None
+    if Q.ndim != 2 or Q.shape[1] != n_motors or len(Q) == 0 or not np.isfinite(Q).all():
+        raise ValueError(f"--policy-queries {path}: expected a finite (n, {n_motors}) array of motor positions [m], "
+                         f"got shape {Q.shape}")  # fmt: skip
+    return Q
+
+
 def cmd_bench(args) -> int:
     import faiss
 
     faiss.omp_set_num_threads(1)  # single queries, as the controller makes them at 10 Hz
     model, index, data = _load(args)
     rng = np.random.default_rng(args.seed)
-    near = np.clip(data[rng.integers(0, len(data), args.queries)] + rng.normal(0, 0.05, (args.queries, model.n_motors)),
-                   model.lo, model.hi)  # fmt: skip
-    uniform = rng.uniform(model.lo, model.hi, (args.queries, model.n_motors))
-    t0 = time.perf_counter()
-    for q in near:
-        index.query(q)
-    per_query = (time.perf_counter() - t0) / args.queries
-    s = {"entries": len(data), "queries": args.queries, "query_us": per_query * 1e6,
-         "recall_near": index.recall(near), "recall_uniform": index.recall(uniform), "nprobe": args.nprobe, "index": args.index, "ef": args.ef,
+    sets = {
+        "near": np.clip(data[rng.integers(0, len(data), args.queries)] + rng.normal(0, 0.05, (args.queries, model.n_motors)),
+                        model.lo, model.hi),
+        "uniform": rng.uniform(model.lo, model.hi, (args.queries, model.n_motors)),
+    }  # fmt: skip
+    if args.policy_queries:
+        sets["policy"] = load_queries(args.policy_queries, model.n_motors)
+    s = {"entries": len(data), "queries": {k: len(v) for k, v in sets.items()}, "index": args.index, "ef": args.ef,
+         "M": args.M, "ef_construction": args.ef_construction, "nprobe": args.nprobe,
          "thesis_query_us": 200.0, "target_query_us": 20.0, "target_recall": 0.99}  # fmt: skip
-    print(f"{len(data)} safe actions: {s['query_us']:.0f} us per single query (target <= 20 us; thesis FLANN ~200 us), "
-          f"recall {s['recall_near']:.3f} for commands near the safe set, {s['recall_uniform']:.3f} for uniform "
-          f"commands (target >= 0.99)")  # fmt: skip
+    for k, Q in sets.items():
+        s[f"query_us_{k}"] = _time_queries(index, Q) * 1e6
+        s[f"recall_{k}"] = index.recall(Q)
+    s["query_us"] = s["query_us_near"]
+    print(f"{len(data)} safe actions, {args.index}" + (f" M {args.M} ef {args.ef}" if args.index == "hnsw" else
+          f" nprobe {args.nprobe}") + "; median time per single query and recall against exact L1 search "
+          "(targets <= 20 us, >= 0.99; thesis FLANN ~200 us):")  # fmt: skip
+    what = {"near": "commands near the safe set", "uniform": "uniform commands",
+            "policy": f"the policies' unsafe commands ({args.policy_queries})"}  # fmt: skip
+    for k, Q in sets.items():
+        print(f"  {s[f'query_us_{k}']:5.1f} us, recall {s[f'recall_{k}']:.4f}: {len(Q)} {what[k]}")
     if args.out:
         Path(args.out).write_text(json.dumps(s, indent=1))
+    return 0
+
+
+def cmd_queries(args) -> int:
+    """Record what the safety layer is asked in use: each policy's commands that fail the exact check."""
+    from threadpoolctl import threadpool_limits
+
+    from ..learning.mdgps.train import _policy_controller
+    from ..model import get_robot
+    from ..physics.mujoco_sim import Simulator
+    from .safety import SafetyModel, load_database
+
+    robot = get_robot(args.robot)
+    _, manifest = load_database(args.database, robot)
+    model = SafetyModel(robot, manifest["limit_N"])
+    try:
+        noises = [float(v) for v in args.noise.split(",")]
+    except ValueError:
+        raise ValueError(
+            f"--noise {args.noise!r}: expected comma-separated shares of the range, e.g. 0.1,0.2"
+        ) from None
+    sim, ring = Simulator(robot), list(robot.meta.get("ring") or [None])
+    Q, total = [], 0
+    t0 = time.perf_counter()
+    with threadpool_limits(1):
+        for pol in args.policy:
+            for noise in noises:
+                for k in range(args.trials):
+                    ctrl = _policy_controller(pol, robot, noise, args.seed + k, 0.0)
+                    ctrl.reset()
+                    state = sim.reset(face=ring[k % len(ring)], seed=args.seed + k)
+                    M = []
+                    for _ in range(int(round(args.duration / sim.control_dt))):
+                        u = ctrl(sim.time, state)
+                        M.append(np.clip(model.nominal - u, model.lo, model.hi))
+                        state = sim.step(u)
+                    M = np.array(M)
+                    total += len(M)
+                    Q.append(M[~model.is_safe(M)])
+    Q = np.concatenate(Q)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    np.save(args.out, Q)
+    print(f"{len(Q)} of {total} commands ({len(Q) / max(total, 1):.1%}) of {len(args.policy)} policies at input noise "
+          f"{noises} failed the exact check; saved to {args.out} ({time.perf_counter() - t0:.0f} s). "
+          f"Time the lookup on them: superball safety bench --policy-queries {args.out}")  # fmt: skip
     return 0
 
 
@@ -110,6 +187,9 @@ def add_parser(sub) -> None:
         q.add_argument("--index", default="hnsw", choices=["hnsw", "ivf"],
                        help="hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)")  # fmt: skip
         q.add_argument("--ef", type=int, default=80, help="HNSW candidates per search (default: 80)")
+        q.add_argument("--M", type=int, default=16, help="HNSW links per node (default: 16)")
+        q.add_argument("--ef-construction", type=int, default=200,
+                       help="HNSW candidates while building the graph (default: 200)")  # fmt: skip
         q.add_argument("--nprobe", type=int, default=64, help="IVF cells scanned per query (default: 64)")
         if name == "query":
             q.add_argument("--motor-position", required=True, help="comma-separated motor positions [m]")
@@ -117,4 +197,23 @@ def add_parser(sub) -> None:
             q.add_argument("--queries", type=int, default=1000, help="test queries (default: 1000)")
             q.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
             q.add_argument("--out", default=None, help="write the numbers to this JSON file")
+            q.add_argument("--policy-queries", default=None, metavar="NPY",
+                           help="also time the commands recorded by superball safety queries (default: none)")  # fmt: skip
         q.set_defaults(func=fn)
+    r = ps.add_parser("queries", help="record the commands of learned policies that fail the exact check (the "
+                      "lookups the safety layer makes in use), for safety bench --policy-queries", epilog=EPILOG)  # fmt: skip
+    r.add_argument("policy", nargs="+", help="policy files (superball mdgps train)")
+    r.add_argument("--robot", default="superball-v1", help="robot (default: superball-v1)")
+    r.add_argument(
+        "--database", default="runs/safety", help="database folder, for its tension limit (default: runs/safety)"
+    )
+    r.add_argument("--trials", type=int, default=6, help="trials per policy and noise level, from the ring faces in turn "
+                   "(default: 6)")  # fmt: skip
+    r.add_argument("--duration", type=float, default=60.0, help="seconds per trial [s] (default: 60)")
+    r.add_argument("--noise", default="0.1,0.2", help="input noise levels, shares of the observation range (default: "
+                   "0.1,0.2: Table 6.1's normal condition and its 20 %% row)")  # fmt: skip
+    r.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    r.add_argument(
+        "--out", default="runs/safety/policy_queries.npy", help="output .npy (default: runs/safety/policy_queries.npy)"
+    )
+    r.set_defaults(func=cmd_queries)
