@@ -114,3 +114,33 @@ def test_single_queries_match_batched_ones_and_bad_settings_are_refused(tmp_path
     (tmp_path / "bad.npy").write_text("not numpy")
     with pytest.raises(ValueError, match="not a .npy array"):
         load_queries(tmp_path / "bad.npy", 12)
+
+
+def test_ray_mode_scales_unsafe_commands_towards_nominal_until_safe(v1, tmp_path):
+    """``ray:DIR``: an unsafe command becomes ``s x command`` (motor positions) with the largest safe
+    s on the 1/64 grid; it is exactly safe and on the segment to nominal; safe commands pass
+    unchanged; specs parse. (Whether it lies closer than the nearest database action depends on the
+    command: on the policies' unsafe commands it does, by far, see ``superball safety queries``.)"""
+    from superball.control.safety import parse_safety, safe_wrapper
+
+    model = SafetyModel(v1)
+    build_database(v1, tmp_path / "db", rays=200, chunk=100, workers=1, progress=False)
+    assert parse_safety(f"ray:{tmp_path / 'db'}") == (tmp_path / "db", "ray")
+    assert parse_safety(tmp_path / "db") == (tmp_path / "db", "nearest")
+    rng = np.random.default_rng(4)
+    cmds = model.nominal - rng.uniform(0, 0.4, (15, 12))
+    ray = safe_wrapper(lambda t, s: cmds[int(t)], v1, f"ray:{tmp_path / 'db'}")
+    near = safe_wrapper(lambda t, s: cmds[int(t)], v1, tmp_path / "db")
+    for k in range(len(cmds)):
+        mp = model.nominal - cmds[k]
+        r, n = model.nominal - ray(float(k)), model.nominal - near(float(k))
+        assert model.is_safe(np.array([r, n])).all()
+        if model.is_safe(mp[None])[0]:
+            assert np.allclose(r, mp) and np.allclose(n, mp)
+            continue
+        s = r @ mp / (mp @ mp)
+        assert np.allclose(r, s * mp) and 0 <= s < 1  # on the segment from nominal to the command
+        assert s == 63 / 64 or not model.is_safe((min(s + 1 / 64, 1.0) * mp)[None])[0]  # the grid's last safe point
+    assert ray.replaced == near.replaced > 0 and ray.moved_l1 > 0
+    with pytest.raises(ValueError, match="safety mode = 'x'"):
+        SafeController(None, model, None, mode="x")

@@ -192,7 +192,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--video", action="store_true", help="also render video.mp4 offscreen (needs EGL or OSMesa)")
     s.add_argument("--safety", default=None, metavar="DIR",
                    help="safety database (superball safety build): only commands with static cable tensions below "
-                        "its limit reach the motors (default: none)")  # fmt: skip
+                        "its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)")  # fmt: skip
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sim)
     v = sub.add_parser("view", help="open the interactive MuJoCo viewer (needs a display)", epilog=EPILOG)

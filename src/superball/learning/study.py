@@ -491,7 +491,9 @@ def add_parser(sub) -> None:
                    help="policy whose normal-condition actions are replayed open loop (column open_loop_mean)")  # fmt: skip
     t.add_argument("--safety", default=None, metavar="DIR",
                    help="safety database (superball safety build): the learned columns run behind the safety layer, "
-                        "static cable tensions < its limit (default: none)")  # fmt: skip
+                        "static cable tensions < its limit; DIR: unsafe commands replaced by the nearest safe database "
+                        "action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe "
+                        "(default: none)")  # fmt: skip
     t.add_argument("--conditions", default=None, help="comma-separated rows, e.g. 'normal,rocky' (default: all)")
     t.add_argument("--trials", type=int, default=5, help="trials per cell (default: 5)")
     t.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default: 60)")

@@ -164,6 +164,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
     database folder from ``superball safety build``: the learned columns (and the open-loop replay
     of their actions) run behind the safety layer."""
+    from ..control.safety import parse_safety
+
     if safety is not None:
         from ..control.safety import load_database
 
@@ -195,6 +197,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             for s in range(trials):
                 safe = safety if ctl not in FIXED else None
                 key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "") + (f"|{digests[ctl]}" if ctl in digests else "")
+                if safe and parse_safety(safe)[1] != "nearest":  # the replacement rule it ran with
+                    key += f"|{parse_safety(safe)[1]}"
                 if ctl not in FIXED:  # the input noise it ran with (keys before it was named had none)
                     key += f"|noise{CONDITIONS[cond].input_noise:g}"
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))

@@ -88,7 +88,8 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
         r = run_controller(sim, ctrl, duration, reset)
         replaced = getattr(policy, "replaced", 0) / max(getattr(policy, "calls", 0), 1)  # of its closed-loop run
         out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
-                    "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced})  # fmt: skip
+                    "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced,
+                    "mean_shift_l1_m": getattr(policy, "moved_l1", 0.0) / max(getattr(policy, "replaced", 0), 1)})  # fmt: skip
     d = np.array([o["distance_m"] for o in out])
     return {
         "trials": out,
@@ -148,7 +149,8 @@ def cmd_eval(args) -> int:
     print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
           f"{res['mean_m']:.2f} +- {res['std_m']:.2f} m per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over "
           f"{args.trials} trials; peak tension {max(t['peak_tension_N'] for t in res['trials']):.0f} N; "
-          + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands; "
+          + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands, moving "
+             f"them {np.mean([t['mean_shift_l1_m'] for t in res['trials']]):.2f} m (L1) on average; "
              if args.safety else "")
           + f"{time.perf_counter() - t0:.0f} s. {_thesis_line(args.noise)}")  # fmt: skip
     print(f"motor commands against accelerometer readings (Fig. 6.11): {fig}")
@@ -266,7 +268,7 @@ def add_parser(sub) -> None:
     e.add_argument("--open-loop", action="store_true", help="replay the policy's actions of each trial open loop")
     e.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     e.add_argument("--safety", default=None, metavar="DIR",
-                   help="safety database (superball safety build): run the policy behind the safety layer (default: none)")  # fmt: skip
+                   help="safety database (superball safety build): run the policy behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)")  # fmt: skip
     e.add_argument("--out", default=None, help="write the results as JSON here")
     e.add_argument("--figure", default=None,
                    help="Fig. 6.11 (motor commands against accelerometer readings, 20 s) here (default: "
@@ -319,7 +321,10 @@ def _gap_parser(ps) -> None:
         default = getattr(d, name.replace("-", "_"))
         g.add_argument(f"--{name}", type=float, default=default, help=f"{hlp} (default: {default:g}{unit})")
     g.add_argument(
-        "--safety", default=None, metavar="DIR", help="run the policy behind this safety database (default: none)"
+        "--safety",
+        default=None,
+        metavar="DIR",
+        help="run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
     )
     g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     g.add_argument("--out", default="runs/reality-gap", help="run folder (default: runs/reality-gap)")
