@@ -351,3 +351,37 @@ def test_a_policy_seed_drives_the_chain_and_its_training_steps_count(tmp_path):
     ctrl = PolicyController(MLPPolicy.load(seed), get_robot("superball-v1"), "full")
     state = env.sim.reset(face=env.sim.robot.meta["ring"][0], seed=cfg.seed)
     assert np.allclose(cmds[0][0], ctrl(0.0, state))
+
+
+def test_training_behind_the_safety_layer_records_and_learns_safe_actions(tmp_path):
+    """``safety``: the sampled commands pass through the layer (the samples record what reached the
+    motors) and the MLP regresses on the local actions after it."""
+    from superball.control.safety import SafetyModel, build_database, safe_wrapper
+    from superball.learning.mdgps.algorithm import collect, update_global
+    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.lqr import LinearGaussianPolicy
+    from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+    from superball.learning.mdgps.train import TrainConfig, train
+    from superball.model import get_robot
+
+    v1 = get_robot("superball-v1")
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    with pytest.raises(ValueError, match="not a safety database"):
+        TrainConfig(safety=str(tmp_path))
+    env = SuperballMDGPSEnv(T=4, noise=0.0, dropout=0.0)
+    env.safety = safe_wrapper(None, v1, f"ray:{tmp_path / 'db'}")
+    model = SafetyModel(v1)
+    # local policy commanding deep retractions: unsafe, replaced
+    pol = LinearGaussianPolicy(np.zeros((4, 12, env.dx)), np.repeat((model.nominal - 0.35)[None], 4, 0),
+                               np.repeat(1e-6 * np.eye(12)[None], 4, 0))  # fmt: skip
+    s = collect(env, env.conditions[0], pol, 2, np.random.default_rng(0))
+    mp = model.nominal - s.U.reshape(-1, 12)
+    assert model.is_safe(mp).all() and env.safety.replaced == 8
+    mlp = MLPPolicy(12, 12, (8, 8, 8), epochs=200)
+    update_global(mlp, [(s, pol)], safety=env.safety)
+    out = mlp(s.Ob.reshape(-1, 12))
+    assert np.abs(out - s.U.reshape(-1, 12)).max() < np.abs(out - (model.nominal - 0.35)).max()  # learned the safe ones
+    cfg = TrainConfig(conditions=1, T=3, samples=2, iterations=1, epochs=1, init="nominal", hidden=(8, 8, 8),
+                      prior_tuples=50, noise=0, dropout=0, safety=str(tmp_path / "db"))  # fmt: skip
+    h = train(cfg, tmp_path / "run", progress=False)["history"]
+    assert h[0]["safety_replaced"] == 0.0  # nominal commands are safe

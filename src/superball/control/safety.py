@@ -325,6 +325,16 @@ class SafeController:
         self.moved_l1 += float(np.abs(safe - mp).sum())
         return self.model.nominal - safe
 
+    def safe_batch(self, targets: np.ndarray) -> np.ndarray:
+        """:meth:`safe_targets` for many rest-length targets (n, n_motors) [m] at once (one batched
+        exact check; the counters are not touched): e.g. the regression targets of a policy trained
+        behind the layer."""
+        mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
+        for i in np.flatnonzero(~self.model.is_safe(mp)):
+            safe = self.ray_safe(mp[i]) if self.mode == "ray" else None
+            mp[i] = self.index.query(mp[i])[0][0].astype(float) if safe is None else safe
+        return self.model.nominal - mp
+
     def __call__(self, t: float, state=None) -> np.ndarray:
         return self.safe_targets(self.controller(t, state))
 

@@ -57,6 +57,8 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
                 u = global_policy(o[None])[0] + rng.normal(0.0, global_policy.sigma)
             else:
                 u = policy.act(t, x, rng)
+            if getattr(env, "safety", None) is not None:  # the action that reaches the motors
+                u = env.safety.safe_targets(u)
             X[i, t], U[i, t] = x, u
             L[i, t] = env.cost(x, u)
             if t < T - 1:
@@ -130,8 +132,11 @@ def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussia
     return cs.predicted_cost
 
 
-def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaussianPolicy]], seed: int = 0) -> float:
-    """Regress the MLP on the local controllers' mean actions at the sampled states (precision-weighted)."""
+def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaussianPolicy]], seed: int = 0,
+                  safety=None) -> float:  # fmt: skip
+    """Regress the MLP on the local controllers' mean actions at the sampled states (precision-weighted);
+    with ``safety`` (a :class:`~superball.control.safety.SafeController`) on those actions after the
+    safety layer, so that the policy learns commands that reach the motors unchanged."""
     Ob, U, P = [], [], []
     for s, pol in data:
         N, T, _ = s.X.shape
@@ -139,7 +144,10 @@ def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaus
             Ob.append(s.Ob[:, t])
             U.append(s.X[:, t] @ pol.K[t].T + pol.k[t])
             P.append(np.repeat(np.linalg.inv(pol.Sigma[t])[None], N, axis=0))
-    return global_policy.fit(np.vstack(Ob), np.vstack(U), np.vstack(P), seed=seed)
+    U = np.vstack(U)
+    if safety is not None:
+        U = safety.safe_batch(U)
+    return global_policy.fit(np.vstack(Ob), U, np.vstack(P), seed=seed)
 
 
 def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> float:
@@ -187,6 +195,7 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
         update_local(env, cs, s, pibar, tm)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
-    global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)))
+    global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)),
+                                            safety=getattr(env, "safety", None))  # fmt: skip
     clock("global", t0)
     return costs

@@ -21,7 +21,7 @@ def cmd_train(args) -> int:
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
                       chains=args.chains, sample_from=args.sample_from, init_from=args.init_from,
                       prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
-                      eval_trials=args.eval_trials, eval_noise=args.eval_noise)  # fmt: skip
+                      eval_trials=args.eval_trials, eval_noise=args.eval_noise, safety=args.safety)  # fmt: skip
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise ValueError(
@@ -211,6 +211,11 @@ def add_parser(sub) -> None:
                         "(no safety layer) and keep the best as policy_best.npz; these steps train nothing and are "
                         "reported apart from the budget (default: 0, never)")  # fmt: skip
     t.add_argument("--eval-trials", type=int, default=3, help="trials per evaluation (default: 3)")
+    t.add_argument("--safety", default=None, metavar="DIR",
+                   help="train behind the safety layer, as the thesis did: every sampled command passes through it "
+                        "and the MLP learns the actions after it; DIR: nearest safe database action, ray:DIR: the "
+                        "command scaled towards nominal until safe; about 5 ms of exact check per step "
+                        "(default: none)")  # fmt: skip
     t.add_argument("--eval-noise", type=float, default=0.1,
                    help="input noise of those trials, share of each observation's range (default: 0.1, Table 6.1's "
                         "normal condition)")  # fmt: skip

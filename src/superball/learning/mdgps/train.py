@@ -64,6 +64,11 @@ class TrainConfig:
             seed controller (``init``) run closed loop from each chain's start face, on the
             observations it saw (with the training noise and drop-out); 0: no pretraining. Its
             environment steps count towards ``max_env_steps``.
+        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, see
+            :func:`superball.control.safety.parse_safety`) in the training loop, as in the thesis
+            ("embedded into both training and testing"): every sampled command passes through it (the
+            executed action is what the samples record) and the global policy is regressed on the
+            local controllers' actions after it; the evaluations run behind it too. None: no layer.
         eval_every / eval_trials / eval_noise: every ``eval_every`` iterations (0: never) run the
             global policy for ``eval_trials`` 60 s trials from the ring faces in turn with input noise
             ``eval_noise`` (share of the range; 0.1: Table 6.1's normal condition, the thesis's
@@ -109,6 +114,7 @@ class TrainConfig:
     eval_every: int = 0
     eval_trials: int = 3
     eval_noise: float = 0.1
+    safety: str | None = None
 
     @property
     def total(self) -> int:
@@ -132,6 +138,10 @@ class TrainConfig:
         elif self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
                              "'policy:PATH'")  # fmt: skip
+        if self.safety is not None:
+            from ...control.safety import load_database
+
+            load_database(self.safety)  # a clear error now: not a database folder
         if not 0.0 <= self.eval_noise < 1.0:
             raise ValueError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
         if self.eval_every < 0:
@@ -244,7 +254,8 @@ def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, hist
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
-        r = evaluate_policy(tmp, cfg.robot, 60.0, cfg.eval_trials, noise=cfg.eval_noise, seed=cfg.seed)
+        r = evaluate_policy(tmp, cfg.robot, 60.0, cfg.eval_trials, noise=cfg.eval_noise, seed=cfg.seed,
+                            safety=cfg.safety)  # fmt: skip
     finally:
         tmp.unlink(missing_ok=True)
     best = max((h["eval_m_per_60s"] for h in history if "eval_m_per_60s" in h), default=-np.inf)
@@ -336,6 +347,10 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     env.conditions = tuple(range(cfg.total))
     env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
     env.inherited_env_steps = 0
+    if cfg.safety:
+        from ...control.safety import safe_wrapper
+
+        env.safety = safe_wrapper(None, env.sim.robot, cfg.safety)
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
         env.inherited_env_steps = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
@@ -399,6 +414,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions],
                "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
+        if getattr(env, "safety", None) is not None:  # share of the sampled commands the layer replaced
+            rec["safety_replaced"] = env.safety.replaced / max(env.safety.calls, 1)
+            env.safety.reset()
         if cfg.eval_every and ((it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations):
             rec.update(_evaluate(out, cfg, policy, env, it, history))
             if rec["best_so_far"]:  # written before the checkpoint that records it
