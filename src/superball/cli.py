@@ -12,6 +12,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, for offs
 EPILOG = "All quantities are SI (m, kg, s, N). Errors name the file, field and value."
 
 
+def float_list(text: str, option: str, example: str) -> list[float]:
+    """Comma-separated numbers of a command-line option, or a clear error naming it."""
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: give comma-separated numbers, e.g. {example}") from None
+
+
 def _robot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--robot",

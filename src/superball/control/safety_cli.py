@@ -130,12 +130,9 @@ def cmd_queries(args) -> int:
     robot = get_robot(args.robot)
     _, manifest = load_database(args.database, robot)
     model = SafetyModel(robot, manifest["limit_N"])
-    try:
-        noises = [float(v) for v in args.noise.split(",")]
-    except ValueError:
-        raise ValueError(
-            f"--noise {args.noise!r}: expected comma-separated shares of the range, e.g. 0.1,0.2"
-        ) from None
+    from ..cli import float_list
+
+    noises = float_list(args.noise, "--noise", "0.1,0.2 (shares of the observation range)")
     sim, ring = Simulator(robot), list(robot.meta.get("ring") or [None])
     Q, total = [], 0
     t0 = time.perf_counter()

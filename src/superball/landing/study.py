@@ -206,12 +206,9 @@ def cmd_rods(args) -> int:
 
     out = _begin(args)
     if args.lengths is not None:
-        try:
-            lengths = [float(x) for x in args.lengths.split(",")]
-        except ValueError:
-            raise ValueError(
-                f"--lengths {args.lengths!r}: give comma-separated rod lengths in m, e.g. 1.5,2,4"
-            ) from None
+        from ..cli import float_list
+
+        lengths = float_list(args.lengths, "--lengths", "1.5,2,4 (rod lengths in m)")
     else:
         if args.step <= 0 or args.max < args.min:
             raise ValueError(f"--min {args.min} --max {args.max} --step {args.step}: need step > 0 and max >= min")
