@@ -31,8 +31,11 @@ from superball.model import get_robot
 #: commands of the Table 6.1 policies that failed the exact check (``superball safety queries``, see
 #: the .json beside it): the lookups the safety layer makes in use
 POLICY_QUERIES = Path(__file__).parent / "data" / "policy_queries_v1.npy"
-#: index settings timed: the default, and a wider graph searched less deeply
-INDEXES = {"hnsw": {"kind": "hnsw"}, "hnsw-M32-ef32": {"kind": "hnsw", "M": 32, "ef": 32, "ef_construction": 400},
+#: index settings timed: the default (recall >= 0.99 on every query set), and wider graphs searched
+#: less deeply (faster, lower recall on the synthetic sets)
+INDEXES = {"hnsw": {"kind": "hnsw"},
+           "hnsw-M32-ef32": {"kind": "hnsw", "M": 32, "ef": 32, "ef_construction": 400},
+           "hnsw-M32-ef24": {"kind": "hnsw", "M": 32, "ef": 24, "ef_construction": 400},
            "ivf": {"kind": "ivf"}}  # fmt: skip
 
 
