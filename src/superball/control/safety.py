@@ -182,9 +182,11 @@ class SafeActionIndex:
     hierarchical navigable small-world graph searched directly in L1 (``M`` links per node,
     ``ef`` candidates per search), or ``kind="ivf"`` an inverted-file index (IVF-Flat) with
     ``nlist`` L1 k-means cells (default 4 sqrt(N)), of which ``nprobe`` are scanned exactly.
-    :meth:`recall` measures either against the exact scan. On 40 000 v1 entries, single queries,
-    one thread (``superball safety bench``): HNSW M 16, ef 80: 51 us, recall 0.994 / 0.992 (near /
-    uniform commands); ef 64: 43 us, 0.992 / 0.980; IVF nprobe 64 of 800: 45 us, 0.992 / 0.988.
+    :meth:`recall` measures either against the exact scan. On 40 000 v1 entries, median single
+    query, one thread (``superball safety bench --policy-queries``; near the safe set / uniform /
+    the Table 6.1 policies' unsafe commands): HNSW M 16, ef 80 (default) 60 / 56 / 41 us at recall
+    0.994 / 0.992 / 0.9985; M 32, ef 24, ``ef_construction`` 400: 30-35 / 28-29 / 19-20 us at
+    0.983 / 0.938 / 0.994. Recall decides how close a replacement is, never whether it is safe.
 
     Args:
         data: safe motor positions (N, n_motors) [m].
