@@ -72,7 +72,7 @@ class TrainConfig:
         eval_every / eval_trials / eval_noise: every ``eval_every`` iterations (0: never) run the
             global policy for ``eval_trials`` 60 s trials from the ring faces in turn with input noise
             ``eval_noise`` (share of the range; 0.1: Table 6.1's normal condition, the thesis's
-            training conditions; no safety layer) and keep the best one as ``policy_best.npz``; these
+            training conditions; behind ``safety`` when given) and keep the best one as ``policy_best.npz``; these
             evaluation steps do not train anything and are reported apart from ``max_env_steps``.
         start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
             ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
