@@ -25,6 +25,7 @@ import numpy as np
 
 from report import machine, report
 from superball.control.safety import SafeActionIndex, SafetyModel, build_database, load_database
+from superball.control.safety_cli import time_queries
 from superball.learning.mdgps.train import TrainConfig, train
 from superball.model import get_robot
 
@@ -54,14 +55,7 @@ def lookup(data: np.ndarray, model: SafetyModel, settings: dict, queries: int, r
         sets["policy"] = np.load(POLICY_QUERIES)
     out = {"settings": settings}
     for name, Q in sets.items():
-        runs = []
-        for _ in range(repeats):
-            t = np.empty(len(Q))
-            for k, q in enumerate(Q):
-                t0 = time.perf_counter()
-                index.query(q)
-                t[k] = time.perf_counter() - t0
-            runs.append(float(np.median(t)) * 1e6)
+        runs = [time_queries(index, Q) * 1e6 for _ in range(repeats)]
         out[f"query_us_{name}"] = statistics.median(runs)
         out[f"runs_us_{name}"] = runs
         out[f"recall_{name}"] = index.recall(Q)

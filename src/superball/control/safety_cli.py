@@ -64,7 +64,7 @@ def cmd_query(args) -> int:
     return 0
 
 
-def _time_queries(index, Q: np.ndarray) -> float:
+def time_queries(index, Q: np.ndarray) -> float:
     """Median seconds per single query over ``Q`` (n, n_motors), each query timed alone."""
     t = np.empty(len(Q))
     for k, q in enumerate(Q):
@@ -103,7 +103,7 @@ def cmd_bench(args) -> int:
          "M": args.M, "ef_construction": args.ef_construction, "nprobe": args.nprobe,
          "thesis_query_us": 200.0, "target_query_us": 20.0, "target_recall": 0.99}  # fmt: skip
     for k, Q in sets.items():
-        s[f"query_us_{k}"] = _time_queries(index, Q) * 1e6
+        s[f"query_us_{k}"] = time_queries(index, Q) * 1e6
         s[f"recall_{k}"] = index.recall(Q)
     s["query_us"] = s["query_us_near"]
     print(f"{len(data)} safe actions, {args.index}" + (f" M {args.M} ef {args.ef}" if args.index == "hnsw" else

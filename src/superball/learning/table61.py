@@ -197,8 +197,9 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             for s in range(trials):
                 safe = safety if ctl not in FIXED else None
                 key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "") + (f"|{digests[ctl]}" if ctl in digests else "")
-                if safe and parse_safety(safe)[1] != "nearest":  # the replacement rule it ran with
-                    key += f"|{parse_safety(safe)[1]}"
+                mode = parse_safety(safe)[1] if safe else "nearest"
+                if mode != "nearest":  # the replacement rule it ran with
+                    key += f"|{mode}"
                 if ctl not in FIXED:  # the input noise it ran with (keys before it was named had none)
                     key += f"|noise{CONDITIONS[cond].input_noise:g}"
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
