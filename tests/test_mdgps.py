@@ -63,6 +63,9 @@ def test_kl_bounded_update_respects_the_bound_and_lowers_the_cost():
     np.testing.assert_allclose(loose.policy.K, opt.K, rtol=1e-3, atol=1e-6)
     with pytest.raises(ValueError, match="epsilon"):
         kl_bounded_update(dyn, cost, prior, 0.0, mu0, S0)
+    bad = LinearGaussianPolicy(prior.K, prior.k, -prior.Sigma)  # no Gaussian: a clear error, not a None policy
+    with pytest.raises(np.linalg.LinAlgError, match="every eta"):
+        kl_bounded_update(dyn, cost, bad, 1.0, mu0, S0)
 
 
 def test_dynamics_fitting_recovers_a_known_linear_system():
@@ -145,6 +148,54 @@ def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
     np.testing.assert_allclose(np.concatenate(res).std(0), glob.sigma, rtol=0.15)
 
 
+def test_mdgps_step_rule_judges_the_global_policy_with_one_multiplier():
+    from superball.learning.mdgps.algorithm import ConditionState, mdgps_step_rule
+
+    pol = LinearGaussianPolicy(np.zeros((2, 1, 1)), np.zeros((2, 1)), np.ones((2, 1, 1)))
+
+    def states(eps=(1.0, 4.0)):
+        out = {c: ConditionState(pol, e) for c, e in enumerate(eps)}
+        # last step: anchors cost -1 and -3, the KL steps promised -2 and -4 (predicted improvement 1)
+        out[0].anchor_cost, out[0].predicted_cost = -1.0, -2.0
+        out[1].anchor_cost, out[1].predicted_cost = -3.0, -4.0
+        return out
+
+    # realised as predicted on average (one condition better, one worse): grow, by the clip 5
+    s = states()
+    assert mdgps_step_rule(s, {0: -3.0, 1: -3.0}) == 5.0
+    assert [s[0].epsilon, s[1].epsilon] == [5.0, 20.0] and [s[0].anchor_cost, s[1].anchor_cost] == [-3.0, -3.0]
+    # half the predicted improvement: keep the step; none: halve it; worse: shrink, down to 0.1
+    for new, mult in (((-1.5, -3.5), 1.0), ((-1.0, -3.0), 0.5), ((0.0, -2.0), 1.0 / 4.0), ((5.0, 3.0), 0.1)):
+        s = states()
+        assert mdgps_step_rule(s, dict(enumerate(new))) == pytest.approx(mult)
+        assert s[1].epsilon == pytest.approx(4.0 * mult)
+    # the first iteration has no previous step: nothing changes but the anchors' costs are kept
+    s = {0: ConditionState(pol, 2.0)}
+    assert mdgps_step_rule(s, {0: -1.0}) is None and s[0].epsilon == 2.0 and s[0].anchor_cost == -1.0
+
+
+def test_mdgps_iterations_keep_improving_under_the_step_rule():
+    from superball.learning.mdgps.algorithm import ConditionState, collect, iteration
+    from superball.learning.mdgps.global_policy import MLPPolicy
+
+    env = PointMass()
+    rng = np.random.default_rng(1)
+    init = LinearGaussianPolicy(np.zeros((env.T, 2, 4)), np.zeros((env.T, 2)), np.repeat(np.eye(2)[None], env.T, 0))
+    states = {c: ConditionState(init, epsilon=2.0, prior=GMMPrior(components=2)) for c in env.conditions}
+    glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=100, sigma=np.full(2, 0.1))
+    costs, mults = [], []
+    for _ in range(4):
+        costs.append(np.mean(list(iteration(env, states, glob, 8, rng).values())))
+        mults.append(glob.last_step_mult)
+        assert states[0].epsilon == states[1].epsilon  # one step size for all conditions
+    assert mults[0] is None and all(0.1 <= m <= 5.0 for m in mults[1:]) and states[0].epsilon > 2.0
+    assert costs[-1] < costs[1] < costs[0]
+    g = np.mean([collect(env, c, None, 8, rng, glob, use_global=True).mean_cost for c in env.conditions])
+    assert g < 0.7 * costs[0]  # and the global policy with it (23.3 against 37.6 when written)
+    with pytest.raises(ValueError, match="step_rule"):
+        iteration(env, states, glob, 8, rng, step_rule="classic")
+
+
 def test_superball_mdgps_environment_state_cost_and_dropout():
     from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
 
@@ -219,6 +270,16 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     # other settings on resume are refused; the policy file drives the simulator as policy:FILE
     with pytest.raises(ValueError, match="other settings"):
         train(TrainConfig(iterations=3, **{**kw, "samples": 3}), tmp_path / "b", resume=True, progress=False)
+    # a run from before --step-rule adapted its steps by the local rule: it resumes only with that rule
+    import json
+
+    meta = json.loads((tmp_path / "b" / "state.json").read_text())
+    del meta["config"]["step_rule"]
+    (tmp_path / "b" / "state.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="'step_rule': 'local'"):
+        train(TrainConfig(iterations=3, **kw), tmp_path / "b", resume=True, progress=False)
+    resumed_old = train(TrainConfig(iterations=3, step_rule="local", **kw), tmp_path / "b", resume=True, progress=False)
+    assert resumed_old["iterations_done"] == 3
     # a new run may start from another run's last iteration with other noise; its steps count
     warm = train(TrainConfig(iterations=1, noise=0.05, init_from=str(tmp_path / "a"), **kw), tmp_path / "c",
                  progress=False)  # fmt: skip

@@ -2,9 +2,10 @@
 
 ``collect`` → ``fit_dynamics`` (per condition, GMM prior) → ``linearize_global`` (the global
 policy as a TVLG controller, by regression of its actions on the sampled states) →
-``update_local`` (KL-bounded LQR towards lower cost) → ``update_global`` (precision-weighted
-regression of the MLP on the local controllers' mean actions) → ``adapt_step`` (the step size:
-predicted against actual improvement, in floating point).
+``mdgps_step_rule`` (the step size: the global policy's predicted against actual improvement,
+in floating point; ``adapt_step`` is the per-condition rule on the local policies' sample costs)
+→ ``update_local`` (KL-bounded LQR towards lower cost) → ``update_global`` (precision-weighted
+regression of the MLP on the local controllers' mean actions).
 
 An environment provides ``dx``, ``du``, ``T``, ``conditions``, ``reset(condition, rng) -> x0``,
 ``step(x, u) -> x_next``, ``observe(x) -> o``, ``cost(x, u) -> float`` and
@@ -79,13 +80,18 @@ def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e
     ``relative_reg`` (default: 1 when there are fewer samples than state dimensions, else 0) adds
     a ridge of that multiple of the mean state variance: with N samples and dx > N state
     dimensions the plain fit interpolates the N points with arbitrary gains, and a local policy
-    held near that fit stops working (observed on SUPERball: 5 samples, 96-D state)."""
+    held near that fit stops working (observed on SUPERball: 5 samples, 96-D state). GPS's
+    alternative, a Gaussian prior over the (state, action) pairs of all time steps, predicted the
+    global policy's actions on new samples of SUPERball's chain worse than this ridge (error 0.37
+    and 0.19 of the actions' spread against 0.30 and 0.12, two conditions)."""
     N, T, dx = samples.X.shape
     du = samples.U.shape[2]
     K, k, S = np.zeros((T, du, dx)), np.zeros((T, du)), np.zeros((T, du, du))
+    obs = samples.Oc if samples.Oc is not None else samples.Ob
+    Ug = global_policy(obs.reshape(N * T, -1)).reshape(N, T, du)
+    sig2 = np.diag(np.asarray(global_policy.sigma, float) ** 2)
     for t in range(T):
-        x = samples.X[:, t]
-        u = global_policy((samples.Oc if samples.Oc is not None else samples.Ob)[:, t])
+        x, u = samples.X[:, t], Ug[:, t]
         xm, um = x.mean(0), u.mean(0)
         Cxx = (x - xm).T @ (x - xm) / N
         rr = relative_reg if relative_reg is not None else (1.0 if N <= dx else 0.0)
@@ -94,7 +100,7 @@ def linearize_global(global_policy: MLPPolicy, samples: Samples, reg: float = 1e
         K[t] = np.linalg.solve(Cxx, Cux.T).T
         k[t] = um - K[t] @ xm
         r = u - x @ K[t].T - k[t]
-        S[t] = np.diag(np.asarray(global_policy.sigma, float) ** 2) + r.T @ r / N
+        S[t] = sig2 + r.T @ r / N
     return LinearGaussianPolicy(K, k, S)
 
 
@@ -109,27 +115,48 @@ class ConditionState:
     predicted_cost: float | None = None
     eta: float | None = None  # the last KL step's dual variable (starts the next search)
     last_cost: float | None = None
+    anchor_cost: float | None = None  # the KL anchor's (linearised global policy's) Laplace cost, last step
+
+
+def fit_local_dynamics(cs: ConditionState, samples: Samples, timings: dict | None = None) -> LinearDynamics:
+    """Add the samples to the condition's GMM prior and fit its per-step dynamics (``cs.dynamics``).
+    ``timings``: seconds added under ``dynamics``."""
+    t0 = time.perf_counter()
+    if len(samples.X) < 2:
+        raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(samples.X)}")
+    cs.prior.update(samples.X, samples.U)
+    cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
+    if timings is not None:
+        timings["dynamics"] = timings.get("dynamics", 0.0) + time.perf_counter() - t0
+    return cs.dynamics
+
+
+def initial_state_distribution(env, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """(mu0 (dx,), S0 (dx, dx)): the Gaussian of the samples' first states (+ 1e-6 I)."""
+    x0 = samples.X[:, 0]
+    return x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
+
+
+def local_step(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
+               timings: dict | None = None) -> float:  # fmt: skip
+    """The KL-bounded LQR step around ``pibar`` under ``cs.dynamics`` (fitted first); returns the
+    predicted expected cost of the new local policy. ``timings``: seconds added under ``local``."""
+    t0 = time.perf_counter()
+    mu0, S0 = initial_state_distribution(env, samples)
+    step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0, eta0=cs.eta)
+    cs.policy, cs.eta = step.policy, step.eta
+    cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
+    if timings is not None:
+        timings["local"] = timings.get("local", 0.0) + time.perf_counter() - t0
+    return cs.predicted_cost
 
 
 def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
                  timings: dict | None = None) -> float:  # fmt: skip
     """Fit dynamics and take the KL-bounded step; returns the predicted expected cost of the new policy.
     ``timings``: seconds added under ``dynamics`` (GMM prior + fit) and ``local`` (KL-bounded LQR)."""
-    t0 = time.perf_counter()
-    cs.prior.update(samples.X, samples.U)
-    cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
-    t1 = time.perf_counter()
-    x0 = samples.X[:, 0]
-    if len(x0) < 2:
-        raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(x0)}")
-    mu0, S0 = x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
-    step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0, eta0=cs.eta)
-    cs.policy, cs.eta = step.policy, step.eta
-    cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
-    if timings is not None:
-        timings["dynamics"] = timings.get("dynamics", 0.0) + t1 - t0
-        timings["local"] = timings.get("local", 0.0) + time.perf_counter() - t1
-    return cs.predicted_cost
+    fit_local_dynamics(cs, samples, timings)
+    return local_step(env, cs, samples, pibar, timings)
 
 
 def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaussianPolicy]], seed: int = 0,
@@ -151,7 +178,9 @@ def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaus
 
 
 def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> float:
-    """Step-size rule: eps *= predicted / (2 (predicted - actual)), clipped to [0.1, 10]x and ``eps_range``.
+    """Per-condition step-size rule on the local policies' sample costs (``step_rule="local"``):
+    eps *= predicted / (2 (predicted - actual)), clipped to [0.1, 10]x and ``eps_range``, with
+    predicted = last sample cost - the LQR's predicted cost and actual = last - new sample cost.
 
     All in floating point (the 2017 release accumulated costs in integers)."""
     if cs.last_cost is not None and cs.predicted_cost is not None:
@@ -163,19 +192,61 @@ def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> fl
     return cs.epsilon
 
 
+STEP_RULES = ("mdgps", "local")
+
+
+def mdgps_step_rule(states: dict, anchor_costs: dict, eps_range=(1e-3, 1e3)) -> float | None:
+    """The MDGPS step-size rule (Montgomery & Levine 2016), one multiplier for all conditions.
+
+    The step is a mirror-descent step of the *global* policy, so it is judged by the linearised
+    global policy, all costs under the Laplace (linear-Gaussian) estimate, averaged over conditions:
+
+    * predicted = mean_c [L(pibar_c^prev; dyn_c^prev) - L(p_c^prev; dyn_c^prev)]: what the last
+      KL step promised over its anchor, under the dynamics fitted then (``cs.anchor_cost`` and
+      ``cs.predicted_cost``);
+    * actual = mean_c [L(pibar_c^prev; dyn_c^prev) - L(pibar_c^now; dyn_c^now)]: how much the global
+      policy, retrained and linearised on the new samples, improved under the new dynamics
+      (``anchor_costs[c]``).
+
+    Every epsilon is multiplied by predicted / (2 max(1e-4, predicted - actual)), clipped to
+    [0.1, 5] (0.5 when nothing was predicted) and to ``eps_range``. Comparing Laplace estimates
+    with Laplace estimates keeps the model's bias out of the ratio; the mean over conditions keeps
+    a few noisy conditions from setting the step. Returns the multiplier, or None when there is no
+    previous step yet (nothing changes). Also records ``anchor_costs`` as the next ``anchor_cost``."""
+    prev = [c for c in anchor_costs if states[c].anchor_cost is not None and states[c].predicted_cost is not None]
+    mult = None
+    if prev:
+        base = np.mean([states[c].anchor_cost for c in prev])
+        predicted = float(base - np.mean([states[c].predicted_cost for c in prev]))
+        actual = float(base - np.mean([anchor_costs[c] for c in prev]))
+        mult = float(np.clip(predicted / (2.0 * max(1e-4, predicted - actual)), 0.1, 5.0)) if predicted > 0 else 0.5
+        for c in prev:
+            states[c].epsilon = float(np.clip(states[c].epsilon * mult, *eps_range))
+    for c, v in anchor_costs.items():
+        states[c].anchor_cost = float(v)
+    return mult
+
+
 def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
               anchor_global: bool = True, on_samples=None, timings: dict | None = None,
-              sample_global: bool = False) -> dict:  # fmt: skip
+              sample_global: bool = False, step_rule: str = "mdgps") -> dict:  # fmt: skip
     """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
 
+    Per condition: collect, fit the dynamics, linearise the global policy on the samples; then the
+    step sizes (``step_rule``: ``mdgps``, :func:`mdgps_step_rule`, or ``local``, :func:`adapt_step`);
+    then every condition's KL-bounded step; then the global regression on all of them.
     ``anchor_global=False`` bounds each local step around the previous local policy instead of the
     linearised global policy (an ablation); ``on_samples(condition, samples)`` is called right
     after each condition's rollouts (e.g. to chain the next condition's start).
     ``sample_global``: roll out the (noisy) global policy instead of the local ones, once it has been
     trained (the on-policy variant of MDGPS; the first iteration samples the local policies). The global
-    regression's final loss is left in ``global_policy.last_loss``. ``timings``: seconds per step
-    (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``) are added to this dict."""
-    costs, data = {}, []
+    regression's final loss is left in ``global_policy.last_loss``; the step multiplier of the
+    ``mdgps`` rule in ``global_policy.last_step_mult`` (None before there is a previous step).
+    ``timings``: seconds per step (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``)
+    are added to this dict."""
+    if step_rule not in STEP_RULES:
+        raise ValueError(f"step_rule = {step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
+    costs, data, fitted, anchor_costs = {}, [], {}, {}
     tm = timings if timings is not None else {}
 
     def clock(key, t0):
@@ -188,11 +259,25 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
             on_samples(c, s)
         clock("collect", t0)
         costs[c] = s.mean_cost
-        adapt_step(cs, s.mean_cost)
+        if step_rule == "local":
+            adapt_step(cs, s.mean_cost)
+        else:
+            cs.last_cost = s.mean_cost
+        fit_local_dynamics(cs, s, tm)
         t0 = time.perf_counter()
         pibar = linearize_global(global_policy, s) if global_policy.stats and anchor_global else cs.policy
         clock("linearize", t0)
-        update_local(env, cs, s, pibar, tm)
+        if step_rule == "mdgps":
+            t0 = time.perf_counter()
+            anchor_costs[c] = expected_cost(
+                cs.dynamics, pibar, env.quadratic_cost(), *initial_state_distribution(env, s)
+            )
+            clock("local", t0)
+        fitted[c] = (s, pibar)
+    global_policy.last_step_mult = mdgps_step_rule(states, anchor_costs) if step_rule == "mdgps" else None
+    for c, cs in states.items():
+        s, pibar = fitted[c]
+        local_step(env, cs, s, pibar, tm)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
     global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)),

@@ -237,6 +237,11 @@ def kl_bounded_update(dyn: LinearDynamics, cost: QuadraticCost, prior: LinearGau
             lo = mid
     if best is None:
         pol, kl = solve(hi)
+        if pol is None:
+            raise np.linalg.LinAlgError(
+                f"KL step: the LQR failed for every eta up to {np.exp(hi):.3g} (Q_uu not positive definite); "
+                "the anchor policy's covariance must be positive definite and the dynamics finite"
+            )
         best = (pol, hi, kl)
     pol, log_eta, kl = best
     return KLStep(pol, float(np.exp(log_eta)), kl, epsilon, it)

@@ -31,7 +31,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from .algorithm import ConditionState, iteration
+from .algorithm import STEP_RULES, ConditionState, iteration
 from .global_policy import MLPPolicy
 from .lqr import LinearGaussianPolicy
 from .superball_env import SuperballMDGPSEnv
@@ -80,6 +80,11 @@ class TrainConfig:
         anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
             policy) or ``local`` (ablation: around the previous local policy, as plain
             trajectory optimisation; the global policy is still trained on the results).
+        step_rule: how the KL bounds adapt: ``mdgps`` (the MDGPS rule of Montgomery & Levine: one
+            multiplier for all conditions from the linearised global policy's predicted against
+            actual improvement, Laplace estimates, :func:`~.algorithm.mdgps_step_rule`) or ``local``
+            (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`;
+            the rule of the runs before this option existed).
         sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
             noisy global policy once trained, on-policy MDGPS).
         init_from: another run folder to start from (its local policies, dynamics priors, chain
@@ -107,6 +112,7 @@ class TrainConfig:
     prior_tuples: int = 1200
     anchor: str = "global"
     sample_from: str = "local"
+    step_rule: str = "mdgps"
     init_from: str | None = None
     start_faces: str = "first"
     chains: int = 1
@@ -130,6 +136,8 @@ class TrainConfig:
             )
         if self.anchor not in ("global", "local"):
             raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"step_rule = {self.step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
         if self.sample_from not in ("local", "global"):
             raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
         if self.init.startswith("policy:"):
@@ -288,7 +296,7 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
-                                    "predicted_cost": cs.predicted_cost} for c, cs in states.items()}}  # fmt: skip
+                                    "predicted_cost": cs.predicted_cost, "anchor_cost": cs.anchor_cost} for c, cs in states.items()}}  # fmt: skip
     (out / "state.tmp.json").write_text(json.dumps(meta, indent=1, default=float))
     (out / "state.tmp.json").replace(out / "state.json")
 
@@ -300,6 +308,13 @@ def _policy_info(cfg: TrainConfig, env, env_steps: int | None = None) -> dict:
     return info
 
 
+def _saved_config(meta: dict) -> dict:
+    """A run's settings from its state.json: settings added later get their defaults, except
+    ``step_rule``, which a run from before the option had as ``local``."""
+    saved = {**asdict(TrainConfig()), "step_rule": "local", **meta["config"]}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
+
+
 def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
     with threadpool_limits(1):  # the GMM priors are refitted here
         return _load_state(out, cfg, env)
@@ -307,8 +322,7 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
 
 def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
     meta = json.loads((out / "state.json").read_text())
-    saved = {**asdict(TrainConfig()), **meta["config"]}  # settings added later: their defaults
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
+    saved = _saved_config(meta)
     if {k: v for k, v in saved.items() if k != "iterations"} != {
         k: v for k, v in asdict(cfg).items() if k != "iterations"
     }:
@@ -320,6 +334,7 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
             m = meta["conditions"][str(c)]
             cs = ConditionState(LinearGaussianPolicy(z[f"K{c}"], z[f"k{c}"], z[f"S{c}"]), m["epsilon"])
             cs.last_cost, cs.predicted_cost, cs.eta = m["last_cost"], m["predicted_cost"], m.get("eta")
+            cs.anchor_cost = m.get("anchor_cost")
             cs.prior.max_tuples = cfg.prior_tuples
             if f"prior{c}" in z.files:
                 cs.prior._data = z[f"prior{c}"]
@@ -361,8 +376,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                 f"init_from = {src}: no MDGPS run there (state.json); give a folder of superball mdgps train"
             )
         meta = json.loads((src / "state.json").read_text())
-        src_cfg = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                 for k, v in {**asdict(TrainConfig()), **meta["config"]}.items()})  # fmt: skip
+        src_cfg = TrainConfig(**_saved_config(meta))
         same = ("robot", "obs_mode", "conditions", "chains", "T", "start_faces", "sequential", "hidden")
         diff = {k: (getattr(src_cfg, k), getattr(cfg, k)) for k in same if getattr(src_cfg, k) != getattr(cfg, k)}
         if diff:
@@ -405,7 +419,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         # contend (the GMM fits ran 2.7x faster with one thread on 2 busy cores)
         with threadpool_limits(1):
             costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases,
-                              cfg.sample_from == "global")  # fmt: skip
+                              cfg.sample_from == "global", cfg.step_rule)  # fmt: skip
         loss = policy.last_loss
         used += steps_per_it
         total = sum(dists.values())
@@ -413,6 +427,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                "chain_speed_m_per_min": total / (cfg.total * cfg.T * env.sim.control_dt) * 60,
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions],
+               "step_mult": getattr(policy, "last_step_mult", None),
                "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
         if getattr(env, "safety", None) is not None:  # share of the sampled commands the layer replaced
             rec["safety_replaced"] = env.safety.replaced / max(env.safety.calls, 1)
