@@ -119,15 +119,22 @@ class PointMass:
         return QuadraticCost(C, np.zeros((self.T, 6)))
 
 
-def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
-    from superball.learning.mdgps.algorithm import ConditionState, collect, iteration
+def _point_mass_problem(seed: int, epsilon: float, epochs: int):
+    """The point mass with zero-gain local policies of unit noise, their states and a small MLP."""
+    from superball.learning.mdgps.algorithm import ConditionState
     from superball.learning.mdgps.global_policy import MLPPolicy
 
     env = PointMass()
-    rng = np.random.default_rng(0)
     init = LinearGaussianPolicy(np.zeros((env.T, 2, 4)), np.zeros((env.T, 2)), np.repeat(np.eye(2)[None], env.T, 0))
-    states = {c: ConditionState(init, epsilon=5.0, prior=GMMPrior(components=2)) for c in env.conditions}
-    glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=200, sigma=np.full(2, 0.1))
+    states = {c: ConditionState(init, epsilon=epsilon, prior=GMMPrior(components=2)) for c in env.conditions}
+    glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=epochs, sigma=np.full(2, 0.1))
+    return env, np.random.default_rng(seed), states, glob
+
+
+def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
+    from superball.learning.mdgps.algorithm import collect, iteration
+
+    env, rng, states, glob = _point_mass_problem(seed=0, epsilon=5.0, epochs=200)
     phases: dict = {}
     first = iteration(env, states, glob, 10, rng, timings=phases)
     assert set(phases) == {"collect", "linearize", "dynamics", "local", "global"} and min(phases.values()) >= 0
@@ -175,14 +182,9 @@ def test_mdgps_step_rule_judges_the_global_policy_with_one_multiplier():
 
 
 def test_mdgps_iterations_keep_improving_under_the_step_rule():
-    from superball.learning.mdgps.algorithm import ConditionState, collect, iteration
-    from superball.learning.mdgps.global_policy import MLPPolicy
+    from superball.learning.mdgps.algorithm import collect, iteration
 
-    env = PointMass()
-    rng = np.random.default_rng(1)
-    init = LinearGaussianPolicy(np.zeros((env.T, 2, 4)), np.zeros((env.T, 2)), np.repeat(np.eye(2)[None], env.T, 0))
-    states = {c: ConditionState(init, epsilon=2.0, prior=GMMPrior(components=2)) for c in env.conditions}
-    glob = MLPPolicy(4, 2, hidden=(32, 32), epochs=100, sigma=np.full(2, 0.1))
+    env, rng, states, glob = _point_mass_problem(seed=1, epsilon=2.0, epochs=100)
     costs, mults = [], []
     for _ in range(4):
         costs.append(np.mean(list(iteration(env, states, glob, 8, rng).values())))
