@@ -198,6 +198,42 @@ def test_mdgps_iterations_keep_improving_under_the_step_rule():
         iteration(env, states, glob, 8, rng, step_rule="classic")
 
 
+class NoisyPointMass(PointMass):
+    """The point mass observed through Gaussian noise (the clean reading in ``clean_obs``)."""
+
+    def __init__(self, noise: float, seed: int = 0):
+        super().__init__()
+        self.noise, self._rng = noise, np.random.default_rng(seed)
+
+    def observe(self, x):
+        self.clean_obs = np.array(x, float)
+        return self.clean_obs + self._rng.normal(0.0, self.noise, 4)
+
+
+def test_a_clean_anchor_keeps_the_input_noise_from_compounding():
+    """Regressed on noisy inputs every iteration, on targets made from its own outputs, one network
+    fits E[output | noisy input] again and again; the clean anchor carries the iterations instead and
+    the deployed copy is blurred once."""
+    from superball.learning.mdgps.algorithm import collect, iteration, update_global
+    from superball.learning.mdgps.global_policy import MLPPolicy
+
+    env = NoisyPointMass(noise=0.5)
+    _, rng, states, anchor = _point_mass_problem(seed=2, epsilon=5.0, epochs=100)
+    deployed = MLPPolicy(4, 2, hidden=(32, 32), epochs=100, sigma=np.full(2, 0.1))
+    for _ in range(2):
+        iteration(env, states, anchor, 8, rng, deployed=deployed)
+    assert anchor.anchor_loss > 0 and deployed.stats and anchor.stats
+    # both learned from the same targets: on the clean states the anchor reproduces them, the noisy-input copy
+    # less well, and the deployed copy is the one that rolls out on-policy (its noisy inputs)
+    s = collect(env, 0, states[0].policy, 8, rng)
+    target = np.einsum("tux,ntx->ntu", states[0].policy.K, s.X) + states[0].policy.k
+    err = {n: np.abs(p(s.Oc.reshape(-1, 4)).reshape(target.shape) - target).mean() for n, p in
+           (("anchor", anchor), ("deployed", deployed))}  # fmt: skip
+    assert err["anchor"] < 0.5 * err["deployed"], err
+    with pytest.raises(ValueError, match="inputs"):
+        update_global(anchor, [(s, states[0].policy)], inputs="denoised")
+
+
 def test_superball_mdgps_environment_state_cost_and_dropout():
     from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
 
@@ -249,9 +285,11 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
         assert sorted(za.files) == sorted(zb.files)
         for k in za.files:
             assert np.array_equal(za[k], zb[k]), k
-    pa, pb = MLPPolicy.load(tmp_path / "a" / "policy.npz"), MLPPolicy.load(tmp_path / "b" / "policy.npz")
-    for (Wa, ba), (Wb, bb) in zip(pa.params, pb.params):
-        assert np.array_equal(np.asarray(Wa), np.asarray(Wb)) and np.array_equal(np.asarray(ba), np.asarray(bb))
+    for name in ("policy.npz", "anchor.npz"):  # the deployed policy and the clean anchor (10 % noise)
+        pa, pb = MLPPolicy.load(tmp_path / "a" / name), MLPPolicy.load(tmp_path / "b" / name)
+        for (Wa, ba), (Wb, bb) in zip(pa.params, pb.params):
+            assert np.array_equal(np.asarray(Wa), np.asarray(Wb)) and np.array_equal(np.asarray(ba), np.asarray(bb))
+    assert not np.array_equal(pa.params[0][0], MLPPolicy.load(tmp_path / "a" / "policy.npz").params[0][0])
     assert full["env_steps"] == 2 * 2 * 2 * 5
     # a snapshot restores the simulator exactly, also in a fresh environment (as on --resume)
     from superball.learning.mdgps.superball_env import SuperballMDGPSEnv

@@ -160,15 +160,20 @@ def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussia
 
 
 def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaussianPolicy]], seed: int = 0,
-                  safety=None) -> float:  # fmt: skip
+                  safety=None, inputs: str = "noisy") -> float:  # fmt: skip
     """Regress the MLP on the local controllers' mean actions at the sampled states (precision-weighted);
     with ``safety`` (a :class:`~superball.control.safety.SafeController`) on those actions after the
-    safety layer, so that the policy learns commands that reach the motors unchanged."""
+    safety layer, so that the policy learns commands that reach the motors unchanged. ``inputs``:
+    ``noisy`` (the observations as the policy saw them, with training noise and drop-out) or
+    ``clean`` (``Samples.Oc``)."""
+    if inputs not in ("noisy", "clean"):
+        raise ValueError(f"inputs = {inputs!r}: allowed 'noisy', 'clean'")
     Ob, U, P = [], [], []
     for s, pol in data:
         N, T, _ = s.X.shape
+        obs = s.Oc if inputs == "clean" and s.Oc is not None else s.Ob
         for t in range(T):
-            Ob.append(s.Ob[:, t])
+            Ob.append(obs[:, t])
             U.append(s.X[:, t] @ pol.K[t].T + pol.k[t])
             P.append(np.repeat(np.linalg.inv(pol.Sigma[t])[None], N, axis=0))
     U = np.vstack(U)
@@ -229,7 +234,7 @@ def mdgps_step_rule(states: dict, anchor_costs: dict, eps_range=(1e-3, 1e3)) -> 
 
 def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
               anchor_global: bool = True, on_samples=None, timings: dict | None = None,
-              sample_global: bool = False, step_rule: str = "mdgps") -> dict:  # fmt: skip
+              sample_global: bool = False, step_rule: str = "mdgps", deployed: MLPPolicy | None = None) -> dict:  # fmt: skip
     """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
 
     Per condition: collect, fit the dynamics, linearise the global policy on the samples; then the
@@ -242,6 +247,13 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
     trained (the on-policy variant of MDGPS; the first iteration samples the local policies). The global
     regression's final loss is left in ``global_policy.last_loss``; the step multiplier of the
     ``mdgps`` rule in ``global_policy.last_step_mult`` (None before there is a previous step).
+    ``deployed``: a second MLP, the policy that is deployed (it rolls out when ``sample_global``):
+    then ``global_policy`` is the *clean anchor*, regressed on the clean observations and the one
+    linearised, and ``deployed`` is regressed on the same targets from the noisy, drop-out
+    observations. Regressing one network on the noisy inputs every iteration, on targets that come
+    from its own previous outputs, fits E[its output | noisy input] again and again: a blur that
+    compounds with each iteration. With a clean anchor the noise acts once, in the deployed copy.
+    ``global_policy.last_loss`` then holds the deployed network's loss, ``anchor_loss`` the anchor's.
     ``timings``: seconds per step (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``)
     are added to this dict."""
     if step_rule not in STEP_RULES:
@@ -254,7 +266,8 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
 
     for c, cs in states.items():
         t0 = time.perf_counter()
-        s = collect(env, c, cs.policy, n, rng, global_policy, use_global=sample_global and bool(global_policy.stats))
+        actor = deployed if deployed is not None else global_policy
+        s = collect(env, c, cs.policy, n, rng, actor, use_global=sample_global and bool(actor.stats))
         if on_samples is not None:
             on_samples(c, s)
         clock("collect", t0)
@@ -280,7 +293,11 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
         local_step(env, cs, s, pibar, tm)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
-    global_policy.last_loss = update_global(global_policy, data, seed=int(rng.integers(2**31)),
-                                            safety=getattr(env, "safety", None))  # fmt: skip
+    seed, safety = int(rng.integers(2**31)), getattr(env, "safety", None)
+    if deployed is None:
+        global_policy.last_loss = update_global(global_policy, data, seed=seed, safety=safety)
+    else:
+        global_policy.last_loss = update_global(deployed, data, seed=seed, safety=safety)
+        global_policy.anchor_loss = update_global(global_policy, data, seed=seed + 1, safety=safety, inputs="clean")
     clock("global", t0)
     return costs

@@ -19,7 +19,7 @@ def cmd_train(args) -> int:
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
                       dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
                       anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
-                      chains=args.chains, sample_from=args.sample_from, step_rule=args.step_rule, init_from=args.init_from,
+                      chains=args.chains, sample_from=args.sample_from, step_rule=args.step_rule, clean_anchor=not args.no_clean_anchor, init_from=args.init_from,
                       prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
                       eval_trials=args.eval_trials, eval_noise=args.eval_noise, safety=args.safety)  # fmt: skip
     out = Path(args.out)
@@ -235,6 +235,11 @@ def add_parser(sub) -> None:
                    help="how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised "
                         "global policy's predicted against actual improvement (Montgomery & Levine); local = each "
                         "local policy from its own sample costs (the rule before this option) (default: mdgps)")  # fmt: skip
+    t.add_argument("--no-clean-anchor", action="store_true",
+                   help="one global network, regressed on the noisy observations and linearised as the local "
+                        "policies' anchor (the runs before this option); by default a second network regressed on "
+                        "the clean observations is the anchor, so the input noise blurs the deployed policy once "
+                        "instead of compounding over the iterations (default: off)")  # fmt: skip
     t.add_argument("--init-from", default=None, metavar="RUN",
                    help="start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a "
                         "noise-free run continued with training noise; its env steps count towards the budget "

@@ -85,6 +85,13 @@ class TrainConfig:
             actual improvement, Laplace estimates, :func:`~.algorithm.mdgps_step_rule`) or ``local``
             (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`;
             the rule of the runs before this option existed).
+        clean_anchor: keep a second MLP regressed on the clean observations, the one the local
+            policies are anchored to (linearised), while the deployed policy (``policy.npz``) is
+            regressed on the same targets from the noisy, drop-out observations
+            (:func:`~.algorithm.iteration`'s ``deployed``). With one network, regressed on noisy inputs
+            every iteration on targets made from its own outputs, the blur of the input noise
+            compounds; the anchor stops that. Without noise and drop-out there is one network
+            either way. Runs from before this option had one network.
         sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
             noisy global policy once trained, on-policy MDGPS).
         init_from: another run folder to start from (its local policies, dynamics priors, chain
@@ -113,6 +120,7 @@ class TrainConfig:
     anchor: str = "global"
     sample_from: str = "local"
     step_rule: str = "mdgps"
+    clean_anchor: bool = True
     init_from: str | None = None
     start_faces: str = "first"
     chains: int = 1
@@ -215,20 +223,26 @@ def seed_env_steps(cfg: TrainConfig) -> int:
     return int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in meta["history"])
 
 
-def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: np.random.Generator) -> int:
+def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: np.random.Generator,
+              anchor: MLPPolicy | None = None) -> int:  # fmt: skip
     """Regress ``policy`` on the seed controller's closed-loop (observation, command) pairs,
-    ``cfg.pretrain`` s from each chain's start face; returns the environment steps used."""
+    ``cfg.pretrain`` s from each chain's start face (and ``anchor`` on the clean observations);
+    returns the environment steps used."""
     ctrl = _seed_controller(cfg, env.sim.robot)
-    obs, cmds = [], []
+    obs, clean, cmds = [], [], []
     for j in range(cfg.chains):
         ctrl.seed = cfg.seed + j
         ctrl.reset()
         x = env.reset(j * cfg.conditions, rng)
         for _ in range(int(round(cfg.pretrain / env.sim.control_dt))):
             obs.append(env.observe(x))
+            clean.append(env.clean_obs)
             cmds.append(ctrl(env.sim.time, env._state))
             x = env.step(x, cmds[-1])
-    policy.fit(np.array(obs), np.array(cmds), seed=int(rng.integers(2**31)))
+    seed = int(rng.integers(2**31))
+    policy.fit(np.array(obs), np.array(cmds), seed=seed)
+    if anchor is not None:
+        anchor.fit(np.array(clean), np.array(cmds), seed=seed + 1)
     return len(obs)
 
 
@@ -293,6 +307,8 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     tmp.replace(out / "state.npz")
     used = getattr(env, "inherited_env_steps", 0) + sum(h["env_steps"] for h in history)
     policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "policy.npz")
+    if getattr(policy, "anchor", None) is not None:  # the clean anchor (TrainConfig.clean_anchor)
+        policy.anchor.save(out / "anchor.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "anchor.npz")
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
@@ -310,9 +326,25 @@ def _policy_info(cfg: TrainConfig, env, env_steps: int | None = None) -> dict:
 
 def _saved_config(meta: dict) -> dict:
     """A run's settings from its state.json: settings added later get their defaults, except
-    ``step_rule``, which a run from before the option had as ``local``."""
-    saved = {**asdict(TrainConfig()), "step_rule": "local", **meta["config"]}
+    ``step_rule`` and ``clean_anchor``, which runs from before those options had as ``local`` and
+    ``False``."""
+    saved = {**asdict(TrainConfig()), "step_rule": "local", "clean_anchor": False, **meta["config"]}
     return {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
+
+
+def _two_networks(cfg: TrainConfig) -> bool:
+    """Whether the run keeps a clean anchor beside the deployed policy."""
+    return cfg.clean_anchor and (cfg.noise > 0 or cfg.dropout > 0)
+
+
+def _load_anchor(folder: Path, cfg: TrainConfig, policy: MLPPolicy) -> MLPPolicy | None:
+    """The clean anchor of a run folder (``anchor.npz``; a copy of its policy when the run had none)."""
+    if not _two_networks(cfg):
+        return None
+    path = folder / "anchor.npz"
+    anchor = MLPPolicy.load(path if path.exists() else folder / "policy.npz")
+    anchor.epochs = cfg.epochs
+    return anchor
 
 
 def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
@@ -369,6 +401,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
         env.inherited_env_steps = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
+        anchor = _load_anchor(out, cfg, policy)
     elif cfg.init_from:
         src = Path(cfg.init_from)
         if not (src / "state.json").exists():
@@ -383,6 +416,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             raise ValueError(f"init_from = {src}: settings differ (theirs, ours): {diff}; these must match")
         _, states, policy, _, src_hist = _load(src, src_cfg, env)
         policy.epochs = cfg.epochs
+        anchor = _load_anchor(src, cfg, policy)
         rng, start, history = np.random.default_rng(cfg.seed), 0, []
         env.inherited_env_steps = int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in src_hist)
     else:
@@ -390,13 +424,16 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         obs_dim = len(env.gym.observation_space.low)
         policy = MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
                            sigma=np.full(env.du, cfg.init_std))  # fmt: skip
+        anchor = (MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
+                            sigma=np.full(env.du, cfg.init_std)) if _two_networks(cfg) else None)  # fmt: skip
         states = _initial(env, cfg)
         start, history = 0, []
         # counted: the seed's own training, the seed controller's run along the chains, pretraining
         env.inherited_env_steps = seed_env_steps(cfg) + (cfg.total * cfg.T if cfg.init != "nominal" else 0)
         if cfg.pretrain:
             with threadpool_limits(1):
-                env.inherited_env_steps += _pretrain(env, cfg, policy, rng)
+                env.inherited_env_steps += _pretrain(env, cfg, policy, rng, anchor)
+    policy.anchor = anchor
     steps_per_it = cfg.total * cfg.samples * cfg.T
     used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
@@ -418,17 +455,20 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         # one BLAS thread: the GMM prior and the LQR work on small matrices, where threads only
         # contend (the GMM fits ran 2.7x faster with one thread on 2 busy cores)
         with threadpool_limits(1):
-            costs = iteration(env, states, policy, cfg.samples, rng, cfg.anchor == "global", chain, phases,
-                              cfg.sample_from == "global", cfg.step_rule)  # fmt: skip
-        loss = policy.last_loss
+            lead = anchor if anchor is not None else policy  # the network the local policies are held near
+            costs = iteration(env, states, lead, cfg.samples, rng, cfg.anchor == "global", chain, phases,
+                              cfg.sample_from == "global", cfg.step_rule, deployed=policy if anchor else None)  # fmt: skip
+        loss = lead.last_loss
         used += steps_per_it
         total = sum(dists.values())
         rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
                "chain_speed_m_per_min": total / (cfg.total * cfg.T * env.sim.control_dt) * 60,
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions],
-               "step_mult": getattr(policy, "last_step_mult", None),
+               "step_mult": getattr(lead, "last_step_mult", None),
                "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
+        if anchor is not None:
+            rec["anchor_loss"] = anchor.anchor_loss
         if getattr(env, "safety", None) is not None:  # share of the sampled commands the layer replaced
             rec["safety_replaced"] = env.safety.replaced / max(env.safety.calls, 1)
             env.safety.reset()
