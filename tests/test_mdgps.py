@@ -316,7 +316,7 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     meta = json.loads((tmp_path / "b" / "state.json").read_text())
     del meta["config"]["step_rule"]
     (tmp_path / "b" / "state.json").write_text(json.dumps(meta))
-    with pytest.raises(ValueError, match="'step_rule': 'local'"):
+    with pytest.raises(ValueError, match=r"'step_rule': \('local', 'mdgps'\)"):
         train(TrainConfig(iterations=3, **kw), tmp_path / "b", resume=True, progress=False)
     resumed_old = train(TrainConfig(iterations=3, step_rule="local", **kw), tmp_path / "b", resume=True, progress=False)
     assert resumed_old["iterations_done"] == 3

@@ -355,11 +355,11 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
 def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
     meta = json.loads((out / "state.json").read_text())
     saved = _saved_config(meta)
-    if {k: v for k, v in saved.items() if k != "iterations"} != {
-        k: v for k, v in asdict(cfg).items() if k != "iterations"
-    }:
-        raise ValueError(f"{out}/state.json: the run was started with other settings {saved}; use a new --out "
-                         "or the same options (only --iterations may change)")  # fmt: skip
+    ours = asdict(cfg)
+    diff = {k: (v, ours.get(k)) for k, v in saved.items() if k != "iterations" and ours.get(k) != v}
+    if diff:
+        raise ValueError(f"{out}/state.json: the run was started with other settings (theirs, yours): {diff}; use "
+                         "a new --out or the same options (only --iterations may change)")  # fmt: skip
     with np.load(out / "state.npz", allow_pickle=False) as z:
         states = {}
         for c in range(cfg.total):
