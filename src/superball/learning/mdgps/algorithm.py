@@ -123,7 +123,7 @@ def fit_local_dynamics(cs: ConditionState, samples: Samples, timings: dict | Non
     ``timings``: seconds added under ``dynamics``."""
     t0 = time.perf_counter()
     if len(samples.X) < 2:
-        raise ValueError(f"update_local needs >= 2 samples per condition to fit dynamics, got {len(samples.X)}")
+        raise ValueError(f"fitting dynamics needs >= 2 samples per condition, got {len(samples.X)}")
     cs.prior.update(samples.X, samples.U)
     cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
     if timings is not None:
@@ -138,11 +138,12 @@ def initial_state_distribution(env, samples: Samples) -> tuple[np.ndarray, np.nd
 
 
 def local_step(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
-               timings: dict | None = None) -> float:  # fmt: skip
+               timings: dict | None = None, x0=None) -> float:  # fmt: skip
     """The KL-bounded LQR step around ``pibar`` under ``cs.dynamics`` (fitted first); returns the
-    predicted expected cost of the new local policy. ``timings``: seconds added under ``local``."""
+    predicted expected cost of the new local policy. ``x0``: the samples' (mu0, S0) when already
+    computed (:func:`initial_state_distribution`). ``timings``: seconds added under ``local``."""
     t0 = time.perf_counter()
-    mu0, S0 = initial_state_distribution(env, samples)
+    mu0, S0 = x0 if x0 is not None else initial_state_distribution(env, samples)
     step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0, eta0=cs.eta)
     cs.policy, cs.eta = step.policy, step.eta
     cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
@@ -280,17 +281,16 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
         t0 = time.perf_counter()
         pibar = linearize_global(global_policy, s) if global_policy.stats and anchor_global else cs.policy
         clock("linearize", t0)
+        x0 = initial_state_distribution(env, s)
         if step_rule == "mdgps":
             t0 = time.perf_counter()
-            anchor_costs[c] = expected_cost(
-                cs.dynamics, pibar, env.quadratic_cost(), *initial_state_distribution(env, s)
-            )
+            anchor_costs[c] = expected_cost(cs.dynamics, pibar, env.quadratic_cost(), *x0)
             clock("local", t0)
-        fitted[c] = (s, pibar)
+        fitted[c] = (s, pibar, x0)
     global_policy.last_step_mult = mdgps_step_rule(states, anchor_costs) if step_rule == "mdgps" else None
     for c, cs in states.items():
-        s, pibar = fitted[c]
-        local_step(env, cs, s, pibar, tm)
+        s, pibar, x0 = fitted[c]
+        local_step(env, cs, s, pibar, tm, x0)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
     seed, safety = int(rng.integers(2**31)), getattr(env, "safety", None)

@@ -39,11 +39,7 @@ class GMMPrior:
 
     def update(self, X: np.ndarray, U: np.ndarray) -> None:
         """Add samples: states X (N, T, dx) and actions U (N, T, du)."""
-        self.add(_tuples(X, U))
-
-    def add(self, y: np.ndarray) -> None:
-        """Add tuples ``y`` (n, dy) (kept up to ``max_tuples``, newest last) and refit the mixture."""
-        y = np.asarray(y, float)
+        y = _tuples(X, U)
         self._data = y if self._data is None else np.vstack([self._data, y])[-self.max_tuples :]
         k = int(max(1, min(self.components, len(self._data) // (2 * y.shape[1]) or 1)))
         self._gmm = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, random_state=self.seed).fit(self._data)
@@ -82,31 +78,22 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: GMMPrior | None = None, re
         raise ValueError(f"fit_dynamics: {N} samples per step cannot fit {dxu} inputs without a prior (GMMPrior)")
     F, f, W = np.zeros((T, dx, dxu)), np.zeros((T, dx)), np.zeros((T, dx, dx))
     for t in range(T - 1):
-        F[t], f[t], W[t] = conditional_gaussian(
-            np.concatenate([X[:, t], U[:, t], X[:, t + 1]], axis=1), dxu, prior, reg
-        )
+        y = np.concatenate([X[:, t], U[:, t], X[:, t + 1]], axis=1)
+        mean = y.mean(axis=0)
+        scatter = (y - mean).T @ (y - mean)
+        if prior is not None:
+            mu0, Phi, m, n0 = prior.eval(y)
+            d = (mean - mu0)[:, None]
+            sigma = (Phi + scatter + (N * m) / (N + m) * (d @ d.T)) / (N + n0)
+            mean = (m * mu0 + N * mean) / (m + N)
+        else:
+            sigma = scatter / N
+        sigma = 0.5 * (sigma + sigma.T)
+        sigma[:dxu, :dxu] += reg * np.eye(dxu)
+        Sxx, Syx = sigma[:dxu, :dxu], sigma[dxu:, :dxu]
+        F[t] = np.linalg.solve(Sxx, Syx.T).T
+        f[t] = mean[dxu:] - F[t] @ mean[:dxu]
+        Wt = sigma[dxu:, dxu:] - F[t] @ Sxx @ F[t].T
+        W[t] = 0.5 * (Wt + Wt.T)
     F[T - 1], f[T - 1], W[T - 1] = F[T - 2], f[T - 2], W[T - 2]
     return LinearDynamics(F, f, W)
-
-
-def conditional_gaussian(y: np.ndarray, n_in: int, prior: GMMPrior | None = None, reg: float = 1e-6):
-    """The linear-Gaussian b | a = N(F a + f, W) of samples y = [a; b] (N, n_in + n_out), their joint
-    Gaussian estimated with the normal-inverse-Wishart ``prior`` (None: the sample moments);
-    ``reg`` is added to the covariance of a. Returns (F (n_out, n_in), f (n_out,), W (n_out, n_out))."""
-    N = len(y)
-    mean = y.mean(axis=0)
-    scatter = (y - mean).T @ (y - mean)
-    if prior is not None:
-        mu0, Phi, m, n0 = prior.eval(y)
-        d = (mean - mu0)[:, None]
-        sigma = (Phi + scatter + (N * m) / (N + m) * (d @ d.T)) / (N + n0)
-        mean = (m * mu0 + N * mean) / (m + N)
-    else:
-        sigma = scatter / N
-    sigma = 0.5 * (sigma + sigma.T)
-    sigma[:n_in, :n_in] += reg * np.eye(n_in)
-    Saa, Sba = sigma[:n_in, :n_in], sigma[n_in:, :n_in]
-    F = np.linalg.solve(Saa, Sba.T).T
-    f = mean[n_in:] - F @ mean[:n_in]
-    W = sigma[n_in:, n_in:] - F @ Saa @ F.T
-    return F, f, 0.5 * (W + W.T)

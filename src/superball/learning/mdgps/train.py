@@ -293,7 +293,8 @@ def _distance(env: SuperballMDGPSEnv, X: np.ndarray) -> float:
 
 
 # ---- checkpoints --------------------------------------------------------------------------------------
-def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy, env, rng, history: list) -> None:
+def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy, env, rng, history: list,
+          anchor: MLPPolicy | None = None) -> None:  # fmt: skip
     arrays = {}
     for c, cs in states.items():
         arrays.update({f"K{c}": cs.policy.K, f"k{c}": cs.policy.k, f"S{c}": cs.policy.Sigma})
@@ -307,8 +308,8 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     tmp.replace(out / "state.npz")
     used = getattr(env, "inherited_env_steps", 0) + sum(h["env_steps"] for h in history)
     policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "policy.npz")
-    if getattr(policy, "anchor", None) is not None:  # the clean anchor (TrainConfig.clean_anchor)
-        policy.anchor.save(out / "anchor.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "anchor.npz")
+    if anchor is not None:  # the clean anchor (TrainConfig.clean_anchor)
+        anchor.save(out / "anchor.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "anchor.npz")
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
@@ -337,7 +338,7 @@ def _two_networks(cfg: TrainConfig) -> bool:
     return cfg.clean_anchor and (cfg.noise > 0 or cfg.dropout > 0)
 
 
-def _load_anchor(folder: Path, cfg: TrainConfig, policy: MLPPolicy) -> MLPPolicy | None:
+def _load_anchor(folder: Path, cfg: TrainConfig) -> MLPPolicy | None:
     """The clean anchor of a run folder (``anchor.npz``; a copy of its policy when the run had none)."""
     if not _two_networks(cfg):
         return None
@@ -401,7 +402,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
         env.inherited_env_steps = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
-        anchor = _load_anchor(out, cfg, policy)
+        anchor = _load_anchor(out, cfg)
     elif cfg.init_from:
         src = Path(cfg.init_from)
         if not (src / "state.json").exists():
@@ -416,16 +417,19 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             raise ValueError(f"init_from = {src}: settings differ (theirs, ours): {diff}; these must match")
         _, states, policy, _, src_hist = _load(src, src_cfg, env)
         policy.epochs = cfg.epochs
-        anchor = _load_anchor(src, cfg, policy)
+        anchor = _load_anchor(src, cfg)
         rng, start, history = np.random.default_rng(cfg.seed), 0, []
         env.inherited_env_steps = int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in src_hist)
     else:
         rng = np.random.default_rng(cfg.seed)
         obs_dim = len(env.gym.observation_space.low)
-        policy = MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
-                           sigma=np.full(env.du, cfg.init_std))  # fmt: skip
-        anchor = (MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
-                            sigma=np.full(env.du, cfg.init_std)) if _two_networks(cfg) else None)  # fmt: skip
+
+        def new_mlp():
+            return MLPPolicy(obs_dim, env.du, cfg.hidden, seed=cfg.seed, epochs=cfg.epochs,
+                             sigma=np.full(env.du, cfg.init_std))  # fmt: skip
+
+        policy = new_mlp()
+        anchor = new_mlp() if _two_networks(cfg) else None
         states = _initial(env, cfg)
         start, history = 0, []
         # counted: the seed's own training, the seed controller's run along the chains, pretraining
@@ -433,7 +437,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         if cfg.pretrain:
             with threadpool_limits(1):
                 env.inherited_env_steps += _pretrain(env, cfg, policy, rng, anchor)
-    policy.anchor = anchor
     steps_per_it = cfg.total * cfg.samples * cfg.T
     used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
@@ -479,7 +482,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                 best.replace(out / "policy_best.npz")
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
-        _save(out, cfg, it, states, policy, env, rng, history)
+        _save(out, cfg, it, states, policy, env, rng, history, anchor)
     evals = [h for h in history if "eval_m_per_60s" in h]
     best = max(evals, key=lambda h: h["eval_m_per_60s"]) if evals else None
     summary = {"iterations_done": len(history), "env_steps": used, "inherited_env_steps": env.inherited_env_steps, "wall_s_this_run": time.perf_counter() - t0,
