@@ -79,6 +79,31 @@ def test_safe_controller_emits_only_safe_commands(v1, tmp_path):
         load_database(tmp_path)
 
 
+def test_the_database_records_the_index_the_layer_searches_with(v1, tmp_path):
+    """``safety bench --save`` writes the index settings into database.json; every safety layer of
+    that folder then builds its index with them; a bad record is refused with the field named."""
+    import json
+
+    from superball.cli import main
+    from superball.control.safety import index_settings, safe_wrapper
+
+    db = tmp_path / "db"
+    build_database(v1, db, rays=200, chunk=100, workers=1, progress=False)
+    assert index_settings(db) == {} and safe_wrapper(None, v1, db).index.M == 16  # no record: the defaults
+    args = ["safety", "bench", "--database", str(db), "--M", "32", "--ef", "24", "--ef-construction", "100",
+            "--queries", "20", "--save"]  # fmt: skip
+    assert main(args) == 0
+    assert index_settings(f"ray:{db}") == {"kind": "hnsw", "M": 32, "ef": 24, "ef_construction": 100}
+    layer = safe_wrapper(None, v1, f"ray:{db}")
+    assert (layer.index.M, layer.index.ef, layer.index.ef_construction, layer.mode) == (32, 24, 100, "ray")
+    assert safe_wrapper(None, v1, db, ef=40).index.ef == 40  # an explicit option wins over the record
+    manifest = json.loads((db / "database.json").read_text())
+    for bad, match in (({"M": "32"}, "M = '32'"), ({"kind": "flat"}, "kind = 'flat'"), ({"depth": 3}, "allowed keys")):
+        (db / "database.json").write_text(json.dumps({**manifest, "index": bad}))
+        with pytest.raises(ValueError, match=match):
+            safe_wrapper(None, v1, db)
+
+
 def test_inverted_file_index_recall_against_exact_search():
     rng = np.random.default_rng(2)
     data = rng.uniform(0, 0.4, (6000, 12))

@@ -151,15 +151,20 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     return manifest
 
 
-def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
-    """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder (or a safety
-    spec ``ray:FOLDER``, see :func:`parse_safety`)."""
-    folder, _ = parse_safety(folder)
+def _manifest_file(folder: Path) -> Path:
     mf = folder / "database.json"
     if not mf.exists():
         raise ValueError(
             f"{folder} is not a safety database (no database.json); build one with `superball safety build`"
         )
+    return mf
+
+
+def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
+    """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder (or a safety
+    spec ``ray:FOLDER``, see :func:`parse_safety`)."""
+    folder, _ = parse_safety(folder)
+    mf = _manifest_file(folder)
     try:
         manifest = json.loads(mf.read_text())
         data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
@@ -344,14 +349,40 @@ class SafeController:
 _WRAP_CACHE: dict = {}
 
 
+#: index settings a database may record (``database.json`` field ``index``, ``superball safety bench --save``)
+INDEX_SETTINGS = ("kind", "M", "ef", "ef_construction", "nprobe", "nlist", "exact_below")
+
+
+def index_settings(folder: str | Path) -> dict:
+    """The index settings recorded in a database folder (``database.json`` field ``index``; {} when
+    none), checked: ``kind`` 'hnsw' or 'ivf', the others whole numbers >= 0."""
+    folder, _ = parse_safety(folder)
+    try:
+        manifest = json.loads(_manifest_file(folder).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"safety database {folder}: unreadable database.json ({type(e).__name__}: {e})") from None
+    s = manifest.get("index", {})
+    where = f"safety database {folder}/database.json: field 'index'"
+    if not isinstance(s, dict) or set(s) - set(INDEX_SETTINGS):
+        raise ValueError(f"{where} = {s!r}: allowed keys {', '.join(INDEX_SETTINGS)}")
+    for k, v in s.items():
+        ok = v in ("hnsw", "ivf") if k == "kind" else isinstance(v, int) and not isinstance(v, bool) and v >= 0
+        if not ok:
+            raise ValueError(f"{where}: {k} = {v!r}: " + ("allowed 'hnsw', 'ivf'" if k == "kind" else "must be a whole "
+                             "number >= 0"))  # fmt: skip
+    return dict(s)
+
+
 def safe_wrapper(controller, robot: Tensegrity, database: str | Path, **index_options) -> SafeController:
     """``controller`` behind the safety layer of ``database`` (a database folder built by ``superball
     safety build`` for ``robot``, or ``ray:FOLDER``, see :func:`parse_safety`); the model and index
-    are built once per process."""
+    are built once per process. The index uses the settings the database records
+    (:func:`index_settings`), overridden by ``index_options``."""
     folder, mode = parse_safety(database)
-    key = (str(folder.resolve()), robot.name, tuple(sorted(index_options.items())))
+    options = {**index_settings(folder), **index_options}
+    key = (str(folder.resolve()), robot.name, tuple(sorted(options.items())))
     if key not in _WRAP_CACHE:
         data, manifest = load_database(folder, robot)
-        _WRAP_CACHE[key] = (SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **index_options))
+        _WRAP_CACHE[key] = (SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **options))
     model, index = _WRAP_CACHE[key]
     return SafeController(controller, model, index, mode)

@@ -115,6 +115,15 @@ def cmd_bench(args) -> int:
         print(f"  {s[f'query_us_{k}']:5.1f} us, recall {s[f'recall_{k}']:.4f}: {len(Q)} {what[k]}")
     if args.out:
         Path(args.out).write_text(json.dumps(s, indent=1))
+    if args.save:
+        from .safety import _manifest_file, parse_safety
+
+        mf = _manifest_file(parse_safety(args.database)[0])
+        manifest = json.loads(mf.read_text())
+        manifest["index"] = ({"kind": "hnsw", "M": args.M, "ef": args.ef, "ef_construction": args.ef_construction}
+                             if args.index == "hnsw" else {"kind": "ivf", "nprobe": args.nprobe})  # fmt: skip
+        mf.write_text(json.dumps(manifest, indent=1))
+        print(f"recorded in {mf}: index {manifest['index']} (used by every --safety {args.database} from now on)")
     return 0
 
 
@@ -196,6 +205,10 @@ def add_parser(sub) -> None:
             q.add_argument("--out", default=None, help="write the numbers to this JSON file")
             q.add_argument("--policy-queries", default=None, metavar="NPY",
                            help="also time the commands recorded by superball safety queries (default: none)")  # fmt: skip
+            q.add_argument("--save", action="store_true",
+                           help="record these index settings in the database (database.json, field 'index'): the "
+                                "safety layer of every --safety DIR then searches with them (default: off; without "
+                                "a record the layer uses HNSW M 16, ef 80)")  # fmt: skip
         q.set_defaults(func=fn)
     r = ps.add_parser("queries", help="record the commands of learned policies that fail the exact check (the "
                       "lookups the safety layer makes in use), for safety bench --policy-queries", epilog=EPILOG)  # fmt: skip
