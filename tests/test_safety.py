@@ -85,15 +85,17 @@ def test_the_database_records_the_index_the_layer_searches_with(v1, tmp_path):
     import json
 
     from superball.cli import main
-    from superball.control.safety import index_settings, safe_wrapper
+    from superball.control.safety import index_settings, index_tag, safe_wrapper
 
     db = tmp_path / "db"
     build_database(v1, db, rays=200, chunk=100, workers=1, progress=False)
     assert index_settings(db) == {} and safe_wrapper(None, v1, db).index.M == 16  # no record: the defaults
+    assert index_tag(db) == ""  # trial keys of runs without a record stay as they were
     args = ["safety", "bench", "--database", str(db), "--M", "32", "--ef", "24", "--ef-construction", "100",
             "--queries", "20", "--save"]  # fmt: skip
     assert main(args) == 0
     assert index_settings(f"ray:{db}") == {"kind": "hnsw", "M": 32, "ef": 24, "ef_construction": 100}
+    assert index_tag(db) == '|index{"M":32,"ef":24,"ef_construction":100,"kind":"hnsw"}'  # trials are not reused
     layer = safe_wrapper(None, v1, f"ray:{db}")
     assert (layer.index.M, layer.index.ef, layer.index.ef_construction, layer.mode) == (32, 24, 100, "ray")
     assert safe_wrapper(None, v1, db, ef=40).index.ef == 40  # an explicit option wins over the record

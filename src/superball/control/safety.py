@@ -151,7 +151,8 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     return manifest
 
 
-def _manifest_file(folder: Path) -> Path:
+def manifest_file(folder: Path) -> Path:
+    """``folder``/database.json, or a clear error when the folder holds no database."""
     mf = folder / "database.json"
     if not mf.exists():
         raise ValueError(
@@ -164,7 +165,7 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
     """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder (or a safety
     spec ``ray:FOLDER``, see :func:`parse_safety`)."""
     folder, _ = parse_safety(folder)
-    mf = _manifest_file(folder)
+    mf = manifest_file(folder)
     try:
         manifest = json.loads(mf.read_text())
         data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
@@ -358,7 +359,7 @@ def index_settings(folder: str | Path) -> dict:
     none), checked: ``kind`` 'hnsw' or 'ivf', the others whole numbers >= 0."""
     folder, _ = parse_safety(folder)
     try:
-        manifest = json.loads(_manifest_file(folder).read_text())
+        manifest = json.loads(manifest_file(folder).read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise ValueError(f"safety database {folder}: unreadable database.json ({type(e).__name__}: {e})") from None
     s = manifest.get("index", {})
@@ -371,6 +372,13 @@ def index_settings(folder: str | Path) -> dict:
             raise ValueError(f"{where}: {k} = {v!r}: " + ("allowed 'hnsw', 'ivf'" if k == "kind" else "must be a whole "
                              "number >= 0"))  # fmt: skip
     return dict(s)
+
+
+def index_tag(folder: str | Path) -> str:
+    """A trial-key suffix naming the database's recorded index ("" when it records none, so keys of
+    runs before the record existed stay valid): results that ran with another index are not reused."""
+    s = index_settings(folder)
+    return f"|index{json.dumps(s, sort_keys=True, separators=(',', ':'))}" if s else ""
 
 
 def safe_wrapper(controller, robot: Tensegrity, database: str | Path, **index_options) -> SafeController:

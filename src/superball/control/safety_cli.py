@@ -116,9 +116,9 @@ def cmd_bench(args) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps(s, indent=1))
     if args.save:
-        from .safety import _manifest_file, parse_safety
+        from .safety import manifest_file, parse_safety
 
-        mf = _manifest_file(parse_safety(args.database)[0])
+        mf = manifest_file(parse_safety(args.database)[0])
         manifest = json.loads(mf.read_text())
         manifest["index"] = ({"kind": "hnsw", "M": args.M, "ef": args.ef, "ef_construction": args.ef_construction}
                              if args.index == "hnsw" else {"kind": "ivf", "nprobe": args.nprobe})  # fmt: skip

@@ -188,7 +188,10 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
         raise ValueError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    from ..control.safety import index_tag
+
     tag = json.dumps([str(policy), asdict(perturbation), duration, str(safety)], sort_keys=True)
+    tag += index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any
     tasks = [(f"{c}|{s}|{tag}", (GapTrial(c, s, str(policy), duration, perturbation, None if safety is None else str(safety)),))
              for c in controllers for s in range(trials)]  # fmt: skip
     res, fails = run_tasks(run_gap_trial, tasks, workers=workers, checkpoint=out / "trials.jsonl",

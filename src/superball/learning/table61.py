@@ -164,7 +164,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
     database folder from ``superball safety build``: the learned columns (and the open-loop replay
     of their actions) run behind the safety layer."""
-    from ..control.safety import parse_safety
+    from ..control.safety import index_tag, parse_safety
 
     if safety is not None:
         from ..control.safety import load_database
@@ -190,6 +190,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     if bad:
         raise ValueError(f"unknown controllers {bad}; Table 6.1 columns: {COLUMNS}")
     tasks = []
+    itag = index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any
     for cond in conditions:
         for ctl in controllers:
             if ctl not in available or (ctl in (*FIXED, "open_loop_mean") and CONDITIONS[cond].noise_row):
@@ -200,6 +201,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
                 mode = parse_safety(safe)[1] if safe else "nearest"
                 if mode != "nearest":  # the replacement rule it ran with
                     key += f"|{mode}"
+                if safe:
+                    key += itag
                 if ctl not in FIXED:  # the input noise it ran with (keys before it was named had none)
                     key += f"|noise{CONDITIONS[cond].input_noise:g}"
                 tasks.append((key, (TrialSpec(cond, ctl, s, duration, policy=policies.get(ctl), safety=safe),)))
