@@ -69,9 +69,9 @@ def _robot_args(p: argparse.ArgumentParser) -> None:
 
 
 def _build(args):
-    from .model import get_robot
-    from .physics.mjcf import Variant, World
-    from .physics.terrain import terrain_from_spec
+    from superball.model import get_robot
+    from superball.physics.mjcf import Variant, World
+    from superball.physics.terrain import terrain_from_spec
 
     params = {} if args.rod_length is None else {"rod_length": args.rod_length}
     robot = get_robot(args.robot, **params)
@@ -88,7 +88,7 @@ def _build(args):
 
 
 def cmd_robots(args) -> int:
-    from .model import REGISTRY, builtin, to_yaml
+    from superball.model import REGISTRY, builtin, to_yaml
 
     if args.yaml:
         sys.stdout.write(to_yaml(builtin(args.yaml)))
@@ -118,7 +118,7 @@ def cmd_robots(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .physics.mjcf import build_mjcf
+    from superball.physics.mjcf import build_mjcf
 
     robot, terrain, world, variant = _build(args)
     xml = build_mjcf(robot, terrain, world, variant)
@@ -131,7 +131,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from .run import RunConfig, simulate
+    from superball.run import RunConfig, simulate
 
     robot, terrain, world, variant = _build(args)
     face = args.face if args.face in (None, "random") else int(args.face)
@@ -160,7 +160,7 @@ def cmd_view(args) -> int:
     os.environ.pop("MUJOCO_GL", None)
     import mujoco.viewer
 
-    from .physics.mujoco_sim import Simulator
+    from superball.physics.mujoco_sim import Simulator
 
     robot, terrain, world, variant = _build(args)
     sim = Simulator(robot, terrain, world, variant)
@@ -206,19 +206,19 @@ def parser() -> argparse.ArgumentParser:
     v = sub.add_parser("view", help="open the interactive MuJoCo viewer (needs a display)", epilog=EPILOG)
     _robot_args(v)
     v.set_defaults(func=cmd_view)
-    from .landing.study import add_parser as add_landing
+    from superball.landing.study import add_parser as add_landing
 
     add_landing(sub)
-    from .learning.study import add_parser as add_locomotion
+    from superball.learning.study import add_parser as add_locomotion
 
     add_locomotion(sub)
-    from .control.safety_cli import add_parser as add_safety
+    from superball.control.safety_cli import add_parser as add_safety
 
     add_safety(sub)
-    from .estimation.cli import add_parser as add_estimation
+    from superball.estimation.cli import add_parser as add_estimation
 
     add_estimation(sub)
-    from .learning.mdgps.cli import add_parser as add_mdgps
+    from superball.learning.mdgps.cli import add_parser as add_mdgps
 
     add_mdgps(sub)
     return p
@@ -226,9 +226,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    from .model import TensegrityError
-    from .physics.mujoco_sim import SimulationUnstable
-    from .physics.terrain import TerrainError
+    from superball.model import TensegrityError
+    from superball.physics.mujoco_sim import SimulationUnstable
+    from superball.physics.terrain import TerrainError
 
     try:
         return args.func(args)

@@ -22,10 +22,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .model import get_robot
-from .physics.mjcf import Variant, World
-from .physics.mujoco_sim import SimulationUnstable, Simulator
-from .physics.terrain import Flat, Terrain, terrain_from_spec
+from superball.model import get_robot
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 
 ENV_ID = "superball/Roll-v0"
 OBS_MODES = ("full", "limited")
@@ -137,7 +137,7 @@ class SuperballRollEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from .io.video import Camera
+        from superball.io.video import Camera
 
         if self._renderer is None:
             self._renderer = Camera(self.sim, 480, 360)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from .control import make_controller
-from .model import Tensegrity
-from .physics.mjcf import Variant, World
-from .physics.mujoco_sim import SimulationUnstable, Simulator
-from .physics.terrain import Terrain
+from superball.control import make_controller
+from superball.model import Tensegrity
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+from superball.physics.terrain import Terrain
 
 
 @dataclass
@@ -61,14 +61,14 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
 
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
     """
-    from .io.mcap_log import RunLog
+    from superball.io.mcap_log import RunLog
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sim = Simulator(robot, terrain, world, variant)
     controller = make_controller(cfg.controller, sim.robot)
     if cfg.safety:
-        from .control.safety import safe_wrapper
+        from superball.control.safety import safe_wrapper
 
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
@@ -79,7 +79,7 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     coms, faces, peak, error, interrupted = [state.com], [state.bottom_face], 0.0, None, False
     video = None
     if cfg.video:
-        from .io.video import VideoWriter
+        from superball.io.video import VideoWriter
 
         video = VideoWriter(out / "video.mp4", sim, fps=int(round(1 / sim.control_dt)))
     t0 = time.perf_counter()
@@ -137,7 +137,7 @@ def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> dict:
 
 def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
     """PNG of the centre-of-mass path in the ground plane, (n, 3) [m]."""
-    from .io.figures import pyplot
+    from superball.io.figures import pyplot
 
     plt = pyplot()
 

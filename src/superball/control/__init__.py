@@ -1,5 +1,5 @@
 """Controllers: functions of (time, state) returning motor rest-length targets [m]."""
 
-from .flop import FlopSequence, Hold, SineWaves, SingleFlop, make_controller
+from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop, make_controller
 
 __all__ = ["FlopSequence", "Hold", "SingleFlop", "SineWaves", "make_controller"]

@@ -25,9 +25,9 @@ import numpy as np
 from sklearn.neighbors import KNeighborsClassifier
 from tqdm.auto import tqdm
 
-from ..model.structure import Tensegrity
-from ..physics.mujoco_sim import Simulator
-from ..physics.terrain import Flat, Terrain
+from superball.model.structure import Tensegrity
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import Flat, Terrain
 
 
 @dataclass(frozen=True)

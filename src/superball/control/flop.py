@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.structure import Tensegrity
+from superball.model.structure import Tensegrity
 
 
 def nominal_rest(robot: Tensegrity) -> np.ndarray:
@@ -127,7 +127,7 @@ def make_controller(spec: str, robot: Tensegrity):
     gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
     name, _, args = spec.partition(":")
     if name == "gait":
-        from ..learning.policies import load_policy
+        from superball.learning.policies import load_policy
 
         if not args:
             raise ValueError("controller gait needs a file: gait:PATH (a policy file from superball coevolve/crater)")
@@ -137,7 +137,7 @@ def make_controller(spec: str, robot: Tensegrity):
     if name == "rolling":
         return _rolling(robot, args)
     if name == "policy":
-        from ..learning.mdgps.train import load_policy_controller
+        from superball.learning.mdgps.train import load_policy_controller
 
         if not args:
             raise ValueError("controller policy needs a file: policy:PATH (a policy.npz from superball mdgps train)")
@@ -174,8 +174,8 @@ def open_loop_targets(controller, control_dt: float, duration: float) -> np.ndar
 
 def _stepwise(robot: Tensegrity, args: str):
     """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
-    from .faces import default_classifier
-    from .stepwise import StepwiseController, load_configs, load_timing
+    from superball.control.faces import default_classifier
+    from superball.control.stepwise import StepwiseController, load_configs, load_timing
 
     kwargs = dict(load_timing())
     for item in filter(None, args.split(",")):
@@ -192,8 +192,8 @@ def _stepwise(robot: Tensegrity, args: str):
 
 def _rolling(robot: Tensegrity, args: str):
     """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
-    from .faces import default_classifier
-    from .rolling import RollingController, load_rolling
+    from superball.control.faces import default_classifier
+    from superball.control.rolling import RollingController, load_rolling
 
     kwargs, path, detect = {}, None, "classifier"
     for item in filter(None, args.split(",")):

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.structure import Tensegrity
-from .faces import FaceClassifier, ImuNoise
-from .stepwise import check_configs, load_configs
+from superball.control.faces import FaceClassifier, ImuNoise
+from superball.control.stepwise import check_configs, load_configs
+from superball.model.structure import Tensegrity
 
 DEFAULT_ROLLING = "rolling_v1.json"
 #: configurations searched with the true bottom face (``detect="state"``), the privileged MDGPS seed
@@ -143,9 +143,9 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
     """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
     for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
     and any instability."""
-    from ..physics.mujoco_sim import Simulator
-    from .faces import default_classifier
-    from .stepwise import run_controller
+    from superball.control.faces import default_classifier
+    from superball.control.stepwise import run_controller
+    from superball.physics.mujoco_sim import Simulator
 
     if robot.name not in _SIMS:  # one simulator per process and robot
         _SIMS[robot.name] = Simulator(robot)
@@ -180,8 +180,8 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
     import cma
     from tqdm.auto import tqdm
 
-    from ..parallel import pool_context
-    from .safety import SafetyModel
+    from superball.control.safety import SafetyModel
+    from superball.parallel import pool_context
 
     ring = [int(f) for f in robot.meta.get("ring") or ()]
     if len(ring) == 0:

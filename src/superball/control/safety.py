@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.structure import Tensegrity
-from ..physics.springnet import SpringNet
+from superball.model.structure import Tensegrity
+from superball.physics.springnet import SpringNet
 
 
 class SafetyModel:
@@ -123,7 +123,7 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
                    limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
                    progress: bool = True) -> dict:  # fmt: skip
     """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest."""
-    from ..parallel import run_tasks
+    from superball.parallel import run_tasks
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,8 @@ EPILOG = "Motor position = cable reeled in from nominal [m]; tensions in N. The 
 
 
 def cmd_build(args) -> int:
-    from ..model import get_robot
-    from .safety import build_database
+    from superball.control.safety import build_database
+    from superball.model import get_robot
 
     robot = get_robot(args.robot)
     try:
@@ -30,8 +30,8 @@ def cmd_build(args) -> int:
 
 
 def _load(args):
-    from ..model import get_robot
-    from .safety import SafeActionIndex, SafetyModel, load_database
+    from superball.control.safety import SafeActionIndex, SafetyModel, load_database
+    from superball.model import get_robot
 
     robot = get_robot(args.robot)
     data, manifest = load_database(args.database, robot)
@@ -116,7 +116,7 @@ def cmd_bench(args) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps(s, indent=1))
     if args.save:
-        from .safety import manifest_file, parse_safety
+        from superball.control.safety import manifest_file, parse_safety
 
         mf = manifest_file(parse_safety(args.database)[0])
         manifest = json.loads(mf.read_text())
@@ -131,15 +131,15 @@ def cmd_queries(args) -> int:
     """Record what the safety layer is asked in use: each policy's commands that fail the exact check."""
     from threadpoolctl import threadpool_limits
 
-    from ..learning.mdgps.train import _policy_controller
-    from ..model import get_robot
-    from ..physics.mujoco_sim import Simulator
-    from .safety import SafetyModel, load_database
+    from superball.control.safety import SafetyModel, load_database
+    from superball.learning.mdgps.train import _policy_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
     _, manifest = load_database(args.database, robot)
     model = SafetyModel(robot, manifest["limit_N"])
-    from ..cli import float_list
+    from superball.cli import float_list
 
     noises = float_list(args.noise, "--noise", "0.1,0.2 (shares of the observation range)")
     sim, ring = Simulator(robot), list(robot.meta.get("ring") or [None])

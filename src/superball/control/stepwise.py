@@ -28,10 +28,10 @@ from pathlib import Path
 import cma
 import numpy as np
 
-from ..model.structure import Tensegrity
-from ..model.topology import cable_node_pairs
-from ..physics.mujoco_sim import SimulationUnstable, Simulator
-from .faces import FaceClassifier, ImuNoise
+from superball.control.faces import FaceClassifier, ImuNoise
+from superball.model.structure import Tensegrity
+from superball.model.topology import cable_node_pairs
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 
 DEFAULT_CONFIGS = "stepwise_v1.json"
 
@@ -41,7 +41,7 @@ def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     flank = robot.meta.get("flank")
     if not flank:
         raise ValueError(f"{robot.name} has no flank faces (needs the v1 actuation pattern metadata)")
-    from ..model.topology import faces
+    from superball.model.topology import faces
 
     fcs = faces(robot)
     pairs = cable_node_pairs(robot)

@@ -37,7 +37,7 @@ def load_anchors(path: str) -> np.ndarray:
 
 
 def cmd_record(args) -> int:
-    from .record import RecordConfig, record
+    from superball.estimation.record import RecordConfig, record
 
     cfg = RecordConfig(robot=args.robot, scenario=args.scenario, duration=args.duration, seed=args.seed,
                        hardware_seed=args.hardware_seed, ranging=args.ranging, rate=args.rate, sigma=args.sigma,
@@ -59,9 +59,9 @@ def cmd_record(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from ..io.sensor_log import read_sensor_log
-    from ..model import get_robot
-    from .logs import calibrate_log, save_calibration
+    from superball.estimation.logs import calibrate_log, save_calibration
+    from superball.io.sensor_log import read_sensor_log
+    from superball.model import get_robot
 
     log = read_sensor_log(args.log, topics=["/sensors/uwb"])
     robot = get_robot(args.robot or log.setup["robot"])
@@ -84,8 +84,8 @@ def cmd_calibrate(args) -> int:
 
 
 def _settings(args, n_anchors: int):
-    from .tracker import FilterSettings
-    from .ukf import UKFParams
+    from superball.estimation.tracker import FilterSettings
+    from superball.estimation.ukf import UKFParams
 
     kw = dict(sigma_range=args.sigma_range, sigma_axis=args.sigma_axis, q_pos=args.q_pos, q_vel=args.q_vel,
               gate=None if args.gate <= 0 else args.gate, internal_dt=args.internal_dt, backend=args.backend,
@@ -94,10 +94,10 @@ def _settings(args, n_anchors: int):
 
 
 def cmd_estimate(args) -> int:
-    from ..io.sensor_log import read_sensor_log
-    from ..model import get_robot
-    from .logs import load_calibration, truth_calibration
-    from .study import plot_global, plot_local, plot_overview, run_filter, write_estimate
+    from superball.estimation.logs import load_calibration, truth_calibration
+    from superball.estimation.study import plot_global, plot_local, plot_overview, run_filter, write_estimate
+    from superball.io.sensor_log import read_sensor_log
+    from superball.model import get_robot
 
     log = read_sensor_log(args.log)
     robot = get_robot(args.robot or log.setup["robot"])
@@ -142,7 +142,7 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from .study import run_study
+    from superball.estimation.study import run_study
 
     t0 = time.perf_counter()
     try:
@@ -169,7 +169,7 @@ def cmd_study(args) -> int:
 
 
 def _filter_args(p) -> None:
-    from .tracker import SETTINGS
+    from superball.estimation.tracker import SETTINGS
 
     p.add_argument("--setting", default="full", choices=SETTINGS,
                    help="full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors "
@@ -198,7 +198,7 @@ def _filter_args(p) -> None:
 
 
 def add_parser(sub) -> None:
-    from .record import SCENARIOS
+    from superball.estimation.record import SCENARIOS
 
     r = sub.add_parser(
         "record", help="simulate a run and record all sensors to an MCAP sensor log (§5.1)", epilog=EPILOG

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.sensor_log import UWB, SensorLog
-from ..model.structure import Tensegrity
-from .calibration import RangeData, align, calibrate
-from .tracker import CalibrationResult
+from superball.estimation.calibration import RangeData, align, calibrate
+from superball.estimation.tracker import CalibrationResult
+from superball.io.sensor_log import UWB, SensorLog
+from superball.model.structure import Tensegrity
 
 CAL_SCHEMA = "superball.calibration/1"
 

@@ -21,9 +21,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from ..io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
-from ..sensors.imu import EncoderModel, ImuArray, ImuModel
-from ..sensors.uwb import RangingNoise, UWBNetwork, default_anchors
+from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
+from superball.sensors.imu import EncoderModel, ImuArray, ImuModel
+from superball.sensors.uwb import RangingNoise, UWBNetwork, default_anchors
 
 SCENARIOS = ("global", "local", "calibration")
 CONTROL_DT, IMU_DT = 0.1, 0.01
@@ -124,9 +124,9 @@ def _segments(cfg: RecordConfig, rng, half_extent: np.ndarray) -> list[dict]:
 
 def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None = None, progress: bool = True) -> dict:
     """Simulate ``cfg`` and write the sensor log to ``path``. Returns a summary dict."""
-    from ..control.flop import make_controller
-    from ..model import get_robot
-    from ..physics.mujoco_sim import Simulator
+    from superball.control.flop import make_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(cfg.robot)
     anchors = default_anchors() if anchors is None else np.asarray(anchors, float).reshape(-1, 3)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.structure import Tensegrity
+from superball.model.structure import Tensegrity
 
 G = 9.81
 

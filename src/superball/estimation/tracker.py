@@ -23,13 +23,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from ..io.sensor_log import ENCODERS, IMU, UWB, SensorLog
-from ..model.structure import Tensegrity
-from ..model.topology import bottom_face, faces
-from ..sensors.imu import bar_axes, madgwick
-from .calibration import rigid_fit
-from .springmass import SpringMass
-from .ukf import UKF, UKFParams
+from superball.estimation.calibration import rigid_fit
+from superball.estimation.springmass import SpringMass
+from superball.estimation.ukf import UKF, UKFParams
+from superball.io.sensor_log import ENCODERS, IMU, UWB, SensorLog
+from superball.model.structure import Tensegrity
+from superball.model.topology import bottom_face, faces
+from superball.sensors.imu import bar_axes, madgwick
 
 SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from .mcap_log import McapFile
+from superball.io.mcap_log import McapFile
 
 SCHEMA = "superball.sensors/1"
 IMU, UWB, ENCODERS, TRUTH, ESTIMATE = (

@@ -29,10 +29,10 @@ import numpy as np
 from scipy.signal import filtfilt
 from scipy.spatial.transform import Rotation
 
-from ..model.structure import Tensegrity
-from ..physics.mjcf import G, World
-from ..physics.mujoco_sim import SimulationUnstable, Simulator
-from ..physics.terrain import Flat
+from superball.model.structure import Tensegrity
+from superball.physics.mjcf import G, World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+from superball.physics.terrain import Flat
 
 HUYGENS_G = 32.0  # Huygens probe landing on Titan [G] (thesis §3.6, ref. 105)
 THESIS_G_AT_1P5 = 21.4  # peak payload deceleration, 1.5 m rods, 15 m/s (§3.4)

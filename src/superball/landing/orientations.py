@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..model.structure import Tensegrity
-from ..parallel import run_tasks
-from .drop import DropConfig, drop_test
+from superball.landing.drop import DropConfig, drop_test
+from superball.model.structure import Tensegrity
+from superball.parallel import run_tasks
 
 
 def sample_orientations(n: int, seed: int = 0) -> np.ndarray:
@@ -55,7 +55,7 @@ def first_contact_kind(robot: Tensegrity, quat_wxyz) -> str:
 
 
 def _feature_directions(robot: Tensegrity):
-    from ..model.topology import faces
+    from superball.model.topology import faces
 
     pos = robot.node_positions - robot.node_positions.mean(axis=0)
     fs = faces(robot)
@@ -184,7 +184,7 @@ def write_csv(result: MapResult, path: str | Path) -> None:
 
 def plot_map(result: MapResult, path: str | Path, title: str = "") -> None:
     """Mollweide map of landing directions coloured by peak G (safe ones black) + G histogram."""
-    from ..io.figures import pyplot
+    from superball.io.figures import pyplot
 
     plt = pyplot()
     from matplotlib.colors import LogNorm

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import pyplot as _plt
-from .drop import HUYGENS_G, SAFE_G, THESIS_G_AT_1P5, DropConfig, drop_test, orientation_matrix
+from superball.io.figures import pyplot as _plt
+from superball.landing.drop import HUYGENS_G, SAFE_G, THESIS_G_AT_1P5, DropConfig, drop_test, orientation_matrix
 
 EPILOG = (
     "All quantities are SI (m, kg, s, N); accelerations in G = 9.81 m/s^2. The G load is the payload's "
@@ -20,7 +20,7 @@ EPILOG = (
 
 
 def _robot(args, rod_length=None):
-    from ..model import get_robot
+    from superball.model import get_robot
 
     params = {}
     length = rod_length if rod_length is not None else args.rod_length
@@ -43,7 +43,7 @@ def _config(args, **over) -> DropConfig:
 def _orientation(spec: str, robot):
     """``DEGX,DEGZ`` (thesis convention), ``face`` (an equilateral face down) or ``quat:w,x,y,z``."""
     if spec == "face":
-        from .xval import bottom_face_rotation
+        from superball.landing.xval import bottom_face_rotation
 
         return bottom_face_rotation(robot)[0]
     try:
@@ -80,7 +80,7 @@ def _begin(args) -> Path:
 
 # ---- xval ---------------------------------------------------------------------------------------
 def cmd_xval(args) -> int:
-    from .xval import TARGETS, cross_validate
+    from superball.landing.xval import TARGETS, cross_validate
 
     out = _begin(args)
     robot = _robot(args)
@@ -206,7 +206,7 @@ def cmd_rods(args) -> int:
 
     out = _begin(args)
     if args.lengths is not None:
-        from ..cli import float_list
+        from superball.cli import float_list
 
         lengths = float_list(args.lengths, "--lengths", "1.5,2,4 (rod lengths in m)")
     else:
@@ -267,7 +267,7 @@ def cmd_rods(args) -> int:
 
 # ---- orientations -------------------------------------------------------------------------------
 def cmd_orientations(args) -> int:
-    from .orientations import orientation_map, plot_map, write_csv
+    from superball.landing.orientations import orientation_map, plot_map, write_csv
 
     out = _begin(args)
     robot = _robot(args)
@@ -340,7 +340,7 @@ def add_parser(sub) -> None:
     land = sub.add_parser("landing", help="landing studies: E-L cross-validation, drop tests, rod sweep, orientation "
                           "map (thesis ch. 3)", epilog=EPILOG)  # fmt: skip
     ls = land.add_subparsers(dest="landing_command", required=True)
-    from .xval import XVAL_ROD_LENGTH, XVAL_SPEED
+    from superball.landing.xval import XVAL_ROD_LENGTH, XVAL_SPEED
 
     x = ls.add_parser("xval", help="MuJoCo vs Euler-Lagrange payload trajectories at impact (Figs 3.4-3.6)",
                       epilog=EPILOG)  # fmt: skip

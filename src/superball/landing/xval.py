@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.structure import Tensegrity
-from ..model.topology import EQUILATERAL, faces
-from ..physics.lagrange import LagrangeModel
-from ..physics.mjcf import G
-from ..physics.mujoco_sim import Simulator
-from .drop import DropConfig, drop_test
+from superball.landing.drop import DropConfig, drop_test
+from superball.model.structure import Tensegrity
+from superball.model.topology import EQUILATERAL, faces
+from superball.physics.lagrange import LagrangeModel
+from superball.physics.mjcf import G
+from superball.physics.mujoco_sim import Simulator
 
 XVAL_ROD_LENGTH = 2.0  # m; at 1.5 m a rod reaches the payload mid-compression (E-L has no collisions)
 XVAL_SPEED = 11.4  # m/s, impact speed of the NASA E-L drop script of the time (REFERENCE §2)

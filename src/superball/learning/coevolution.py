@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..model import get_robot
-from ..physics.rollout import SimSpec
-from .executor import EpisodeJob, evaluate
-from .policies import StepSignals, length_bounds, save_policy
+from superball.learning.executor import EpisodeJob, evaluate
+from superball.learning.policies import StepSignals, length_bounds, save_policy
+from superball.model import get_robot
+from superball.physics.rollout import SimSpec
 
 THESIS_DISTANCE = 32.0  # m in 60 s (Fig. 6.10)
 
@@ -232,7 +232,7 @@ def plot_curve(curve: list, path: Path) -> None:
     """Fig. 6.10: distance per generation and the rate of infeasible policies."""
     if not curve:
         return
-    from ..io.figures import pyplot
+    from superball.io.figures import pyplot
 
     plt = pyplot()
 

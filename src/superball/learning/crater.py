@@ -26,12 +26,12 @@ from pathlib import Path
 import cma
 import numpy as np
 
-from ..model import get_robot
-from ..physics.mjcf import Variant, World
-from ..physics.rollout import SimSpec
-from ..physics.terrain import Crater
-from .executor import EpisodeJob, Outcome, evaluate
-from .policies import SineClusters, equilateral_clusters, save_policy
+from superball.learning.executor import EpisodeJob, Outcome, evaluate
+from superball.learning.policies import SineClusters, equilateral_clusters, save_policy
+from superball.model import get_robot
+from superball.physics.mjcf import Variant, World
+from superball.physics.rollout import SimSpec
+from superball.physics.terrain import Crater
 
 THESIS = {"gen0_success": 0.11, "gen1_success": 0.24, "full_success": 0.09, "half_success": 0.04}
 
@@ -217,7 +217,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
 
 def plot_study(gen0, gen1, full, half, cma_outs, cfg: CraterConfig, path: Path) -> None:
     """Histograms of displacement per generation (Fig. 6.7), full vs half (Fig. 6.8), CMA-ES curve."""
-    from ..io.figures import pyplot
+    from superball.io.figures import pyplot
 
     plt = pyplot()
 

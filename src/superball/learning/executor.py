@@ -20,9 +20,9 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ..parallel import TaskFailure, run_tasks
-from ..physics.rollout import Episode, SimSpec, run_episode
-from .policies import policy_to_dict
+from superball.learning.policies import policy_to_dict
+from superball.parallel import TaskFailure, run_tasks
+from superball.physics.rollout import Episode, SimSpec, run_episode
 
 _SIMS: dict[str, object] = {}
 

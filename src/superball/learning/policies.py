@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.structure import Tensegrity
-from ..model.topology import EQUILATERAL, cable_node_pairs, faces
+from superball.model.structure import Tensegrity
+from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
 
 #: [release] rest lengths are clamped to L0 (1 +- 0.5).
 LENGTH_RANGE = 0.5

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import paths_figure
-from ..parallel import run_tasks
+from superball.io.figures import paths_figure
+from superball.parallel import run_tasks
 
 CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
 #: thesis §6.3.3: the limited-observation policy on the real robot, 100 s trials [m]
@@ -118,9 +118,9 @@ class GapTrial:
 
 
 def _simulator(robot, p: Perturbation | None):
-    from ..physics.mjcf import Variant, World
-    from ..physics.mujoco_sim import Simulator
-    from ..physics.terrain import Flat
+    from superball.physics.mjcf import Variant, World
+    from superball.physics.mujoco_sim import Simulator
+    from superball.physics.terrain import Flat
 
     if p is None:
         return Simulator(robot)
@@ -132,11 +132,11 @@ def _simulator(robot, p: Perturbation | None):
 
 def run_gap_trial(spec: GapTrial) -> dict:
     """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
-    from ..control.stepwise import run_controller
-    from ..model import get_robot
-    from .mdgps.cli import OpenLoop
-    from .mdgps.train import load_policy_controller
-    from .table61 import stepwise_controller
+    from superball.control.stepwise import run_controller
+    from superball.learning.mdgps.cli import OpenLoop
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.learning.table61 import stepwise_controller
+    from superball.model import get_robot
 
     if spec.controller not in CONTROLLERS:
         raise ValueError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
@@ -173,8 +173,8 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                     perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
                     workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
-    from ..model import get_robot
-    from .mdgps.train import load_policy_controller
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.model import get_robot
 
     if not Path(policy).is_file():
         raise FileNotFoundError(f"policy file {policy}: no such file")
@@ -188,7 +188,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
         raise ValueError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    from ..control.safety import index_tag
+    from superball.control.safety import index_tag
 
     tag = json.dumps([str(policy), asdict(perturbation), duration, str(safety)], sort_keys=True)
     tag += index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any

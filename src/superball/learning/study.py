@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import pyplot as _plt
+from superball.io.figures import pyplot as _plt
 
 EPILOG = "All quantities are SI (m, s, N). Same seed, same result; studies resume from their run folder."
 THESIS_STEPWISE = 10.3  # m/min (Table 6.1, hand-engineered)
@@ -32,7 +32,7 @@ def _write(out: Path, name: str, obj) -> None:
 
 
 def _classifier(args, robot):
-    from ..control.faces import FaceClassifier, train
+    from superball.control.faces import FaceClassifier, train
 
     if getattr(args, "classifier", None):
         return FaceClassifier.load(args.classifier, robot)
@@ -41,8 +41,8 @@ def _classifier(args, robot):
 
 # ---- faces -------------------------------------------------------------------------------------
 def cmd_faces_train(args) -> int:
-    from ..control.faces import ImuNoise, collect, train
-    from ..model import get_robot
+    from superball.control.faces import ImuNoise, collect, train
+    from superball.model import get_robot
 
     robot = get_robot(args.robot)
     out = _begin(args)
@@ -60,9 +60,9 @@ def cmd_faces_train(args) -> int:
 
 
 def cmd_faces_eval(args) -> int:
-    from ..control.faces import FaceClassifier, ImuNoise, collect
-    from ..model import get_robot
-    from ..physics.terrain import terrain_from_spec
+    from superball.control.faces import FaceClassifier, ImuNoise, collect
+    from superball.model import get_robot
+    from superball.physics.terrain import terrain_from_spec
 
     robot = get_robot(args.robot)
     clf = FaceClassifier.load(args.model, robot)
@@ -84,7 +84,7 @@ def cmd_faces_eval(args) -> int:
 
 # ---- stepwise / steering ----------------------------------------------------------------------
 def _stepwise_setup(args, robot, out):
-    from ..control.stepwise import SearchSettings, choose_timing, load_configs, load_timing, search_all
+    from superball.control.stepwise import SearchSettings, choose_timing, load_configs, load_timing, search_all
 
     if args.search:
         res = search_all(robot, SearchSettings(seed=args.seed), progress=not args.quiet)
@@ -118,9 +118,9 @@ def _plot_paths(paths: dict, path: Path, title: str) -> None:
 
 
 def cmd_stepwise(args) -> int:
-    from ..control.stepwise import StepwiseController, run_controller
-    from ..model import get_robot
-    from ..physics.mujoco_sim import Simulator
+    from superball.control.stepwise import StepwiseController, run_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
     out = _begin(args)
@@ -155,10 +155,10 @@ def cmd_stepwise(args) -> int:
 
 
 def cmd_rolling(args) -> int:
-    from ..control.rolling import RollingController, RollingSearch, load_rolling, save_search, search_rolling
-    from ..control.stepwise import run_controller
-    from ..model import get_robot
-    from ..physics.mujoco_sim import Simulator
+    from superball.control.rolling import RollingController, RollingSearch, load_rolling, save_search, search_rolling
+    from superball.control.stepwise import run_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
     out = _begin(args)
@@ -219,9 +219,9 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
 
 
 def cmd_steer(args) -> int:
-    from ..control.stepwise import StepwiseController, run_controller, steering_sides
-    from ..model import get_robot
-    from ..physics.mujoco_sim import Simulator
+    from superball.control.stepwise import StepwiseController, run_controller, steering_sides
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
     out = _begin(args)
@@ -265,7 +265,7 @@ def cmd_steer(args) -> int:
 
 # ---- crater / co-evolution ----------------------------------------------------------------------------
 def cmd_crater(args) -> int:
-    from .crater import THESIS, CraterConfig, run_study
+    from superball.learning.crater import THESIS, CraterConfig, run_study
 
     cfg = CraterConfig(args.robot, args.radius, args.depth, args.wall_angle, args.escape, args.duration, args.gen0,
                        args.perturbations, args.spread, args.compare, 0.5, args.cma_popsize, args.cma_budget, args.seed)  # fmt: skip
@@ -298,7 +298,7 @@ def cmd_crater(args) -> int:
 
 
 def cmd_coevolve(args) -> int:
-    from .coevolution import THESIS_DISTANCE, CoevoConfig, run
+    from superball.learning.coevolution import THESIS_DISTANCE, CoevoConfig, run
 
     cfg = CoevoConfig(args.robot, args.n_sub, args.period, args.population, args.replace, args.evaluations,
                       args.generations, args.duration, args.mutation, not args.sampled_peak, args.seed)  # fmt: skip
@@ -331,7 +331,7 @@ def cmd_coevolve(args) -> int:
 
 
 def cmd_table61(args) -> int:
-    from .table61 import AVAILABLE, run_table
+    from superball.learning.table61 import AVAILABLE, run_table
 
     policies = {"mdgps_full_6": args.policy_full, "mdgps_limited_6": args.policy_limited,
                 "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy}  # fmt: skip

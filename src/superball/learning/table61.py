@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..parallel import run_tasks
+from superball.parallel import run_tasks
 
 #: thesis Table 6.1, mean [m] (± std) per 1-minute trial, hand-engineered column (REFERENCE §4)
 THESIS = {
@@ -103,11 +103,11 @@ class TrialSpec:
 
 def run_trial(spec: TrialSpec) -> dict:
     """Run one trial; returns distance [m], progress along the roll [m], peak tension [N], path every 1 s."""
-    from ..control.stepwise import run_controller
-    from ..model import get_robot
-    from ..physics.mjcf import Variant, World
-    from ..physics.mujoco_sim import Simulator
-    from ..physics.terrain import terrain_from_spec
+    from superball.control.stepwise import run_controller
+    from superball.model import get_robot
+    from superball.physics.mjcf import Variant, World
+    from superball.physics.mujoco_sim import Simulator
+    from superball.physics.terrain import terrain_from_spec
 
     if spec.controller not in AVAILABLE and spec.policy is None:
         raise ValueError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
@@ -127,8 +127,8 @@ def run_trial(spec: TrialSpec) -> dict:
     elif spec.controller == "rolling":
         ctrl = rolling_controller(robot, spec.seed)
     else:
-        from .mdgps.cli import OpenLoop
-        from .mdgps.train import load_policy_controller
+        from superball.learning.mdgps.cli import OpenLoop
+        from superball.learning.mdgps.train import load_policy_controller
 
         ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
                                       safety=spec.safety)  # fmt: skip
@@ -142,16 +142,16 @@ def run_trial(spec: TrialSpec) -> dict:
 def stepwise_controller(robot, seed: int):
     """The hand-engineered column: the stepwise controller with the packaged configurations and the
     default face classifier (trained once per process)."""
-    from ..control.faces import default_classifier
-    from ..control.stepwise import StepwiseController, load_configs, load_timing
+    from superball.control.faces import default_classifier
+    from superball.control.stepwise import StepwiseController, load_configs, load_timing
 
     return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **load_timing(), seed=seed)
 
 
 def rolling_controller(robot, seed: int):
     """Our extra column: the face-triggered rolling gait (packaged configurations, the same classifier)."""
-    from ..control.faces import default_classifier
-    from ..control.rolling import RollingController, load_rolling
+    from superball.control.faces import default_classifier
+    from superball.control.rolling import RollingController, load_rolling
 
     return RollingController(robot, load_rolling(None, robot), default_classifier(robot), seed=seed)
 
@@ -164,10 +164,10 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
     database folder from ``superball safety build``: the learned columns (and the open-loop replay
     of their actions) run behind the safety layer."""
-    from ..control.safety import index_tag, parse_safety
+    from superball.control.safety import index_tag, parse_safety
 
     if safety is not None:
-        from ..control.safety import load_database
+        from superball.control.safety import load_database
 
         load_database(safety)  # a clear error now rather than in every worker
         safety = str(safety)
@@ -230,7 +230,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
     (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
-    from .mdgps.cli import signals_figure
+    from superball.learning.mdgps.cli import signals_figure
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
         if col != "open_loop_mean" and col in controllers:
@@ -254,7 +254,7 @@ def format_table(table: dict) -> str:
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
-    from ..io.figures import paths_figure
+    from superball.io.figures import paths_figure
 
     conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
     groups = {c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in conds}

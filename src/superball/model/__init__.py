@@ -2,11 +2,18 @@
 
 from pathlib import Path
 
-from .robots import REGISTRY, builtin, resolve_name
-from .structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
-from .topology import ActuationPattern, Face, bottom_face, equilateral_adjacency, faces, v1_actuation_pattern
-from .validate import validate
-from .yaml_io import load_robot, to_yaml
+from superball.model.robots import REGISTRY, builtin, resolve_name
+from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.topology import (
+    ActuationPattern,
+    Face,
+    bottom_face,
+    equilateral_adjacency,
+    faces,
+    v1_actuation_pattern,
+)
+from superball.model.validate import validate
+from superball.model.yaml_io import load_robot, to_yaml
 
 
 def get_robot(name_or_path: str, **params) -> Tensegrity:

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
-from .topology import icosahedron_geometry, v1_actuation_pattern
-from .validate import _rod_forces, validate
+from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.topology import icosahedron_geometry, v1_actuation_pattern
+from superball.model.validate import _rod_forces, validate
 
 NODE_NAMES = tuple(f"n{i}" for i in range(12))
 

@@ -14,7 +14,7 @@ from itertools import combinations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from .structure import Tensegrity
+from superball.model.structure import Tensegrity
 
 EQUILATERAL, ISOSCELES = "equilateral", "isosceles"
 

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .structure import Cable, Tensegrity, TensegrityError
+from superball.model.structure import Cable, Tensegrity, TensegrityError
 
 #: Stiffness given to rods, as a multiple of the stiffest cable, in the stability check.
 ROD_STIFFNESS_FACTOR = 1e3

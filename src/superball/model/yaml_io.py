@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .robots import IcosahedronParams, _icosahedron
-from .structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
-from .validate import validate
+from superball.model.robots import IcosahedronParams, _icosahedron
+from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.validate import validate
 
 TOP_KEYS = {"name", "description", "nodes", "rods", "cables", "payloads", "defaults", "icosahedron"}
 ROD_KEYS = {"name", "nodes", "mass", "end_mass_fraction", "radius", "cap_radius", "sensor_offset"}

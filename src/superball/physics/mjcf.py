@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.structure import Tensegrity
-from .terrain import Crater, Flat, Rocky, Slope, Terrain
+from superball.model.structure import Tensegrity
+from superball.physics.terrain import Crater, Flat, Rocky, Slope, Terrain
 
 G = 9.81
 #: Force bound of a passive cable [N]; large enough never to bind.

@@ -14,10 +14,10 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..model.structure import Tensegrity
-from ..model.topology import EQUILATERAL, bottom_face, face_normals, faces
-from .mjcf import Variant, World, build_mjcf, rod_frame_quat
-from .terrain import Flat, Terrain
+from superball.model.structure import Tensegrity
+from superball.model.topology import EQUILATERAL, bottom_face, face_normals, faces
+from superball.physics.mjcf import Variant, World, build_mjcf, rod_frame_quat
+from superball.physics.terrain import Flat, Terrain
 
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
 SPEED_LIMIT = 100.0  # m/s of any body centre, beyond the initial speed: a sure sign of blow-up
@@ -92,7 +92,7 @@ class Simulator:
         self.robot = robot.scaled_mass(self.variant.mass_scale) if self.variant.mass_scale != 1.0 else robot
         self.control_dt = control_dt
         self.n_sub = substeps(control_dt, self.world.physics_dt)
-        from .mjcf import ACCELEROMETER_MODELS
+        from superball.physics.mjcf import ACCELEROMETER_MODELS
 
         if self.world.accelerometer not in ACCELEROMETER_MODELS:
             raise ValueError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")

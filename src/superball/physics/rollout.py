@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..model.structure import Tensegrity
-from .mjcf import Variant, World
-from .mujoco_sim import SimulationUnstable, Simulator
-from .terrain import Flat, Terrain
+from superball.model.structure import Tensegrity
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+from superball.physics.terrain import Flat, Terrain
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,7 @@ def rollout(spec: SimSpec, episodes: list[Episode], workers: int | None = None,
         bar.close()
         return out
     chunk = max(1, len(episodes) // (workers * 8))
-    from ..parallel import pool_context
+    from superball.parallel import pool_context
 
     with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context()) as pool:
         out = []

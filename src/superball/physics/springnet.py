@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.structure import Tensegrity
+from superball.model.structure import Tensegrity
 
 BAR_STIFFNESS_RATIO = 1e4
 

@@ -9,8 +9,8 @@ controller (:mod:`.train`, CLI :mod:`.cli`). Not yet: a learned policy that roll
 6.1's learned columns (see ``docs/notes/issue-6-progress.md``).
 """
 
-from .dynamics import GMMPrior, fit_dynamics
-from .lqr import (
+from superball.learning.mdgps.dynamics import GMMPrior, fit_dynamics
+from superball.learning.mdgps.lqr import (
     KLStep,
     LinearDynamics,
     LinearGaussianPolicy,

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dynamics import GMMPrior, fit_dynamics
-from .global_policy import MLPPolicy
-from .lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded_update
+from superball.learning.mdgps.dynamics import GMMPrior, fit_dynamics
+from superball.learning.mdgps.global_policy import MLPPolicy
+from superball.learning.mdgps.lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded_update
 
 
 @dataclass

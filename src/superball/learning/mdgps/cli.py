@@ -12,7 +12,7 @@ EPILOG = "Actions are motor rest-length targets [m] at 10 Hz; distances in m, sp
 
 
 def cmd_train(args) -> int:
-    from .train import TrainConfig, train
+    from superball.learning.mdgps.train import TrainConfig, train
 
     cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
                       samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
@@ -59,7 +59,7 @@ class OpenLoop:
     @classmethod
     def record(cls, controller, sim, duration: float, reset: dict) -> OpenLoop:
         """The actions of ``controller`` run closed loop on ``sim`` for ``duration`` [s] from ``reset``."""
-        from ...control.stepwise import run_controller
+        from superball.control.stepwise import run_controller
 
         rec: list = []
         run_controller(sim, lambda t, st: rec.append(controller(t, st)) or rec[-1], duration, reset)
@@ -70,12 +70,12 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
                     noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
     """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
     with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
-    from ...control.stepwise import run_controller
-    from ...model import get_robot
-    from ...physics.mjcf import World
-    from ...physics.mujoco_sim import Simulator
-    from ...physics.terrain import terrain_from_spec
-    from .train import load_policy_controller
+    from superball.control.stepwise import run_controller
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.model import get_robot
+    from superball.physics.mjcf import World
+    from superball.physics.mujoco_sim import Simulator
+    from superball.physics.terrain import terrain_from_spec
 
     robot = get_robot(robot_name)
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
@@ -102,10 +102,10 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
 def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=None, seed: int = 0) -> dict:
     """Fig. 6.11: a policy's motor commands against the bar-axis accelerometer readings it acts on,
     over ``duration`` [s] of one normal-condition trial from the first ring face; writes ``out`` (PNG)."""
-    from ...io.figures import pyplot
-    from ...model import get_robot
-    from ...physics.mujoco_sim import Simulator
-    from .train import load_policy_controller
+    from superball.io.figures import pyplot
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(robot_name)
     sim = Simulator(robot)
@@ -292,7 +292,7 @@ def add_parser(sub) -> None:
 
 
 def cmd_gap(args) -> int:
-    from ..reality_gap import Perturbation, format_summary, run_reality_gap
+    from superball.learning.reality_gap import Perturbation, format_summary, run_reality_gap
 
     p = Perturbation(args.friction, args.rolling_friction, args.mass_scale, args.motor_speed, args.lag,
                      args.packet_loss, args.sensor_noise)  # fmt: skip
@@ -312,7 +312,7 @@ def cmd_gap(args) -> int:
 
 
 def _gap_parser(ps) -> None:
-    from ..reality_gap import CONTROLLERS, Perturbation
+    from superball.learning.reality_gap import CONTROLLERS, Perturbation
 
     d = Perturbation()
     g = ps.add_parser("reality-gap", epilog=EPILOG,

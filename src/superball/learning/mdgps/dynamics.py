@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-from .lqr import LinearDynamics
+from superball.learning.mdgps.lqr import LinearDynamics
 
 
 @dataclass

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...envs import SuperballRollEnv, observation_range
-from .lqr import QuadraticCost
+from superball.envs import SuperballRollEnv, observation_range
+from superball.learning.mdgps.lqr import QuadraticCost
 
 ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
 

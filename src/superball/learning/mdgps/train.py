@@ -31,10 +31,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from .algorithm import STEP_RULES, ConditionState, iteration
-from .global_policy import MLPPolicy
-from .lqr import LinearGaussianPolicy
-from .superball_env import SuperballMDGPSEnv
+from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
+from superball.learning.mdgps.global_policy import MLPPolicy
+from superball.learning.mdgps.lqr import LinearGaussianPolicy
+from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
 
 
 @dataclass(frozen=True)
@@ -155,7 +155,7 @@ class TrainConfig:
             raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
                              "'policy:PATH'")  # fmt: skip
         if self.safety is not None:
-            from ...control.safety import load_database
+            from superball.control.safety import load_database
 
             load_database(self.safety)  # a clear error now: not a database folder
         if not 0.0 <= self.eval_noise < 1.0:
@@ -181,7 +181,7 @@ def _seed_controller(cfg: TrainConfig, robot):
     """The seed controller ``cfg.init`` (stepwise, rolling, rolling-state or policy:PATH), built once per process."""
     key = (cfg.init, robot.name)
     if key not in _SEEDS:
-        from ...control.flop import make_controller
+        from superball.control.flop import make_controller
 
         _SEEDS[key] = make_controller("rolling:detect=state" if cfg.init == "rolling-state" else cfg.init, robot)
     return _SEEDS[key]
@@ -272,7 +272,7 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
 
 def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, history: list) -> dict:
     """The global policy's distance in ``cfg.eval_trials`` normal-condition 60 s trials (m per 60 s)."""
-    from .cli import evaluate_policy
+    from superball.learning.mdgps.cli import evaluate_policy
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
@@ -396,7 +396,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
     env.inherited_env_steps = 0
     if cfg.safety:
-        from ...control.safety import safe_wrapper
+        from superball.control.safety import safe_wrapper
 
         env.safety = safe_wrapper(None, env.sim.robot, cfg.safety)
     if resume and (out / "state.json").exists():
@@ -512,7 +512,7 @@ class PolicyController:
     dropout: float = 0.0
 
     def __post_init__(self):
-        from ...envs import observation_bounds, observation_range
+        from superball.envs import observation_bounds, observation_range
 
         if not (0.0 <= self.noise < 1.0 and 0.0 <= self.dropout < 1.0):
             raise ValueError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
@@ -529,7 +529,7 @@ class PolicyController:
         self._last = None
 
     def __call__(self, t: float, state) -> np.ndarray:
-        from ...envs import observe
+        from superball.envs import observe
 
         o = observe(self.robot, state, self.obs_mode, self.bounds).astype(float)
         if self.noise:
@@ -548,7 +548,7 @@ def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: in
     ctrl = _policy_controller(path, robot, noise, seed, dropout)
     if safety is None:
         return ctrl
-    from ...control.safety import safe_wrapper
+    from superball.control.safety import safe_wrapper
 
     return safe_wrapper(ctrl, robot, safety)
 
