@@ -25,7 +25,7 @@ import numpy as np
 
 from report import machine, report
 from superball.control.safety import SafeActionIndex, SafetyModel, build_database, load_database
-from superball.control.safety_cli import time_queries
+from superball.experiments.safety import time_queries
 from superball.learning.mdgps.train import TrainConfig, train
 from superball.model import get_robot
 

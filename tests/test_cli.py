@@ -15,8 +15,8 @@ def test_robots_table(capsys):
 
 
 def test_export_mjcf_compiles(tmp_path):
-    path = tmp_path / "v1.xml"
-    assert main(["export-mjcf", "--robot", "superball-v1", "--terrain", "rocky:extent=5", "-o", str(path)]) == 0
+    path = tmp_path / "model.xml"
+    assert main(["export-mjcf", "--robot", "superball-v1", "--terrain", "rocky:extent=5", "--out", str(tmp_path)]) == 0
     model = mujoco.MjModel.from_xml_path(str(path))
     assert model.nu == 24 and model.ntendon == 24 and model.nhfield == 1
 

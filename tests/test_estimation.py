@@ -194,7 +194,7 @@ def test_corrupt_truncated_or_foreign_logs_give_a_clear_error(tmp_path):
 
 @pytest.fixture(scope="module")
 def global_log(tmp_path_factory):
-    from superball.estimation.record import RecordConfig, record
+    from superball.experiments.record import RecordConfig, record
 
     path = tmp_path_factory.mktemp("est") / "global.mcap"
     s = record(path, RecordConfig(duration=12.0, seed=4), progress=False)
@@ -206,7 +206,7 @@ def global_log(tmp_path_factory):
 
 def test_ukf_tracks_a_rolling_robot_with_the_true_calibration(global_log, v1):
     from superball.estimation.logs import truth_calibration
-    from superball.estimation.study import run_filter
+    from superball.experiments.estimation_study import run_filter
     from superball.estimation.tracker import FilterSettings
     from superball.io.sensor_log import read_sensor_log
 
@@ -246,7 +246,7 @@ def test_estimate_cli_writes_mcap_and_reports_bad_input(global_log, tmp_path, ca
 def test_self_calibration_from_a_recorded_run(tmp_path, v1):
     """400 samples of a 200 s recording (sigma 3 cm, 50 % rejection): anchors within 5 cm (issue target)."""
     from superball.estimation.logs import calibrate_log
-    from superball.estimation.record import RecordConfig, record
+    from superball.experiments.record import RecordConfig, record
     from superball.io.sensor_log import read_sensor_log
 
     record(tmp_path / "cal.mcap", RecordConfig(scenario="calibration", duration=200.0, seed=1), progress=False)

@@ -3,6 +3,7 @@
 import json
 
 import pytest
+
 from golden_cases import CASES, GOLDEN, run_case
 
 

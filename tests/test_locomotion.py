@@ -8,12 +8,12 @@ import time
 import numpy as np
 import pytest
 
-from superball.control.faces import FaceClassifier, collect, train
+from superball.estimation.faces import FaceClassifier, collect, train
 from superball.control.stepwise import SearchSettings, load_configs, load_timing, try_configuration
 from superball.learning.coevolution import CoevoConfig, run
 from superball.learning.crater import CraterConfig, perturb, run_study
 from superball.learning.executor import EpisodeJob, evaluate
-from superball.learning.policies import (
+from superball.control.gaits import (
     LENGTH_RANGE,
     SineClusters,
     StepSignals,
@@ -115,7 +115,7 @@ import sys, numpy as np
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
 from superball.learning.executor import EpisodeJob, evaluate
-from superball.learning.policies import SineClusters
+from superball.control.gaits import SineClusters
 r = get_robot("superball-v2")
 rng = np.random.default_rng(0)
 jobs = [EpisodeJob(f"e{i}", SineClusters.from_vector(r, SineClusters.unit_to_physical(rng.random(32))), seed=i)
@@ -223,7 +223,7 @@ def test_failing_episode_is_reported_with_seed_and_does_not_stop_the_others(v2):
 
 
 def test_table61_rows_run_and_unknown_columns_are_refused(tmp_path):
-    from superball.learning.table61 import TrialSpec, run_table, run_trial
+    from superball.experiments.table61 import TrialSpec, run_table, run_trial
 
     r = run_trial(TrialSpec("gravity 200 %", "stepwise", seed=1, duration=8.0))
     assert r["error"] is None and r["distance_m"] > 0.3  # at least one flop in 8 s

@@ -70,7 +70,7 @@ def test_ray_gives_the_same_episodes_as_sequential():
     import ray
 
     from superball.learning.executor import EpisodeJob, evaluate
-    from superball.learning.policies import SineClusters
+    from superball.control.gaits import SineClusters
     from superball.model import builtin
     from superball.physics.rollout import SimSpec
 

@@ -236,7 +236,7 @@ def test_substeps_checked():
 
 
 def test_fast_bottom_face_equals_the_reference_along_a_tumbling_rollout():
-    from superball.learning.policies import SineClusters
+    from superball.control.gaits import SineClusters
     from superball.model.topology import bottom_face
 
     robot = builtin("superball-v2")

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from superball.learning.reality_gap import Link, Perturbation, _simulator, run_reality_gap
+from superball.experiments.reality_gap import Link, Perturbation, _simulator, run_reality_gap
 from superball.model import builtin
 
 
@@ -81,7 +81,7 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     with pytest.raises(FileNotFoundError, match="no such file"):
         run_reality_gap(tmp_path / "none.npz", tmp_path / "gap2", progress=False)
     # Table 6.1 with the policy behind the safety layer, and its Fig. 6.11
-    from superball.learning.table61 import run_table
+    from superball.experiments.table61 import run_table
 
     t = run_table(tmp_path / "t61", ["mdgps_limited_6"], ["normal"], trials=1, duration=1.0, workers=1, progress=False,
                   policies={"mdgps_limited_6": path}, safety=tmp_path / "db")  # fmt: skip
@@ -92,7 +92,7 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     # normal conditions are the thesis's training conditions: the policy's inputs carry 10 % noise
     (line,) = (tmp_path / "t61" / "trials.jsonl").read_text().splitlines()
     assert json.loads(line)["key"].endswith("|noise0.1")
-    from superball.learning.table61 import CONDITIONS, TrialSpec, run_trial
+    from superball.experiments.table61 import CONDITIONS, TrialSpec, run_trial
 
     assert [c for c, v in CONDITIONS.items() if v.input_noise != 0.1] == ["input noise 0 %", "input noise 20 %"]
     runs = {

@@ -132,7 +132,7 @@ def test_single_queries_match_batched_ones_and_bad_settings_are_refused(tmp_path
         assert np.array_equal(n1[0], near[k]) and d1[0] == d[k]
     with pytest.raises(ValueError, match="ef_construction = 0"):
         SafeActionIndex(data, ef_construction=0)
-    from superball.control.safety_cli import load_queries
+    from superball.experiments.safety import load_queries
 
     np.save(tmp_path / "q.npy", q)
     assert load_queries(tmp_path / "q.npy", 12).shape == (20, 12)

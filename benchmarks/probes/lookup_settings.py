@@ -14,7 +14,7 @@ import faiss
 import numpy as np
 
 from superball.control.safety import SafeActionIndex, SafetyModel, load_database
-from superball.control.safety_cli import load_queries, time_queries
+from superball.experiments.safety import load_queries, time_queries
 from superball.model import get_robot
 
 QUERIES = Path(__file__).parents[1] / "data" / "policy_queries_v1.npy"

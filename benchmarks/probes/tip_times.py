@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import superball.control as control
-from superball.control.faces import default_classifier
+from superball.estimation.faces import default_classifier
 from superball.control.stepwise import (
     SearchSettings,
     StepwiseController,

@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from superball.errors import UserError
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
@@ -44,7 +45,7 @@ def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     elif obs_mode == "limited":  # the MPU6000 accelerometer range is +-16 g
         low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
     else:
-        raise ValueError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+        raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
     return low.astype(np.float32), high.astype(np.float32)
 
 
@@ -97,7 +98,7 @@ class SuperballRollEnv(gym.Env):
                  heading=(1.0, 0.0), world: World | None = None, variant: Variant | None = None,
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None):  # fmt: skip
         if obs_mode not in OBS_MODES:
-            raise ValueError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+            raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         self.sim = Simulator(get_robot(robot), terrain, world, variant, control_dt)
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode

@@ -25,6 +25,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from superball.errors import UserError
+
 
 @dataclass(frozen=True)
 class TaskFailure:
@@ -87,7 +89,7 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: in
     """
     keys = [str(k) for k, _ in tasks]
     if len(set(keys)) != len(keys):
-        raise ValueError("run_tasks: task keys must be unique")
+        raise UserError("run_tasks: task keys must be unique")
     store = Checkpoint(checkpoint) if checkpoint is not None else None
     results: dict[str, object] = {}
     failures: dict[str, TaskFailure] = {}
@@ -184,7 +186,7 @@ def _run_ray(fn, todo, address, record) -> None:
             else:
                 ray.init(address=address, log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError) as e:
-            raise ValueError(
+            raise UserError(
                 f"--ray {address!r}: could not start or reach Ray ({str(e).splitlines()[0]}). Start a cluster with "
                 "`ray start --head`, pass its address, use --ray local for a one-machine Ray, or leave --ray out "
                 "for the local process pool"

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 
@@ -52,7 +53,7 @@ class SingleFlop:
     def __post_init__(self):
         names = [c.name for c in self.robot.motors]
         if self.cable not in names:
-            raise ValueError(f"SingleFlop.cable = {self.cable!r}: not an actuated cable; choose from {names}")
+            raise UserError(f"SingleFlop.cable = {self.cable!r}: not an actuated cable; choose from {names}")
 
     def __call__(self, t: float, state=None) -> np.ndarray:
         out = nominal_rest(self.robot)
@@ -79,11 +80,11 @@ class FlopSequence:
 
     def __post_init__(self):
         if not self.robot.meta.get("ring_cable"):
-            raise ValueError(f"{self.robot.name} has no ring actuation pattern; FlopSequence needs one (v1)")
+            raise UserError(f"{self.robot.name} has no ring actuation pattern; FlopSequence needs one (v1)")
         names = [c.name for c in self.robot.motors]
         missing = [c for c in self.robot.meta["ring_cable"] if c not in names]
         if missing:
-            raise ValueError(f"ring cables {missing} of {self.robot.name} are not actuated")
+            raise UserError(f"ring cables {missing} of {self.robot.name} are not actuated")
 
     @property
     def period(self) -> float:
@@ -127,10 +128,10 @@ def make_controller(spec: str, robot: Tensegrity):
     gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
     name, _, args = spec.partition(":")
     if name == "gait":
-        from superball.learning.policies import load_policy
+        from superball.control.gaits import load_policy
 
         if not args:
-            raise ValueError("controller gait needs a file: gait:PATH (a policy file from superball coevolve/crater)")
+            raise UserError("controller gait needs a file: gait:PATH (a policy file from superball coevolve/crater)")
         return load_policy(args, robot)
     if name == "stepwise":
         return _stepwise(robot, args)
@@ -140,15 +141,15 @@ def make_controller(spec: str, robot: Tensegrity):
         from superball.learning.mdgps.train import load_policy_controller
 
         if not args:
-            raise ValueError("controller policy needs a file: policy:PATH (a policy.npz from superball mdgps train)")
+            raise UserError("controller policy needs a file: policy:PATH (a policy.npz from superball mdgps train)")
         return load_policy_controller(args, robot)
     if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
+        raise UserError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
     kwargs = {}
     for item in filter(None, args.split(",")):
         key, eq, val = item.partition("=")
         if not eq:
-            raise ValueError(f"controller {spec!r}: expected key=value, got {item!r}")
+            raise UserError(f"controller {spec!r}: expected key=value, got {item!r}")
         try:
             kwargs[key] = int(val) if key == "start" else float(val)
         except ValueError:
@@ -156,50 +157,50 @@ def make_controller(spec: str, robot: Tensegrity):
     if name == "flop" and "cable" not in kwargs:
         ring = robot.meta.get("ring_cable")
         if not ring:
-            raise ValueError("controller flop needs cable=NAME for a robot without a ring pattern")
+            raise UserError("controller flop needs cable=NAME for a robot without a ring pattern")
         kwargs["cable"] = ring[0]
     try:
         return CONTROLLERS[name](robot, **kwargs)
     except TypeError as e:
-        raise ValueError(f"controller {spec!r}: {e}") from None
+        raise UserError(f"controller {spec!r}: {e}") from None
 
 
 def open_loop_targets(controller, control_dt: float, duration: float) -> np.ndarray:
     """Targets of an open-loop controller at t = 0, dt, ..., [m], shape (n_steps, n_motors)."""
     if not getattr(controller, "open_loop", False):
-        raise ValueError(f"{type(controller).__name__} is not open-loop")
+        raise UserError(f"{type(controller).__name__} is not open-loop")
     n = int(round(duration / control_dt))
     return np.array([controller(k * control_dt) for k in range(n)])
 
 
 def _stepwise(robot: Tensegrity, args: str):
     """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
-    from superball.control.faces import default_classifier
     from superball.control.stepwise import StepwiseController, load_configs, load_timing
+    from superball.estimation.faces import default_classifier
 
     kwargs = dict(load_timing())
     for item in filter(None, args.split(",")):
         key, eq, val = item.partition("=")
         if not eq or key not in ("move_time", "relax_time", "wait_time", "steer", "steer_face", "seed"):
-            raise ValueError(f"controller stepwise: unknown option {item!r}; allowed move_time, relax_time, wait_time, "
+            raise UserError(f"controller stepwise: unknown option {item!r}; allowed move_time, relax_time, wait_time, "
                              "steer, steer_face, seed")  # fmt: skip
         try:
             kwargs[key] = int(val) if key in ("steer_face", "seed") else float(val)
         except ValueError:
-            raise ValueError(f"controller stepwise: {key} must be a number, got {val!r}") from None
+            raise UserError(f"controller stepwise: {key} must be a number, got {val!r}") from None
     return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **kwargs)
 
 
 def _rolling(robot: Tensegrity, args: str):
     """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
-    from superball.control.faces import default_classifier
     from superball.control.rolling import RollingController, load_rolling
+    from superball.estimation.faces import default_classifier
 
     kwargs, path, detect = {}, None, "classifier"
     for item in filter(None, args.split(",")):
         key, eq, val = item.partition("=")
         if not eq or key not in ("seed", "configs", "detect"):
-            raise ValueError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH, "
+            raise UserError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH, "
                              "detect=classifier|state")  # fmt: skip
         if key == "configs":
             path = val
@@ -210,6 +211,6 @@ def _rolling(robot: Tensegrity, args: str):
         try:
             kwargs[key] = int(val)
         except ValueError:
-            raise ValueError(f"controller rolling: seed must be an integer, got {val!r}") from None
+            raise UserError(f"controller rolling: seed must be an integer, got {val!r}") from None
     configs = load_rolling(path, robot, detect)  # checks detect
     return RollingController(robot, configs, default_classifier(robot) if detect == "classifier" else None, **kwargs)

@@ -36,8 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.control.faces import FaceClassifier, ImuNoise
 from superball.control.stepwise import check_configs, load_configs
+from superball.errors import UserError
+from superball.estimation.faces import FaceClassifier, ImuNoise
 from superball.model.structure import Tensegrity
 
 DEFAULT_ROLLING = "rolling_v1.json"
@@ -95,7 +96,7 @@ def load_rolling(path: str | Path | None, robot: Tensegrity, detect: str = "clas
     """Ring face -> retractions [m] from a ``superball rolling --search`` file (default: the packaged
     v1 configurations searched with ``detect``: ``classifier`` or ``state``)."""
     if detect not in DETECT:
-        raise ValueError(f"detect = {detect!r}: allowed {DETECT}")
+        raise UserError(f"detect = {detect!r}: allowed {DETECT}")
     return load_configs(path, robot, default=DEFAULT_ROLLING if detect == "classifier" else DEFAULT_ROLLING_STATE)
 
 
@@ -127,11 +128,11 @@ class RollingSearch:
 
     def __post_init__(self):
         if self.detect not in DETECT:
-            raise ValueError(f"detect = {self.detect!r}: allowed {DETECT}")
+            raise UserError(f"detect = {self.detect!r}: allowed {DETECT}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
-            raise ValueError(f"duration = {self.duration} s: must be > 0")
+            raise UserError(f"duration = {self.duration} s: must be > 0")
         if self.popsize < 2 or self.generations < 1 or not self.sigma0 > 0 or not self.starts:
-            raise ValueError(f"popsize = {self.popsize} (>= 2), generations = {self.generations} (>= 1), "
+            raise UserError(f"popsize = {self.popsize} (>= 2), generations = {self.generations} (>= 1), "
                              f"sigma0 = {self.sigma0} m (> 0) and starts = {self.starts} (non-empty) are required")  # fmt: skip
 
 
@@ -143,8 +144,8 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
     """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
     for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
     and any instability."""
-    from superball.control.faces import default_classifier
     from superball.control.stepwise import run_controller
+    from superball.estimation.faces import default_classifier
     from superball.physics.mujoco_sim import Simulator
 
     if robot.name not in _SIMS:  # one simulator per process and robot
@@ -185,7 +186,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
 
     ring = [int(f) for f in robot.meta.get("ring") or ()]
     if len(ring) == 0:
-        raise ValueError(f"{robot.name} has no ring faces (needs the v1 actuation pattern metadata)")
+        raise UserError(f"{robot.name} has no ring faces (needs the v1 actuation pattern metadata)")
     n = len(robot.motors)
     stroke = np.array([c.motor.stroke for c in robot.motors])
     safe = SafetyModel(robot, settings.tension_limit)
@@ -196,7 +197,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
         state = pickle.loads(ckpt.read_bytes())
         same = {k: v for k, v in asdict(settings).items() if k != "generations"}
         if {k: v for k, v in state["settings"].items() if k != "generations"} != same or state["robot"] != robot.name:
-            raise ValueError(f"{ckpt}: a search with other settings or robot ({state['robot']}, {state['settings']}); "
+            raise UserError(f"{ckpt}: a search with other settings or robot ({state['robot']}, {state['settings']}); "
                              "only --generations may change on resume; delete it or use another run folder")  # fmt: skip
         es, best, history, start_speed = state["es"], state["best"], state["history"], state["start_speed"]
     else:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.physics.springnet import SpringNet
 
@@ -43,7 +44,7 @@ class SafetyModel:
         motors = robot.motors
         self.limit = float(min(c.motor.safe_tension for c in motors)) if limit is None else float(limit)
         if not (math.isfinite(self.limit) and self.limit > 0):
-            raise ValueError(f"safety limit = {self.limit} N: must be a finite tension > 0")
+            raise UserError(f"safety limit = {self.limit} N: must be a finite tension > 0")
         self.lo = np.array([-c.motor.extension for c in motors])  # motor position = cable reeled in [m]
         self.hi = np.array([c.motor.stroke for c in motors])
         self.nominal = np.array([robot.cable_rest_length(c) for c in motors])
@@ -131,7 +132,7 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
     guard = out / "study.json"
     if guard.exists() and json.loads(guard.read_text()) != ident:
-        raise ValueError(f"{out} holds a safety database with other settings ({guard}); use another --out")
+        raise UserError(f"{out} holds a safety database with other settings ({guard}); use another --out")
     guard.write_text(json.dumps(ident))
     n_chunks = max(1, math.ceil(rays / chunk))
     tasks = [(f"chunk-{seed * 100003 + i}", (robot, model.limit, chunk, seed * 100003 + i, str(out)))
@@ -155,7 +156,7 @@ def manifest_file(folder: Path) -> Path:
     """``folder``/database.json, or a clear error when the folder holds no database."""
     mf = folder / "database.json"
     if not mf.exists():
-        raise ValueError(
+        raise UserError(
             f"{folder} is not a safety database (no database.json); build one with `superball safety build`"
         )
     return mf
@@ -170,11 +171,11 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
         manifest = json.loads(mf.read_text())
         data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
     except (json.JSONDecodeError, KeyError, OSError, EOFError, ValueError) as e:
-        raise ValueError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
+        raise UserError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
     if robot is not None and manifest.get("robot") != robot.name:
-        raise ValueError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")
+        raise UserError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")
     if data.ndim != 2 or data.shape[1] != len(manifest["motors"]):
-        raise ValueError(
+        raise UserError(
             f"safety database {folder}: data shape {data.shape} does not match {len(manifest['motors'])} motors"
         )
     return data, manifest
@@ -214,9 +215,9 @@ class SafeActionIndex:
         self.data = np.ascontiguousarray(self.data, dtype=np.float32)
         for name in ("M", "ef", "ef_construction", "nprobe"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"SafeActionIndex {name} = {getattr(self, name)}: must be >= 1")
+                raise UserError(f"SafeActionIndex {name} = {getattr(self, name)}: must be >= 1")
         if self.data.ndim != 2 or len(self.data) == 0:
-            raise ValueError(f"SafeActionIndex: need a non-empty (N, n_motors) database, got shape {self.data.shape}")
+            raise UserError(f"SafeActionIndex: need a non-empty (N, n_motors) database, got shape {self.data.shape}")
         d = self.data.shape[1]
         self._d1, self._i1 = np.empty((1, 1), np.float32), np.empty((1, 1), np.int64)
         self._flat = faiss.IndexFlat(d, faiss.METRIC_L1)
@@ -232,7 +233,7 @@ class SafeActionIndex:
             self._index = h
             return
         if self.kind != "ivf":
-            raise ValueError(f"SafeActionIndex kind = {self.kind!r}: allowed 'hnsw', 'ivf'")
+            raise UserError(f"SafeActionIndex kind = {self.kind!r}: allowed 'hnsw', 'ivf'")
         nlist = self.nlist or max(16, int(4 * np.sqrt(len(self.data))))
         self._quantizer = faiss.IndexFlat(d, faiss.METRIC_L1)
         ivf = faiss.IndexIVFFlat(self._quantizer, d, nlist, faiss.METRIC_L1)
@@ -293,7 +294,7 @@ class SafeController:
 
     def __init__(self, controller, model: SafetyModel, index: SafeActionIndex, mode: str = "nearest"):
         if mode not in SAFETY_MODES:
-            raise ValueError(f"safety mode = {mode!r}: allowed {SAFETY_MODES}")
+            raise UserError(f"safety mode = {mode!r}: allowed {SAFETY_MODES}")
         self.controller, self.model, self.index, self.mode = controller, model, index, mode
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
@@ -361,15 +362,15 @@ def index_settings(folder: str | Path) -> dict:
     try:
         manifest = json.loads(manifest_file(folder).read_text())
     except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"safety database {folder}: unreadable database.json ({type(e).__name__}: {e})") from None
+        raise UserError(f"safety database {folder}: unreadable database.json ({type(e).__name__}: {e})") from None
     s = manifest.get("index", {})
     where = f"safety database {folder}/database.json: field 'index'"
     if not isinstance(s, dict) or set(s) - set(INDEX_SETTINGS):
-        raise ValueError(f"{where} = {s!r}: allowed keys {', '.join(INDEX_SETTINGS)}")
+        raise UserError(f"{where} = {s!r}: allowed keys {', '.join(INDEX_SETTINGS)}")
     for k, v in s.items():
         ok = v in ("hnsw", "ivf") if k == "kind" else isinstance(v, int) and not isinstance(v, bool) and v >= 0
         if not ok:
-            raise ValueError(f"{where}: {k} = {v!r}: " + ("allowed 'hnsw', 'ivf'" if k == "kind" else "must be a whole "
+            raise UserError(f"{where}: {k} = {v!r}: " + ("allowed 'hnsw', 'ivf'" if k == "kind" else "must be a whole "
                              "number >= 0"))  # fmt: skip
     return dict(s)
 

@@ -28,7 +28,8 @@ from pathlib import Path
 import cma
 import numpy as np
 
-from superball.control.faces import FaceClassifier, ImuNoise
+from superball.errors import UserError
+from superball.estimation.faces import FaceClassifier, ImuNoise
 from superball.model.structure import Tensegrity
 from superball.model.topology import cable_node_pairs
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
@@ -40,7 +41,7 @@ def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     """Flank face -> motor indices of its three sides (v1: both flank faces are fully actuated)."""
     flank = robot.meta.get("flank")
     if not flank:
-        raise ValueError(f"{robot.name} has no flank faces (needs the v1 actuation pattern metadata)")
+        raise UserError(f"{robot.name} has no flank faces (needs the v1 actuation pattern metadata)")
     from superball.model.topology import faces
 
     fcs = faces(robot)
@@ -74,7 +75,7 @@ def check_configs(robot: Tensegrity, configs: dict) -> None:
     for f, u in configs.items():
         u = np.asarray(u, float)
         if u.shape != stroke.shape or not np.all(np.isfinite(u)) or np.any(u < -1e-12) or np.any(u > stroke + 1e-9):
-            raise ValueError(f"configuration of face {f} must be {len(stroke)} retractions in [0, stroke = "
+            raise UserError(f"configuration of face {f} must be {len(stroke)} retractions in [0, stroke = "
                              f"{stroke.max():g} m], got {np.round(u, 4).tolist()}")  # fmt: skip
 
 
@@ -110,14 +111,14 @@ class StepwiseController:
 
     def __post_init__(self):
         if self.move_time <= 0 or self.relax_time < 0 or self.wait_time <= 0:
-            raise ValueError(f"move_time = {self.move_time} s and wait_time = {self.wait_time} s must be > 0, "
+            raise UserError(f"move_time = {self.move_time} s and wait_time = {self.wait_time} s must be > 0, "
                              f"relax_time = {self.relax_time} s >= 0")  # fmt: skip
         self._nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
         check_configs(self.robot, self.configs)
         self._steer = np.zeros(len(self._nominal))
         if self.steer:
             if self.steer_face is None:
-                raise ValueError("steer needs steer_face (a flank face index)")
+                raise UserError("steer needs steer_face (a flank face index)")
             idx = flank_motors(self.robot)[int(self.steer_face)]
             self._steer[idx] = self.steer
         self.reset()
@@ -254,7 +255,7 @@ def _config_text(path: str | Path | None, default: str = DEFAULT_CONFIGS) -> tup
         return resources.files("superball.control").joinpath("data", default).read_text(), f"packaged {default}"
     p = Path(path)
     if not p.exists():
-        raise ValueError(f"configuration file {p} does not exist")
+        raise UserError(f"configuration file {p} does not exist")
     return p.read_text(), str(p)
 
 
@@ -265,18 +266,18 @@ def load_configs(path: str | Path | None, robot: Tensegrity, default: str = DEFA
     try:
         d = json.loads(text)
         if d["robot"] != robot.name:
-            raise ValueError(f"{where}: configurations are for {d['robot']}, not {robot.name}")
+            raise UserError(f"{where}: configurations are for {d['robot']}, not {robot.name}")
         if list(d["motors"]) != [c.name for c in robot.motors]:
-            raise ValueError(f"{where}: field 'motors' {d['motors']} does not match {robot.name}'s motors")
+            raise UserError(f"{where}: field 'motors' {d['motors']} does not match {robot.name}'s motors")
         configs = {int(c["face"]): np.asarray(c["retraction"], float) for c in d["configurations"]}
     except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise ValueError(
+        raise UserError(
             f"{where}: not a configuration file of superball stepwise/rolling --search ({type(e).__name__}: {e})"
         ) from None
     try:
         check_configs(robot, configs)
     except ValueError as e:
-        raise ValueError(f"{where}: field 'configurations': {e}") from None
+        raise UserError(f"{where}: field 'configurations': {e}") from None
     return configs
 
 
@@ -337,7 +338,7 @@ def load_timing(path: str | Path | None = None) -> dict:
     try:
         t = json.loads(text).get("timing") or {}
     except (json.JSONDecodeError, AttributeError) as e:
-        raise ValueError(
+        raise UserError(
             f"{where}: not a configuration file of superball stepwise/rolling --search ({type(e).__name__}: {e})"
         ) from None
     return {"move_time": float(t.get("move_time", 2.0)), "relax_time": float(t.get("relax_time", 1.0))}

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
+
 
 @dataclass(frozen=True)
 class RangeData:
@@ -194,11 +196,11 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     T, nm, na = m.shape
     A0 = np.asarray(anchors0, float).copy()
     if A0.shape != (na, 3):
-        raise ValueError(f"anchors0 must be ({na}, 3) for {na} anchors, got {A0.shape}")
+        raise UserError(f"anchors0 must be ({na}, 3) for {na} anchors, got {A0.shape}")
     measured = {int(k): np.asarray(v, float) for k, v in (measured or {}).items()}
     for k, v in measured.items():
         if not 0 <= k < na:
-            raise ValueError(f"measured anchor index {k}: allowed 0..{na - 1}")
+            raise UserError(f"measured anchor index {k}: allowed 0..{na - 1}")
         A0[k] = v
     warn = _frame_check(A0)
     for w in warn:
@@ -207,7 +209,7 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     alpha = seen.sum(axis=2) >= 4  # (T, nm)
     use = seen & alpha[..., None]
     if use.sum() < 3 * (nm * na):
-        raise ValueError(f"only {int(use.sum())} usable ranges (modules seeing >= 4 anchors); record more motion")
+        raise UserError(f"only {int(use.sum())} usable ranges (modules seeing >= 4 anchors); record more motion")
     Off0 = np.broadcast_to(np.asarray(offset0, float), (nm, na)).copy()
     # initial module positions: multilaterate on offset-corrected ranges
     start = A0.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.5])
@@ -232,9 +234,9 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     for k, (a, b) in enumerate(bars):
         rod_of[a], side_of[a], rod_of[b], side_of[b] = k, 0, k, 1
     if np.any(rod_of < 0):
-        raise ValueError("every module must be on one bar (data.bars)")
+        raise UserError("every module must be on one bar (data.bars)")
     if offsets not in ("module", "pair"):
-        raise ValueError(f"offsets = {offsets!r}: allowed 'module' (o_ja = d_j + d_a), 'pair' (one per pair)")
+        raise UserError(f"offsets = {offsets!r}: allowed 'module' (o_ja = d_j + d_a), 'pair' (one per pair)")
     problem = _Problem(m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss, offsets)
     if loss == "cauchy":
         # graduated non-convexity: the Cauchy scale shrinks 30 -> 10 -> 3 sigma, each stage from the
@@ -296,7 +298,7 @@ class _Problem:
             return np.where(z <= 1.0, 1.0, 1.0 / np.sqrt(z))
         if self.loss == "cauchy":
             return 1.0 / (1.0 + z)
-        raise ValueError(f"loss = {self.loss!r}: allowed linear, soft_l1, huber, cauchy")
+        raise UserError(f"loss = {self.loss!r}: allowed linear, soft_l1, huber, cauchy")
 
     def _rho(self, r):
         f2 = self.f_scale**2

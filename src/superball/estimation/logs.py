@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.estimation.calibration import RangeData, align, calibrate
 from superball.estimation.tracker import CalibrationResult
 from superball.io.sensor_log import UWB, SensorLog
@@ -38,7 +39,7 @@ def cycles(log: SensorLog, n: int, na: int, period: float = 0.5):
     of the same cycles as a list of (reporter, other, m) arrays. NaN = no surviving packet."""
     msgs = log.topic(UWB)
     if not msgs:
-        raise ValueError(f"{log.path}: no {UWB} messages; record ranging data first")
+        raise UserError(f"{log.path}: no {UWB} messages; record ranging data first")
     out, robot, next_t = [], [], -np.inf
     for msg in msgs:
         if float(msg["time"]) + 1e-9 < next_t:
@@ -65,7 +66,7 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
     setup = log.setup
     n, na = len(setup["modules"]), int(setup["n_anchors"])
     if n != robot.n_nodes:
-        raise ValueError(f"{log.path}: field 'modules' lists {n} end caps, {robot.name} has {robot.n_nodes}")
+        raise UserError(f"{log.path}: field 'modules' lists {n} end caps, {robot.name} has {robot.n_nodes}")
     m, rr = cycles(log, n, na, period)
     so = float(setup["sensor_offset"])
     body = _site_body(robot, so)
@@ -136,11 +137,11 @@ def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:
     try:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(
+        raise UserError(
             f"{path}: not valid JSON ({e}); expected a calibration file from `superball calibrate`"
         ) from None
     if not isinstance(d, dict) or d.get("schema") != CAL_SCHEMA:
-        raise ValueError(f"{path}: field 'schema' = {d.get('schema') if isinstance(d, dict) else None!r}; "
+        raise UserError(f"{path}: field 'schema' = {d.get('schema') if isinstance(d, dict) else None!r}; "
                          f"expected {CAL_SCHEMA!r}")  # fmt: skip
     shapes = {"anchors": (na, 3), "anchor_offsets": (n, na), "robot_offsets": (n, n)}
     arr = {}
@@ -148,18 +149,18 @@ def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:
         try:
             arr[k] = np.array(d[k], dtype=float)
         except (KeyError, TypeError, ValueError):
-            raise ValueError(f"{path}: field {k!r} missing or not numeric") from None
+            raise UserError(f"{path}: field {k!r} missing or not numeric") from None
         if arr[k].shape != shape:
-            raise ValueError(f"{path}: field {k!r} has shape {arr[k].shape}; this log needs {shape}")
+            raise UserError(f"{path}: field {k!r} has shape {arr[k].shape}; this log needs {shape}")
     if not np.isfinite(arr["anchors"]).all():
-        raise ValueError(f"{path}: field 'anchors' has non-finite values")
+        raise UserError(f"{path}: field 'anchors' has non-finite values")
     return CalibrationResult(arr["anchors"], arr["anchor_offsets"], arr["robot_offsets"])
 
 
 def truth_calibration(log: SensorLog) -> CalibrationResult:
     """The true anchors and offsets of a simulated log (for an oracle run of the filter)."""
     if log.truth is None:
-        raise ValueError(f"{log.path}: no 'superball.truth' record (a real recording); pass --calibration FILE")
+        raise UserError(f"{log.path}: no 'superball.truth' record (a real recording); pass --calibration FILE")
     n = len(log.setup["modules"])
     off = np.asarray(log.truth["offsets"], float)
     return CalibrationResult(np.asarray(log.truth["anchors"], float), off[:n, n:], off[:n, :n])

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 G = 9.81
@@ -62,11 +63,11 @@ class SpringMass:
     def __init__(self, robot: Tensegrity, dt: float = 0.005, ground: Ground = Ground(), gravity: float = G,
                  backend: str = "jax", sweeps: int = 2):  # fmt: skip
         if robot.payloads:
-            raise ValueError(f"{robot.name}: the spring-mass model handles payload-free robots only")
+            raise UserError(f"{robot.name}: the spring-mass model handles payload-free robots only")
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt = {dt} s: must be > 0")
+            raise UserError(f"dt = {dt} s: must be > 0")
         if backend not in ("jax", "numpy"):
-            raise ValueError(f"backend = {backend!r}: allowed 'jax', 'numpy'")
+            raise UserError(f"backend = {backend!r}: allowed 'jax', 'numpy'")
         self.robot, self.dt, self.backend, self.gravity = robot, float(dt), backend, float(gravity)
         idx = {n: i for i, n in enumerate(robot.node_names)}
         self.n = robot.n_nodes
@@ -91,7 +92,7 @@ class SpringMass:
         """Cable rest lengths (n_cables,) [m] for motor positions (n_motors,) [m] (+ = reeled in)."""
         mp = np.asarray(motor_position, float).reshape(-1)
         if len(mp) != len(self.motor_index):
-            raise ValueError(f"motor positions must have {len(self.motor_index)} values, got {len(mp)}")
+            raise UserError(f"motor positions must have {len(self.motor_index)} values, got {len(mp)}")
         rest = self.rest.copy()
         rest[self.motor_index] -= mp
         return rest

@@ -23,6 +23,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from superball.choices import TRACKER_SETTINGS
+from superball.errors import UserError
 from superball.estimation.calibration import rigid_fit
 from superball.estimation.springmass import SpringMass
 from superball.estimation.ukf import UKF, UKFParams
@@ -31,7 +33,7 @@ from superball.model.structure import Tensegrity
 from superball.model.topology import bottom_face, faces
 from superball.sensors.imu import bar_axes, madgwick
 
-SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
+SETTINGS = TRACKER_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -99,7 +101,7 @@ class FilterSettings:
             return replace(base, constant_offsets=True)
         if name == "four_anchors":
             return replace(base, anchors=tuple(range(0, n_anchors, 2)))
-        raise ValueError(f"filter setting {name!r}: allowed {', '.join(SETTINGS)}")
+        raise UserError(f"filter setting {name!r}: allowed {', '.join(SETTINGS)}")
 
 
 class Tracker:
@@ -108,7 +110,7 @@ class Tracker:
     def __init__(self, robot: Tensegrity, calib: CalibrationResult, settings: FilterSettings = FilterSettings(),
                  sensor_offset: float | None = None):  # fmt: skip
         if settings.init not in ("rigid", "design"):
-            raise ValueError(f"init = {settings.init!r}: allowed 'rigid', 'design'")
+            raise UserError(f"init = {settings.init!r}: allowed 'rigid', 'design'")
         self.robot, self.s = robot, settings
         self.model = SpringMass(robot, dt=settings.internal_dt, backend=settings.backend)
         self.n = robot.n_nodes
@@ -219,10 +221,10 @@ class Tracker:
         n, s = self.n, self.s
         msgs = log.topic(UWB)
         if not msgs:
-            raise ValueError(f"{log.path}: no {UWB} messages to filter")
+            raise UserError(f"{log.path}: no {UWB} messages to filter")
         enc_t, enc = log.times(ENCODERS), log.array(ENCODERS, "motor_position")
         if len(enc_t) == 0:
-            raise ValueError(f"{log.path}: no {ENCODERS} messages (the filter needs the cable rest lengths)")
+            raise UserError(f"{log.path}: no {ENCODERS} messages (the filter needs the cable rest lengths)")
         quats = imu_t = None
         if s.use_imu and log.topic(IMU):
             imu_t = log.times(IMU)

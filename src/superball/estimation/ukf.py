@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
+from superball.errors import UserError
+
 
 @dataclass(frozen=True)
 class UKFParams:
@@ -26,9 +28,9 @@ class UKFParams:
 
     def __post_init__(self):
         if not (0 < self.alpha <= 1):
-            raise ValueError(f"UKF alpha = {self.alpha}: must be in (0, 1]")
+            raise UserError(f"UKF alpha = {self.alpha}: must be in (0, 1]")
         if not np.isfinite(self.beta) or not np.isfinite(self.kappa):
-            raise ValueError("UKF beta and kappa must be finite")
+            raise UserError("UKF beta and kappa must be finite")
 
 
 def robust_cholesky(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
@@ -51,7 +53,7 @@ class UKF:
         self.Q = np.asarray(Q, float)
         L = len(self.x)
         if self.P.shape != (L, L) or self.Q.shape != (L, L):
-            raise ValueError(f"P0 and Q must be ({L}, {L}), got {self.P.shape} and {self.Q.shape}")
+            raise UserError(f"P0 and Q must be ({L}, {L}), got {self.P.shape} and {self.Q.shape}")
         self.params = params
         a, b, k = params.alpha, params.beta, params.kappa
         self.lam = a * a * (L + k) - L

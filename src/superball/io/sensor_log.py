@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from superball.errors import UserError
 from superball.io.mcap_log import McapFile
 
 SCHEMA = "superball.sensors/1"
@@ -89,7 +90,7 @@ class SensorLogWriter(McapFile):
     def __init__(self, path: str | Path, setup: dict, truth: dict | None = None, channels=(IMU, UWB, ENCODERS, TRUTH)):
         missing = {"robot", "modules", "n_anchors", "anchors_nominal", "sensor_offset"} - set(setup)
         if missing:
-            raise ValueError(f"sensor log setup: missing fields {sorted(missing)}")
+            raise UserError(f"sensor log setup: missing fields {sorted(missing)}")
         self._open(path)
         self._w.add_metadata(
             "superball.sensors", {k: json.dumps(_clean(v)) for k, v in {"schema": SCHEMA, **setup}.items()}
@@ -104,7 +105,7 @@ class SensorLogWriter(McapFile):
 
     def write(self, topic: str, msg: dict) -> None:
         if topic not in self._ch:
-            raise ValueError(f"{self.path}: channel {topic!r} not registered (have {sorted(self._ch)})")
+            raise UserError(f"{self.path}: channel {topic!r} not registered (have {sorted(self._ch)})")
         t = int(round(float(msg["time"]) * 1e9))
         self._w.add_message(self._ch[topic], t, json.dumps(_clean(msg)).encode(), t, self._seq)
         self._seq += 1
@@ -125,7 +126,7 @@ class SensorLog:
         try:
             return np.array([np.array(m[field], dtype=float) for m in msgs])
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{self.path}: channel {topic}: field {field!r} missing or not numeric ({e})") from None
+            raise UserError(f"{self.path}: channel {topic}: field {field!r} missing or not numeric ({e})") from None
 
     def times(self, topic: str) -> np.ndarray:
         return np.array([float(m["time"]) for m in self.topic(topic)])
@@ -145,7 +146,7 @@ def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
                 elif rec.name == "superball.truth":
                     truth = {k: json.loads(v) for k, v in rec.metadata.items()}
         if setup is None:
-            raise ValueError(
+            raise UserError(
                 f"{path}: no 'superball.sensors' metadata record; not a superball sensor log (schema {SCHEMA})"
             )
         with open(path, "rb") as fh:
@@ -155,13 +156,13 @@ def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
     except ValueError as e:
         if str(e).startswith(str(path)):
             raise
-        raise ValueError(f"{path}: a message or record is not valid JSON ({e}); the log is corrupt") from None
+        raise UserError(f"{path}: a message or record is not valid JSON ({e}); the log is corrupt") from None
     except Exception as e:  # mcap raises its own error types for bad magic, CRCs, truncation
-        raise ValueError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e}); corrupt or truncated?") from None
+        raise UserError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e}); corrupt or truncated?") from None
     if setup.get("schema") != SCHEMA:
-        raise ValueError(f"{path}: field 'schema' = {setup.get('schema')!r}; this version reads {SCHEMA!r}")
+        raise UserError(f"{path}: field 'schema' = {setup.get('schema')!r}; this version reads {SCHEMA!r}")
     for topic, msgs in messages.items():
         for k, m in enumerate(msgs):
             if "time" not in m or not isinstance(m["time"], (int, float)):
-                raise ValueError(f"{path}: channel {topic}, message {k}: field 'time' missing or not a number")
+                raise UserError(f"{path}: channel {topic}, message {k}: field 'time' missing or not a number")
     return SensorLog(setup, truth, messages, path)

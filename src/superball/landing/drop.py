@@ -29,14 +29,12 @@ import numpy as np
 from scipy.signal import filtfilt
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.physics.mjcf import G, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat
-
-HUYGENS_G = 32.0  # Huygens probe landing on Titan [G] (thesis §3.6, ref. 105)
-THESIS_G_AT_1P5 = 21.4  # peak payload deceleration, 1.5 m rods, 15 m/s (§3.4)
-SAFE_G = 25.0  # the thesis's success limit [G] (§3.5)
+from superball.thesis import SAFE_G
 
 
 @dataclass(frozen=True)
@@ -81,7 +79,7 @@ class DropConfig:
         }
         for name, (ok, allowed) in checks.items():
             if not ok:
-                raise ValueError(f"drop config: {name} = {getattr(self, name)!r}; allowed {allowed}")
+                raise UserError(f"drop config: {name} = {getattr(self, name)!r}; allowed {allowed}")
 
     def world(self) -> World:
         return World(gravity_scale=self.gravity_scale, physics_dt=self.physics_dt, integrator=self.integrator,
@@ -168,7 +166,7 @@ def orientation_matrix(orientation) -> np.ndarray:
         return Rotation.from_quat(o[[1, 2, 3, 0]]).as_matrix()
     if o.shape == (2,):
         return Rotation.from_euler("xz", o, degrees=True).as_matrix()
-    raise ValueError(f"orientation {orientation!r}: give a 3x3 matrix, a (w,x,y,z) quaternion or (deg_x, deg_z)")
+    raise UserError(f"orientation {orientation!r}: give a 3x3 matrix, a (w,x,y,z) quaternion or (deg_x, deg_z)")
 
 
 def _segment_gap(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -191,7 +189,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     """
     cfg = config or DropConfig()
     if not robot.payloads:
-        raise ValueError(f"{robot.name} ({robot.source}): drop tests need a payload; this robot has none")
+        raise UserError(f"{robot.name} ({robot.source}): drop tests need a payload; this robot has none")
     rot = orientation_matrix(orientation)
     sim = Simulator(robot, Flat(cfg.friction), cfg.world(), control_dt=cfg.physics_dt)
     sim.reset(orientation=rot, velocity=(0.0, 0.0, -cfg.speed), height=0.0, settle=False)

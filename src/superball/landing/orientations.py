@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
 from superball.landing.drop import DropConfig, drop_test
 from superball.model.structure import Tensegrity
 from superball.parallel import run_tasks
@@ -29,7 +30,7 @@ from superball.parallel import run_tasks
 def sample_orientations(n: int, seed: int = 0) -> np.ndarray:
     """``n`` rotations uniform over SO(3) as (w, x, y, z) quaternions, shape (n, 3+1)."""
     if n < 1:
-        raise ValueError(f"orientations: count = {n}; allowed >= 1")
+        raise UserError(f"orientations: count = {n}; allowed >= 1")
     q = Rotation.random(n, random_state=np.random.default_rng(seed)).as_quat()  # (x, y, z, w)
     return q[:, [3, 0, 1, 2]]
 
@@ -166,7 +167,7 @@ def _check_resume(folder: Path, robot: Tensegrity, n: int, seed: int, cfg: DropC
         old = json.loads(path.read_text())
         if old != ident:
             diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
-            raise ValueError(f"{path}: this folder holds a different study {diff}; use a new --out folder")
+            raise UserError(f"{path}: this folder holds a different study {diff}; use a new --out folder")
     else:
         path.write_text(json.dumps(ident, indent=2))
 

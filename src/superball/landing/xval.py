@@ -28,9 +28,8 @@ from superball.model.topology import EQUILATERAL, faces
 from superball.physics.lagrange import LagrangeModel
 from superball.physics.mjcf import G
 from superball.physics.mujoco_sim import Simulator
+from superball.thesis import XVAL_SPEED
 
-XVAL_ROD_LENGTH = 2.0  # m; at 1.5 m a rod reaches the payload mid-compression (E-L has no collisions)
-XVAL_SPEED = 11.4  # m/s, impact speed of the NASA E-L drop script of the time (REFERENCE §2)
 TARGETS = {"position": 0.01, "velocity": 0.02, "peak_acceleration": 0.10}
 
 

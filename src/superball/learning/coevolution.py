@@ -25,12 +25,14 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from superball.control.gaits import StepSignals, length_bounds, save_policy
+from superball.errors import UserError
 from superball.learning.executor import EpisodeJob, evaluate
-from superball.learning.policies import StepSignals, length_bounds, save_policy
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
+from superball.thesis import COEVOLUTION_M
 
-THESIS_DISTANCE = 32.0  # m in 60 s (Fig. 6.10)
+THESIS_DISTANCE = COEVOLUTION_M
 
 
 @dataclass(frozen=True)
@@ -61,13 +63,13 @@ class CoevoConfig:
     def __post_init__(self):
         for name in ("n_sub", "population", "evaluations", "generations"):
             if getattr(self, name) < 1:
-                raise ValueError(f"coevolve.{name} = {getattr(self, name)}: must be >= 1")
+                raise UserError(f"coevolve.{name} = {getattr(self, name)}: must be >= 1")
         if not 0 <= self.replace <= self.population // 2:
-            raise ValueError(f"coevolve.replace = {self.replace}: allowed 0..population/2 = {self.population // 2}")
+            raise UserError(f"coevolve.replace = {self.replace}: allowed 0..population/2 = {self.population // 2}")
         for name in ("period", "duration", "mutation"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"coevolve.{name} = {v}: must be > 0")
+                raise UserError(f"coevolve.{name} = {v}: must be > 0")
 
 
 @dataclass
@@ -134,13 +136,13 @@ def run(cfg: CoevoConfig, out: str | Path, resume: bool = False, workers: int | 
     ident = {"study": "coevolve", **{k: v for k, v in asdict(cfg).items() if k != "generations"}}
     if resume and state_file.exists():
         if json.loads(ident_file.read_text()) != ident:
-            raise ValueError(
+            raise UserError(
                 f"{out} holds a co-evolution run with other settings ({ident_file}); resume with the same options"
             )
         state = CoevoState.from_json(json.loads(state_file.read_text()))
     else:
         if state_file.exists():
-            raise ValueError(f"{out} already holds a co-evolution run; pass --resume to continue it or use a new --out")
+            raise UserError(f"{out} already holds a co-evolution run; pass --resume to continue it or use a new --out")
         state = initial_state(cfg, lo, hi)
     ident_file.write_text(json.dumps(ident, indent=1))
     rng = np.random.default_rng()

@@ -26,14 +26,16 @@ from pathlib import Path
 import cma
 import numpy as np
 
+from superball.control.gaits import SineClusters, equilateral_clusters, save_policy
+from superball.errors import UserError
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
-from superball.learning.policies import SineClusters, equilateral_clusters, save_policy
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.rollout import SimSpec
 from superball.physics.terrain import Crater
+from superball.thesis import CRATER
 
-THESIS = {"gen0_success": 0.11, "gen1_success": 0.24, "full_success": 0.09, "half_success": 0.04}
+THESIS = CRATER
 
 
 @dataclass(frozen=True)
@@ -74,16 +76,16 @@ class CraterConfig:
         for name in ("escape", "duration"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"crater.{name} = {v}: must be > 0")
+                raise UserError(f"crater.{name} = {v}: must be > 0")
         for name in ("gen0", "perturbations", "compare", "cma_popsize"):
             if getattr(self, name) < 0:
-                raise ValueError(f"crater.{name} = {getattr(self, name)}: must be >= 0")
+                raise UserError(f"crater.{name} = {getattr(self, name)}: must be >= 0")
         if not 0 <= self.spread < 1:
-            raise ValueError(f"crater.spread = {self.spread}: must be in [0, 1)")
+            raise UserError(f"crater.spread = {self.spread}: must be in [0, 1)")
         if not 0 < self.dead_fraction < 1:
-            raise ValueError(f"crater.dead_fraction = {self.dead_fraction}: must be in (0, 1)")
+            raise UserError(f"crater.dead_fraction = {self.dead_fraction}: must be in (0, 1)")
         if self.cma_popsize == 1:
-            raise ValueError("crater.cma_popsize must be >= 2 (or 0 to skip CMA-ES)")
+            raise UserError("crater.cma_popsize must be >= 2 (or 0 to skip CMA-ES)")
 
     def terrain(self) -> Crater:
         """The crater heightfield: 0.25 m cells (the surface is two cones and two planes, so a finer
@@ -120,7 +122,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     ident = {"study": "crater", **asdict(cfg)}
     guard = out / "study.json"
     if guard.exists() and json.loads(guard.read_text()) != ident:
-        raise ValueError(
+        raise UserError(
             f"{out} holds a crater study with other settings ({guard}); use a new --out or the same options"
         )
     guard.write_text(json.dumps(ident, indent=1))

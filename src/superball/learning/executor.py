@@ -20,7 +20,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from superball.learning.policies import policy_to_dict
+from superball.control.gaits import policy_to_dict
+from superball.errors import UserError
 from superball.parallel import TaskFailure, run_tasks
 from superball.physics.rollout import Episode, SimSpec, run_episode
 
@@ -149,7 +150,7 @@ def evaluate(spec: SimSpec, jobs: list[EpisodeJob], duration: float, *, stop_dis
     returned in ``failures`` with its key, seed and policy parameters and does not stop the others.
     """
     if duration <= 0 or not math.isfinite(duration):
-        raise ValueError(f"duration = {duration} s: must be > 0")
+        raise UserError(f"duration = {duration} s: must be > 0")
     limit = tension_limit_of(spec) if tension_limit is None else float(tension_limit)
     tasks = [(j.key, (spec, j, duration, stop_distance, limit, exact_peak, path_dt)) for j in jobs]
     results, failures = run_tasks(run_job, tasks, workers=workers, ray_address=ray_address,

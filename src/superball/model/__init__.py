@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+from superball.errors import UserError
 from superball.model.robots import REGISTRY, builtin, resolve_name
 from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from superball.model.topology import (
@@ -20,7 +21,7 @@ def get_robot(name_or_path: str, **params) -> Tensegrity:
     """A built-in robot by name (``superball-v1``, ``probe``, ...) or a robot YAML file by path."""
     if name_or_path.endswith((".yaml", ".yml")) or Path(name_or_path).is_file():
         if params:
-            raise ValueError("parameters apply to built-in robots only; edit the YAML file instead")
+            raise UserError("parameters apply to built-in robots only; edit the YAML file instead")
         return load_robot(name_or_path)
     return builtin(name_or_path, **params)
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from superball.errors import UnknownName
 from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from superball.model.topology import icosahedron_geometry, v1_actuation_pattern
 from superball.model.validate import _rod_forces, validate
@@ -183,7 +184,7 @@ def resolve_name(name: str) -> str:
         return name
     revs = sorted((n for n in REGISTRY if n.rsplit("-r", 1)[0] == name), key=lambda n: int(n.rsplit("-r", 1)[1]))
     if not revs:
-        raise KeyError(f"unknown robot {name!r}; built-ins: {', '.join(sorted(REGISTRY))} (or a YAML file)")
+        raise UnknownName(f"unknown robot {name!r}; built-ins: {', '.join(sorted(REGISTRY))} (or a YAML file)")
     return revs[-1]
 
 

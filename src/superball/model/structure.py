@@ -12,8 +12,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from superball.errors import UserError
 
-class TensegrityError(ValueError):
+
+class TensegrityError(UserError):
     """A tensegrity description is invalid.
 
     The message names the source (file), the field and the value, and says what is allowed.

@@ -14,6 +14,7 @@ from itertools import combinations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 EQUILATERAL, ISOSCELES = "equilateral", "isosceles"
@@ -198,7 +199,7 @@ def ring_cable_for(t: Tensegrity, fcs, k: int, flank_nodes: set[int]) -> int:
     """The one cable of ring face ``k`` that joins its two non-flank nodes."""
     free = tuple(sorted(n for n in fcs[k].nodes if n not in flank_nodes))
     if len(free) != 2:
-        raise ValueError(f"ring face {k} has {len(free)} non-flank nodes; the pattern rules need 2")
+        raise UserError(f"ring face {k} has {len(free)} non-flank nodes; the pattern rules need 2")
     return cable_node_pairs(t)[free]
 
 
@@ -224,7 +225,7 @@ def _orient_ring(t: Tensegrity, fcs, ring: list[int], ring_cable: list[int]) -> 
         return ring
     backward = all(_isosceles_link(fcs, ring_cable[k], ring[(k + 1) % n]) for k in range(n))
     if not backward:
-        raise ValueError("ring actuated sides are not consistently oriented; pattern rules violated")
+        raise UserError("ring actuated sides are not consistently oriented; pattern rules violated")
     return [ring[0]] + ring[:0:-1]
 
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 FREE, PIN_A, PIN_B, FIXED = 0, 1, 2, 3
@@ -105,7 +106,7 @@ class LagrangeModel:
     def __post_init__(self):
         r = self.robot
         if not r.rods:
-            raise ValueError(f"{r.name}: the Euler-Lagrange model needs at least one rod")
+            raise UserError(f"{r.name}: the Euler-Lagrange model needs at least one rod")
         self.gravity = np.asarray(self.gravity, float).reshape(3)
         idx = r.rod_node_index
         self.k_rods, self.n_pay = len(r.rods), len(r.payloads)
@@ -247,7 +248,7 @@ class LagrangeModel:
             i = names.index(node) if isinstance(node, str) else int(node)
             rods = np.flatnonzero((self.node_a == i) | (self.node_b == i))
             if rods.size == 0:
-                raise ValueError(f"pin: node {names[i]!r} is not a rod end")
+                raise UserError(f"pin: node {names[i]!r} is not a rod end")
             k = int(rods[0])
             is_a = self.node_a[k] == i
             h = self.length[k] / 2
@@ -322,7 +323,7 @@ class LagrangeModel:
                 global position error, ``max |x_dt - x_dt/2| * 16/15`` [m].
         """
         if t_end <= 0 or dt <= 0:
-            raise ValueError(f"integrate: t_end = {t_end} s and dt = {dt} s must be > 0")
+            raise UserError(f"integrate: t_end = {t_end} s and dt = {dt} s must be > 0")
         record_dt = dt if record_dt is None else record_dt
         if method == "dop853":
             t_eval = np.arange(0.0, t_end + record_dt / 2, record_dt)
@@ -332,7 +333,7 @@ class LagrangeModel:
                 raise RuntimeError(f"E-L integration failed: {sol.message}")
             return Trajectory(sol.t, sol.y.T, self)
         if method != "rk4":
-            raise ValueError(f"integrate: method = {method!r}; allowed 'rk4', 'dop853'")
+            raise UserError(f"integrate: method = {method!r}; allowed 'rk4', 'dop853'")
         every = max(1, round(record_dt / dt))
         n = round(t_end / dt)
         t, y = self._rk4_run(y0, dt, n, every, project)

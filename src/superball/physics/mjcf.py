@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.physics.terrain import Crater, Flat, Rocky, Slope, Terrain
 
@@ -91,13 +92,13 @@ class Variant:
         modes = {}
         for name, mode in self.dead_motors.items():
             if name not in motors:
-                raise ValueError(f"dead_motors: {name!r} is not an actuated cable; choose from {sorted(motors)}")
+                raise UserError(f"dead_motors: {name!r} is not an actuated cable; choose from {sorted(motors)}")
             if mode not in ("held", "passive", "slack"):
-                raise ValueError(f"dead_motors[{name!r}] = {mode!r}: allowed 'held', 'passive', 'slack'")
+                raise UserError(f"dead_motors[{name!r}] = {mode!r}: allowed 'held', 'passive', 'slack'")
             modes[name] = mode
         for node in self.failed_end_caps:
             if node not in robot.node_names:
-                raise ValueError(f"failed_end_caps: {node!r} is not a node; choose from {list(robot.node_names)}")
+                raise UserError(f"failed_end_caps: {node!r} is not a node; choose from {list(robot.node_names)}")
             for c in robot.motors:
                 if c.motor.node == node:
                     modes.setdefault(c.name, "passive")

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, bottom_face, face_normals, faces
 from superball.physics.mjcf import Variant, World, build_mjcf, rod_frame_quat
@@ -32,10 +33,10 @@ class SimulationUnstable(RuntimeError):
 def substeps(control_dt: float, physics_dt: float) -> int:
     """Physics steps per control step; ``control_dt`` must be a whole multiple of ``physics_dt``."""
     if not (control_dt > 0 and physics_dt > 0 and math.isfinite(control_dt) and math.isfinite(physics_dt)):
-        raise ValueError(f"control_dt = {control_dt} s and physics_dt = {physics_dt} s must be finite and > 0")
+        raise UserError(f"control_dt = {control_dt} s and physics_dt = {physics_dt} s must be finite and > 0")
     n = round(control_dt / physics_dt)
     if n < 1 or abs(n * physics_dt - control_dt) > 1e-9 * control_dt:
-        raise ValueError(
+        raise UserError(
             f"control_dt = {control_dt} s is not a whole multiple of physics_dt = {physics_dt} s; "
             f"choose e.g. physics_dt = {control_dt / max(1, math.ceil(control_dt / physics_dt)):.6g} s"
         )
@@ -95,13 +96,13 @@ class Simulator:
         from superball.physics.mjcf import ACCELEROMETER_MODELS
 
         if self.world.accelerometer not in ACCELEROMETER_MODELS:
-            raise ValueError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")
+            raise UserError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")
         self._acc_mean = None  # mean accelerometer reading over the last control period
         self.xml = build_mjcf(robot, self.terrain, self.world, self.variant)
         try:
             self.model = mujoco.MjModel.from_xml_string(self.xml)
         except ValueError as e:
-            raise ValueError(f"MuJoCo could not compile the model of {robot.name} ({robot.source}): {e}") from None
+            raise UserError(f"MuJoCo could not compile the model of {robot.name} ({robot.source}): {e}") from None
         self.data = mujoco.MjData(self.model)
         self._resolve_ids()
         self.faces = faces(self.robot)
@@ -228,7 +229,7 @@ class Simulator:
         elif face is None:
             face = self.default_face()
         if not 0 <= int(face) < len(self.faces):
-            raise ValueError(f"face = {face}: allowed 0..{len(self.faces) - 1} or 'random'")
+            raise UserError(f"face = {face}: allowed 0..{len(self.faces) - 1} or 'random'")
         if yaw == "random":
             yaw = float(rng.uniform(-np.pi, np.pi))
         return self.face_rotation(int(face), self._heading_yaw(int(face)) + float(yaw))
@@ -321,7 +322,7 @@ class Simulator:
         if targets is not None:
             t = np.asarray(targets, float)
             if t.shape != (self.n_motors,) or not np.all(np.isfinite(t)):
-                raise ValueError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
+                raise UserError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
             t = np.minimum(np.maximum(t, self.rest_limits[0]), self.rest_limits[1])
             rate = (t - self.data.act[self._motor_actadr]) / self.control_dt
             self.data.ctrl[self._motor_act] = np.minimum(np.maximum(rate, -self.max_speed), self.max_speed)

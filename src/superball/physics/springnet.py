@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 BAR_STIFFNESS_RATIO = 1e4
@@ -54,7 +55,7 @@ class SpringNet:
 
     def __init__(self, robot: Tensegrity):
         if robot.payloads:
-            raise ValueError(f"{robot.name}: the spring-net statics handle payload-free structures only")
+            raise UserError(f"{robot.name}: the spring-net statics handle payload-free structures only")
         self.robot = robot
         idx = {n: i for i, n in enumerate(robot.node_names)}
         self.ends = np.array([[idx[e] for e in c.ends] for c in robot.cables])
@@ -76,7 +77,7 @@ class SpringNet:
         """Rest lengths (B, n_cables) [m] for motor positions (B, n_motors) [m] (cable reeled in, + shortens)."""
         mp = np.atleast_2d(np.asarray(motor_position, float))
         if mp.shape[1] != len(self.motor_index):
-            raise ValueError(f"motor positions must have {len(self.motor_index)} columns, got {mp.shape[1]}")
+            raise UserError(f"motor positions must have {len(self.motor_index)} columns, got {mp.shape[1]}")
         rest = np.repeat(self.rest[None], len(mp), axis=0)
         rest[:, self.motor_index] -= mp
         return rest

@@ -13,8 +13,10 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from scipy.ndimage import gaussian_filter
 
+from superball.errors import UserError
 
-class TerrainError(ValueError):
+
+class TerrainError(UserError):
     """Bad terrain parameters; the message names the parameter and the allowed range."""
 
 

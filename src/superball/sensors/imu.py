@@ -25,6 +25,8 @@ from ahrs import Quaternion
 from ahrs.filters import Madgwick
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
+
 
 @dataclass(frozen=True)
 class ImuModel:
@@ -58,7 +60,7 @@ class ImuModel:
                      "disturbance", "disturbance_scale", "latency"):  # fmt: skip
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0 or (name in ("rate", "disturbance_scale") and v == 0):
-                raise ValueError(f"ImuModel.{name} = {v}: must be a finite number >= 0 (rate, scale > 0)")
+                raise UserError(f"ImuModel.{name} = {v}: must be a finite number >= 0 (rate, scale > 0)")
 
 
 class ImuArray:
@@ -72,7 +74,7 @@ class ImuArray:
         m, names = sim.model, sim.robot.node_names
         unknown = set(failed) - set(names)
         if unknown:
-            raise ValueError(f"failed IMUs {sorted(unknown)}: not end caps of {sim.robot.name} (allowed {list(names)})")
+            raise UserError(f"failed IMUs {sorted(unknown)}: not end caps of {sim.robot.name} (allowed {list(names)})")
         sid = lambda kind, n: mujoco.mj_name2id(m, kind, n)  # noqa: E731
         self._site = np.array([sid(mujoco.mjtObj.mjOBJ_SITE, f"{n}_sensor") for n in names])
         acc = [sid(mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in names]

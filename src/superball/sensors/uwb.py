@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.errors import UserError
+
 C = 299_792_458.0  # speed of light [m/s]
 TICK = 1.0 / (128 * 499.2e6)  # DWM1000 timestamp resolution: 15.65 ps
 COUNTER = 2**40  # timestamp counter wraps here (ticks)
@@ -146,7 +148,7 @@ def schedule_pairs(robot: list[int], anchors: list[int], mode: str) -> list[tupl
         out = [(j, i) for k, j in enumerate(robot) for i in robot[k + 1 :]]
         out += [(j, a) for j in robot for a in anchors]
         return out
-    raise ValueError(f"ranging mode = {mode!r}: allowed 'broadcast', 'pairwise'")
+    raise UserError(f"ranging mode = {mode!r}: allowed 'broadcast', 'pairwise'")
 
 
 def cycle_duration(n_modules: int, n_pairs: int, mode: str, slot: float = 1e-3, pair_time: float = 3e-3) -> float:
@@ -189,7 +191,7 @@ class UWBNetwork:
             d = rng.normal(nz.offset_mean / 2, nz.offset_std / np.sqrt(2), n)
             off = d[:, None] + d[None, :] + rng.normal(0.0, nz.pair_std, (n, n))
         else:
-            raise ValueError(f"offset_model = {nz.offset_model!r}: allowed 'module', 'pair'")
+            raise UserError(f"offset_model = {nz.offset_model!r}: allowed 'module', 'pair'")
         self.offsets = np.triu(off, 1) + np.triu(off, 1).T  # o_ij = o_ji
         self.robot_ids = list(range(self.n_robot))
         self.anchor_ids = list(range(self.n_robot, n))
@@ -198,7 +200,7 @@ class UWBNetwork:
         self.pairs = schedule_pairs(self.robot_ids, self.anchor_ids, self.mode)
         dur = cycle_duration(n, len(self.pairs), self.mode)
         if dur > 1.0 / self.rate:
-            raise ValueError(
+            raise UserError(
                 f"{self.mode} ranging of {n} modules takes {dur * 1e3:.0f} ms per cycle, longer than the "
                 f"{1e3 / self.rate:.0f} ms of {self.rate:g} Hz; lower the rate or use broadcast ranging"
             )

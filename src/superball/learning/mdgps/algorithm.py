@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.learning.mdgps.dynamics import GMMPrior, fit_dynamics
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded_update
@@ -123,7 +124,7 @@ def fit_local_dynamics(cs: ConditionState, samples: Samples, timings: dict | Non
     ``timings``: seconds added under ``dynamics``."""
     t0 = time.perf_counter()
     if len(samples.X) < 2:
-        raise ValueError(f"fitting dynamics needs >= 2 samples per condition, got {len(samples.X)}")
+        raise UserError(f"fitting dynamics needs >= 2 samples per condition, got {len(samples.X)}")
     cs.prior.update(samples.X, samples.U)
     cs.dynamics = fit_dynamics(samples.X, samples.U, cs.prior)
     if timings is not None:
@@ -168,7 +169,7 @@ def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaus
     ``noisy`` (the observations as the policy saw them, with training noise and drop-out) or
     ``clean`` (``Samples.Oc``)."""
     if inputs not in ("noisy", "clean"):
-        raise ValueError(f"inputs = {inputs!r}: allowed 'noisy', 'clean'")
+        raise UserError(f"inputs = {inputs!r}: allowed 'noisy', 'clean'")
     Ob, U, P = [], [], []
     for s, pol in data:
         N, T, _ = s.X.shape
@@ -258,7 +259,7 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
     ``timings``: seconds per step (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``)
     are added to this dict."""
     if step_rule not in STEP_RULES:
-        raise ValueError(f"step_rule = {step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
+        raise UserError(f"step_rule = {step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
     costs, data, fitted, anchor_costs = {}, [], {}, {}
     tm = timings if timings is not None else {}
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
+from superball.errors import UserError
 from superball.learning.mdgps.lqr import LinearDynamics
 
 
@@ -75,7 +76,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: GMMPrior | None = None, re
     du = U.shape[2]
     dxu = dx + du
     if prior is None and N <= dxu:
-        raise ValueError(f"fit_dynamics: {N} samples per step cannot fit {dxu} inputs without a prior (GMMPrior)")
+        raise UserError(f"fit_dynamics: {N} samples per step cannot fit {dxu} inputs without a prior (GMMPrior)")
     F, f, W = np.zeros((T, dx, dxu)), np.zeros((T, dx)), np.zeros((T, dx, dx))
     for t in range(T - 1):
         y = np.concatenate([X[:, t], U[:, t], X[:, t + 1]], axis=1)

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
+
 
 def _init(sizes, key):
     import jax
@@ -143,5 +145,5 @@ class MLPPolicy:
                 pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
                 pol.info = meta.get("info", {})
         except (OSError, EOFError, KeyError, ValueError) as e:
-            raise ValueError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
+            raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
         return pol

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.errors import UserError
+
 
 @dataclass(frozen=True)
 class LinearGaussianPolicy:
@@ -169,7 +171,7 @@ def kl_bounded_update(dyn: LinearDynamics, cost: QuadraticCost, prior: LinearGau
     a bracket around it (a factor e^2 each way, widened until it holds the bound), which needs
     fewer LQR solves than bisecting all of ``eta_range``."""
     if not epsilon > 0:
-        raise ValueError(f"epsilon = {epsilon}: must be > 0")
+        raise UserError(f"epsilon = {epsilon}: must be > 0")
     dx = len(mu0)
     lo, hi = np.log(eta_range[0]), np.log(eta_range[1])
 

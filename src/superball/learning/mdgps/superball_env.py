@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from superball.envs import SuperballRollEnv, observation_range
+from superball.errors import UserError
 from superball.learning.mdgps.lqr import QuadraticCost
 
 ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
@@ -31,7 +32,7 @@ class SuperballMDGPSEnv:
         self.gym = SuperballRollEnv(robot, terrain, obs_mode, heading, world, variant)
         self.sim = self.gym.sim
         if not 0 <= noise < 1 or not 0 <= dropout < 1:
-            raise ValueError(f"noise = {noise}, dropout = {dropout}: both must be in [0, 1)")
+            raise UserError(f"noise = {noise}, dropout = {dropout}: both must be in [0, 1)")
         self.noise, self.dropout, self.T = float(noise), float(dropout), int(T)
         self.heading = np.array([*self.gym.heading, 0.0])
         ring = self.sim.robot.meta.get("ring")

@@ -31,6 +31,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from superball.errors import UserError
 from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
@@ -137,40 +138,40 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.start_faces not in ("first", "ring"):
-            raise ValueError(f"start_faces = {self.start_faces!r}: allowed 'first', 'ring'")
+            raise UserError(f"start_faces = {self.start_faces!r}: allowed 'first', 'ring'")
         if self.start_faces == "ring" and self.sequential:
-            raise ValueError(
+            raise UserError(
                 "start_faces = 'ring' starts every condition on its own face: use it with sequential = False"
             )
         if self.anchor not in ("global", "local"):
-            raise ValueError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
+            raise UserError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
         if self.step_rule not in STEP_RULES:
-            raise ValueError(f"step_rule = {self.step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
+            raise UserError(f"step_rule = {self.step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
         if self.sample_from not in ("local", "global"):
-            raise ValueError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
+            raise UserError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
         if self.init.startswith("policy:"):
             if not Path(self.init[len("policy:") :]).is_file():
-                raise ValueError(f"init = {self.init!r}: no such policy file (a policy.npz of superball mdgps train)")
+                raise UserError(f"init = {self.init!r}: no such policy file (a policy.npz of superball mdgps train)")
         elif self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
-            raise ValueError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
+            raise UserError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
                              "'policy:PATH'")  # fmt: skip
         if self.safety is not None:
             from superball.control.safety import load_database
 
             load_database(self.safety)  # a clear error now: not a database folder
         if not 0.0 <= self.eval_noise < 1.0:
-            raise ValueError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
+            raise UserError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
         if self.eval_every < 0:
-            raise ValueError(f"eval_every = {self.eval_every}: must be >= 0 (0: no evaluation)")
+            raise UserError(f"eval_every = {self.eval_every}: must be >= 0 (0: no evaluation)")
         for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples", "eval_trials"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} = {getattr(self, name)}: must be >= 1")
+                raise UserError(f"{name} = {getattr(self, name)}: must be >= 1")
         if self.samples < 2:
-            raise ValueError(f"samples = {self.samples}: MDGPS fits dynamics per step from the samples; need >= 2")
+            raise UserError(f"samples = {self.samples}: MDGPS fits dynamics per step from the samples; need >= 2")
         if not self.init_std > 0:
-            raise ValueError(f"init_std = {self.init_std} m: must be > 0")
+            raise UserError(f"init_std = {self.init_std} m: must be > 0")
         if not (0 <= self.pretrain < float("inf")) or (self.pretrain and self.init == "nominal"):
-            raise ValueError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
+            raise UserError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
                              "(init 'stepwise', 'rolling', 'rolling-state' or 'policy:PATH')")  # fmt: skip
 
 
@@ -217,7 +218,7 @@ def seed_env_steps(cfg: TrainConfig) -> int:
         return int(info["env_steps"])
     state = path.parent / "state.json"
     if not state.exists():
-        raise ValueError(f"init = {cfg.init!r}: the policy file has no field 'env_steps' and no state.json lies "
+        raise UserError(f"init = {cfg.init!r}: the policy file has no field 'env_steps' and no state.json lies "
                          "beside it, so its training steps cannot be counted in the budget")  # fmt: skip
     meta = json.loads(state.read_text())
     return int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in meta["history"])
@@ -272,7 +273,7 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
 
 def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, history: list) -> dict:
     """The global policy's distance in ``cfg.eval_trials`` normal-condition 60 s trials (m per 60 s)."""
-    from superball.learning.mdgps.cli import evaluate_policy
+    from superball.experiments.mdgps import evaluate_policy
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
@@ -359,7 +360,7 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
     ours = asdict(cfg)
     diff = {k: (v, ours.get(k)) for k, v in saved.items() if k != "iterations" and ours.get(k) != v}
     if diff:
-        raise ValueError(f"{out}/state.json: the run was started with other settings (theirs, yours): {diff}; use "
+        raise UserError(f"{out}/state.json: the run was started with other settings (theirs, yours): {diff}; use "
                          "a new --out or the same options (only --iterations may change)")  # fmt: skip
     with np.load(out / "state.npz", allow_pickle=False) as z:
         states = {}
@@ -406,7 +407,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     elif cfg.init_from:
         src = Path(cfg.init_from)
         if not (src / "state.json").exists():
-            raise ValueError(
+            raise UserError(
                 f"init_from = {src}: no MDGPS run there (state.json); give a folder of superball mdgps train"
             )
         meta = json.loads((src / "state.json").read_text())
@@ -414,7 +415,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         same = ("robot", "obs_mode", "conditions", "chains", "T", "start_faces", "sequential", "hidden")
         diff = {k: (getattr(src_cfg, k), getattr(cfg, k)) for k in same if getattr(src_cfg, k) != getattr(cfg, k)}
         if diff:
-            raise ValueError(f"init_from = {src}: settings differ (theirs, ours): {diff}; these must match")
+            raise UserError(f"init_from = {src}: settings differ (theirs, ours): {diff}; these must match")
         _, states, policy, _, src_hist = _load(src, src_cfg, env)
         policy.epochs = cfg.epochs
         anchor = _load_anchor(src, cfg)
@@ -515,7 +516,7 @@ class PolicyController:
         from superball.envs import observation_bounds, observation_range
 
         if not (0.0 <= self.noise < 1.0 and 0.0 <= self.dropout < 1.0):
-            raise ValueError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
+            raise UserError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
 
         self.bounds = observation_bounds(self.robot, self.obs_mode)
         self.range = observation_range(self.robot, self.obs_mode)
@@ -557,7 +558,7 @@ def _policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
     pol = MLPPolicy.load(path)
     info = getattr(pol, "info", {}) or {}
     if info.get("kind") != "mdgps":
-        raise ValueError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
+        raise UserError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
     if info.get("robot") not in (robot.name, None):
-        raise ValueError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
+        raise UserError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
     return PolicyController(pol, robot, info["obs_mode"], noise, seed, info, dropout)

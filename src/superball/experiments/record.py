@@ -21,11 +21,13 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from tqdm import tqdm
 
+from superball.choices import RECORD_SCENARIOS
+from superball.errors import UserError
 from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
 from superball.sensors.imu import EncoderModel, ImuArray, ImuModel
 from superball.sensors.uwb import RangingNoise, UWBNetwork, default_anchors
 
-SCENARIOS = ("global", "local", "calibration")
+SCENARIOS = RECORD_SCENARIOS
 CONTROL_DT, IMU_DT = 0.1, 0.01
 
 
@@ -69,15 +71,15 @@ class RecordConfig:
 
     def __post_init__(self):
         if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario = {self.scenario!r}: allowed {', '.join(SCENARIOS)}")
+            raise UserError(f"scenario = {self.scenario!r}: allowed {', '.join(SCENARIOS)}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
-            raise ValueError(f"duration = {self.duration} s: must be > 0")
+            raise UserError(f"duration = {self.duration} s: must be > 0")
         if not 0 <= self.rejection <= 0.9:
-            raise ValueError(f"rejection = {self.rejection}: allowed 0 to 0.9 (share of dropped packets)")
+            raise UserError(f"rejection = {self.rejection}: allowed 0 to 0.9 (share of dropped packets)")
         if not self.sigma >= 0:
-            raise ValueError(f"sigma = {self.sigma} m: must be >= 0")
+            raise UserError(f"sigma = {self.sigma} m: must be >= 0")
         if self.segment <= 0:
-            raise ValueError(f"segment = {self.segment} s: must be > 0")
+            raise UserError(f"segment = {self.segment} s: must be > 0")
 
     def noise(self) -> RangingNoise:
         """Range errors with the LOS rejection probability set so that ``rejection`` of all packets go."""

@@ -3,21 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import math
 import os
 import sys
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, for offscreen video
-
-EPILOG = "All quantities are SI (m, kg, s, N). Errors name the file, field and value."
-
-
-def float_list(text: str, option: str, example: str) -> list[float]:
-    """Comma-separated numbers of a command-line option, or a clear error naming it."""
-    try:
-        return [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ValueError(f"{option} {text!r}: give comma-separated numbers, e.g. {example}") from None
+from superball.cli.common import EPILOG, out_option, quiet_option, seed_option
+from superball.errors import UserError
 
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
@@ -81,7 +74,7 @@ def _build(args):
     for item in args.dead_motor:
         name, eq, mode = item.partition("=")
         if not eq:
-            raise ValueError(f"--dead-motor {item!r}: expected CABLE=MODE, e.g. c4=held")
+            raise UserError(f"--dead-motor {item!r}: expected CABLE=MODE, e.g. c4=held")
         dead[name] = mode
     variant = Variant(args.mass_scale, dead, tuple(args.failed_end_cap))
     return robot, terrain, world, variant
@@ -122,20 +115,24 @@ def cmd_export(args) -> int:
 
     robot, terrain, world, variant = _build(args)
     xml = build_mjcf(robot, terrain, world, variant)
-    if args.output == "-":
+    if args.out == "-":
         sys.stdout.write(xml)
-    else:
-        Path(args.output).write_text(xml)
-        print(f"wrote {args.output} ({robot.name} on {terrain.name})")
+        return 0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "model.xml.tmp"
+    tmp.write_text(xml)
+    tmp.replace(out / "model.xml")  # never a partial file where a good one was
+    print(f"wrote {out / 'model.xml'} ({robot.name} on {terrain.name})")
     return 0
 
 
 def cmd_sim(args) -> int:
-    from superball.run import RunConfig, simulate
+    from superball.experiments.sim import RunConfig, simulate
 
     robot, terrain, world, variant = _build(args)
     face = args.face if args.face in (None, "random") else int(args.face)
-    cfg = RunConfig(args.controller, args.duration, args.seed, face, args.yaw, args.video, args.safety)
+    cfg = RunConfig(args.controller, args.duration, args.seed, face, math.radians(args.yaw), args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
     print(f"{s['robot']} on {s['terrain']}, controller {args.controller}: {s['simulated_time_s']:.1f} s simulated "
@@ -169,17 +166,50 @@ def cmd_view(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="superball", description="SUPERball tensegrity toolkit.", epilog=EPILOG)
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("robots", help="table of built-in robots with key parameters", epilog=EPILOG)
+#: command -> (module that adds its parser, one-line help); a command's module is imported only when it runs
+COMMANDS: dict[str, tuple[str, str]] = {
+    "robots": ("superball.cli.main", "table of built-in robots with key parameters"),
+    "export-mjcf": ("superball.cli.main", "write the MuJoCo MJCF model of a robot on a terrain"),
+    "sim": ("superball.cli.main", "simulate a controller and write a run folder"),
+    "view": ("superball.cli.main", "open the interactive MuJoCo viewer (needs a display)"),
+    "landing": ("superball.cli.landing", "landing studies: E-L cross-validation, drop tests, rod sweep, orientation map "
+                "(thesis ch. 3)"),
+    "faces": ("superball.cli.locomotion", "k-NN face detection from IMU data (§6.2)"),
+    "stepwise": ("superball.cli.locomotion", "the stepwise detect-move/relax controller on flat ground (§6.2)"),
+    "rolling": ("superball.cli.locomotion", "face-triggered rolling: ring-face configurations switched on landing, "
+                "no relax; CMA-ES search for speed under the static 250 N limit"),
+    "steer": ("superball.cli.locomotion", "left / straight / right rolls by squeezing a flank face (§6.1.2)"),
+    "crater": ("superball.cli.locomotion", "crater escape: two-stage Monte Carlo, half actuators, CMA-ES (§6.3.1); "
+               "resumable"),
+    "coevolve": ("superball.cli.locomotion", "cooperative co-evolution of periodic step gaits (§6.3.2, Alg. 1); "
+                 "resumable"),
+    "table61": ("superball.cli.locomotion", "Table 6.1: distance per 60 s trial across terrains, gravities, failures; "
+                "resumable"),
+    "safety": ("superball.cli.safety", "safe-action database and nearest-safe-action lookup (§6.3.3)"),
+    "record": ("superball.cli.estimation", "simulate a run and record all sensors to an MCAP sensor log (§5.1)"),
+    "calibrate": ("superball.cli.estimation", "self-calibrate anchors and offsets from a sensor log (§5.1.3)"),
+    "estimate": ("superball.cli.estimation", "UKF state estimation of a sensor log (§5.2); estimates back as MCAP"),
+    "estimation-study": ("superball.cli.estimation", "the §5.3 evaluation: calibration, local and global tracking, "
+                         "4 settings"),
+    "mdgps": ("superball.cli.mdgps", "Mirror Descent Guided Policy Search (§6.3.3): train, evaluate, reality gap"),
+}  # fmt: skip
+
+
+def add_parser(sub) -> None:
+    """The commands of this module: robots, export-mjcf, sim, view."""
+    r = sub.add_parser("robots", help=COMMANDS["robots"][1], epilog=EPILOG)
     r.add_argument("--yaml", metavar="NAME", help="print the explicit YAML description of built-in NAME instead")
     r.set_defaults(func=cmd_robots)
-    e = sub.add_parser("export-mjcf", help="write the MuJoCo MJCF model of a robot on a terrain", epilog=EPILOG)
+    e = sub.add_parser("export-mjcf", help=COMMANDS["export-mjcf"][1], epilog=EPILOG)
     _robot_args(e)
-    e.add_argument("-o", "--output", default="-", help="output XML file, '-' for stdout (default: -)")
+    e.add_argument(
+        "--out",
+        default="runs/mjcf",
+        metavar="DIR",
+        help="run folder: writes DIR/model.xml; '-' prints the XML to stdout (default: runs/mjcf)",
+    )
     e.set_defaults(func=cmd_export)
-    s = sub.add_parser("sim", help="simulate a controller and write a run folder", epilog=EPILOG)
+    s = sub.add_parser("sim", help=COMMANDS["sim"][1], epilog=EPILOG)
     _robot_args(s)
     s.add_argument(
         "--controller",
@@ -187,58 +217,78 @@ def parser() -> argparse.ArgumentParser:
         help="roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; "
         "defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); "
         "sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop "
-        "v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE] (face-triggered "
-        "rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
+        "v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] "
+        "(face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json "
         "from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold "
         "(default: roll)",
     )
     s.add_argument("--duration", type=float, default=30.0, help="simulated time [s] (default: 30)")
-    s.add_argument("--seed", type=int, default=0, help="seed for random reset choices (default: 0)")
+    seed_option(s, what="seed for random reset choices")
     s.add_argument("--face", default=None, help="starting face index or 'random' (default: robot's default face)")
-    s.add_argument("--yaw", type=float, default=0.0, help="heading offset at reset [rad] (default: 0)")
-    s.add_argument("--out", default="runs/sim", help="run folder (default: runs/sim)")
+    s.add_argument("--yaw", type=float, default=0.0, help="heading offset at reset [deg] (default: 0)")
+    out_option(s, "runs/sim")
     s.add_argument("--video", action="store_true", help="also render video.mp4 offscreen (needs EGL or OSMesa)")
     s.add_argument("--safety", default=None, metavar="DIR",
                    help="safety database (superball safety build): only commands with static cable tensions below "
-                        "its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)")  # fmt: skip
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+                        "its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database "
+                        "action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe "
+                        "(default: none)")  # fmt: skip
+    quiet_option(s)
     s.set_defaults(func=cmd_sim)
-    v = sub.add_parser("view", help="open the interactive MuJoCo viewer (needs a display)", epilog=EPILOG)
+    v = sub.add_parser("view", help=COMMANDS["view"][1], epilog=EPILOG)
     _robot_args(v)
     v.set_defaults(func=cmd_view)
-    from superball.landing.study import add_parser as add_landing
 
-    add_landing(sub)
-    from superball.learning.study import add_parser as add_locomotion
 
-    add_locomotion(sub)
-    from superball.control.safety_cli import add_parser as add_safety
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
 
-    add_safety(sub)
-    from superball.estimation.cli import add_parser as add_estimation
+    try:
+        return version("superball")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
-    add_estimation(sub)
-    from superball.learning.mdgps.cli import add_parser as add_mdgps
 
-    add_mdgps(sub)
+def parser(argv: list[str] | None = None, full: bool = False) -> argparse.ArgumentParser:
+    """The command-line parser. Only the module of the command named in ``argv`` is imported (every
+    other command gets a one-line stub), unless ``full`` (the documentation generator)."""
+    p = argparse.ArgumentParser(prog="superball", description="SUPERball tensegrity toolkit.", epilog=EPILOG)
+    p.add_argument("--version", action="version", version=f"superball {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    chosen = next((a for a in (argv or []) if not a.startswith("-")), None)
+    modules = list(dict.fromkeys(m for m, _ in COMMANDS.values())) if full else [COMMANDS.get(chosen, (None,))[0]]
+    loaded = set()
+    for name, (module, hlp) in COMMANDS.items():
+        if module in modules:
+            if module not in loaded:
+                importlib.import_module(module).add_parser(sub)
+                loaded.add(module)
+        else:
+            sub.add_parser(name, help=hlp)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    from superball.model import TensegrityError
+    """Run ``superball ARGV``; returns the exit code (0 ok, 2 bad input, 3 unstable simulation, 130 Ctrl-C)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser(argv).parse_args(argv)
+    if "func" not in args:  # a stub: the command's module was not loaded (cannot happen for a named command)
+        raise RuntimeError(f"command {args.command!r} has no parser")
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, for offscreen video
+    from superball.errors import UserError
     from superball.physics.mujoco_sim import SimulationUnstable
-    from superball.physics.terrain import TerrainError
 
     try:
         return args.func(args)
-    except (TensegrityError, TerrainError, ValueError, KeyError, FileNotFoundError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"error: {msg}", file=sys.stderr)
+    except (UserError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     except SimulationUnstable as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
 
@@ -40,7 +41,7 @@ def equilateral_clusters(robot: Tensegrity) -> tuple[tuple[int, ...], ...]:
         sides = [pairs[tuple(sorted(e))] for e in ((a, b), (b, c), (a, c))]
         missing = [robot.cables[s].name for s in sides if s not in motor_of]
         if missing:
-            raise ValueError(
+            raise UserError(
                 f"{robot.name}: cables {missing} of equilateral face {f.index} are not actuated; the sine-cluster "
                 "policy needs a fully actuated robot (e.g. superball-v2)"
             )
@@ -82,7 +83,7 @@ class SineClusters:
     def __post_init__(self):
         p = np.asarray(self.params, float)
         if p.shape != (len(self.clusters), 4) or not np.all(np.isfinite(p)):
-            raise ValueError(f"SineClusters.params must be finite, shape ({len(self.clusters)}, 4); got {p.shape}")
+            raise UserError(f"SineClusters.params must be finite, shape ({len(self.clusters)}, 4); got {p.shape}")
 
     @classmethod
     def from_vector(cls, robot: Tensegrity, x: np.ndarray, clusters=None) -> SineClusters:
@@ -137,9 +138,9 @@ class StepSignals:
     def __post_init__(self):
         v = np.asarray(self.values, float)
         if v.ndim != 2 or v.shape[1] < 1 or not np.all(np.isfinite(v)):
-            raise ValueError(f"StepSignals.values must be a finite (n_motors, n_sub) table, got shape {v.shape}")
+            raise UserError(f"StepSignals.values must be a finite (n_motors, n_sub) table, got shape {v.shape}")
         if not (math.isfinite(self.period) and self.period > 0):
-            raise ValueError(f"StepSignals.period = {self.period} s: must be > 0")
+            raise UserError(f"StepSignals.period = {self.period} s: must be > 0")
 
     @property
     def n_sub(self) -> int:
@@ -189,12 +190,12 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
     try:
         d = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"policy file {path} does not exist") from None
+        raise UserError(f"policy file {path} does not exist") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"policy file {path} is not valid JSON: {e}") from None
+        raise UserError(f"policy file {path} is not valid JSON: {e}") from None
     kind = d.get("kind") if isinstance(d, dict) else None
     if kind not in POLICY_KINDS:
-        raise ValueError(f"policy file {path}: field 'kind' = {kind!r}: allowed {sorted(POLICY_KINDS)}")
+        raise UserError(f"policy file {path}: field 'kind' = {kind!r}: allowed {sorted(POLICY_KINDS)}")
     try:
         if kind == "sine_clusters":
             pol = SineClusters(tuple(d["nominal"]), tuple(tuple(c) for c in d["clusters"]),
@@ -204,11 +205,11 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
             pol = StepSignals(tuple(tuple(v) for v in d["values"]), float(d["period"]))
             n = len(pol.values)
     except KeyError as e:
-        raise ValueError(f"policy file {path}: missing field {e.args[0]!r} for kind {kind!r}") from None
+        raise UserError(f"policy file {path}: missing field {e.args[0]!r} for kind {kind!r}") from None
     except (TypeError, ValueError) as e:
-        raise ValueError(f"policy file {path}: {e}") from None
+        raise UserError(f"policy file {path}: {e}") from None
     if robot is not None and n != len(robot.motors):
-        raise ValueError(
+        raise UserError(
             f"policy file {path} drives {n} motors (robot {d.get('robot')!r}) but {robot.name} has {len(robot.motors)}"
         )
     return pol

@@ -26,22 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.parallel import run_tasks
+from superball.thesis import TABLE_6_1
 
-#: thesis Table 6.1, mean [m] (± std) per 1-minute trial, hand-engineered column (REFERENCE §4)
-THESIS = {
-    "normal": {"mdgps_full_6": 25.307, "mdgps_limited_6": 24.141, "mdgps_limited_1": 20.008, "open_loop_mean": 25.076, "stepwise": 10.266, "rolling": None},
-    "rocky": {"mdgps_full_6": 6.025, "mdgps_limited_6": 9.568, "mdgps_limited_1": 3.124, "open_loop_mean": 3.069, "stepwise": 1.734, "rolling": None},
-    "uphill": {"mdgps_full_6": 18.547, "mdgps_limited_6": 16.107, "mdgps_limited_1": 13.573, "open_loop_mean": 7.721, "stepwise": 8.136, "rolling": None},
-    "downhill": {"mdgps_full_6": 32.896, "mdgps_limited_6": 29.970, "mdgps_limited_1": 21.963, "open_loop_mean": 27.661, "stepwise": 11.264, "rolling": None},
-    "gravity 10 %": {"mdgps_full_6": 19.505, "mdgps_limited_6": 16.966, "mdgps_limited_1": 13.927, "open_loop_mean": 18.024, "stepwise": 11.044, "rolling": None},
-    "gravity 50 %": {"mdgps_full_6": 23.331, "mdgps_limited_6": 21.220, "mdgps_limited_1": 17.766, "open_loop_mean": 19.673, "stepwise": 10.310, "rolling": None},
-    "gravity 200 %": {"mdgps_full_6": 27.600, "mdgps_limited_6": 26.715, "mdgps_limited_1": 21.680, "open_loop_mean": 24.865, "stepwise": 9.845, "rolling": None},
-    "heavy robot": {"mdgps_full_6": 12.521, "mdgps_limited_6": 14.561, "mdgps_limited_1": 12.972, "open_loop_mean": 1.081, "stepwise": 10.550, "rolling": None},
-    "end-cap failure": {"mdgps_full_6": 21.890, "mdgps_limited_6": 22.100, "mdgps_limited_1": None, "open_loop_mean": 10.291, "stepwise": 10.247, "rolling": None},
-    "input noise 0 %": {"mdgps_full_6": 26.494, "mdgps_limited_6": 25.828, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None, "rolling": None},
-    "input noise 20 %": {"mdgps_full_6": 7.725, "mdgps_limited_6": 19.212, "mdgps_limited_1": None, "open_loop_mean": None, "stepwise": None, "rolling": None},
-}  # fmt: skip
 COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise", "rolling")
 AVAILABLE = ("stepwise", "rolling")
 #: columns that are not learned: they run without the safety layer and have no input-noise rows
@@ -110,7 +98,7 @@ def run_trial(spec: TrialSpec) -> dict:
     from superball.physics.terrain import terrain_from_spec
 
     if spec.controller not in AVAILABLE and spec.policy is None:
-        raise ValueError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
+        raise UserError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
     cond = CONDITIONS[spec.condition]
     robot = get_robot("superball-v1")
     world = World(gravity_scale=cond.gravity)
@@ -127,7 +115,7 @@ def run_trial(spec: TrialSpec) -> dict:
     elif spec.controller == "rolling":
         ctrl = rolling_controller(robot, spec.seed)
     else:
-        from superball.learning.mdgps.cli import OpenLoop
+        from superball.experiments.mdgps import OpenLoop
         from superball.learning.mdgps.train import load_policy_controller
 
         ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
@@ -142,16 +130,16 @@ def run_trial(spec: TrialSpec) -> dict:
 def stepwise_controller(robot, seed: int):
     """The hand-engineered column: the stepwise controller with the packaged configurations and the
     default face classifier (trained once per process)."""
-    from superball.control.faces import default_classifier
     from superball.control.stepwise import StepwiseController, load_configs, load_timing
+    from superball.estimation.faces import default_classifier
 
     return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **load_timing(), seed=seed)
 
 
 def rolling_controller(robot, seed: int):
     """Our extra column: the face-triggered rolling gait (packaged configurations, the same classifier)."""
-    from superball.control.faces import default_classifier
     from superball.control.rolling import RollingController, load_rolling
+    from superball.estimation.faces import default_classifier
 
     return RollingController(robot, load_rolling(None, robot), default_classifier(robot), seed=seed)
 
@@ -174,7 +162,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     policies = {k: str(v) for k, v in (policies or {}).items() if v}
     for k, v in policies.items():
         if k not in COLUMNS or k in FIXED:
-            raise ValueError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c not in FIXED]}")
+            raise UserError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c not in FIXED]}")
         if not Path(v).is_file():
             raise FileNotFoundError(f"policy file {v} (column {k}): no such file")
     available = set(AVAILABLE) | set(policies)
@@ -185,10 +173,10 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     conditions = list(conditions or CONDITIONS)
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
-        raise ValueError(f"unknown conditions {unknown}; choose from {list(CONDITIONS)}")
+        raise UserError(f"unknown conditions {unknown}; choose from {list(CONDITIONS)}")
     bad = [c for c in controllers if c not in COLUMNS]
     if bad:
-        raise ValueError(f"unknown controllers {bad}; Table 6.1 columns: {COLUMNS}")
+        raise UserError(f"unknown controllers {bad}; Table 6.1 columns: {COLUMNS}")
     tasks = []
     itag = index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any
     for cond in conditions:
@@ -216,7 +204,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             d = [res[k]["distance_m"] for k in keys]
             row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d),
                         "peak_tension_N": max(res[k]["peak_tension_N"] for k in keys)} if d else None  # fmt: skip
-            row[ctl] = {**(row[ctl] or {}), "thesis_m": THESIS[cond][ctl]}
+            row[ctl] = {**(row[ctl] or {}), "thesis_m": TABLE_6_1[cond][ctl]}
         table[cond] = row
     summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
                "duration_s": duration, "failures": [f.error for f in fails],
@@ -230,7 +218,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
     (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
-    from superball.learning.mdgps.cli import signals_figure
+    from superball.experiments.mdgps import signals_figure
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
         if col != "open_loop_mean" and col in controllers:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -10,13 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 from superball.io.figures import pyplot as _plt
-from superball.landing.drop import HUYGENS_G, SAFE_G, THESIS_G_AT_1P5, DropConfig, drop_test, orientation_matrix
-
-EPILOG = (
-    "All quantities are SI (m, kg, s, N); accelerations in G = 9.81 m/s^2. The G load is the payload's "
-    "specific force |a - g| (what an accelerometer in it reads), SAE J211 CFC-filtered."
-)
+from superball.landing.drop import DropConfig, drop_test, orientation_matrix
+from superball.thesis import G_AT_1P5_M_RODS, HUYGENS_G, SAFE_G
 
 
 def _robot(args, rod_length=None):
@@ -28,7 +24,7 @@ def _robot(args, rod_length=None):
         params = {"rod_length": length, "outer_pretension": args.outer_pretension,
                   "payload_pretension": args.payload_pretension}  # fmt: skip
     elif rod_length is not None:
-        raise ValueError(f"--robot {args.robot}: a rod-length sweep needs the built-in 'probe'")
+        raise UserError(f"--robot {args.robot}: a rod-length sweep needs the built-in 'probe'")
     return get_robot(args.robot, **params)
 
 
@@ -51,7 +47,7 @@ def _orientation(spec: str, robot):
             return orientation_matrix([float(x) for x in spec[5:].split(",")])
         return orientation_matrix([float(x) for x in spec.split(",")])
     except ValueError:
-        raise ValueError(
+        raise UserError(
             f"--orientation {spec!r}: allowed 'DEGX,DEGZ' (rotate about X then Z, degrees), 'face', or 'quat:w,x,y,z'"
         ) from None
 
@@ -166,7 +162,7 @@ def cmd_drop(args) -> int:
     rot = _orientation(args.orientation, robot)
     r = drop_test(robot, rot, _config(args), record=True)
     summary = {"robot": robot.name, "orientation": args.orientation, **r.to_dict(),
-               "thesis_peak_g_at_1p5m": THESIS_G_AT_1P5}  # fmt: skip
+               "thesis_peak_g_at_1p5m": G_AT_1P5_M_RODS}  # fmt: skip
     _write(out, "summary.json", summary)
     s = r.series
     with open(out / "timeseries.csv", "w") as f:
@@ -195,7 +191,7 @@ def cmd_drop(args) -> int:
             out / "drop.png")  # fmt: skip
     print(f"drop {robot.name} at {args.speed:g} m/s, orientation {args.orientation}:")
     print(f"  {_drop_line(r)}")
-    print(f"  thesis: {THESIS_G_AT_1P5} G at 1.5 m rods, no collision (their orientation frame is not published)")
+    print(f"  thesis: {G_AT_1P5_M_RODS} G at 1.5 m rods, no collision (their orientation frame is not published)")
     print(f"  files in {out}/: summary.json, config.json, timeseries.csv, drop.png")
     return 0
 
@@ -206,15 +202,15 @@ def cmd_rods(args) -> int:
 
     out = _begin(args)
     if args.lengths is not None:
-        from superball.cli import float_list
+        from superball.specs import float_list
 
         lengths = float_list(args.lengths, "--lengths", "1.5,2,4 (rod lengths in m)")
     else:
         if args.step <= 0 or args.max < args.min:
-            raise ValueError(f"--min {args.min} --max {args.max} --step {args.step}: need step > 0 and max >= min")
+            raise UserError(f"--min {args.min} --max {args.max} --step {args.step}: need step > 0 and max >= min")
         lengths = list(np.round(np.arange(args.min, args.max + 1e-9, args.step), 6))
     if any(v <= 0 for v in lengths):
-        raise ValueError(f"--lengths/--min: rod lengths must be > 0 m, got {lengths}")
+        raise UserError(f"--lengths/--min: rod lengths must be > 0 m, got {lengths}")
     cfg = _config(args)
     rows = []
     for length in tqdm(lengths, desc="rod lengths", disable=args.quiet):
@@ -232,7 +228,7 @@ def cmd_rods(args) -> int:
     summary = {"orientation": args.orientation, "speed_m_s": args.speed, "results": rows,
                "shortest_safe_rod_m": min(safe) if safe else None,
                "at_1p5m": {"peak_g": at["peak_g"], "payload_contact": at["payload_contact"]},
-               "thesis_peak_g_at_1p5m": THESIS_G_AT_1P5}  # fmt: skip
+               "thesis_peak_g_at_1p5m": G_AT_1P5_M_RODS}  # fmt: skip
     _write(out, "summary.json", summary)
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
@@ -244,7 +240,7 @@ def cmd_rods(args) -> int:
     a1.plot(
         L, [r["peak_g_before_contact"] for r in rows], "--", color="0.4", label="before the collision (cables only)"
     )
-    a1.plot([1.5], [THESIS_G_AT_1P5], "k*", ms=12, label=f"thesis: {THESIS_G_AT_1P5} G at 1.5 m")
+    a1.plot([1.5], [G_AT_1P5_M_RODS], "k*", ms=12, label=f"thesis: {G_AT_1P5_M_RODS} G at 1.5 m")
     a1.axhline(args.g_limit, color="r", lw=0.8, ls="--")
     a1.set_yscale("log")
     a1.set_xlabel("rod length [m]")
@@ -260,7 +256,7 @@ def cmd_rods(args) -> int:
     for r in rows:
         print(f"  {r['rod_length']:7.2f}  {r['peak_g']:7.1f}  {r['peak_g_before_contact']:14.1f}  "
               f"{r['peak_tension'] / 1e3:16.2f}      {r['payload_contact'] or '-'}")  # fmt: skip
-    print(f"  at 1.5 m: {at['peak_g']:.1f} G ({at['payload_contact'] or 'no collision'}); thesis {THESIS_G_AT_1P5} G")
+    print(f"  at 1.5 m: {at['peak_g']:.1f} G ({at['payload_contact'] or 'no collision'}); thesis {G_AT_1P5_M_RODS} G")
     print(f"  files in {out}/: summary.json, results.csv, results.json, rods.png")
     return 0
 
@@ -311,63 +307,3 @@ def cmd_orientations(args) -> int:
 
 
 # ---- parser -------------------------------------------------------------------------------------
-def _common(p: argparse.ArgumentParser, out: str, speed: float = 15.0, rod_length: float = 1.5,
-            physics_dt: float = 2.5e-4, contact_timeconst: float = 1e-3) -> None:  # fmt: skip
-    p.add_argument(
-        "--robot", default="probe", help="built-in probe or a probe YAML file with a payload (default: probe)"
-    )
-    p.add_argument(
-        "--rod-length", type=float, default=rod_length, help=f"probe rod length [m] (default: {rod_length:g})"
-    )
-    p.add_argument("--outer-pretension", type=float, default=2000.0,
-                   help="probe outer-cable pretension [N] (not in the thesis; default: 2000)")  # fmt: skip
-    p.add_argument("--payload-pretension", type=float, default=500.0,
-                   help="probe payload-cable pretension [N] (not in the thesis; default: 500)")  # fmt: skip
-    p.add_argument("--speed", type=float, default=speed, help=f"impact speed [m/s] (default: {speed:g})")
-    p.add_argument("--gravity", type=float, default=1.0, help="gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
-    p.add_argument("--physics-dt", type=float, default=physics_dt, help=f"MuJoCo step [s] (default: {physics_dt:g})")
-    p.add_argument("--contact-timeconst", type=float, default=contact_timeconst,
-                   help=f"ground contact time constant [s], >= 2 x physics-dt (default: {contact_timeconst:g})")  # fmt: skip
-    p.add_argument("--friction", type=float, default=1.0, help="ground friction coefficient (default: 1.0)")
-    p.add_argument("--cfc", type=float, default=60.0,
-                   help="SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)")  # fmt: skip
-    p.add_argument("--g-limit", type=float, default=SAFE_G, help=f"safe peak G load (default: {SAFE_G:g})")
-    p.add_argument("--max-duration", type=float, default=0.6, help="longest simulated time per drop [s] (default: 0.6)")
-    p.add_argument("--out", default=out, help=f"run folder (default: {out})")
-
-
-def add_parser(sub) -> None:
-    land = sub.add_parser("landing", help="landing studies: E-L cross-validation, drop tests, rod sweep, orientation "
-                          "map (thesis ch. 3)", epilog=EPILOG)  # fmt: skip
-    ls = land.add_subparsers(dest="landing_command", required=True)
-    from superball.landing.xval import XVAL_ROD_LENGTH, XVAL_SPEED
-
-    x = ls.add_parser("xval", help="MuJoCo vs Euler-Lagrange payload trajectories at impact (Figs 3.4-3.6)",
-                      epilog=EPILOG)  # fmt: skip
-    _common(x, "runs/landing-xval", XVAL_SPEED, XVAL_ROD_LENGTH, 5e-5, 2e-4)
-    x.add_argument("--el-dt", type=float, default=5e-5, help="Euler-Lagrange RK4 step [s] (default: 5e-05)")
-    x.set_defaults(func=cmd_xval)
-    d = ls.add_parser("drop", help="one drop test: G load, cable forces, payload collisions (§3.4)", epilog=EPILOG)
-    _common(d, "runs/landing-drop")
-    d.add_argument("--orientation", default="35,45",
-                   help="DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or "
-                   "quat:w,x,y,z (default: 35,45)")  # fmt: skip
-    d.set_defaults(func=cmd_drop)
-    r = ls.add_parser("rods", help="peak G and cable force vs rod length (Fig. 3.7)", epilog=EPILOG)
-    _common(r, "runs/landing-rods")
-    r.add_argument("--orientation", default="35,45", help="as for `landing drop` (default: 35,45)")
-    r.add_argument("--min", type=float, default=1.0, help="shortest rod [m] (default: 1.0)")
-    r.add_argument("--max", type=float, default=4.0, help="longest rod [m] (default: 4.0)")
-    r.add_argument("--step", type=float, default=0.25, help="rod-length step [m] (default: 0.25)")
-    r.add_argument("--lengths", default=None, help="explicit comma-separated rod lengths [m] (overrides min/max/step)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.set_defaults(func=cmd_rods)
-    o = ls.add_parser("orientations", help="landing-orientation map over SO(3) (Fig. 3.8); resumable", epilog=EPILOG)
-    _common(o, "runs/landing-orientations", rod_length=4.0)
-    o.add_argument("--count", type=int, default=2000, help="orientations, uniform over SO(3) (default: 2000)")
-    o.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
-    o.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
-    o.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="run on a Ray cluster: 'auto', 'local' or ray://HOST:PORT (needs superball[cluster])")  # fmt: skip
-    o.add_argument("--quiet", action="store_true", help="no progress bar")
-    o.set_defaults(func=cmd_orientations)

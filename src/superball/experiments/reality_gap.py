@@ -24,12 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.choices import GAP_CONTROLLERS
+from superball.errors import UserError
 from superball.io.figures import paths_figure
 from superball.parallel import run_tasks
+from superball.thesis import HARDWARE_M
 
-CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
+CONTROLLERS = GAP_CONTROLLERS
 #: thesis §6.3.3: the limited-observation policy on the real robot, 100 s trials [m]
-THESIS_HARDWARE_M = (12.0, 9.0, 8.0)
+THESIS_HARDWARE_M = HARDWARE_M
 
 
 @dataclass(frozen=True)
@@ -58,15 +61,15 @@ class Perturbation:
         for f in fields(self):
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ValueError(f"perturbation {f.name} = {v!r}: must be a finite number")
+                raise UserError(f"perturbation {f.name} = {v!r}: must be a finite number")
         for name in ("friction", "mass_scale", "motor_speed"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"perturbation {name} = {getattr(self, name)}: must be > 0")
+                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be > 0")
         for name in ("packet_loss", "sensor_noise"):
             if not 0 <= getattr(self, name) < 1:
-                raise ValueError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
+                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
         if self.rolling_friction < 0 or self.lag < 0:
-            raise ValueError(
+            raise UserError(
                 f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0"
             )
 
@@ -133,13 +136,13 @@ def _simulator(robot, p: Perturbation | None):
 def run_gap_trial(spec: GapTrial) -> dict:
     """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
     from superball.control.stepwise import run_controller
-    from superball.learning.mdgps.cli import OpenLoop
+    from superball.experiments.mdgps import OpenLoop
+    from superball.experiments.table61 import stepwise_controller
     from superball.learning.mdgps.train import load_policy_controller
-    from superball.learning.table61 import stepwise_controller
     from superball.model import get_robot
 
     if spec.controller not in CONTROLLERS:
-        raise ValueError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
+        raise UserError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
     robot = get_robot(spec.robot)
     p = spec.perturbation
     ring = list(robot.meta.get("ring") or [0])
@@ -181,11 +184,11 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
     load_policy_controller(policy, get_robot("superball-v1"), safety=safety)  # clear errors before the workers
     bad = [c for c in controllers if c not in CONTROLLERS]
     if not controllers:
-        raise ValueError(f"reality-gap controllers: none given; choose from {CONTROLLERS}")
+        raise UserError(f"reality-gap controllers: none given; choose from {CONTROLLERS}")
     if bad:
-        raise ValueError(f"unknown reality-gap controllers {bad}; allowed {CONTROLLERS}")
+        raise UserError(f"unknown reality-gap controllers {bad}; allowed {CONTROLLERS}")
     if trials < 1 or not duration > 0:
-        raise ValueError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
+        raise UserError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     from superball.control.safety import index_tag

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from superball.estimation.logs import calibrate_log, load_calibration, save_calibration
-from superball.estimation.record import RecordConfig, record
 from superball.estimation.tracker import SETTINGS, FilterSettings, Tracker, evaluate
+from superball.experiments.record import RecordConfig, record
 from superball.io.figures import pyplot as _plt
 from superball.io.sensor_log import ESTIMATE, TRUTH, SensorLog, SensorLogWriter, read_sensor_log
 

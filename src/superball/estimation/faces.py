@@ -25,6 +25,7 @@ import numpy as np
 from sklearn.neighbors import KNeighborsClassifier
 from tqdm.auto import tqdm
 
+from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain
@@ -108,7 +109,7 @@ class FaceClassifier:
 
     def __post_init__(self):
         if len(self.X) == 0 or len(self.X) != len(self.y):
-            raise ValueError(f"FaceClassifier needs matching features and labels, got {len(self.X)} and {len(self.y)}")
+            raise UserError(f"FaceClassifier needs matching features and labels, got {len(self.X)} and {len(self.y)}")
         self._knn = KNeighborsClassifier(n_neighbors=min(self.k, len(self.X))).fit(self.X, self.y)
 
     @property
@@ -119,7 +120,7 @@ class FaceClassifier:
         """Faces of features (n, n_nodes) (from :func:`features`)."""
         f = np.atleast_2d(np.asarray(feats, float))
         if f.shape[1] != self.n_nodes:
-            raise ValueError(f"face classifier for {self.robot} expects {self.n_nodes} readings, got {f.shape[1]}")
+            raise UserError(f"face classifier for {self.robot} expects {self.n_nodes} readings, got {f.shape[1]}")
         return self._knn.predict(f)
 
     def detect(self, imu_acc: np.ndarray) -> int:
@@ -142,17 +143,17 @@ class FaceClassifier:
         """Read a file written by :meth:`save`; checks it was trained for ``robot`` if given."""
         path = Path(path)
         if not path.exists():
-            raise ValueError(f"face classifier {path} does not exist; train one with `superball faces train`")
+            raise UserError(f"face classifier {path} does not exist; train one with `superball faces train`")
         try:
             with np.load(path, allow_pickle=False) as z:
                 X, y, meta = z["X"], z["y"], json.loads(str(z["meta"]))
         except (OSError, EOFError, ValueError, KeyError) as e:
-            raise ValueError(
+            raise UserError(
                 f"face classifier {path} is not a superball face model (.npz with X, y, meta): {e}"
             ) from None
         clf = cls(meta["robot"], X, y, int(meta.get("k", 3)), meta.get("info"))
         if robot is not None and (clf.robot != robot.name or clf.n_nodes != robot.n_nodes):
-            raise ValueError(f"face classifier {path} was trained for {clf.robot}, not {robot.name}")
+            raise UserError(f"face classifier {path} was trained for {clf.robot}, not {robot.name}")
         return clf
 
 

@@ -1,0 +1,189 @@
+"""``superball mdgps train | eval``: Mirror Descent Guided Policy Search on SUPERball (§6.3.3)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from superball.errors import UserError
+from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M, TABLE_6_1
+
+
+def cmd_train(args) -> int:
+    from superball.learning.mdgps.train import TrainConfig, train
+
+    cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
+                      samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
+                      init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
+                      dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
+                      anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
+                      chains=args.chains, sample_from=args.sample_from, step_rule=args.step_rule, clean_anchor=not args.no_clean_anchor, init_from=args.init_from,
+                      prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
+                      eval_trials=args.eval_trials, eval_noise=args.eval_noise, safety=args.safety)  # fmt: skip
+    out = Path(args.out)
+    if (out / "state.json").exists() and not args.resume:
+        raise UserError(f"{out} already holds a run (state.json); pass --resume to continue it or choose another --out")
+    try:
+        s = train(cfg, out, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; the last finished iteration is saved in {out} - rerun with --resume to continue")
+        return 130
+    h = s["history"]
+    if h:
+        best = max(h, key=lambda r: r["chain_speed_m_per_min"])
+        print(f"MDGPS ({args.obs}): {len(h)} iterations, {s['env_steps']} environment steps "
+              f"(budget {args.max_env_steps}), {sum(r['wall_s'] for r in h):.0f} s; local-policy chain "
+              f"{h[0]['chain_speed_m_per_min']:.1f} -> {h[-1]['chain_speed_m_per_min']:.1f} m/min (best "
+              f"{best['chain_speed_m_per_min']:.1f} at iteration {best['iteration']}); policy -> {s['policy']}")  # fmt: skip
+        if s.get("best_eval"):
+            b = s["best_eval"]
+            print(f"best evaluated global policy: iteration {b['iteration']}, {b['m_per_60s']:.2f} m per 60 s "
+                  f"-> {b['policy']} ({s['eval_env_steps']} evaluation steps, not in the budget)")  # fmt: skip
+        print(
+            f"evaluate it: superball mdgps eval {s['policy']}   (thesis: limited {MDGPS_LIMITED_M:.1f}, full {MDGPS_FULL_M:.1f} m/min)"
+        )
+    return 0
+
+
+class OpenLoop:
+    """Replays recorded targets (n, n_motors) step by step: the open-loop mean actions of a policy."""
+
+    def __init__(self, targets, dt: float = 0.1):
+        self.targets, self.dt = np.asarray(targets, float), dt
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        return self.targets[min(int(round(t / self.dt)), len(self.targets) - 1)]
+
+    @classmethod
+    def record(cls, controller, sim, duration: float, reset: dict) -> OpenLoop:
+        """The actions of ``controller`` run closed loop on ``sim`` for ``duration`` [s] from ``reset``."""
+        from superball.control.stepwise import run_controller
+
+        rec: list = []
+        run_controller(sim, lambda t, st: rec.append(controller(t, st)) or rec[-1], duration, reset)
+        return cls(rec, sim.control_dt)
+
+
+def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
+                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
+    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
+    with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
+    from superball.control.stepwise import run_controller
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.model import get_robot
+    from superball.physics.mjcf import World
+    from superball.physics.mujoco_sim import Simulator
+    from superball.physics.terrain import terrain_from_spec
+
+    robot = get_robot(robot_name)
+    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
+    ring = list(robot.meta.get("ring") or [sim.default_face()])
+    out = []
+    for k in range(trials):
+        policy = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
+        reset = {"face": ring[k % len(ring)], "seed": seed + k}
+        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
+        r = run_controller(sim, ctrl, duration, reset)
+        replaced = getattr(policy, "replaced", 0) / max(getattr(policy, "calls", 0), 1)  # of its closed-loop run
+        out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
+                    "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced,
+                    "mean_shift_l1_m": getattr(policy, "moved_l1", 0.0) / max(getattr(policy, "replaced", 0), 1)})  # fmt: skip
+    d = np.array([o["distance_m"] for o in out])
+    return {
+        "trials": out,
+        "mean_m": float(d.mean()),
+        "std_m": float(d.std()),
+        "mean_m_per_min": float(d.mean() / duration * 60),
+    }
+
+
+def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=None, seed: int = 0) -> dict:
+    """Fig. 6.11: a policy's motor commands against the bar-axis accelerometer readings it acts on,
+    over ``duration`` [s] of one normal-condition trial from the first ring face; writes ``out`` (PNG)."""
+    from superball.io.figures import pyplot
+    from superball.learning.mdgps.train import load_policy_controller
+    from superball.model import get_robot
+    from superball.physics.mujoco_sim import Simulator
+
+    robot = get_robot(robot_name)
+    sim = Simulator(robot)
+    ctrl = load_policy_controller(path, robot, seed=seed, safety=safety)
+    ring = list(robot.meta.get("ring") or [sim.default_face()])
+    state = sim.reset(face=ring[0], seed=seed)
+    t, cmd, acc = [], [], []
+    for _ in range(int(round(duration / sim.control_dt))):
+        u = ctrl(sim.time, state)
+        t.append(sim.time)
+        cmd.append(sim.nominal_rest - u)  # retraction [m]
+        acc.append(state.imu_acc[:, 2])
+        state = sim.step(u)
+    t, cmd, acc = np.array(t), np.array(cmd), np.array(acc)
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    a1.plot(t, cmd * 100, lw=0.9)
+    a1.set_ylabel("motor command:\nretraction [cm]")
+    a2.plot(t, acc, lw=0.8)
+    a2.set_ylabel("bar-axis acceleration\n[m/s$^2$]")
+    a2.set_xlabel("time [s]")
+    a1.set_title(f"{Path(path).name}: 12 motor commands (top) and the 12 end-cap accelerometers (bottom)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return {"time_s": t.tolist(), "retraction_m": cmd.tolist(), "bar_acc_m_s2": acc.tolist()}
+
+
+def cmd_eval(args) -> int:
+    t0 = time.perf_counter()
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
+                          args.open_loop, args.seed, args.safety)  # fmt: skip
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(res, indent=1))
+    fig = Path(args.figure or Path(args.policy).with_name(Path(args.policy).stem + "_signals.png"))
+    signals_figure(args.policy, args.robot, fig, safety=args.safety, seed=args.seed)
+    mode = "open-loop mean actions" if args.open_loop else "closed loop"
+    print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
+          f"{res['mean_m']:.2f} +- {res['std_m']:.2f} m per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over "
+          f"{args.trials} trials; peak tension {max(t['peak_tension_N'] for t in res['trials']):.0f} N; "
+          + (f"safety layer replaced {np.mean([t['replaced'] for t in res['trials']]):.1%} of the commands, moving "
+             f"them {np.mean([t['mean_shift_l1_m'] for t in res['trials']]):.2f} m (L1) on average; "
+             if args.safety else "")
+          + f"{time.perf_counter() - t0:.0f} s. {_thesis_line(args.noise)}")  # fmt: skip
+    print(f"motor commands against accelerometer readings (Fig. 6.11): {fig}")
+    return 0
+
+
+def _thesis_line(noise: float) -> str:
+    """The thesis's Table 6.1 numbers at this input noise (normal conditions include 10 %)."""
+    rows = {0.1: ("normal", "normal (10 % input noise)"), 0.0: ("input noise 0 %", "input noise 0 %"),
+            0.2: ("input noise 20 %", "input noise 20 %")}  # fmt: skip
+    if noise not in rows:
+        return "Thesis Table 6.1 has input noise 0, 10 (normal) and 20 %."
+    row, name = rows[noise]
+    lim, full = TABLE_6_1[row]["mdgps_limited_6"], TABLE_6_1[row]["mdgps_full_6"]
+    return f"Thesis, {name}: limited {lim:.1f}, full {full:.1f} m/min"
+
+
+def cmd_gap(args) -> int:
+    from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
+
+    p = Perturbation(args.friction, args.rolling_friction, args.mass_scale, args.motor_speed, args.lag,
+                     args.packet_loss, args.sensor_noise)  # fmt: skip
+    ctls = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    t0 = time.perf_counter()
+    try:
+        s = run_reality_gap(args.policy, args.out, args.trials, args.duration, p, ctls, args.safety, args.workers,
+                            progress=not args.quiet)  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; finished trials are in {args.out}/trials.jsonl - rerun the same command to resume")
+        return 130
+    print(format_summary(s))
+    print(
+        f"{time.perf_counter() - t0:.0f} s; files in {args.out}/: reality_gap.json, reality_gap_paths.png, trials.jsonl"
+    )
+    return 0

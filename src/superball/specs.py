@@ -1,0 +1,63 @@
+"""Parsing of the ``NAME[:key=value,...]`` specs (terrains, controllers) and of comma-separated lists.
+
+One parser with typed fields: each spec kind declares its options and their types, and every bad
+value is refused with a message naming the spec, the option, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+
+from superball.errors import UserError
+
+
+def float_list(text: str, option: str, example: str) -> list[float]:
+    """Comma-separated finite numbers of a command-line option, or a clear error naming it."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UserError(f"{option} {text!r}: give comma-separated numbers, e.g. {example}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise UserError(f"{option} {text!r}: every value must be a finite number, e.g. {example}")
+    return values
+
+
+def split_spec(spec: str) -> tuple[str, str]:
+    """``"NAME:args"`` -> (NAME, args); the args may be empty."""
+    name, _, args = str(spec).partition(":")
+    return name.strip(), args
+
+
+def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[[str], object]]) -> dict:
+    """The ``key=value,...`` options of a spec, each converted by its type in ``types``.
+
+    Args:
+        kind: what the spec describes, for messages ("controller", "terrain").
+        spec: the whole spec, for messages.
+        args: the part after ``NAME:``.
+        types: allowed option names and their converters (``int``, ``float``, ``str``, ...).
+
+    Raises:
+        UserError: an item without ``=``, an unknown option, or a value its type refuses.
+    """
+    out: dict = {}
+    for item in filter(None, (s.strip() for s in args.split(","))):
+        key, eq, val = item.partition("=")
+        key = key.strip()
+        if not eq:
+            raise UserError(f"{kind} {spec!r}: expected key=value, got {item!r}")
+        if key not in types:
+            allowed = ", ".join(sorted(types)) or "none"
+            raise UserError(f"{kind} {spec!r}: unknown option {key!r}; allowed: {allowed}")
+        conv = types[key]
+        try:
+            value = conv(val.strip())
+        except (TypeError, ValueError):
+            raise UserError(
+                f"{kind} {spec!r}: {key} = {val!r} is not a valid {getattr(conv, '__name__', 'value')}"
+            ) from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise UserError(f"{kind} {spec!r}: {key} = {val!r} must be a finite number")
+        out[key] = value
+    return out
