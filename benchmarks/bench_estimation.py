@@ -22,9 +22,9 @@ import numpy as np
 
 from report import machine, report
 from superball.estimation.logs import calibrate_log, truth_calibration
-from superball.experiments.record import RecordConfig, record
-from superball.experiments.estimation_study import run_filter
 from superball.estimation.tracker import FilterSettings
+from superball.experiments.estimation_study import run_filter
+from superball.experiments.record import RecordConfig, record
 from superball.io.sensor_log import read_sensor_log
 from superball.model import get_robot
 

@@ -18,10 +18,10 @@ import time
 import numpy as np
 
 from report import machine, report
+from superball.control.gaits import SineClusters, equilateral_clusters
 from superball.learning.coevolution import CoevoConfig, run
 from superball.learning.crater import CraterConfig
 from superball.learning.executor import EpisodeJob, evaluate
-from superball.control.gaits import SineClusters, equilateral_clusters
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
 

@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from report import machine, report
-from superball.control.flop import FlopSequence, SineWaves, open_loop_targets
+from superball.control.base import open_loop_targets
+from superball.control.flop import FlopSequence, SineWaves
 from superball.model import builtin
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator

@@ -206,8 +206,8 @@ def global_log(tmp_path_factory):
 
 def test_ukf_tracks_a_rolling_robot_with_the_true_calibration(global_log, v1):
     from superball.estimation.logs import truth_calibration
-    from superball.experiments.estimation_study import run_filter
     from superball.estimation.tracker import FilterSettings
+    from superball.experiments.estimation_study import run_filter
     from superball.io.sensor_log import read_sensor_log
 
     log = read_sensor_log(global_log)

@@ -8,11 +8,6 @@ import time
 import numpy as np
 import pytest
 
-from superball.estimation.faces import FaceClassifier, collect, train
-from superball.control.stepwise import SearchSettings, load_configs, load_timing, try_configuration
-from superball.learning.coevolution import CoevoConfig, run
-from superball.learning.crater import CraterConfig, perturb, run_study
-from superball.learning.executor import EpisodeJob, evaluate
 from superball.control.gaits import (
     LENGTH_RANGE,
     SineClusters,
@@ -22,6 +17,12 @@ from superball.control.gaits import (
     load_policy,
     save_policy,
 )
+from superball.control.stepwise import load_configs, load_timing
+from superball.estimation.faces import FaceClassifier, collect, train
+from superball.learning.coevolution import CoevoConfig, run
+from superball.learning.crater import CraterConfig, perturb, run_study
+from superball.learning.executor import EpisodeJob, evaluate
+from superball.learning.stepwise_search import SearchSettings, try_configuration
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.rollout import SimSpec

@@ -273,8 +273,9 @@ def test_superball_mdgps_environment_state_cost_and_dropout():
 
 def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     from superball.cli import main
+    from superball.control.policies import load_policy_controller
     from superball.learning.mdgps.global_policy import MLPPolicy
-    from superball.learning.mdgps.train import TrainConfig, load_policy_controller, train
+    from superball.learning.mdgps.train import TrainConfig, train
 
     kw = dict(conditions=2, T=5, samples=2, epochs=2, init="nominal", hidden=(16, 16, 16), prior_tuples=200)
     full = train(TrainConfig(iterations=2, **kw), tmp_path / "a", progress=False)
@@ -430,8 +431,9 @@ def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
 def test_a_policy_seed_drives_the_chain_and_its_training_steps_count(tmp_path):
     """``init="policy:PATH"``: another run's global policy gives the initial local commands (a
     limited run seeded from a full-observation policy) and the steps that trained it count."""
+    from superball.control.policies import PolicyController
     from superball.learning.mdgps.global_policy import MLPPolicy
-    from superball.learning.mdgps.train import PolicyController, TrainConfig, seed_env_steps, train
+    from superball.learning.mdgps.train import TrainConfig, seed_env_steps, train
 
     kw = dict(conditions=1, T=3, samples=2, iterations=1, epochs=1, hidden=(8, 8, 8), prior_tuples=50, noise=0,
               dropout=0)  # fmt: skip

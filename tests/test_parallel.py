@@ -69,8 +69,8 @@ def test_ray_gives_the_same_episodes_as_sequential():
     import numpy as np
     import ray
 
-    from superball.learning.executor import EpisodeJob, evaluate
     from superball.control.gaits import SineClusters
+    from superball.learning.executor import EpisodeJob, evaluate
     from superball.model import builtin
     from superball.physics.rollout import SimSpec
 

@@ -47,9 +47,9 @@ def test_perturbation_changes_the_robot_and_rejects_bad_values(v1):
 
 
 def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
+    from superball.control.policies import load_policy_controller
     from superball.control.safety import SafeController, SafetyModel, build_database
     from superball.learning.mdgps.global_policy import MLPPolicy
-    from superball.learning.mdgps.train import load_policy_controller
 
     build_database(v1, tmp_path / "db", rays=200, chunk=100, workers=1, progress=False)
     pol = MLPPolicy(12, 12, (8, 8, 8), seed=0)
@@ -67,9 +67,9 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     # the sensor channel: a lost reading holds its last value
     noisy = load_policy_controller(path, v1, noise=0.0, dropout=0.5, seed=3)
     noisy(0.0, state)
-    first = noisy._last.copy()
+    first = noisy.corrupt.last.copy()
     noisy(0.1, sim.step(sim.nominal_rest - 0.1))
-    assert 0 < int((noisy._last == first).sum()) < len(first)
+    assert 0 < int((noisy.corrupt.last == first).sum()) < len(first)
     with pytest.raises(ValueError, match="dropout"):
         load_policy_controller(path, v1, dropout=1.0)
     s = run_reality_gap(path, tmp_path / "gap", trials=1, duration=1.0, safety=tmp_path / "db", workers=1,

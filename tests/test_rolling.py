@@ -6,9 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from superball.control.rolling import RollingController, RollingSearch, load_rolling, search_rolling
+from superball.control.rolling import RollingController, load_rolling
 from superball.control.safety import SafetyModel
 from superball.control.stepwise import load_configs
+from superball.learning.rolling_search import RollingSearch, search_rolling
 from superball.model import get_robot
 
 

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from superball.control.flop import FlopSequence, SineWaves, open_loop_targets
+from superball.control.base import open_loop_targets
+from superball.control.flop import FlopSequence, SineWaves
 from superball.physics.rollout import Episode, SimSpec, rollout, run_episode
 
 

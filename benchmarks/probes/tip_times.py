@@ -16,15 +16,10 @@ from pathlib import Path
 import numpy as np
 
 import superball.control as control
+from superball.control.episode import run_controller
+from superball.control.stepwise import StepwiseController, load_configs, load_timing
 from superball.estimation.faces import default_classifier
-from superball.control.stepwise import (
-    SearchSettings,
-    StepwiseController,
-    load_configs,
-    load_timing,
-    run_controller,
-    try_configuration,
-)
+from superball.learning.stepwise_search import SearchSettings, try_configuration
 from superball.model import get_robot
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator
@@ -58,7 +53,7 @@ def main() -> None:
             res = run_controller(
                 Simulator(robot, None, World(gravity_scale=0.1)), ctrl, 60.0, {"face": face, "seed": 0}
             )
-            dist.append(round(res["distance"], 2))
+            dist.append(round(res.distance, 2))
         print(f"stepwise at 10 % gravity, move {move:g} s, relax {relax:g} s: {dist} m per 60 s", flush=True)
 
 

@@ -27,56 +27,10 @@ from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
+from superball.sensors.observation import OBS_MODES, observation_bounds, observe
 
 ENV_ID = "superball/Roll-v0"
-OBS_MODES = ("full", "limited")
 #: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
-ACC_RANGE = 16 * 9.81
-
-
-def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of the observation of ``obs_mode`` for ``robot`` (see the module docstring)."""
-    n = robot.n_nodes
-    if obs_mode == "full":
-        stroke = np.array([c.motor.stroke for c in robot.motors])
-        ext = np.array([c.motor.extension for c in robot.motors])
-        low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
-        high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
-    elif obs_mode == "limited":  # the MPU6000 accelerometer range is +-16 g
-        low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
-    else:
-        raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
-    return low.astype(np.float32), high.astype(np.float32)
-
-
-def observation_range(robot, obs_mode: str) -> np.ndarray:
-    """The range of each observation that training and input noise are a share of (\"10 % of range\").
-
-    ``full``: the motor stroke [m] and the angle ranges [rad] (the observation bounds). ``limited``:
-    2 g, the span of a bar-axis reading over all orientations at rest (-g..+g), not the
-    accelerometer's +-16 g full scale: 10 % of 32 g would be 3 g of noise on a 1 g signal.
-    """
-    if obs_mode == "limited":
-        return np.full(robot.n_nodes, 2 * 9.81)
-    low, high = observation_bounds(robot, obs_mode)
-    return (high - low).astype(float)
-
-
-def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The observation of a ``SimState`` (float32), clipped to ``bounds``; the same for the Gymnasium
-    environment, MDGPS training and a learned policy running as a controller."""
-    if obs_mode == "limited":
-        acc = state.imu_acc[:, 2]  # site z = bar axis
-        return np.clip(acc, bounds[0], bounds[1]).astype(np.float32)
-    idx = robot.rod_node_index
-    other = np.empty(robot.n_nodes, int)
-    other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
-    axis = state.node_pos - state.node_pos[other]
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    elevation = np.arcsin(np.clip(axis[:, 2], -1, 1))
-    rotation = np.arctan2(axis[:, 1], axis[:, 0])
-    obs = np.concatenate([state.motor_position, elevation, rotation])
-    return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)
 
 
 class SuperballRollEnv(gym.Env):

@@ -1,5 +1,11 @@
-"""Controllers: functions of (time, state) returning motor rest-length targets [m]."""
+"""Controllers: ``reset(seed)``, then ``(t, state) -> motor rest-length targets [m]`` (:mod:`.base`).
 
-from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop, make_controller
+:mod:`.registry` builds one from a spec such as ``roll`` or ``stepwise:move_time=2``;
+:mod:`.episode` runs one closed loop on a simulator.
+"""
 
-__all__ = ["FlopSequence", "Hold", "SingleFlop", "SineWaves", "make_controller"]
+from superball.control.base import Controller, open_loop_targets
+from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop
+from superball.control.registry import make_controller
+
+__all__ = ["Controller", "FlopSequence", "Hold", "SingleFlop", "SineWaves", "make_controller", "open_loop_targets"]

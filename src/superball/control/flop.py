@@ -1,8 +1,7 @@
 """First controllers: hold, single flop (§4.4, §6.1), open-loop flop sequence along the ring, sines.
 
-A controller is called as ``controller(t, state)`` with the time since reset [s] and the
-:class:`~superball.physics.mujoco_sim.SimState` (open-loop controllers ignore it) and returns the
-motor rest-length targets [m], shape (n_motors,), in ``Tensegrity.motors`` order.
+Each satisfies :class:`superball.control.base.Controller` (open loop: the state is ignored) and returns
+the motor rest-length targets [m], shape (n_motors,), in ``Tensegrity.motors`` order.
 """
 
 from __future__ import annotations
@@ -11,17 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.control.base import Stateless, nominal_rest
 from superball.errors import UserError
 from superball.model.structure import Tensegrity
 
 
-def nominal_rest(robot: Tensegrity) -> np.ndarray:
-    """Nominal rest lengths of the motors [m], (n_motors,)."""
-    return np.array([robot.cable_rest_length(c) for c in robot.motors])
-
-
 @dataclass(frozen=True)
-class Hold:
+class Hold(Stateless):
     """Keep every motor at its nominal rest length."""
 
     robot: Tensegrity
@@ -32,7 +27,7 @@ class Hold:
 
 
 @dataclass(frozen=True)
-class SingleFlop:
+class SingleFlop(Stateless):
     """Retract one side of the bottom triangle by ``amount`` [m] from ``start`` [s] on (§4.4).
 
     Attributes:
@@ -63,7 +58,7 @@ class SingleFlop:
 
 
 @dataclass(frozen=True)
-class FlopSequence:
+class FlopSequence(Stateless):
     """Open-loop rolling of v1 along its ring of faces (§6.1.1): one flop per cycle.
 
     Cycle k retracts the actuated side of ring face ``ring[(start + k) % 6]`` by ``amount`` [m]
@@ -101,7 +96,7 @@ class FlopSequence:
 
 
 @dataclass(frozen=True)
-class SineWaves:
+class SineWaves(Stateless):
     """Every motor follows ``nominal - amplitude (1 + sin(2 pi f t + phase_k)) / 2`` (benchmarks).
 
     Attributes: amplitude [m], frequency [Hz]; motor k has phase k * 2 pi / n_motors.
@@ -116,101 +111,3 @@ class SineWaves:
         n = len(self.robot.motors)
         phase = 2 * np.pi * np.arange(n) / n
         return nominal_rest(self.robot) - self.amplitude * 0.5 * (1 + np.sin(2 * np.pi * self.frequency * t + phase))
-
-
-CONTROLLERS = {"hold": Hold, "flop": SingleFlop, "roll": FlopSequence, "sines": SineWaves}
-
-
-def make_controller(spec: str, robot: Tensegrity):
-    """Build a controller from ``"NAME[:key=value,...]"``: hold, flop:cable=c18,amount=0.3, roll, sines,
-    stepwise[:move_time=2,relax_time=1,steer=0.1,steer_face=2], rolling[:seed=0,configs=PATH,detect=state] (the
-    face-triggered rolling gait of :mod:`superball.control.rolling`), ``gait:PATH`` (a saved open-loop
-    gait) or ``policy:PATH`` (a learned MDGPS policy from ``superball mdgps train``)."""
-    name, _, args = spec.partition(":")
-    if name == "gait":
-        from superball.control.gaits import load_policy
-
-        if not args:
-            raise UserError("controller gait needs a file: gait:PATH (a policy file from superball coevolve/crater)")
-        return load_policy(args, robot)
-    if name == "stepwise":
-        return _stepwise(robot, args)
-    if name == "rolling":
-        return _rolling(robot, args)
-    if name == "policy":
-        from superball.learning.mdgps.train import load_policy_controller
-
-        if not args:
-            raise UserError("controller policy needs a file: policy:PATH (a policy.npz from superball mdgps train)")
-        return load_policy_controller(args, robot)
-    if name not in CONTROLLERS:
-        raise UserError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
-    kwargs = {}
-    for item in filter(None, args.split(",")):
-        key, eq, val = item.partition("=")
-        if not eq:
-            raise UserError(f"controller {spec!r}: expected key=value, got {item!r}")
-        try:
-            kwargs[key] = int(val) if key == "start" else float(val)
-        except ValueError:
-            kwargs[key] = val
-    if name == "flop" and "cable" not in kwargs:
-        ring = robot.meta.get("ring_cable")
-        if not ring:
-            raise UserError("controller flop needs cable=NAME for a robot without a ring pattern")
-        kwargs["cable"] = ring[0]
-    try:
-        return CONTROLLERS[name](robot, **kwargs)
-    except TypeError as e:
-        raise UserError(f"controller {spec!r}: {e}") from None
-
-
-def open_loop_targets(controller, control_dt: float, duration: float) -> np.ndarray:
-    """Targets of an open-loop controller at t = 0, dt, ..., [m], shape (n_steps, n_motors)."""
-    if not getattr(controller, "open_loop", False):
-        raise UserError(f"{type(controller).__name__} is not open-loop")
-    n = int(round(duration / control_dt))
-    return np.array([controller(k * control_dt) for k in range(n)])
-
-
-def _stepwise(robot: Tensegrity, args: str):
-    """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
-    from superball.control.stepwise import StepwiseController, load_configs, load_timing
-    from superball.estimation.faces import default_classifier
-
-    kwargs = dict(load_timing())
-    for item in filter(None, args.split(",")):
-        key, eq, val = item.partition("=")
-        if not eq or key not in ("move_time", "relax_time", "wait_time", "steer", "steer_face", "seed"):
-            raise UserError(f"controller stepwise: unknown option {item!r}; allowed move_time, relax_time, wait_time, "
-                             "steer, steer_face, seed")  # fmt: skip
-        try:
-            kwargs[key] = int(val) if key in ("steer_face", "seed") else float(val)
-        except ValueError:
-            raise UserError(f"controller stepwise: {key} must be a number, got {val!r}") from None
-    return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **kwargs)
-
-
-def _rolling(robot: Tensegrity, args: str):
-    """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
-    from superball.control.rolling import RollingController, load_rolling
-    from superball.estimation.faces import default_classifier
-
-    kwargs, path, detect = {}, None, "classifier"
-    for item in filter(None, args.split(",")):
-        key, eq, val = item.partition("=")
-        if not eq or key not in ("seed", "configs", "detect"):
-            raise UserError(f"controller rolling: unknown option {item!r}; allowed seed=N, configs=PATH, "
-                             "detect=classifier|state")  # fmt: skip
-        if key == "configs":
-            path = val
-            continue
-        if key == "detect":
-            detect = val
-            continue
-        try:
-            kwargs[key] = int(val)
-        except ValueError:
-            raise UserError(f"controller rolling: seed must be an integer, got {val!r}") from None
-    configs = load_rolling(path, robot, detect)  # checks detect
-    return RollingController(robot, configs, default_classifier(robot) if detect == "classifier" else None, **kwargs)

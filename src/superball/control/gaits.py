@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.base import Stateless
 from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
@@ -60,7 +61,7 @@ def length_bounds(robot: Tensegrity) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class SineClusters:
+class SineClusters(Stateless):
     """Eq. 6.1 per cluster: every motor of cluster j follows L0_k (1 + A_j sin(2 pi f_j t + phi_j) + D_j).
 
     Attributes:
@@ -122,7 +123,7 @@ class SineClusters:
 
 
 @dataclass(frozen=True)
-class StepSignals:
+class StepSignals(Stateless):
     """Periodic step signals (Eq. 6.3): motor k holds ``values[k][j]`` during sub-interval j.
 
     Attributes:

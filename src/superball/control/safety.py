@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.base import as_controller
 from superball.errors import UserError
+from superball.extras import require
 from superball.model.structure import Tensegrity
 from superball.physics.springnet import SpringNet
 
@@ -210,7 +212,7 @@ class SafeActionIndex:
     ef_construction: int = 200
 
     def __post_init__(self):
-        import faiss
+        faiss = require("faiss", "safety")
 
         self.data = np.ascontiguousarray(self.data, dtype=np.float32)
         for name in ("M", "ef", "ef_construction", "nprobe"):
@@ -295,15 +297,17 @@ class SafeController:
     def __init__(self, controller, model: SafetyModel, index: SafeActionIndex, mode: str = "nearest"):
         if mode not in SAFETY_MODES:
             raise UserError(f"safety mode = {mode!r}: allowed {SAFETY_MODES}")
-        self.controller, self.model, self.index, self.mode = controller, model, index, mode
+        # controller None: a layer that only filters given commands (safe_targets / safe_batch)
+        self.controller = None if controller is None else as_controller(controller)
+        self.model, self.index, self.mode = model, index, mode
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
         self.open_loop = False
 
-    def reset(self) -> None:
-        """Reset the wrapped controller (if it has state) and the counters."""
-        if hasattr(self.controller, "reset"):
-            self.controller.reset()
+    def reset(self, seed: int | None = None) -> None:
+        """Reset the wrapped controller and the counters."""
+        if self.controller is not None:
+            self.controller.reset(seed)
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
 

@@ -29,22 +29,7 @@ from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain
-
-
-@dataclass(frozen=True)
-class ImuNoise:
-    """Accelerometer errors of the MPU6000 (§4.2.2), per reading.
-
-    Attributes:
-        sigma: white noise standard deviation [m/s^2] (400 ug/sqrt(Hz) at ~100 Hz bandwidth ~ 0.04).
-        bias: standard deviation of a constant bias per sensor and sample [m/s^2].
-    """
-
-    sigma: float = 0.04
-    bias: float = 0.1
-
-    def apply(self, acc: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return acc + rng.normal(0.0, self.sigma, acc.shape) + rng.normal(0.0, self.bias, acc.shape)
+from superball.sensors.corrupt import ImuNoise
 
 
 def features(imu_acc: np.ndarray) -> np.ndarray:

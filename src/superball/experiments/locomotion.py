@@ -41,8 +41,9 @@ def _classifier(args, robot):
 
 # ---- faces -------------------------------------------------------------------------------------
 def cmd_faces_train(args) -> int:
-    from superball.estimation.faces import ImuNoise, collect, train
+    from superball.estimation.faces import collect, train
     from superball.model import get_robot
+    from superball.sensors.corrupt import ImuNoise
 
     robot = get_robot(args.robot)
     out = _begin(args)
@@ -60,9 +61,10 @@ def cmd_faces_train(args) -> int:
 
 
 def cmd_faces_eval(args) -> int:
-    from superball.estimation.faces import FaceClassifier, ImuNoise, collect
+    from superball.estimation.faces import FaceClassifier, collect
     from superball.model import get_robot
     from superball.physics.terrain import terrain_from_spec
+    from superball.sensors.corrupt import ImuNoise
 
     robot = get_robot(args.robot)
     clf = FaceClassifier.load(args.model, robot)
@@ -84,7 +86,8 @@ def cmd_faces_eval(args) -> int:
 
 # ---- stepwise / steering ----------------------------------------------------------------------
 def _stepwise_setup(args, robot, out):
-    from superball.control.stepwise import SearchSettings, choose_timing, load_configs, load_timing, search_all
+    from superball.control.stepwise import load_configs, load_timing
+    from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 
     if args.search:
         res = search_all(robot, SearchSettings(seed=args.seed), progress=not args.quiet)
@@ -118,7 +121,8 @@ def _plot_paths(paths: dict, path: Path, title: str) -> None:
 
 
 def cmd_stepwise(args) -> int:
-    from superball.control.stepwise import StepwiseController, run_controller
+    from superball.control.episode import run_controller
+    from superball.control.stepwise import StepwiseController
     from superball.model import get_robot
     from superball.physics.mujoco_sim import Simulator
 
@@ -132,31 +136,32 @@ def cmd_stepwise(args) -> int:
     res = run_controller(sim, ctrl, args.duration)
     limit = min(c.motor.safe_tension for c in robot.motors)
     stroke = max(float(np.max(u)) for u in configs.values())
-    s = {"robot": robot.name, "move_time_s": move, "relax_time_s": relax, "duration_s": res["duration"],
-         "distance_m": res["distance"], "speed_m_per_min": res["speed_m_per_min"], "thesis_m_per_min": THESIS_STEPWISE,
-         "peak_tension_N": res["peak_tension"], "tension_limit_N": limit, "largest_retraction_m": stroke,
+    s = {"robot": robot.name, "move_time_s": move, "relax_time_s": relax, "duration_s": res.duration,
+         "distance_m": res.distance, "speed_m_per_min": res.speed_m_per_min, "thesis_m_per_min": THESIS_STEPWISE,
+         "peak_tension_N": res.peak_tension, "tension_limit_N": limit, "largest_retraction_m": stroke,
          "detections": len(ctrl.log), "moves": sum(1 for e in ctrl.log if e[2] >= 0),
-         "waits_off_ring": sum(1 for e in ctrl.log if e[2] < 0), "face_changes": len(res["faces"]) - 1,
-         "unstable": res["error"]}  # fmt: skip
+         "waits_off_ring": sum(1 for e in ctrl.log if e[2] < 0), "face_changes": len(res.faces) - 1,
+         "unstable": res.error}  # fmt: skip
     if search:
         s["search"] = [{k: c[k] for k in ("face", "target", "tip_time", "peak_tension", "evaluations", "success")}
                        for c in search["configurations"]]  # fmt: skip
     _write(out, "summary.json", s)
-    np.savetxt(out / "com_path.csv", res["path"], delimiter=",", header="x_m,y_m,z_m", comments="")
-    _plot_paths({"stepwise": res["path"]}, out / "com_path.png",
-                f"{robot.name} stepwise: {res['speed_m_per_min']:.2f} m/min")  # fmt: skip
-    print(f"{robot.name} stepwise controller (move {move:g} s, relax {relax:g} s): {res['distance']:.2f} m in "
-          f"{res['duration']:.0f} s = {res['speed_m_per_min']:.2f} m/min (thesis hand-engineered: {THESIS_STEPWISE} m/min)")  # fmt: skip
-    print(f"  peak cable tension {res['peak_tension']:.0f} N (limit {limit:g} N), largest retraction {stroke:.2f} m "
+    np.savetxt(out / "com_path.csv", res.path, delimiter=",", header="x_m,y_m,z_m", comments="")
+    _plot_paths({"stepwise": res.path}, out / "com_path.png",
+                f"{robot.name} stepwise: {res.speed_m_per_min:.2f} m/min")  # fmt: skip
+    print(f"{robot.name} stepwise controller (move {move:g} s, relax {relax:g} s): {res.distance:.2f} m in "
+          f"{res.duration:.0f} s = {res.speed_m_per_min:.2f} m/min (thesis hand-engineered: {THESIS_STEPWISE} m/min)")  # fmt: skip
+    print(f"  peak cable tension {res.peak_tension:.0f} N (limit {limit:g} N), largest retraction {stroke:.2f} m "
           f"(stroke 0.4 m); {s['moves']} moves, {s['waits_off_ring']} waits off the ring")  # fmt: skip
     print(f"  files in {out}/: config.json, summary.json, com_path.csv, com_path.png"
           + (", configurations.json" if search else ""))  # fmt: skip
-    return 3 if res["error"] else 0
+    return 3 if res.error else 0
 
 
 def cmd_rolling(args) -> int:
-    from superball.control.rolling import RollingController, RollingSearch, load_rolling, save_search, search_rolling
-    from superball.control.stepwise import run_controller
+    from superball.control.episode import run_controller
+    from superball.control.rolling import RollingController, load_rolling
+    from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
     from superball.model import get_robot
     from superball.physics.mujoco_sim import Simulator
 
@@ -182,15 +187,15 @@ def cmd_rolling(args) -> int:
     ring = robot.meta["ring"]
     runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
                            reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
-    speeds = [0.0 if r["error"] else r["speed_m_per_min"] for r in runs]
+    speeds = [0.0 if r.error else r.speed_m_per_min for r in runs]
     s = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
          "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
-         "peak_tension_N": max(r["peak_tension"] for r in runs), "unstable": [r["error"] for r in runs if r["error"]],
+         "peak_tension_N": max(r.peak_tension for r in runs), "unstable": [r.error for r in runs if r.error],
          "thesis_stepwise_m_per_min": THESIS_STEPWISE, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M}  # fmt: skip
     if search:
         s["search"] = {k: search[k] for k in ("best_m_per_min", "best_speeds_m_per_min", "settings", "wall_s")}
     _write(out, "summary.json", s)
-    _plot_paths({f"start face {f}": r["path"] for f, r in zip(ring, runs)}, out / "com_path.png",
+    _plot_paths({f"start face {f}": r.path for f, r in zip(ring, runs)}, out / "com_path.png",
                 f"{robot.name} face-triggered rolling: {s['mean_m_per_min']:.2f} m/min")  # fmt: skip
     if search:
         print(f"search: {len(search['history'])} generations x {search['settings']['popsize']} candidates, "
@@ -219,7 +224,8 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
 
 
 def cmd_steer(args) -> int:
-    from superball.control.stepwise import StepwiseController, run_controller, steering_sides
+    from superball.control.episode import run_controller
+    from superball.control.stepwise import StepwiseController, steering_sides
     from superball.model import get_robot
     from superball.physics.mujoco_sim import Simulator
 
@@ -235,7 +241,7 @@ def cmd_steer(args) -> int:
 
     straight = run_controller(sim, mk(), args.duration)
     # left/right relative to the straight roll's own heading
-    p = straight["path"]
+    p = straight.path
     heading = (p[-1] - p[0])[:2]
     heading /= np.linalg.norm(heading)
     sides = steering_sides(sim, sim.default_face(), heading)
@@ -244,13 +250,13 @@ def cmd_steer(args) -> int:
             "right": run_controller(sim, mk(right, args.squeeze), args.duration)}  # fmt: skip
     s = {"robot": robot.name, "squeeze_m": args.squeeze, "left_flank_face": left, "right_flank_face": right}
     for k, r in runs.items():
-        dpsi, per_m = heading_change(r["path"])
-        end = (r["path"][-1] - r["path"][0])[:2]
-        s[k] = {"distance_m": r["distance"], "heading_change_deg": dpsi, "heading_change_deg_per_m": per_m,
+        dpsi, per_m = heading_change(r.path)
+        end = (r.path[-1] - r.path[0])[:2]
+        s[k] = {"distance_m": r.distance, "heading_change_deg": dpsi, "heading_change_deg_per_m": per_m,
                 "left_of_straight_m": float(heading[0] * end[1] - heading[1] * end[0]),
-                "peak_tension_N": r["peak_tension"], "unstable": r["error"]}  # fmt: skip
+                "peak_tension_N": r.peak_tension, "unstable": r.error}  # fmt: skip
     _write(out, "summary.json", s)
-    _plot_paths({k: r["path"] for k, r in runs.items()}, out / "steering.png",
+    _plot_paths({k: r.path for k, r in runs.items()}, out / "steering.png",
                 f"{robot.name}: flank squeeze {args.squeeze:g} m (Fig. 6.4)")  # fmt: skip
     print(
         f"{robot.name} steering, flank squeeze {args.squeeze:g} m over {args.duration:g} s (heading change, + = left):"

@@ -48,96 +48,10 @@ def cmd_train(args) -> int:
     return 0
 
 
-class OpenLoop:
-    """Replays recorded targets (n, n_motors) step by step: the open-loop mean actions of a policy."""
-
-    def __init__(self, targets, dt: float = 0.1):
-        self.targets, self.dt = np.asarray(targets, float), dt
-
-    def __call__(self, t: float, state) -> np.ndarray:
-        return self.targets[min(int(round(t / self.dt)), len(self.targets) - 1)]
-
-    @classmethod
-    def record(cls, controller, sim, duration: float, reset: dict) -> OpenLoop:
-        """The actions of ``controller`` run closed loop on ``sim`` for ``duration`` [s] from ``reset``."""
-        from superball.control.stepwise import run_controller
-
-        rec: list = []
-        run_controller(sim, lambda t, st: rec.append(controller(t, st)) or rec[-1], duration, reset)
-        return cls(rec, sim.control_dt)
-
-
-def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
-                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
-    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
-    with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
-    from superball.control.stepwise import run_controller
-    from superball.learning.mdgps.train import load_policy_controller
-    from superball.model import get_robot
-    from superball.physics.mjcf import World
-    from superball.physics.mujoco_sim import Simulator
-    from superball.physics.terrain import terrain_from_spec
-
-    robot = get_robot(robot_name)
-    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
-    ring = list(robot.meta.get("ring") or [sim.default_face()])
-    out = []
-    for k in range(trials):
-        policy = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
-        reset = {"face": ring[k % len(ring)], "seed": seed + k}
-        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
-        r = run_controller(sim, ctrl, duration, reset)
-        replaced = getattr(policy, "replaced", 0) / max(getattr(policy, "calls", 0), 1)  # of its closed-loop run
-        out.append({"distance_m": r["distance"], "speed_m_per_min": r["speed_m_per_min"], "peak_tension_N": r["peak_tension"],
-                    "faces": len(r["faces"]) - 1, "error": r["error"], "replaced": replaced,
-                    "mean_shift_l1_m": getattr(policy, "moved_l1", 0.0) / max(getattr(policy, "replaced", 0), 1)})  # fmt: skip
-    d = np.array([o["distance_m"] for o in out])
-    return {
-        "trials": out,
-        "mean_m": float(d.mean()),
-        "std_m": float(d.std()),
-        "mean_m_per_min": float(d.mean() / duration * 60),
-    }
-
-
-def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=None, seed: int = 0) -> dict:
-    """Fig. 6.11: a policy's motor commands against the bar-axis accelerometer readings it acts on,
-    over ``duration`` [s] of one normal-condition trial from the first ring face; writes ``out`` (PNG)."""
-    from superball.io.figures import pyplot
-    from superball.learning.mdgps.train import load_policy_controller
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
-
-    robot = get_robot(robot_name)
-    sim = Simulator(robot)
-    ctrl = load_policy_controller(path, robot, seed=seed, safety=safety)
-    ring = list(robot.meta.get("ring") or [sim.default_face()])
-    state = sim.reset(face=ring[0], seed=seed)
-    t, cmd, acc = [], [], []
-    for _ in range(int(round(duration / sim.control_dt))):
-        u = ctrl(sim.time, state)
-        t.append(sim.time)
-        cmd.append(sim.nominal_rest - u)  # retraction [m]
-        acc.append(state.imu_acc[:, 2])
-        state = sim.step(u)
-    t, cmd, acc = np.array(t), np.array(cmd), np.array(acc)
-    plt = pyplot()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    a1.plot(t, cmd * 100, lw=0.9)
-    a1.set_ylabel("motor command:\nretraction [cm]")
-    a2.plot(t, acc, lw=0.8)
-    a2.set_ylabel("bar-axis acceleration\n[m/s$^2$]")
-    a2.set_xlabel("time [s]")
-    a1.set_title(f"{Path(path).name}: 12 motor commands (top) and the 12 end-cap accelerometers (bottom)")
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return {"time_s": t.tolist(), "retraction_m": cmd.tolist(), "bar_acc_m_s2": acc.tolist()}
-
-
 def cmd_eval(args) -> int:
+    from superball.control.policies import evaluate_policy
+    from superball.experiments.signals import signals_figure
+
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
                           args.open_loop, args.seed, args.safety)  # fmt: skip

@@ -25,9 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from superball.choices import GAP_CONTROLLERS
+from superball.control.base import Controller, as_controller
 from superball.errors import UserError
 from superball.io.figures import paths_figure
 from superball.parallel import run_tasks
+from superball.sensors.corrupt import CommandLink
 from superball.thesis import HARDWARE_M
 
 CONTROLLERS = GAP_CONTROLLERS
@@ -83,28 +85,29 @@ class Link:
             motors hold before the first command arrives [m]; seed: of the losses.
     """
 
-    def __init__(self, controller, initial: np.ndarray, lag_steps: int, loss: float, seed: int):
-        self.controller, self.initial = controller, np.asarray(initial, float)
-        self.lag_steps, self.loss, self.seed = int(lag_steps), float(loss), seed
-        self.reset()
+    def __init__(self, controller: Controller, initial: np.ndarray, lag_steps: int, loss: float, seed: int):
+        self.controller = as_controller(controller)
+        self.channel = CommandLink(initial, lag_steps, loss, seed)
 
-    def reset(self) -> None:
-        if hasattr(self.controller, "reset"):
-            self.controller.reset()
-        self._rng = np.random.default_rng(self.seed)
-        self._queue: list[np.ndarray] = []
-        self.last = self.initial.copy()
-        self.lost = self.sent = 0
+    def reset(self, seed: int | None = None) -> None:
+        self.controller.reset(seed)
+        self.channel.reset()
+
+    @property
+    def lost(self) -> int:
+        return self.channel.lost
+
+    @property
+    def sent(self) -> int:
+        return self.channel.sent
+
+    @property
+    def last(self) -> np.ndarray:
+        """The targets the motors hold [m]."""
+        return self.channel.last
 
     def __call__(self, t: float, state) -> np.ndarray:
-        self._queue.append(np.asarray(self.controller(t, state), float))
-        if len(self._queue) > self.lag_steps:
-            u = self._queue.pop(0)
-            ok = self._rng.random(len(u)) >= self.loss
-            self.last = np.where(ok, u, self.last)
-            self.lost += int((~ok).sum())
-            self.sent += len(u)
-        return self.last.copy()
+        return self.channel(self.controller(t, state)).copy()
 
 
 @dataclass(frozen=True)
@@ -135,10 +138,9 @@ def _simulator(robot, p: Perturbation | None):
 
 def run_gap_trial(spec: GapTrial) -> dict:
     """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
-    from superball.control.stepwise import run_controller
-    from superball.experiments.mdgps import OpenLoop
+    from superball.control.episode import run_controller
+    from superball.control.policies import OpenLoop, load_policy_controller
     from superball.experiments.table61 import stepwise_controller
-    from superball.learning.mdgps.train import load_policy_controller
     from superball.model import get_robot
 
     if spec.controller not in CONTROLLERS:
@@ -167,8 +169,8 @@ def run_gap_trial(spec: GapTrial) -> dict:
 
 
 def _result(r: dict, link: Link | None) -> dict:
-    return {"distance_m": r["distance"], "peak_tension_N": r["peak_tension"], "error": r["error"],
-            "faces": len(r["faces"]) - 1, "path": np.round(r["path"][::10, :2], 3).tolist(),
+    return {"distance_m": r.distance, "peak_tension_N": r.peak_tension, "error": r.error,
+            "faces": len(r.faces) - 1, "path": np.round(r.path[::10, :2], 3).tolist(),
             "commands_lost": (link.lost / link.sent) if link and link.sent else 0.0}  # fmt: skip
 
 
@@ -176,7 +178,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                     perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
                     workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
-    from superball.learning.mdgps.train import load_policy_controller
+    from superball.control.policies import load_policy_controller
     from superball.model import get_robot
 
     if not Path(policy).is_file():

@@ -126,7 +126,7 @@ def _segments(cfg: RecordConfig, rng, half_extent: np.ndarray) -> list[dict]:
 
 def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None = None, progress: bool = True) -> dict:
     """Simulate ``cfg`` and write the sensor log to ``path``. Returns a summary dict."""
-    from superball.control.flop import make_controller
+    from superball.control.registry import make_controller
     from superball.model import get_robot
     from superball.physics.mujoco_sim import Simulator
 
@@ -162,8 +162,7 @@ def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None 
     bar = tqdm(total=n_total, desc=f"record {cfg.scenario}", unit="step", disable=not progress, mininterval=0.5)
     with SensorLogWriter(path, setup, truth) as log:
         for seg in segs:
-            if hasattr(controller, "reset"):
-                controller.reset()
+            controller.reset()
             state = sim.reset(**seg["reset"])
             next_cycle, pending, targets, last_face = 0.0, [], sim.nominal_rest.copy(), None
             for k in range(int(round(seg["duration"] / IMU_DT))):

@@ -130,8 +130,8 @@ def cmd_queries(args) -> int:
     """Record what the safety layer is asked in use: each policy's commands that fail the exact check."""
     from threadpoolctl import threadpool_limits
 
+    from superball.control.policies import policy_controller
     from superball.control.safety import SafetyModel, load_database
-    from superball.learning.mdgps.train import _policy_controller
     from superball.model import get_robot
     from superball.physics.mujoco_sim import Simulator
 
@@ -148,7 +148,7 @@ def cmd_queries(args) -> int:
         for pol in args.policy:
             for noise in noises:
                 for k in range(args.trials):
-                    ctrl = _policy_controller(pol, robot, noise, args.seed + k, 0.0)
+                    ctrl = policy_controller(pol, robot, noise, args.seed + k, 0.0)
                     ctrl.reset()
                     state = sim.reset(face=ring[k % len(ring)], seed=args.seed + k)
                     M = []

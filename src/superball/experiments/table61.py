@@ -91,7 +91,7 @@ class TrialSpec:
 
 def run_trial(spec: TrialSpec) -> dict:
     """Run one trial; returns distance [m], progress along the roll [m], peak tension [N], path every 1 s."""
-    from superball.control.stepwise import run_controller
+    from superball.control.episode import run_controller
     from superball.model import get_robot
     from superball.physics.mjcf import Variant, World
     from superball.physics.mujoco_sim import Simulator
@@ -115,16 +115,15 @@ def run_trial(spec: TrialSpec) -> dict:
     elif spec.controller == "rolling":
         ctrl = rolling_controller(robot, spec.seed)
     else:
-        from superball.experiments.mdgps import OpenLoop
-        from superball.learning.mdgps.train import load_policy_controller
+        from superball.control.policies import OpenLoop, load_policy_controller
 
         ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
                                       safety=spec.safety)  # fmt: skip
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
             ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)
     res = run_controller(sim, ctrl, spec.duration, reset)
-    return {"distance_m": res["distance"], "peak_tension_N": res["peak_tension"], "error": res["error"],
-            "path": np.round(res["path"][::10, :2], 3).tolist()}  # fmt: skip
+    return {"distance_m": res.distance, "peak_tension_N": res.peak_tension, "error": res.error,
+            "path": np.round(res.path[::10, :2], 3).tolist()}  # fmt: skip
 
 
 def stepwise_controller(robot, seed: int):
@@ -218,7 +217,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
     (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
-    from superball.experiments.mdgps import signals_figure
+    from superball.experiments.signals import signals_figure
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
         if col != "open_loop_mean" and col in controllers:

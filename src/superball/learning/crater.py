@@ -23,11 +23,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import cma
 import numpy as np
 
 from superball.control.gaits import SineClusters, equilateral_clusters, save_policy
 from superball.errors import UserError
+from superball.extras import require
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
@@ -170,6 +170,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     budget = len(gen0) + len(gen1) if cfg.cma_budget is None else cfg.cma_budget
     cma_outs, cma_first, cma_best = [], None, (None, -1.0)
     if budget and cfg.cma_popsize:
+        cma = require("cma", "learning")
         es = cma.CMAEvolutionStrategy(np.full(n_par, 0.5), 0.3, {"bounds": [0, 1], "popsize": cfg.cma_popsize,
                                                                  "seed": cfg.seed + 1, "verbose": -9})  # fmt: skip
         g = 0

@@ -3,22 +3,22 @@
 Trained by weighted supervised regression on the local controllers' mean actions: sample i at
 time t weighs its action error by the local controller's precision Sigma_t^-1 (Alg. 2, line 6),
 so confident local actions count more. Inputs and outputs are normalised with the statistics of
-the first training set. Parameters are plain arrays (saved with :meth:`save` as ``.npz``).
+the first training set. Parameters are plain arrays (saved with :meth:`save` as ``.npz``); the forward pass and the file
+format are the deploy-time :class:`superball.control.policies.MLP`.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-from superball.errors import UserError
+from superball.control.policies import MLP, forward
+from superball.extras import require
 
 
 def _init(sizes, key):
-    import jax
+    jax = require("jax", "learning")
 
     params = []
     for a, b in zip(sizes[:-1], sizes[1:]):
@@ -27,60 +27,33 @@ def _init(sizes, key):
     return params
 
 
-def _forward(params, x):
-    import jax.numpy as jnp
-
-    for W, b in params[:-1]:
-        x = jnp.maximum(x @ W + b, 0.0)
-    W, b = params[-1]
-    return x @ W + b
-
-
 @dataclass
-class MLPPolicy:
-    """pi(o) = MLP(o) with Gaussian exploration noise ``sigma`` [action units] per dimension.
+class MLPPolicy(MLP):
+    """The trainable global policy: an :class:`~superball.control.policies.MLP` initialised from ``seed``
+    (He normal) and fitted with Adam.
 
     Args:
-        obs_dim / act_dim: input and output sizes; hidden: hidden layer widths.
+        obs_dim / act_dim: input and output sizes; hidden: hidden layer widths; sigma: exploration std.
         seed: initialisation seed; lr: Adam learning rate; epochs / batch: training schedule.
     """
 
-    obs_dim: int
-    act_dim: int
-    hidden: tuple[int, ...] = (64, 64, 64)
     seed: int = 0
     lr: float = 1e-3
     epochs: int = 50
     batch: int = 128
-    sigma: np.ndarray | None = None
-    stats: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        import jax
-
+        super().__post_init__()
+        jax = require("jax", "learning")
         self.params = _init((self.obs_dim, *self.hidden, self.act_dim), jax.random.PRNGKey(self.seed))
-        if self.sigma is None:
-            self.sigma = np.ones(self.act_dim)
-        self._step = None
-
-    def _norm(self, Ob):
-        s = self.stats
-        return (Ob - s["o_mean"]) / s["o_std"] if s else Ob
-
-    def __call__(self, Ob: np.ndarray) -> np.ndarray:
-        """Mean actions (B, act_dim) for observations (B, obs_dim)."""
-        Ob = np.atleast_2d(np.asarray(Ob, float))
-        out = np.asarray(_forward(self.params, self._norm(Ob)))
-        s = self.stats
-        return out * s["u_std"] + s["u_mean"] if s else out
 
     def fit(self, Ob: np.ndarray, U: np.ndarray, precision: np.ndarray | None = None, seed: int = 0) -> float:
         """Weighted regression on observations (n, obs_dim) -> actions (n, act_dim); returns the final loss.
 
         ``precision`` (n, act_dim, act_dim) weighs each action error (default identity)."""
-        import jax
-        import jax.numpy as jnp
-        import optax
+        jax = require("jax", "learning")
+        jnp = require("jax.numpy", "learning")
+        optax = require("optax", "learning")
 
         Ob, U = np.asarray(Ob, float), np.asarray(U, float)
         if not self.stats:
@@ -100,7 +73,7 @@ class MLPPolicy:
         state = opt.init(self.params)
 
         def loss(params, o, u, p):
-            e = _forward(params, o) - u
+            e = forward(params, o) - u
             return jnp.mean(jnp.einsum("bi,bij,bj->b", e, p, e))
 
         @jax.jit
@@ -120,30 +93,3 @@ class MLPPolicy:
         # host copies: a resumed run (weights read from the .npz) then evaluates exactly the same arrays
         self.params = [(np.asarray(W), np.asarray(b)) for W, b in params]
         return float(val)
-
-    def save(self, path: str | Path, info: dict | None = None) -> Path:
-        """Weights, normalisation and exploration noise as ``.npz`` (no pickle); ``info`` = metadata
-        such as the robot and observation mode (read back as ``.info``)."""
-        path = Path(path)
-        arrays = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
-        arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
-        arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
-        meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
-                "info": info if info is not None else getattr(self, "info", {})}  # fmt: skip
-        with path.open("wb") as f:
-            np.savez(f, sigma=self.sigma, meta=np.array(json.dumps(meta)), **arrays)
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> MLPPolicy:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                pol = cls(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]), sigma=z["sigma"])
-                n = len(meta["hidden"]) + 1
-                pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
-                pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
-                pol.info = meta.get("info", {})
-        except (OSError, EOFError, KeyError, ValueError) as e:
-            raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
-        return pol

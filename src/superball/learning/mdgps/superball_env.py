@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from superball.envs import SuperballRollEnv, observation_range
+from superball.envs import SuperballRollEnv
 from superball.errors import UserError
 from superball.learning.mdgps.lqr import QuadraticCost
+from superball.sensors.observation import observation_range
 
 ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +182,7 @@ def _seed_controller(cfg: TrainConfig, robot):
     """The seed controller ``cfg.init`` (stepwise, rolling, rolling-state or policy:PATH), built once per process."""
     key = (cfg.init, robot.name)
     if key not in _SEEDS:
-        from superball.control.flop import make_controller
+        from superball.control.registry import make_controller
 
         _SEEDS[key] = make_controller("rolling:detect=state" if cfg.init == "rolling-state" else cfg.init, robot)
     return _SEEDS[key]
@@ -273,7 +273,7 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
 
 def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, history: list) -> dict:
     """The global policy's distance in ``cfg.eval_trials`` normal-condition 60 s trials (m per 60 s)."""
-    from superball.experiments.mdgps import evaluate_policy
+    from superball.control.policies import evaluate_policy
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
@@ -494,71 +494,3 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                "start_faces": {int(c): int(f) for c, f in env.faces.items()}}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     return summary
-
-
-@dataclass
-class PolicyController:
-    """A learned MDGPS policy as a controller ``(t, state) -> rest-length targets [m]`` (``policy:FILE``).
-
-    Reads the clean observation of ``obs_mode`` from the state (add ``noise`` x range for the
-    input-noise conditions of Table 6.1; ``dropout``: each reading is lost with this probability and
-    its last value held, as a lost sensor packet) and clips the action to the motors' range."""
-
-    policy: MLPPolicy
-    robot: object
-    obs_mode: str
-    noise: float = 0.0
-    seed: int = 0
-    info: dict = field(default_factory=dict)
-    dropout: float = 0.0
-
-    def __post_init__(self):
-        from superball.envs import observation_bounds, observation_range
-
-        if not (0.0 <= self.noise < 1.0 and 0.0 <= self.dropout < 1.0):
-            raise UserError(f"policy input noise = {self.noise}, dropout = {self.dropout}: both must be in [0, 1)")
-
-        self.bounds = observation_bounds(self.robot, self.obs_mode)
-        self.range = observation_range(self.robot, self.obs_mode)
-        nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
-        self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
-        self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
-        self.reset()
-
-    def reset(self) -> None:
-        self._rng = np.random.default_rng(self.seed)
-        self._last = None
-
-    def __call__(self, t: float, state) -> np.ndarray:
-        from superball.envs import observe
-
-        o = observe(self.robot, state, self.obs_mode, self.bounds).astype(float)
-        if self.noise:
-            o = o + self._rng.normal(0.0, self.noise * self.range)
-        if self.dropout and self._last is not None:
-            lost = self._rng.random(len(o)) < self.dropout
-            o[lost] = self._last[lost]
-        self._last = o
-        return np.clip(self.policy(o[None])[0], self.lo, self.hi)
-
-
-def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,
-                           safety: str | Path | None = None):  # fmt: skip
-    """``policy:FILE``: a policy file from ``superball mdgps train`` for ``robot``; with ``safety`` (a
-    database folder from ``superball safety build``) behind the safety layer."""
-    ctrl = _policy_controller(path, robot, noise, seed, dropout)
-    if safety is None:
-        return ctrl
-    from superball.control.safety import safe_wrapper
-
-    return safe_wrapper(ctrl, robot, safety)
-
-
-def _policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
-    pol = MLPPolicy.load(path)
-    info = getattr(pol, "info", {}) or {}
-    if info.get("kind") != "mdgps":
-        raise UserError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
-    if info.get("robot") not in (robot.name, None):
-        raise UserError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
-    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info, dropout)

@@ -1,0 +1,76 @@
+"""The one closed-loop episode runner and the ring-face evaluation protocol of Table 6.1.
+
+:func:`run_controller` runs any :class:`~superball.control.base.Controller` on a simulator and
+returns an :class:`EpisodeResult`; :func:`ring_starts` gives the resets of Table 6.1's protocol
+(trial k starts resting on ring face k mod 6, seed ``seed + k``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from superball.control.base import Controller, as_controller
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One closed-loop episode.
+
+    Attributes:
+        distance: centre-of-mass displacement in the ground plane, start to end [m].
+        speed_m_per_min: ``distance`` per minute of simulated time [m/min].
+        path: (n_steps + 1, 3) centre of mass at every control step [m].
+        peak_tension: largest cable tension, over every physics substep when ``exact_peak`` [N].
+        faces: bottom faces visited, in order (a face repeats only after another).
+        error: the instability message if the simulation became unstable (the episode stops there), else None.
+        duration: simulated time [s].
+    """
+
+    distance: float
+    speed_m_per_min: float
+    path: np.ndarray
+    peak_tension: float
+    faces: list[int]
+    error: str | None
+    duration: float
+
+
+def run_controller(sim: Simulator, controller: Controller, duration: float, reset: dict | None = None,
+                   exact_peak: bool = True) -> EpisodeResult:  # fmt: skip
+    """Run ``controller`` closed loop for ``duration`` [s] from ``sim.reset(**reset)``.
+
+    The controller is reset first (its own seed). With ``exact_peak`` the peak tension is taken over
+    every physics substep, otherwise at the control rate.
+    """
+    controller = as_controller(controller)
+    controller.reset()
+    state = sim.reset(**(reset or {}))
+    path, faces, peak, error = [state.com], [state.bottom_face], 0.0, None
+    try:
+        for _ in range(int(round(duration / sim.control_dt))):
+            targets = controller(sim.time, state)
+            if exact_peak:
+                peak = max(peak, sim.advance_peak(targets))
+            else:
+                sim.advance(targets)
+            state = sim.state()
+            peak = max(peak, float(state.cable_tension.max()))
+            path.append(state.com)
+            if state.bottom_face != faces[-1]:
+                faces.append(state.bottom_face)
+    except SimulationUnstable as e:
+        error = str(e)
+    path = np.array(path)
+    dist = float(np.linalg.norm(path[-1, :2] - path[0, :2]))
+    t = (len(path) - 1) * sim.control_dt
+    return EpisodeResult(dist, dist / t * 60 if t else 0.0, path, peak, faces, error, t)
+
+
+def ring_starts(sim: Simulator, trials: int, seed: int = 0) -> list[dict]:
+    """Resets of Table 6.1's protocol: trial k rests on ring face k mod 6 (the default face for a robot
+    without a ring), seed ``seed + k``; pass each to :func:`run_controller`."""
+    ring = list(sim.robot.meta.get("ring") or [sim.default_face()])
+    return [{"face": ring[k % len(ring)], "seed": seed + k} for k in range(trials)]

@@ -1,0 +1,222 @@
+"""Deploy-time policies: replayed targets (:class:`OpenLoop`), the learned MLP's forward pass
+(:class:`MLP`, weights in a ``.npz`` without pickle) and the learned-policy controller
+(:class:`PolicyController`, spec ``policy:FILE``) with the input noise of Table 6.1.
+
+The MLP runs in JAX (``pip install 'superball[learning]'``); training it is
+:class:`superball.learning.mdgps.global_policy.MLPPolicy`.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from superball.control.episode import ring_starts, run_controller
+from superball.control.safety import SafeController, safe_wrapper
+from superball.errors import UserError
+from superball.extras import require
+from superball.model import get_robot
+from superball.model.structure import Tensegrity
+from superball.physics.mjcf import World
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import terrain_from_spec
+from superball.sensors.corrupt import ObservationNoise
+from superball.sensors.observation import observation_bounds, observation_range, observe
+
+
+def forward(params, x):
+    """The MLP's mean output for inputs ``x`` (B, d): ReLU hidden layers, linear output (JAX)."""
+    jnp = require("jax.numpy", "learning")
+
+    for W, b in params[:-1]:
+        x = jnp.maximum(x @ W + b, 0.0)
+    W, b = params[-1]
+    return x @ W + b
+
+
+@dataclass
+class MLP:
+    """pi(o) = MLP(o): a learned policy's network, with exploration noise ``sigma`` [action units].
+
+    Inputs and outputs are normalised with ``stats`` (``o_mean``, ``o_std``, ``u_mean``, ``u_std``).
+
+    Args:
+        obs_dim / act_dim: input and output sizes; hidden: hidden layer widths.
+        sigma: (act_dim,) exploration std; stats: normalisation; info: metadata (robot, observation mode).
+    """
+
+    obs_dim: int
+    act_dim: int
+    hidden: tuple[int, ...] = (64, 64, 64)
+    sigma: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.params: list = []
+        if self.sigma is None:
+            self.sigma = np.ones(self.act_dim)
+
+    def _norm(self, Ob):
+        s = self.stats
+        return (Ob - s["o_mean"]) / s["o_std"] if s else Ob
+
+    def __call__(self, Ob: np.ndarray) -> np.ndarray:
+        """Mean actions (B, act_dim) for observations (B, obs_dim)."""
+        Ob = np.atleast_2d(np.asarray(Ob, float))
+        out = np.asarray(forward(self.params, self._norm(Ob)))
+        s = self.stats
+        return out * s["u_std"] + s["u_mean"] if s else out
+
+    def save(self, path: str | Path, info: dict | None = None) -> Path:
+        """Weights, normalisation and exploration noise as ``.npz`` (no pickle); ``info`` = metadata
+        such as the robot and observation mode (read back as ``.info``)."""
+        path = Path(path)
+        arrays = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
+        arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
+        arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
+        meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
+                "info": info if info is not None else self.info}  # fmt: skip
+        with path.open("wb") as f:
+            np.savez(f, sigma=self.sigma, meta=np.array(json.dumps(meta)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLP:
+        """The policy saved at ``path``; a clear error for a missing, truncated or foreign file."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                pol = cls(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]), sigma=z["sigma"])
+                n = len(meta["hidden"]) + 1
+                pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
+                pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
+                pol.info = meta.get("info", {})
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
+        return pol
+
+
+class OpenLoop:
+    """Replays recorded targets (n, n_motors) step by step: the open-loop mean actions of a policy."""
+
+    open_loop = True
+
+    def __init__(self, targets, dt: float = 0.1):
+        self.targets, self.dt = np.asarray(targets, float), dt
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        return self.targets[min(int(round(t / self.dt)), len(self.targets) - 1)]
+
+    def reset(self, seed: int | None = None) -> None:
+        return None
+
+    @classmethod
+    def record(cls, controller, sim, duration: float, reset: dict) -> OpenLoop:
+        """The actions of ``controller`` run closed loop on ``sim`` for ``duration`` [s] from ``reset``."""
+        recorder = _Recorder(controller)
+        run_controller(sim, recorder, duration, reset)
+        return cls(recorder.targets, sim.control_dt)
+
+
+class _Recorder:
+    """Runs a controller and keeps every target it returns."""
+
+    open_loop = False
+
+    def __init__(self, controller):
+        self.controller, self.targets = controller, []
+
+    def reset(self, seed: int | None = None) -> None:
+        self.controller.reset(seed)
+        self.targets = []
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        self.targets.append(self.controller(t, state))
+        return self.targets[-1]
+
+
+@dataclass
+class PolicyController:
+    """A learned MDGPS policy as a controller ``(t, state) -> rest-length targets [m]`` (``policy:FILE``).
+
+    Reads the clean observation of ``obs_mode`` from the state (add ``noise`` x range for the
+    input-noise conditions of Table 6.1; ``dropout``: each reading is lost with this probability and
+    its last value held, as a lost sensor packet) and clips the action to the motors' range."""
+
+    policy: MLP
+    robot: Tensegrity
+    obs_mode: str
+    noise: float = 0.0
+    seed: int = 0
+    info: dict = field(default_factory=dict)
+    dropout: float = 0.0
+
+    open_loop = False
+
+    def __post_init__(self):
+        self.bounds = observation_bounds(self.robot, self.obs_mode)
+        self.range = observation_range(self.robot, self.obs_mode)
+        nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
+        self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
+        self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
+        self.corrupt = ObservationNoise(self.noise, self.dropout, self.range, self.seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart the input noise (with ``seed``, or the controller's own)."""
+        if seed is not None:
+            self.seed = seed
+        self.corrupt.reset(self.seed)
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        o = self.corrupt(observe(self.robot, state, self.obs_mode, self.bounds).astype(float))
+        return np.clip(self.policy(o[None])[0], self.lo, self.hi)
+
+
+def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,
+                           safety: str | Path | None = None):  # fmt: skip
+    """``policy:FILE``: a policy file from ``superball mdgps train`` for ``robot``; with ``safety`` (a
+    database folder from ``superball safety build``) behind the safety layer."""
+    ctrl = policy_controller(path, robot, noise, seed, dropout)
+    if safety is None:
+        return ctrl
+    return safe_wrapper(ctrl, robot, safety)
+
+
+def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
+    pol = MLP.load(path)
+    info = pol.info or {}
+    if info.get("kind") != "mdgps":
+        raise UserError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
+    if info.get("robot") not in (robot.name, None):
+        raise UserError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
+    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info, dropout)
+
+
+def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
+                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
+    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
+    with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
+    robot = get_robot(robot_name)
+    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
+    out = []
+    for k, reset in enumerate(ring_starts(sim, trials, seed)):
+        policy = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
+        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
+        r = run_controller(sim, ctrl, duration, reset)
+        layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
+        replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
+        shift = layer.moved_l1 / max(layer.replaced, 1) if layer else 0.0
+        out.append({"distance_m": r.distance, "speed_m_per_min": r.speed_m_per_min, "peak_tension_N": r.peak_tension,
+                    "faces": len(r.faces) - 1, "error": r.error, "replaced": replaced, "mean_shift_l1_m": shift})  # fmt: skip
+    d = np.array([o["distance_m"] for o in out])
+    return {
+        "trials": out,
+        "mean_m": float(d.mean()),
+        "std_m": float(d.std()),
+        "mean_m_per_min": float(d.mean() / duration * 60),
+    }

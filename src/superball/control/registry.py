@@ -1,0 +1,118 @@
+"""One registry of controller specs ``NAME[:key=value,...]`` and the one place they are parsed.
+
+=============  =====================================================================================
+``hold``       every motor at its nominal rest length
+``flop``       one flop: ``cable=NAME`` (default the first ring cable), ``amount`` [m], ``start`` [s]
+``roll``       open-loop flops along the v1 ring: ``amount`` [m], ``move_time`` [s], ``relax_time`` [s],
+               ``start`` (ring index)
+``sines``      sine waves on every motor: ``amplitude`` [m], ``frequency`` [Hz]
+``stepwise``   the stepwise controller of §6.2: ``move_time``, ``relax_time``, ``wait_time`` [s],
+               ``steer`` [m], ``steer_face``, ``seed``
+``rolling``    the face-triggered rolling gait: ``seed``, ``configs=FILE``, ``detect=classifier|state``
+``gait:FILE``  a saved open-loop gait (``best_gait.json`` of coevolve, ``best_policy.json`` of crater)
+``policy:FILE`` a learned MDGPS policy (``policy.npz`` of ``superball mdgps train``)
+=============  =====================================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from superball.control.base import Controller
+from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop
+from superball.errors import UnknownName, UserError
+from superball.model.structure import Tensegrity
+from superball.specs import parse_options, split_spec
+
+
+def _detect(value: str) -> str:
+    if value not in ("classifier", "state"):
+        raise ValueError(value)
+    return value
+
+
+_detect.__name__ = "detect (classifier or state)"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A registered controller: its typed options (None: the spec is ``NAME:FILE``) and its builder."""
+
+    options: dict[str, Callable[[str], object]] | None
+    build: Callable[..., Controller]
+    summary: str
+
+
+def _flop(robot: Tensegrity, **kw) -> Controller:
+    if "cable" not in kw:
+        ring = robot.meta.get("ring_cable")
+        if not ring:
+            raise UserError(f"controller flop on {robot.name}: give cable=NAME (the robot has no ring pattern)")
+        kw["cable"] = ring[0]
+    return SingleFlop(robot, **kw)
+
+
+def _stepwise(robot: Tensegrity, **kw) -> Controller:
+    """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
+    from superball.control.stepwise import StepwiseController, load_configs, load_timing
+    from superball.estimation.faces import default_classifier
+
+    return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **{**load_timing(), **kw})
+
+
+def _rolling(robot: Tensegrity, configs: str | None = None, detect: str = "classifier", **kw) -> Controller:
+    """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
+    from superball.control.rolling import RollingController, load_rolling
+    from superball.estimation.faces import default_classifier
+
+    table = load_rolling(configs, robot, detect)
+    return RollingController(robot, table, default_classifier(robot) if detect == "classifier" else None, **kw)
+
+
+def _gait(robot: Tensegrity, path: str) -> Controller:
+    from superball.control.gaits import load_policy
+
+    return load_policy(path, robot)
+
+
+def _policy(robot: Tensegrity, path: str) -> Controller:
+    from superball.control.policies import load_policy_controller
+
+    return load_policy_controller(path, robot)
+
+
+REGISTRY: dict[str, Entry] = {
+    "hold": Entry({}, lambda robot: Hold(robot), "every motor at its nominal rest length"),
+    "flop": Entry({"cable": str, "amount": float, "start": float, "duration": float}, _flop, "one flop"),
+    "roll": Entry({"amount": float, "move_time": float, "relax_time": float, "start": int},
+                  lambda robot, **kw: FlopSequence(robot, **kw), "open-loop flops along the v1 ring"),
+    "sines": Entry({"amplitude": float, "frequency": float}, lambda robot, **kw: SineWaves(robot, **kw),
+                   "sine waves on every motor"),
+    "stepwise": Entry({"move_time": float, "relax_time": float, "wait_time": float, "steer": float,
+                       "steer_face": int, "seed": int}, _stepwise, "the stepwise controller of §6.2"),
+    "rolling": Entry({"seed": int, "configs": str, "detect": _detect}, _rolling, "the face-triggered rolling gait"),
+    "gait": Entry(None, _gait, "a saved open-loop gait file (coevolve, crater)"),
+    "policy": Entry(None, _policy, "a learned MDGPS policy file"),
+}  # fmt: skip
+
+
+def make_controller(spec: str, robot: Tensegrity) -> Controller:
+    """Build the controller of ``spec`` (see the module docstring) for ``robot``.
+
+    Raises:
+        UserError: an unknown name, option or value, or a file spec without its file.
+    """
+    name, args = split_spec(spec)
+    if name not in REGISTRY:
+        raise UnknownName(f"unknown controller {name!r} in {spec!r}; choose one of {', '.join(REGISTRY)}")
+    entry = REGISTRY[name]
+    if entry.options is None:
+        if not args:
+            raise UserError(f"controller {name} needs a file: {name}:PATH ({entry.summary})")
+        return entry.build(robot, args)
+    kwargs = parse_options("controller", spec, args, entry.options)
+    try:
+        return entry.build(robot, **kwargs)
+    except TypeError as e:  # a builder that refuses a combination of options
+        raise UserError(f"controller {spec!r}: {e}") from None

@@ -1,0 +1,40 @@
+"""Optional dependencies, installed by extras: a missing one is a one-line error naming the extra.
+
+==============  =====================================================================
+``learning``    JAX + optax (MDGPS, learned policies, the JAX UKF backend), cma (CMA-ES searches)
+``safety``      faiss (the safe-action lookup)
+``estimation``  ahrs (orientation filters of the IMU models)
+``cluster``     Ray (studies on a cluster)
+``all``         everything above; ``make setup`` installs it
+==============  =====================================================================
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from superball.errors import UserError
+
+#: extra -> the pip packages it installs
+EXTRAS = {
+    "learning": ("jax", "optax", "cma"),
+    "safety": ("faiss-cpu",),
+    "estimation": ("ahrs",),
+    "cluster": ("ray",),
+}
+
+
+class MissingExtra(UserError, ImportError):
+    """An optional dependency is not installed; the message says which extra brings it."""
+
+
+def require(module: str, extra: str) -> ModuleType:
+    """Import ``module``; if it is missing, raise :class:`MissingExtra` naming ``pip install 'superball[extra]'``."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        raise MissingExtra(
+            f"{module} is not installed ({e.name} missing); it comes with the '{extra}' extra: "
+            f"pip install 'superball[{extra}]' (or 'superball[all]')"
+        ) from None

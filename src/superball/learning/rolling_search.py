@@ -1,0 +1,178 @@
+"""CMA-ES search of the face-triggered rolling configurations for speed under the static 250 N limit."""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from superball.control.episode import run_controller
+from superball.control.rolling import DETECT, RollingController
+from superball.control.stepwise import load_configs
+from superball.errors import UserError
+from superball.extras import require
+from superball.model.structure import Tensegrity
+
+#: one simulator per worker process and robot name (a simulator takes ~0.1 s to build)
+_SIMS: dict = {}
+
+
+@dataclass(frozen=True)
+class RollingSearch:
+    """CMA-ES search of the six configurations (SI).
+
+    Attributes:
+        duration: simulated time per evaluation roll [s]; starts: ring-face indices each candidate
+            starts from (its cost is the mean over them).
+        popsize / generations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES and noise seed.
+        tension_limit: static (spring-net) tension limit of every configuration [N].
+        detect: how the controller knows the bottom face: ``classifier`` (accelerometers, as
+            deployed) or ``state`` (the simulator's true face; the privileged MDGPS seed).
+    """
+
+    duration: float = 20.0
+    starts: tuple[int, ...] = (0, 3)
+    popsize: int = 16
+    generations: int = 50
+    sigma0: float = 0.05
+    seed: int = 3
+    tension_limit: float = 250.0
+    detect: str = "classifier"
+
+    def __post_init__(self):
+        if self.detect not in DETECT:
+            raise UserError(f"detect = {self.detect!r}: allowed {DETECT}")
+        if not (self.duration > 0 and math.isfinite(self.duration)):
+            raise UserError(f"duration = {self.duration} s: must be > 0")
+        if self.popsize < 2 or self.generations < 1 or not self.sigma0 > 0 or not self.starts:
+            raise UserError(f"popsize = {self.popsize} (>= 2), generations = {self.generations} (>= 1), "
+                             f"sigma0 = {self.sigma0} m (> 0) and starts = {self.starts} (non-empty) are required")  # fmt: skip
+
+
+def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, seed: int = 0,
+                     exact_peak: bool = False, detect: str = "classifier") -> dict:  # fmt: skip
+    """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
+    for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
+    and any instability."""
+    from superball.estimation.faces import default_classifier
+    from superball.physics.mujoco_sim import Simulator
+
+    if robot.name not in _SIMS:  # one simulator per process and robot
+        _SIMS[robot.name] = Simulator(robot)
+    sim = _SIMS[robot.name]
+    clf = default_classifier(robot) if detect == "classifier" else None  # "state" needs no classifier
+    ring = robot.meta["ring"]
+    speeds, peak, error = [], 0.0, None
+    for i in starts:
+        ctrl = RollingController(robot, configs, clf, seed=seed + int(i))
+        r = run_controller(sim, ctrl, duration, reset={"face": int(ring[int(i) % len(ring)])}, exact_peak=exact_peak)
+        speeds.append(0.0 if r.error else r.speed_m_per_min)
+        peak, error = max(peak, r.peak_tension), error or r.error
+    return {"speeds": speeds, "speed": float(np.mean(speeds)), "peak_tension": peak, "error": error}
+
+
+def _as_configs(ring, x: np.ndarray, n: int) -> dict[int, np.ndarray]:
+    return {int(f): x[k * n : (k + 1) * n] for k, f in enumerate(ring)}
+
+
+def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(), x0: dict | None = None,
+                   workers: int | None = None, checkpoint: str | Path | None = None, progress: bool = True) -> dict:  # fmt: skip
+    """CMA-ES over the ring-face configurations; returns the search record (``configurations`` as
+    in the stepwise files, plus ``history`` per generation and the best mean speed [m/min]).
+
+    ``x0``: start configurations (default: the packaged stepwise ones). ``checkpoint``: a file the
+    CMA-ES state is pickled to after every generation; an existing one is resumed (same settings;
+    only ``generations`` may grow).
+    ``workers``: processes evaluating candidates (default: all cores; 1 runs here).
+    """
+    import os
+
+    cma = require("cma", "learning")
+    from tqdm.auto import tqdm
+
+    from superball.control.safety import SafetyModel
+    from superball.parallel import pool_context
+
+    ring = [int(f) for f in robot.meta.get("ring") or ()]
+    if len(ring) == 0:
+        raise UserError(f"{robot.name} has no ring faces (needs the v1 actuation pattern metadata)")
+    n = len(robot.motors)
+    stroke = np.array([c.motor.stroke for c in robot.motors])
+    safe = SafetyModel(robot, settings.tension_limit)
+    x0 = load_configs(None, robot) if x0 is None else x0
+    start = np.concatenate([np.clip(np.asarray(x0[f], float), 0, stroke) for f in ring])
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    if ckpt is not None and ckpt.exists():
+        state = pickle.loads(ckpt.read_bytes())
+        same = {k: v for k, v in asdict(settings).items() if k != "generations"}
+        if {k: v for k, v in state["settings"].items() if k != "generations"} != same or state["robot"] != robot.name:
+            raise UserError(f"{ckpt}: a search with other settings or robot ({state['robot']}, {state['settings']}); "
+                             "only --generations may change on resume; delete it or use another run folder")  # fmt: skip
+        es, best, history, start_speed = state["es"], state["best"], state["history"], state["start_speed"]
+    else:
+        es = cma.CMAEvolutionStrategy(start, settings.sigma0, {
+            "bounds": [np.tile(np.zeros(n), len(ring)), np.tile(stroke, len(ring))], "popsize": settings.popsize,
+            "seed": settings.seed, "verbose": -9, "maxiter": settings.generations})  # fmt: skip
+        best, history = {"cost": math.inf, "x": start, "speeds": None}, []
+        if safe.max_tension(start.reshape(len(ring), n))[0].max() < settings.tension_limit:  # the start itself
+            r = evaluate_rolling(robot, _as_configs(ring, start, n), settings.starts, settings.duration, settings.seed,
+                                 detect=settings.detect)  # fmt: skip
+            best = {"cost": -r["speed"], "x": start, "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
+        start_speed = -best["cost"] if best["speeds"] is not None else None
+    workers = workers or os.cpu_count() or 1
+    pool = ProcessPoolExecutor(workers, mp_context=pool_context()) if workers > 1 else None
+    bar = tqdm(
+        total=settings.generations, initial=len(history), desc="rolling search", unit="gen", disable=not progress
+    )
+    try:
+        while len(history) < settings.generations:
+            xs = [np.clip(x, 0, np.tile(stroke, len(ring))) for x in es.ask()]
+            T = safe.max_tension(np.concatenate([x.reshape(len(ring), n) for x in xs]))[0].reshape(len(xs), -1)
+            over = np.maximum(T.max(axis=1) - settings.tension_limit, 0.0)
+            costs = [100.0 + float(o) / 10 for o in over]
+            todo = [i for i in range(len(xs)) if over[i] == 0]
+            args = [(robot, _as_configs(ring, xs[i], n), settings.starts, settings.duration, settings.seed, False,
+                     settings.detect) for i in todo]  # fmt: skip
+            res = (
+                list(pool.map(evaluate_rolling, *zip(*args))) if pool and args else [evaluate_rolling(*a) for a in args]
+            )
+            for i, r in zip(todo, res):
+                costs[i] = -r["speed"]
+                if costs[i] < best["cost"]:
+                    best = {"cost": costs[i], "x": xs[i], "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
+            es.tell(xs, costs)
+            ok = [-c for c in costs if c < 50]
+            history.append({"generation": len(history), "best_m_per_min": -best["cost"],
+                            "generation_best_m_per_min": max(ok) if ok else None,
+                            "generation_median_m_per_min": float(np.median(ok)) if ok else None,
+                            "statically_unsafe": int(np.sum(over > 0))})  # fmt: skip
+            if ckpt is not None:
+                tmp = ckpt.with_suffix(".tmp")
+                tmp.write_bytes(pickle.dumps({"settings": asdict(settings), "robot": robot.name, "es": es,
+                                              "best": best, "history": history, "start_speed": start_speed}))  # fmt: skip
+                tmp.replace(ckpt)
+            bar.update(1)
+            bar.set_postfix(best=f"{-best['cost']:.1f} m/min")
+    finally:
+        bar.close()
+        if pool:
+            pool.shutdown(cancel_futures=True)
+    configs = _as_configs(ring, np.asarray(best["x"]), n)
+    T = safe.max_tension(np.array(list(configs.values())))[0]
+    return {"robot": robot.name, "motors": [c.name for c in robot.motors], "settings": asdict(settings),
+            "configurations": [{"face": f, "retraction": u.tolist(), "static_tension_N": float(t)}
+                               for (f, u), t in zip(configs.items(), T)],
+            "start_m_per_min": start_speed, "best_m_per_min": -best["cost"], "best_speeds_m_per_min": best["speeds"],
+            "history": history}  # fmt: skip
+
+
+def save_search(result: dict, path: str | Path) -> Path:
+    """Write a search record as JSON (loadable by :func:`load_rolling`)."""
+    path = Path(path)
+    path.write_text(json.dumps(result, indent=1, default=float))
+    return path
