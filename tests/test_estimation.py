@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from superball.estimation.springmass import SpringMass
 from superball.estimation.ukf import UKF, UKFParams, robust_cholesky
 from superball.model import builtin
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator
+from superball.physics.springmass import SpringMass
 
 
 @pytest.fixture(scope="module")

@@ -131,14 +131,14 @@ def test_matches_mujoco_on_contact_free_cable_oscillation(probe):
         omega_world = np.cross(B[k], dB[k])
         xmat = d.xmat[sim._rod_body[k]].reshape(3, 3)
         d.qvel[v + 3 : v + 6] = xmat.T @ omega_world  # free joint angular velocity is in the body frame
-    d.qvel[sim._pay_vadr[0] : sim._pay_vadr[0] + 3] = pv[0]
+    d.qvel[sim.payload_dofs[0] : sim.payload_dofs[0] + 3] = pv[0]
     mujoco.mj_forward(sim.model, d)
     t_end = 0.3
     traj = m.integrate(y0, t_end, dt=1e-3, record_dt=0.05, method="dop853", rtol=1e-10, atol=1e-12)
     errs = []
     for i in range(1, 7):
         mujoco.mj_step(sim.model, d, nstep=500)
-        errs.append(np.abs(d.site_xpos[sim._node_site] - traj.nodes()[i]).max())
+        errs.append(np.abs(d.site_xpos[sim.node_sites] - traj.nodes()[i]).max())
     amplitude = np.abs(traj.nodes() - traj.nodes()[0]).max()
     assert amplitude > 0.05
     assert max(errs) < 1e-3 * amplitude

@@ -64,7 +64,8 @@ class SuperballRollEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._renderer = None
 
-    def _observe(self, state) -> np.ndarray:
+    def observation(self, state) -> np.ndarray:
+        """The observation of a ``SimState`` in this environment's mode (float32, within the observation space)."""
         return observe(self.sim.robot, state, self.obs_mode, (self.observation_space.low, self.observation_space.high))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -76,18 +77,18 @@ class SuperballRollEnv(gym.Env):
         kwargs.setdefault("seed", int(self.np_random.integers(2**31)))
         state = self.sim.reset(**kwargs)
         self._state = state
-        return self._observe(state), {"bottom_face": state.bottom_face}
+        return self.observation(state), {"bottom_face": state.bottom_face}
 
     def step(self, action):
         before = self._state.com[:2] @ self.heading
         try:
             state = self.sim.step(np.asarray(action, float))
         except SimulationUnstable as e:
-            return self._observe(self._state), 0.0, True, False, {"unstable": str(e)}
+            return self.observation(self._state), 0.0, True, False, {"unstable": str(e)}
         self._state = state
         reward = float(state.com[:2] @ self.heading - before)
         info = {"bottom_face": state.bottom_face, "peak_tension": float(state.cable_tension.max())}
-        return self._observe(state), reward, False, False, info
+        return self.observation(state), reward, False, False, info
 
     def render(self):
         if self.render_mode != "rgb_array":

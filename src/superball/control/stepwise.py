@@ -56,7 +56,7 @@ def steering_sides(sim: Simulator, face: int, heading=(1.0, 0.0)) -> dict[str, i
     (the simulator's reset placement of that face)."""
     h = np.asarray(heading, float)[:2]
     h = h / np.linalg.norm(h)
-    rot = sim.face_rotation(face, sim._heading_yaw(face))
+    rot = sim.face_rotation(face, sim.heading_yaw(face))
     p = (sim.robot.node_positions - sim.robot.node_positions.mean(axis=0)) @ rot.T
     side = {}
     for f in flank_motors(sim.robot):

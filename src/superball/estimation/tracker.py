@@ -26,11 +26,11 @@ from tqdm import tqdm
 from superball.choices import TRACKER_SETTINGS
 from superball.errors import UserError
 from superball.estimation.calibration import rigid_fit
-from superball.estimation.springmass import SpringMass
 from superball.estimation.ukf import UKF, UKFParams
 from superball.io.sensor_log import ENCODERS, IMU, UWB, SensorLog
 from superball.model.structure import Tensegrity
 from superball.model.topology import bottom_face, faces
+from superball.physics.springmass import SpringMass
 from superball.sensors.imu import bar_axes, madgwick
 
 SETTINGS = TRACKER_SETTINGS

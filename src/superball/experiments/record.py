@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from superball.choices import RECORD_SCENARIOS
+from superball.control.base import Stateless
 from superball.errors import UserError
 from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
 from superball.sensors.imu import EncoderModel, ImuArray, ImuModel
@@ -91,8 +92,10 @@ class RecordConfig:
         return RangingNoise(sigma=self.sigma, reject_nlos=rn, reject_los=rl)
 
 
-class _LocalSines:
+class _LocalSines(Stateless):
     """Two actuators tracking phase-shifted stepwise sines (held for ``step`` seconds), the rest nominal."""
+
+    open_loop = True
 
     def __init__(self, nominal, motors, amplitude, period, step):
         self.nominal, self.motors, self.a, self.T, self.step = np.asarray(nominal), motors, amplitude, period, step

@@ -101,7 +101,7 @@ class RunLog(McapFile):
         limits = [c.motor.safe_tension for c in robot.motors if np.isfinite(c.motor.safe_tension)]
         self._limit = max(limits) if limits else 250.0
         self._extent = terrain_extent
-        self._ends = sim._cable_ends
+        self._ends = sim.cable_ends
         self._rod_idx = robot.rod_node_index
 
     def write(self, state, targets=None) -> None:

@@ -195,10 +195,10 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     sim.reset(orientation=rot, velocity=(0.0, 0.0, -cfg.speed), height=0.0, settle=False)
     m, d = sim.model, sim.data
     pay = robot.payloads[0]
-    vadr = int(sim._pay_vadr[0])
+    vadr = int(sim.payload_dofs[0])
     pay_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{pay.name}_geom")
     body_name = {b: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)}
-    terrain = sim._terrain_geoms
+    terrain = sim.terrain_geoms
     n_max = int(round(cfg.max_duration / cfg.physics_dt))
     n_after = max(1, int(round(cfg.after_rebound / cfg.physics_dt)))
     pos, vel, acc, tmax, nodes = [], [], [], [], []
@@ -214,7 +214,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
         pos.append(d.xpos[pay_body].copy())
         acc.append(acc_lin.copy())
         tmax.append(-float(d.actuator_force.min()))
-        nodes.append(d.site_xpos[sim._node_site].copy())
+        nodes.append(d.site_xpos[sim.node_sites].copy())
         if contact is None and d.ncon:
             g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
             hit = np.flatnonzero((g1 == pay_geom) | (g2 == pay_geom))
@@ -224,7 +224,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
                 contact_time = i * cfg.physics_dt
         if i % 64 == 0:
             try:
-                sim._check_stable()
+                sim.check_stable()
             except SimulationUnstable as e:
                 if contact is None:
                     raise
@@ -241,7 +241,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
         else:
             up_since = None
     if note is None:
-        sim._check_stable()
+        sim.check_stable()
     dt = cfg.physics_dt
     acc, pos, vel = np.array(acc), np.array(pos), np.array(vel)
     t = np.arange(len(acc)) * dt

@@ -169,7 +169,7 @@ def _rod_forces(pos, cables, tensions, rods) -> np.ndarray:
     return sol
 
 
-def _check_stable(t: Tensegrity) -> None:
+def check_stable(t: Tensegrity) -> None:
     K = tangent_stiffness(t)
     eig = np.linalg.eigvalsh(K)
     scale = max(abs(eig).max(), 1e-12)
@@ -197,5 +197,5 @@ def validate(t: Tensegrity) -> Tensegrity:
         _positive(t.source, f"payloads[{i}] ({p.name}).mass", p.mass)
         _positive(t.source, f"payloads[{i}] ({p.name}).radius", p.radius)
     _check_connected(t)
-    _check_stable(t)
+    check_stable(t)
     return t

@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
+from superball.model.net import Net
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, bottom_face, face_normals, faces
 from superball.physics.mjcf import Variant, World, build_mjcf, rod_frame_quat
@@ -123,7 +124,7 @@ class Simulator:
         self._rod_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in body])
         pb = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.name) for p in r.payloads]
         self._pay_qadr = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in pb], dtype=int)
-        self._pay_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in pb], dtype=int)
+        self.payload_dofs = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in pb], dtype=int)
         idx = r.rod_node_index
         self._half = np.array([r.rod_length(rod) / 2 for rod in r.rods])
         self._node_rod = np.empty(r.n_nodes, int)
@@ -131,14 +132,13 @@ class Simulator:
         self._node_rod[idx[:, 0]], self._node_sign[idx[:, 0]] = np.arange(len(r.rods)), -1.0
         self._node_rod[idx[:, 1]], self._node_sign[idx[:, 1]] = np.arange(len(r.rods)), 1.0
         self._rod_mass = np.array([rod.mass for rod in r.rods])
-        free = np.concatenate([self._rod_vadr, self._pay_vadr]).astype(int)
+        free = np.concatenate([self._rod_vadr, self.payload_dofs]).astype(int)
         self._lin_dofs = (free[:, None] + np.arange(3)).ravel()
         self._ang_dofs = (free[:, None] + np.arange(3, 6)).ravel()
         self._pay_mass = np.array([p.mass for p in r.payloads])
-        points = list(r.node_names) + [p.name for p in r.payloads]
-        self._cable_ends = np.array([[points.index(e) for e in c.ends] for c in r.cables])
-        self._k = np.array([c.stiffness for c in r.cables])
-        self._c = np.array([c.damping for c in r.cables])
+        net = Net.of(r)
+        self.cable_ends = net.ends
+        self._k, self._c = net.stiffness, net.damping
         self._act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, c.name) for c in r.cables])
         self._actadr = m.actuator_actadr[self._act]
         self._force_max = -m.actuator_forcerange[self._act, 0]
@@ -149,13 +149,13 @@ class Simulator:
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
         self._motor_act = self._act[self.motor_index]
         self._motor_actadr = self._actadr[self.motor_index]
-        self._node_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
+        self.node_sites = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
         self._acc_idx = (self._acc_adr[:, None] + np.arange(3)).ravel()
         cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
         self._cap_geoms = cap
-        self._terrain_geoms = {
+        self.terrain_geoms = {
             i for i in range(m.ngeom) if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or "").startswith("terrain")
         }
 
@@ -232,9 +232,9 @@ class Simulator:
             raise UserError(f"face = {face}: allowed 0..{len(self.faces) - 1} or 'random'")
         if yaw == "random":
             yaw = float(rng.uniform(-np.pi, np.pi))
-        return self.face_rotation(int(face), self._heading_yaw(int(face)) + float(yaw))
+        return self.face_rotation(int(face), self.heading_yaw(int(face)) + float(yaw))
 
-    def _heading_yaw(self, face: int) -> float:
+    def heading_yaw(self, face: int) -> float:
         """Yaw that points the rolling direction (towards the next ring face) along +x; 0 without a ring."""
         ring = self.robot.meta.get("ring")
         if not ring or face not in ring:
@@ -259,7 +259,7 @@ class Simulator:
             d.qpos[q + 3 : q + 7] = rod_frame_quat(b - a)
             d.qvel[v : v + 3] = velocity
         for j, p in enumerate(r.payloads):
-            q, v = self._pay_qadr[j], self._pay_vadr[j]
+            q, v = self._pay_qadr[j], self.payload_dofs[j]
             d.qpos[q : q + 3] = (np.array(p.position) - centre) @ rot.T + shift
             d.qpos[q + 3 : q + 7] = Rotation.from_matrix(rot).as_quat()[[3, 0, 1, 2]]
             d.qvel[v : v + 3] = velocity
@@ -273,7 +273,7 @@ class Simulator:
         self.data.ctrl[:] = 0.0
         damping = self.model.dof_damping.copy()
         heavy = np.concatenate([self._rod_mass, self._pay_mass])
-        for adr, mass in zip(np.concatenate([self._rod_vadr, self._pay_vadr]), heavy):
+        for adr, mass in zip(np.concatenate([self._rod_vadr, self.payload_dofs]), heavy):
             self.model.dof_damping[adr : adr + 3] += 20.0 * mass  # 50 ms velocity time constant
         n = max(1, round(duration / self.control_dt))
         try:
@@ -283,6 +283,30 @@ class Simulator:
             self.model.dof_damping[:] = damping
         for _ in range(n // 4):
             self._advance()
+
+    # ---- snapshots -----------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """The full simulation state as arrays: qpos, qvel, act (rest lengths), the solver's warm start,
+        the time [s] and, when the accelerometers average over the period, their mean reading."""
+        d = self.data
+        snap = {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
+                "qacc_warmstart": d.qacc_warmstart.copy(), "time": np.array(self.time)}  # fmt: skip
+        if self._acc_mean is not None:  # so the next observation is the same
+            snap["acc_mean"] = self._acc_mean.copy()
+        return snap
+
+    def restore(self, snap: dict) -> SimState:
+        """Put the simulation back into a :meth:`snapshot`; returns its state. The instability check
+        restarts from it as after :meth:`reset` (at rest)."""
+        d = self.data
+        d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
+        d.qacc_warmstart[:] = snap["qacc_warmstart"]
+        mujoco.mj_forward(self.model, d)
+        self.set_accelerometer_mean(snap.get("acc_mean"))
+        self.time = float(snap["time"])
+        self._v0 = 0.0
+        self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        return self.state()
 
     # ---- stepping ------------------------------------------------------------------
     def step(self, targets: np.ndarray | None = None) -> SimState:
@@ -313,7 +337,7 @@ class Simulator:
             peak = max(peak, -float(self.data.actuator_force[self._act].min()))
             acc = acc + self.data.sensordata[self._acc_idx]
         self._acc_mean = acc / self.n_sub
-        self._check_stable()
+        self.check_stable()
         self.time += self.control_dt
         return peak
 
@@ -338,9 +362,9 @@ class Simulator:
             self._acc_mean = acc / self.n_sub
         else:
             mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
-        self._check_stable()
+        self.check_stable()
 
-    def _check_stable(self) -> None:
+    def check_stable(self) -> None:
         d = self.data
         bad = int(d.warning[_BADQACC].number) > self._warn0
         reason = None
@@ -379,13 +403,13 @@ class Simulator:
         w_cross_z = omega_local[rod, 1:2] * rmat[rod, :, 0] - omega_local[rod, 0:1] * rmat[rod, :, 1]
         node_vel = vel[rod] + arm * w_cross_z
         pay_pos = d.qpos[self._pay_qadr[:, None] + np.arange(3)] if len(self._pay_qadr) else np.zeros((0, 3))
-        pay_vel = d.qvel[self._pay_vadr[:, None] + np.arange(3)] if len(self._pay_vadr) else np.zeros((0, 3))
+        pay_vel = d.qvel[self.payload_dofs[:, None] + np.arange(3)] if len(self.payload_dofs) else np.zeros((0, 3))
         mass = np.concatenate([self._rod_mass, self._pay_mass])
         com = (mass[:, None] * np.vstack([centre, pay_pos])).sum(axis=0) / mass.sum()
         pts, pvel = np.vstack([node_pos, pay_pos]), np.vstack([node_vel, pay_vel])
-        delta = pts[self._cable_ends[:, 1]] - pts[self._cable_ends[:, 0]]
+        delta = pts[self.cable_ends[:, 1]] - pts[self.cable_ends[:, 0]]
         length = np.linalg.norm(delta, axis=1)
-        rate = np.einsum("ij,ij->i", delta, pvel[self._cable_ends[:, 1]] - pvel[self._cable_ends[:, 0]]) / length
+        rate = np.einsum("ij,ij->i", delta, pvel[self.cable_ends[:, 1]] - pvel[self.cable_ends[:, 0]]) / length
         rest = d.act[self._actadr].copy()
         tension = np.clip(self._k * (length - rest) + self._c * rate, 0.0, self._force_max)
         return SimState(
@@ -435,7 +459,7 @@ class Simulator:
     def current_bottom_face(self) -> int:
         """Bottom face of the current configuration."""
         mujoco.mj_kinematics(self.model, self.data)
-        return self._bottom_face(self.data.site_xpos[self._node_site])
+        return self._bottom_face(self.data.site_xpos[self.node_sites])
 
     def _bottom_face(self, node_pos: np.ndarray) -> int:
         """Fast path of :func:`~superball.model.topology.bottom_face` for node positions (n, 3) [m]:
@@ -451,7 +475,7 @@ class Simulator:
 
     def _contacts(self) -> tuple[str, ...]:
         """End caps touching the terrain in the last physics step."""
-        d, caps, ter = self.data, self._cap_geoms, self._terrain_geoms
+        d, caps, ter = self.data, self._cap_geoms, self.terrain_geoms
         if d.ncon == 0:
             return ()
         out = set()

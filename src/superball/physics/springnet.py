@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superball.errors import UserError
+from superball.model.net import Net
 from superball.model.structure import Tensegrity
 
 BAR_STIFFNESS_RATIO = 1e4
@@ -57,13 +58,9 @@ class SpringNet:
         if robot.payloads:
             raise UserError(f"{robot.name}: the spring-net statics handle payload-free structures only")
         self.robot = robot
-        idx = {n: i for i, n in enumerate(robot.node_names)}
-        self.ends = np.array([[idx[e] for e in c.ends] for c in robot.cables])
-        self.k = np.array([c.stiffness for c in robot.cables], float)
-        self.rest = np.array([robot.cable_rest_length(c) for c in robot.cables], float)
-        self.motor_index = np.array([k for k, c in enumerate(robot.cables) if c.actuated], dtype=int)
-        self.bars = robot.rod_node_index.copy()
-        self.bar_length = np.array([robot.rod_length(r) for r in robot.rods], float)
+        net = Net.of(robot)
+        self.ends, self.k, self.rest, self.motor_index = net.ends, net.stiffness, net.rest, net.motor_index
+        self.bars, self.bar_length = net.bars, net.bar_length
         self.bar_k = BAR_STIFFNESS_RATIO * float(self.k.max())
         self.n = robot.n_nodes
         self._pairs = np.vstack([self.ends, self.bars])

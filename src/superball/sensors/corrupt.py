@@ -60,6 +60,10 @@ class ObservationNoise:
         self.rng = np.random.default_rng(self.seed)
         self.last: np.ndarray | None = None
 
+    def use(self, rng: np.random.Generator) -> None:
+        """Draw from ``rng`` (shared with the caller, e.g. a training loop) and forget the held readings."""
+        self.rng, self.last = rng, None
+
     def __call__(self, o: np.ndarray) -> np.ndarray:
         """The corrupted copy of the readings ``o`` (d,)."""
         o = np.array(o, float)

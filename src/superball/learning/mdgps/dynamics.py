@@ -35,15 +35,15 @@ class GMMPrior:
     max_tuples: int = 20000
 
     def __post_init__(self):
-        self._data = None
+        self.data = None
         self._gmm = None
 
     def update(self, X: np.ndarray, U: np.ndarray) -> None:
         """Add samples: states X (N, T, dx) and actions U (N, T, du)."""
         y = _tuples(X, U)
-        self._data = y if self._data is None else np.vstack([self._data, y])[-self.max_tuples :]
-        k = int(max(1, min(self.components, len(self._data) // (2 * y.shape[1]) or 1)))
-        self._gmm = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, random_state=self.seed).fit(self._data)
+        self.data = y if self.data is None else np.vstack([self.data, y])[-self.max_tuples :]
+        k = int(max(1, min(self.components, len(self.data) // (2 * y.shape[1]) or 1)))
+        self._gmm = GaussianMixture(k, covariance_type="full", reg_covar=1e-6, random_state=self.seed).fit(self.data)
 
     def eval(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
         """(mu0, Phi, m, n0) of the normal-inverse-Wishart prior for the tuples ``y`` (N, dy)."""

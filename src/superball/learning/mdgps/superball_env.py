@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from superball.envs import SuperballRollEnv
-from superball.errors import UserError
 from superball.learning.mdgps.lqr import QuadraticCost
-from superball.sensors.observation import observation_range
+from superball.sensors.corrupt import ObservationNoise
+from superball.sensors.observation import observation_bounds, observation_range, observe
 
 ACTION_COST = 1e-4  # per m^2 of rest-length deviation from nominal
 
@@ -32,17 +32,14 @@ class SuperballMDGPSEnv:
                  noise: float = 0.1, dropout: float = 0.1, conditions=None, terrain=None, world=None, variant=None):  # fmt: skip
         self.gym = SuperballRollEnv(robot, terrain, obs_mode, heading, world, variant)
         self.sim = self.gym.sim
-        if not 0 <= noise < 1 or not 0 <= dropout < 1:
-            raise UserError(f"noise = {noise}, dropout = {dropout}: both must be in [0, 1)")
         self.noise, self.dropout, self.T = float(noise), float(dropout), int(T)
         self.heading = np.array([*self.gym.heading, 0.0])
         ring = self.sim.robot.meta.get("ring")
         self.conditions = tuple(conditions if conditions is not None else (ring or [self.sim.default_face()]))
         n, m = self.sim.robot.n_nodes, self.sim.n_motors
         self.dx, self.du = 6 * n + 2 * m, m
-        self._obs_range = observation_range(self.sim.robot, obs_mode)
-        self._last_obs = None
-        self._rng = np.random.default_rng(0)
+        self._obs_bounds = observation_bounds(self.sim.robot, obs_mode)
+        self._corrupt = ObservationNoise(self.noise, self.dropout, observation_range(self.sim.robot, obs_mode))
         self.starts: dict = {}  # condition -> snapshot to start from (sequential local policies)
         self.faces: dict = {}  # condition -> start face when there is no snapshot
 
@@ -54,56 +51,33 @@ class SuperballMDGPSEnv:
         """Start condition ``condition``: from its snapshot in ``starts`` when there is one
         (sequential local policies), else resting on face ``faces[condition]`` (or the face
         ``condition`` itself when ``faces`` is not set)."""
-        self._rng = rng
+        self._corrupt.use(rng)  # the training loop's generator draws the noise too
         seed = int(rng.integers(2**31))
         if condition in self.starts:
             state = self.restore(self.starts[condition])
         else:
             state = self.sim.reset(face=int(self.faces.get(condition, condition)), seed=seed)
-        self._state, self._last_obs = state, None
+        self.state = state
         return self._state_vector(state, state.motor_position)
 
     def snapshot(self) -> dict:
-        """The simulator's full state (qpos, qvel, act, warm start, time) as arrays."""
-        d = self.sim.data
-        snap = {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
-                "qacc_warmstart": d.qacc_warmstart.copy(), "time": np.array(self.sim.time)}  # fmt: skip
-        acc = self.sim.accelerometer_mean()
-        if acc is not None:  # the accelerometers' period mean, so the next observation is the same
-            snap["acc_mean"] = acc
-        return snap
+        """The simulator's full state (:meth:`Simulator.snapshot`)."""
+        return self.sim.snapshot()
 
     def restore(self, snap: dict):
         """Put the simulator back into a :meth:`snapshot`; returns the state."""
-        import mujoco
-
-        d = self.sim.data
-        d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
-        d.qacc_warmstart[:] = snap["qacc_warmstart"]
-        mujoco.mj_forward(self.sim.model, d)
-        self.sim.set_accelerometer_mean(snap.get("acc_mean"))
-        self.sim.time = float(snap["time"])
-        # the instability check's reference values, as Simulator.reset sets them
-        self.sim._v0 = 0.0
-        self.sim._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-        return self.sim.state()
+        return self.sim.restore(snap)
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        prev = self._state.motor_position
-        self._state = self.sim.step(np.asarray(u, float))
-        return self._state_vector(self._state, prev)
+        prev = self.state.motor_position
+        self.state = self.sim.step(np.asarray(u, float))
+        return self._state_vector(self.state, prev)
 
     def observe(self, x: np.ndarray) -> np.ndarray:
         """The (noisy, drop-out) observation of the current simulator state."""
-        o = self.gym._observe(self._state).astype(float)
+        o = observe(self.sim.robot, self.state, self.gym.obs_mode, self._obs_bounds).astype(float)
         self.clean_obs = o.copy()
-        if self.noise:
-            o = o + self._rng.normal(0.0, self.noise * self._obs_range)
-        if self._last_obs is not None and self.dropout:
-            drop = self._rng.random(len(o)) < self.dropout
-            o[drop] = self._last_obs[drop]
-        self._last_obs = o
-        return o
+        return self._corrupt(o)
 
     def cost(self, x: np.ndarray, u: np.ndarray) -> float:
         n = self.sim.robot.n_nodes

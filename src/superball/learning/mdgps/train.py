@@ -238,7 +238,7 @@ def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: 
         for _ in range(int(round(cfg.pretrain / env.sim.control_dt))):
             obs.append(env.observe(x))
             clean.append(env.clean_obs)
-            cmds.append(ctrl(env.sim.time, env._state))
+            cmds.append(ctrl(env.sim.time, env.state))
             x = env.step(x, cmds[-1])
     seed = int(rng.integers(2**31))
     policy.fit(np.array(obs), np.array(cmds), seed=seed)
@@ -299,8 +299,8 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     arrays = {}
     for c, cs in states.items():
         arrays.update({f"K{c}": cs.policy.K, f"k{c}": cs.policy.k, f"S{c}": cs.policy.Sigma})
-        if cs.prior._data is not None:
-            arrays[f"prior{c}"] = cs.prior._data
+        if cs.prior.data is not None:
+            arrays[f"prior{c}"] = cs.prior.data
     for c, snap in env.starts.items():
         arrays.update({f"start{c}_{k}": v for k, v in snap.items()})
     tmp = out / "state.tmp.npz"
@@ -371,7 +371,7 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
             cs.anchor_cost = m.get("anchor_cost")
             cs.prior.max_tuples = cfg.prior_tuples
             if f"prior{c}" in z.files:
-                cs.prior._data = z[f"prior{c}"]
+                cs.prior.data = z[f"prior{c}"]
                 cs.prior.update(np.zeros((0, 2, env.dx)), np.zeros((0, 2, env.du)))  # refit the GMM on the kept data
             states[c] = cs
         env.starts = {}

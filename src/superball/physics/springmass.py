@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superball.errors import UserError
+from superball.model.net import Net
 from superball.model.structure import Tensegrity
 
 G = 9.81
@@ -69,20 +70,11 @@ class SpringMass:
         if backend not in ("jax", "numpy"):
             raise UserError(f"backend = {backend!r}: allowed 'jax', 'numpy'")
         self.robot, self.dt, self.backend, self.gravity = robot, float(dt), backend, float(gravity)
-        idx = {n: i for i, n in enumerate(robot.node_names)}
+        net = Net.of(robot)
         self.n = robot.n_nodes
-        self.ends = np.array([[idx[e] for e in c.ends] for c in robot.cables])
-        self.k = np.array([c.stiffness for c in robot.cables], float)
-        self.c = np.array([c.damping for c in robot.cables], float)
-        self.rest = np.array([robot.cable_rest_length(c) for c in robot.cables], float)
-        self.motor_index = np.array([k for k, c in enumerate(robot.cables) if c.actuated], dtype=int)
-        self.bars = robot.rod_node_index.copy()
-        self.bar_length = np.array([robot.rod_length(r) for r in robot.rods], float)
-        self.mass = np.zeros(self.n)
-        self.cap_radius = np.zeros(self.n)
-        for rod, (a, b) in zip(robot.rods, self.bars):
-            self.mass[[a, b]] = rod.mass / 2
-            self.cap_radius[[a, b]] = rod.cap_radius
+        self.ends, self.k, self.c, self.rest = net.ends, net.stiffness, net.damping, net.rest
+        self.motor_index, self.bars, self.bar_length = net.motor_index, net.bars, net.bar_length
+        self.mass, self.cap_radius = net.node_mass.copy(), net.cap_radius.copy()
         self.ground = ground
         self.sweeps = int(sweeps)
         self._int = self._internal()
