@@ -1,6 +1,6 @@
 """Smoke-size runs of every registered experiment, and their recorded ("golden") summaries.
 
-Each case is the command line of one study at smoke size; its result files are reduced to their
+Each case is a study of the registry (:data:`superball.experiments.registry.STUDIES`) at its smoke size; its result files are reduced to their
 numbers (wall times, paths and worker counts dropped) and compared with ``tests/golden/NAME.json``,
 recorded before the code was moved into its floors. ``python tests/golden_cases.py --record NAME...``
 records them anew (only when a result is meant to change, and say why in the commit).
@@ -14,158 +14,16 @@ import math
 import sys
 from pathlib import Path
 
+from superball.experiments.registry import STUDIES
+
 GOLDEN = Path(__file__).parent / "golden"
 
-# name -> (argv with {out} for the run folder, result files to compare, slow)
-CASES: dict[str, tuple[list[str], list[str], bool]] = {
-    "export-mjcf": (["export-mjcf", "--terrain", "rocky:extent=5", "--out", "{out}"], ["model.xml"], False),
-    "sim-roll": (["sim", "--duration", "4", "--seed", "1", "--out", "{out}", "--quiet"], ["summary.json"], False),
-    "sim-stepwise": (
-        ["sim", "--controller", "stepwise", "--duration", "6", "--out", "{out}", "--quiet"],
-        ["summary.json"],
-        False,
-    ),
-    "sim-rolling": (
-        ["sim", "--controller", "rolling:detect=state", "--duration", "6", "--out", "{out}", "--quiet"],
-        ["summary.json"],
-        False,
-    ),
-    "landing-xval": (["landing", "xval", "--out", "{out}"], ["summary.json"], False),
-    "landing-drop": (["landing", "drop", "--out", "{out}"], ["summary.json"], False),
-    "landing-rods": (["landing", "rods", "--lengths", "1.5,2.5", "--out", "{out}", "--quiet"], ["summary.json"], False),
-    "landing-orientations": (
-        [
-            "landing",
-            "orientations",
-            "--count",
-            "4",
-            "--rod-length",
-            "1.5",
-            "--workers",
-            "2",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["summary.json"],
-        False,
-    ),
-    "faces-train": (["faces", "train", "--samples", "3", "--out", "{out}", "--quiet"], ["summary.json"], False),
-    "stepwise": (["stepwise", "--duration", "8", "--out", "{out}", "--quiet"], ["summary.json"], False),
-    "rolling": (
-        ["rolling", "--duration", "6", "--detect", "state", "--out", "{out}", "--quiet"],
-        ["summary.json"],
-        False,
-    ),
-    "steer": (["steer", "--duration", "8", "--out", "{out}", "--quiet"], ["summary.json"], True),
-    "crater": (
-        [
-            "crater",
-            "--gen0",
-            "4",
-            "--perturbations",
-            "1",
-            "--compare",
-            "2",
-            "--cma-popsize",
-            "0",
-            "--duration",
-            "4",
-            "--workers",
-            "2",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["summary.json"],
-        True,
-    ),  # fmt: skip
-    "coevolve": (
-        [
-            "coevolve",
-            "--generations",
-            "1",
-            "--population",
-            "2",
-            "--replace",
-            "1",
-            "--evaluations",
-            "2",
-            "--duration",
-            "4",
-            "--workers",
-            "2",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["summary.json"],
-        True,
-    ),  # fmt: skip
-    "table61": (
-        [
-            "table61",
-            "--conditions",
-            "normal,rocky",
-            "--controllers",
-            "stepwise",
-            "--trials",
-            "1",
-            "--duration",
-            "5",
-            "--workers",
-            "2",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["table61.json"],
-        True,
-    ),  # fmt: skip
-    "safety-build": (
-        ["safety", "build", "--rays", "200", "--chunk", "100", "--workers", "2", "--out", "{out}", "--quiet"],
-        ["database.json"],
-        False,
-    ),
-    "record": (["record", "--duration", "4", "--out", "{out}/global.mcap", "--quiet"], ["global.mcap.sha"], False),
-    "estimation-study": (
-        [
-            "estimation-study",
-            "--calibration-duration",
-            "40",
-            "--local-duration",
-            "5",
-            "--global-duration",
-            "5",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["summary.json"],
-        True,
-    ),  # fmt: skip
-    "mdgps-train": (
-        [
-            "mdgps",
-            "train",
-            "--conditions",
-            "2",
-            "--steps",
-            "5",
-            "--samples",
-            "3",
-            "--iterations",
-            "1",
-            "--epochs",
-            "3",
-            "--out",
-            "{out}",
-            "--quiet",
-        ],
-        ["state.json"],
-        True,
-    ),  # fmt: skip
-}
+#: name -> (command and options without --out, result files, slow) of every study with a smoke run ...
+CASES = {e.name: ((*e.command, *e.smoke), e.results, e.slow) for e in STUDIES}
+#: ... and of the closed-loop controllers through ``superball sim``
+CASES["sim-stepwise"] = (("sim", "--controller", "stepwise", "--duration", "6", "--quiet"), ("summary.json",), False)
+CASES["sim-rolling"] = (("sim", "--controller", "rolling:detect=state", "--duration", "6", "--quiet"),
+                        ("summary.json",), False)  # fmt: skip
 
 DROP_KEYS = ("wall", "workers", "ray", "path", "log", "out", "elapsed", "per_message_ms", "real_time_factor",
              "seconds", "time_per", "git", "date", "version", "phase_s", "per_s")  # fmt: skip
@@ -191,9 +49,7 @@ def reduce(obj, tmp: str = "\0"):
 
 
 def result(out: Path, name: str, tmp: Path) -> object:
-    """One result file of a run folder reduced to what must not change."""
-    if name.endswith(".sha"):
-        return hashlib.sha256((out / name[:-4]).read_bytes()).hexdigest()
+    """One result file of a run folder reduced to what must not change (other than JSON: its SHA-256)."""
     path = out / name
     if path.suffix == ".json":
         return reduce(json.loads(path.read_text()), str(tmp))
@@ -206,8 +62,7 @@ def run_case(name: str, tmp: Path) -> dict:
 
     argv, files, _ = CASES[name]
     out = tmp / name
-    out.mkdir(parents=True, exist_ok=True)
-    code = main([a.replace("{out}", str(out)) for a in argv])
+    code = main([*argv, "--out", str(out)])
     assert code == 0, f"{name}: exit {code}"
     return {f: result(out, f, tmp) for f in files}
 

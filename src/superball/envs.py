@@ -23,6 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from superball.errors import UserError
+from superball.io.video import Camera
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
@@ -93,7 +94,6 @@ class SuperballRollEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from superball.io.video import Camera
 
         if self._renderer is None:
             self._renderer = Camera(self.sim, 480, 360)

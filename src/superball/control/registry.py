@@ -21,7 +21,12 @@ from dataclasses import dataclass
 
 from superball.control.base import Controller
 from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop
+from superball.control.gaits import load_policy
+from superball.control.policies import load_policy_controller
+from superball.control.rolling import RollingController, load_rolling
+from superball.control.stepwise import StepwiseController, load_configs, load_timing
 from superball.errors import UnknownName, UserError
+from superball.estimation.faces import default_classifier
 from superball.model.structure import Tensegrity
 from superball.specs import parse_options, split_spec
 
@@ -55,29 +60,23 @@ def _flop(robot: Tensegrity, **kw) -> Controller:
 
 def _stepwise(robot: Tensegrity, **kw) -> Controller:
     """The closed-loop stepwise controller with the packaged configurations and a freshly trained classifier."""
-    from superball.control.stepwise import StepwiseController, load_configs, load_timing
-    from superball.estimation.faces import default_classifier
 
     return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **{**load_timing(), **kw})
 
 
 def _rolling(robot: Tensegrity, configs: str | None = None, detect: str = "classifier", **kw) -> Controller:
     """The face-triggered rolling controller (packaged or given configurations, a freshly trained classifier)."""
-    from superball.control.rolling import RollingController, load_rolling
-    from superball.estimation.faces import default_classifier
 
     table = load_rolling(configs, robot, detect)
     return RollingController(robot, table, default_classifier(robot) if detect == "classifier" else None, **kw)
 
 
 def _gait(robot: Tensegrity, path: str) -> Controller:
-    from superball.control.gaits import load_policy
 
     return load_policy(path, robot)
 
 
 def _policy(robot: Tensegrity, path: str) -> Controller:
-    from superball.control.policies import load_policy_controller
 
     return load_policy_controller(path, robot)
 

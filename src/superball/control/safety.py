@@ -29,7 +29,9 @@ import numpy as np
 from superball.control.base import as_controller
 from superball.errors import UserError
 from superball.extras import require
+from superball.io.runfolder import guard
 from superball.model.structure import Tensegrity
+from superball.parallel import run_tasks
 from superball.physics.springnet import SpringNet
 
 
@@ -126,16 +128,10 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
                    limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
                    progress: bool = True) -> dict:  # fmt: skip
     """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest."""
-    from superball.parallel import run_tasks
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     model = SafetyModel(robot, limit)
     ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
-    guard = out / "study.json"
-    if guard.exists() and json.loads(guard.read_text()) != ident:
-        raise UserError(f"{out} holds a safety database with other settings ({guard}); use another --out")
-    guard.write_text(json.dumps(ident))
+    out = guard(out, ident, "a safety database", "use another --out")
     n_chunks = max(1, math.ceil(rays / chunk))
     tasks = [(f"chunk-{seed * 100003 + i}", (robot, model.limit, chunk, seed * 100003 + i, str(out)))
              for i in range(n_chunks)]  # fmt: skip

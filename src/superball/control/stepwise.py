@@ -26,7 +26,7 @@ import numpy as np
 from superball.errors import UserError
 from superball.estimation.faces import FaceClassifier
 from superball.model.structure import Tensegrity
-from superball.model.topology import cable_node_pairs
+from superball.model.topology import cable_node_pairs, faces
 from superball.physics.mujoco_sim import Simulator
 from superball.sensors.corrupt import ImuNoise
 
@@ -38,7 +38,6 @@ def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     flank = robot.meta.get("flank")
     if not flank:
         raise UserError(f"{robot.name} has no flank faces (needs the v1 actuation pattern metadata)")
-    from superball.model.topology import faces
 
     fcs = faces(robot)
     pairs = cable_node_pairs(robot)

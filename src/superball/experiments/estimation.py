@@ -9,6 +9,20 @@ from pathlib import Path
 import numpy as np
 
 from superball.errors import UserError
+from superball.estimation.logs import calibrate_log, load_calibration, save_calibration, truth_calibration
+from superball.estimation.tracker import FilterSettings
+from superball.estimation.ukf import UKFParams
+from superball.experiments.estimation_study import (
+    plot_global,
+    plot_local,
+    plot_overview,
+    run_filter,
+    run_study,
+    write_estimate,
+)
+from superball.experiments.record import RecordConfig, record
+from superball.io.sensor_log import read_sensor_log
+from superball.model import get_robot
 
 
 def _pair(text: str, name: str) -> tuple[float, float]:
@@ -36,13 +50,11 @@ def load_anchors(path: str) -> np.ndarray:
 
 
 def cmd_record(args) -> int:
-    from superball.experiments.record import RecordConfig, record
-
     cfg = RecordConfig(robot=args.robot, scenario=args.scenario, duration=args.duration, seed=args.seed,
                        hardware_seed=args.hardware_seed, ranging=args.ranging, rate=args.rate, sigma=args.sigma,
                        rejection=args.rejection, start=_pair(args.start, "--start"), segment=args.segment,
                        failed_imus=tuple(args.failed_imu))  # fmt: skip
-    out = Path(args.out or f"runs/record/{args.scenario}.mcap")
+    out = Path(args.out) / f"{args.scenario}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
@@ -58,14 +70,11 @@ def cmd_record(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from superball.estimation.logs import calibrate_log, save_calibration
-    from superball.io.sensor_log import read_sensor_log
-    from superball.model import get_robot
 
     log = read_sensor_log(args.log, topics=["/sensors/uwb"])
     robot = get_robot(args.robot or log.setup["robot"])
     cal = calibrate_log(log, robot, args.period, not args.no_measured, args.max_iter, args.loss, args.offsets)
-    out = Path(args.out or Path(args.log).with_suffix(".calibration.json"))
+    out = Path(args.out or Path(args.log).parent) / (Path(args.log).stem + ".calibration.json")
     save_calibration(cal, out)
     for w in cal["warnings"]:
         print(f"warning: {w}")
@@ -83,9 +92,6 @@ def cmd_calibrate(args) -> int:
 
 
 def _settings(args, n_anchors: int):
-    from superball.estimation.tracker import FilterSettings
-    from superball.estimation.ukf import UKFParams
-
     kw = dict(sigma_range=args.sigma_range, sigma_axis=args.sigma_axis, q_pos=args.q_pos, q_vel=args.q_vel,
               gate=None if args.gate <= 0 else args.gate, internal_dt=args.internal_dt, backend=args.backend,
               ukf=UKFParams(args.alpha, args.beta, args.kappa), init=args.init, per_cycle=not args.per_message)  # fmt: skip
@@ -93,16 +99,6 @@ def _settings(args, n_anchors: int):
 
 
 def cmd_estimate(args) -> int:
-    from superball.estimation.logs import load_calibration, truth_calibration
-    from superball.experiments.estimation_study import (
-        plot_global,
-        plot_local,
-        plot_overview,
-        run_filter,
-        write_estimate,
-    )
-    from superball.io.sensor_log import read_sensor_log
-    from superball.model import get_robot
 
     log = read_sensor_log(args.log)
     robot = get_robot(args.robot or log.setup["robot"])
@@ -147,7 +143,6 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from superball.experiments.estimation_study import run_study
 
     t0 = time.perf_counter()
     try:

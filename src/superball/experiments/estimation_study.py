@@ -24,7 +24,9 @@ from superball.estimation.logs import calibrate_log, load_calibration, save_cali
 from superball.estimation.tracker import SETTINGS, FilterSettings, Tracker, evaluate
 from superball.experiments.record import RecordConfig, record
 from superball.io.figures import pyplot as _plt
-from superball.io.sensor_log import ESTIMATE, TRUTH, SensorLog, SensorLogWriter, read_sensor_log
+from superball.io.sensor_log import ESTIMATE, TRUTH, UWB, SensorLog, SensorLogWriter, read_sensor_log
+from superball.model import get_robot
+from superball.model.topology import faces
 
 
 def truth_arrays(log: SensorLog):
@@ -74,7 +76,6 @@ def plot_overview(path: Path, log: SensorLog, calib, est: dict, k: int | None = 
     P = est["node_pos"][k]
     n = len(P)
     t = est["time"][k]
-    from superball.io.sensor_log import UWB
 
     msg = min(log.topic(UWB), key=lambda m: abs(m["time"] - t))
     for _, j, i, _m in msg["ranges"]:
@@ -120,8 +121,6 @@ def plot_global(path: Path, log: SensorLog, ests: dict, node: int = 11) -> tuple
     fig, ax = plt.subplots(figsize=(7, 6))
     ax.plot(tp[:, :, 0].mean(1), tp[:, :, 1].mean(1), c="k", lw=2.5, label="CoM truth")
     starts = np.r_[0, np.nonzero(np.diff(tf))[0] + 1]
-    from superball.model import get_robot
-    from superball.model.topology import faces
 
     tris = [list(f.nodes) for f in faces(get_robot(log.setup["robot"]))]
     for s in starts:
@@ -158,7 +157,6 @@ def plot_global(path: Path, log: SensorLog, ests: dict, node: int = 11) -> tuple
 def run_study(out: Path, seed: int = 0, calibration_duration: float = 200.0, local_duration: float = 30.0,
               global_duration: float = 30.0, settings_kw: dict | None = None, progress: bool = True) -> dict:  # fmt: skip
     """Run the whole §5.3 evaluation into ``out`` (logs are reused when already there)."""
-    from superball.model import get_robot
 
     out.mkdir(parents=True, exist_ok=True)
     kw = settings_kw or {}

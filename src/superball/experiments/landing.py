@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -11,12 +10,16 @@ import numpy as np
 
 from superball.errors import UserError
 from superball.io.figures import pyplot as _plt
+from superball.io.runfolder import begin, write_json
 from superball.landing.drop import DropConfig, drop_test, orientation_matrix
+from superball.landing.orientations import orientation_map, plot_map, write_csv
+from superball.landing.xval import TARGETS, bottom_face_rotation, cross_validate
+from superball.model import get_robot
+from superball.specs import float_list
 from superball.thesis import G_AT_1P5_M_RODS, HUYGENS_G, SAFE_G
 
 
 def _robot(args, rod_length=None):
-    from superball.model import get_robot
 
     params = {}
     length = rod_length if rod_length is not None else args.rod_length
@@ -39,8 +42,6 @@ def _config(args, **over) -> DropConfig:
 def _orientation(spec: str, robot):
     """``DEGX,DEGZ`` (thesis convention), ``face`` (an equilateral face down) or ``quat:w,x,y,z``."""
     if spec == "face":
-        from superball.landing.xval import bottom_face_rotation
-
         return bottom_face_rotation(robot)[0]
     try:
         if spec.startswith("quat:"):
@@ -62,23 +63,10 @@ def _finish(fig, axes, title: str, path: Path) -> None:
     _plt().close(fig)
 
 
-def _write(out: Path, name: str, obj) -> None:
-    (out / name).write_text(json.dumps(obj, indent=2, default=float))
-
-
-def _begin(args) -> Path:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = {k: v for k, v in vars(args).items() if k != "func"}
-    _write(out, "config.json", cfg)
-    return out
-
-
 # ---- xval ---------------------------------------------------------------------------------------
 def cmd_xval(args) -> int:
-    from superball.landing.xval import TARGETS, cross_validate
 
-    out = _begin(args)
+    out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()
     r = cross_validate(robot, speed=args.speed, physics_dt=args.physics_dt, el_dt=args.el_dt,
@@ -91,7 +79,7 @@ def cmd_xval(args) -> int:
                "targets": TARGETS, "passed": passed, "peaks_g": r.peaks, "el_rk4_error_estimate_m": r.el_error_estimate,
                "el_stroke_m": r.el_stroke, "el_min_ground_gap_m": r.el_min_ground_gap, "el_stop_time_s": r.el_stop_time,
                "wall_time_s": wall}  # fmt: skip
-    _write(out, "summary.json", summary)
+    write_json(out / "summary.json", summary)
     with open(out / "trajectories.csv", "w") as f:
         f.write("t,z_mujoco,vz_mujoco,az_mujoco,az_fd_mujoco,z_el,vz_el,az_el\n")
         for row in zip(r.t, r.mujoco["z"], r.mujoco["vz"], r.mujoco["az"], r.mujoco["az_fd"], r.lagrange["z"],
@@ -157,13 +145,13 @@ def _drop_line(r) -> str:
 
 
 def cmd_drop(args) -> int:
-    out = _begin(args)
+    out = begin(args.out, args)
     robot = _robot(args)
     rot = _orientation(args.orientation, robot)
     r = drop_test(robot, rot, _config(args), record=True)
     summary = {"robot": robot.name, "orientation": args.orientation, **r.to_dict(),
                "thesis_peak_g_at_1p5m": G_AT_1P5_M_RODS}  # fmt: skip
-    _write(out, "summary.json", summary)
+    write_json(out / "summary.json", summary)
     s = r.series
     with open(out / "timeseries.csv", "w") as f:
         f.write("t,payload_z,payload_vz,g_load,g_load_raw,max_tension\n")
@@ -200,10 +188,8 @@ def cmd_drop(args) -> int:
 def cmd_rods(args) -> int:
     from tqdm.auto import tqdm
 
-    out = _begin(args)
+    out = begin(args.out, args)
     if args.lengths is not None:
-        from superball.specs import float_list
-
         lengths = float_list(args.lengths, "--lengths", "1.5,2,4 (rod lengths in m)")
     else:
         if args.step <= 0 or args.max < args.min:
@@ -217,7 +203,7 @@ def cmd_rods(args) -> int:
         robot = _robot(args, rod_length=length)
         r = drop_test(robot, _orientation(args.orientation, robot), cfg)
         rows.append({"rod_length": length, **r.to_dict()})
-    _write(out, "results.json", rows)
+    write_json(out / "results.json", rows)
     with open(out / "results.csv", "w") as f:
         keys = list(rows[0])
         f.write(",".join(keys) + "\n")
@@ -229,7 +215,7 @@ def cmd_rods(args) -> int:
                "shortest_safe_rod_m": min(safe) if safe else None,
                "at_1p5m": {"peak_g": at["peak_g"], "payload_contact": at["payload_contact"]},
                "thesis_peak_g_at_1p5m": G_AT_1P5_M_RODS}  # fmt: skip
-    _write(out, "summary.json", summary)
+    write_json(out / "summary.json", summary)
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     L = np.array([r["rod_length"] for r in rows])
@@ -263,9 +249,8 @@ def cmd_rods(args) -> int:
 
 # ---- orientations -------------------------------------------------------------------------------
 def cmd_orientations(args) -> int:
-    from superball.landing.orientations import orientation_map, plot_map, write_csv
 
-    out = _begin(args)
+    out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()
     try:
@@ -278,7 +263,7 @@ def cmd_orientations(args) -> int:
     wall = time.perf_counter() - t0
     summary = {**res.summary(), "wall_time_s": wall, "workers": args.workers, "ray": args.ray,
                "thesis_claim": f"< {SAFE_G:g} G at 15 m/s vs Huygens {HUYGENS_G:g} G"}  # fmt: skip
-    _write(out, "summary.json", summary)
+    write_json(out / "summary.json", summary)
     write_csv(res, out / "results.csv")
     plot_map(res, out / "orientation_map.png")
     s = summary

@@ -6,33 +6,33 @@ and prints our numbers beside the thesis's.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from superball.control.episode import run_controller
+from superball.control.rolling import RollingController, load_rolling
+from superball.control.stepwise import StepwiseController, load_configs, load_timing, steering_sides
+from superball.estimation.faces import FaceClassifier, collect, train
+from superball.experiments.table61 import AVAILABLE, run_table
 from superball.io.figures import pyplot as _plt
+from superball.io.runfolder import begin, write_json
+from superball.learning.coevolution import THESIS_DISTANCE, CoevoConfig, run
+from superball.learning.crater import THESIS, CraterConfig, run_study
+from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
+from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
+from superball.model import get_robot
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import terrain_from_spec
+from superball.sensors.corrupt import ImuNoise
 from superball.thesis import MDGPS_LIMITED_M, STEPWISE_M
 
 THESIS_STEPWISE = STEPWISE_M  # m per 60 s trial = m/min (Table 6.1, hand-engineered)
 
 
-def _begin(args, **extra) -> Path:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = {k: v for k, v in vars(args).items() if k != "func"}
-    (out / "config.json").write_text(json.dumps({**cfg, **extra}, indent=1, default=str))
-    return out
-
-
-def _write(out: Path, name: str, obj) -> None:
-    (out / name).write_text(json.dumps(obj, indent=1, default=float))
-
-
 def _classifier(args, robot):
-    from superball.estimation.faces import FaceClassifier, train
 
     if getattr(args, "classifier", None):
         return FaceClassifier.load(args.classifier, robot)
@@ -41,12 +41,9 @@ def _classifier(args, robot):
 
 # ---- faces -------------------------------------------------------------------------------------
 def cmd_faces_train(args) -> int:
-    from superball.estimation.faces import collect, train
-    from superball.model import get_robot
-    from superball.sensors.corrupt import ImuNoise
 
     robot = get_robot(args.robot)
-    out = _begin(args)
+    out = begin(args.out, args)
     noise = ImuNoise(args.noise, args.bias)
     clf = train(robot, args.samples, args.seed, args.k, noise, args.motor_jitter, progress=not args.quiet)
     path = clf.save(out / "faces.npz")
@@ -54,22 +51,18 @@ def cmd_faces_train(args) -> int:
     acc = clf.accuracy(X, y)
     s = {"robot": robot.name, "faces": int(len(set(clf.y))), "training_samples": len(clf.y),
          "heldout_samples": len(y), "heldout_accuracy": acc, "thesis_accuracy_flat": 1.0, "model": str(path)}  # fmt: skip
-    _write(out, "summary.json", s)
+    write_json(out / "summary.json", s)
     print(f"{robot.name}: trained on {len(clf.y)} poses over {s['faces']} faces; held-out flat-ground accuracy "
           f"{acc:.1%} ({len(y)} poses; thesis: 100 %)\n  model: {path}")  # fmt: skip
     return 0
 
 
 def cmd_faces_eval(args) -> int:
-    from superball.estimation.faces import FaceClassifier, collect
-    from superball.model import get_robot
-    from superball.physics.terrain import terrain_from_spec
-    from superball.sensors.corrupt import ImuNoise
 
     robot = get_robot(args.robot)
     clf = FaceClassifier.load(args.model, robot)
     terrain = terrain_from_spec(args.terrain)
-    out = _begin(args)
+    out = begin(args.out, args)
     X, y = collect(robot, args.samples, args.seed, terrain, 0.05, ImuNoise(args.noise, args.bias),
                    position_range=args.position_range if terrain.name != "flat" else 0.0, progress=not args.quiet)  # fmt: skip
     pred = clf.predict(X)
@@ -77,7 +70,7 @@ def cmd_faces_eval(args) -> int:
     confused = sorted({(int(a), int(b)) for a, b in zip(y, pred) if a != b})
     s = {"robot": robot.name, "terrain": repr(terrain), "samples": len(y), "accuracy": acc, "confusions": confused,
          "thesis_accuracy_flat": 1.0}  # fmt: skip
-    _write(out, "summary.json", s)
+    write_json(out / "summary.json", s)
     print(f"{robot.name} on {terrain.name}: face accuracy {acc:.1%} over {len(y)} poses (thesis, flat: 100 %)")
     if confused:
         print(f"  confused (true, predicted): {confused[:10]}")
@@ -86,8 +79,6 @@ def cmd_faces_eval(args) -> int:
 
 # ---- stepwise / steering ----------------------------------------------------------------------
 def _stepwise_setup(args, robot, out):
-    from superball.control.stepwise import load_configs, load_timing
-    from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 
     if args.search:
         res = search_all(robot, SearchSettings(seed=args.seed), progress=not args.quiet)
@@ -96,7 +87,7 @@ def _stepwise_setup(args, robot, out):
         tim = choose_timing(robot, configs, clf, progress=not args.quiet)
         res["timing"] = {k: tim[k] for k in ("move_time", "relax_time", "within_limit")}
         res["timing_grid"] = tim["grid"]
-        _write(out, "configurations.json", res)
+        write_json(out / "configurations.json", res)
         return configs, res["timing"], clf, res
     configs = load_configs(args.configs, robot)
     timing = load_timing(args.configs)
@@ -121,13 +112,9 @@ def _plot_paths(paths: dict, path: Path, title: str) -> None:
 
 
 def cmd_stepwise(args) -> int:
-    from superball.control.episode import run_controller
-    from superball.control.stepwise import StepwiseController
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
-    out = _begin(args)
+    out = begin(args.out, args)
     configs, timing, clf, search = _stepwise_setup(args, robot, out)
     move = args.move_time if args.move_time is not None else timing["move_time"]
     relax = args.relax_time if args.relax_time is not None else timing["relax_time"]
@@ -145,7 +132,7 @@ def cmd_stepwise(args) -> int:
     if search:
         s["search"] = [{k: c[k] for k in ("face", "target", "tip_time", "peak_tension", "evaluations", "success")}
                        for c in search["configurations"]]  # fmt: skip
-    _write(out, "summary.json", s)
+    write_json(out / "summary.json", s)
     np.savetxt(out / "com_path.csv", res.path, delimiter=",", header="x_m,y_m,z_m", comments="")
     _plot_paths({"stepwise": res.path}, out / "com_path.png",
                 f"{robot.name} stepwise: {res.speed_m_per_min:.2f} m/min")  # fmt: skip
@@ -159,14 +146,9 @@ def cmd_stepwise(args) -> int:
 
 
 def cmd_rolling(args) -> int:
-    from superball.control.episode import run_controller
-    from superball.control.rolling import RollingController, load_rolling
-    from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
-    out = _begin(args)
+    out = begin(args.out, args)
     search = None
     if args.search:
         settings = RollingSearch(duration=args.search_duration, popsize=args.popsize, generations=args.generations,
@@ -194,7 +176,7 @@ def cmd_rolling(args) -> int:
          "thesis_stepwise_m_per_min": THESIS_STEPWISE, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M}  # fmt: skip
     if search:
         s["search"] = {k: search[k] for k in ("best_m_per_min", "best_speeds_m_per_min", "settings", "wall_s")}
-    _write(out, "summary.json", s)
+    write_json(out / "summary.json", s)
     _plot_paths({f"start face {f}": r.path for f, r in zip(ring, runs)}, out / "com_path.png",
                 f"{robot.name} face-triggered rolling: {s['mean_m_per_min']:.2f} m/min")  # fmt: skip
     if search:
@@ -224,13 +206,9 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
 
 
 def cmd_steer(args) -> int:
-    from superball.control.episode import run_controller
-    from superball.control.stepwise import StepwiseController, steering_sides
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(args.robot)
-    out = _begin(args)
+    out = begin(args.out, args)
     configs, timing, clf, _ = _stepwise_setup(args, robot, out)
     sim = Simulator(robot)
 
@@ -255,7 +233,7 @@ def cmd_steer(args) -> int:
         s[k] = {"distance_m": r.distance, "heading_change_deg": dpsi, "heading_change_deg_per_m": per_m,
                 "left_of_straight_m": float(heading[0] * end[1] - heading[1] * end[0]),
                 "peak_tension_N": r.peak_tension, "unstable": r.error}  # fmt: skip
-    _write(out, "summary.json", s)
+    write_json(out / "summary.json", s)
     _plot_paths({k: r.path for k, r in runs.items()}, out / "steering.png",
                 f"{robot.name}: flank squeeze {args.squeeze:g} m (Fig. 6.4)")  # fmt: skip
     print(
@@ -271,11 +249,9 @@ def cmd_steer(args) -> int:
 
 # ---- crater / co-evolution ----------------------------------------------------------------------------
 def cmd_crater(args) -> int:
-    from superball.learning.crater import THESIS, CraterConfig, run_study
-
     cfg = CraterConfig(args.robot, args.radius, args.depth, args.wall_angle, args.escape, args.duration, args.gen0,
                        args.perturbations, args.spread, args.compare, 0.5, args.cma_popsize, args.cma_budget, args.seed)  # fmt: skip
-    out = _begin(args, crater=asdict(cfg))
+    out = begin(args.out, args, crater=asdict(cfg))
     t0 = time.perf_counter()
     try:
         s = run_study(cfg, out, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
@@ -304,11 +280,9 @@ def cmd_crater(args) -> int:
 
 
 def cmd_coevolve(args) -> int:
-    from superball.learning.coevolution import THESIS_DISTANCE, CoevoConfig, run
-
     cfg = CoevoConfig(args.robot, args.n_sub, args.period, args.population, args.replace, args.evaluations,
                       args.generations, args.duration, args.mutation, not args.sampled_peak, args.seed)  # fmt: skip
-    out = _begin(args, coevolve=asdict(cfg))
+    out = begin(args.out, args, coevolve=asdict(cfg))
     try:
         s = run(cfg, out, resume=args.resume, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
     except KeyboardInterrupt:
@@ -337,14 +311,12 @@ def cmd_coevolve(args) -> int:
 
 
 def cmd_table61(args) -> int:
-    from superball.experiments.table61 import AVAILABLE, run_table
-
     policies = {"mdgps_full_6": args.policy_full, "mdgps_limited_6": args.policy_limited,
                 "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy}  # fmt: skip
     given = [k for k, v in policies.items() if v]
     ctls = [c for c in args.controllers.split(",") if c] if args.controllers else [*AVAILABLE, *given]
     conds = [c.strip() for c in args.conditions.split(",")] if args.conditions else None
-    out = _begin(args)
+    out = begin(args.out, args)
     try:
         s = run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet,
                       policies=policies, safety=args.safety)  # fmt: skip

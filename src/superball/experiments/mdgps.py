@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from superball.control.policies import evaluate_policy
 from superball.errors import UserError
+from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
+from superball.experiments.signals import signals_figure
+from superball.io.runfolder import write_json
+from superball.learning.mdgps.train import TrainConfig, train
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M, TABLE_6_1
 
 
 def cmd_train(args) -> int:
-    from superball.learning.mdgps.train import TrainConfig, train
-
     cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
                       samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
@@ -49,16 +51,15 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from superball.control.policies import evaluate_policy
-    from superball.experiments.signals import signals_figure
 
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
                           args.open_loop, args.seed, args.safety)  # fmt: skip
+    folder = Path(args.out) if args.out else Path(args.policy).parent
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(res, indent=1))
-    fig = Path(args.figure or Path(args.policy).with_name(Path(args.policy).stem + "_signals.png"))
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json(folder / "eval.json", res)
+    fig = Path(args.figure) if args.figure else folder / (Path(args.policy).stem + "_signals.png")
     signals_figure(args.policy, args.robot, fig, safety=args.safety, seed=args.seed)
     mode = "open-loop mean actions" if args.open_loop else "closed loop"
     print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "
@@ -84,8 +85,6 @@ def _thesis_line(noise: float) -> str:
 
 
 def cmd_gap(args) -> int:
-    from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
-
     p = Perturbation(args.friction, args.rolling_friction, args.mass_scale, args.motor_speed, args.lag,
                      args.packet_loss, args.sensor_noise)  # fmt: skip
     ctls = [c.strip() for c in args.controllers.split(",") if c.strip()]

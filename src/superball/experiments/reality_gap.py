@@ -26,9 +26,17 @@ import numpy as np
 
 from superball.choices import GAP_CONTROLLERS
 from superball.control.base import Controller, as_controller
+from superball.control.episode import run_controller
+from superball.control.policies import OpenLoop, load_policy_controller
+from superball.control.safety import index_tag
 from superball.errors import UserError
+from superball.experiments.table61 import stepwise_controller
 from superball.io.figures import paths_figure
+from superball.model import get_robot
 from superball.parallel import run_tasks
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import Flat
 from superball.sensors.corrupt import CommandLink
 from superball.thesis import HARDWARE_M
 
@@ -124,9 +132,6 @@ class GapTrial:
 
 
 def _simulator(robot, p: Perturbation | None):
-    from superball.physics.mjcf import Variant, World
-    from superball.physics.mujoco_sim import Simulator
-    from superball.physics.terrain import Flat
 
     if p is None:
         return Simulator(robot)
@@ -138,10 +143,6 @@ def _simulator(robot, p: Perturbation | None):
 
 def run_gap_trial(spec: GapTrial) -> dict:
     """Distance [m], path every 1 s, peak tension [N] and lost commands of one trial."""
-    from superball.control.episode import run_controller
-    from superball.control.policies import OpenLoop, load_policy_controller
-    from superball.experiments.table61 import stepwise_controller
-    from superball.model import get_robot
 
     if spec.controller not in CONTROLLERS:
         raise UserError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
@@ -178,8 +179,6 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                     perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
                     workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
-    from superball.control.policies import load_policy_controller
-    from superball.model import get_robot
 
     if not Path(policy).is_file():
         raise FileNotFoundError(f"policy file {policy}: no such file")
@@ -193,7 +192,6 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
         raise UserError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    from superball.control.safety import index_tag
 
     tag = json.dumps([str(policy), asdict(perturbation), duration, str(safety)], sort_keys=True)
     tag += index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any

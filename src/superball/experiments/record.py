@@ -23,8 +23,11 @@ from tqdm import tqdm
 
 from superball.choices import RECORD_SCENARIOS
 from superball.control.base import Stateless
+from superball.control.registry import make_controller
 from superball.errors import UserError
 from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
+from superball.model import get_robot
+from superball.physics.mujoco_sim import Simulator
 from superball.sensors.imu import EncoderModel, ImuArray, ImuModel
 from superball.sensors.uwb import RangingNoise, UWBNetwork, default_anchors
 
@@ -129,9 +132,6 @@ def _segments(cfg: RecordConfig, rng, half_extent: np.ndarray) -> list[dict]:
 
 def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None = None, progress: bool = True) -> dict:
     """Simulate ``cfg`` and write the sensor log to ``path``. Returns a summary dict."""
-    from superball.control.registry import make_controller
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(cfg.robot)
     anchors = default_anchors() if anchors is None else np.asarray(anchors, float).reshape(-1, 3)

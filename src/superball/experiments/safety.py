@@ -8,12 +8,23 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.policies import policy_controller
+from superball.control.safety import (
+    SafeActionIndex,
+    SafetyModel,
+    build_database,
+    load_database,
+    manifest_file,
+    parse_safety,
+)
 from superball.errors import UserError
+from superball.io.runfolder import write_json
+from superball.model import get_robot
+from superball.physics.mujoco_sim import Simulator
+from superball.specs import float_list
 
 
 def cmd_build(args) -> int:
-    from superball.control.safety import build_database
-    from superball.model import get_robot
 
     robot = get_robot(args.robot)
     try:
@@ -29,8 +40,6 @@ def cmd_build(args) -> int:
 
 
 def _load(args):
-    from superball.control.safety import SafeActionIndex, SafetyModel, load_database
-    from superball.model import get_robot
 
     robot = get_robot(args.robot)
     data, manifest = load_database(args.database, robot)
@@ -113,10 +122,9 @@ def cmd_bench(args) -> int:
     for k, Q in sets.items():
         print(f"  {s[f'query_us_{k}']:5.1f} us, recall {s[f'recall_{k}']:.4f}: {len(Q)} {what[k]}")
     if args.out:
-        Path(args.out).write_text(json.dumps(s, indent=1))
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        write_json(Path(args.out) / "bench.json", s)
     if args.save:
-        from superball.control.safety import manifest_file, parse_safety
-
         mf = manifest_file(parse_safety(args.database)[0])
         manifest = json.loads(mf.read_text())
         manifest["index"] = ({"kind": "hnsw", "M": args.M, "ef": args.ef, "ef_construction": args.ef_construction}
@@ -130,15 +138,9 @@ def cmd_queries(args) -> int:
     """Record what the safety layer is asked in use: each policy's commands that fail the exact check."""
     from threadpoolctl import threadpool_limits
 
-    from superball.control.policies import policy_controller
-    from superball.control.safety import SafetyModel, load_database
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
-
     robot = get_robot(args.robot)
     _, manifest = load_database(args.database, robot)
     model = SafetyModel(robot, manifest["limit_N"])
-    from superball.specs import float_list
 
     noises = float_list(args.noise, "--noise", "0.1,0.2 (shares of the observation range)")
     sim, ring = Simulator(robot), list(robot.meta.get("ring") or [None])
@@ -160,9 +162,13 @@ def cmd_queries(args) -> int:
                     total += len(M)
                     Q.append(M[~model.is_safe(M)])
     Q = np.concatenate(Q)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    np.save(args.out, Q)
+    path = Path(args.out) / "policy_queries.npy"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as f:
+        np.save(f, Q)
+    tmp.replace(path)
     print(f"{len(Q)} of {total} commands ({len(Q) / max(total, 1):.1%}) of {len(args.policy)} policies at input noise "
-          f"{noises} failed the exact check; saved to {args.out} ({time.perf_counter() - t0:.0f} s). "
-          f"Time the lookup on them: superball safety bench --policy-queries {args.out}")  # fmt: skip
+          f"{noises} failed the exact check; saved to {path} ({time.perf_counter() - t0:.0f} s). "
+          f"Time the lookup on them: superball safety bench --policy-queries {path}")  # fmt: skip
     return 0

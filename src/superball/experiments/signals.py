@@ -6,14 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.policies import load_policy_controller
+from superball.io.figures import pyplot
+from superball.model import get_robot
+from superball.physics.mujoco_sim import Simulator
+
 
 def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=None, seed: int = 0) -> dict:
     """Fig. 6.11: a policy's motor commands against the bar-axis accelerometer readings it acts on,
     over ``duration`` [s] of one normal-condition trial from the first ring face; writes ``out`` (PNG)."""
-    from superball.control.policies import load_policy_controller
-    from superball.io.figures import pyplot
-    from superball.model import get_robot
-    from superball.physics.mujoco_sim import Simulator
 
     robot = get_robot(robot_name)
     sim = Simulator(robot)

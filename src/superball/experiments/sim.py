@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -13,6 +11,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.control import make_controller
+from superball.control.safety import safe_wrapper
+from superball.io.figures import pyplot
+from superball.io.mcap_log import RunLog
+from superball.io.runfolder import meta, write_json
+from superball.io.video import VideoWriter
 from superball.model import Tensegrity
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
@@ -44,32 +47,18 @@ class RunConfig:
     extra: dict = field(default_factory=dict)
 
 
-def _meta() -> dict:
-    import mujoco
-
-    try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).parent).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        sha = ""
-    return {"git_sha": sha, "mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version()}
-
-
 def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant, cfg: RunConfig,
              out: str | Path, progress: bool = True) -> dict:  # fmt: skip
     """Run ``cfg.controller`` on ``robot`` for ``cfg.duration`` s; write the run folder; return the summary.
 
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
     """
-    from superball.io.mcap_log import RunLog
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sim = Simulator(robot, terrain, world, variant)
     controller = make_controller(cfg.controller, sim.robot)
     if cfg.safety:
-        from superball.control.safety import safe_wrapper
-
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
               "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
@@ -79,8 +68,6 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     coms, faces, peak, error, interrupted = [state.com], [state.bottom_face], 0.0, None, False
     video = None
     if cfg.video:
-        from superball.io.video import VideoWriter
-
         video = VideoWriter(out / "video.mp4", sim, fps=int(round(1 / sim.control_dt)))
     t0 = time.perf_counter()
     with RunLog(out / "log.mcap", sim) as log:
@@ -107,8 +94,8 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     wall = time.perf_counter() - t0
     coms = np.array(coms)
     summary = _summary(robot, sim, coms, faces, peak, wall, error, interrupted)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "meta.json").write_text(json.dumps({**_meta(), "wall_time_s": wall}, indent=2))
+    write_json(out / "summary.json", summary, indent=2)
+    write_json(out / "meta.json", {**meta(), "wall_time_s": wall}, indent=2)
     plot_com_path(coms, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
     return summary
 
@@ -137,7 +124,6 @@ def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> dict:
 
 def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
     """PNG of the centre-of-mass path in the ground plane, (n, 3) [m]."""
-    from superball.io.figures import pyplot
 
     plt = pyplot()
 

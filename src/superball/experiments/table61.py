@@ -26,8 +26,20 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.episode import run_controller
+from superball.control.policies import OpenLoop, load_policy_controller
+from superball.control.rolling import RollingController, load_rolling
+from superball.control.safety import index_tag, load_database, parse_safety
+from superball.control.stepwise import StepwiseController, load_configs, load_timing
 from superball.errors import UserError
+from superball.estimation.faces import default_classifier
+from superball.experiments.signals import signals_figure
+from superball.io.figures import paths_figure
+from superball.model import get_robot
 from superball.parallel import run_tasks
+from superball.physics.mjcf import Variant, World
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import terrain_from_spec
 from superball.thesis import TABLE_6_1
 
 COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise", "rolling")
@@ -91,11 +103,6 @@ class TrialSpec:
 
 def run_trial(spec: TrialSpec) -> dict:
     """Run one trial; returns distance [m], progress along the roll [m], peak tension [N], path every 1 s."""
-    from superball.control.episode import run_controller
-    from superball.model import get_robot
-    from superball.physics.mjcf import Variant, World
-    from superball.physics.mujoco_sim import Simulator
-    from superball.physics.terrain import terrain_from_spec
 
     if spec.controller not in AVAILABLE and spec.policy is None:
         raise UserError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
@@ -115,8 +122,6 @@ def run_trial(spec: TrialSpec) -> dict:
     elif spec.controller == "rolling":
         ctrl = rolling_controller(robot, spec.seed)
     else:
-        from superball.control.policies import OpenLoop, load_policy_controller
-
         ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
                                       safety=spec.safety)  # fmt: skip
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
@@ -129,16 +134,12 @@ def run_trial(spec: TrialSpec) -> dict:
 def stepwise_controller(robot, seed: int):
     """The hand-engineered column: the stepwise controller with the packaged configurations and the
     default face classifier (trained once per process)."""
-    from superball.control.stepwise import StepwiseController, load_configs, load_timing
-    from superball.estimation.faces import default_classifier
 
     return StepwiseController(robot, load_configs(None, robot), default_classifier(robot), **load_timing(), seed=seed)
 
 
 def rolling_controller(robot, seed: int):
     """Our extra column: the face-triggered rolling gait (packaged configurations, the same classifier)."""
-    from superball.control.rolling import RollingController, load_rolling
-    from superball.estimation.faces import default_classifier
 
     return RollingController(robot, load_rolling(None, robot), default_classifier(robot), seed=seed)
 
@@ -151,11 +152,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
     database folder from ``superball safety build``: the learned columns (and the open-loop replay
     of their actions) run behind the safety layer."""
-    from superball.control.safety import index_tag, parse_safety
 
     if safety is not None:
-        from superball.control.safety import load_database
-
         load_database(safety)  # a clear error now rather than in every worker
         safety = str(safety)
     policies = {k: str(v) for k, v in (policies or {}).items() if v}
@@ -217,7 +215,6 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
     (out / "table61.md").write_text(format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
-    from superball.experiments.signals import signals_figure
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
         if col != "open_loop_mean" and col in controllers:
@@ -241,7 +238,6 @@ def format_table(table: dict) -> str:
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
-    from superball.io.figures import paths_figure
 
     conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
     groups = {c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in conds}

@@ -22,8 +22,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
+from superball.io.figures import pyplot
+from superball.io.runfolder import guard
 from superball.landing.drop import DropConfig, drop_test
 from superball.model.structure import Tensegrity
+from superball.model.topology import faces
 from superball.parallel import run_tasks
 
 
@@ -56,7 +59,6 @@ def first_contact_kind(robot: Tensegrity, quat_wxyz) -> str:
 
 
 def _feature_directions(robot: Tensegrity):
-    from superball.model.topology import faces
 
     pos = robot.node_positions - robot.node_positions.mean(axis=0)
     fs = faces(robot)
@@ -158,18 +160,8 @@ def orientation_map(robot: Tensegrity, n: int = 2000, seed: int = 0, config: Dro
 
 def _check_resume(folder: Path, robot: Tensegrity, n: int, seed: int, cfg: DropConfig) -> None:
     """Refuse to mix results of a different study into an existing checkpoint."""
-    import json
-
-    folder.mkdir(parents=True, exist_ok=True)
     ident = {"robot": robot.name, "robot_source": robot.source, "count": n, "seed": seed, "drop": asdict(cfg)}
-    path = folder / "study.json"
-    if path.exists():
-        old = json.loads(path.read_text())
-        if old != ident:
-            diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
-            raise UserError(f"{path}: this folder holds a different study {diff}; use a new --out folder")
-    else:
-        path.write_text(json.dumps(ident, indent=2))
+    guard(folder, ident, "a different study (landing orientations)")
 
 
 def write_csv(result: MapResult, path: str | Path) -> None:
@@ -185,7 +177,6 @@ def write_csv(result: MapResult, path: str | Path) -> None:
 
 def plot_map(result: MapResult, path: str | Path, title: str = "") -> None:
     """Mollweide map of landing directions coloured by peak G (safe ones black) + G histogram."""
-    from superball.io.figures import pyplot
 
     plt = pyplot()
     from matplotlib.colors import LogNorm

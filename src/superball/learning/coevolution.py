@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 
 from superball.control.gaits import StepSignals, length_bounds, save_policy
 from superball.errors import UserError
+from superball.io.figures import pyplot
 from superball.learning.executor import EpisodeJob, evaluate
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
@@ -234,7 +235,6 @@ def plot_curve(curve: list, path: Path) -> None:
     """Fig. 6.10: distance per generation and the rate of infeasible policies."""
     if not curve:
         return
-    from superball.io.figures import pyplot
 
     plt = pyplot()
 

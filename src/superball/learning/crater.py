@@ -28,6 +28,8 @@ import numpy as np
 from superball.control.gaits import SineClusters, equilateral_clusters, save_policy
 from superball.errors import UserError
 from superball.extras import require
+from superball.io.figures import pyplot
+from superball.io.runfolder import guard
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
@@ -117,15 +119,7 @@ def _rates(outs: list[Outcome]) -> dict:
 def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ray_address: str | None = None,
               progress: bool = True) -> dict:  # fmt: skip
     """Run the whole study into ``out`` (resumable) and return the summary (also ``summary.json``)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    ident = {"study": "crater", **asdict(cfg)}
-    guard = out / "study.json"
-    if guard.exists() and json.loads(guard.read_text()) != ident:
-        raise UserError(
-            f"{out} holds a crater study with other settings ({guard}); use a new --out or the same options"
-        )
-    guard.write_text(json.dumps(ident, indent=1))
+    out = guard(out, {"study": "crater", **asdict(cfg)}, "a crater study")
     robot = get_robot(cfg.robot)
     clusters = equilateral_clusters(robot)
     n_par = 4 * len(clusters)
@@ -220,7 +214,6 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
 
 def plot_study(gen0, gen1, full, half, cma_outs, cfg: CraterConfig, path: Path) -> None:
     """Histograms of displacement per generation (Fig. 6.7), full vs half (Fig. 6.8), CMA-ES curve."""
-    from superball.io.figures import pyplot
 
     plt = pyplot()
 

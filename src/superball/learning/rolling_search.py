@@ -13,10 +13,14 @@ import numpy as np
 
 from superball.control.episode import run_controller
 from superball.control.rolling import DETECT, RollingController
+from superball.control.safety import SafetyModel
 from superball.control.stepwise import load_configs
 from superball.errors import UserError
+from superball.estimation.faces import default_classifier
 from superball.extras import require
 from superball.model.structure import Tensegrity
+from superball.parallel import pool_context
+from superball.physics.mujoco_sim import Simulator
 
 #: one simulator per worker process and robot name (a simulator takes ~0.1 s to build)
 _SIMS: dict = {}
@@ -59,8 +63,6 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
     """Run the rolling controller (bottom face from ``detect``) from each ring-face index in ``starts``
     for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
     and any instability."""
-    from superball.estimation.faces import default_classifier
-    from superball.physics.mujoco_sim import Simulator
 
     if robot.name not in _SIMS:  # one simulator per process and robot
         _SIMS[robot.name] = Simulator(robot)
@@ -94,9 +96,6 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
 
     cma = require("cma", "learning")
     from tqdm.auto import tqdm
-
-    from superball.control.safety import SafetyModel
-    from superball.parallel import pool_context
 
     ring = [int(f) for f in robot.meta.get("ring") or ()]
     if len(ring) == 0:

@@ -18,7 +18,7 @@ from superball.errors import UserError
 from superball.model.net import Net
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, bottom_face, face_normals, faces
-from superball.physics.mjcf import Variant, World, build_mjcf, rod_frame_quat
+from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, build_mjcf, rod_frame_quat
 from superball.physics.terrain import Flat, Terrain
 
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
@@ -94,7 +94,6 @@ class Simulator:
         self.robot = robot.scaled_mass(self.variant.mass_scale) if self.variant.mass_scale != 1.0 else robot
         self.control_dt = control_dt
         self.n_sub = substeps(control_dt, self.world.physics_dt)
-        from superball.physics.mjcf import ACCELEROMETER_MODELS
 
         if self.world.accelerometer not in ACCELEROMETER_MODELS:
             raise UserError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")

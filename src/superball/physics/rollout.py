@@ -14,6 +14,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.model.structure import Tensegrity
+from superball.parallel import pool_context
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain
@@ -134,7 +135,6 @@ def rollout(spec: SimSpec, episodes: list[Episode], workers: int | None = None,
         bar.close()
         return out
     chunk = max(1, len(episodes) // (workers * 8))
-    from superball.parallel import pool_context
 
     with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context()) as pool:
         out = []

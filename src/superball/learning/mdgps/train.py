@@ -31,6 +31,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from superball.control.policies import evaluate_policy
+from superball.control.registry import make_controller
+from superball.control.safety import load_database, safe_wrapper
 from superball.errors import UserError
 from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
@@ -156,8 +159,6 @@ class TrainConfig:
             raise UserError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
                              "'policy:PATH'")  # fmt: skip
         if self.safety is not None:
-            from superball.control.safety import load_database
-
             load_database(self.safety)  # a clear error now: not a database folder
         if not 0.0 <= self.eval_noise < 1.0:
             raise UserError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
@@ -182,8 +183,6 @@ def _seed_controller(cfg: TrainConfig, robot):
     """The seed controller ``cfg.init`` (stepwise, rolling, rolling-state or policy:PATH), built once per process."""
     key = (cfg.init, robot.name)
     if key not in _SEEDS:
-        from superball.control.registry import make_controller
-
         _SEEDS[key] = make_controller("rolling:detect=state" if cfg.init == "rolling-state" else cfg.init, robot)
     return _SEEDS[key]
 
@@ -273,7 +272,6 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
 
 def _evaluate(out: Path, cfg: TrainConfig, policy: MLPPolicy, env, it: int, history: list) -> dict:
     """The global policy's distance in ``cfg.eval_trials`` normal-condition 60 s trials (m per 60 s)."""
-    from superball.control.policies import evaluate_policy
 
     tmp = policy.save(out / "policy_eval.tmp.npz", info=_policy_info(cfg, env))
     try:
@@ -397,8 +395,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
     env.inherited_env_steps = 0
     if cfg.safety:
-        from superball.control.safety import safe_wrapper
-
         env.safety = safe_wrapper(None, env.sim.robot, cfg.safety)
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)

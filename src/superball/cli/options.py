@@ -1,0 +1,58 @@
+"""Command-line options generated from a config dataclass (:mod:`superball.experiments.configs`).
+
+A field ``name: T = opt(default, help, ...)`` becomes ``--name`` (``bool``: a switch; ``tuple``: a
+repeatable option; a positional field: an argument); the help gets the default appended unless it
+names one itself. :func:`config_from` turns the parsed options back into the config, which checks them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import MISSING, fields
+
+from superball.experiments.configs import option_name
+
+_TYPES = {"int": int, "float": float, "str": str}
+
+
+def _base_type(annotation: str) -> str:
+    return annotation.replace(" | None", "").replace("None | ", "").strip()
+
+
+def _help(f) -> str:
+    text = f.metadata["help"]
+    if "default:" in text or f.default is MISSING or f.type == "bool":
+        return text
+    d = f.default
+    shown = "none" if d is None else ("none" if d == () else (f"{d:g}" if isinstance(d, float) else d))
+    return f"{text} (default: {shown})"
+
+
+def add_options(p: argparse.ArgumentParser, cls) -> None:
+    """Add one option per field of the config class ``cls`` to ``p``."""
+    for f in fields(cls):
+        m, kind = f.metadata, _base_type(f.type)
+        if m.get("positional"):
+            p.add_argument(f.name, help=m["help"], metavar=m.get("metavar") or f.name.upper())
+            continue
+        kw: dict = {"dest": f.name, "help": _help(f)}
+        if kind == "bool":
+            kw["action"] = "store_true"
+        elif kind.startswith("tuple"):
+            kw.update(action="append", default=None)
+        else:
+            kw.update(type=_TYPES[kind], default=f.default)
+        if m.get("choices"):
+            kw["choices"] = m["choices"]
+        if m.get("metavar"):
+            kw["metavar"] = m["metavar"]
+        p.add_argument(option_name(f), **kw)
+
+
+def config_from(cls, args: argparse.Namespace):
+    """The config ``cls`` of the parsed ``args`` (repeatable options as tuples); its checks run."""
+    values = {}
+    for f in fields(cls):
+        v = getattr(args, f.name)
+        values[f.name] = tuple(v or ()) if _base_type(f.type).startswith("tuple") else v
+    return cls(**values)

@@ -1,0 +1,716 @@
+"""Every command's typed configuration: one frozen dataclass per command, fields with unit and default.
+
+The command line is generated from these classes (:mod:`superball.cli.options`): a field becomes the
+option ``--field-name`` (or the ``flag`` of its metadata), its ``help`` the option's help with the
+default appended. Importing this module is cheap (no numpy, no MuJoCo), so ``--help`` stays fast.
+Values are checked when a config is made: numbers finite, counts and workers >= 1, choices among
+the allowed, with a message naming the option, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, field, fields
+
+from superball.errors import UserError
+
+
+def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | None = None,
+        positional: bool = False, minimum: float | None = None, above: float | None = None):  # fmt: skip
+    """A config field: its default and, as metadata, the command-line help (unit included) and checks.
+
+    Args:
+        default: the default (None for a positional argument, which has none).
+        help: what the option does, with its unit; the default is appended on the command line.
+        flag: the option's name when it is not ``--field-name``.
+        choices: allowed values; metavar: the placeholder in ``--help``.
+        positional: a positional argument (a file) instead of an option.
+        minimum / above: the value must be >= ``minimum`` / > ``above`` (None: no bound).
+    """
+    meta = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "positional": positional,
+            "minimum": minimum, "above": above}  # fmt: skip
+    if positional:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def option_name(f) -> str:
+    """The command-line name of a config field."""
+    return f.metadata.get("flag") or ("--" + f.name.replace("_", "-"))
+
+
+def check(config) -> None:
+    """Refuse a config whose values are not finite, out of range or not among the choices."""
+    for f in fields(config):
+        v, m = getattr(config, f.name), f.metadata
+        name = f.name if m.get("positional") else option_name(f)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise UserError(f"{name} {v!r}: must be a finite number")
+        if v is None or isinstance(v, bool):
+            continue
+        if m.get("choices") and v not in m["choices"]:
+            raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
+        if m.get("minimum") is not None and isinstance(v, (int, float)) and v < m["minimum"]:
+            raise UserError(f"{name} {v!r}: must be >= {m['minimum']:g}")
+        if m.get("above") is not None and isinstance(v, (int, float)) and v <= m["above"]:
+            raise UserError(f"{name} {v!r}: must be > {m['above']:g}")
+
+
+class Checked:
+    """Mixin: check the values when a config is made (see :func:`check`)."""
+
+    def __post_init__(self):
+        check(self)
+
+
+def required(cls) -> list[str]:
+    """The fields of a config class without a default (its positional arguments)."""
+    return [f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING]
+
+
+@dataclass(frozen=True)
+class WorldOptions(Checked):
+    """The robot, its terrain and the physics settings (``sim``, ``export-mjcf``, ``view``)."""
+
+    robot: str = opt(
+        "superball-v1", "built-in robot name (see `superball robots`) or a robot YAML file (default: superball-v1)"
+    )
+    rod_length: float | None = opt(None, "rod length [m] for the built-in 'probe' (default: 1.5)")
+    terrain: str = opt(
+        "flat",
+        "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg) (default: flat)",
+    )
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
+    physics_dt: float = opt(0.01, "physics step [s]; must divide the 0.1 s control period (default: 0.01)")
+    integrator: str = opt(
+        "Euler", "MuJoCo integrator (default: Euler)", choices=("Euler", "implicitfast", "implicit", "RK4")
+    )
+    mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot' (default: 1.0)")
+    dead_motor: tuple[str, ...] = opt(
+        (),
+        "make a motor dead: MODE held (locked at reset position), passive (nominal rest length) or slack (cable carries no tension); repeatable",
+        metavar="CABLE=MODE",
+    )
+    failed_end_cap: tuple[str, ...] = opt(
+        (), "end cap whose MTR failed (its motor goes passive); repeatable", metavar="NODE"
+    )
+
+
+@dataclass(frozen=True)
+class DropOptions(Checked):
+    """The probe, the impact and the drop simulation (``landing ...``)."""
+
+    robot: str = opt("probe", "built-in probe or a probe YAML file with a payload (default: probe)")
+    rod_length: float = opt(1.5, "probe rod length [m] (default: 1.5)")
+    outer_pretension: float = opt(2000.0, "probe outer-cable pretension [N] (not in the thesis; default: 2000)")
+    payload_pretension: float = opt(500.0, "probe payload-cable pretension [N] (not in the thesis; default: 500)")
+    speed: float = opt(15.0, "impact speed [m/s] (default: 15)")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
+    physics_dt: float = opt(0.00025, "MuJoCo step [s] (default: 0.00025)")
+    contact_timeconst: float = opt(0.001, "ground contact time constant [s], >= 2 x physics-dt (default: 0.001)")
+    friction: float = opt(1.0, "ground friction coefficient (default: 1.0)")
+    cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)")
+    g_limit: float = opt(25.0, "safe peak G load (default: 25)")
+    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)")
+
+
+@dataclass(frozen=True)
+class RobotsConfig(Checked):
+    """``superball robots``."""
+
+    yaml: str | None = opt(None, "print the explicit YAML description of built-in NAME instead", metavar="NAME")
+
+
+@dataclass(frozen=True)
+class ExportMjcfConfig(WorldOptions):
+    """``superball export-mjcf``."""
+
+    out: str = opt(
+        "runs/mjcf",
+        "run folder: writes DIR/model.xml; '-' prints the XML to stdout (default: runs/mjcf)",
+        metavar="DIR",
+    )
+
+
+@dataclass(frozen=True)
+class SimConfig(WorldOptions):
+    """``superball sim``."""
+
+    controller: str = opt(
+        "roll",
+        "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll)",
+    )
+    duration: float = opt(30.0, "simulated time [s] (default: 30)")
+    seed: int = opt(0, "seed for random reset choices (default: 0)")
+    face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
+    yaw: float = opt(0.0, "heading offset at reset [deg] (default: 0)")
+    out: str = opt("runs/sim", "run folder (default: runs/sim)", metavar="DIR")
+    video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
+    safety: str | None = opt(
+        None,
+        "safety database (superball safety build): only commands with static cable tensions below its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
+        metavar="DIR",
+    )
+    quiet: bool = opt(False, "no progress bars")
+
+
+@dataclass(frozen=True)
+class ViewConfig(WorldOptions):
+    """``superball view``."""
+
+
+@dataclass(frozen=True)
+class LandingXvalConfig(DropOptions):
+    """``superball landing xval``."""
+
+    rod_length: float = opt(2.0, "probe rod length [m] (default: 2)")
+    speed: float = opt(11.4, "impact speed [m/s] (default: 11.4)")
+    physics_dt: float = opt(5e-05, "MuJoCo step [s] (default: 5e-05)")
+    contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)")
+    out: str = opt("runs/landing-xval", "run folder (default: runs/landing-xval)", metavar="DIR")
+    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)")
+
+
+@dataclass(frozen=True)
+class LandingDropConfig(DropOptions):
+    """``superball landing drop``."""
+
+    out: str = opt("runs/landing-drop", "run folder (default: runs/landing-drop)", metavar="DIR")
+    orientation: str = opt(
+        "35,45",
+        "DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or quat:w,x,y,z (default: 35,45)",
+    )
+
+
+@dataclass(frozen=True)
+class LandingRodsConfig(DropOptions):
+    """``superball landing rods``."""
+
+    out: str = opt("runs/landing-rods", "run folder (default: runs/landing-rods)", metavar="DIR")
+    orientation: str = opt("35,45", "as for `landing drop` (default: 35,45)")
+    min: float = opt(1.0, "shortest rod [m] (default: 1.0)")
+    max: float = opt(4.0, "longest rod [m] (default: 4.0)")
+    step: float = opt(0.25, "rod-length step [m] (default: 0.25)")
+    lengths: str | None = opt(None, "explicit comma-separated rod lengths [m] (overrides min/max/step)")
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class LandingOrientationsConfig(DropOptions):
+    """``superball landing orientations``."""
+
+    rod_length: float = opt(4.0, "probe rod length [m] (default: 4)")
+    out: str = opt("runs/landing-orientations", "run folder (default: runs/landing-orientations)", metavar="DIR")
+    count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)")
+    seed: int = opt(0, "sampling seed (default: 0)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    ray: str | None = opt(
+        None, "run on a Ray cluster: 'auto', 'local' or ray://HOST:PORT (needs superball[cluster])", metavar="ADDRESS"
+    )
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class FacesTrainConfig(Checked):
+    """``superball faces train``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/faces", "run folder (default: runs/faces)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    samples: int = opt(20, "poses per face (default: 20)")
+    k: int = opt(3, "neighbours (default: 3)")
+    motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)")
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)")
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)")
+
+
+@dataclass(frozen=True)
+class FacesEvalConfig(Checked):
+    """``superball faces eval``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/faces-eval", "run folder (default: runs/faces-eval)", metavar="DIR")
+    quiet: bool = opt(False, "no progress bars")
+    seed: int = opt(7, "random seed of the test poses (default: 7)")
+    model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
+    terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
+    samples: int = opt(10, "poses per face (default: 10)")
+    position_range: float = opt(
+        8.0, "half-size of the square of random start positions on non-flat ground [m] (default: 8)"
+    )
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)")
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)")
+
+
+@dataclass(frozen=True)
+class StepwiseConfig(Checked):
+    """``superball stepwise``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/stepwise", "run folder (default: runs/stepwise)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
+    search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
+    classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
+    duration: float = opt(60.0, "simulated time [s] (default: 60)")
+    move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)")
+    relax_time: float | None = opt(None, "relax state [s] (default: from the configs)")
+
+
+@dataclass(frozen=True)
+class RollingConfig(Checked):
+    """``superball rolling``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/rolling", "run folder (default: runs/rolling)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    configs: str | None = opt(
+        None,
+        "rolling configuration file to run, or with --search to start the search from (default: the packaged v1 data; the search starts from the stepwise configurations)",
+    )
+    search: bool = opt(
+        False,
+        "search the configurations anew (CMA-ES from the stepwise ones or --configs; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)",
+    )
+    generations: int = opt(50, "CMA-ES generations (default: 50)")
+    popsize: int = opt(16, "CMA-ES candidates per generation (default: 16)")
+    search_duration: float = opt(
+        20.0, "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)"
+    )
+    detect: str = opt(
+        "classifier",
+        "bottom face from the accelerometer classifier (as deployed) or from the simulator's true state (privileged: the MDGPS seed --init rolling-state) (default: classifier)",
+        choices=("classifier", "state"),
+    )
+    resume: bool = opt(False, "continue the search saved in --out")
+    workers: int | None = opt(None, "processes for the search (default: all cores)")
+    classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
+    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)")
+
+
+@dataclass(frozen=True)
+class SteerConfig(Checked):
+    """``superball steer``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/steer", "run folder (default: runs/steer)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
+    search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
+    classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
+    duration: float = opt(60.0, "simulated time [s] (default: 60)")
+    squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)")
+
+
+@dataclass(frozen=True)
+class CraterStudyConfig(Checked):
+    """``superball crater``."""
+
+    robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
+    out: str = opt("runs/crater", "run folder (default: runs/crater)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    ray: str | None = opt(
+        None,
+        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
+        metavar="ADDRESS",
+    )
+    radius: float = opt(5.0, "crater rim radius [m] (default: 5)")
+    depth: float = opt(0.5, "crater depth [m] (default: 0.5)")
+    wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)")
+    escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)")
+    duration: float = opt(60.0, "episode length [s] (default: 60)")
+    gen0: int = opt(1000, "random policies in generation 0 (default: 1000)")
+    perturbations: int = opt(10, "generation-1 policies per success (default: 10)")
+    spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)")
+    compare: int = opt(100, "policies in the full vs half comparison (default: 100)")
+    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES (default: 16)")
+    cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)")
+
+
+@dataclass(frozen=True)
+class CoevolveConfig(Checked):
+    """``superball coevolve``."""
+
+    robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
+    out: str = opt("runs/coevolve", "run folder (default: runs/coevolve)", metavar="DIR")
+    seed: int = opt(0, "random seed (default: 0)")
+    quiet: bool = opt(False, "no progress bars")
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    ray: str | None = opt(
+        None,
+        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
+        metavar="ADDRESS",
+    )
+    n_sub: int = opt(5, "sub-intervals per period (default: 5)")
+    period: float = opt(4.0, "signal period [s] (default: 4)")
+    population: int = opt(10, "agents per actuator (default: 10)")
+    replace: int = opt(5, "agents replaced per generation (default: 5)")
+    evaluations: int = opt(50, "teams evaluated per generation (default: 50)")
+    generations: int = opt(100, "generations to run (default: 100)")
+    duration: float = opt(60.0, "episode length [s] (default: 60)")
+    mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)")
+    sampled_peak: bool = opt(
+        False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
+    )
+    resume: bool = opt(False, "continue the run in --out")
+
+
+@dataclass(frozen=True)
+class Table61Config(Checked):
+    """``superball table61``."""
+
+    out: str = opt("runs/table61", "run folder (default: runs/table61)", metavar="DIR")
+    controllers: str | None = opt(
+        None,
+        "comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, mdgps_limited_6, mdgps_limited_1, open_loop_mean (default: stepwise, rolling and every column given a policy)",
+    )
+    policy_full: str | None = opt(None, "policy.npz of column mdgps_full_6 (default: none)", metavar="FILE")
+    policy_limited: str | None = opt(None, "policy.npz of column mdgps_limited_6 (default: none)", metavar="FILE")
+    policy_limited_1: str | None = opt(None, "policy.npz of column mdgps_limited_1 (default: none)", metavar="FILE")
+    open_loop_policy: str | None = opt(
+        None, "policy whose normal-condition actions are replayed open loop (column open_loop_mean)", metavar="FILE"
+    )
+    safety: str | None = opt(
+        None,
+        "safety database (superball safety build): the learned columns run behind the safety layer, static cable tensions < its limit; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
+        metavar="DIR",
+    )
+    conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)")
+    trials: int = opt(5, "trials per cell (default: 5)")
+    duration: float = opt(60.0, "trial length [s] (default: 60)")
+    quiet: bool = opt(False, "no progress bar")
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    ray: str | None = opt(
+        None,
+        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
+        metavar="ADDRESS",
+    )
+
+
+@dataclass(frozen=True)
+class SafetyBuildConfig(Checked):
+    """``superball safety build``."""
+
+    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
+    out: str = opt("runs/safety", "database folder (default: runs/safety)", metavar="DIR")
+    rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)")
+    chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)")
+    limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)")
+    seed: int = opt(0, "random seed (default: 0)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    ray: str | None = opt(None, "build on Ray: 'auto', 'local' or an address", metavar="ADDRESS")
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class SafetyQueryConfig(Checked):
+    """``superball safety query``."""
+
+    robot: str = opt("superball-v1", "robot of the database (default: superball-v1)")
+    database: str = opt("runs/safety", "database folder (default: runs/safety)")
+    index: str = opt(
+        "hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)", choices=("hnsw", "ivf")
+    )
+    ef: int = opt(80, "HNSW candidates per search (default: 80)")
+    M: int = opt(16, "HNSW links per node (default: 16)")
+    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
+    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
+    motor_position: str | None = opt(None, "comma-separated motor positions [m]")
+
+
+@dataclass(frozen=True)
+class SafetyBenchConfig(Checked):
+    """``superball safety bench``."""
+
+    robot: str = opt("superball-v1", "robot of the database (default: superball-v1)")
+    database: str = opt("runs/safety", "database folder (default: runs/safety)")
+    index: str = opt(
+        "hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)", choices=("hnsw", "ivf")
+    )
+    ef: int = opt(80, "HNSW candidates per search (default: 80)")
+    M: int = opt(16, "HNSW links per node (default: 16)")
+    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
+    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
+    queries: int = opt(1000, "test queries (default: 1000)")
+    seed: int = opt(0, "random seed (default: 0)")
+    out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
+    policy_queries: str | None = opt(
+        None, "also time the commands recorded by superball safety queries (default: none)", metavar="NPY"
+    )
+    save: bool = opt(
+        False,
+        "record these index settings in the database (database.json, field 'index'): the safety layer of every --safety DIR then searches with them (default: off; without a record the layer uses HNSW M 16, ef 80)",
+    )
+
+
+@dataclass(frozen=True)
+class SafetyQueriesConfig(Checked):
+    """``superball safety queries``."""
+
+    policy: str = opt(None, "policy files (superball mdgps train)", positional=True)
+    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    database: str = opt("runs/safety", "database folder, for its tension limit (default: runs/safety)")
+    trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)")
+    duration: float = opt(60.0, "seconds per trial [s] (default: 60)")
+    noise: str = opt(
+        "0.1,0.2",
+        "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
+    )
+    seed: int = opt(0, "random seed (default: 0)")
+    out: str = opt("runs/safety", "run folder: writes DIR/policy_queries.npy", metavar="DIR")
+
+
+@dataclass(frozen=True)
+class RecordingConfig(Checked):
+    """``superball record``."""
+
+    robot: str = opt("superball-v1", "built-in robot or robot YAML file (default: superball-v1)")
+    scenario: str = opt(
+        "global",
+        "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field (default: global)",
+        choices=("global", "local", "calibration"),
+    )
+    duration: float = opt(30.0, "recording length [s] (default: 30)")
+    seed: int = opt(0, "noise, packet losses and starts (default: 0)")
+    hardware_seed: int = opt(0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)")
+    ranging: str = opt("broadcast", "UWB schedule (default: broadcast)", choices=("broadcast", "pairwise"))
+    rate: float = opt(15.0, "ranging cycle rate [Hz] (default: 15)")
+    sigma: float = opt(0.03, "range noise std [m] (default: 0.03)")
+    rejection: float = opt(0.5, "share of packets rejected, 0-0.9 (default: 0.5)")
+    start: str = opt("-3,-3", "X,Y start of the global run [m] (default: -3,-3)")
+    anchors: str | None = opt(
+        None,
+        "anchor positions [m]: JSON [[x, y, z], ...] or CSV x,y,z lines (default: 8 anchors over 91 m^2 at 0.2-2.5 m)",
+        metavar="FILE",
+    )
+    segment: float = opt(20.0, "length of each calibration segment [s] (default: 20)")
+    failed_imu: tuple[str, ...] = opt((), "end cap whose IMU reads nothing; repeatable", metavar="NODE")
+    out: str = opt("runs/record", "run folder: writes DIR/SCENARIO.mcap", metavar="DIR")
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class CalibrateConfig(Checked):
+    """``superball calibrate``."""
+
+    log: str = opt(None, "sensor log (.mcap) with a few minutes of motion", positional=True)
+    robot: str | None = opt(None, "robot (default: the one named in the log)")
+    period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s] (default: 0.5)")
+    no_measured: bool = opt(False, "ignore the log's hand-measured anchors (gauge from anchors 0-2)")
+    loss: str = opt("cauchy", "robust loss (default: cauchy)", choices=("cauchy", "soft_l1", "huber", "linear"))
+    max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages (default: 300)")
+    offsets: str = opt(
+        "module",
+        "offset model: module (o_ja = d_j + d_a, one antenna delay per device) or pair (one free offset per module-anchor pair, as in the thesis) (default: module)",
+        choices=("module", "pair"),
+    )
+    out: str | None = opt(
+        None, "run folder: writes DIR/LOGNAME.calibration.json (default: the log's own folder)", metavar="DIR"
+    )
+
+
+@dataclass(frozen=True)
+class EstimateConfig(Checked):
+    """``superball estimate``."""
+
+    log: str = opt(None, "sensor log (.mcap)", positional=True)
+    calibration: str | None = opt(
+        None, "calibration file from `superball calibrate`, or 'truth' for a simulated log's true values"
+    )
+    robot: str | None = opt(None, "robot (default: the one named in the log)")
+    setting: str = opt(
+        "full",
+        "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, 6 only) (default: full)",
+        choices=("full", "no_imu", "constant_offsets", "four_anchors"),
+    )
+    sigma_range: float = opt(0.03, "range noise std of the filter [m] (default: 0.03)")
+    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad) (default: 0.05)")
+    q_pos: float = opt(0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction (default: 0.02)")
+    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)] (default: 0.3)")
+    gate: float = opt(
+        4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating (default: 4)"
+    )
+    internal_dt: float = opt(0.005, "spring-mass model step [s] (default: 0.005)")
+    backend: str = opt("jax", "spring-mass backend (default: jax)", choices=("jax", "numpy"))
+    alpha: float = opt(0.0139, "UKF sigma-point spread (default: 0.0139, thesis)")
+    beta: float = opt(2.0, "UKF prior-distribution parameter (default: 2, thesis)")
+    kappa: float = opt(0.0, "UKF secondary scaling (default: 0, thesis)")
+    init: str = opt(
+        "rigid",
+        "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start) (default: rigid)",
+        choices=("rigid", "design"),
+    )
+    per_message: bool = opt(
+        False, "one update per fused 10 Hz message instead of one per ranging cycle at its own time"
+    )
+    out: str | None = opt(None, "run folder (default: runs/estimate/LOGNAME)", metavar="DIR")
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class EstimationStudyConfig(Checked):
+    """``superball estimation-study``."""
+
+    out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
+    seed: int = opt(0, "seed of the three recordings (default: 0)")
+    calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)")
+    local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)")
+    global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)")
+    quiet: bool = opt(False, "no progress bars")
+
+
+@dataclass(frozen=True)
+class MdgpsTrainConfig(Checked):
+    """``superball mdgps train``."""
+
+    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    obs: str = opt(
+        "limited",
+        "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles (default: limited)",
+        choices=("limited", "full"),
+    )
+    conditions: int = opt(6, "local policies in the chain (default: 6, one per ring face)")
+    steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)")
+    samples: int = opt(5, "rollouts per local policy and iteration (default: 5)")
+    iterations: int = opt(20, "MDGPS iterations (default: 20)")
+    independent: bool = opt(
+        False, "every local policy starts on the first ring face instead of where the previous one ended"
+    )
+    chains: int = opt(1, "sequential chains of --conditions local policies; chain j starts on ring face j (default: 1)")
+    ring_starts: bool = opt(
+        False, "condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies --independent)"
+    )
+    init: str = opt(
+        "stepwise",
+        "initial local policies: the commands of the stepwise controller, of the face-triggered rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) or of a policy file of another MDGPS run (policy:PATH, e.g. a full-observation policy seeding a limited one; its training steps count in the budget) along the chain, or nominal rest lengths (default: stepwise)",
+        metavar="{stepwise,rolling,rolling-state,nominal,policy:PATH}",
+    )  # type _init_spec
+    eval_every: int = opt(
+        0,
+        "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (default: 0, never)",
+        metavar="K",
+    )
+    eval_trials: int = opt(3, "trials per evaluation (default: 3)")
+    safety: str | None = opt(
+        None,
+        "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; DIR: nearest safe database action, ray:DIR: the command scaled towards nominal until safe; about 5 ms of exact check per step (default: none)",
+        metavar="DIR",
+    )
+    eval_noise: float = opt(
+        0.1,
+        "input noise of those trials, share of each observation's range (default: 0.1, Table 6.1's normal condition)",
+    )
+    pretrain: float = opt(
+        0.0,
+        "before iteration 0, regress the global policy on S seconds of the --init controller run closed loop from each chain's start face (its env steps count) [s] (default: 0, none)",
+        metavar="S",
+    )
+    init_std: float = opt(0.02, "initial exploration std of the local policies [m] (default: 0.02)")
+    anchor: str = opt(
+        "global",
+        "KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the previous local policy (ablation) (default: global)",
+        choices=("global", "local"),
+    )
+    sample_from: str = opt(
+        "local",
+        "roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy (on-policy) (default: local)",
+        choices=("local", "global"),
+    )
+    step_rule: str = opt(
+        "mdgps",
+        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs (the rule before this option) (default: mdgps)",
+        choices=("mdgps", "local"),
+    )
+    no_clean_anchor: bool = opt(
+        False,
+        "one global network, regressed on the noisy observations and linearised as the local policies' anchor (the runs before this option); by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations (default: off)",
+    )
+    init_from: str | None = opt(
+        None,
+        "start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a noise-free run continued with training noise; its env steps count towards the budget (default: none)",
+        metavar="RUN",
+    )
+    kl_step: float = opt(2.0, "initial KL bound per local policy (default: 2)")
+    noise: float = opt(
+        0.1,
+        "observation noise during training: std as a share of each observation's range (2 g for limited accelerations, stroke and angle ranges for full) (default: 0.1)",
+    )
+    dropout: float = opt(0.1, "probability that a reading holds its last value (default: 0.1)")
+    prior_tuples: int = opt(
+        1200,
+        "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200; runs before this option used 4000)",
+    )
+    epochs: int = opt(30, "MLP training epochs per iteration (default: 30)")
+    max_env_steps: int = opt(600000, "environment-step budget (default: 600000)")
+    seed: int = opt(0, "random seed (default: 0)")
+    out: str = opt("runs/mdgps", "run folder (default: runs/mdgps)", metavar="DIR")
+    resume: bool = opt(False, "continue the run in --out from its last iteration")
+    quiet: bool = opt(False, "no progress bar")
+
+
+@dataclass(frozen=True)
+class MdgpsEvalConfig(Checked):
+    """``superball mdgps eval``."""
+
+    policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
+    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    duration: float = opt(60.0, "trial length [s] (default: 60)")
+    trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)")
+    terrain: str = opt("flat", "terrain spec (default: flat)")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)")
+    noise: float = opt(
+        0.1,
+        "input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's normal condition (the thesis's training conditions) (default: 0.1)",
+    )
+    open_loop: bool = opt(False, "replay the policy's actions of each trial open loop")
+    seed: int = opt(0, "random seed (default: 0)")
+    safety: str | None = opt(
+        None,
+        "safety database (superball safety build): run the policy behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
+        metavar="DIR",
+    )
+    out: str | None = opt(
+        None,
+        "run folder: writes DIR/eval.json and the Fig. 6.11 plot (default: none; the plot goes next to the policy)",
+        metavar="DIR",
+    )
+    figure: str | None = opt(
+        None,
+        "Fig. 6.11 (motor commands against accelerometer readings, 20 s) here (default: POLICY_signals.png next to the policy)",
+    )
+
+
+@dataclass(frozen=True)
+class MdgpsRealityGapConfig(Checked):
+    """``superball mdgps reality-gap``."""
+
+    policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
+    trials: int = opt(3, "trials per controller, from the ring faces in turn (default: 3)")
+    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)")
+    controllers: str = opt(
+        "policy,open_loop,stepwise,policy_nominal",
+        "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",
+    )
+    friction: float = opt(0.7, "sliding friction coefficient, end caps on the ground (model 1.0) (default: 0.7)")
+    rolling_friction: float = opt(0.06, "rolling friction of the end caps [m] (model 0.04) (default: 0.06 m)")
+    mass_scale: float = opt(1.1, "multiple of the robot's mass (model 1) (default: 1.1)")
+    motor_speed: float = opt(0.8, "multiple of the motors' cable speed (model 1) (default: 0.8)")
+    lag: float = opt(0.1, "command latency [s], whole 0.1 s periods (model 0) (default: 0.1 s)")
+    packet_loss: float = opt(
+        0.1, "probability a 10 Hz sensor reading or motor command is lost (model 0) (default: 0.1)"
+    )
+    sensor_noise: float = opt(0.05, "extra input noise, share of the observation range (model 0) (default: 0.05)")
+    safety: str | None = opt(
+        None,
+        "run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
+        metavar="DIR",
+    )
+    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
+    quiet: bool = opt(False, "no progress bar")

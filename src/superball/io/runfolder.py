@@ -1,0 +1,88 @@
+"""Run folders: the one guard against mixing studies, atomic JSON files, and the run's metadata.
+
+Every study writes into one folder (``--out DIR``). :func:`guard` records what the folder holds
+(``study.json``) and refuses a rerun with other settings, so a resumed study never mixes results of
+two; :func:`write_json` replaces a file only once its new content is complete (a temporary file, then
+a rename), so a good file is never left half-written; :func:`meta` is the run's provenance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+from superball.errors import UserError
+
+GUARD = "study.json"
+
+
+def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically (NumPy scalars and arrays become numbers and lists)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=indent, default=_plain))
+    tmp.replace(path)
+    return path
+
+
+def _plain(v):
+    """JSON for what ``json`` cannot write: arrays as lists, other scalars (NumPy numbers) as floats, else text."""
+    if getattr(v, "ndim", 0) > 0:
+        return v.tolist()
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return str(v)
+
+
+def begin(out: str | Path, config, **extra) -> Path:
+    """Make the run folder ``out`` and write ``config.json`` (the config dataclass's fields and ``extra``)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = dataclasses.asdict(config) if dataclasses.is_dataclass(config) else dict(config)
+    write_json(out / "config.json", {**fields, **extra})
+    return out
+
+
+def guard(out: str | Path, ident: dict, what: str, hint: str = "use a new --out folder or the same options") -> Path:
+    """Make ``out`` and record ``ident`` in its ``study.json``; refuse a folder that holds a study with other settings.
+
+    Args:
+        out: the run folder.
+        ident: what makes the study the same (its name and every setting its results depend on).
+        what: the study in words, for the message ("a crater study").
+        hint: what the user should do instead.
+
+    Raises:
+        UserError: naming the folder, the settings that differ (theirs, yours) and ``hint``.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / GUARD
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            raise UserError(f"{path}: not a study record (corrupt JSON); {hint}") from None
+        if old != json.loads(json.dumps(ident, default=_plain)):
+            diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
+            raise UserError(f"{out} holds {what} with other settings {diff} (theirs, yours); {hint}")
+    write_json(path, ident)
+    return out
+
+
+def meta() -> dict:
+    """Provenance of a run: git SHA of the source tree (when there is one), library versions."""
+    import mujoco
+    import numpy as np
+
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return {"git_sha": sha, "mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version()}
