@@ -48,13 +48,13 @@ def test_versioned_names():
 
 def test_design_geometry_is_an_equilibrium(v1):
     """With 100 N in every cable the rods balance the nodes exactly (expanded octahedron)."""
-    from superball.model.validate import _rod_forces
+    from superball.model.validate import rod_forces
 
     pos = v1.node_positions
     pairs = cable_node_pairs(v1)
     cables = list(pairs)
     rods = [tuple(r) for r in v1.rod_node_index]
-    f_rod = _rod_forces(pos, cables, np.full(24, 100.0), rods)
+    f_rod = rod_forces(pos, cables, np.full(24, 100.0), rods)
     res = np.zeros((12, 3))
     for (a, b), f in zip(cables + rods, np.concatenate([np.full(24, 100.0), f_rod])):
         n = (pos[b] - pos[a]) / np.linalg.norm(pos[b] - pos[a])

@@ -32,7 +32,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="superball", description="SUPERball tensegrity toolkit.", epilog=SI)
     p.add_argument("--version", action="version", version=f"superball {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    groups: dict[str, argparse._SubParsersAction] = {}
+    groups: dict = {}  # group name -> its sub-parsers
     for e in ENTRIES:
         target = sub
         if len(e.command) == 2:

@@ -17,7 +17,7 @@ from scipy.optimize import minimize_scalar
 from superball.errors import UnknownName
 from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from superball.model.topology import icosahedron_geometry, v1_actuation_pattern
-from superball.model.validate import _rod_forces, validate
+from superball.model.validate import rod_forces, validate
 
 NODE_NAMES = tuple(f"n{i}" for i in range(12))
 
@@ -63,7 +63,9 @@ class IcosahedronParams:
             raise TensegrityError("icosahedron", "end_mass_fraction", self.end_mass_fraction, "must be in [0, 1]")
 
 
-def _icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str) -> Tensegrity:
+def icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str) -> Tensegrity:
+    """The 6-strut icosahedron of parameters ``p`` (the built-ins and the parametric YAML form build it);
+    ``actuated``: which cables carry a motor."""
     pos, rods, cables = icosahedron_geometry(p.rod_length)
     rod_objs = tuple(
         Rod(f"rod{k}", (NODE_NAMES[i], NODE_NAMES[j]), p.rod_mass, p.end_mass_fraction, p.rod_radius, p.cap_radius)
@@ -91,7 +93,7 @@ def _icosahedron(name: str, p: IcosahedronParams, actuated: str, description: st
 
 def superball_v1_r1() -> Tensegrity:
     """SUPERball v1 as built (2015): 1.7 m, 21 kg, 12 motors in the §6.1.1 pattern."""
-    return _icosahedron("superball-v1-r1", IcosahedronParams(), "v1", "SUPERball v1, 12 actuators (§4, A.1.2)")
+    return icosahedron("superball-v1-r1", IcosahedronParams(), "v1", "SUPERball v1, 12 actuators (§4, A.1.2)")
 
 
 def superball_v2_r1() -> Tensegrity:
@@ -109,7 +111,7 @@ def superball_v2_r1() -> Tensegrity:
         max_tension=1500.0,
         safe_tension=1500.0,
     )
-    return _icosahedron("superball-v2-r1", p, "all", "SUPERball v2, 24 actuators (Table 7.2)")
+    return icosahedron("superball-v2-r1", p, "all", "SUPERball v2, 24 actuators (Table 7.2)")
 
 
 def probe_r1(
@@ -150,7 +152,7 @@ def _probe_separation(length: float, outer: float, payload: float) -> float:
         pos_all = np.vstack([pos, np.zeros((1, 3))])
         members = list(cables) + [(12, i) for i in range(12)]
         forces = np.array([outer] * len(cables) + [payload] * 12)
-        f_rod = _rod_forces(pos_all, members, forces, rods)
+        f_rod = rod_forces(pos_all, members, forces, rods)
         res = np.zeros((13, 3))
         for (a, b), f in zip(members + list(rods), np.concatenate([forces, f_rod])):
             n = (pos_all[b] - pos_all[a]) / np.linalg.norm(pos_all[b] - pos_all[a])

@@ -137,7 +137,7 @@ def tangent_stiffness(t: Tensegrity) -> np.ndarray:
         forces.append(tension)
         stiff.append(c.stiffness if tension > 0 else 0.0)
     rod_members = [(idx[a], idx[b]) for a, b in (r.nodes for r in t.rods)]
-    forces_rod = _rod_forces(pos, members, np.array(forces), rod_members)
+    forces_rod = rod_forces(pos, members, np.array(forces), rod_members)
     members += rod_members
     forces = np.concatenate([forces, forces_rod])
     stiff += [ROD_STIFFNESS_FACTOR * kmax] * len(rod_members)
@@ -152,7 +152,7 @@ def tangent_stiffness(t: Tensegrity) -> np.ndarray:
     return K
 
 
-def _rod_forces(pos, cables, tensions, rods) -> np.ndarray:
+def rod_forces(pos, cables, tensions, rods) -> np.ndarray:
     """Rod axial forces (tension positive, so compression is negative) balancing the cables."""
     p = len(pos)
     residual = np.zeros((p, 3))

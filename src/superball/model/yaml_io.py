@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from superball.model.robots import IcosahedronParams, _icosahedron
+from superball.model.robots import IcosahedronParams, icosahedron
 from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from superball.model.validate import validate
 
@@ -75,7 +75,7 @@ def _icosahedron_from(src: str, spec: dict, name: str, description: str) -> Tens
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
             raise TensegrityError(src, f"icosahedron.{k}", v, "must be a finite number (SI units)")
     try:
-        t = _icosahedron(name, IcosahedronParams(**spec), actuation, description)
+        t = icosahedron(name, IcosahedronParams(**spec), actuation, description)
     except TensegrityError as e:
         raise TensegrityError(src, f"icosahedron ({e.field})", e.value, e.allowed) from None
     return dataclasses.replace(t, source=src)

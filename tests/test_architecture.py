@@ -1,0 +1,148 @@
+"""The package's floors: every module imports only from the floors below it (or its own package), at
+module top (the CLI excepted), without cycles and without another module's private names."""
+
+import ast
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "superball"
+
+#: floor of each top-level module or package, bottom up
+FLOORS = {
+    "errors": 0, "thesis": 0, "choices": 0,
+    "specs": 1, "extras": 1, "parallel": 1, "io": 1,
+    "model": 2,
+    "physics": 3,
+    "sensors": 4,
+    "estimation": 5, "landing": 5,
+    "control": 6,
+    "envs": 7,
+    "learning": 8,
+    "experiments": 9,
+    "cli": 10,
+}  # fmt: skip
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in SRC.rglob("*.py"):
+        parts = list(p.relative_to(SRC.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(path: Path):
+    """(imported module, line, at module top, the names imported) of every intra-package import."""
+    tree = ast.parse(path.read_text())
+    top = {id(n) for n in tree.body}
+    for node in tree.body:  # imports under `if TYPE_CHECKING:` count as top-level (type hints only)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            top |= {id(n) for n in node.body}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("superball"):
+            assert node.level == 0, f"{path}:{node.lineno}: relative import"
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                yield (full if full in MODULES else node.module), node.lineno, id(node) in top, a.name
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("superball"):
+                    yield a.name, node.lineno, id(node) in top, None
+
+
+def _floor(module: str) -> int:
+    return FLOORS[module.split(".")[1]]
+
+
+def test_every_module_has_a_floor():
+    missing = sorted({m.split(".")[1] for m in MODULES if "." in m} - set(FLOORS))
+    assert not missing, f"modules without a floor: {missing} (add them to FLOORS)"
+
+
+def test_imports_point_down_and_sit_at_module_top():
+    bad = []
+    for mod, path in MODULES.items():
+        if mod == "superball":
+            continue
+        for target, line, at_top, _ in _imports(path):
+            if target == "superball":
+                continue
+            own = mod.split(".")[1] == target.split(".")[1]
+            if not own and _floor(target) >= _floor(mod):
+                bad.append(f"{path.name}:{line} {mod} (floor {_floor(mod)}) imports {target} (floor {_floor(target)})")
+            if not at_top and not mod.startswith("superball.cli"):
+                bad.append(f"{path.name}:{line} {mod} imports {target} inside a function")
+    assert not bad, "\n".join(bad)
+
+
+def test_no_import_cycles():
+    graph = {m: {t for t, *_ in _imports(p) if t in MODULES and t != m} for m, p in MODULES.items()}
+    state: dict[str, int] = {}
+
+    def visit(m, stack):
+        state[m] = 1
+        for t in graph[m]:
+            if state.get(t) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*stack[stack.index(t) :], t]))
+            if t not in state:
+                visit(t, [*stack, t])
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m, [m])
+
+
+def test_no_private_names_of_other_modules():
+    bad = []
+    for mod, path in MODULES.items():
+        for target, line, _, name in _imports(path):
+            if name and name.startswith("_") and target != mod:
+                bad.append(f"{path.name}:{line} imports {name} from {target}")
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):  # obj._name where obj is not self/cls
+            if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+                base = node.value
+                if not (isinstance(base, ast.Name) and base.id in ("self", "cls")):
+                    bad.append(f"{path.name}:{node.lineno} reaches {ast.unparse(node)}")
+    assert not bad, "\n".join(bad)
+
+
+def test_nothing_imports_the_cli():
+    users = [m for m, p in MODULES.items() if not m.startswith("superball.cli")
+             for t, *_ in _imports(p) if t.startswith("superball.cli")]  # fmt: skip
+    assert not users, users
+
+
+def test_version_and_fast_help():
+    exe = [sys.executable, "-m", "superball.cli.main"]
+    out = subprocess.run([*exe, "--version"], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("superball ") and out.split()[1][0].isdigit()
+    # --help of a command imports neither numpy nor MuJoCo (measured as the modules loaded, not as time)
+    probe = ("import sys; from superball.cli.main import parser; "
+             "import contextlib, io\n"
+             "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+             "    parser().parse_args(['landing', 'drop', '--help'])\n"
+             "print(sorted(m for m in ('numpy', 'mujoco', 'jax', 'scipy') if m in sys.modules))")  # fmt: skip
+    loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]", loaded
+
+
+@pytest.mark.parametrize("argv", [["sim", "--duration", "nan"], ["landing", "drop", "--physics-dt", "inf"]])
+def test_bad_numbers_are_one_line_errors(argv, capsys):
+    from superball.cli import main
+
+    t0 = time.perf_counter()
+    assert main([*argv, "--out", "/nonexistent/never-written"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --") and "finite" in err and len(err.splitlines()) == 1
+    assert not Path("/nonexistent/never-written").exists() and time.perf_counter() - t0 < 60
