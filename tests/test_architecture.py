@@ -13,17 +13,18 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "superball"
 
 #: floor of each top-level module or package, bottom up
 FLOORS = {
-    "errors": 0, "thesis": 0, "choices": 0,
-    "specs": 1, "extras": 1, "parallel": 1, "io": 1,
-    "model": 2,
-    "physics": 3,
-    "sensors": 4,
-    "estimation": 5, "landing": 5,
-    "control": 6,
-    "envs": 7,
-    "learning": 8,
-    "experiments": 9,
-    "cli": 10,
+    "errors": 0,
+    "thesis": 1, "choices": 1, "extras": 1,
+    "specs": 2, "parallel": 2, "io": 2,
+    "model": 3,
+    "physics": 4,
+    "sensors": 5,
+    "estimation": 6, "landing": 6,
+    "control": 7,
+    "envs": 8,
+    "learning": 9,
+    "experiments": 10,
+    "cli": 11,
 }  # fmt: skip
 
 

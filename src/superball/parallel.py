@@ -26,6 +26,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from superball.errors import UserError
+from superball.extras import require
 
 
 @dataclass(frozen=True)
@@ -173,12 +174,7 @@ def _run_pool(fn, todo, workers, record) -> None:
 
 
 def _run_ray(fn, todo, address, record) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError(
-            "--ray needs the Ray package: pip install 'superball[cluster]' (or pip install ray)"
-        ) from None
+    ray = require("ray", "cluster")
     if not ray.is_initialized():
         try:
             if address == "local":

@@ -18,6 +18,7 @@ from superball.control.safety import (
     parse_safety,
 )
 from superball.errors import UserError
+from superball.extras import require
 from superball.io.runfolder import write_json
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
@@ -95,8 +96,7 @@ def load_queries(path, n_motors: int) -> np.ndarray:
 
 
 def cmd_bench(args) -> int:
-    import faiss
-
+    faiss = require("faiss", "safety")
     faiss.omp_set_num_threads(1)  # single queries, as the controller makes them at 10 Hz
     model, index, data = _load(args)
     rng = np.random.default_rng(args.seed)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superball.errors import UserError
+from superball.extras import require
 from superball.model.net import Net
 from superball.model.structure import Tensegrity
 
@@ -162,8 +163,8 @@ class SpringMass:
     def _jax_fn(self):
         """One jitted function for every step count (a dynamic loop bound: compiled once per batch shape)."""
         if "run" not in self._jit:
-            import jax
-            import jax.numpy as jnp
+            jax = require("jax", "learning")
+            jnp = require("jax.numpy", "learning")
 
             def run(states, rest, steps):
                 body = lambda _, s: self._step(jnp, s[0], s[1], rest)  # noqa: E731
@@ -188,8 +189,7 @@ class SpringMass:
                 return X, V
 
             return self._run(np, s, rest, steps, loop)
-        import jax
-
+        jax = require("jax", "learning")
         with jax.enable_x64(True):
             return np.asarray(self._jax_fn()(s, rest, np.int32(steps)))
 

@@ -21,11 +21,10 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from ahrs import Quaternion
-from ahrs.filters import Madgwick
 from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
+from superball.extras import require
 
 
 @dataclass(frozen=True)
@@ -136,7 +135,7 @@ def madgwick(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, mag: np.ndarray, 
         if not ok.any():
             continue
         first = int(np.argmax(ok))
-        filt = Madgwick(gain=gain, frequency=100.0)
+        filt = require("ahrs.filters", "estimation").Madgwick(gain=gain, frequency=100.0)
         q = triad(acc[first, i], mag[first, i]) if q0 is None else np.asarray(q0[i], float)
         last = t[first]
         for k in range(first, T):
@@ -166,7 +165,7 @@ def bar_axes(quats: np.ndarray, rod_node_index: np.ndarray) -> np.ndarray:
     z = np.full((len(quats), 3), np.nan)
     ok = np.isfinite(quats).all(1)
     for i in np.nonzero(ok)[0]:
-        z[i] = Quaternion(quats[i]).to_DCM()[:, 2]
+        z[i] = require("ahrs", "estimation").Quaternion(quats[i]).to_DCM()[:, 2]
     axes = np.nanmean(z[rod_node_index], axis=1) if ok.any() else np.full((len(rod_node_index), 3), np.nan)
     norm = np.linalg.norm(axes, axis=1, keepdims=True)
     return axes / norm
