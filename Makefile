@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow lint format bench clean
+.PHONY: setup demo test test-slow lint format bench docs clean
 
 setup: $(STAMP)
 
@@ -24,6 +24,9 @@ test: setup
 
 test-slow: setup
 	$(BIN)/python -m pytest -n 2 -q -m slow
+
+docs: setup
+	$(BIN)/python -m superball.cli.reference > docs/commands.md
 
 lint: setup
 	$(BIN)/ruff check src tests benchmarks

@@ -41,6 +41,20 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
+def _private_attributes() -> set[str]:
+    """Names ``_x`` that the package's classes set on themselves (``self._x = ...``)."""
+    names = set()
+    for p in MODULES.values():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) and node.attr.startswith("_"):
+                if isinstance(node.value, ast.Name) and node.value.id == "self" and not node.attr.startswith("__"):
+                    names.add(node.attr)
+    return names
+
+
+PRIVATE_ATTRIBUTES = _private_attributes()
+
+
 def _imports(path: Path):
     """(imported module, line, at module top, the names imported) of every intra-package import."""
     tree = ast.parse(path.read_text())
@@ -110,8 +124,8 @@ def test_no_private_names_of_other_modules():
             if name and name.startswith("_") and target != mod:
                 bad.append(f"{path.name}:{line} imports {name} from {target}")
         tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):  # obj._name where obj is not self/cls
-            if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+        for node in ast.walk(tree):  # obj._name of one of our classes, where obj is not self/cls
+            if isinstance(node, ast.Attribute) and node.attr in PRIVATE_ATTRIBUTES:
                 base = node.value
                 if not (isinstance(base, ast.Name) and base.id in ("self", "cls")):
                     bad.append(f"{path.name}:{node.lineno} reaches {ast.unparse(node)}")
@@ -147,3 +161,10 @@ def test_bad_numbers_are_one_line_errors(argv, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: --") and "finite" in err and len(err.splitlines()) == 1
     assert not Path("/nonexistent/never-written").exists() and time.perf_counter() - t0 < 60
+
+
+def test_command_reference_is_current():
+    from superball.cli.reference import reference
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "commands.md"
+    assert doc.read_text() == reference(), "docs/commands.md is stale: run `make docs`"

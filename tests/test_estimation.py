@@ -243,6 +243,7 @@ def test_estimate_cli_writes_mcap_and_reports_bad_input(global_log, tmp_path, ca
     assert "rejection = 2.0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_self_calibration_from_a_recorded_run(tmp_path, v1):
     """400 samples of a 200 s recording (sigma 3 cm, 50 % rejection): anchors within 5 cm (issue target)."""
     from superball.estimation.logs import calibrate_log

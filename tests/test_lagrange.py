@@ -45,6 +45,7 @@ def test_energy_conserved_without_damping(probe):
     assert ed[-1] - rest < 0.9 * (ed[0] - rest) and np.all(np.diff(ed) < 1e-6 * scale)
 
 
+@pytest.mark.slow
 def test_constraint_drift_stays_tiny_over_long_run(probe):
     m = LagrangeModel(probe, damping=False)
     traj = m.integrate(_kick(m, probe, speed=2.0), 5.0, dt=2e-4, record_dt=0.05)

@@ -127,9 +127,10 @@ def test_cli_bad_input_is_named(capsys):
     assert main(["landing", "rods", "--lengths", "1.5,abc", "--out", "/tmp/unused-superball"]) == 2
     assert "--lengths '1.5,abc'" in capsys.readouterr().err
     assert main(["landing", "orientations", "--count", "0", "--out", "/tmp/unused-superball-o"]) == 2
-    assert "count = 0" in capsys.readouterr().err
+    assert "--count 0: must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_models_agree_on_whether_the_cables_can_stop_the_payload():
     """15 m/s face down: at 1.5 m the E-L payload would pass the ground and MuJoCo's hits something;
     at 2.5 m the E-L payload stops above the ground and MuJoCo's landing has no collision."""

@@ -46,6 +46,7 @@ def test_duplicate_keys_rejected():
         run_tasks(_noisy_sum, [(1, (1, 2)), (1, (1, 3))], progress=None)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
 def test_ray_gives_the_same_drops_as_the_pool():
     import ray
@@ -64,6 +65,7 @@ def test_ray_gives_the_same_drops_as_the_pool():
     assert not fails and res == pool
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
 def test_ray_gives_the_same_episodes_as_sequential():
     import numpy as np

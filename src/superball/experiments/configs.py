@@ -81,7 +81,7 @@ class WorldOptions(Checked):
         "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg) (default: flat)",
     )
     gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
-    physics_dt: float = opt(0.01, "physics step [s]; must divide the 0.1 s control period (default: 0.01)")
+    physics_dt: float = opt(0.01, "physics step [s]; must divide the 0.1 s control period (default: 0.01)", above=0)
     integrator: str = opt(
         "Euler", "MuJoCo integrator (default: Euler)", choices=("Euler", "implicitfast", "implicit", "RK4")
     )
@@ -104,14 +104,14 @@ class DropOptions(Checked):
     rod_length: float = opt(1.5, "probe rod length [m] (default: 1.5)")
     outer_pretension: float = opt(2000.0, "probe outer-cable pretension [N] (not in the thesis; default: 2000)")
     payload_pretension: float = opt(500.0, "probe payload-cable pretension [N] (not in the thesis; default: 500)")
-    speed: float = opt(15.0, "impact speed [m/s] (default: 15)")
+    speed: float = opt(15.0, "impact speed [m/s] (default: 15)", above=0)
     gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
-    physics_dt: float = opt(0.00025, "MuJoCo step [s] (default: 0.00025)")
+    physics_dt: float = opt(0.00025, "MuJoCo step [s] (default: 0.00025)", above=0)
     contact_timeconst: float = opt(0.001, "ground contact time constant [s], >= 2 x physics-dt (default: 0.001)")
     friction: float = opt(1.0, "ground friction coefficient (default: 1.0)")
     cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)")
     g_limit: float = opt(25.0, "safe peak G load (default: 25)")
-    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)")
+    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)", above=0)
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,7 @@ class SimConfig(WorldOptions):
         "roll",
         "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll)",
     )
-    duration: float = opt(30.0, "simulated time [s] (default: 30)")
+    duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0)
     seed: int = opt(0, "seed for random reset choices (default: 0)")
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
     yaw: float = opt(0.0, "heading offset at reset [deg] (default: 0)")
@@ -164,11 +164,12 @@ class LandingXvalConfig(DropOptions):
     """``superball landing xval``."""
 
     rod_length: float = opt(2.0, "probe rod length [m] (default: 2)")
-    speed: float = opt(11.4, "impact speed [m/s] (default: 11.4)")
-    physics_dt: float = opt(5e-05, "MuJoCo step [s] (default: 5e-05)")
+    speed: float = opt(11.4, "impact speed [m/s] (default: 11.4)", above=0)
+    physics_dt: float = opt(5e-05, "MuJoCo step [s] (default: 5e-05)", above=0)
     contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)")
     out: str = opt("runs/landing-xval", "run folder (default: runs/landing-xval)", metavar="DIR")
-    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)")
+    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)", above=0)
+    quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,7 @@ class LandingDropConfig(DropOptions):
         "35,45",
         "DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or quat:w,x,y,z (default: 35,45)",
     )
+    quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
 
 @dataclass(frozen=True)
@@ -201,9 +203,9 @@ class LandingOrientationsConfig(DropOptions):
 
     rod_length: float = opt(4.0, "probe rod length [m] (default: 4)")
     out: str = opt("runs/landing-orientations", "run folder (default: runs/landing-orientations)", metavar="DIR")
-    count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)")
+    count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)", minimum=1)
     seed: int = opt(0, "sampling seed (default: 0)")
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     ray: str | None = opt(
         None, "run on a Ray cluster: 'auto', 'local' or ray://HOST:PORT (needs superball[cluster])", metavar="ADDRESS"
     )
@@ -218,8 +220,8 @@ class FacesTrainConfig(Checked):
     out: str = opt("runs/faces", "run folder (default: runs/faces)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
     quiet: bool = opt(False, "no progress bars")
-    samples: int = opt(20, "poses per face (default: 20)")
-    k: int = opt(3, "neighbours (default: 3)")
+    samples: int = opt(20, "poses per face (default: 20)", minimum=1)
+    k: int = opt(3, "neighbours (default: 3)", minimum=1)
     motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)")
     noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)")
     bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)")
@@ -235,7 +237,7 @@ class FacesEvalConfig(Checked):
     seed: int = opt(7, "random seed of the test poses (default: 7)")
     model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
     terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
-    samples: int = opt(10, "poses per face (default: 10)")
+    samples: int = opt(10, "poses per face (default: 10)", minimum=1)
     position_range: float = opt(
         8.0, "half-size of the square of random start positions on non-flat ground [m] (default: 8)"
     )
@@ -254,7 +256,7 @@ class StepwiseConfig(Checked):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)")
+    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
     move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)")
     relax_time: float | None = opt(None, "relax state [s] (default: from the configs)")
 
@@ -275,10 +277,10 @@ class RollingConfig(Checked):
         False,
         "search the configurations anew (CMA-ES from the stepwise ones or --configs; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)",
     )
-    generations: int = opt(50, "CMA-ES generations (default: 50)")
-    popsize: int = opt(16, "CMA-ES candidates per generation (default: 16)")
+    generations: int = opt(50, "CMA-ES generations (default: 50)", minimum=1)
+    popsize: int = opt(16, "CMA-ES candidates per generation (default: 16)", minimum=1)
     search_duration: float = opt(
-        20.0, "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)"
+        20.0, "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)", above=0
     )
     detect: str = opt(
         "classifier",
@@ -286,9 +288,9 @@ class RollingConfig(Checked):
         choices=("classifier", "state"),
     )
     resume: bool = opt(False, "continue the search saved in --out")
-    workers: int | None = opt(None, "processes for the search (default: all cores)")
+    workers: int | None = opt(None, "processes for the search (default: all cores)", minimum=1)
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)")
+    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)", above=0)
 
 
 @dataclass(frozen=True)
@@ -302,7 +304,7 @@ class SteerConfig(Checked):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)")
+    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
     squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)")
 
 
@@ -314,7 +316,7 @@ class CraterStudyConfig(Checked):
     out: str = opt("runs/crater", "run folder (default: runs/crater)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
     quiet: bool = opt(False, "no progress bars")
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     ray: str | None = opt(
         None,
         "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
@@ -324,11 +326,11 @@ class CraterStudyConfig(Checked):
     depth: float = opt(0.5, "crater depth [m] (default: 0.5)")
     wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)")
     escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)")
-    duration: float = opt(60.0, "episode length [s] (default: 60)")
-    gen0: int = opt(1000, "random policies in generation 0 (default: 1000)")
-    perturbations: int = opt(10, "generation-1 policies per success (default: 10)")
+    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
+    gen0: int = opt(1000, "random policies in generation 0 (default: 1000)", minimum=1)
+    perturbations: int = opt(10, "generation-1 policies per success (default: 10)", minimum=1)
     spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)")
-    compare: int = opt(100, "policies in the full vs half comparison (default: 100)")
+    compare: int = opt(100, "policies in the full vs half comparison (default: 100)", minimum=1)
     cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES (default: 16)")
     cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)")
 
@@ -341,19 +343,19 @@ class CoevolveConfig(Checked):
     out: str = opt("runs/coevolve", "run folder (default: runs/coevolve)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
     quiet: bool = opt(False, "no progress bars")
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     ray: str | None = opt(
         None,
         "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
         metavar="ADDRESS",
     )
-    n_sub: int = opt(5, "sub-intervals per period (default: 5)")
-    period: float = opt(4.0, "signal period [s] (default: 4)")
-    population: int = opt(10, "agents per actuator (default: 10)")
+    n_sub: int = opt(5, "sub-intervals per period (default: 5)", minimum=1)
+    period: float = opt(4.0, "signal period [s] (default: 4)", above=0)
+    population: int = opt(10, "agents per actuator (default: 10)", minimum=1)
     replace: int = opt(5, "agents replaced per generation (default: 5)")
-    evaluations: int = opt(50, "teams evaluated per generation (default: 50)")
-    generations: int = opt(100, "generations to run (default: 100)")
-    duration: float = opt(60.0, "episode length [s] (default: 60)")
+    evaluations: int = opt(50, "teams evaluated per generation (default: 50)", minimum=1)
+    generations: int = opt(100, "generations to run (default: 100)", minimum=1)
+    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
     mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)")
     sampled_peak: bool = opt(
         False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
@@ -382,15 +384,16 @@ class Table61Config(Checked):
         metavar="DIR",
     )
     conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)")
-    trials: int = opt(5, "trials per cell (default: 5)")
-    duration: float = opt(60.0, "trial length [s] (default: 60)")
+    trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
+    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
     quiet: bool = opt(False, "no progress bar")
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     ray: str | None = opt(
         None,
         "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
         metavar="ADDRESS",
     )
+    seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)")
 
 
 @dataclass(frozen=True)
@@ -399,11 +402,11 @@ class SafetyBuildConfig(Checked):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/safety", "database folder (default: runs/safety)", metavar="DIR")
-    rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)")
-    chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)")
+    rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)", minimum=1)
+    chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
     limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)")
     seed: int = opt(0, "random seed (default: 0)")
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     ray: str | None = opt(None, "build on Ray: 'auto', 'local' or an address", metavar="ADDRESS")
     quiet: bool = opt(False, "no progress bar")
 
@@ -437,7 +440,7 @@ class SafetyBenchConfig(Checked):
     M: int = opt(16, "HNSW links per node (default: 16)")
     ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
     nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
-    queries: int = opt(1000, "test queries (default: 1000)")
+    queries: int = opt(1000, "test queries (default: 1000)", minimum=1)
     seed: int = opt(0, "random seed (default: 0)")
     out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
     policy_queries: str | None = opt(
@@ -456,8 +459,8 @@ class SafetyQueriesConfig(Checked):
     policy: str = opt(None, "policy files (superball mdgps train)", positional=True)
     robot: str = opt("superball-v1", "robot (default: superball-v1)")
     database: str = opt("runs/safety", "database folder, for its tension limit (default: runs/safety)")
-    trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)")
-    duration: float = opt(60.0, "seconds per trial [s] (default: 60)")
+    trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)", minimum=1)
+    duration: float = opt(60.0, "seconds per trial [s] (default: 60)", above=0)
     noise: str = opt(
         "0.1,0.2",
         "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
@@ -476,11 +479,11 @@ class RecordingConfig(Checked):
         "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field (default: global)",
         choices=("global", "local", "calibration"),
     )
-    duration: float = opt(30.0, "recording length [s] (default: 30)")
+    duration: float = opt(30.0, "recording length [s] (default: 30)", above=0)
     seed: int = opt(0, "noise, packet losses and starts (default: 0)")
     hardware_seed: int = opt(0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)")
     ranging: str = opt("broadcast", "UWB schedule (default: broadcast)", choices=("broadcast", "pairwise"))
-    rate: float = opt(15.0, "ranging cycle rate [Hz] (default: 15)")
+    rate: float = opt(15.0, "ranging cycle rate [Hz] (default: 15)", above=0)
     sigma: float = opt(0.03, "range noise std [m] (default: 0.03)")
     rejection: float = opt(0.5, "share of packets rejected, 0-0.9 (default: 0.5)")
     start: str = opt("-3,-3", "X,Y start of the global run [m] (default: -3,-3)")
@@ -489,7 +492,7 @@ class RecordingConfig(Checked):
         "anchor positions [m]: JSON [[x, y, z], ...] or CSV x,y,z lines (default: 8 anchors over 91 m^2 at 0.2-2.5 m)",
         metavar="FILE",
     )
-    segment: float = opt(20.0, "length of each calibration segment [s] (default: 20)")
+    segment: float = opt(20.0, "length of each calibration segment [s] (default: 20)", above=0)
     failed_imu: tuple[str, ...] = opt((), "end cap whose IMU reads nothing; repeatable", metavar="NODE")
     out: str = opt("runs/record", "run folder: writes DIR/SCENARIO.mcap", metavar="DIR")
     quiet: bool = opt(False, "no progress bar")
@@ -501,7 +504,7 @@ class CalibrateConfig(Checked):
 
     log: str = opt(None, "sensor log (.mcap) with a few minutes of motion", positional=True)
     robot: str | None = opt(None, "robot (default: the one named in the log)")
-    period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s] (default: 0.5)")
+    period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s] (default: 0.5)", above=0)
     no_measured: bool = opt(False, "ignore the log's hand-measured anchors (gauge from anchors 0-2)")
     loss: str = opt("cauchy", "robust loss (default: cauchy)", choices=("cauchy", "soft_l1", "huber", "linear"))
     max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages (default: 300)")
@@ -536,7 +539,7 @@ class EstimateConfig(Checked):
     gate: float = opt(
         4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating (default: 4)"
     )
-    internal_dt: float = opt(0.005, "spring-mass model step [s] (default: 0.005)")
+    internal_dt: float = opt(0.005, "spring-mass model step [s] (default: 0.005)", above=0)
     backend: str = opt("jax", "spring-mass backend (default: jax)", choices=("jax", "numpy"))
     alpha: float = opt(0.0139, "UKF sigma-point spread (default: 0.0139, thesis)")
     beta: float = opt(2.0, "UKF prior-distribution parameter (default: 2, thesis)")
@@ -559,9 +562,9 @@ class EstimationStudyConfig(Checked):
 
     out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
     seed: int = opt(0, "seed of the three recordings (default: 0)")
-    calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)")
-    local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)")
-    global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)")
+    calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0)
+    local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)", above=0)
+    global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)", above=0)
     quiet: bool = opt(False, "no progress bars")
 
 
@@ -576,13 +579,15 @@ class MdgpsTrainConfig(Checked):
         choices=("limited", "full"),
     )
     conditions: int = opt(6, "local policies in the chain (default: 6, one per ring face)")
-    steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)")
-    samples: int = opt(5, "rollouts per local policy and iteration (default: 5)")
-    iterations: int = opt(20, "MDGPS iterations (default: 20)")
+    steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)", minimum=1)
+    samples: int = opt(5, "rollouts per local policy and iteration (default: 5)", minimum=1)
+    iterations: int = opt(20, "MDGPS iterations (default: 20)", minimum=1)
     independent: bool = opt(
         False, "every local policy starts on the first ring face instead of where the previous one ended"
     )
-    chains: int = opt(1, "sequential chains of --conditions local policies; chain j starts on ring face j (default: 1)")
+    chains: int = opt(
+        1, "sequential chains of --conditions local policies; chain j starts on ring face j (default: 1)", minimum=1
+    )
     ring_starts: bool = opt(
         False, "condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies --independent)"
     )
@@ -596,7 +601,7 @@ class MdgpsTrainConfig(Checked):
         "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (default: 0, never)",
         metavar="K",
     )
-    eval_trials: int = opt(3, "trials per evaluation (default: 3)")
+    eval_trials: int = opt(3, "trials per evaluation (default: 3)", minimum=1)
     safety: str | None = opt(
         None,
         "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; DIR: nearest safe database action, ray:DIR: the command scaled towards nominal until safe; about 5 ms of exact check per step (default: none)",
@@ -646,7 +651,7 @@ class MdgpsTrainConfig(Checked):
         1200,
         "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200; runs before this option used 4000)",
     )
-    epochs: int = opt(30, "MLP training epochs per iteration (default: 30)")
+    epochs: int = opt(30, "MLP training epochs per iteration (default: 30)", minimum=1)
     max_env_steps: int = opt(600000, "environment-step budget (default: 600000)")
     seed: int = opt(0, "random seed (default: 0)")
     out: str = opt("runs/mdgps", "run folder (default: runs/mdgps)", metavar="DIR")
@@ -660,8 +665,8 @@ class MdgpsEvalConfig(Checked):
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
     robot: str = opt("superball-v1", "robot (default: superball-v1)")
-    duration: float = opt(60.0, "trial length [s] (default: 60)")
-    trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)")
+    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
+    trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)", minimum=1)
     terrain: str = opt("flat", "terrain spec (default: flat)")
     gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)")
     noise: float = opt(
@@ -691,8 +696,8 @@ class MdgpsRealityGapConfig(Checked):
     """``superball mdgps reality-gap``."""
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
-    trials: int = opt(3, "trials per controller, from the ring faces in turn (default: 3)")
-    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)")
+    trials: int = opt(3, "trials per controller, from the ring faces in turn (default: 3)", minimum=1)
+    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)", above=0)
     controllers: str = opt(
         "policy,open_loop,stepwise,policy_nominal",
         "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",
@@ -711,6 +716,8 @@ class MdgpsRealityGapConfig(Checked):
         "run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
         metavar="DIR",
     )
-    workers: int | None = opt(None, "local worker processes (default: all cores)")
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
     quiet: bool = opt(False, "no progress bar")
+
+    seed: int = opt(0, "seed of the first trial; trial k uses seed + k")

@@ -319,7 +319,7 @@ def cmd_table61(args) -> int:
     out = begin(args.out, args)
     try:
         s = run_table(out, ctls, conds, args.trials, args.duration, args.workers, args.ray, progress=not args.quiet,
-                      policies=policies, safety=args.safety)  # fmt: skip
+                      policies=policies, safety=args.safety, seed=args.seed)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished trials are in {out}/trials.jsonl - rerun the same command to resume")
         return 130

@@ -91,7 +91,7 @@ def cmd_gap(args) -> int:
     t0 = time.perf_counter()
     try:
         s = run_reality_gap(args.policy, args.out, args.trials, args.duration, p, ctls, args.safety, args.workers,
-                            progress=not args.quiet)  # fmt: skip
+                            progress=not args.quiet, seed=args.seed)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished trials are in {args.out}/trials.jsonl - rerun the same command to resume")
         return 130

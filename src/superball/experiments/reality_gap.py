@@ -177,7 +177,7 @@ def _result(r: dict, link: Link | None) -> dict:
 
 def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, duration: float = 100.0,
                     perturbation: Perturbation = Perturbation(), controllers=CONTROLLERS, safety=None,
-                    workers: int | None = None, progress: bool = True) -> dict:  # fmt: skip
+                    workers: int | None = None, progress: bool = True, seed: int = 0) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
 
     if not Path(policy).is_file():
@@ -196,7 +196,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
     tag = json.dumps([str(policy), asdict(perturbation), duration, str(safety)], sort_keys=True)
     tag += index_tag(safety) if safety is not None else ""  # the layer's recorded index, if any
     tasks = [(f"{c}|{s}|{tag}", (GapTrial(c, s, str(policy), duration, perturbation, None if safety is None else str(safety)),))
-             for c in controllers for s in range(trials)]  # fmt: skip
+             for c in controllers for s in range(seed, seed + trials)]  # fmt: skip
     res, fails = run_tasks(run_gap_trial, tasks, workers=workers, checkpoint=out / "trials.jsonl",
                            progress="reality-gap trials" if progress else None)  # fmt: skip
     rows = {}

@@ -146,7 +146,7 @@ def rolling_controller(robot, seed: int):
 
 def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: int = 5, duration: float = 60.0,
               workers: int | None = None, ray_address: str | None = None, progress: bool = True,
-              policies: dict | None = None, safety: str | Path | None = None) -> dict:  # fmt: skip
+              policies: dict | None = None, safety: str | Path | None = None, seed: int = 0) -> dict:  # fmt: skip
     """Run every (condition, controller, trial) into ``out`` (resumable); returns the table.
 
     ``policies``: column -> policy file for the MDGPS columns and ``open_loop_mean``; ``safety``: a
@@ -180,7 +180,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
         for ctl in controllers:
             if ctl not in available or (ctl in (*FIXED, "open_loop_mean") and CONDITIONS[cond].noise_row):
                 continue
-            for s in range(trials):
+            for s in range(seed, seed + trials):  # trial seeds (the keys of seed 0 are those of every run)
                 safe = safety if ctl not in FIXED else None
                 key = f"{cond}|{ctl}|{s}" + ("|safe" if safe else "") + (f"|{digests[ctl]}" if ctl in digests else "")
                 mode = parse_safety(safe)[1] if safe else "nearest"

@@ -1,0 +1,24 @@
+"""The examples of docs/api.md run as scripts (in a fresh interpreter, as a user would save them)."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+API = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+EXAMPLES = re.findall(r"```python\n(.*?)```", API.read_text(), re.S)
+
+
+def test_there_are_examples():
+    assert len(EXAMPLES) >= 5
+
+
+@pytest.mark.parametrize("k", range(len(EXAMPLES)))
+def test_api_example_runs_as_a_script(k, tmp_path):
+    script = tmp_path / f"example_{k}.py"
+    script.write_text(EXAMPLES[k])
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip(), "an example prints what it computed"
