@@ -204,6 +204,7 @@ def global_log(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_ukf_tracks_a_rolling_robot_with_the_true_calibration(global_log, v1):
     from superball.estimation.logs import truth_calibration
     from superball.estimation.tracker import FilterSettings

@@ -195,6 +195,7 @@ def test_two_stage_sampling_rules(tmp_path):
                   progress=False)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_short_coevolution_improves_and_resumes(tmp_path):
     cfg = CoevoConfig(population=4, replace=2, evaluations=8, generations=6, duration=10.0, seed=0)
     s = run(cfg, tmp_path / "a", workers=1, progress=False)

@@ -15,8 +15,10 @@ Checkpoint format (one JSON object per line)::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import pickle
 import traceback
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -201,3 +203,30 @@ def _run_ray(fn, todo, address, record) -> None:
         for ref in refs:
             ray.cancel(ref, force=True)
         raise
+
+
+class ProcessCache:
+    """Objects that are expensive to build (a simulator, a face classifier, a search index), kept for
+    the life of one process (a worker builds each once, not once per task).
+
+    Entries are keyed by a digest of everything they are built from (the pickle of ``parts``: a robot,
+    a spec, a folder and its settings), so two robots with the same name never share an entry; at most
+    ``size`` are kept (the oldest is dropped).
+    """
+
+    def __init__(self, what: str, size: int = 8):
+        self.what, self.size = what, int(size)
+        self.items: dict[str, object] = {}
+
+    @staticmethod
+    def digest(parts: tuple) -> str:
+        return hashlib.sha1(pickle.dumps(parts)).hexdigest()
+
+    def get(self, parts: tuple, build: Callable[[], object]):
+        """The entry of ``parts``, built by ``build()`` the first time."""
+        key = self.digest(parts)
+        if key not in self.items:
+            if len(self.items) >= self.size:
+                self.items.pop(next(iter(self.items)))
+            self.items[key] = build()
+        return self.items[key]

@@ -31,7 +31,7 @@ from superball.errors import UserError
 from superball.extras import require
 from superball.io.runfolder import guard
 from superball.model.structure import Tensegrity
-from superball.parallel import run_tasks
+from superball.parallel import ProcessCache, run_tasks
 from superball.physics.springnet import SpringNet
 
 
@@ -348,7 +348,7 @@ class SafeController:
         return self.safe_targets(self.controller(t, state))
 
 
-_WRAP_CACHE: dict = {}
+_LAYERS = ProcessCache("safety models and indexes")
 
 
 #: index settings a database may record (``database.json`` field ``index``, ``superball safety bench --save``)
@@ -389,9 +389,10 @@ def safe_wrapper(controller, robot: Tensegrity, database: str | Path, **index_op
     (:func:`index_settings`), overridden by ``index_options``."""
     folder, mode = parse_safety(database)
     options = {**index_settings(folder), **index_options}
-    key = (str(folder.resolve()), robot.name, tuple(sorted(options.items())))
-    if key not in _WRAP_CACHE:
+
+    def build():
         data, manifest = load_database(folder, robot)
-        _WRAP_CACHE[key] = (SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **options))
-    model, index = _WRAP_CACHE[key]
+        return SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **options)
+
+    model, index = _LAYERS.get((str(folder.resolve()), robot, tuple(sorted(options.items()))), build)
     return SafeController(controller, model, index, mode)

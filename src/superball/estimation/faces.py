@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 
 from superball.errors import UserError
 from superball.model.structure import Tensegrity
+from superball.parallel import ProcessCache
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain
 from superball.sensors.corrupt import ImuNoise
@@ -150,12 +151,10 @@ def train(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, k: int =
     return FaceClassifier(robot.name, X, y, k, info)
 
 
-_DEFAULT: dict = {}
+_CLASSIFIERS = ProcessCache("default face classifiers")
 
 
 def default_classifier(robot: Tensegrity) -> FaceClassifier:
-    """The classifier the controllers use by default (20 flat-ground poses per face, seed 0),
-    trained once per process and robot (~4 s)."""
-    if robot.name not in _DEFAULT:
-        _DEFAULT[robot.name] = train(robot, samples_per_face=20, seed=0, progress=False)
-    return _DEFAULT[robot.name]
+    """The classifier the controllers use by default: :func:`train` with 20 flat-ground poses per face and
+    seed 0 (~4 s the first time in a process for a robot; the same robot gets the same classifier)."""
+    return _CLASSIFIERS.get((robot,), lambda: train(robot, samples_per_face=20, seed=0, progress=False))

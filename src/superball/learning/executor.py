@@ -12,20 +12,18 @@ in the pool and on Ray.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import pickle
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from superball.control.gaits import policy_to_dict
 from superball.errors import UserError
-from superball.parallel import TaskFailure, run_tasks
+from superball.parallel import ProcessCache, TaskFailure, run_tasks
 from superball.physics.rollout import Episode, SimSpec, run_episode
 
-_SIMS: dict[str, object] = {}
+_SIMS = ProcessCache("episode simulators")
 
 
 @dataclass(frozen=True)
@@ -87,15 +85,12 @@ def _quiet_mujoco() -> None:
 
 
 def _sim_for(spec: SimSpec):
-    key = hashlib.sha1(pickle.dumps(spec)).hexdigest()
-    sim = _SIMS.get(key)
-    if sim is None:
+    def build():
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         _quiet_mujoco()
-        if len(_SIMS) >= 8:  # bounded: a study uses few distinct models
-            _SIMS.clear()
-        sim = _SIMS[key] = spec.make()
-    return sim
+        return spec.make()
+
+    return _SIMS.get((spec,), build)
 
 
 def run_job(spec: SimSpec, job: EpisodeJob, duration: float, stop_distance: float | None, tension_limit: float,

@@ -19,11 +19,10 @@ from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.extras import require
 from superball.model.structure import Tensegrity
-from superball.parallel import pool_context
+from superball.parallel import ProcessCache, pool_context
 from superball.physics.mujoco_sim import Simulator
 
-#: one simulator per worker process and robot name (a simulator takes ~0.1 s to build)
-_SIMS: dict = {}
+_SIMS = ProcessCache("rolling-search simulators")
 
 
 @dataclass(frozen=True)
@@ -64,9 +63,7 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
     for ``duration`` [s]; returns the speeds [m/min] per start, their mean, the peak tension [N]
     and any instability."""
 
-    if robot.name not in _SIMS:  # one simulator per process and robot
-        _SIMS[robot.name] = Simulator(robot)
-    sim = _SIMS[robot.name]
+    sim = _SIMS.get((robot,), lambda: Simulator(robot))
     clf = default_classifier(robot) if detect == "classifier" else None  # "state" needs no classifier
     ring = robot.meta["ring"]
     speeds, peak, error = [], 0.0, None

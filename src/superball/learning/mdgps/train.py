@@ -39,6 +39,7 @@ from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, itera
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
 from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+from superball.parallel import ProcessCache
 
 
 @dataclass(frozen=True)
@@ -176,15 +177,13 @@ class TrainConfig:
                              "(init 'stepwise', 'rolling', 'rolling-state' or 'policy:PATH')")  # fmt: skip
 
 
-_SEEDS = {}
+_SEEDS = ProcessCache("MDGPS seed controllers")
 
 
 def _seed_controller(cfg: TrainConfig, robot):
     """The seed controller ``cfg.init`` (stepwise, rolling, rolling-state or policy:PATH), built once per process."""
-    key = (cfg.init, robot.name)
-    if key not in _SEEDS:
-        _SEEDS[key] = make_controller("rolling:detect=state" if cfg.init == "rolling-state" else cfg.init, robot)
-    return _SEEDS[key]
+    spec = "rolling:detect=state" if cfg.init == "rolling-state" else cfg.init
+    return _SEEDS.get((spec, robot), lambda: make_controller(spec, robot))
 
 
 def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
