@@ -8,7 +8,7 @@ names one itself. :func:`config_from` turns the parsed options back into the con
 from __future__ import annotations
 
 import argparse
-from dataclasses import MISSING, fields
+from dataclasses import fields
 
 from superball.experiments.configs import option_name
 
@@ -21,7 +21,7 @@ def _base_type(annotation: str) -> str:
 
 def _help(f) -> str:
     text = f.metadata["help"]
-    if "default:" in text or f.default is MISSING or f.type == "bool":
+    if "default:" in text or f.metadata.get("positional") or f.type == "bool":
         return text
     d = f.default
     shown = "none" if d is None else ("none" if d == () else (f"{d:g}" if isinstance(d, float) else d))

@@ -10,7 +10,7 @@ the allowed, with a message naming the option, the value and what is allowed.
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 from superball.errors import UserError
 
@@ -20,7 +20,7 @@ def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = 
     """A config field: its default and, as metadata, the command-line help (unit included) and checks.
 
     Args:
-        default: the default (None for a positional argument, which has none).
+        default: the default (None for a positional argument: the command line requires it).
         help: what the option does, with its unit; the default is appended on the command line.
         flag: the option's name when it is not ``--field-name``.
         choices: allowed values; metavar: the placeholder in ``--help``.
@@ -29,8 +29,6 @@ def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = 
     """
     meta = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "positional": positional,
             "minimum": minimum, "above": above}  # fmt: skip
-    if positional:
-        return field(metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -63,9 +61,24 @@ class Checked:
         check(self)
 
 
-def required(cls) -> list[str]:
-    """The fields of a config class without a default (its positional arguments)."""
-    return [f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING]
+@dataclass(frozen=True)
+class QuietOption(Checked):
+    """``--quiet``."""
+
+    quiet: bool = opt(False, "no progress bars")
+
+
+@dataclass(frozen=True)
+class ParallelOptions(Checked):
+    """``--workers N`` and ``--ray ADDRESS`` of the studies that run in parallel."""
+
+    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
+    ray: str | None = opt(
+        None,
+        "run on a Ray cluster: 'auto' (a running cluster), 'local' or an address (needs superball[cluster]) "
+        "(default: local pool)",
+        metavar="ADDRESS",
+    )
 
 
 @dataclass(frozen=True)
@@ -133,7 +146,7 @@ class ExportMjcfConfig(WorldOptions):
 
 
 @dataclass(frozen=True)
-class SimConfig(WorldOptions):
+class SimConfig(WorldOptions, QuietOption):
     """``superball sim``."""
 
     controller: str = opt(
@@ -151,7 +164,6 @@ class SimConfig(WorldOptions):
         "safety database (superball safety build): only commands with static cable tensions below its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
         metavar="DIR",
     )
-    quiet: bool = opt(False, "no progress bars")
 
 
 @dataclass(frozen=True)
@@ -185,7 +197,7 @@ class LandingDropConfig(DropOptions):
 
 
 @dataclass(frozen=True)
-class LandingRodsConfig(DropOptions):
+class LandingRodsConfig(DropOptions, QuietOption):
     """``superball landing rods``."""
 
     out: str = opt("runs/landing-rods", "run folder (default: runs/landing-rods)", metavar="DIR")
@@ -194,32 +206,25 @@ class LandingRodsConfig(DropOptions):
     max: float = opt(4.0, "longest rod [m] (default: 4.0)")
     step: float = opt(0.25, "rod-length step [m] (default: 0.25)")
     lengths: str | None = opt(None, "explicit comma-separated rod lengths [m] (overrides min/max/step)")
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
-class LandingOrientationsConfig(DropOptions):
+class LandingOrientationsConfig(DropOptions, ParallelOptions, QuietOption):
     """``superball landing orientations``."""
 
     rod_length: float = opt(4.0, "probe rod length [m] (default: 4)")
     out: str = opt("runs/landing-orientations", "run folder (default: runs/landing-orientations)", metavar="DIR")
     count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)", minimum=1)
     seed: int = opt(0, "sampling seed (default: 0)")
-    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    ray: str | None = opt(
-        None, "run on a Ray cluster: 'auto', 'local' or ray://HOST:PORT (needs superball[cluster])", metavar="ADDRESS"
-    )
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
-class FacesTrainConfig(Checked):
+class FacesTrainConfig(QuietOption):
     """``superball faces train``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/faces", "run folder (default: runs/faces)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
     samples: int = opt(20, "poses per face (default: 20)", minimum=1)
     k: int = opt(3, "neighbours (default: 3)", minimum=1)
     motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)")
@@ -228,12 +233,11 @@ class FacesTrainConfig(Checked):
 
 
 @dataclass(frozen=True)
-class FacesEvalConfig(Checked):
+class FacesEvalConfig(QuietOption):
     """``superball faces eval``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/faces-eval", "run folder (default: runs/faces-eval)", metavar="DIR")
-    quiet: bool = opt(False, "no progress bars")
     seed: int = opt(7, "random seed of the test poses (default: 7)")
     model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
     terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
@@ -246,13 +250,12 @@ class FacesEvalConfig(Checked):
 
 
 @dataclass(frozen=True)
-class StepwiseConfig(Checked):
+class StepwiseConfig(QuietOption):
     """``superball stepwise``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/stepwise", "run folder (default: runs/stepwise)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
@@ -262,13 +265,12 @@ class StepwiseConfig(Checked):
 
 
 @dataclass(frozen=True)
-class RollingConfig(Checked):
+class RollingConfig(QuietOption):
     """``superball rolling``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/rolling", "run folder (default: runs/rolling)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
     configs: str | None = opt(
         None,
         "rolling configuration file to run, or with --search to start the search from (default: the packaged v1 data; the search starts from the stepwise configurations)",
@@ -294,13 +296,12 @@ class RollingConfig(Checked):
 
 
 @dataclass(frozen=True)
-class SteerConfig(Checked):
+class SteerConfig(QuietOption):
     """``superball steer``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/steer", "run folder (default: runs/steer)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
@@ -309,19 +310,12 @@ class SteerConfig(Checked):
 
 
 @dataclass(frozen=True)
-class CraterStudyConfig(Checked):
+class CraterStudyConfig(ParallelOptions, QuietOption):
     """``superball crater``."""
 
     robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
     out: str = opt("runs/crater", "run folder (default: runs/crater)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
-    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    ray: str | None = opt(
-        None,
-        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
-        metavar="ADDRESS",
-    )
     radius: float = opt(5.0, "crater rim radius [m] (default: 5)")
     depth: float = opt(0.5, "crater depth [m] (default: 0.5)")
     wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)")
@@ -336,19 +330,12 @@ class CraterStudyConfig(Checked):
 
 
 @dataclass(frozen=True)
-class CoevolveConfig(Checked):
+class CoevolveConfig(ParallelOptions, QuietOption):
     """``superball coevolve``."""
 
     robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
     out: str = opt("runs/coevolve", "run folder (default: runs/coevolve)", metavar="DIR")
     seed: int = opt(0, "random seed (default: 0)")
-    quiet: bool = opt(False, "no progress bars")
-    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    ray: str | None = opt(
-        None,
-        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
-        metavar="ADDRESS",
-    )
     n_sub: int = opt(5, "sub-intervals per period (default: 5)", minimum=1)
     period: float = opt(4.0, "signal period [s] (default: 4)", above=0)
     population: int = opt(10, "agents per actuator (default: 10)", minimum=1)
@@ -364,7 +351,7 @@ class CoevolveConfig(Checked):
 
 
 @dataclass(frozen=True)
-class Table61Config(Checked):
+class Table61Config(ParallelOptions, QuietOption):
     """``superball table61``."""
 
     out: str = opt("runs/table61", "run folder (default: runs/table61)", metavar="DIR")
@@ -386,18 +373,11 @@ class Table61Config(Checked):
     conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)")
     trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
     duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
-    quiet: bool = opt(False, "no progress bar")
-    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    ray: str | None = opt(
-        None,
-        "run episodes on Ray: 'auto' (a running cluster), 'local' or an address (default: local pool)",
-        metavar="ADDRESS",
-    )
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)")
 
 
 @dataclass(frozen=True)
-class SafetyBuildConfig(Checked):
+class SafetyBuildConfig(ParallelOptions, QuietOption):
     """``superball safety build``."""
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
@@ -406,9 +386,6 @@ class SafetyBuildConfig(Checked):
     chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
     limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)")
     seed: int = opt(0, "random seed (default: 0)")
-    workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    ray: str | None = opt(None, "build on Ray: 'auto', 'local' or an address", metavar="ADDRESS")
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
@@ -470,7 +447,7 @@ class SafetyQueriesConfig(Checked):
 
 
 @dataclass(frozen=True)
-class RecordingConfig(Checked):
+class RecordingConfig(QuietOption):
     """``superball record``."""
 
     robot: str = opt("superball-v1", "built-in robot or robot YAML file (default: superball-v1)")
@@ -495,7 +472,6 @@ class RecordingConfig(Checked):
     segment: float = opt(20.0, "length of each calibration segment [s] (default: 20)", above=0)
     failed_imu: tuple[str, ...] = opt((), "end cap whose IMU reads nothing; repeatable", metavar="NODE")
     out: str = opt("runs/record", "run folder: writes DIR/SCENARIO.mcap", metavar="DIR")
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
@@ -519,7 +495,7 @@ class CalibrateConfig(Checked):
 
 
 @dataclass(frozen=True)
-class EstimateConfig(Checked):
+class EstimateConfig(QuietOption):
     """``superball estimate``."""
 
     log: str = opt(None, "sensor log (.mcap)", positional=True)
@@ -553,11 +529,10 @@ class EstimateConfig(Checked):
         False, "one update per fused 10 Hz message instead of one per ranging cycle at its own time"
     )
     out: str | None = opt(None, "run folder (default: runs/estimate/LOGNAME)", metavar="DIR")
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
-class EstimationStudyConfig(Checked):
+class EstimationStudyConfig(QuietOption):
     """``superball estimation-study``."""
 
     out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
@@ -565,11 +540,10 @@ class EstimationStudyConfig(Checked):
     calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0)
     local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)", above=0)
     global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)", above=0)
-    quiet: bool = opt(False, "no progress bars")
 
 
 @dataclass(frozen=True)
-class MdgpsTrainConfig(Checked):
+class MdgpsTrainConfig(QuietOption):
     """``superball mdgps train``."""
 
     robot: str = opt("superball-v1", "robot (default: superball-v1)")
@@ -656,7 +630,6 @@ class MdgpsTrainConfig(Checked):
     seed: int = opt(0, "random seed (default: 0)")
     out: str = opt("runs/mdgps", "run folder (default: runs/mdgps)", metavar="DIR")
     resume: bool = opt(False, "continue the run in --out from its last iteration")
-    quiet: bool = opt(False, "no progress bar")
 
 
 @dataclass(frozen=True)
@@ -692,7 +665,7 @@ class MdgpsEvalConfig(Checked):
 
 
 @dataclass(frozen=True)
-class MdgpsRealityGapConfig(Checked):
+class MdgpsRealityGapConfig(QuietOption):
     """``superball mdgps reality-gap``."""
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
@@ -718,6 +691,5 @@ class MdgpsRealityGapConfig(Checked):
     )
     workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
-    quiet: bool = opt(False, "no progress bar")
 
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k")
