@@ -1,4 +1,4 @@
-"""The examples of docs/api.md run as scripts (in a fresh interpreter, as a user would save them)."""
+"""The examples of docs/api.md and the README run as scripts (in a fresh interpreter, as a user would save them)."""
 
 import re
 import subprocess
@@ -7,12 +7,13 @@ from pathlib import Path
 
 import pytest
 
-API = Path(__file__).resolve().parents[1] / "docs" / "api.md"
-EXAMPLES = re.findall(r"```python\n(.*?)```", API.read_text(), re.S)
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = [code for page in (ROOT / "docs" / "api.md", ROOT / "README.md")
+            for code in re.findall(r"```python\n(.*?)```", page.read_text(), re.S)]  # fmt: skip
 
 
 def test_there_are_examples():
-    assert len(EXAMPLES) >= 5
+    assert len(EXAMPLES) >= 7
 
 
 @pytest.mark.parametrize("k", range(len(EXAMPLES)))

@@ -85,7 +85,11 @@ def sim(args) -> int:
     from superball.experiments.sim import RunConfig, simulate
 
     robot, terrain, world, variant = _build(args)
-    face = args.face if args.face in (None, "random") else int(args.face)
+    face = args.face
+    if face not in (None, "random"):
+        if not face.lstrip("-").isdigit():
+            raise UserError(f"--face {face!r}: give a face index (an integer) or 'random'")
+        face = int(face)
     cfg = RunConfig(args.controller, args.duration, args.seed, face, math.radians(args.yaw), args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)

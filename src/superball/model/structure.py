@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from superball.errors import UserError
+from superball.errors import UnknownName, UserError
 
 
 class TensegrityError(UserError):
@@ -214,7 +214,7 @@ class Tensegrity:
         for p in self.payloads:
             if p.name == name:
                 return np.array(p.position, dtype=float)
-        raise KeyError(name)
+        raise UnknownName(f"{self.source}: {name!r} is neither a node nor a payload of {self.name}")
 
     def cable_length(self, cable: Cable) -> float:
         """Length of ``cable`` in the design geometry [m]."""
