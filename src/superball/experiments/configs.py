@@ -665,6 +665,48 @@ class MdgpsEvalConfig(Checked):
 
 
 @dataclass(frozen=True)
+class Perturbation:
+    """What the "real" robot does differently (defaults: our guess at SUPERball v1 against the model).
+
+    Attributes:
+        friction: sliding friction coefficient between the end caps and the ground (model 1.0).
+        rolling_friction: rolling friction of the end caps [m] (model 0.04).
+        mass_scale: multiple of every rod and payload mass (model 1).
+        motor_speed: multiple of the motors' no-load cable speed (model 1).
+        lag: command latency over WiFi/ROS [s], rounded to whole 0.1 s control periods.
+        packet_loss: probability that a sensor reading or a motor command of one 10 Hz period is lost.
+        sensor_noise: extra input noise, share of each observation's range.
+    """
+
+    friction: float = 0.7
+    rolling_friction: float = 0.06
+    mass_scale: float = 1.1
+    motor_speed: float = 0.8
+    lag: float = 0.1
+    packet_loss: float = 0.1
+    sensor_noise: float = 0.05
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise UserError(f"perturbation {f.name} = {v!r}: must be a finite number")
+        for name in ("friction", "mass_scale", "motor_speed"):
+            if getattr(self, name) <= 0:
+                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be > 0")
+        for name in ("packet_loss", "sensor_noise"):
+            if not 0 <= getattr(self, name) < 1:
+                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
+        if self.rolling_friction < 0 or self.lag < 0:
+            raise UserError(
+                f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0"
+            )
+
+
+_PERTURBED = Perturbation()
+
+
+@dataclass(frozen=True)
 class MdgpsRealityGapConfig(QuietOption):
     """``superball mdgps reality-gap``."""
 
@@ -675,15 +717,15 @@ class MdgpsRealityGapConfig(QuietOption):
         "policy,open_loop,stepwise,policy_nominal",
         "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",
     )
-    friction: float = opt(0.7, "sliding friction coefficient, end caps on the ground (model 1.0) (default: 0.7)")
-    rolling_friction: float = opt(0.06, "rolling friction of the end caps [m] (model 0.04) (default: 0.06 m)")
-    mass_scale: float = opt(1.1, "multiple of the robot's mass (model 1) (default: 1.1)")
-    motor_speed: float = opt(0.8, "multiple of the motors' cable speed (model 1) (default: 0.8)")
-    lag: float = opt(0.1, "command latency [s], whole 0.1 s periods (model 0) (default: 0.1 s)")
+    friction: float = opt(_PERTURBED.friction, "sliding friction coefficient, end caps on the ground (model 1.0)")
+    rolling_friction: float = opt(_PERTURBED.rolling_friction, "rolling friction of the end caps [m] (model 0.04)")
+    mass_scale: float = opt(_PERTURBED.mass_scale, "multiple of the robot's mass (model 1)")
+    motor_speed: float = opt(_PERTURBED.motor_speed, "multiple of the motors' cable speed (model 1)")
+    lag: float = opt(_PERTURBED.lag, "command latency [s], whole 0.1 s periods (model 0)")
     packet_loss: float = opt(
-        0.1, "probability a 10 Hz sensor reading or motor command is lost (model 0) (default: 0.1)"
+        _PERTURBED.packet_loss, "probability a 10 Hz sensor reading or motor command is lost (model 0)"
     )
-    sensor_noise: float = opt(0.05, "extra input noise, share of the observation range (model 0) (default: 0.05)")
+    sensor_noise: float = opt(_PERTURBED.sensor_noise, "extra input noise, share of the observation range (model 0)")
     safety: str | None = opt(
         None,
         "run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",

@@ -18,8 +18,7 @@ keeps its last target) and extra sensor noise. Controllers, each ``trials`` x ``
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from superball.control.episode import run_controller
 from superball.control.policies import OpenLoop, load_policy_controller
 from superball.control.safety import index_tag
 from superball.errors import UserError
+from superball.experiments.configs import Perturbation
 from superball.experiments.table61 import stepwise_controller
 from superball.io.figures import paths_figure
 from superball.model import get_robot
@@ -43,45 +43,6 @@ from superball.thesis import HARDWARE_M
 CONTROLLERS = GAP_CONTROLLERS
 #: thesis §6.3.3: the limited-observation policy on the real robot, 100 s trials [m]
 THESIS_HARDWARE_M = HARDWARE_M
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    """What the "real" robot does differently (defaults: our guess at SUPERball v1 against the model).
-
-    Attributes:
-        friction: sliding friction coefficient between the end caps and the ground (model 1.0).
-        rolling_friction: rolling friction of the end caps [m] (model 0.04).
-        mass_scale: multiple of every rod and payload mass (model 1).
-        motor_speed: multiple of the motors' no-load cable speed (model 1).
-        lag: command latency over WiFi/ROS [s], rounded to whole 0.1 s control periods.
-        packet_loss: probability that a sensor reading or a motor command of one 10 Hz period is lost.
-        sensor_noise: extra input noise, share of each observation's range.
-    """
-
-    friction: float = 0.7
-    rolling_friction: float = 0.06
-    mass_scale: float = 1.1
-    motor_speed: float = 0.8
-    lag: float = 0.1
-    packet_loss: float = 0.1
-    sensor_noise: float = 0.05
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise UserError(f"perturbation {f.name} = {v!r}: must be a finite number")
-        for name in ("friction", "mass_scale", "motor_speed"):
-            if getattr(self, name) <= 0:
-                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be > 0")
-        for name in ("packet_loss", "sensor_noise"):
-            if not 0 <= getattr(self, name) < 1:
-                raise UserError(f"perturbation {name} = {getattr(self, name)}: must be in [0, 1)")
-        if self.rolling_friction < 0 or self.lag < 0:
-            raise UserError(
-                f"perturbation rolling_friction = {self.rolling_friction} m, lag = {self.lag} s: must be >= 0"
-            )
 
 
 class Link:
