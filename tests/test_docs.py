@@ -16,6 +16,7 @@ def test_there_are_examples():
     assert len(EXAMPLES) >= 7
 
 
+@pytest.mark.slow  # each example starts its own interpreter (~60 s of CPU for all of them)
 @pytest.mark.parametrize("k", range(len(EXAMPLES)))
 def test_api_example_runs_as_a_script(k, tmp_path):
     script = tmp_path / f"example_{k}.py"

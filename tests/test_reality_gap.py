@@ -46,6 +46,7 @@ def test_perturbation_changes_the_robot_and_rejects_bad_values(v1):
             Perturbation(**bad)
 
 
+@pytest.mark.slow
 def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
     from superball.control.policies import load_policy_controller
     from superball.control.safety import SafeController, SafetyModel, build_database

@@ -78,7 +78,8 @@ ENTRIES: tuple[Entry, ...] = (
           thesis="§6.1.1", smoke=("--duration", "4", "--seed", "1", "--quiet")),
     Entry(("view",), "ViewConfig", f"{_CLI}:view", "open the interactive MuJoCo viewer (needs a display)"),
     Entry(("landing", "xval"), "LandingXvalConfig", f"{_LAND}:cmd_xval",
-          "MuJoCo vs Euler-Lagrange payload trajectories at impact (Figs 3.4-3.6)", LANDING, "Figs 3.4-3.6", ()),
+          "MuJoCo vs Euler-Lagrange payload trajectories at impact (Figs 3.4-3.6)", LANDING, "Figs 3.4-3.6", (),
+          slow=True),
     Entry(("landing", "drop"), "LandingDropConfig", f"{_LAND}:cmd_drop",
           "one drop test: G load, cable forces, payload collisions (§3.4)", LANDING, "§3.4", ()),
     Entry(("landing", "rods"), "LandingRodsConfig", f"{_LAND}:cmd_rods",
@@ -94,7 +95,7 @@ ENTRIES: tuple[Entry, ...] = (
           "accuracy of a trained model on flat or rocky ground", LOCOMOTION, "§6.2"),
     Entry(("stepwise",), "StepwiseConfig", f"{_LOCO}:cmd_stepwise",
           "the stepwise detect-move/relax controller on flat ground (§6.2)", LOCOMOTION, "Fig. 6.5",
-          ("--duration", "8", "--quiet")),
+          ("--duration", "8", "--quiet"), slow=True),
     Entry(("rolling",), "RollingConfig", f"{_LOCO}:cmd_rolling",
           "face-triggered rolling: ring-face configurations switched on landing, no relax; CMA-ES search for "
           "speed under the static 250 N limit", LOCOMOTION, "", ("--duration", "6", "--detect", "state", "--quiet")),
