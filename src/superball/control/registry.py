@@ -72,12 +72,10 @@ def _rolling(robot: Tensegrity, configs: str | None = None, detect: str = "class
 
 
 def _gait(robot: Tensegrity, path: str) -> Controller:
-
     return load_policy(path, robot)
 
 
 def _policy(robot: Tensegrity, path: str) -> Controller:
-
     return load_policy_controller(path, robot)
 
 

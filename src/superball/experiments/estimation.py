@@ -70,7 +70,6 @@ def cmd_record(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-
     log = read_sensor_log(args.log, topics=["/sensors/uwb"])
     robot = get_robot(args.robot or log.setup["robot"])
     cal = calibrate_log(log, robot, args.period, not args.no_measured, args.max_iter, args.loss, args.offsets)
@@ -99,7 +98,6 @@ def _settings(args, n_anchors: int):
 
 
 def cmd_estimate(args) -> int:
-
     log = read_sensor_log(args.log)
     robot = get_robot(args.robot or log.setup["robot"])
     n, na = robot.n_nodes, int(log.setup["n_anchors"])
@@ -143,7 +141,6 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_study(args) -> int:
-
     t0 = time.perf_counter()
     try:
         s = run_study(Path(args.out), args.seed, args.calibration_duration, args.local_duration, args.global_duration,

@@ -20,7 +20,6 @@ from superball.thesis import G_AT_1P5_M_RODS, HUYGENS_G, SAFE_G
 
 
 def _robot(args, rod_length=None):
-
     params = {}
     length = rod_length if rod_length is not None else args.rod_length
     if args.robot.split("-r")[0] == "probe":
@@ -65,7 +64,6 @@ def _finish(fig, axes, title: str, path: Path) -> None:
 
 # ---- xval ---------------------------------------------------------------------------------------
 def cmd_xval(args) -> int:
-
     out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()
@@ -249,7 +247,6 @@ def cmd_rods(args) -> int:
 
 # ---- orientations -------------------------------------------------------------------------------
 def cmd_orientations(args) -> int:
-
     out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()

@@ -33,15 +33,13 @@ THESIS_STEPWISE = STEPWISE_M  # m per 60 s trial = m/min (Table 6.1, hand-engine
 
 
 def _classifier(args, robot):
-
-    if getattr(args, "classifier", None):
+    if args.classifier:
         return FaceClassifier.load(args.classifier, robot)
     return train(robot, samples_per_face=20, seed=0, progress=not args.quiet)
 
 
 # ---- faces -------------------------------------------------------------------------------------
 def cmd_faces_train(args) -> int:
-
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     noise = ImuNoise(args.noise, args.bias)
@@ -58,7 +56,6 @@ def cmd_faces_train(args) -> int:
 
 
 def cmd_faces_eval(args) -> int:
-
     robot = get_robot(args.robot)
     clf = FaceClassifier.load(args.model, robot)
     terrain = terrain_from_spec(args.terrain)
@@ -79,7 +76,6 @@ def cmd_faces_eval(args) -> int:
 
 # ---- stepwise / steering ----------------------------------------------------------------------
 def _stepwise_setup(args, robot, out):
-
     if args.search:
         res = search_all(robot, SearchSettings(seed=args.seed), progress=not args.quiet)
         configs = {int(c["face"]): np.asarray(c["retraction"]) for c in res["configurations"]}
@@ -112,7 +108,6 @@ def _plot_paths(paths: dict, path: Path, title: str) -> None:
 
 
 def cmd_stepwise(args) -> int:
-
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     configs, timing, clf, search = _stepwise_setup(args, robot, out)
@@ -146,7 +141,6 @@ def cmd_stepwise(args) -> int:
 
 
 def cmd_rolling(args) -> int:
-
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     search = None
@@ -206,7 +200,6 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
 
 
 def cmd_steer(args) -> int:
-
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     configs, timing, clf, _ = _stepwise_setup(args, robot, out)

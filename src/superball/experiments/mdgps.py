@@ -51,7 +51,6 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
                           args.open_loop, args.seed, args.safety)  # fmt: skip

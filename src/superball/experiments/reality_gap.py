@@ -93,7 +93,6 @@ class GapTrial:
 
 
 def _simulator(robot, p: Perturbation | None):
-
     if p is None:
         return Simulator(robot)
     world = World(cap_friction=p.friction, rolling_friction=p.rolling_friction)  # MuJoCo takes the larger coefficient

@@ -26,7 +26,6 @@ from superball.specs import float_list
 
 
 def cmd_build(args) -> int:
-
     robot = get_robot(args.robot)
     try:
         m = build_database(robot, args.out, args.rays, args.chunk, args.seed, args.limit, args.workers, args.ray,
@@ -41,7 +40,6 @@ def cmd_build(args) -> int:
 
 
 def _load(args):
-
     robot = get_robot(args.robot)
     data, manifest = load_database(args.database, robot)
     return (

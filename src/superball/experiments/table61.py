@@ -238,7 +238,6 @@ def format_table(table: dict) -> str:
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
-
     conds = sorted({k.split("|")[0] for k, _ in tasks}, key=list(CONDITIONS).index)
     groups = {c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in conds}
     paths_figure(groups, path, "Table 6.1 conditions: centre-of-mass paths from the start (m)")

@@ -59,7 +59,6 @@ def first_contact_kind(robot: Tensegrity, quat_wxyz) -> str:
 
 
 def _feature_directions(robot: Tensegrity):
-
     pos = robot.node_positions - robot.node_positions.mean(axis=0)
     fs = faces(robot)
     edges = sorted({tuple(sorted(e)) for f in fs for e in ((f.nodes[0], f.nodes[1]), (f.nodes[1], f.nodes[2]),
