@@ -93,18 +93,18 @@ def sim(args) -> int:
     cfg = RunConfig(args.controller, args.duration, args.seed, face, math.radians(args.yaw), args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
-    print(f"{s['robot']} on {s['terrain']}, controller {args.controller}: {s['simulated_time_s']:.1f} s simulated "
-          f"in {s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time)")  # fmt: skip
-    print(f"  distance {s['distance_m']:.2f} m ({s['speed_m_per_min']:.2f} m/min), {s['face_changes']} face changes, "
-          f"peak cable tension {s['peak_tension_N']:.0f} N (safe limit {s['safe_tension_N']} N)")  # fmt: skip
+    print(f"{s.robot} on {s.terrain}, controller {args.controller}: {s.simulated_time_s:.1f} s simulated "
+          f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
+    print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "
+          f"peak cable tension {s.peak_tension_N:.0f} N (safe limit {s.safe_tension_N} N)")  # fmt: skip
     files = ["summary.json", "config.json", "meta.json", "log.mcap", "com_path.png"] + (
         ["video.mp4"] if args.video else []
     )
     print(f"  files in {out}/: {', '.join(files)}  (open log.mcap in Foxglove to replay)")
-    if s["unstable"]:
-        print(f"  UNSTABLE: {s['unstable']}", file=sys.stderr)
+    if s.unstable:
+        print(f"  UNSTABLE: {s.unstable}", file=sys.stderr)
         return 3
-    return 130 if s["interrupted"] else 0
+    return 130 if s.interrupted else 0
 
 
 def view(args) -> int:

@@ -48,7 +48,7 @@ class RunConfig:
 
 
 def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant, cfg: RunConfig,
-             out: str | Path, progress: bool = True) -> dict:  # fmt: skip
+             out: str | Path, progress: bool = True) -> SimSummary:  # fmt: skip
     """Run ``cfg.controller`` on ``robot`` for ``cfg.duration`` s; write the run folder; return the summary.
 
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
@@ -94,32 +94,70 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     wall = time.perf_counter() - t0
     coms = np.array(coms)
     summary = _summary(robot, sim, coms, faces, peak, wall, error, interrupted)
-    write_json(out / "summary.json", summary, indent=2)
+    write_json(out / "summary.json", summary.to_json(), indent=2)
     write_json(out / "meta.json", {**meta(), "wall_time_s": wall}, indent=2)
     plot_com_path(coms, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
     return summary
 
 
-def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> dict:
+@dataclass(frozen=True)
+class SimSummary:
+    """The headline numbers of one ``superball sim`` run, written as ``summary.json``.
+
+    Attributes:
+        robot / terrain: their names.
+        simulated_time_s: simulated time [s] (shorter than asked when the run stopped early).
+        distance_m: centre-of-mass displacement in the ground plane, start to end [m].
+        forward_m: its component along +x [m].
+        speed_m_per_min: ``distance_m`` per minute of simulated time [m/min].
+        faces_visited: bottom faces in the order the robot lay on them.
+        face_changes: ``len(faces_visited) - 1``.
+        peak_tension_N: largest cable tension at the 10 Hz control steps [N].
+        safe_tension_N: the motors' safe tension [N] (None when the robot has no motor with one).
+        wall_time_s: wall-clock time of the stepping loop [s]; real_time_factor: simulated / wall time.
+        unstable: the instability message when the simulation became unstable, else None.
+        interrupted: the run was stopped by Ctrl-C.
+    """
+
+    robot: str
+    terrain: str
+    simulated_time_s: float
+    distance_m: float
+    forward_m: float
+    speed_m_per_min: float
+    faces_visited: list[int]
+    face_changes: int
+    peak_tension_N: float
+    safe_tension_N: float | None
+    wall_time_s: float
+    real_time_factor: float | None
+    unstable: str | None
+    interrupted: bool
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> SimSummary:
     sim_time = (len(coms) - 1) * sim.control_dt
     distance = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
     limits = [c.motor.safe_tension for c in robot.motors if np.isfinite(c.motor.safe_tension)]
-    return {
-        "robot": robot.name,
-        "terrain": sim.terrain.name,
-        "simulated_time_s": round(sim_time, 6),
-        "distance_m": distance,
-        "forward_m": float(coms[-1, 0] - coms[0, 0]),
-        "speed_m_per_min": distance / sim_time * 60 if sim_time > 0 else 0.0,
-        "faces_visited": faces,
-        "face_changes": len(faces) - 1,
-        "peak_tension_N": peak,
-        "safe_tension_N": max(limits) if limits else None,
-        "wall_time_s": wall,
-        "real_time_factor": sim_time / wall if wall > 0 else None,
-        "unstable": error,
-        "interrupted": interrupted,
-    }
+    return SimSummary(
+        robot=robot.name,
+        terrain=sim.terrain.name,
+        simulated_time_s=round(sim_time, 6),
+        distance_m=distance,
+        forward_m=float(coms[-1, 0] - coms[0, 0]),
+        speed_m_per_min=distance / sim_time * 60 if sim_time > 0 else 0.0,
+        faces_visited=faces,
+        face_changes=len(faces) - 1,
+        peak_tension_N=peak,
+        safe_tension_N=max(limits) if limits else None,
+        wall_time_s=wall,
+        real_time_factor=sim_time / wall if wall > 0 else None,
+        unstable=error,
+        interrupted=interrupted,
+    )
 
 
 def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
