@@ -389,8 +389,8 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
 
 
 @dataclass(frozen=True)
-class SafetyQueryConfig(Checked):
-    """``superball safety query``."""
+class IndexOptions(Checked):
+    """A safe-action database and the settings of its nearest-neighbour index (``safety query``, ``bench``)."""
 
     robot: str = opt("superball-v1", "robot of the database (default: superball-v1)")
     database: str = opt("runs/safety", "database folder (default: runs/safety)")
@@ -401,22 +401,19 @@ class SafetyQueryConfig(Checked):
     M: int = opt(16, "HNSW links per node (default: 16)")
     ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
     nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
+
+
+@dataclass(frozen=True)
+class SafetyQueryConfig(IndexOptions):
+    """``superball safety query``."""
+
     motor_position: str | None = opt(None, "comma-separated motor positions [m]")
 
 
 @dataclass(frozen=True)
-class SafetyBenchConfig(Checked):
+class SafetyBenchConfig(IndexOptions):
     """``superball safety bench``."""
 
-    robot: str = opt("superball-v1", "robot of the database (default: superball-v1)")
-    database: str = opt("runs/safety", "database folder (default: runs/safety)")
-    index: str = opt(
-        "hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)", choices=("hnsw", "ivf")
-    )
-    ef: int = opt(80, "HNSW candidates per search (default: 80)")
-    M: int = opt(16, "HNSW links per node (default: 16)")
-    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
-    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
     queries: int = opt(1000, "test queries (default: 1000)", minimum=1)
     seed: int = opt(0, "random seed (default: 0)")
     out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
