@@ -376,8 +376,8 @@ def index_settings(folder: str | Path) -> dict:
 
 
 def index_tag(folder: str | Path) -> str:
-    """A trial-key suffix naming the database's recorded index ("" when it records none, so keys of
-    runs before the record existed stay valid): results that ran with another index are not reused."""
+    """A trial-key suffix naming the database's recorded index ("" when it records none): results that
+    ran with another index are not reused."""
     s = index_settings(folder)
     return f"|index{json.dumps(s, sort_keys=True, separators=(',', ':'))}" if s else ""
 

@@ -600,12 +600,12 @@ class MdgpsTrainConfig(QuietOption):
     )
     step_rule: str = opt(
         "mdgps",
-        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs (the rule before this option) (default: mdgps)",
+        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs (default: mdgps)",
         choices=("mdgps", "local"),
     )
     no_clean_anchor: bool = opt(
         False,
-        "one global network, regressed on the noisy observations and linearised as the local policies' anchor (the runs before this option); by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations (default: off)",
+        "one global network, regressed on the noisy observations and linearised as the local policies' anchor; by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations (default: off)",
     )
     init_from: str | None = opt(
         None,
@@ -620,7 +620,7 @@ class MdgpsTrainConfig(QuietOption):
     dropout: float = opt(0.1, "probability that a reading holds its last value (default: 0.1)")
     prior_tuples: int = opt(
         1200,
-        "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200; runs before this option used 4000)",
+        "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200)",
     )
     epochs: int = opt(30, "MLP training epochs per iteration (default: 30)", minimum=1)
     max_env_steps: int = opt(600000, "environment-step budget (default: 600000)")

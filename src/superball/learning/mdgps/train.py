@@ -88,15 +88,14 @@ class TrainConfig:
         step_rule: how the KL bounds adapt: ``mdgps`` (the MDGPS rule of Montgomery & Levine: one
             multiplier for all conditions from the linearised global policy's predicted against
             actual improvement, Laplace estimates, :func:`~.algorithm.mdgps_step_rule`) or ``local``
-            (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`;
-            the rule of the runs before this option existed).
+            (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`).
         clean_anchor: keep a second MLP regressed on the clean observations, the one the local
             policies are anchored to (linearised), while the deployed policy (``policy.npz``) is
             regressed on the same targets from the noisy, drop-out observations
             (:func:`~.algorithm.iteration`'s ``deployed``). With one network, regressed on noisy inputs
             every iteration on targets made from its own outputs, the blur of the input noise
             compounds; the anchor stops that. Without noise and drop-out there is one network
-            either way. Runs from before this option had one network.
+            either way.
         sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
             noisy global policy once trained, on-policy MDGPS).
         init_from: another run folder to start from (its local policies, dynamics priors, chain
