@@ -16,14 +16,6 @@ from types import ModuleType
 
 from superball.errors import UserError
 
-#: extra -> the pip packages it installs
-EXTRAS = {
-    "learning": ("jax", "optax", "cma"),
-    "safety": ("faiss-cpu",),
-    "estimation": ("ahrs",),
-    "cluster": ("ray",),
-}
-
 
 class MissingExtra(UserError, ImportError):
     """An optional dependency is not installed; the message says which extra brings it."""

@@ -29,35 +29,52 @@ def split_spec(spec: str) -> tuple[str, str]:
     return name.strip(), args
 
 
-def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[[str], object]]) -> dict:
+def one_of(*allowed: str) -> Callable[[str], str]:
+    """A converter that accepts only the ``allowed`` words (for :func:`parse_options`)."""
+
+    def word(value: str) -> str:
+        if value not in allowed:
+            raise ValueError(value)
+        return value
+
+    word.__name__ = " or ".join(allowed)
+    return word
+
+
+_KINDS = {float: "a number", int: "an integer", str: "text"}
+
+
+def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[[str], object]],
+                  error: type[UserError] = UserError) -> dict:  # fmt: skip
     """The ``key=value,...`` options of a spec, each converted by its type in ``types``.
 
     Args:
         kind: what the spec describes, for messages ("controller", "terrain").
         spec: the whole spec, for messages.
         args: the part after ``NAME:``.
-        types: allowed option names and their converters (``int``, ``float``, ``str``, ...).
+        types: allowed option names and their converters (``int``, ``float``, ``str``, :func:`one_of`, ...).
+        error: the :class:`UserError` subclass to raise.
 
     Raises:
         UserError: an item without ``=``, an unknown option, or a value its type refuses.
     """
+    name = split_spec(spec)[0]
     out: dict = {}
     for item in filter(None, (s.strip() for s in args.split(","))):
         key, eq, val = item.partition("=")
         key = key.strip()
         if not eq:
-            raise UserError(f"{kind} {spec!r}: expected key=value, got {item!r}")
+            raise error(f"{kind} {spec!r}: expected key=value, got {item!r}")
         if key not in types:
             allowed = ", ".join(sorted(types)) or "none"
-            raise UserError(f"{kind} {spec!r}: unknown option {key!r}; allowed: {allowed}")
+            raise error(f"{kind} {spec!r}: unknown option {key!r}; parameters of {name}: {allowed}")
         conv = types[key]
         try:
             value = conv(val.strip())
         except (TypeError, ValueError):
-            raise UserError(
-                f"{kind} {spec!r}: {key} = {val!r} is not a valid {getattr(conv, '__name__', 'value')}"
-            ) from None
+            what = _KINDS.get(conv, getattr(conv, "__name__", "an allowed value"))
+            raise error(f"{kind} {spec!r}: {key} must be {what}, got {val!r}") from None
         if isinstance(value, float) and not math.isfinite(value):
-            raise UserError(f"{kind} {spec!r}: {key} = {val!r} must be a finite number")
+            raise error(f"{kind} {spec!r}: {key} = {val!r} must be a finite number")
         out[key] = value
     return out

@@ -14,6 +14,7 @@ import os
 import sys
 
 from superball.cli.options import add_options, config_from
+from superball.errors import UserError
 from superball.experiments import configs
 from superball.experiments.registry import ENTRIES, GROUPS, SI
 
@@ -52,8 +53,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run ``superball ARGV``; returns the exit code (0 ok, 2 bad input, 3 unstable simulation, 130 Ctrl-C)."""
     args = parser().parse_args(argv)
     e = args.entry
-    from superball.errors import UserError
-
     try:
         config = config_from(getattr(configs, e.config), args)
     except UserError as err:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.control.base import Stateless
+from superball.control.base import Stateless, nominal_rest
 from superball.errors import UserError
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
@@ -52,7 +52,7 @@ def equilateral_clusters(robot: Tensegrity) -> tuple[tuple[int, ...], ...]:
 
 def length_bounds(robot: Tensegrity) -> tuple[np.ndarray, np.ndarray]:
     """Allowed rest lengths [m] of each motor: L0 (1 +- 0.5) within the motor's stroke, (2, n_motors)."""
-    nominal = np.array([robot.cable_rest_length(c) for c in robot.motors])
+    nominal = nominal_rest(robot)
     stroke = np.array([c.motor.stroke for c in robot.motors])
     ext = np.array([c.motor.extension for c in robot.motors])
     lo = np.maximum(nominal * (1 - LENGTH_RANGE), nominal - stroke)

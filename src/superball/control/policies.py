@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.base import nominal_rest
 from superball.control.episode import ring_starts, run_controller
 from superball.control.safety import SafeController, safe_wrapper
 from superball.errors import UserError
@@ -161,7 +162,7 @@ class PolicyController:
     def __post_init__(self):
         self.bounds = observation_bounds(self.robot, self.obs_mode)
         self.range = observation_range(self.robot, self.obs_mode)
-        nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
+        nominal = nominal_rest(self.robot)
         self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
         self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
         self.corrupt = ObservationNoise(self.noise, self.dropout, self.range, self.seed)

@@ -28,16 +28,7 @@ from superball.control.stepwise import StepwiseController, load_configs, load_ti
 from superball.errors import UnknownName, UserError
 from superball.estimation.faces import default_classifier
 from superball.model.structure import Tensegrity
-from superball.specs import parse_options, split_spec
-
-
-def _detect(value: str) -> str:
-    if value not in ("classifier", "state"):
-        raise ValueError(value)
-    return value
-
-
-_detect.__name__ = "detect (classifier or state)"
+from superball.specs import one_of, parse_options, split_spec
 
 
 @dataclass(frozen=True)
@@ -88,7 +79,7 @@ REGISTRY: dict[str, Entry] = {
                    "sine waves on every motor"),
     "stepwise": Entry({"move_time": float, "relax_time": float, "wait_time": float, "steer": float,
                        "steer_face": int, "seed": int}, _stepwise, "the stepwise controller of §6.2"),
-    "rolling": Entry({"seed": int, "configs": str, "detect": _detect}, _rolling, "the face-triggered rolling gait"),
+    "rolling": Entry({"seed": int, "configs": str, "detect": one_of("classifier", "state")}, _rolling, "the face-triggered rolling gait"),
     "gait": Entry(None, _gait, "a saved open-loop gait file (coevolve, crater)"),
     "policy": Entry(None, _policy, "a learned MDGPS policy file"),
 }  # fmt: skip

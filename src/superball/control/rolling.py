@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.base import nominal_rest
 from superball.control.stepwise import check_configs, load_configs
 from superball.errors import UserError
 from superball.estimation.faces import FaceClassifier
@@ -68,7 +69,7 @@ class RollingController:
     def __post_init__(self):
         check_configs(self.robot, self.configs)
         self.configs = {int(f): np.asarray(u, float) for f, u in self.configs.items()}
-        self._nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
+        self._nominal = nominal_rest(self.robot)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.control.base import as_controller
+from superball.control.base import as_controller, nominal_rest
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.runfolder import guard
@@ -51,7 +51,7 @@ class SafetyModel:
             raise UserError(f"safety limit = {self.limit} N: must be a finite tension > 0")
         self.lo = np.array([-c.motor.extension for c in motors])  # motor position = cable reeled in [m]
         self.hi = np.array([c.motor.stroke for c in motors])
-        self.nominal = np.array([robot.cable_rest_length(c) for c in motors])
+        self.nominal = nominal_rest(robot)
 
     @property
     def n_motors(self) -> int:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.base import nominal_rest
 from superball.errors import UserError
 from superball.estimation.faces import FaceClassifier
 from superball.model.structure import Tensegrity
@@ -108,7 +109,7 @@ class StepwiseController:
         if self.move_time <= 0 or self.relax_time < 0 or self.wait_time <= 0:
             raise UserError(f"move_time = {self.move_time} s and wait_time = {self.wait_time} s must be > 0, "
                              f"relax_time = {self.relax_time} s >= 0")  # fmt: skip
-        self._nominal = np.array([self.robot.cable_rest_length(c) for c in self.robot.motors])
+        self._nominal = nominal_rest(self.robot)
         check_configs(self.robot, self.configs)
         self._steer = np.zeros(len(self._nominal))
         if self.steer:

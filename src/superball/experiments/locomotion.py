@@ -19,17 +19,15 @@ from superball.estimation.faces import FaceClassifier, collect, train
 from superball.experiments.table61 import AVAILABLE, run_table
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
-from superball.learning.coevolution import THESIS_DISTANCE, CoevoConfig, run
-from superball.learning.crater import THESIS, CraterConfig, run_study
+from superball.learning.coevolution import CoevoConfig, run
+from superball.learning.crater import CraterConfig, run_study
 from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
 from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.sensors.corrupt import ImuNoise
-from superball.thesis import MDGPS_LIMITED_M, STEPWISE_M
-
-THESIS_STEPWISE = STEPWISE_M  # m per 60 s trial = m/min (Table 6.1, hand-engineered)
+from superball.thesis import COEVOLUTION_M, CRATER, MDGPS_LIMITED_M, STEPWISE_M
 
 
 def _classifier(args, robot):
@@ -119,7 +117,7 @@ def cmd_stepwise(args) -> int:
     limit = min(c.motor.safe_tension for c in robot.motors)
     stroke = max(float(np.max(u)) for u in configs.values())
     s = {"robot": robot.name, "move_time_s": move, "relax_time_s": relax, "duration_s": res.duration,
-         "distance_m": res.distance, "speed_m_per_min": res.speed_m_per_min, "thesis_m_per_min": THESIS_STEPWISE,
+         "distance_m": res.distance, "speed_m_per_min": res.speed_m_per_min, "thesis_m_per_min": STEPWISE_M,
          "peak_tension_N": res.peak_tension, "tension_limit_N": limit, "largest_retraction_m": stroke,
          "detections": len(ctrl.log), "moves": sum(1 for e in ctrl.log if e[2] >= 0),
          "waits_off_ring": sum(1 for e in ctrl.log if e[2] < 0), "face_changes": len(res.faces) - 1,
@@ -132,7 +130,7 @@ def cmd_stepwise(args) -> int:
     _plot_paths({"stepwise": res.path}, out / "com_path.png",
                 f"{robot.name} stepwise: {res.speed_m_per_min:.2f} m/min")  # fmt: skip
     print(f"{robot.name} stepwise controller (move {move:g} s, relax {relax:g} s): {res.distance:.2f} m in "
-          f"{res.duration:.0f} s = {res.speed_m_per_min:.2f} m/min (thesis hand-engineered: {THESIS_STEPWISE} m/min)")  # fmt: skip
+          f"{res.duration:.0f} s = {res.speed_m_per_min:.2f} m/min (thesis hand-engineered: {STEPWISE_M} m/min)")  # fmt: skip
     print(f"  peak cable tension {res.peak_tension:.0f} N (limit {limit:g} N), largest retraction {stroke:.2f} m "
           f"(stroke 0.4 m); {s['moves']} moves, {s['waits_off_ring']} waits off the ring")  # fmt: skip
     print(f"  files in {out}/: config.json, summary.json, com_path.csv, com_path.png"
@@ -167,7 +165,7 @@ def cmd_rolling(args) -> int:
     s = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
          "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
          "peak_tension_N": max(r.peak_tension for r in runs), "unstable": [r.error for r in runs if r.error],
-         "thesis_stepwise_m_per_min": THESIS_STEPWISE, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M}  # fmt: skip
+         "thesis_stepwise_m_per_min": STEPWISE_M, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M}  # fmt: skip
     if search:
         s["search"] = {k: search[k] for k in ("best_m_per_min", "best_speeds_m_per_min", "settings", "wall_s")}
     write_json(out / "summary.json", s)
@@ -178,7 +176,7 @@ def cmd_rolling(args) -> int:
               f"{search['wall_s']:.0f} s; best {search['best_m_per_min']:.2f} m/min over "
               f"{search['settings']['duration']:g} s rolls")  # fmt: skip
     print(f"{robot.name} face-triggered rolling ({args.detect}), {args.duration:g} s from each of the {len(ring)} ring faces: "
-          f"{s['mean_m_per_min']:.2f} ± {s['std_m_per_min']:.2f} m/min (stepwise thesis {THESIS_STEPWISE}, "
+          f"{s['mean_m_per_min']:.2f} ± {s['std_m_per_min']:.2f} m/min (stepwise thesis {STEPWISE_M}, "
           f"MDGPS limited thesis {MDGPS_LIMITED_M})")  # fmt: skip
     print(f"  peak cable tension {s['peak_tension_N']:.0f} N (dynamic; every configuration statically < 250 N)")
     print(f"  files in {out}/: config.json, summary.json, com_path.png" + (", configurations.json" if search else ""))
@@ -258,11 +256,11 @@ def cmd_crater(args) -> int:
     print(f"crater escape ({cfg.robot}, crater r {cfg.radius:g} m, depth {cfg.depth:g} m, {cfg.wall_angle:g} deg; "
           f"success = {cfg.escape:g} m in {cfg.duration:g} s), {time.perf_counter() - t0:.0f} s:")  # fmt: skip
     print(f"  generation 0: {s['gen0']['successes']}/{s['gen0']['episodes']} = {pct(s['gen0']['success_rate'])} "
-          f"(thesis {pct(THESIS['gen0_success'])})")  # fmt: skip
+          f"(thesis {pct(CRATER['gen0_success'])})")  # fmt: skip
     print(f"  generation 1: {s['gen1']['successes']}/{s['gen1']['episodes']} = {pct(s['gen1']['success_rate'])} "
-          f"(thesis {pct(THESIS['gen1_success'])})")  # fmt: skip
+          f"(thesis {pct(CRATER['gen1_success'])})")  # fmt: skip
     print(f"  all actuators: {pct(s['compare_full']['success_rate'])} vs half dead: {pct(s['compare_half']['success_rate'])}"
-          f" (thesis {pct(THESIS['full_success'])} vs {pct(THESIS['half_success'])})")  # fmt: skip
+          f" (thesis {pct(CRATER['full_success'])} vs {pct(CRATER['half_success'])})")  # fmt: skip
     c, m = s["cma"], s["two_stage"]
     print(f"  CMA-ES: {c['successes']}/{c['episodes']} = {pct(c['success_rate'])} successful episodes, first at episode "
           f"{c['first_success_episode']}, best {c['best_distance_m']:.1f} m; two-stage MC: {m['successes']}/{m['episodes']}"
@@ -285,7 +283,7 @@ def cmd_coevolve(args) -> int:
     print(f"co-evolution ({cfg.robot}, n = {cfg.n_sub}, period {cfg.period:g} s): {s['generations_run']} generations, "
           f"{s['episodes']} episodes, {s['wall_time_s']:.0f} s")  # fmt: skip
     print(f"  best gait {s['best_distance_m']:.1f} m in {cfg.duration:g} s (generation {s['best_generation']}; thesis "
-          f"> {THESIS_DISTANCE:g} m); generation 0 best {first['best_m']:.1f} m / mean {first['mean_m']:.1f} m, last "
+          f"> {COEVOLUTION_M:g} m); generation 0 best {first['best_m']:.1f} m / mean {first['mean_m']:.1f} m, last "
           f"best {last['best_m']:.1f} / mean {last['mean_m']:.1f} m")  # fmt: skip
     print(f"  infeasible policies: {first['infeasible_rate']:.0%} in generation 0, {last['infeasible_rate']:.0%} in the "
           f"last (thesis: falls to 0 %)")  # fmt: skip

@@ -41,8 +41,6 @@ from superball.sensors.corrupt import CommandLink
 from superball.thesis import HARDWARE_M
 
 CONTROLLERS = GAP_CONTROLLERS
-#: thesis §6.3.3: the limited-observation policy on the real robot, 100 s trials [m]
-THESIS_HARDWARE_M = HARDWARE_M
 
 
 class Link:
@@ -169,7 +167,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                    "errors": [r["error"] for r in rs if r["error"]]}  # fmt: skip
     summary = {"policy": str(policy), "perturbation": asdict(perturbation), "duration_s": duration, "trials": trials,
                "safety": None if safety is None else str(safety), "results": rows,
-               "thesis_hardware_m": list(THESIS_HARDWARE_M), "failures": [f.error for f in fails]}  # fmt: skip
+               "thesis_hardware_m": list(HARDWARE_M), "failures": [f.error for f in fails]}  # fmt: skip
     (out / "reality_gap.json").write_text(json.dumps(summary, indent=1))
     paths_figure({c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in controllers},
                  out / "reality_gap_paths.png", f"Reality-gap check: centre-of-mass paths over {duration:g} s trials",

@@ -148,11 +148,3 @@ ENTRIES: tuple[Entry, ...] = (
 
 #: the studies: entries with a smoke run
 STUDIES = tuple(e for e in ENTRIES if e.smoke is not None)
-
-
-def entry(name: str) -> Entry:
-    """The entry called ``name`` (``"landing-drop"``)."""
-    for e in ENTRIES:
-        if e.name == name:
-            return e
-    raise KeyError(name)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -62,7 +61,7 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
               "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=str))
+    write_json(out / "config.json", config, indent=2)
     state = sim.reset(seed=cfg.seed, face=cfg.face, yaw=cfg.yaw)
     n_steps = int(round(cfg.duration / sim.control_dt))
     coms, faces, peak, error, interrupted = [state.com], [state.bottom_face], 0.0, None, False

@@ -28,12 +28,11 @@ from tqdm.auto import tqdm
 from superball.control.gaits import StepSignals, length_bounds, save_policy
 from superball.errors import UserError
 from superball.io.figures import pyplot
+from superball.io.runfolder import GUARD, guard, write_json
 from superball.learning.executor import EpisodeJob, evaluate
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
 from superball.thesis import COEVOLUTION_M
-
-THESIS_DISTANCE = COEVOLUTION_M
 
 
 @dataclass(frozen=True)
@@ -133,19 +132,16 @@ def run(cfg: CoevoConfig, out: str | Path, resume: bool = False, workers: int | 
     robot = get_robot(cfg.robot)
     lo, hi = length_bounds(robot)
     spec = SimSpec(robot)
-    state_file, ident_file = out / "state.json", out / "study.json"
+    state_file = out / "state.json"
     ident = {"study": "coevolve", **{k: v for k, v in asdict(cfg).items() if k != "generations"}}
     if resume and state_file.exists():
-        if json.loads(ident_file.read_text()) != ident:
-            raise UserError(
-                f"{out} holds a co-evolution run with other settings ({ident_file}); resume with the same options"
-            )
+        guard(out, ident, "a co-evolution run", "resume with the same options")
         state = CoevoState.from_json(json.loads(state_file.read_text()))
     else:
         if state_file.exists():
             raise UserError(f"{out} already holds a co-evolution run; pass --resume to continue it or use a new --out")
         state = initial_state(cfg, lo, hi)
-    ident_file.write_text(json.dumps(ident, indent=1))
+        write_json(out / GUARD, ident)
     rng = np.random.default_rng()
     rng.bit_generator.state = state.rng
     t_start = time.perf_counter() - (state.curve[-1]["wall_s"] if state.curve else 0.0)
@@ -219,7 +215,7 @@ def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path, workers=None,
         "wall_time_s": round(curve[-1]["wall_s"], 1) if curve else 0.0,
         "best_gait_random_headings_m": {"mean": float(np.mean(headings)), "std": float(np.std(headings)),
                                         "all": headings} if headings else None,
-        "thesis": {"distance_m": THESIS_DISTANCE, "infeasible_rate_end": 0.0},
+        "thesis": {"distance_m": COEVOLUTION_M, "infeasible_rate_end": 0.0},
     }  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     with (out / "curve.csv").open("w") as f:
@@ -243,7 +239,7 @@ def plot_curve(curve: list, path: Path) -> None:
     ax.plot(g, [c["best_so_far_m"] for c in curve], label="best team so far")
     ax.plot(g, [c["best_m"] for c in curve], lw=0.8, label="best of generation")
     ax.plot(g, [c["mean_m"] for c in curve], lw=0.8, label="mean of generation")
-    ax.axhline(THESIS_DISTANCE, color="k", ls="--", lw=0.8, label="thesis: 32 m")
+    ax.axhline(COEVOLUTION_M, color="k", ls="--", lw=0.8, label=f"thesis: {COEVOLUTION_M:g} m")
     ax.set_xlabel("generation")
     ax.set_ylabel("distance in 60 s [m]")
     ax2 = ax.twinx()

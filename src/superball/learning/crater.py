@@ -37,8 +37,6 @@ from superball.physics.rollout import SimSpec
 from superball.physics.terrain import Crater
 from superball.thesis import CRATER
 
-THESIS = CRATER
-
 
 @dataclass(frozen=True)
 class CraterConfig:
@@ -205,7 +203,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
                       "first_success_episode": (winners[0] + 1) if winners else None},
         "failures": [f.error for f in fail0 + fail1],
         "wall_time_s": {"two_stage": round(t_mc, 1), "total": round(wall, 1)},
-        "thesis": THESIS,
+        "thesis": CRATER,
     }  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     plot_study(gen0, gen1, cmp_full, cmp_half, cma_outs, cfg, out / "crater.png")

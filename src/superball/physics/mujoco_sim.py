@@ -141,9 +141,9 @@ class Simulator:
         self._act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, c.name) for c in r.cables])
         self._actadr = m.actuator_actadr[self._act]
         self._force_max = -m.actuator_forcerange[self._act, 0]
-        self.motor_index = np.array([k for k, c in enumerate(r.cables) if c.actuated], dtype=int)
+        self.motor_index = net.motor_index
         self.motor_names = tuple(r.cables[k].name for k in self.motor_index)
-        self.nominal_rest = np.array([r.cable_rest_length(r.cables[k]) for k in self.motor_index])
+        self.nominal_rest = net.rest[self.motor_index]
         self.rest_limits = m.actuator_actrange[self._act[self.motor_index]].T.copy()  # (2, n_motors)
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
         self._motor_act = self._act[self.motor_index]
@@ -301,7 +301,8 @@ class Simulator:
         d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
         d.qacc_warmstart[:] = snap["qacc_warmstart"]
         mujoco.mj_forward(self.model, d)
-        self.set_accelerometer_mean(snap.get("acc_mean"))
+        acc = snap.get("acc_mean")
+        self._acc_mean = None if acc is None else np.asarray(acc, float).ravel().copy()
         self.time = float(snap["time"])
         self._v0 = 0.0
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
@@ -428,19 +429,11 @@ class Simulator:
 
     def imu_acc(self) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over
-        the last control period (``World.accelerometer = "mean"``; right after a reset or
-        :meth:`set_accelerometer_mean` with None, the current substep's) or the last substep."""
+        the last control period (``World.accelerometer = "mean"``; right after a reset, the current
+        substep's) or the last substep."""
         if self.world.accelerometer == "mean" and self._acc_mean is not None:
             return self._acc_mean.reshape(-1, 3).copy()
         return self.data.sensordata[self._acc_idx].reshape(-1, 3).copy()
-
-    def accelerometer_mean(self) -> np.ndarray | None:
-        """The running period mean behind :meth:`imu_acc` (flat, or None), for exact snapshots."""
-        return None if self._acc_mean is None else self._acc_mean.copy()
-
-    def set_accelerometer_mean(self, value) -> None:
-        """Restore :meth:`accelerometer_mean` (after putting back a saved MuJoCo state)."""
-        self._acc_mean = None if value is None else np.asarray(value, float).ravel().copy()
 
     def com(self) -> np.ndarray:
         """Centre of mass [m], (3,), from qpos (cheap)."""

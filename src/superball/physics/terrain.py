@@ -6,6 +6,7 @@ geoms. Heights of heightfield terrains are generated here, deterministically fro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -14,6 +15,7 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.ndimage import gaussian_filter
 
 from superball.errors import UserError
+from superball.specs import parse_options, split_spec
 
 
 class TerrainError(UserError):
@@ -180,27 +182,16 @@ def terrain_from_spec(spec: str) -> Terrain:
 
     ``uphill`` / ``downhill`` are slopes with a positive / negative angle.
     """
-    name, _, args = spec.partition(":")
-    kwargs: dict[str, float] = {}
-    for item in filter(None, args.split(",")):
-        key, eq, val = item.partition("=")
-        if not eq:
-            raise TerrainError(f"terrain {spec!r}: expected key=value, got {item!r}")
-        try:
-            kwargs[key.strip()] = float(val)
-        except ValueError:
-            raise TerrainError(f"terrain {spec!r}: {key} must be a number, got {val!r}") from None
+    name, args = split_spec(spec)
     sign = {"uphill": 1.0, "downhill": -1.0}.get(name)
+    cls = TERRAINS.get("slope" if sign is not None else name)
+    if cls is None:
+        raise TerrainError(f"unknown terrain {name!r}; choose one of flat, slope, uphill, downhill, rocky, crater")
+    params = {f.name: float for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    kwargs = parse_options("terrain", spec, args, params, TerrainError)
     if sign is not None:
         kwargs["angle"] = sign * abs(kwargs.get("angle", 5.0))
         name = "slope"
-    if name not in TERRAINS:
-        raise TerrainError(f"unknown terrain {name!r}; choose one of flat, slope, uphill, downhill, rocky, crater")
-    cls = TERRAINS[name]
     if "seed" in kwargs:
         kwargs["seed"] = int(kwargs["seed"])
-    try:
-        return cls(**kwargs)
-    except TypeError as e:
-        fields = [f for f in cls.__dataclass_fields__ if not f.startswith("_")]
-        raise TerrainError(f"terrain {spec!r}: {e}; parameters of {name}: {fields}") from None
+    return cls(**kwargs)
