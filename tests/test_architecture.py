@@ -168,3 +168,14 @@ def test_command_reference_is_current():
 
     doc = Path(__file__).resolve().parents[1] / "docs" / "commands.md"
     assert doc.read_text() == reference(), "docs/commands.md is stale: run `make docs`"
+
+
+@pytest.mark.parametrize("argv", [["sim", "--out", ""], ["calibrate", ""], ["sim", "--controller", " "]])
+def test_empty_text_is_refused_before_anything_is_written(argv, tmp_path, monkeypatch, capsys):
+    from superball.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "must not be empty" in err
+    assert list(tmp_path.iterdir()) == []  # no run folder in the working directory

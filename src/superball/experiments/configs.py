@@ -3,8 +3,8 @@
 The command line is generated from these classes (:mod:`superball.cli.options`): a field becomes the
 option ``--field-name`` (or the ``flag`` of its metadata), its ``help`` the option's help with the
 default appended. Importing this module is cheap (no numpy, no MuJoCo), so ``--help`` stays fast.
-Values are checked when a config is made: numbers finite, counts and workers >= 1, choices among
-the allowed, with a message naming the option, the value and what is allowed.
+Values are checked when a config is made: text not empty, numbers finite, counts and workers >= 1,
+choices among the allowed, with a message naming the option, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def option_name(f) -> str:
 
 
 def check(config) -> None:
-    """Refuse a config whose values are not finite, out of range or not among the choices."""
+    """Refuse a config whose values are empty, not finite, out of range or not among the choices."""
     for f in fields(config):
         v, m = getattr(config, f.name), f.metadata
         name = f.name if m.get("positional") else option_name(f)
@@ -46,6 +46,8 @@ def check(config) -> None:
             raise UserError(f"{name} {v!r}: must be a finite number")
         if v is None or isinstance(v, bool):
             continue
+        if isinstance(v, str) and not v.strip():
+            raise UserError(f"{name} {v!r}: must not be empty")
         if m.get("choices") and v not in m["choices"]:
             raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
         if m.get("minimum") is not None and isinstance(v, (int, float)) and v < m["minimum"]:
