@@ -90,7 +90,15 @@ def sim(args) -> int:
         if not face.lstrip("-").isdigit():
             raise UserError(f"--face {face!r}: give a face index (an integer) or 'random'")
         face = int(face)
-    cfg = RunConfig(args.controller, args.duration, args.seed, face, math.radians(args.yaw), args.video, args.safety)
+    yaw = args.yaw
+    if yaw != "random":
+        try:
+            yaw = math.radians(float(yaw))
+        except ValueError:
+            raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
+        if not math.isfinite(yaw):
+            raise UserError(f"--yaw {args.yaw!r}: must be a finite angle in degrees or 'random'")
+    cfg = RunConfig(args.controller, args.duration, args.seed, face, yaw, args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
     print(f"{s.robot} on {s.terrain}, controller {args.controller}: {s.simulated_time_s:.1f} s simulated "

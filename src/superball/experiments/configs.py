@@ -16,7 +16,8 @@ from superball.errors import UserError
 
 
 def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | None = None,
-        positional: bool = False, minimum: float | None = None, above: float | None = None):  # fmt: skip
+        positional: bool = False, minimum: float | None = None, above: float | None = None,
+        maximum: float | None = None, below: float | None = None):  # fmt: skip
     """A config field: its default and, as metadata, the command-line help (unit included) and checks.
 
     Args:
@@ -26,9 +27,10 @@ def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = 
         choices: allowed values; metavar: the placeholder in ``--help``.
         positional: a positional argument (a file) instead of an option.
         minimum / above: the value must be >= ``minimum`` / > ``above`` (None: no bound).
+        maximum / below: the value must be <= ``maximum`` / < ``below`` (None: no bound).
     """
     meta = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "positional": positional,
-            "minimum": minimum, "above": above}  # fmt: skip
+            "minimum": minimum, "above": above, "maximum": maximum, "below": below}  # fmt: skip
     return field(default=default, metadata=meta)
 
 
@@ -50,10 +52,27 @@ def check(config) -> None:
             raise UserError(f"{name} {v!r}: must not be empty")
         if m.get("choices") and v not in m["choices"]:
             raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
-        if m.get("minimum") is not None and isinstance(v, (int, float)) and v < m["minimum"]:
-            raise UserError(f"{name} {v!r}: must be >= {m['minimum']:g}")
-        if m.get("above") is not None and isinstance(v, (int, float)) and v <= m["above"]:
-            raise UserError(f"{name} {v!r}: must be > {m['above']:g}")
+        if isinstance(v, (int, float)):
+            bounds = [("minimum", ">=", v >= (m.get("minimum") or 0)), ("above", ">", v > (m.get("above") or 0)),
+                      ("maximum", "<=", v <= (m.get("maximum") or 0)), ("below", "<", v < (m.get("below") or 0))]  # fmt: skip
+            for key, rel, ok in bounds:
+                if m.get(key) is not None and not ok:
+                    raise UserError(f"{name} {v!r}: must be {rel} {m[key]:g} ({allowed_range(m)})")
+
+
+def allowed_range(m) -> str:
+    """The allowed range of a field's metadata as text, e.g. ``allowed: 0 <= value < 1``."""
+    lo = (
+        f"{m['minimum']:g} <= "
+        if m.get("minimum") is not None
+        else (f"{m['above']:g} < " if m.get("above") is not None else "")
+    )
+    hi = (
+        f" <= {m['maximum']:g}"
+        if m.get("maximum") is not None
+        else (f" < {m['below']:g}" if m.get("below") is not None else "")
+    )
+    return f"allowed: {lo}value{hi}"
 
 
 class Checked:
@@ -90,17 +109,17 @@ class WorldOptions(Checked):
     robot: str = opt(
         "superball-v1", "built-in robot name (see `superball robots`) or a robot YAML file (default: superball-v1)"
     )
-    rod_length: float | None = opt(None, "rod length [m] for the built-in 'probe' (default: 1.5)")
+    rod_length: float | None = opt(None, "rod length [m] for the built-in 'probe' (default: 1.5)", above=0)
     terrain: str = opt(
         "flat",
         "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg) (default: flat)",
     )
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)", minimum=0)
     physics_dt: float = opt(0.01, "physics step [s]; must divide the 0.1 s control period (default: 0.01)", above=0)
     integrator: str = opt(
         "Euler", "MuJoCo integrator (default: Euler)", choices=("Euler", "implicitfast", "implicit", "RK4")
     )
-    mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot' (default: 1.0)")
+    mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot' (default: 1.0)", above=0)
     dead_motor: tuple[str, ...] = opt(
         (),
         "make a motor dead: MODE held (locked at reset position), passive (nominal rest length) or slack (cable carries no tension); repeatable",
@@ -116,16 +135,24 @@ class DropOptions(Checked):
     """The probe, the impact and the drop simulation (``landing ...``)."""
 
     robot: str = opt("probe", "built-in probe or a probe YAML file with a payload (default: probe)")
-    rod_length: float = opt(1.5, "probe rod length [m] (default: 1.5)")
-    outer_pretension: float = opt(2000.0, "probe outer-cable pretension [N] (not in the thesis; default: 2000)")
-    payload_pretension: float = opt(500.0, "probe payload-cable pretension [N] (not in the thesis; default: 500)")
+    rod_length: float = opt(1.5, "probe rod length [m] (default: 1.5)", above=0)
+    outer_pretension: float = opt(
+        2000.0, "probe outer-cable pretension [N] (not in the thesis; default: 2000)", minimum=0
+    )
+    payload_pretension: float = opt(
+        500.0, "probe payload-cable pretension [N] (not in the thesis; default: 500)", minimum=0
+    )
     speed: float = opt(15.0, "impact speed [m/s] (default: 15)", above=0)
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)", minimum=0)
     physics_dt: float = opt(0.00025, "MuJoCo step [s] (default: 0.00025)", above=0)
-    contact_timeconst: float = opt(0.001, "ground contact time constant [s], >= 2 x physics-dt (default: 0.001)")
-    friction: float = opt(1.0, "ground friction coefficient (default: 1.0)")
-    cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)")
-    g_limit: float = opt(25.0, "safe peak G load (default: 25)")
+    contact_timeconst: float = opt(
+        0.001, "ground contact time constant [s], >= 2 x physics-dt (default: 0.001)", above=0
+    )
+    friction: float = opt(1.0, "ground friction coefficient (default: 1.0)", minimum=0)
+    cfc: float = opt(
+        60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)", minimum=0
+    )
+    g_limit: float = opt(25.0, "safe peak G load (default: 25)", above=0)
     max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)", above=0)
 
 
@@ -156,9 +183,9 @@ class SimConfig(WorldOptions, QuietOption):
         "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll)",
     )
     duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0)
-    seed: int = opt(0, "seed for random reset choices (default: 0)")
+    seed: int = opt(0, "seed for random reset choices (default: 0)", minimum=0)
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
-    yaw: float = opt(0.0, "heading offset at reset [deg] (default: 0)")
+    yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed) (default: 0)", metavar="DEG")
     out: str = opt("runs/sim", "run folder (default: runs/sim)", metavar="DIR")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
     safety: str | None = opt(
@@ -177,10 +204,12 @@ class ViewConfig(WorldOptions):
 class LandingXvalConfig(DropOptions):
     """``superball landing xval``."""
 
-    rod_length: float = opt(2.0, "probe rod length [m] (default: 2)")
+    rod_length: float = opt(2.0, "probe rod length [m] (default: 2)", above=0)
     speed: float = opt(11.4, "impact speed [m/s] (default: 11.4)", above=0)
     physics_dt: float = opt(5e-05, "MuJoCo step [s] (default: 5e-05)", above=0)
-    contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)")
+    contact_timeconst: float = opt(
+        0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)", above=0
+    )
     out: str = opt("runs/landing-xval", "run folder (default: runs/landing-xval)", metavar="DIR")
     el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)", above=0)
     quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
@@ -204,9 +233,9 @@ class LandingRodsConfig(DropOptions, QuietOption):
 
     out: str = opt("runs/landing-rods", "run folder (default: runs/landing-rods)", metavar="DIR")
     orientation: str = opt("35,45", "as for `landing drop` (default: 35,45)")
-    min: float = opt(1.0, "shortest rod [m] (default: 1.0)")
-    max: float = opt(4.0, "longest rod [m] (default: 4.0)")
-    step: float = opt(0.25, "rod-length step [m] (default: 0.25)")
+    min: float = opt(1.0, "shortest rod [m] (default: 1.0)", above=0)
+    max: float = opt(4.0, "longest rod [m] (default: 4.0)", above=0)
+    step: float = opt(0.25, "rod-length step [m] (default: 0.25)", above=0)
     lengths: str | None = opt(None, "explicit comma-separated rod lengths [m] (overrides min/max/step)")
 
 
@@ -214,10 +243,10 @@ class LandingRodsConfig(DropOptions, QuietOption):
 class LandingOrientationsConfig(DropOptions, ParallelOptions, QuietOption):
     """``superball landing orientations``."""
 
-    rod_length: float = opt(4.0, "probe rod length [m] (default: 4)")
+    rod_length: float = opt(4.0, "probe rod length [m] (default: 4)", above=0)
     out: str = opt("runs/landing-orientations", "run folder (default: runs/landing-orientations)", metavar="DIR")
     count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)", minimum=1)
-    seed: int = opt(0, "sampling seed (default: 0)")
+    seed: int = opt(0, "sampling seed (default: 0)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -226,12 +255,12 @@ class FacesTrainConfig(QuietOption):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/faces", "run folder (default: runs/faces)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     samples: int = opt(20, "poses per face (default: 20)", minimum=1)
     k: int = opt(3, "neighbours (default: 3)", minimum=1)
-    motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)")
-    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)")
-    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)")
+    motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)", minimum=0)
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)", minimum=0)
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -240,15 +269,15 @@ class FacesEvalConfig(QuietOption):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/faces-eval", "run folder (default: runs/faces-eval)", metavar="DIR")
-    seed: int = opt(7, "random seed of the test poses (default: 7)")
+    seed: int = opt(7, "random seed of the test poses (default: 7)", minimum=0)
     model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
     terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
     samples: int = opt(10, "poses per face (default: 10)", minimum=1)
     position_range: float = opt(
-        8.0, "half-size of the square of random start positions on non-flat ground [m] (default: 8)"
+        8.0, "half-size of the square of random start positions on non-flat ground [m] (default: 8)", minimum=0
     )
-    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)")
-    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)")
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)", minimum=0)
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -257,13 +286,13 @@ class StepwiseConfig(QuietOption):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/stepwise", "run folder (default: runs/stepwise)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
     duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
-    move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)")
-    relax_time: float | None = opt(None, "relax state [s] (default: from the configs)")
+    move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)", above=0)
+    relax_time: float | None = opt(None, "relax state [s] (default: from the configs)", above=0)
 
 
 @dataclass(frozen=True)
@@ -272,7 +301,7 @@ class RollingConfig(QuietOption):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/rolling", "run folder (default: runs/rolling)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     configs: str | None = opt(
         None,
         "rolling configuration file to run, or with --search to start the search from (default: the packaged v1 data; the search starts from the stepwise configurations)",
@@ -303,12 +332,12 @@ class SteerConfig(QuietOption):
 
     robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
     out: str = opt("runs/steer", "run folder (default: runs/steer)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
     duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
-    squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)")
+    squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -317,18 +346,18 @@ class CraterStudyConfig(ParallelOptions, QuietOption):
 
     robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
     out: str = opt("runs/crater", "run folder (default: runs/crater)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
-    radius: float = opt(5.0, "crater rim radius [m] (default: 5)")
-    depth: float = opt(0.5, "crater depth [m] (default: 0.5)")
-    wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)")
-    escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    radius: float = opt(5.0, "crater rim radius [m] (default: 5)", above=0)
+    depth: float = opt(0.5, "crater depth [m] (default: 0.5)", above=0)
+    wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)", above=0, maximum=80)
+    escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)", above=0)
     duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
     gen0: int = opt(1000, "random policies in generation 0 (default: 1000)", minimum=1)
     perturbations: int = opt(10, "generation-1 policies per success (default: 10)", minimum=1)
-    spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)")
+    spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)", minimum=0)
     compare: int = opt(100, "policies in the full vs half comparison (default: 100)", minimum=1)
-    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES (default: 16)")
-    cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)")
+    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES (default: 16)", minimum=0)
+    cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -337,15 +366,15 @@ class CoevolveConfig(ParallelOptions, QuietOption):
 
     robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
     out: str = opt("runs/coevolve", "run folder (default: runs/coevolve)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     n_sub: int = opt(5, "sub-intervals per period (default: 5)", minimum=1)
     period: float = opt(4.0, "signal period [s] (default: 4)", above=0)
     population: int = opt(10, "agents per actuator (default: 10)", minimum=1)
-    replace: int = opt(5, "agents replaced per generation (default: 5)")
+    replace: int = opt(5, "agents replaced per generation (default: 5)", minimum=0)
     evaluations: int = opt(50, "teams evaluated per generation (default: 50)", minimum=1)
     generations: int = opt(100, "generations to run (default: 100)", minimum=1)
     duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
-    mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)")
+    mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)", above=0)
     sampled_peak: bool = opt(
         False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
     )
@@ -372,10 +401,10 @@ class Table61Config(ParallelOptions, QuietOption):
         "safety database (superball safety build): the learned columns run behind the safety layer, static cable tensions < its limit; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
         metavar="DIR",
     )
-    conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)")
+    conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)", minimum=1)
     trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
     duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
-    seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)")
+    seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -386,8 +415,8 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
     out: str = opt("runs/safety", "database folder (default: runs/safety)", metavar="DIR")
     rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)", minimum=1)
     chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
-    limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)")
-    seed: int = opt(0, "random seed (default: 0)")
+    limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)", above=0)
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -399,10 +428,10 @@ class IndexOptions(Checked):
     index: str = opt(
         "hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)", choices=("hnsw", "ivf")
     )
-    ef: int = opt(80, "HNSW candidates per search (default: 80)")
-    M: int = opt(16, "HNSW links per node (default: 16)")
-    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)")
-    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)")
+    ef: int = opt(80, "HNSW candidates per search (default: 80)", minimum=1)
+    M: int = opt(16, "HNSW links per node (default: 16)", minimum=2)
+    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)", minimum=1)
+    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -417,7 +446,7 @@ class SafetyBenchConfig(IndexOptions):
     """``superball safety bench``."""
 
     queries: int = opt(1000, "test queries (default: 1000)", minimum=1)
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
     policy_queries: str | None = opt(
         None, "also time the commands recorded by superball safety queries (default: none)", metavar="NPY"
@@ -440,8 +469,9 @@ class SafetyQueriesConfig(Checked):
     noise: str = opt(
         "0.1,0.2",
         "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
+        minimum=0,
     )
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     out: str = opt("runs/safety", "run folder: writes DIR/policy_queries.npy", metavar="DIR")
 
 
@@ -456,12 +486,14 @@ class RecordingConfig(QuietOption):
         choices=("global", "local", "calibration"),
     )
     duration: float = opt(30.0, "recording length [s] (default: 30)", above=0)
-    seed: int = opt(0, "noise, packet losses and starts (default: 0)")
-    hardware_seed: int = opt(0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)")
+    seed: int = opt(0, "noise, packet losses and starts (default: 0)", minimum=0)
+    hardware_seed: int = opt(
+        0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)", minimum=0
+    )
     ranging: str = opt("broadcast", "UWB schedule (default: broadcast)", choices=("broadcast", "pairwise"))
     rate: float = opt(15.0, "ranging cycle rate [Hz] (default: 15)", above=0)
-    sigma: float = opt(0.03, "range noise std [m] (default: 0.03)")
-    rejection: float = opt(0.5, "share of packets rejected, 0-0.9 (default: 0.5)")
+    sigma: float = opt(0.03, "range noise std [m] (default: 0.03)", above=0)
+    rejection: float = opt(0.5, "share of packets rejected, 0-0.9 (default: 0.5)", minimum=0, maximum=0.9)
     start: str = opt("-3,-3", "X,Y start of the global run [m] (default: -3,-3)")
     anchors: str | None = opt(
         None,
@@ -482,7 +514,7 @@ class CalibrateConfig(Checked):
     period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s] (default: 0.5)", above=0)
     no_measured: bool = opt(False, "ignore the log's hand-measured anchors (gauge from anchors 0-2)")
     loss: str = opt("cauchy", "robust loss (default: cauchy)", choices=("cauchy", "soft_l1", "huber", "linear"))
-    max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages (default: 300)")
+    max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages (default: 300)", minimum=1)
     offsets: str = opt(
         "module",
         "offset model: module (o_ja = d_j + d_a, one antenna delay per device) or pair (one free offset per module-anchor pair, as in the thesis) (default: module)",
@@ -507,18 +539,20 @@ class EstimateConfig(QuietOption):
         "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, 6 only) (default: full)",
         choices=("full", "no_imu", "constant_offsets", "four_anchors"),
     )
-    sigma_range: float = opt(0.03, "range noise std of the filter [m] (default: 0.03)")
-    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad) (default: 0.05)")
-    q_pos: float = opt(0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction (default: 0.02)")
-    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)] (default: 0.3)")
+    sigma_range: float = opt(0.03, "range noise std of the filter [m] (default: 0.03)", above=0)
+    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad) (default: 0.05)", above=0)
+    q_pos: float = opt(
+        0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction (default: 0.02)", above=0
+    )
+    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)] (default: 0.3)", above=0)
     gate: float = opt(
         4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating (default: 4)"
     )
     internal_dt: float = opt(0.005, "spring-mass model step [s] (default: 0.005)", above=0)
     backend: str = opt("jax", "spring-mass backend (default: jax)", choices=("jax", "numpy"))
-    alpha: float = opt(0.0139, "UKF sigma-point spread (default: 0.0139, thesis)")
-    beta: float = opt(2.0, "UKF prior-distribution parameter (default: 2, thesis)")
-    kappa: float = opt(0.0, "UKF secondary scaling (default: 0, thesis)")
+    alpha: float = opt(0.0139, "UKF sigma-point spread (default: 0.0139, thesis)", above=0, maximum=1)
+    beta: float = opt(2.0, "UKF prior-distribution parameter (default: 2, thesis)", minimum=0)
+    kappa: float = opt(0.0, "UKF secondary scaling (default: 0, thesis)", minimum=0)
     init: str = opt(
         "rigid",
         "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start) (default: rigid)",
@@ -535,7 +569,7 @@ class EstimationStudyConfig(QuietOption):
     """``superball estimation-study``."""
 
     out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
-    seed: int = opt(0, "seed of the three recordings (default: 0)")
+    seed: int = opt(0, "seed of the three recordings (default: 0)", minimum=0)
     calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0)
     local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)", above=0)
     global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)", above=0)
@@ -551,7 +585,7 @@ class MdgpsTrainConfig(QuietOption):
         "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles (default: limited)",
         choices=("limited", "full"),
     )
-    conditions: int = opt(6, "local policies in the chain (default: 6, one per ring face)")
+    conditions: int = opt(6, "local policies in the chain (default: 6, one per ring face)", minimum=1)
     steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)", minimum=1)
     samples: int = opt(5, "rollouts per local policy and iteration (default: 5)", minimum=1)
     iterations: int = opt(20, "MDGPS iterations (default: 20)", minimum=1)
@@ -573,6 +607,7 @@ class MdgpsTrainConfig(QuietOption):
         0,
         "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (default: 0, never)",
         metavar="K",
+        minimum=0,
     )
     eval_trials: int = opt(3, "trials per evaluation (default: 3)", minimum=1)
     safety: str | None = opt(
@@ -583,13 +618,15 @@ class MdgpsTrainConfig(QuietOption):
     eval_noise: float = opt(
         0.1,
         "input noise of those trials, share of each observation's range (default: 0.1, Table 6.1's normal condition)",
+        minimum=0,
     )
     pretrain: float = opt(
         0.0,
         "before iteration 0, regress the global policy on S seconds of the --init controller run closed loop from each chain's start face (its env steps count) [s] (default: 0, none)",
         metavar="S",
+        minimum=0,
     )
-    init_std: float = opt(0.02, "initial exploration std of the local policies [m] (default: 0.02)")
+    init_std: float = opt(0.02, "initial exploration std of the local policies [m] (default: 0.02)", above=0)
     anchor: str = opt(
         "global",
         "KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the previous local policy (ablation) (default: global)",
@@ -614,19 +651,19 @@ class MdgpsTrainConfig(QuietOption):
         "start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a noise-free run continued with training noise; its env steps count towards the budget (default: none)",
         metavar="RUN",
     )
-    kl_step: float = opt(2.0, "initial KL bound per local policy (default: 2)")
+    kl_step: float = opt(2.0, "initial KL bound per local policy (default: 2)", above=0)
     noise: float = opt(
         0.1,
         "observation noise during training: std as a share of each observation's range (2 g for limited accelerations, stroke and angle ranges for full) (default: 0.1)",
+        minimum=0,
     )
-    dropout: float = opt(0.1, "probability that a reading holds its last value (default: 0.1)")
+    dropout: float = opt(0.1, "probability that a reading holds its last value (default: 0.1)", minimum=0, below=1)
     prior_tuples: int = opt(
-        1200,
-        "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200)",
+        1200, "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200)", minimum=1
     )
     epochs: int = opt(30, "MLP training epochs per iteration (default: 30)", minimum=1)
-    max_env_steps: int = opt(600000, "environment-step budget (default: 600000)")
-    seed: int = opt(0, "random seed (default: 0)")
+    max_env_steps: int = opt(600000, "environment-step budget (default: 600000)", minimum=1)
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     out: str = opt("runs/mdgps", "run folder (default: runs/mdgps)", metavar="DIR")
     resume: bool = opt(False, "continue the run in --out from its last iteration")
 
@@ -640,13 +677,14 @@ class MdgpsEvalConfig(Checked):
     duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
     trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)", minimum=1)
     terrain: str = opt("flat", "terrain spec (default: flat)")
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)", minimum=0)
     noise: float = opt(
         0.1,
         "input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's normal condition (the thesis's training conditions) (default: 0.1)",
+        minimum=0,
     )
     open_loop: bool = opt(False, "replay the policy's actions of each trial open loop")
-    seed: int = opt(0, "random seed (default: 0)")
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
     safety: str | None = opt(
         None,
         "safety database (superball safety build): run the policy behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
@@ -716,15 +754,24 @@ class MdgpsRealityGapConfig(QuietOption):
         "policy,open_loop,stepwise,policy_nominal",
         "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",
     )
-    friction: float = opt(_PERTURBED.friction, "sliding friction coefficient, end caps on the ground (model 1.0)")
-    rolling_friction: float = opt(_PERTURBED.rolling_friction, "rolling friction of the end caps [m] (model 0.04)")
-    mass_scale: float = opt(_PERTURBED.mass_scale, "multiple of the robot's mass (model 1)")
-    motor_speed: float = opt(_PERTURBED.motor_speed, "multiple of the motors' cable speed (model 1)")
-    lag: float = opt(_PERTURBED.lag, "command latency [s], whole 0.1 s periods (model 0)")
-    packet_loss: float = opt(
-        _PERTURBED.packet_loss, "probability a 10 Hz sensor reading or motor command is lost (model 0)"
+    friction: float = opt(
+        _PERTURBED.friction, "sliding friction coefficient, end caps on the ground (model 1.0)", minimum=0
     )
-    sensor_noise: float = opt(_PERTURBED.sensor_noise, "extra input noise, share of the observation range (model 0)")
+    rolling_friction: float = opt(
+        _PERTURBED.rolling_friction, "rolling friction of the end caps [m] (model 0.04)", minimum=0
+    )
+    mass_scale: float = opt(_PERTURBED.mass_scale, "multiple of the robot's mass (model 1)", above=0)
+    motor_speed: float = opt(_PERTURBED.motor_speed, "multiple of the motors' cable speed (model 1)", above=0)
+    lag: float = opt(_PERTURBED.lag, "command latency [s], whole 0.1 s periods (model 0)", minimum=0)
+    packet_loss: float = opt(
+        _PERTURBED.packet_loss,
+        "probability a 10 Hz sensor reading or motor command is lost (model 0)",
+        minimum=0,
+        below=1,
+    )
+    sensor_noise: float = opt(
+        _PERTURBED.sensor_noise, "extra input noise, share of the observation range (model 0)", minimum=0
+    )
     safety: str | None = opt(
         None,
         "run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
@@ -733,4 +780,4 @@ class MdgpsRealityGapConfig(QuietOption):
     workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
 
-    seed: int = opt(0, "seed of the first trial; trial k uses seed + k")
+    seed: int = opt(0, "seed of the first trial; trial k uses seed + k", minimum=0)

@@ -30,7 +30,7 @@ class RunConfig:
         duration: simulated time [s].
         seed: seed of the reset's random choices.
         face: starting face index, ``"random"`` or None (the robot's default face).
-        yaw: heading offset at reset [rad].
+        yaw: heading offset at reset [rad], or ``"random"`` (uniform, from ``seed``).
         video: also render an MP4.
         safety: safety database folder (``superball safety build``): the controller runs behind the
             safety layer (only commands with static cable tensions below its limit reach the motors).
@@ -40,7 +40,7 @@ class RunConfig:
     duration: float = 30.0
     seed: int = 0
     face: int | str | None = None
-    yaw: float = 0.0
+    yaw: float | str = 0.0
     video: bool = False
     safety: str | None = None
     extra: dict = field(default_factory=dict)
