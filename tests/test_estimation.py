@@ -241,7 +241,7 @@ def test_estimate_cli_writes_mcap_and_reports_bad_input(global_log, tmp_path, ca
     assert "field 'schema'" in capsys.readouterr().err
     assert main(["estimate", str(tmp_path / "none.mcap"), "--calibration", "truth"]) == 2
     assert main(["record", "--rejection", "2", "--out", str(tmp_path / "r.mcap")]) == 2
-    assert "rejection = 2.0" in capsys.readouterr().err
+    assert "--rejection 2.0: must be <= 0.9" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 from superball.errors import UserError
-from superball.model import REGISTRY, builtin, get_robot, to_yaml
-from superball.physics.mjcf import Variant, World, build_mjcf
+from superball.model import REGISTRY, get_robot, to_yaml
+from superball.physics.mjcf import Variant, World, build_mjcf, stable_physics_dt
 from superball.physics.terrain import terrain_from_spec
 
 
@@ -22,7 +22,8 @@ def _build(args):
     params = {} if args.rod_length is None else {"rod_length": args.rod_length}
     robot = get_robot(args.robot, **params)
     terrain = terrain_from_spec(args.terrain)
-    world = World(gravity_scale=args.gravity, physics_dt=args.physics_dt, integrator=args.integrator)
+    dt = stable_physics_dt(robot) if args.physics_dt is None else args.physics_dt
+    world = World(gravity_scale=args.gravity, physics_dt=dt, integrator=args.integrator)
     dead = {}
     for item in args.dead_motor:
         name, eq, mode = item.partition("=")
@@ -37,7 +38,7 @@ def robots(args) -> int:
     """``superball robots``: the table of built-ins, or one as YAML."""
 
     if args.yaml:
-        sys.stdout.write(to_yaml(builtin(args.yaml)))
+        sys.stdout.write(to_yaml(get_robot(args.yaml)))
         return 0
     rows = [("name", "struts", "rod [m]", "mass [kg]", "motors", "k pass/act [N/m]", "pretension [N]",
              "stroke [m]", "speed [m/s]", "safe T [N]")]  # fmt: skip
@@ -98,10 +99,11 @@ def sim(args) -> int:
             raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
         if not math.isfinite(yaw):
             raise UserError(f"--yaw {args.yaw!r}: must be a finite angle in degrees or 'random'")
-    cfg = RunConfig(args.controller, args.duration, args.seed, face, yaw, args.video, args.safety)
+    controller = args.controller or ("roll" if robot.meta.get("ring") else "hold")
+    cfg = RunConfig(controller, args.duration, args.seed, face, yaw, args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
-    print(f"{s.robot} on {s.terrain}, controller {args.controller}: {s.simulated_time_s:.1f} s simulated "
+    print(f"{s.robot} on {s.terrain}, controller {controller}: {s.simulated_time_s:.1f} s simulated "
           f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
     print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "
           f"peak cable tension {s.peak_tension_N:.0f} N (safe limit {s.safe_tension_N} N)")  # fmt: skip

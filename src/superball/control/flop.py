@@ -13,6 +13,7 @@ import numpy as np
 from superball.control.base import Stateless, nominal_rest
 from superball.errors import UserError
 from superball.model.structure import Tensegrity
+from superball.model.topology import require_ring
 
 
 @dataclass(frozen=True)
@@ -74,8 +75,7 @@ class FlopSequence(Stateless):
     open_loop = True
 
     def __post_init__(self):
-        if not self.robot.meta.get("ring_cable"):
-            raise UserError(f"{self.robot.name} has no ring actuation pattern; FlopSequence needs one (v1)")
+        require_ring(self.robot, "controller roll")
         names = [c.name for c in self.robot.motors]
         missing = [c for c in self.robot.meta["ring_cable"] if c not in names]
         if missing:

@@ -28,6 +28,7 @@ from superball.control.stepwise import StepwiseController, load_configs, load_ti
 from superball.errors import UnknownName, UserError
 from superball.estimation.faces import default_classifier
 from superball.model.structure import Tensegrity
+from superball.model.topology import require_ring
 from superball.specs import one_of, parse_options, split_spec
 
 
@@ -38,6 +39,7 @@ class Entry:
     options: dict[str, Callable[[str], object]] | None
     build: Callable[..., Controller]
     summary: str
+    ring: bool = False  #: needs the robot's ring actuation pattern (roll, stepwise, rolling)
 
 
 def _flop(robot: Tensegrity, **kw) -> Controller:
@@ -74,12 +76,13 @@ REGISTRY: dict[str, Entry] = {
     "hold": Entry({}, lambda robot: Hold(robot), "every motor at its nominal rest length"),
     "flop": Entry({"cable": str, "amount": float, "start": float, "duration": float}, _flop, "one flop"),
     "roll": Entry({"amount": float, "move_time": float, "relax_time": float, "start": int},
-                  lambda robot, **kw: FlopSequence(robot, **kw), "open-loop flops along the v1 ring"),
+                  lambda robot, **kw: FlopSequence(robot, **kw), "open-loop flops along the v1 ring", ring=True),
     "sines": Entry({"amplitude": float, "frequency": float}, lambda robot, **kw: SineWaves(robot, **kw),
                    "sine waves on every motor"),
     "stepwise": Entry({"move_time": float, "relax_time": float, "wait_time": float, "steer": float,
-                       "steer_face": int, "seed": int}, _stepwise, "the stepwise controller of §6.2"),
-    "rolling": Entry({"seed": int, "configs": str, "detect": one_of("classifier", "state")}, _rolling, "the face-triggered rolling gait"),
+                       "steer_face": int, "seed": int}, _stepwise, "the stepwise controller of §6.2", ring=True),
+    "rolling": Entry({"seed": int, "configs": str, "detect": one_of("classifier", "state")}, _rolling,
+                     "the face-triggered rolling gait", ring=True),
     "gait": Entry(None, _gait, "a saved open-loop gait file (coevolve, crater)"),
     "policy": Entry(None, _policy, "a learned MDGPS policy file"),
 }  # fmt: skip
@@ -95,6 +98,8 @@ def make_controller(spec: str, robot: Tensegrity) -> Controller:
     if name not in REGISTRY:
         raise UnknownName(f"unknown controller {name!r} in {spec!r}; choose one of {', '.join(REGISTRY)}")
     entry = REGISTRY[name]
+    if entry.ring:
+        require_ring(robot, f"controller {name}")
     if entry.options is None:
         if not args:
             raise UserError(f"controller {name} needs a file: {name}:PATH ({entry.summary})")

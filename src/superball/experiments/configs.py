@@ -115,7 +115,12 @@ class WorldOptions(Checked):
         "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg) (default: flat)",
     )
     gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)", minimum=0)
-    physics_dt: float = opt(0.01, "physics step [s]; must divide the 0.1 s control period (default: 0.01)", above=0)
+    physics_dt: float | None = opt(
+        None,
+        "physics step [s]; must divide the 0.1 s control period (default: the largest round step stable for the "
+        "robot's stiffest cable and lightest end cap: 0.01 for superball-v1, 0.005 for v2, 0.00125 for the probe)",
+        above=0,
+    )
     integrator: str = opt(
         "Euler", "MuJoCo integrator (default: Euler)", choices=("Euler", "implicitfast", "implicit", "RK4")
     )
@@ -160,7 +165,11 @@ class DropOptions(Checked):
 class RobotsConfig(Checked):
     """``superball robots``."""
 
-    yaml: str | None = opt(None, "print the explicit YAML description of built-in NAME instead", metavar="NAME")
+    yaml: str | None = opt(
+        None,
+        "print the YAML description of built-in NAME (or of a robot file) instead; it loads back as the same robot",
+        metavar="NAME",
+    )
 
 
 @dataclass(frozen=True)
@@ -178,9 +187,9 @@ class ExportMjcfConfig(WorldOptions):
 class SimConfig(WorldOptions, QuietOption):
     """``superball sim``."""
 
-    controller: str = opt(
-        "roll",
-        "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll)",
+    controller: str | None = opt(
+        None,
+        "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll on a robot with a ring actuation pattern, else hold)",
     )
     duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0)
     seed: int = opt(0, "seed for random reset choices (default: 0)", minimum=0)

@@ -24,6 +24,7 @@ from superball.learning.crater import CraterConfig, run_study
 from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
 from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 from superball.model import get_robot
+from superball.model.topology import require_ring
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.sensors.corrupt import ImuNoise
@@ -158,7 +159,7 @@ def cmd_rolling(args) -> int:
         configs = load_rolling(args.configs, robot, args.detect)
     clf = _classifier(args, robot) if args.detect == "classifier" else None
     sim = Simulator(robot)
-    ring = robot.meta["ring"]
+    ring = require_ring(robot, "this study")
     runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
                            reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
     speeds = [0.0 if r.error else r.speed_m_per_min for r in runs]

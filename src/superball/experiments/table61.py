@@ -36,6 +36,7 @@ from superball.estimation.faces import default_classifier
 from superball.experiments.signals import signals_figure
 from superball.io.figures import paths_figure
 from superball.model import get_robot
+from superball.model.topology import require_ring
 from superball.parallel import run_tasks
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import Simulator
@@ -112,7 +113,7 @@ def run_trial(spec: TrialSpec) -> dict:
     variant = Variant(mass_scale=cond.mass_scale, failed_end_caps=cond.failed_end_caps)
     sim = Simulator(robot, terrain_from_spec(cond.terrain), world, variant)
     rng = np.random.default_rng(spec.seed)
-    ring = list(robot.meta["ring"])
+    ring = list(require_ring(robot, "table61"))
     # the roll starts towards +x (up the slope for uphill, down for downhill), within +-0.2 rad
     reset = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
     if cond.random_position:

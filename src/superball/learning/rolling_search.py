@@ -19,6 +19,7 @@ from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.extras import require
 from superball.model.structure import Tensegrity
+from superball.model.topology import require_ring
 from superball.parallel import ProcessCache, pool_context
 from superball.physics.mujoco_sim import Simulator
 
@@ -65,7 +66,7 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
 
     sim = _SIMS.get((robot,), lambda: Simulator(robot))
     clf = default_classifier(robot) if detect == "classifier" else None  # "state" needs no classifier
-    ring = robot.meta["ring"]
+    ring = require_ring(robot, "the rolling search")
     speeds, peak, error = [], 0.0, None
     for i in starts:
         ctrl = RollingController(robot, configs, clf, seed=seed + int(i))

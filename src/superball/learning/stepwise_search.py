@@ -18,6 +18,7 @@ from superball.control.stepwise import StepwiseController
 from superball.estimation.faces import FaceClassifier
 from superball.extras import require
 from superball.model.structure import Tensegrity
+from superball.model.topology import require_ring
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 
 
@@ -113,7 +114,7 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     """Search one configuration per ring face; starts from the ring cable retracted to 0.35 m."""
     from tqdm.auto import tqdm
 
-    ring, ring_cable = robot.meta["ring"], robot.meta["ring_cable"]
+    ring, ring_cable = require_ring(robot, "the stepwise search"), robot.meta["ring_cable"]
     sim = Simulator(robot)
     names = list(sim.motor_names)
     out = []

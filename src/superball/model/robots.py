@@ -77,7 +77,8 @@ def icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str
     )
     base = Tensegrity(name, NODE_NAMES, pos, rod_objs, passive, description=description)
     pattern = v1_actuation_pattern(base)
-    meta = {"ring": pattern.ring, "flank": pattern.flank, "ring_cable": tuple(f"c{k}" for k in pattern.ring_cable)}
+    meta = {"ring": pattern.ring, "flank": pattern.flank, "ring_cable": tuple(f"c{k}" for k in pattern.ring_cable),
+            "parametric": {"icosahedron": {**dataclasses.asdict(p), "actuation": actuated}}}  # fmt: skip
     if actuated == "v1":
         motor_node = pattern.motor_node
     else:  # every cable actuated, motor at the lower-numbered end
@@ -141,7 +142,11 @@ def probe_r1(
     payload = Payload("payload", 70.0, 0.15)
     name = f"probe-r1(L={rod_length:g})"
     desc = f"landing probe, {rod_length:g} m rods, 70 kg payload (§3.3)"
-    return validate(Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(outer + pay), (payload,), description=desc))
+    meta = {"parametric": {"probe": {"rod_length": rod_length, "outer_pretension": outer_pretension,
+                                     "payload_pretension": payload_pretension}}}  # fmt: skip
+    return validate(
+        Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(outer + pay), (payload,), description=desc, meta=meta)
+    )
 
 
 def _probe_separation(length: float, outer: float, payload: float) -> float:

@@ -8,22 +8,34 @@ inertia, cable rest length from pretension) are properties, never stored default
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from superball.errors import UnknownName, UserError
 
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxdict, _SHORT.maxlist, _SHORT.maxtuple, _SHORT.maxset = 3, 4, 6, 6, 4
+_SHORT.maxstring, _SHORT.maxother, _SHORT.maxlong = 60, 60, 40
+
+
+def short(value: object) -> str:
+    """``repr(value)`` cut to a readable length (nested and long values abbreviated with ``...``)."""
+    text = _SHORT.repr(value)
+    return text if len(text) <= 160 else text[:150] + "..."
+
 
 class TensegrityError(UserError):
     """A tensegrity description is invalid.
 
-    The message names the source (file), the field and the value, and says what is allowed.
+    The message names the source (file), the field and the value (cut to a readable length), and
+    says what is allowed.
     """
 
     def __init__(self, source: str, fieldname: str, value: object, allowed: str):
         self.source, self.field, self.value, self.allowed = source, fieldname, value, allowed
-        super().__init__(f"{source}: {fieldname} = {value!r}: {allowed}")
+        super().__init__(f"{source}: {fieldname} = {short(value)}: {allowed}")
 
 
 @dataclass(frozen=True)
@@ -145,7 +157,7 @@ class Payload:
         return 0.4 * self.mass * self.radius**2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Tensegrity:
     """A complete tensegrity description.
 
@@ -158,6 +170,12 @@ class Tensegrity:
         payloads: rigid payload bodies.
         source: where the description came from (a file path or ``"built-in"``), for errors.
         description: one-line human description.
+        meta: what the structure alone does not say: ``ring`` / ``flank`` (face indices of the
+            v1-style ring actuation pattern, ring in rolling order), ``ring_cable`` (the actuated
+            side of each ring face, cable names), ``start_face`` (the resting face when none is
+            given), ``parametric`` (the parametric form the robot was built from).
+
+    Two descriptions are equal when every field but ``source`` is (positions compared exactly).
     """
 
     name: str
@@ -174,6 +192,13 @@ class Tensegrity:
         pos = np.array(self.node_positions, dtype=float)
         pos.setflags(write=False)
         object.__setattr__(self, "node_positions", pos)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Tensegrity):
+            return NotImplemented
+        same = (self.name, self.node_names, self.rods, self.cables, self.payloads, self.description, self.meta) == (
+            other.name, other.node_names, other.rods, other.cables, other.payloads, other.description, other.meta)  # fmt: skip
+        return same and np.array_equal(self.node_positions, other.node_positions)
 
     # ---- lookups -------------------------------------------------------------------
     def node_index(self, name: str) -> int:
@@ -241,4 +266,5 @@ class Tensegrity:
         """The same robot with every rod and payload mass multiplied by ``factor``."""
         rods = tuple(replace(r, mass=r.mass * factor) for r in self.rods)
         pays = tuple(replace(p, mass=p.mass * factor) for p in self.payloads)
-        return replace(self, rods=rods, payloads=pays, name=f"{self.name}*mass{factor:g}")
+        meta = {k: v for k, v in self.meta.items() if k != "parametric"}  # no longer what the form builds
+        return replace(self, rods=rods, payloads=pays, name=f"{self.name}*mass{factor:g}", meta=meta)

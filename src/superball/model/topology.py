@@ -169,8 +169,9 @@ class ActuationPattern:
     motor_node: dict[int, int]
 
 
-def v1_actuation_pattern(t: Tensegrity) -> ActuationPattern:
-    """Derive the v1 pattern from its rules (§6.1.1).
+def v1_actuation_pattern(t: Tensegrity, flank: int | None = None) -> ActuationPattern:
+    """Derive the v1 pattern from its rules (§6.1.1); ``flank``: one flank face (default the first
+    equilateral face).
 
     Rules: two opposite equilateral faces (the flanks) have all sides actuated; the other six form
     a ring and each gets exactly one actuated side; every end cap ends exactly 2 actuated cables
@@ -182,7 +183,7 @@ def v1_actuation_pattern(t: Tensegrity) -> ActuationPattern:
     """
     fcs = faces(t)
     adj = equilateral_adjacency(t)
-    first = min(adj)
+    first = min(adj) if flank is None else flank
     dist = _graph_distance(adj, first)
     opposite = max(dist, key=lambda k: (dist[k], -k))
     flank = (first, opposite)
@@ -243,3 +244,76 @@ def _motor_nodes(t: Tensegrity, actuated: list[int]) -> dict[int, int]:
             node = b if a == node else a
             k = next((j for j in sorted(remaining) if node in ends[j]), None)
     return motor_node
+
+
+def centre_of_mass(t: Tensegrity) -> np.ndarray:
+    """Centre of mass of the design geometry [m], (3,): each rod at its middle, payloads at their position."""
+    pts = [t.node_positions[list(t.rod_node_index[k])].mean(axis=0) for k in range(len(t.rods))]
+    masses = [r.mass for r in t.rods] + [p.mass for p in t.payloads]
+    pts += [np.asarray(p.position, float) for p in t.payloads]
+    return np.average(np.array(pts), axis=0, weights=masses)
+
+
+def face_margins(t: Tensegrity) -> np.ndarray:
+    """Static stability margin of resting on each hull face of the design geometry [m], (n_faces,).
+
+    The distance from the centre of mass, projected along the face normal, to the nearest edge of the
+    support polygon (every node in the face's plane, so coplanar triangles count as one polygon);
+    positive: the robot rests on that face, negative: it tips over.
+    """
+    fcs, pos = faces(t), t.node_positions
+    if not fcs:
+        return np.zeros(0)
+    com = centre_of_mass(t)
+    normals = face_normals(pos, fcs)
+    size = float(np.ptp(pos, axis=0).max())
+    out = np.empty(len(fcs))
+    for k, (f, n) in enumerate(zip(fcs, normals)):
+        a = pos[f.nodes[0]]
+        plane = pos[np.abs((pos - a) @ n) < 1e-9 * size]
+        u = pos[f.nodes[1]] - a
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        pts2 = np.column_stack([(plane - a) @ u, (plane - a) @ v])
+        c2 = np.array([(com - a) @ u, (com - a) @ v])
+        eq = ConvexHull(pts2).equations  # inside: eq[:, :2] @ x + eq[:, 2] <= 0
+        out[k] = -float((eq[:, :2] @ c2 + eq[:, 2]).max())
+    return out
+
+
+def resting_face(t: Tensegrity) -> int:
+    """The face a robot is placed on when none is given; -1 when it has no hull faces.
+
+    In order: the description's ``start_face``; the first face of its ring pattern; the first
+    equilateral face (3 cable sides) it rests on stably; the face with the largest stability margin.
+    """
+    if t.meta.get("start_face") is not None:
+        return int(t.meta["start_face"])
+    if t.meta.get("ring"):
+        return int(t.meta["ring"][0])
+    fcs = faces(t)
+    if not fcs:
+        return -1
+    margin = face_margins(t)
+    stable_eq = [f.index for f in fcs if f.kind == EQUILATERAL and margin[f.index] > 0]
+    return stable_eq[0] if stable_eq else int(np.argmax(margin))
+
+
+def stable_faces(t: Tensegrity) -> list[int]:
+    """Faces a random start may choose: the equilateral faces the robot rests on, else every face it rests on."""
+    fcs, margin = faces(t), face_margins(t)
+    eq = [f.index for f in fcs if f.kind == EQUILATERAL and margin[f.index] > 0]
+    return eq or [f.index for f in fcs if margin[f.index] > 0] or [resting_face(t)]
+
+
+def require_ring(t: Tensegrity, what: str) -> tuple[int, ...]:
+    """The ring faces of ``t`` (rolling order), or a :class:`UserError` naming the robot, its file and ``what``
+    needs them."""
+    ring = t.meta.get("ring")
+    if not ring:
+        raise UserError(
+            f"{what} needs a ring actuation pattern (a SUPERball-style icosahedron whose ring cables are actuated), "
+            f"and robot {t.name} ({t.source}) has none; declare actuation_pattern in its file, or use a controller "
+            "that works on any robot: hold, sines, flop:cable=NAME, gait:FILE, policy:FILE"
+        )
+    return tuple(int(k) for k in ring)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import null_space
+from scipy.optimize import linprog
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from superball.model.structure import Cable, Tensegrity, TensegrityError
+from superball.model.topology import face_normals, faces, resting_face
 
 #: Stiffness given to rods, as a multiple of the stiffest cable, in the stability check.
 ROD_STIFFNESS_FACTOR = 1e3
@@ -35,6 +38,9 @@ def _check_names(t: Tensegrity) -> None:
     pos = t.node_positions
     if pos.shape != (len(t.node_names), 3) or not np.all(np.isfinite(pos)):
         raise TensegrityError(t.source, "nodes", pos.tolist(), "need one finite [x, y, z] per node")
+    for n, p in zip(t.node_names, pos):
+        for x in p:
+            _plausible(t, f"nodes.{n}", "coordinate", float(x))
 
 
 def _check_rods(t: Tensegrity) -> None:
@@ -121,26 +127,82 @@ def _check_connected(t: Tensegrity) -> None:
         raise TensegrityError(t.source, "cables", f"{n_comp} separate parts", f"structure is not connected: {parts}")
 
 
-def tangent_stiffness(t: Tensegrity) -> np.ndarray:
-    """Tangent stiffness of the point net at the design geometry, no gravity [N/m], (3p, 3p).
-
-    Cables contribute material stiffness when taut plus geometric stiffness T/l; rods are stiff
-    bars whose compressions are the least-squares equilibrium of the cable tensions.
-    """
+def _members(t: Tensegrity) -> tuple[list[str], np.ndarray, list[tuple[int, int]], int]:
+    """Point names, positions (p, 3) [m], members (cables first, then rods) as index pairs, cable count."""
     names, pos = _points(t)
     idx = {n: i for i, n in enumerate(names)}
-    members, forces, stiff = [], [], []
+    members = [(idx[c.ends[0]], idx[c.ends[1]]) for c in t.cables]
+    members += [(idx[a], idx[b]) for a, b in (r.nodes for r in t.rods)]
+    return names, pos, members, len(t.cables)
+
+
+def equilibrium_matrix(pos: np.ndarray, members: list[tuple[int, int]]) -> np.ndarray:
+    """(3p, m) matrix A with A @ w = net node forces [N] for member tensions w [N] (tension positive)."""
+    A = np.zeros((3 * len(pos), len(members)))
+    for k, (a, b) in enumerate(members):
+        n = (pos[b] - pos[a]) / np.linalg.norm(pos[b] - pos[a])
+        A[3 * a : 3 * a + 3, k] = n
+        A[3 * b : 3 * b + 3, k] = -n
+    return A
+
+
+def self_stress(t: Tensegrity) -> np.ndarray:
+    """Member forces [N] of a state of self-stress that keeps every cable taut (cables, then rods).
+
+    The design geometry's self-stresses are the null space of the equilibrium matrix. Of those, the one
+    closest (least squares) to the description's pretensions is used when it keeps every cable in
+    tension; otherwise one found by linear programming, scaled to the description's mean pretension.
+
+    Raises:
+        TensegrityError: no self-stress tensions every cable: the structure is a mechanism (e.g. a
+            missing cable), naming the cables that can carry no tension.
+    """
+    names, pos, members, nc = _members(t)
+    A = equilibrium_matrix(pos, members)
+    N = null_space(A, rcond=1e-9)
+    wanted = np.array([t.cable_pretension(c) for c in t.cables])
+    scale = float(wanted.mean())
+    cables = [c.name for c in t.cables]
+    if N.shape[1] == 0:
+        raise TensegrityError(
+            t.source, "cables", f"{nc} cables, {len(t.rods)} rods",
+            "the structure has no state of self-stress, so no pretension can hold it: it is a mechanism "
+            "(a missing or misplaced cable?)",
+        )  # fmt: skip
+    Nc = N[:nc] / np.abs(N[:nc]).max()
+    coef, *_ = np.linalg.lstsq(Nc, wanted / max(scale, 1e-300), rcond=None)
+    w = Nc @ coef
+    if w.min() > 1e-3 * np.abs(w).max():
+        return (N / np.abs(N[:nc]).max()) @ coef * scale
+    # maximise the number of taut cables: N_c c >= s, 0 <= s <= 1, |c| bounded
+    s_dim = N.shape[1]
+    cost = np.concatenate([np.zeros(s_dim), -np.ones(nc)])
+    A_ub = np.hstack([-Nc, np.eye(nc)])
+    bounds = [(-1e3, 1e3)] * s_dim + [(0.0, 1.0)] * nc
+    res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(nc), bounds=bounds, method="highs")
+    slack = [cables[i] for i in np.flatnonzero(res.x[s_dim:] < 1e-6)] if res.success else cables
+    if slack:
+        raise TensegrityError(
+            t.source, "cables", slack,
+            f"{len(slack)} of {nc} cables can carry no tension in any equilibrium of the design geometry, so "
+            "the structure cannot be pretensioned: it is a mechanism (a missing cable, or node positions "
+            "that are not a tensegrity configuration)",
+        )  # fmt: skip
+    w = N @ res.x[:s_dim]
+    return w * scale / w[:nc].mean()  # with no pretension at all (scale 0) no geometric stiffness
+
+
+def tangent_stiffness(t: Tensegrity, forces: np.ndarray | None = None) -> np.ndarray:
+    """Tangent stiffness of the point net at the design geometry, no gravity [N/m], (3p, 3p).
+
+    Cables contribute material stiffness plus geometric stiffness T/l; rods are stiff bars
+    (``ROD_STIFFNESS_FACTOR`` x the stiffest cable). ``forces``: member forces [N] (cables, then rods;
+    default: :func:`self_stress`).
+    """
+    names, pos, members, nc = _members(t)
+    forces = self_stress(t) if forces is None else forces
     kmax = max(c.stiffness for c in t.cables)
-    for c in t.cables:
-        members.append((idx[c.ends[0]], idx[c.ends[1]]))
-        tension = t.cable_pretension(c)
-        forces.append(tension)
-        stiff.append(c.stiffness if tension > 0 else 0.0)
-    rod_members = [(idx[a], idx[b]) for a, b in (r.nodes for r in t.rods)]
-    forces_rod = rod_forces(pos, members, np.array(forces), rod_members)
-    members += rod_members
-    forces = np.concatenate([forces, forces_rod])
-    stiff += [ROD_STIFFNESS_FACTOR * kmax] * len(rod_members)
+    stiff = [c.stiffness for c in t.cables] + [ROD_STIFFNESS_FACTOR * kmax] * len(t.rods)
     K = np.zeros((3 * len(names), 3 * len(names)))
     for (a, b), f, k in zip(members, forces, stiff):
         d = pos[b] - pos[a]
@@ -169,7 +231,12 @@ def rod_forces(pos, cables, tensions, rods) -> np.ndarray:
     return sol
 
 
-def check_stable(t: Tensegrity) -> None:
+def check_stable(t: Tensegrity) -> np.ndarray:
+    """Refuse a structure that is a mechanism at its design geometry; returns its tangent stiffness [N/m].
+
+    Prestress stability: with a self-stress that keeps every cable taut (:func:`self_stress`), the
+    tangent stiffness may have no zero modes beyond the 6 rigid-body ones.
+    """
     K = tangent_stiffness(t)
     eig = np.linalg.eigvalsh(K)
     scale = max(abs(eig).max(), 1e-12)
@@ -180,9 +247,10 @@ def check_stable(t: Tensegrity) -> None:
             t.source,
             "cables",
             f"{soft - rigid_modes} mechanism(s)",
-            "structure is unstable at its design geometry: add cables or pretension "
-            "(slack cables carry no stiffness), or fix the node positions",
+            "structure is unstable at its design geometry: it has that many deformation modes that no cable "
+            "resists; add cables or pretension, or fix the node positions",
         )
+    return K
 
 
 def validate(t: Tensegrity) -> Tensegrity:
@@ -196,6 +264,86 @@ def validate(t: Tensegrity) -> Tensegrity:
     for i, p in enumerate(t.payloads):
         _positive(t.source, f"payloads[{i}] ({p.name}).mass", p.mass)
         _positive(t.source, f"payloads[{i}] ({p.name}).radius", p.radius)
+    _check_magnitudes(t)
     _check_connected(t)
-    check_stable(t)
+    K = check_stable(t)
+    _check_weight(t, K)
     return t
+
+
+#: Plausible ranges of a robot's quantities (SI); outside them a value is a typo or a unit slip.
+PLAUSIBLE = {
+    "coordinate": (0.0, 1e3, "m"), "rod length": (1e-3, 1e3, "m"), "mass": (1e-4, 1e5, "kg"),
+    "radius": (1e-5, 1e2, "m"), "stiffness": (1e-2, 1e9, "N/m"), "damping": (0.0, 1e7, "N s/m"),
+    "tension": (0.0, 1e8, "N"), "speed": (0.0, 1e2, "m/s"),
+}  # fmt: skip
+#: Largest sag under the robot's own weight, as a share of its size, before it is refused.
+MAX_SAG = 0.25
+
+
+def _plausible(t: Tensegrity, where: str, kind: str, value: float) -> None:
+    lo, hi, unit = PLAUSIBLE[kind]
+    if not lo <= abs(value) <= hi:
+        raise TensegrityError(
+            t.source, where, value, f"is not a plausible {kind} for a robot: allowed {lo:g} to {hi:g} {unit} (SI units)"
+        )
+
+
+def _check_magnitudes(t: Tensegrity) -> None:
+    for i, r in enumerate(t.rods):
+        where = f"rods[{i}] ({r.name})"
+        _plausible(t, f"{where}.length", "rod length", t.rod_length(r))
+        _plausible(t, f"{where}.mass", "mass", r.mass)
+        _plausible(t, f"{where}.radius", "radius", r.radius)
+        _plausible(t, f"{where}.cap_radius", "radius", r.cap_radius)
+    for i, c in enumerate(t.cables):
+        where = f"cables[{i}] ({c.name})"
+        _plausible(t, f"{where}.stiffness", "stiffness", c.stiffness)
+        _plausible(t, f"{where}.damping", "damping", c.damping)
+        _plausible(t, f"{where}.pretension", "tension", t.cable_pretension(c))
+        if c.motor is not None:
+            _plausible(t, f"{where}.motor.max_speed", "speed", c.motor.max_speed)
+            _plausible(t, f"{where}.motor.max_tension", "tension", c.motor.max_tension)
+    for i, p in enumerate(t.payloads):
+        _plausible(t, f"payloads[{i}] ({p.name}).mass", "mass", p.mass)
+        _plausible(t, f"payloads[{i}] ({p.name}).radius", "radius", p.radius)
+        for x in p.position:
+            _plausible(t, f"payloads[{i}] ({p.name}).position", "coordinate", float(x))
+
+
+def gravity_sag(t: Tensegrity, K: np.ndarray | None = None, g: float = 9.81) -> float:
+    """Largest node displacement [m] of the linear static response to the robot's own weight when it rests
+    on its default face (the nodes of its support polygon held), from the tangent stiffness ``K`` [N/m]."""
+    K = check_stable(t) if K is None else K
+    fcs = faces(t)
+    if not fcs:
+        return 0.0
+    face = resting_face(t)
+    down = face_normals(t.node_positions, fcs)[face]
+    names, _ = _points(t)
+    mass = np.zeros(len(names))
+    for r, (a, b) in zip(t.rods, t.rod_node_index):
+        mass[[a, b]] += r.mass / 2
+    mass[t.n_nodes :] = [p.mass for p in t.payloads]
+    load = (mass[:, None] * g * down[None, :]).ravel()
+    held = np.zeros(len(names), bool)  # every node of the support polygon (coplanar faces count as one)
+    a = t.node_positions[fcs[face].nodes[0]]
+    size = float(np.ptp(t.node_positions, axis=0).max())
+    held[: t.n_nodes] = np.abs((t.node_positions - a) @ down) < 1e-9 * size
+    free = ~np.repeat(held, 3)
+    try:
+        u = np.linalg.solve(K[np.ix_(free, free)], load[free])
+    except np.linalg.LinAlgError:
+        return math.inf
+    return float(np.abs(u).max())
+
+
+def _check_weight(t: Tensegrity, K: np.ndarray) -> None:
+    size = float(np.ptp(t.node_positions, axis=0).max())
+    sag = gravity_sag(t, K)
+    if not sag <= MAX_SAG * size:
+        raise TensegrityError(
+            t.source, "cables", f"sag {sag:.3g} m under its own weight",
+            f"the structure cannot carry its own weight: resting on its default face it would deform by more than "
+            f"{MAX_SAG:.0%} of its {size:.3g} m size; stiffen the cables, raise the pretension or lighten the rods",
+        )  # fmt: skip

@@ -29,6 +29,38 @@ G = 9.81
 PASSIVE_FORCE_LIMIT = 1e7
 
 
+#: Substeps per control period tried by :func:`stable_physics_dt`, fewest first (round step sizes).
+SUBSTEP_CHOICES = (10, 20, 25, 40, 50, 80, 100, 200, 250, 400, 500, 800, 1000, 2000, 2500, 4000, 5000, 10000)
+
+
+def stable_physics_dt(robot: Tensegrity, control_dt: float = 0.1, courant: float = 1.0) -> float:
+    """The largest round physics step [s] dividing ``control_dt`` with ``omega_max * dt <= courant``.
+
+    ``omega_max`` [rad/s] bounds the fastest cable vibration (Gershgorin): at each end cap, twice the sum
+    of the stiffnesses of its cables over the cap's effective mass (``1/m_eff = 1/m + (L/2)^2 / I`` of its
+    rod); at each payload, the same with the payload's mass. Explicit (semi-implicit Euler) integration
+    diverges beyond ``omega dt = 2``; ``courant = 1`` keeps a margin. SUPERball v1 gets 10 ms.
+    """
+    names = list(robot.node_names) + [p.name for p in robot.payloads]
+    k_sum = dict.fromkeys(names, 0.0)
+    for c in robot.cables:
+        for e in c.ends:
+            k_sum[e] += c.stiffness
+    mass = {}
+    for rod in robot.rods:
+        length = robot.rod_length(rod)
+        transverse, _ = rod.inertia(length)
+        m_eff = 1.0 / (1.0 / rod.mass + (length / 2) ** 2 / transverse)
+        for n in rod.nodes:
+            mass[n] = m_eff
+    mass.update({p.name: p.mass for p in robot.payloads})
+    omega = max(math.sqrt(2.0 * k_sum[n] / mass[n]) for n in names if k_sum[n] > 0)
+    for n in SUBSTEP_CHOICES:
+        if omega * control_dt / n <= courant:
+            return control_dt / n
+    return control_dt / SUBSTEP_CHOICES[-1]
+
+
 @dataclass(frozen=True)
 class World:
     """World and numerical settings.

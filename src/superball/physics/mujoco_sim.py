@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from superball.errors import UserError
 from superball.model.net import Net
 from superball.model.structure import Tensegrity
-from superball.model.topology import EQUILATERAL, bottom_face, face_normals, faces
+from superball.model.topology import bottom_face, face_normals, faces, resting_face, stable_faces
 from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, build_mjcf, rod_frame_quat
 from superball.physics.terrain import Flat, Terrain
 
@@ -168,11 +168,8 @@ class Simulator:
 
     # ---- reset ---------------------------------------------------------------------
     def default_face(self) -> int:
-        """Resting face used when none is given: the first ring face (v1) or first equilateral face."""
-        ring = self.robot.meta.get("ring")
-        if ring:
-            return int(ring[0])
-        return next(f.index for f in self.faces if f.kind == EQUILATERAL)
+        """Resting face used when none is given (:func:`~superball.model.topology.resting_face`)."""
+        return resting_face(self.robot)
 
     def face_rotation(self, face: int, yaw: float = 0.0) -> np.ndarray:
         """Rotation (3, 3) that puts ``face`` of the design geometry flat on the ground, then yaws [rad]."""
@@ -188,7 +185,8 @@ class Simulator:
 
         Args:
             seed: seeds the random choices (``face="random"``, ``yaw="random"``).
-            face: resting face index, ``"random"`` (an equilateral face) or None (default face).
+            face: resting face index, ``"random"`` (one of :func:`~superball.model.topology.stable_faces`)
+                or None (:meth:`default_face`).
             orientation: (3, 3) rotation matrix or (w, x, y, z) quaternion of the design geometry;
                 overrides ``face`` and ``yaw``.
             yaw: heading rotation about the vertical after placing the face [rad] or ``"random"``.
@@ -224,7 +222,7 @@ class Simulator:
         if not self.faces:  # flat or collinear structure: keep the design orientation
             return Rotation.from_rotvec([0, 0, 0.0 if yaw == "random" else float(yaw)]).as_matrix()
         if face == "random":
-            face = int(rng.choice([f.index for f in self.faces if f.kind == EQUILATERAL]))
+            face = int(rng.choice(stable_faces(self.robot)))
         elif face is None:
             face = self.default_face()
         if not 0 <= int(face) < len(self.faces):
