@@ -84,6 +84,7 @@ def export_mjcf(args) -> int:
 def sim(args) -> int:
     """``superball sim``: a run folder; exit 3 when the simulation became unstable, 130 on Ctrl-C."""
     from superball.experiments.sim import RunConfig, simulate
+    from superball.physics.mujoco_sim import SafeLimitRecord
 
     robot, terrain, world, variant = _build(args)
     face = args.face
@@ -106,11 +107,15 @@ def sim(args) -> int:
     print(f"{s.robot} on {s.terrain}, controller {controller}: {s.simulated_time_s:.1f} s simulated "
           f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
     print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "
-          f"peak cable tension {s.peak_tension_N:.0f} N (safe limit {s.safe_tension_N} N)")  # fmt: skip
+          f"peak cable tension {s.peak_tension_N:.0f} N (safe limit "
+          f"{'none' if s.safe_tension_N is None else format(s.safe_tension_N, 'g') + ' N'})")  # fmt: skip
     files = ["summary.json", "config.json", "meta.json", "log.mcap", "com_path.png"] + (
         ["video.mp4"] if args.video else []
     )
     print(f"  files in {out}/: {', '.join(files)}  (open log.mcap in Foxglove to replay)")
+    warning = SafeLimitRecord.warning(s.safe_limit, f"{s.robot}, controller {controller}")
+    if warning:
+        print(warning, file=sys.stderr)
     if s.unstable:
         print(f"  UNSTABLE: {s.unstable}", file=sys.stderr)
         return 3

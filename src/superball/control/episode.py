@@ -7,7 +7,7 @@ returns an :class:`EpisodeResult`; :func:`ring_starts` gives the resets of Table
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,6 +27,8 @@ class EpisodeResult:
         faces: bottom faces visited, in order (a face repeats only after another).
         error: the instability message if the simulation became unstable (the episode stops there), else None.
         duration: simulated time [s].
+        safe_limit: the motors' safe-limit exceedances over every physics substep
+            (:class:`~superball.physics.mujoco_sim.SafeLimitRecord` as a dict).
     """
 
     distance: float
@@ -36,6 +38,7 @@ class EpisodeResult:
     faces: list[int]
     error: str | None
     duration: float
+    safe_limit: dict = field(default_factory=dict)
 
 
 def run_controller(sim: Simulator, controller: Controller, duration: float, reset: dict | None = None,
@@ -66,7 +69,7 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
     path = np.array(path)
     dist = float(np.linalg.norm(path[-1, :2] - path[0, :2]))
     t = (len(path) - 1) * sim.control_dt
-    return EpisodeResult(dist, dist / t * 60 if t else 0.0, path, peak, faces, error, t)
+    return EpisodeResult(dist, dist / t * 60 if t else 0.0, path, peak, faces, error, t, sim.limits.as_dict())
 
 
 def ring_starts(sim: Simulator, trials: int, seed: int = 0) -> list[dict]:

@@ -17,6 +17,7 @@ import numpy as np
 
 from superball.control.base import Stateless, nominal_rest
 from superball.errors import UserError
+from superball.io.runfolder import write_json
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
 
@@ -181,7 +182,7 @@ def policy_to_dict(policy, robot: str, **extra) -> dict:
 def save_policy(path: str | Path, policy, robot: str, **extra) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(policy_to_dict(policy, robot, **extra), indent=1))
+    write_json(path, policy_to_dict(policy, robot, **extra), indent=1)
     return path
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from superball.control.base import as_controller, nominal_rest
 from superball.errors import UserError
 from superball.extras import require
-from superball.io.runfolder import guard
+from superball.io.runfolder import guard, write_json
 from superball.model.structure import Tensegrity
 from superball.parallel import ProcessCache, run_tasks
 from superball.physics.springnet import SpringNet
@@ -146,7 +146,7 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
                 "files": [c["file"] for c in chunks], "count": count, "rays": n_chunks * chunk,
                 "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
-    (out / "database.json").write_text(json.dumps(manifest, indent=1))
+    write_json((out / "database.json"), manifest, indent=1)
     return manifest
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from superball.errors import UserError
 from superball.estimation.calibration import RangeData, align, calibrate
 from superball.estimation.tracker import CalibrationResult
+from superball.io.runfolder import write_json
 from superball.io.sensor_log import UWB, SensorLog
 from superball.model.structure import Tensegrity
 
@@ -126,7 +127,7 @@ def save_calibration(cal: dict, path: str | Path) -> None:
             return {k: clean(v) for k, v in x.items()}
         return x
 
-    Path(path).write_text(json.dumps(clean(cal), indent=1))
+    write_json(Path(path), clean(cal), indent=1)
 
 
 def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:

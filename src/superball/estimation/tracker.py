@@ -297,7 +297,18 @@ def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: 
 
     Returns end-cap RMSE [m] after ``settle`` seconds and over the whole run, centre-of-mass error
     (mean, RMS, max) [m] after ``settle``, time to converge [s] (after which the 1 s running
-    end-cap RMS error stays below ``threshold``) and the share of steps with the right bottom face."""
+    end-cap RMS error stays below ``threshold``; None when it never does) and the share of steps with the right
+    bottom face.
+
+    Raises:
+        UserError: the run is not longer than ``settle``, so there is nothing to evaluate.
+    """
+    span = float(est["time"][-1] - est["time"][0]) if len(est["time"]) else 0.0
+    if span <= settle:
+        raise UserError(
+            f"the log holds {span:.1f} s of messages; the accuracy is measured after the first {settle:g} s "
+            "(the filter's convergence), so the log must be longer"
+        )
     idx = np.clip(np.searchsorted(truth_t, est["time"] - 1e-6), 0, len(truth_t) - 1)
     P, T = est["node_pos"], truth_pos[idx]
     err = np.linalg.norm(P - T, axis=-1)  # (K, n)
@@ -308,16 +319,16 @@ def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: 
     win = max(int(round(1.0 / max(np.median(np.diff(t)), 1e-3))), 1)
     run = np.sqrt(np.convolve(per_step**2, np.ones(win) / win, mode="same"))
     bad = np.nonzero(run >= threshold)[0]
-    conv = 0.0 if len(bad) == 0 else (float(t[bad[-1]]) if bad[-1] + 1 < len(t) else float("nan"))
+    conv = 0.0 if len(bad) == 0 else (float(t[bad[-1]]) if bad[-1] + 1 < len(t) else None)
     face_ok = est["bottom_face"] == truth_face[idx]
     return {
-        "endcap_rmse_m": float(np.sqrt((err[late] ** 2).mean())) if late.any() else float("nan"),
+        "endcap_rmse_m": float(np.sqrt((err[late] ** 2).mean())),
         "endcap_rmse_all_m": float(np.sqrt((err**2).mean())),
-        "com_error_mean_m": float(com_err[late].mean()) if late.any() else float("nan"),
-        "com_error_rms_m": float(np.sqrt((com_err[late] ** 2).mean())) if late.any() else float("nan"),
-        "com_error_max_m": float(com_err[late].max()) if late.any() else float("nan"),
+        "com_error_mean_m": float(com_err[late].mean()),
+        "com_error_rms_m": float(np.sqrt((com_err[late] ** 2).mean())),
+        "com_error_max_m": float(com_err[late].max()),
         "converge_s": conv,
-        "bottom_face_correct": float(face_ok[late].mean()) if late.any() else float("nan"),
+        "bottom_face_correct": float(face_ok[late].mean()),
         "settle_s": settle,
         "steps": int(len(t)),
     }

@@ -580,8 +580,12 @@ class EstimationStudyConfig(QuietOption):
     out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
     seed: int = opt(0, "seed of the three recordings (default: 0)", minimum=0)
     calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0)
-    local_duration: float = opt(30.0, "local-tracking run [s] (default: 30)", above=0)
-    global_duration: float = opt(30.0, "global-tracking run [s] (default: 30)", above=0)
+    local_duration: float = opt(
+        30.0, "local-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5
+    )
+    global_duration: float = opt(
+        30.0, "global-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5
+    )
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from superball.experiments.estimation_study import (
     write_estimate,
 )
 from superball.experiments.record import RecordConfig, record
+from superball.io.runfolder import write_json
 from superball.io.sensor_log import read_sensor_log
 from superball.model import get_robot
 
@@ -120,7 +121,7 @@ def cmd_estimate(args) -> int:
                "wall_per_message_ms_median": float(np.median(wall) * 1e3),
                "ranges_used_mean": float(est["used"].mean()), "ranges_gated_mean": float(est["gated"].mean()),
                "accuracy": ev}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    write_json(out / "summary.json", summary)
     figs = []
     if ev is not None:
         plot_overview(out / "overview.png", log, calib, est)
@@ -136,7 +137,7 @@ def cmd_estimate(args) -> int:
     if ev is not None:
         print(f"  vs truth (after {ev['settle_s']:g} s): end caps {ev['endcap_rmse_m'] * 100:.1f} cm RMSE (target <= 5), "
               f"centre of mass {ev['com_error_mean_m'] * 100:.1f} cm mean / {ev['com_error_max_m'] * 100:.1f} cm max "
-              f"(target <= 10), converged after {ev['converge_s']:.1f} s, bottom face right {ev['bottom_face_correct']:.0%}")  # fmt: skip
+              f"(target <= 10), {_converged(ev['converge_s'])}, bottom face right {ev['bottom_face_correct']:.0%}")  # fmt: skip
     return 0
 
 
@@ -159,7 +160,15 @@ def cmd_study(args) -> int:
             if not isinstance(ev, dict):
                 continue
             print(f"{run:7s} {name:18s} {ev['endcap_rmse_m'] * 100:11.1f} cm {ev['com_error_mean_m'] * 100:6.1f} cm "
-                  f"{ev['com_error_max_m'] * 100:5.1f} cm {ev['converge_s']:7.1f} s {ev['bottom_face_correct']:7.0%}")  # fmt: skip
+                  f"{ev['com_error_max_m'] * 100:5.1f} cm {_conv_cell(ev['converge_s'])} {ev['bottom_face_correct']:7.0%}")  # fmt: skip
     print(f"global run: {s['global']['face_changes']} face changes. Targets (global, full): end caps <= 5 cm, CoM <= 10 cm. "
           f"Thesis: plots only (Figs 5.5-5.7). {time.perf_counter() - t0:.0f} s -> {args.out}/summary.json, fig5_*.png")  # fmt: skip
     return 0
+
+
+def _converged(t: float | None) -> str:
+    return "never converged" if t is None else f"converged after {t:.1f} s"
+
+
+def _conv_cell(t: float | None) -> str:
+    return "  never" if t is None else f"{t:7.1f} s"

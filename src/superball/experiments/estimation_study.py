@@ -24,6 +24,7 @@ from superball.estimation.logs import calibrate_log, load_calibration, save_cali
 from superball.estimation.tracker import SETTINGS, FilterSettings, Tracker, evaluate
 from superball.experiments.record import RecordConfig, record
 from superball.io.figures import pyplot as _plt
+from superball.io.runfolder import write_json
 from superball.io.sensor_log import ESTIMATE, TRUTH, UWB, SensorLog, SensorLogWriter, read_sensor_log
 from superball.model import get_robot
 from superball.model.topology import faces
@@ -171,7 +172,7 @@ def run_study(out: Path, seed: int = 0, calibration_duration: float = 200.0, loc
         done = out / f"{name}.recorded.json"
         if not (p.exists() and done.exists() and json.loads(done.read_text()).get("config") == repr(cfg)):
             summary = record(p, cfg, progress=progress)
-            done.write_text(json.dumps({"config": repr(cfg), "summary": summary}))
+            write_json(done, {"config": repr(cfg), "summary": summary})
         paths[name] = p
     cal_log = read_sensor_log(paths["calibration"], topics=["/sensors/uwb"])
     robot = get_robot(cal_log.setup["robot"])
@@ -202,5 +203,5 @@ def run_study(out: Path, seed: int = 0, calibration_duration: float = 200.0, loc
         else:
             plot_local(out / "fig5_5_local.png", log, ests["full"])
     summary.update(results)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    write_json((out / "summary.json"), summary, indent=1)
     return summary

@@ -6,6 +6,7 @@ and prints our numbers beside the thesis's.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -25,7 +26,7 @@ from superball.learning.rolling_search import RollingSearch, save_search, search
 from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 from superball.model import get_robot
 from superball.model.topology import require_ring
-from superball.physics.mujoco_sim import Simulator
+from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.sensors.corrupt import ImuNoise
 from superball.thesis import COEVOLUTION_M, CRATER, MDGPS_LIMITED_M, STEPWISE_M
@@ -122,7 +123,7 @@ def cmd_stepwise(args) -> int:
          "peak_tension_N": res.peak_tension, "tension_limit_N": limit, "largest_retraction_m": stroke,
          "detections": len(ctrl.log), "moves": sum(1 for e in ctrl.log if e[2] >= 0),
          "waits_off_ring": sum(1 for e in ctrl.log if e[2] < 0), "face_changes": len(res.faces) - 1,
-         "unstable": res.error}  # fmt: skip
+         "unstable": res.error, "safe_limit": res.safe_limit}  # fmt: skip
     if search:
         s["search"] = [{k: c[k] for k in ("face", "target", "tip_time", "peak_tension", "evaluations", "success")}
                        for c in search["configurations"]]  # fmt: skip
@@ -136,6 +137,7 @@ def cmd_stepwise(args) -> int:
           f"(stroke 0.4 m); {s['moves']} moves, {s['waits_off_ring']} waits off the ring")  # fmt: skip
     print(f"  files in {out}/: config.json, summary.json, com_path.csv, com_path.png"
           + (", configurations.json" if search else ""))  # fmt: skip
+    _warn(SafeLimitRecord.warning(res.safe_limit, f"{robot.name} stepwise"))
     return 3 if res.error else 0
 
 
@@ -166,7 +168,8 @@ def cmd_rolling(args) -> int:
     s = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
          "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
          "peak_tension_N": max(r.peak_tension for r in runs), "unstable": [r.error for r in runs if r.error],
-         "thesis_stepwise_m_per_min": STEPWISE_M, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M}  # fmt: skip
+         "thesis_stepwise_m_per_min": STEPWISE_M, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M,
+         "safe_limit": SafeLimitRecord.merge(r.safe_limit for r in runs)}  # fmt: skip
     if search:
         s["search"] = {k: search[k] for k in ("best_m_per_min", "best_speeds_m_per_min", "settings", "wall_s")}
     write_json(out / "summary.json", s)
@@ -181,6 +184,7 @@ def cmd_rolling(args) -> int:
           f"MDGPS limited thesis {MDGPS_LIMITED_M})")  # fmt: skip
     print(f"  peak cable tension {s['peak_tension_N']:.0f} N (dynamic; every configuration statically < 250 N)")
     print(f"  files in {out}/: config.json, summary.json, com_path.png" + (", configurations.json" if search else ""))
+    _warn(SafeLimitRecord.warning(s["safe_limit"], f"{robot.name} face-triggered rolling"))
     return 3 if s["unstable"] else 0
 
 
@@ -322,7 +326,15 @@ def cmd_table61(args) -> int:
               f"--open-loop-policy FILE from superball mdgps train): {', '.join(missing)}")  # fmt: skip
     figs = sorted(p.name for p in out.glob("fig6_11_*.png"))
     print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl" + "".join(f", {f}" for f in figs))
+    for ctl in dict.fromkeys(c for row in s["table"].values() for c in row):
+        record = SafeLimitRecord.merge(row[ctl].get("safe_limit") for row in s["table"].values() if row.get(ctl))
+        _warn(SafeLimitRecord.warning(record, f"Table 6.1 column {ctl}"))
     return 0
 
 
 # ---- parser -------------------------------------------------------------------------------------------
+
+
+def _warn(message: str | None) -> None:
+    if message:
+        print(message, file=sys.stderr)

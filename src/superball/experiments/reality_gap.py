@@ -32,6 +32,7 @@ from superball.errors import UserError
 from superball.experiments.configs import Perturbation
 from superball.experiments.table61 import stepwise_controller
 from superball.io.figures import paths_figure
+from superball.io.runfolder import write_json
 from superball.model import get_robot
 from superball.parallel import run_tasks
 from superball.physics.mjcf import Variant, World
@@ -130,7 +131,7 @@ def run_gap_trial(spec: GapTrial) -> dict:
 def _result(r: dict, link: Link | None) -> dict:
     return {"distance_m": r.distance, "peak_tension_N": r.peak_tension, "error": r.error,
             "faces": len(r.faces) - 1, "path": np.round(r.path[::10, :2], 3).tolist(),
-            "commands_lost": (link.lost / link.sent) if link and link.sent else 0.0}  # fmt: skip
+            "commands_lost": (link.lost / link.sent) if link and link.sent else 0.0, "safe_limit": r.safe_limit}  # fmt: skip
 
 
 def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, duration: float = 100.0,
@@ -168,7 +169,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
     summary = {"policy": str(policy), "perturbation": asdict(perturbation), "duration_s": duration, "trials": trials,
                "safety": None if safety is None else str(safety), "results": rows,
                "thesis_hardware_m": list(HARDWARE_M), "failures": [f.error for f in fails]}  # fmt: skip
-    (out / "reality_gap.json").write_text(json.dumps(summary, indent=1))
+    write_json((out / "reality_gap.json"), summary, indent=1)
     paths_figure({c: [res[k]["path"] for k, _ in tasks if k.startswith(c + "|") and k in res] for c in controllers},
                  out / "reality_gap_paths.png", f"Reality-gap check: centre-of-mass paths over {duration:g} s trials",
                  cols=len(controllers))  # fmt: skip

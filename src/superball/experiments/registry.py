@@ -133,7 +133,7 @@ ENTRIES: tuple[Entry, ...] = (
           "UKF state estimation of a sensor log (§5.2); estimates back as MCAP", ESTIMATION, "§5.2"),
     Entry(("estimation-study",), "EstimationStudyConfig", f"{_EST}:cmd_study",
           "the §5.3 evaluation: calibration, local and global tracking, 4 settings", ESTIMATION, "Figs 5.4-5.7",
-          ("--calibration-duration", "40", "--local-duration", "5", "--global-duration", "5", "--quiet"),
+          ("--calibration-duration", "40", "--local-duration", "8", "--global-duration", "8", "--quiet"),
           slow=True),
     Entry(("mdgps", "train"), "MdgpsTrainConfig", f"{_MDGPS}:cmd_train",
           "train local policies and the global MLP policy (checkpointed)", MDGPS, "§6.3.3, Alg. 2",

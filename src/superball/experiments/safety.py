@@ -127,7 +127,7 @@ def cmd_bench(args) -> int:
         manifest = json.loads(mf.read_text())
         manifest["index"] = ({"kind": "hnsw", "M": args.M, "ef": args.ef, "ef_construction": args.ef_construction}
                              if args.index == "hnsw" else {"kind": "ivf", "nprobe": args.nprobe})  # fmt: skip
-        mf.write_text(json.dumps(manifest, indent=1))
+        write_json(mf, manifest, indent=1)
         print(f"recorded in {mf}: index {manifest['index']} (used by every --safety {args.database} from now on)")
     return 0
 

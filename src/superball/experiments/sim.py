@@ -113,6 +113,8 @@ class SimSummary:
         face_changes: ``len(faces_visited) - 1``.
         peak_tension_N: largest cable tension at the 10 Hz control steps [N].
         safe_tension_N: the motors' safe tension [N] (None when the robot has no motor with one).
+        safe_limit: the safe-limit exceedances over every physics substep (count, largest, when, which
+            cable: :class:`~superball.physics.mujoco_sim.SafeLimitRecord`).
         wall_time_s: wall-clock time of the stepping loop [s]; real_time_factor: simulated / wall time.
         unstable: the instability message when the simulation became unstable, else None.
         interrupted: the run was stopped by Ctrl-C.
@@ -128,6 +130,7 @@ class SimSummary:
     face_changes: int
     peak_tension_N: float
     safe_tension_N: float | None
+    safe_limit: dict
     wall_time_s: float
     real_time_factor: float | None
     unstable: str | None
@@ -152,6 +155,7 @@ def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> SimSumm
         face_changes=len(faces) - 1,
         peak_tension_N=peak,
         safe_tension_N=max(limits) if limits else None,
+        safe_limit=sim.limits.as_dict(),
         wall_time_s=wall,
         real_time_factor=sim_time / wall if wall > 0 else None,
         unstable=error,

@@ -20,7 +20,6 @@ start, replayed open loop in the trial's condition. Columns without a policy are
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,11 +34,12 @@ from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.experiments.signals import signals_figure
 from superball.io.figures import paths_figure
+from superball.io.runfolder import write_json, write_text
 from superball.model import get_robot
 from superball.model.topology import require_ring
 from superball.parallel import run_tasks
 from superball.physics.mjcf import Variant, World
-from superball.physics.mujoco_sim import Simulator
+from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.thesis import TABLE_6_1
 
@@ -129,7 +129,7 @@ def run_trial(spec: TrialSpec) -> dict:
             ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)
     res = run_controller(sim, ctrl, spec.duration, reset)
     return {"distance_m": res.distance, "peak_tension_N": res.peak_tension, "error": res.error,
-            "path": np.round(res.path[::10, :2], 3).tolist()}  # fmt: skip
+            "path": np.round(res.path[::10, :2], 3).tolist(), "safe_limit": res.safe_limit}  # fmt: skip
 
 
 def stepwise_controller(robot, seed: int):
@@ -201,20 +201,21 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             keys = [k for k, _ in tasks if k.startswith(f"{cond}|{ctl}|") and k in res]
             d = [res[k]["distance_m"] for k in keys]
             row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d),
-                        "peak_tension_N": max(res[k]["peak_tension_N"] for k in keys)} if d else None  # fmt: skip
+                        "peak_tension_N": max(res[k]["peak_tension_N"] for k in keys),
+                        "safe_limit": SafeLimitRecord.merge(res[k].get("safe_limit") for k in keys)} if d else None  # fmt: skip
             row[ctl] = {**(row[ctl] or {}), "thesis_m": TABLE_6_1[cond][ctl]}
         table[cond] = row
     summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
                "duration_s": duration, "failures": [f.error for f in fails],
                "missing_columns": [c for c in COLUMNS if c not in available], "policies": policies,
                "safety": safety}  # fmt: skip
-    (out / "table61.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "table61.json", summary, indent=1)
     note = (
         f"The learned columns ran with {NORMAL_INPUT_NOISE:.0%} input noise (the thesis's normal conditions) "
         "except in the input-noise rows.\n"
     )
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
-    (out / "table61.md").write_text(format_table(table) + note)
+    write_text(out / "table61.md", format_table(table) + note)
     _plot_paths(res, tasks, out / "paths.png")
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column

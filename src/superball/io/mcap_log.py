@@ -24,7 +24,7 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 from mcap_protobuf.schema import register_schema
 
@@ -164,17 +164,23 @@ class RunLog(McapFile):
         return ent
 
 
+def checked_reader(fh):
+    """An MCAP reader that checks every chunk CRC and the data-section CRC while it reads (a flipped bit
+    anywhere in the data raises instead of decoding to wrong numbers)."""
+    return NonSeekingReader(fh, validate_crcs=True)
+
+
 def read_states(path: str | Path) -> list[dict]:
     """The ``/superball/state`` messages of an MCAP log, in time order."""
     with open(path, "rb") as fh:
-        reader = make_reader(fh)
+        reader = checked_reader(fh)
         return [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[STATE_TOPIC])]
 
 
 def read_metadata(path: str | Path) -> dict:
     """The ``superball`` metadata record of a log."""
     with open(path, "rb") as fh:
-        for rec in make_reader(fh).iter_metadata():
+        for rec in checked_reader(fh).iter_metadata():
             if rec.name == "superball":
                 return dict(rec.metadata)
     return {}

@@ -31,10 +31,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
 
 from superball.errors import UserError
-from superball.io.mcap_log import McapFile
+from superball.io.mcap_log import McapFile, checked_reader
 
 SCHEMA = "superball.sensors/1"
 IMU, UWB, ENCODERS, TRUTH, ESTIMATE = (
@@ -140,7 +140,7 @@ def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
     setup, truth, messages = None, None, {}
     try:
         with open(path, "rb") as fh:
-            for rec in make_reader(fh).iter_metadata():
+            for rec in checked_reader(fh).iter_metadata():
                 if rec.name == "superball.sensors":
                     setup = {k: json.loads(v) for k, v in rec.metadata.items()}
                 elif rec.name == "superball.truth":
@@ -150,9 +150,11 @@ def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
                 f"{path}: no 'superball.sensors' metadata record; not a superball sensor log (schema {SCHEMA})"
             )
         with open(path, "rb") as fh:
-            for _, channel, msg in make_reader(fh).iter_messages(topics=topics):
+            for _, channel, msg in checked_reader(fh).iter_messages(topics=topics):
                 if channel.message_encoding == "json":
                     messages.setdefault(channel.topic, []).append(json.loads(msg.data))
+    except CRCValidationError as e:
+        raise UserError(f"{path}: corrupt: {e}; the file changed after it was written (a damaged copy?)") from None
     except ValueError as e:
         if str(e).startswith(str(path)):
             raise

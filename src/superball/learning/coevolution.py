@@ -217,7 +217,7 @@ def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path, workers=None,
                                         "all": headings} if headings else None,
         "thesis": {"distance_m": COEVOLUTION_M, "infeasible_rate_end": 0.0},
     }  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json((out / "summary.json"), summary, indent=1)
     with (out / "curve.csv").open("w") as f:
         f.write("generation,best_m,mean_m,best_so_far_m,infeasible_rate,wall_s\n")
         for c in curve:

@@ -17,7 +17,6 @@ executor (pool or Ray) and one checkpoint, so an interrupted study resumes where
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -29,7 +28,7 @@ from superball.control.gaits import SineClusters, equilateral_clusters, save_pol
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
-from superball.io.runfolder import guard
+from superball.io.runfolder import guard, write_json
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
@@ -205,7 +204,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
         "wall_time_s": {"two_stage": round(t_mc, 1), "total": round(wall, 1)},
         "thesis": CRATER,
     }  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json((out / "summary.json"), summary, indent=1)
     plot_study(gen0, gen1, cmp_full, cmp_half, cma_outs, cfg, out / "crater.png")
     return summary
 

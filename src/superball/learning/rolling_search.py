@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import pickle
 from concurrent.futures import ProcessPoolExecutor
@@ -18,6 +17,7 @@ from superball.control.stepwise import load_configs
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.extras import require
+from superball.io.runfolder import write_json
 from superball.model.structure import Tensegrity
 from superball.model.topology import require_ring
 from superball.parallel import ProcessCache, pool_context
@@ -171,5 +171,5 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
 def save_search(result: dict, path: str | Path) -> Path:
     """Write a search record as JSON (loadable by :func:`load_rolling`)."""
     path = Path(path)
-    path.write_text(json.dumps(result, indent=1, default=float))
+    write_json(path, result, indent=1)
     return path

@@ -25,6 +25,56 @@ from superball.physics.terrain import Flat, Terrain
 SPEED_LIMIT = 100.0  # m/s of any body centre, beyond the initial speed: a sure sign of blow-up
 SPIN_LIMIT = 5000.0  # rad/s (a thin rod may legitimately spin fast about its own axis)
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: Mechanical energy may exceed its start value plus the most the motors could have injected by this share
+#: of the robot's energy scale (kinetic + cable + the work of lifting it by its own size) before the
+#: integration counts as unstable: contact and integration error stay far below it, a blow-up far above.
+ENERGY_MARGIN = 0.5
+
+
+@dataclass
+class SafeLimitRecord:
+    """Safe-limit exceedances of the motor cables over every physics substep since the last reset.
+
+    Attributes:
+        limit_N: the smallest safe tension of the motors [N] (None: no motor has one).
+        substeps_over: physics substeps in which some motor cable pulled above its safe tension.
+        largest_N: the largest tension of a motor cable above its safe tension [N] (None: never above).
+        largest_at_s: when it happened [s]; largest_cable: which cable.
+        first_at_s: the first exceedance [s] (None: never).
+    """
+
+    limit_N: float | None = None
+    substeps_over: int = 0
+    largest_N: float | None = None
+    largest_at_s: float | None = None
+    largest_cable: str | None = None
+    first_at_s: float | None = None
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+    @staticmethod
+    def merge(records) -> dict:
+        """One summary of several runs' records (records, their dicts, or merged summaries): runs, runs over,
+        total substeps over, the largest tension and its cable."""
+        rs = [r if isinstance(r, dict) else r.as_dict() for r in records if r]
+        over = [r for r in rs if r.get("largest_N") is not None]
+        top = max(over, key=lambda r: r["largest_N"], default={})
+        limits = [r["limit_N"] for r in rs if r.get("limit_N") is not None]
+        return {"limit_N": min(limits) if limits else None, "substeps_over": sum(r.get("substeps_over", 0) for r in rs),
+                "runs_over": sum(r.get("runs_over", 1) for r in over), "runs": sum(r.get("runs", 1) for r in rs),
+                "largest_N": top.get("largest_N"), "largest_cable": top.get("largest_cable")}  # fmt: skip
+
+    @staticmethod
+    def warning(record: dict, what: str) -> str | None:
+        """A one-line warning when ``record`` (:meth:`as_dict` or :meth:`merge`) has exceedances, else None."""
+        if not record or not record.get("substeps_over"):
+            return None
+        runs = f" in {record['runs_over']} of {record['runs']} runs" if "runs" in record else ""
+        when = f" at t = {record['largest_at_s']:.2f} s" if record.get("largest_at_s") is not None else ""
+        return (f"warning: {what}: motor cables pulled above their safe tension ({record['limit_N']:g} N) in "
+                f"{record['substeps_over']} physics substeps{runs}; largest {record['largest_N']:.0f} N on "
+                f"{record['largest_cable']}{when}")  # fmt: skip
 
 
 class SimulationUnstable(RuntimeError):
@@ -148,6 +198,16 @@ class Simulator:
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
         self._motor_act = self._act[self.motor_index]
         self._motor_actadr = self._actadr[self.motor_index]
+        self._safe = np.array([r.cables[k].motor.safe_tension for k in self.motor_index], float)
+        self._check_safe = bool(np.isfinite(self._safe).any())
+        self._motor_power = float(
+            sum(r.cables[k].motor.max_tension * r.cables[k].motor.max_speed for k in self.motor_index)
+        )
+        self._body_ids = np.concatenate([self._rod_body, np.array(pb, dtype=int)]).astype(int)
+        self._body_mass = m.body_mass[self._body_ids].copy()
+        size = float(np.ptp(r.node_positions, axis=0).max())
+        self._lift_energy = float(self._body_mass.sum() * np.linalg.norm(m.opt.gravity) * size)
+        self.limits = SafeLimitRecord()
         self.node_sites = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
@@ -212,6 +272,8 @@ class Simulator:
         if settle:
             self._settle(settle_time)
         self.time = 0.0
+        self._energy_baseline()  # the settled state is the start
+        self.limits = SafeLimitRecord(float(self._safe.min()) if self._check_safe else None)
         self._acc_mean = None  # at rest: the reading of the current substep
         return self.state()
 
@@ -264,6 +326,7 @@ class Simulator:
         mujoco.mj_forward(m, d)
         self._v0 = float(np.linalg.norm(velocity))
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        self._energy_baseline()
 
     def _settle(self, duration: float) -> None:
         """Come to rest: 3/4 of ``duration`` with strong extra damping on the bodies, then free."""
@@ -304,6 +367,7 @@ class Simulator:
         self.time = float(snap["time"])
         self._v0 = 0.0
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        self._energy_baseline()
         return self.state()
 
     # ---- stepping ------------------------------------------------------------------
@@ -329,13 +393,7 @@ class Simulator:
         (stepwise search, feasibility in learning) need the true peak.
         """
         self.apply(targets)
-        peak, acc = 0.0, 0.0
-        for _ in range(self.n_sub):
-            mujoco.mj_step(self.model, self.data)
-            peak = max(peak, -float(self.data.actuator_force[self._act].min()))
-            acc = acc + self.data.sensordata[self._acc_idx]
-        self._acc_mean = acc / self.n_sub
-        self.check_stable()
+        peak = self._substeps(peak=True)
         self.time += self.control_dt
         return peak
 
@@ -352,15 +410,67 @@ class Simulator:
             self.data.ctrl[:] = 0.0
 
     def _advance(self) -> None:
-        if self.world.accelerometer == "mean":
-            acc = 0.0
-            for _ in range(self.n_sub):
-                mujoco.mj_step(self.model, self.data)
-                acc = acc + self.data.sensordata[self._acc_idx]
+        self._substeps(peak=False)
+
+    def _substeps(self, peak: bool) -> float:
+        """One control period of physics substeps: the accelerometer mean, the safe-limit record, the peak
+        tension when ``peak`` [N] (else 0), then the instability check."""
+        m, d = self.model, self.data
+        mean = self.world.accelerometer == "mean"
+        acc, top = 0.0, 0.0
+        for _ in range(self.n_sub):
+            mujoco.mj_step(m, d)
+            if mean:
+                acc = acc + d.sensordata[self._acc_idx]
+            if peak:
+                top = max(top, -float(d.actuator_force[self._act].min()))
+            if self._check_safe:
+                self._record_safe()
+        if mean:
             self._acc_mean = acc / self.n_sub
-        else:
-            mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
         self.check_stable()
+        return top
+
+    def _record_safe(self) -> None:
+        tension = -self.data.actuator_force[self._motor_act]
+        excess = tension - self._safe
+        k = int(np.argmax(excess))
+        if excess[k] <= 0:
+            return
+        rec, now = self.limits, self._time_base + (self.data.time - self._t_base)
+        rec.substeps_over += 1
+        if rec.first_at_s is None:
+            rec.first_at_s = now
+        if rec.largest_N is None or tension[k] > rec.largest_N:
+            rec.largest_N, rec.largest_at_s, rec.largest_cable = float(tension[k]), now, self.motor_names[k]
+
+    # ---- energy --------------------------------------------------------------------
+    def mechanical_energy(self) -> float:
+        """Kinetic + gravitational + cable elastic energy [J] of the current state (contacts not counted)."""
+        m, d = self.model, self.data
+        mujoco.mj_energyVel(m, d)
+        kinetic = float(d.energy[1])
+        grav = -float(self._body_mass @ (d.xipos[self._body_ids] @ m.opt.gravity))
+        stretch = np.maximum(d.actuator_length[self._act] - d.act[self._actadr], 0.0)
+        k, fmax = self._k, self._force_max
+        x_clamp = fmax / k
+        elastic = np.where(stretch < x_clamp, 0.5 * k * stretch**2, fmax * stretch - 0.5 * fmax * x_clamp)
+        return kinetic + grav + float(elastic.sum())
+
+    def _energy_baseline(self) -> None:
+        self._e0 = self.mechanical_energy()
+        self._t_base, self._time_base = float(self.data.time), self.time
+        d = self.data
+        elastic = float(
+            (0.5 * self._k * np.maximum(d.actuator_length[self._act] - d.act[self._actadr], 0.0) ** 2).sum()
+        )
+        self._e_scale = float(d.energy[1]) + elastic + self._lift_energy  # kinetic + cables + lifting by its size
+
+    def energy_excess(self) -> float:
+        """Mechanical energy above its start value plus the most the motors could have injected since,
+        as a share of the robot's energy scale (> ``ENERGY_MARGIN``: unstable)."""
+        injected = self._motor_power * (self.data.time - self._t_base)
+        return (self.mechanical_energy() - self._e0 - injected) / self._e_scale
 
     def check_stable(self) -> None:
         d = self.data
@@ -375,6 +485,13 @@ class Simulator:
                 reason = f"a body reached {speed:.3g} m/s (limit {SPEED_LIMIT + 2 * self._v0:.3g})"
             elif spin > SPIN_LIMIT:
                 reason = f"a body spins at {spin:.3g} rad/s (limit {SPIN_LIMIT:g})"
+            else:
+                excess = self.energy_excess()
+                if excess > ENERGY_MARGIN:
+                    reason = (
+                        f"the mechanical energy grew {excess:.3g} x the robot's energy scale "
+                        f"({self._e_scale:.3g} J) beyond what the motors could inject"
+                    )
         if reason:
             w = self.world
             raise SimulationUnstable(

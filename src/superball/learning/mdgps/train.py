@@ -35,6 +35,7 @@ from superball.control.policies import evaluate_policy
 from superball.control.registry import make_controller
 from superball.control.safety import load_database, safe_wrapper
 from superball.errors import UserError
+from superball.io.runfolder import write_json
 from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
@@ -311,7 +312,7 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost, "anchor_cost": cs.anchor_cost} for c, cs in states.items()}}  # fmt: skip
-    (out / "state.tmp.json").write_text(json.dumps(meta, indent=1, default=float))
+    write_json((out / "state.tmp.json"), meta, indent=1)
     (out / "state.tmp.json").replace(out / "state.json")
 
 
@@ -486,5 +487,5 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                              "policy": str(out / "policy_best.npz")} if best else None,
                "eval_env_steps": sum(h.get("eval_env_steps", 0) for h in history),
                "start_faces": {int(c): int(f) for c, f in env.faces.items()}}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    write_json((out / "summary.json"), summary, indent=1)
     return summary
