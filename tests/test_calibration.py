@@ -1,4 +1,4 @@
-"""UWB self-calibration (issue 4, in progress): recover known anchors and offsets from synthetic ranges."""
+"""UWB self-calibration: recover known anchors and offsets from synthetic ranges and from recorded runs."""
 
 import numpy as np
 import pytest
@@ -74,3 +74,49 @@ def test_rigid_fit_places_the_robot_from_its_ranges():
     body = P[0] - P[0].mean(axis=0)  # the synthetic robot is rigid
     X = rigid_fit(anchors, data.m - Off[None], body)
     assert np.sqrt(np.mean(np.sum((X - P) ** 2, axis=2))) < 1e-3  # half the ranges missing
+
+
+def test_module_ranges_fix_the_delay_split():
+    """With module-to-module ranges (o_jk = d_j + d_k) each device's antenna delay is recovered, not only
+    the module-anchor sums."""
+    robot = builtin("superball-v1")
+    data, anchors, _, P, rng = _synthetic(40, 0.0, 0.0, seed=3)
+    d_mod, d_anc = rng.normal(1.9, 0.07, 12), rng.normal(1.9, 0.07, 8)
+    m = np.linalg.norm(anchors[None, None] - P[:, :, None], axis=3) + d_mod[None, :, None] + d_anc[None, None, :]
+    m[np.isnan(data.m)] = np.nan
+    mm = np.linalg.norm(P[:, :, None] - P[:, None, :], axis=3) + d_mod[None, :, None] + d_mod[None, None, :]
+    mm[:, np.arange(12), np.arange(12)] = np.nan
+    assert robot.n_nodes == 12
+    cal = calibrate(RangeData(m, data.bars, data.bar_lengths, mm=mm), anchors + rng.normal(0, 0.1, anchors.shape),
+                    loss="linear")  # fmt: skip
+    _, rms = align(cal.anchors, anchors)
+    assert rms < 1e-5
+    np.testing.assert_allclose(cal.offsets, d_mod[:, None] + d_anc[None, :], atol=1e-5)
+
+
+def _recorded(tmp_path, duration, hardware_seed):
+    from superball.estimation.logs import calibrate_log
+    from superball.experiments.record import RecordConfig, record
+    from superball.io.sensor_log import read_sensor_log
+
+    cfg = RecordConfig(scenario="calibration", duration=duration, seed=100 + hardware_seed, hardware_seed=hardware_seed)
+    record(tmp_path / "cal.mcap", cfg, progress=False)
+    log = read_sensor_log(tmp_path / "cal.mcap", topics=["/sensors/uwb"])
+    return calibrate_log(log, builtin("superball-v1"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("hardware_seed", range(20))
+def test_self_calibration_converges_for_every_hardware_seed(tmp_path, hardware_seed):
+    """100 s recordings (3 cm noise, 50 % rejection) of 20 anchor layouts and device sets: every anchor within
+    5 cm of the truth with the three tape-measured anchors, and the fit says it is trustworthy."""
+    cal = _recorded(tmp_path, 100.0, hardware_seed)
+    assert cal["truth"]["anchor_max_aligned_m"] <= 0.05
+    assert cal["trustworthy"] and not cal["warnings"]
+
+
+def test_a_recording_too_short_to_calibrate_says_so(tmp_path):
+    """20 s of motion leave the far anchors undetermined: the fit is flagged, not reported as a success."""
+    cal = _recorded(tmp_path, 20.0, 13)
+    assert not cal["trustworthy"]
+    assert any("poorly determined" in w for w in cal["warnings"])

@@ -95,7 +95,7 @@ def sim(args) -> int:
     yaw = args.yaw
     if yaw != "random":
         try:
-            yaw = math.radians(float(yaw))
+            yaw = math.radians(math.fmod(float(yaw), 360.0))
         except ValueError:
             raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
         if not math.isfinite(yaw):

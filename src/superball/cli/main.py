@@ -50,7 +50,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``superball ARGV``; returns the exit code (0 ok, 2 bad input, 3 unstable simulation, 130 Ctrl-C)."""
+    """Run ``superball ARGV``; returns the exit code (0 ok, 2 bad input, 3 unstable simulation, 4 a fit that did
+    not reach its noise or determine its unknowns, 130 Ctrl-C)."""
     args = parser().parse_args(argv)
     e = args.entry
     try:

@@ -34,6 +34,12 @@ from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
 
+#: A fit whose robust residual scale exceeds this many range-noise sigmas did not reach the data.
+NOISE_FACTOR = 1.5
+#: Largest standard error of an anchor position [m] before the recording counts as too poor to calibrate
+#: (twice it stays within the 5 cm target).
+MAX_ANCHOR_STD = 0.025
+
 
 @dataclass(frozen=True)
 class RangeData:
@@ -44,12 +50,16 @@ class RangeData:
         bars: (n_bars, 2) module index pairs on the same bar; bar_lengths [m], (n_bars,).
         body: optional module positions of the undeformed robot in its own frame [m], (n_modules, 3):
             used to start every sample from a rigid-body fit to all its ranges.
+        mm: optional raw module-to-module ranges [m], (T, n_modules, n_modules) (reporter, other), NaN
+            where none: with the ``module`` offset model they join the fit (o_jk = d_j + d_k), which
+            fixes each sample's shape and the split of the delays between modules and anchors.
     """
 
     m: np.ndarray
     bars: np.ndarray
     bar_lengths: np.ndarray
     body: np.ndarray | None = None
+    mm: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -59,7 +69,8 @@ class RangeData:
 @dataclass(frozen=True)
 class Calibration:
     """Estimated anchors (n_anchors, 3) [m], offsets (n_modules, n_anchors) [m], module positions
-    (T, n_modules, 3) [m], residual RMS [m] of the used ranges, the solver's report and warnings."""
+    (T, n_modules, 3) [m], residual RMS [m] of the used ranges, the solver's report and warnings; the robust
+    residual scale (1.4826 x median absolute deviation) [m] and each anchor's standard error [m], (n_anchors,)."""
 
     anchors: np.ndarray
     offsets: np.ndarray
@@ -68,6 +79,13 @@ class Calibration:
     used: int
     nfev: int
     warnings: tuple[str, ...] = ()
+    robust_sigma: float = float("nan")
+    anchor_std: np.ndarray | None = None
+
+    @property
+    def trustworthy(self) -> bool:
+        """The fit reached the range noise and determines every anchor (no warning of either kind)."""
+        return not any(w.startswith(("the fit's robust", "the anchors are poorly")) for w in self.warnings)
 
 
 def multilaterate(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, iterations: int = 30) -> np.ndarray:
@@ -237,7 +255,7 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
         raise UserError("every module must be on one bar (data.bars)")
     if offsets not in ("module", "pair"):
         raise UserError(f"offsets = {offsets!r}: allowed 'module' (o_ja = d_j + d_a), 'pair' (one per pair)")
-    problem = _Problem(m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss, offsets)
+    problem = _Problem(m, use, A0, fixed, bars, bl, sigma, sigma_bar, loss, offsets, data.mm)
     if loss == "cauchy":
         # graduated non-convexity: the Cauchy scale shrinks 30 -> 10 -> 3 sigma, each stage from the
         # last one's result (at 3 sigma from a rough layout every residual looks like an outlier)
@@ -251,25 +269,48 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
         A, Off, X, nfev = problem.solve(Off0, X0, max_nfev)
     t_idx, j_idx, i_idx = np.nonzero(use)
     res = np.linalg.norm(A[i_idx] - X[t_idx, j_idx], axis=1) + Off[j_idx, i_idx] - m[t_idx, j_idx, i_idx]
-    return Calibration(A, Off, X, float(np.sqrt(np.mean(res**2))), len(res), nfev, tuple(warn))
+    robust = float(1.4826 * np.median(np.abs(res - np.median(res))))
+    std = problem.anchor_std(problem.g, X)
+    if robust > NOISE_FACTOR * sigma:
+        warn.append(f"the fit's robust residual scale {robust * 100:.1f} cm is far above the {sigma * 100:g} cm range "
+                    "noise: it did not converge to the data (a wrong local minimum or a wrong model)")  # fmt: skip
+    if std.max() > MAX_ANCHOR_STD:
+        worst = int(np.argmax(std))
+        warn.append(f"the anchors are poorly determined by this recording: anchor {worst} has a standard error of "
+                    f"{std[worst] * 100:.1f} cm (limit {MAX_ANCHOR_STD * 100:g} cm); record longer, over more of the "
+                    "anchor field")  # fmt: skip
+    return Calibration(A, Off, X, float(np.sqrt(np.mean(res**2))), len(res), nfev, tuple(warn), robust, std)
 
 
 class _Problem:
     """Levenberg–Marquardt on the calibration least squares with the Schur complement: the module
-    positions are eliminated per (sample, bar) 6 x 6 block, leaving a small dense system in the
+    positions are eliminated per sample (a 3 n_modules block), leaving a small dense system in the
     free anchor coordinates and the offsets (as in bundle adjustment). Robust losses by iteratively
     reweighted least squares."""
 
-    def __init__(self, m, use, A0, fixed, bars, bl, rod_of, side_of, sigma, sigma_bar, loss, offsets="module"):
+    def __init__(self, m, use, A0, fixed, bars, bl, sigma, sigma_bar, loss, offsets="module", mm=None):
         self.offsets = offsets
         self.T, self.nm, self.na = m.shape
+        self.L = 3 * self.nm  # local unknowns per sample
         self.A0, self.fixed = A0, fixed
         self.t, self.j, self.i = np.nonzero(use)
         self.meas = m[self.t, self.j, self.i]
         self.bars, self.bl = bars, bl
-        # a bar constrains only samples where both of its modules see >= 4 anchors (otherwise the
-        # unseen end has no other residual and would only slow the solver down)
+        # module-to-module ranges (module offset model only): pairs j < k of each sample
+        mm_use = None
+        if mm is not None and offsets == "module":
+            sym = np.where(np.isfinite(mm) & np.isfinite(mm.transpose(0, 2, 1)), 0.5 * (mm + mm.transpose(0, 2, 1)),
+                           np.where(np.isfinite(mm), mm, mm.transpose(0, 2, 1)))  # fmt: skip
+            upper = np.triu(np.ones((self.nm, self.nm), bool), 1)
+            mm_use = np.isfinite(sym) & upper[None]
+            self.mt, self.mj, self.mk = np.nonzero(mm_use)
+            self.mmeas = sym[self.mt, self.mj, self.mk]
+        self.has_mm = mm_use is not None and len(self.mmeas) > 0
+        # a bar constrains only samples where both of its modules have another residual (otherwise the
+        # unconstrained end would only slow the solver down)
         seen = use.any(axis=2)
+        if self.has_mm:
+            seen = seen | mm_use.any(axis=2) | mm_use.any(axis=1)
         self.bar_mask = (seen[:, bars[:, 0]] & seen[:, bars[:, 1]]).astype(float)
         self.sigma, self.sigma_bar, self.loss = sigma, sigma_bar, loss
         self.a_free = np.flatnonzero(~fixed.ravel())
@@ -280,12 +321,17 @@ class _Problem:
         if self.offsets == "pair":  # one unknown o_ja per module-anchor pair
             self.n_g = self.n_a + self.nm * self.na
             self.ocol = (self.n_a + self.j * self.na + self.i)[:, None]
+        elif self.has_mm:  # o = d_j + d_a, o_jk = d_j + d_k: the module ranges fix the split, every delay free
+            self.n_g = self.n_a + self.nm + self.na
+            self.ocol = np.column_stack([self.n_a + self.j, self.n_a + self.nm + self.i])
+            self.mcol = np.column_stack([self.n_a + self.mj, self.n_a + self.mk])
         else:  # o_ja = d_j + d_a: one delay per module and per anchor, anchor 0's held (the split is free)
             self.n_g = self.n_a + self.nm + self.na - 1
             self.ocol = np.column_stack([self.n_a + self.j, np.where(self.i > 0, self.n_a + self.nm + self.i - 1, -1)])
         self.nb = len(bars)
-        self.block = self.t * self.nb + rod_of[self.j]
-        self.lcol = side_of[self.j][:, None] * 3 + np.arange(3)  # (n_r, 3) within the 6-block
+        self.lcol = self.j[:, None] * 3 + np.arange(3)  # (n_r, 3) within the sample's block
+        if self.has_mm:
+            self.mlcol = np.concatenate([self.mj[:, None] * 3 + np.arange(3), self.mk[:, None] * 3 + np.arange(3)], 1)
         self.local_first = 8  # first iterations move only the module positions (anchors, offsets held)
 
     def _weights(self, r):
@@ -311,23 +357,30 @@ class _Problem:
             return f2 * np.log1p(z)
         return f2 * np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
 
+    def _delays(self, g) -> tuple[np.ndarray, np.ndarray]:
+        """(module delays (nm,), anchor delays (na,)) [m] of the module offset model."""
+        d_mod = g[self.n_a : self.n_a + self.nm]
+        if self.has_mm:
+            return d_mod, g[self.n_a + self.nm :]
+        return d_mod, np.concatenate([[self.d_anchor0], g[self.n_a + self.nm :]])
+
     def _anchors(self, g):
         A = self.A0.ravel().copy()
         A[self.a_free] = g[: self.n_a]
         if self.offsets == "pair":
             return A.reshape(self.na, 3), g[self.n_a :].reshape(self.nm, self.na)
-        d_mod = g[self.n_a : self.n_a + self.nm]
-        d_anc = np.concatenate([[self.d_anchor0], g[self.n_a + self.nm :]])
+        d_mod, d_anc = self._delays(g)
         return A.reshape(self.na, 3), d_mod[:, None] + d_anc[None, :]
 
     def _pack_offsets(self, Off):
-        """Offset unknowns of ``Off`` (nm, na): the pairs, or delays fitted to it (anchor 0 held)."""
+        """Offset unknowns of ``Off`` (nm, na): the pairs, or delays fitted to it."""
         if self.offsets == "pair":
             return Off.ravel()
-        self.d_anchor0 = float(np.mean(Off)) / 2 if self.d_anchor0 is None else self.d_anchor0
+        if self.d_anchor0 is None:
+            self.d_anchor0 = float(np.mean(Off)) / 2
         d_mod = Off[:, 0] - self.d_anchor0
-        d_anc = (Off - d_mod[:, None]).mean(axis=0)[1:]
-        return np.concatenate([d_mod, d_anc])
+        d_anc = (Off - d_mod[:, None]).mean(axis=0)
+        return np.concatenate([d_mod, d_anc if self.has_mm else d_anc[1:]])
 
     def _eval(self, g, X):
         A, Off = self._anchors(g)
@@ -337,75 +390,102 @@ class _Problem:
         db = X[:, self.bars[:, 0]] - X[:, self.bars[:, 1]]
         lb = np.linalg.norm(db, axis=2)
         rb = (lb - self.bl) / self.sigma_bar * self.bar_mask
-        return r, rb, diff / dist[:, None], db / lb[..., None]
+        rm = um = None
+        if self.has_mm:
+            d_mod, _ = self._delays(g)
+            dm = X[self.mt, self.mj] - X[self.mt, self.mk]
+            lm = np.linalg.norm(dm, axis=1)
+            rm = (lm + d_mod[self.mj] + d_mod[self.mk] - self.mmeas) / self.sigma
+            um = dm / lm[:, None]
+        return r, rb, diff / dist[:, None], db / lb[..., None], rm, um
 
     def cost(self, g, X):
-        r, rb, _, _ = self._eval(g, X)
-        return float(self._rho(r).sum() + (rb * rb).sum())
+        r, rb, _, _, rm, _ = self._eval(g, X)
+        c = float(self._rho(r).sum() + (rb * rb).sum())
+        return c + (float(self._rho(rm).sum()) if rm is not None else 0.0)
+
+    def residuals(self, g, X) -> tuple[np.ndarray, np.ndarray | None]:
+        """Anchor-range and module-range residuals [m] at (g, X)."""
+        r, _, _, _, rm, _ = self._eval(g, X)
+        return r * self.sigma, (rm * self.sigma if rm is not None else None)
 
     ftol = 1e-6  # stop when an accepted step lowers the cost by less than this share
     f_scale = 3.0  # robust-loss scale in units of sigma
 
     offsets = "module"  # offset model: "module" (o_ja = d_j + d_a) or "pair" (free o_ja)
-    d_anchor0 = None  # held delay of anchor 0 [m] (module model)
+    d_anchor0 = None  # held delay of anchor 0 [m] (module model without module ranges)
+
+    def _add(self, U, bg, V, blv, W, t, lcol, lvals, gcols, gvals, rw):
+        """Accumulate residuals with local Jacobian ``lvals`` at ``lcol`` of sample ``t`` and global
+        Jacobian ``gvals`` at ``gcols`` (-1: none) into the normal equations."""
+        gvals = np.where(gcols >= 0, gvals, 0.0)
+        gc = np.where(gcols >= 0, gcols, 0)
+        np.add.at(U, (gc[:, :, None], gc[:, None, :]), gvals[:, :, None] * gvals[:, None, :])
+        np.add.at(bg, gc, gvals * rw[:, None])
+        np.add.at(V, (t[:, None, None], lcol[:, :, None], lcol[:, None, :]), lvals[:, :, None] * lvals[:, None, :])
+        np.add.at(blv, (t[:, None], lcol), lvals * rw[:, None])
+        np.add.at(W, (t[:, None, None], gc[:, :, None], lcol[:, None, :]), gvals[:, :, None] * lvals[:, None, :])
+
+    def _normal(self, g, X):
+        """The normal equations at (g, X): U (ng, ng), bg (ng,), V (T, L, L), blv (T, L), W (T, ng, L)."""
+        T, nb, ng, L = self.T, self.nb, self.n_g, self.L
+        r, rb, u, ub, rm, um = self._eval(g, X)
+        U, bg = np.zeros((ng, ng)), np.zeros(ng)
+        V, blv, W = np.zeros((T, L, L)), np.zeros((T, L)), np.zeros((T, ng, L))
+        w = np.sqrt(self._weights(r))
+        gcols = np.concatenate([self.acol, self.ocol], axis=1)  # (n_r, 4 or 5)
+        gvals = np.concatenate(
+            [u / self.sigma * w[:, None], np.repeat((w / self.sigma)[:, None], self.ocol.shape[1], 1)], 1
+        )
+        self._add(U, bg, V, blv, W, self.t, self.lcol, -u / self.sigma * w[:, None], gcols, gvals, r * w)
+        if rm is not None:
+            wm = np.sqrt(self._weights(rm))
+            lv = np.concatenate([um, -um], axis=1) / self.sigma * wm[:, None]
+            gv = np.repeat((wm / self.sigma)[:, None], 2, 1)
+            self._add(U, bg, V, blv, W, self.mt, self.mlcol, lv, self.mcol, gv, rm * wm)
+        jb = np.zeros((T, nb, L))  # bar-length residuals: local only
+        for k, (a, b) in enumerate(self.bars):
+            jb[:, k, 3 * a : 3 * a + 3] = ub[:, k] * self.bar_mask[:, k, None] / self.sigma_bar
+            jb[:, k, 3 * b : 3 * b + 3] = -ub[:, k] * self.bar_mask[:, k, None] / self.sigma_bar
+        V += np.einsum("tki,tkj->tij", jb, jb)
+        blv += np.einsum("tki,tk->ti", jb, rb)
+        return U, bg, V, blv, W
+
+    def anchor_std(self, g, X) -> np.ndarray:
+        """Standard error of each anchor's position [m], (na,) (0 for a held anchor): the largest of its
+        free coordinates' from the Gauss-Newton covariance (Schur complement) at (g, X), for range noise sigma."""
+        U, _, V, _, W = self._normal(g, X)
+        dv = np.einsum("bii->bi", V)
+        Vi = np.linalg.inv(V + 1e-9 * (dv.mean() + 1.0) * np.eye(self.L))
+        S = U - np.einsum("tgl,tlm,thm->gh", W, Vi, W)
+        cov = np.linalg.pinv(S, rcond=1e-12, hermitian=True)
+        std = np.zeros(self.na * 3)
+        std[self.a_free] = np.sqrt(np.clip(np.diag(cov)[: self.n_a], 0.0, None))
+        return std.reshape(self.na, 3).max(axis=1)
 
     def solve(self, Off0, X0, max_iter):
         g = np.concatenate([self.A0.ravel()[self.a_free], self._pack_offsets(Off0)])
         X = X0.copy()
         lam, cost, it = 1e-3, self.cost(g, X), 0
-        T, nb, ng = self.T, self.nb, self.n_g
+        T, ng, L = self.T, self.n_g, self.L
+        eye = np.eye(L)
         for it in range(1, max_iter + 1):
-            r, rb, u, ub = self._eval(g, X)
-            w = np.sqrt(self._weights(r))
-            rw = r * w
-            Jl = -u / self.sigma * w[:, None]  # (n_r, 3) local entries
-            Ja = u / self.sigma * w[:, None]  # anchor entries (where free)
-            Jo = w / self.sigma  # offset entry
-            # global part: U (ng, ng), bg
-            gcols = np.concatenate([self.acol, self.ocol], axis=1)  # (n_r, 4 or 5)
-            gvals = np.concatenate([Ja, np.repeat(Jo[:, None], self.ocol.shape[1], axis=1)], axis=1)
-            gvals = np.where(gcols >= 0, gvals, 0.0)
-            gc = np.where(gcols >= 0, gcols, 0)
-            U = np.zeros((ng, ng))
-            np.add.at(U, (gc[:, :, None], gc[:, None, :]), gvals[:, :, None] * gvals[:, None, :])
-            bg = np.zeros(ng)
-            np.add.at(bg, gc, gvals * rw[:, None])
-            # local blocks V (T nb, 6, 6), bl (T nb, 6), W (T nb, ng, 6)
-            V = np.zeros((T * nb, 6, 6))
-            np.add.at(
-                V,
-                (self.block[:, None, None], self.lcol[:, :, None], self.lcol[:, None, :]),
-                Jl[:, :, None] * Jl[:, None, :],
-            )
-            blv = np.zeros((T * nb, 6))
-            np.add.at(blv, (self.block[:, None], self.lcol), Jl * rw[:, None])
-            jb = (np.concatenate([ub, -ub], axis=2) * self.bar_mask[..., None]).reshape(T * nb, 6) / self.sigma_bar
-            V += jb[:, :, None] * jb[:, None, :]
-            blv += jb * rb.reshape(-1)[:, None]
-            W = np.zeros((T * nb, ng, 6))
-            np.add.at(
-                W,
-                (self.block[:, None, None], gc[:, :, None], self.lcol[:, None, :]),
-                gvals[:, :, None] * Jl[:, None, :],
-            )
+            U, bg, V, blv, W = self._normal(g, X)
             W2 = W.transpose(1, 0, 2).reshape(ng, -1)
             while True:
                 dv = np.einsum("bii->bi", V)
-                # Marquardt scaling plus a floor, so that a module seen by no anchor (only its bar)
+                # Marquardt scaling plus a floor, so that a module with no range (only its bar)
                 # cannot take huge steps along its null directions
-                Vd = V + lam * (dv + 1e-3 * dv.mean())[..., None] * np.eye(6)
+                Vd = V + lam * (dv + 1e-3 * dv.mean())[..., None] * eye
                 Vi = np.linalg.inv(Vd)
                 WVi = W @ Vi
                 WVi2 = WVi.transpose(1, 0, 2).reshape(ng, -1)  # one GEMM for the Schur complement
                 S = U + lam * np.diag(np.diag(U) + 1e-3 * np.diag(U).mean()) - WVi2 @ W2.T
                 rhs = -bg + WVi2 @ blv.reshape(-1)
                 dg = np.linalg.solve(S, rhs) if it > self.local_first else np.zeros(ng)
-                dl = -(Vi @ (blv + (W2.T @ dg).reshape(-1, 6))[..., None])[..., 0]
+                dl = -(Vi @ (blv + (W2.T @ dg).reshape(T, L))[..., None])[..., 0]
                 g_new = g + dg
-                X_new = X.copy()
-                dlm = dl.reshape(T, nb, 2, 3)
-                X_new[:, self.bars[:, 0]] += dlm[:, :, 0]
-                X_new[:, self.bars[:, 1]] += dlm[:, :, 1]
+                X_new = X + dl.reshape(T, self.nm, 3)
                 c_new = self.cost(g_new, X_new)
                 if c_new < cost:
                     g, X, lam = g_new, X_new, max(lam / 3.0, 1e-9)
@@ -419,6 +499,7 @@ class _Problem:
             if done:
                 break
         A, Off = self._anchors(g)
+        self.g = g
         return A, Off, X, it
 
 

@@ -61,6 +61,15 @@ def cycles(log: SensorLog, n: int, na: int, period: float = 0.5):
     return np.array(out), robot
 
 
+def module_ranges(rr: list, n: int) -> np.ndarray:
+    """The robot-robot ranges of :func:`cycles` as an array (T, n, n) [m] (reporter, other); NaN where none."""
+    out = np.full((len(rr), n, n), np.nan)
+    for t, r in enumerate(rr):
+        if len(r):
+            out[t, r[:, 0].astype(int), r[:, 1].astype(int)] = r[:, 2]
+    return out
+
+
 def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_measured: bool = True,
                   max_iter: int = 300, loss: str = "cauchy", offsets: str = "module") -> dict:  # fmt: skip
     """Self-calibrate anchors and offsets from a recording (§5.1.3). Returns the calibration file dict."""
@@ -76,8 +85,8 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
     A0 = np.asarray(setup["anchors_nominal"], float)
     measured = {int(k): v for k, v in setup.get("anchors_measured", {}).items()} if use_measured else {}
     t0 = time.perf_counter()
-    cal = calibrate(RangeData(m, bars, bl, body), A0, 3.8, measured=measured, loss=loss, max_nfev=max_iter,
-                    offsets=offsets)  # fmt: skip
+    cal = calibrate(RangeData(m, bars, bl, body, module_ranges(rr, n)), A0, 3.8, measured=measured, loss=loss,
+                    max_nfev=max_iter, offsets=offsets)  # fmt: skip
     wall = time.perf_counter() - t0
     # module-module offsets from the calibrated module positions of the same cycles
     res: dict[tuple[int, int], list] = {}
@@ -93,7 +102,8 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
     out = {
         "schema": CAL_SCHEMA, "log": str(log.path), "anchors": cal.anchors.tolist(),
         "anchor_offsets": cal.offsets.tolist(), "robot_offsets": both.tolist(),
-        "residual_rms_m": cal.residual_rms, "samples": int(len(m)), "used_ranges": int(cal.used),
+        "residual_rms_m": cal.residual_rms, "robust_residual_m": cal.robust_sigma,
+        "anchor_std_m": cal.anchor_std.tolist(), "trustworthy": cal.trustworthy, "samples": int(len(m)), "used_ranges": int(cal.used),
         "iterations": int(cal.nfev), "warnings": list(cal.warnings), "measured_anchors": sorted(measured), "offset_model": offsets,
         "wall_s": wall,
     }  # fmt: skip

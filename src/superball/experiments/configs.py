@@ -14,6 +14,9 @@ from dataclasses import dataclass, field, fields
 
 from superball.errors import UserError
 
+#: Largest magnitude any numeric option may have (a typo guard; each option also has its own range).
+LARGEST = 1e12
+
 
 def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | None = None,
         positional: bool = False, minimum: float | None = None, above: float | None = None,
@@ -52,6 +55,8 @@ def check(config) -> None:
             raise UserError(f"{name} {v!r}: must not be empty")
         if m.get("choices") and v not in m["choices"]:
             raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
+        if isinstance(v, (int, float)) and abs(v) > LARGEST:
+            raise UserError(f"{name} {v!r}: implausibly large (|value| <= {LARGEST:g})")
         if isinstance(v, (int, float)):
             bounds = [("minimum", ">=", v >= (m.get("minimum") or 0)), ("above", ">", v > (m.get("above") or 0)),
                       ("maximum", "<=", v <= (m.get("maximum") or 0)), ("below", "<", v < (m.get("below") or 0))]  # fmt: skip
@@ -158,7 +163,7 @@ class DropOptions(Checked):
         60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)", minimum=0
     )
     g_limit: float = opt(25.0, "safe peak G load (default: 25)", above=0)
-    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)", above=0)
+    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)", above=0, maximum=1e6)
 
 
 @dataclass(frozen=True)
@@ -191,7 +196,7 @@ class SimConfig(WorldOptions, QuietOption):
         None,
         "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll on a robot with a ring actuation pattern, else hold)",
     )
-    duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0)
+    duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0, maximum=1e6)
     seed: int = opt(0, "seed for random reset choices (default: 0)", minimum=0)
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
     yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed) (default: 0)", metavar="DEG")
@@ -299,7 +304,7 @@ class StepwiseConfig(QuietOption):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0, maximum=1e6)
     move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)", above=0)
     relax_time: float | None = opt(None, "relax state [s] (default: from the configs)", above=0)
 
@@ -322,7 +327,10 @@ class RollingConfig(QuietOption):
     generations: int = opt(50, "CMA-ES generations (default: 50)", minimum=1)
     popsize: int = opt(16, "CMA-ES candidates per generation (default: 16)", minimum=1)
     search_duration: float = opt(
-        20.0, "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)", above=0
+        20.0,
+        "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)",
+        above=0,
+        maximum=1e6,
     )
     detect: str = opt(
         "classifier",
@@ -332,7 +340,7 @@ class RollingConfig(QuietOption):
     resume: bool = opt(False, "continue the search saved in --out")
     workers: int | None = opt(None, "processes for the search (default: all cores)", minimum=1)
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)", above=0, maximum=1e6)
 
 
 @dataclass(frozen=True)
@@ -345,7 +353,7 @@ class SteerConfig(QuietOption):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0, maximum=1e6)
     squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)", minimum=0)
 
 
@@ -360,7 +368,7 @@ class CraterStudyConfig(ParallelOptions, QuietOption):
     depth: float = opt(0.5, "crater depth [m] (default: 0.5)", above=0)
     wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)", above=0, maximum=80)
     escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)", above=0)
-    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=1e6)
     gen0: int = opt(1000, "random policies in generation 0 (default: 1000)", minimum=1)
     perturbations: int = opt(10, "generation-1 policies per success (default: 10)", minimum=1)
     spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)", minimum=0)
@@ -382,7 +390,7 @@ class CoevolveConfig(ParallelOptions, QuietOption):
     replace: int = opt(5, "agents replaced per generation (default: 5)", minimum=0)
     evaluations: int = opt(50, "teams evaluated per generation (default: 50)", minimum=1)
     generations: int = opt(100, "generations to run (default: 100)", minimum=1)
-    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=1e6)
     mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)", above=0)
     sampled_peak: bool = opt(
         False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
@@ -412,7 +420,7 @@ class Table61Config(ParallelOptions, QuietOption):
     )
     conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)", minimum=1)
     trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
-    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)", minimum=0)
 
 
@@ -474,7 +482,7 @@ class SafetyQueriesConfig(Checked):
     robot: str = opt("superball-v1", "robot (default: superball-v1)")
     database: str = opt("runs/safety", "database folder, for its tension limit (default: runs/safety)")
     trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)", minimum=1)
-    duration: float = opt(60.0, "seconds per trial [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "seconds per trial [s] (default: 60)", above=0, maximum=1e6)
     noise: str = opt(
         "0.1,0.2",
         "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
@@ -494,7 +502,12 @@ class RecordingConfig(QuietOption):
         "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field (default: global)",
         choices=("global", "local", "calibration"),
     )
-    duration: float = opt(30.0, "recording length [s] (default: 30)", above=0)
+    duration: float | None = opt(
+        None,
+        "recording length [s] (default: 200 for the calibration scenario, 30 for the others)",
+        above=0,
+        maximum=1e6,
+    )
     seed: int = opt(0, "noise, packet losses and starts (default: 0)", minimum=0)
     hardware_seed: int = opt(
         0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)", minimum=0
@@ -579,12 +592,14 @@ class EstimationStudyConfig(QuietOption):
 
     out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
     seed: int = opt(0, "seed of the three recordings (default: 0)", minimum=0)
-    calibration_duration: float = opt(200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0)
+    calibration_duration: float = opt(
+        200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0, maximum=1e6
+    )
     local_duration: float = opt(
-        30.0, "local-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5
+        30.0, "local-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5, maximum=1e6
     )
     global_duration: float = opt(
-        30.0, "global-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5
+        30.0, "global-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5, maximum=1e6
     )
 
 
@@ -687,7 +702,7 @@ class MdgpsEvalConfig(Checked):
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
     robot: str = opt("superball-v1", "robot (default: superball-v1)")
-    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0)
+    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
     trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)", minimum=1)
     terrain: str = opt("flat", "terrain spec (default: flat)")
     gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)", minimum=0)
@@ -762,7 +777,7 @@ class MdgpsRealityGapConfig(QuietOption):
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
     trials: int = opt(3, "trials per controller, from the ring faces in turn (default: 3)", minimum=1)
-    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)", above=0)
+    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)", above=0, maximum=1e6)
     controllers: str = opt(
         "policy,open_loop,stepwise,policy_nominal",
         "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",

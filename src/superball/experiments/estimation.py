@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -24,6 +25,10 @@ from superball.experiments.record import RecordConfig, record
 from superball.io.runfolder import write_json
 from superball.io.sensor_log import read_sensor_log
 from superball.model import get_robot
+
+#: Default length of a calibration recording [s]: ten 20 s segments across the anchor field (30 s leave the
+#: anchors poorly determined).
+CALIBRATION_S = 200.0
 
 
 def _pair(text: str, name: str) -> tuple[float, float]:
@@ -51,7 +56,10 @@ def load_anchors(path: str) -> np.ndarray:
 
 
 def cmd_record(args) -> int:
-    cfg = RecordConfig(robot=args.robot, scenario=args.scenario, duration=args.duration, seed=args.seed,
+    duration = (
+        args.duration if args.duration is not None else (CALIBRATION_S if args.scenario == "calibration" else 30.0)
+    )
+    cfg = RecordConfig(robot=args.robot, scenario=args.scenario, duration=duration, seed=args.seed,
                        hardware_seed=args.hardware_seed, ranging=args.ranging, rate=args.rate, sigma=args.sigma,
                        rejection=args.rejection, start=_pair(args.start, "--start"), segment=args.segment,
                        failed_imus=tuple(args.failed_imu))  # fmt: skip
@@ -81,13 +89,18 @@ def cmd_calibrate(args) -> int:
     print(f"{robot.name}: calibrated {len(cal['anchors'])} anchors and {np.size(cal['anchor_offsets'])} anchor "
           f"offsets from {cal['samples']} samples ({cal['used_ranges']} ranges; hand-measured anchors "
           f"{cal['measured_anchors'] or 'none'}) in {cal['iterations']} iterations, {cal['wall_s']:.1f} s; "
-          f"residual RMS {cal['residual_rms_m'] * 100:.1f} cm -> {out}")  # fmt: skip
+          f"residual RMS {cal['residual_rms_m'] * 100:.1f} cm (robust {cal['robust_residual_m'] * 100:.1f} cm), largest "
+          f"anchor standard error {max(cal['anchor_std_m']) * 100:.1f} cm -> {out}")  # fmt: skip
     if "truth" in cal:
         t = cal["truth"]
         print(f"  vs truth: anchors {t['anchor_rms_aligned_m'] * 100:.1f} cm RMS after alignment "
               f"(max {t['anchor_max_aligned_m'] * 100:.1f} cm; target <= 5 cm), anchor offsets "
               f"{t['anchor_offset_rms_m'] * 100:.1f} cm RMS, module offsets {t['robot_offset_rms_m'] * 100:.1f} cm RMS; "
               f"thesis: self-calibrated anchors ~20 cm from tape measurements")  # fmt: skip
+    if not cal["trustworthy"]:
+        print("error: this calibration is not trustworthy (see the warnings above); it is written with "
+              "'trustworthy': false", file=sys.stderr)  # fmt: skip
+        return 4
     return 0
 
 

@@ -20,7 +20,8 @@ MECHANISM_TOL = 1e-9
 
 
 def _positive(src: str, fieldname: str, value: float, allow_zero: bool = False) -> None:
-    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = number and math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
     if not ok:
         need = "a finite number >= 0" if allow_zero else "a finite number > 0"
         raise TensegrityError(src, fieldname, value, f"must be {need}")

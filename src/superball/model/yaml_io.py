@@ -119,8 +119,9 @@ def read_yaml(path: str | Path) -> object:
         raise TensegrityError(src, "file", src, f"cannot be read ({e.strerror})") from None
     except UnicodeDecodeError as e:
         raise TensegrityError(src, "file", f"byte {e.start}", "is not UTF-8 text") from None
-    loader = _Loader(text)
+    loader = None
     try:
+        loader = _Loader(text)  # the reader refuses control characters here already
         node = loader.get_single_node()
         if node is not None and _expanded_size(node, {}, set()) > MAX_NODES:
             raise _Refused(f"more than {MAX_NODES} values once its aliases are expanded (an alias bomb?)")
@@ -129,13 +130,16 @@ def read_yaml(path: str | Path) -> object:
         msg = " ".join(str(e).split())
         raise TensegrityError(src, "yaml", msg[:200], "the file is not valid YAML, or exceeds a limit") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _check_value(src: str, where: str, k: str, v: object) -> None:
-    if k in NUMBER_FIELDS and v is not None:
+    if k in NUMBER_FIELDS:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            raise TensegrityError(src, where, v, "must be a finite number (SI units)")
+            raise TensegrityError(
+                src, where, v, "must be a finite number (SI units; leave the key out for its default)"
+            )
     if k in NAME_FIELDS and not _is_name(v):
         raise TensegrityError(src, where, v, "must be a name (text; quote it if it looks like a number)")
 
