@@ -108,9 +108,9 @@ def _recorded(tmp_path, duration, hardware_seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("hardware_seed", range(20))
 def test_self_calibration_converges_for_every_hardware_seed(tmp_path, hardware_seed):
-    """100 s recordings (3 cm noise, 50 % rejection) of 20 anchor layouts and device sets: every anchor within
+    """200 s recordings (3 cm noise, 50 % rejection) of 20 anchor layouts and device sets: every anchor within
     5 cm of the truth with the three tape-measured anchors, and the fit says it is trustworthy."""
-    cal = _recorded(tmp_path, 100.0, hardware_seed)
+    cal = _recorded(tmp_path, 200.0, hardware_seed)
     assert cal["truth"]["anchor_max_aligned_m"] <= 0.05
     assert cal["trustworthy"] and not cal["warnings"]
 

@@ -1,27 +1,30 @@
-"""Self-calibration of the UWB constellation (§5.1.3, Eqs 5.8–5.9) — in progress (issue 4).
+"""Self-calibration of the UWB constellation (§5.1.3, Eqs 5.8–5.9, extended by the module ranges).
 
-From recorded anchor-to-end-cap raw ranges m_ij[t] the anchor positions N^anchor, the pair
-offsets o_ij and every end-cap module position N^float[t] are estimated jointly by nonlinear
-least squares on
+From recorded anchor-to-end-cap raw ranges m_ij[t] the anchor positions N^anchor, the offsets
+o_ij and every end-cap module position N^float[t] are estimated jointly by nonlinear least
+squares on
 
     r_ijt = alpha_jt (||N_i^anchor - N_j^float[t]|| + o_ij - m_ij[t]) / sigma
-    r_kt  = (||N_a^float[t] - N_b^float[t]|| - l_k) / sigma_bar        (bar k joins modules a, b)
+    r_jkt = (||N_j^float[t] - N_k^float[t]|| + o_jk - m_jk[t]) / sigma      (module-to-module ranges)
+    r_kt  = (||N_a^float[t] - N_b^float[t]|| - l_k) / sigma_bar              (bar k joins modules a, b)
 
-with alpha_jt = 1 when module j has >= 4 anchor ranges at t (a bar counts where both its modules
-do). The solver is Levenberg–Marquardt with the Schur complement, as in bundle adjustment: the
-module positions are eliminated per (sample, bar) 6 x 6 block, leaving a small dense system in
-the free anchor coordinates and the offsets; robust losses (soft-L1, Huber) by iteratively
-reweighted least squares; exact derivatives. (SciPy's sparse trust-region solver with LSMR was
-tried first and did not converge on 400 samples in 200 evaluations.) The gauge is fixed by
-three or more hand-measured anchors (held), else by pinning anchor 0 (3 coordinates), anchor 1
-(y, z) and anchor 2 (z) at their initial values; compare with the truth after :func:`align`.
-Initial module positions: a rigid-body fit of the robot's shape per sample when
-``RangeData.body`` is given, else damped multilateration (modules without a fix are placed
-opposite their bar partner through the robot's centre).
+with alpha_jt = 1 when module j has >= 4 anchor ranges at t. With the ``module`` offset model
+(o = d_j + d_i, one antenna delay per device) the module-to-module ranges, which the thesis's
+formulation leaves out, fix each sample's shape and the split of the delays between modules and
+anchors; without them the per-sample module positions absorb the errors and the anchors can end
+tens of centimetres off with residuals at the noise level. The solver is Levenberg–Marquardt with
+the Schur complement, as in bundle adjustment: the module positions are eliminated per sample
+(a 3 n_modules block), leaving a small dense system in the free anchor coordinates and the
+offsets; robust losses (soft-L1, Huber, Cauchy) by iteratively reweighted least squares; exact
+derivatives. The gauge is fixed by three or more hand-measured anchors (held), else by pinning
+anchor 0 (3 coordinates), anchor 1 (y, z) and anchor 2 (z) at their initial values; compare with
+the truth after :func:`align`. Initial module positions: a rigid-body fit of the robot's shape
+per sample when ``RangeData.body`` is given, else damped multilateration.
 
-Known limitation: with 50 % of the ranges rejected and no hand-measured anchors, the anchors end
-~15 cm off (residuals at the noise level: anchors and per-pair offsets trade off); three
-hand-measured anchors bring them to ~3 cm; with complete data they are recovered to ~2 cm.
+A fit says when it cannot be trusted (:attr:`Calibration.trustworthy`): when its robust residual
+scale is far above the range noise (it did not reach the data), or when the Gauss–Newton
+covariance leaves an anchor's standard error above ``MAX_ANCHOR_STD`` (the recording does not
+determine it: too short, or over too little of the anchor field).
 """
 
 from __future__ import annotations

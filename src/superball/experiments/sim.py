@@ -53,12 +53,12 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
     """
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     sim = Simulator(robot, terrain, world, variant)
     controller = make_controller(cfg.controller, sim.robot)
     if cfg.safety:
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
+    out = Path(out)  # made once the inputs are known good
+    out.mkdir(parents=True, exist_ok=True)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
               "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
     write_json(out / "config.json", config, indent=2)

@@ -7,6 +7,7 @@ revision. Old revisions stay registered so that results made with them keep repr
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from superball.errors import UnknownName
+from superball.errors import UnknownName, UserError
 from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
 from superball.model.topology import icosahedron_geometry, v1_actuation_pattern
 from superball.model.validate import rod_forces, validate
@@ -197,4 +198,10 @@ def resolve_name(name: str) -> str:
 
 def builtin(name: str, **params) -> Tensegrity:
     """Build a built-in robot by (versioned or bare) name, e.g. ``builtin("probe", rod_length=4.0)``."""
-    return REGISTRY[resolve_name(name)].build(**params)
+    entry = REGISTRY[resolve_name(name)]
+    allowed = set(inspect.signature(entry.build).parameters)
+    unknown = sorted(set(params) - allowed)
+    if unknown:
+        what = ", ".join(sorted(allowed)) or "none"
+        raise UserError(f"robot {entry.name} has no parameter {unknown[0]!r}; its parameters: {what}")
+    return entry.build(**params)

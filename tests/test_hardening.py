@@ -1,0 +1,116 @@
+"""Bad options, unstable physics, safe-limit records, corrupt files: each refused or reported, never silent."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from superball.cli import main
+from superball.errors import UserError
+from superball.model import builtin, load_robot
+from superball.physics.mjcf import World
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+
+BAD_OPTIONS = [
+    (["landing", "drop", "--rod-length", "-1"], "--rod-length"),
+    (["landing", "drop", "--rod-length", "0"], "--rod-length"),
+    (["landing", "drop", "--physics-dt", "0"], "--physics-dt"),
+    (["sim", "--gravity", "-1"], "--gravity"),
+    (["sim", "--gravity", "nan"], "--gravity"),
+    (["sim", "--duration", "-5"], "--duration"),
+    (["sim", "--duration", "1e308"], "--duration"),
+    (["sim", "--mass-scale", "0"], "--mass-scale"),
+    (["sim", "--yaw", "north"], "--yaw"),
+    (["sim", "--controller", "sines:amplitude=abc"], "amplitude"),
+    (["sim", "--controller", "roll:amount=abc"], "amount"),
+    (["table61", "--trials", "0"], "--trials"),
+    (["rolling", "--search", "--workers", "0"], "--workers"),
+    (["coevolve", "--workers", "-2"], "--workers"),
+    (["estimate", "some.mcap", "--gate", "nan", "--calibration", "truth"], "--gate"),
+    (["record", "--rejection", "0.95"], "--rejection"),
+    (["mdgps", "reality-gap", "policy.npz", "--packet-loss", "1.5"], "--packet-loss"),
+    (["landing", "orientations", "--count", "0"], "--count"),
+]
+
+
+@pytest.mark.parametrize("argv, option", BAD_OPTIONS, ids=[" ".join(a) for a, _ in BAD_OPTIONS])
+def test_bad_options_refused_before_anything_is_written(tmp_path, capsys, argv, option):
+    out = tmp_path / "run"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and option in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_blow_up_is_caught_by_the_energy_balance():
+    """The probe's 44 kN/m cables at a 5 ms step: the energy grows long before any speed limit is reached."""
+    sim = Simulator(builtin("probe"), world=World(physics_dt=0.005))
+    with pytest.raises(SimulationUnstable, match="mechanical energy grew"):
+        sim.reset()
+
+
+def test_a_healthy_run_stays_inside_the_energy_balance(v1):
+    sim = Simulator(v1)
+    state = sim.reset()
+    for k in range(100):
+        targets = sim.nominal_rest - 0.3 * (np.sin(0.3 * k + np.arange(sim.n_motors)) > 0)
+        state = sim.step(targets)
+        assert sim.energy_excess() < 0.1
+    assert np.isfinite(state.node_pos).all()
+
+
+def test_safe_limit_exceedances_are_recorded_and_warned(tmp_path, capsys):
+    out = tmp_path / "sines"
+    assert main(["sim", "--controller", "sines", "--duration", "5", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())["safe_limit"]
+    assert s["limit_N"] == 250.0 and s["substeps_over"] > 0 and s["largest_N"] > 250.0
+    assert 0 <= s["first_at_s"] <= s["largest_at_s"] <= 5.0 and s["largest_cable"].startswith("c")
+    assert "safe tension" in capsys.readouterr().err
+    out = tmp_path / "hold"
+    assert main(["sim", "--controller", "hold", "--duration", "3", "--out", str(out), "--quiet"]) == 0
+    assert json.loads((out / "summary.json").read_text())["safe_limit"]["substeps_over"] == 0
+
+
+def test_a_flipped_bit_in_a_sensor_log_is_refused_and_leaves_outputs_alone(tmp_path, capsys):
+    log = tmp_path / "local.mcap"
+    assert main(["record", "--scenario", "local", "--duration", "3", "--out", str(tmp_path), "--quiet"]) == 0
+    data = bytearray(log.read_bytes())
+    previous = tmp_path / "bad.calibration.json"
+    previous.write_text('{"kept": true}')
+    hits = 0
+    for pos in range(len(data) // 5, len(data) * 4 // 5, len(data) // 7):
+        bad = bytearray(data)
+        bad[pos] ^= 0x04
+        (tmp_path / "bad.mcap").write_bytes(bad)
+        assert main(["calibrate", str(tmp_path / "bad.mcap"), "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err
+        assert "bad.mcap" in err and "Traceback" not in err
+        hits += "corrupt" in err
+    assert hits >= 1
+    assert previous.read_text() == '{"kept": true}'
+
+
+def test_truncated_policy_file_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "policy.npz"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    assert main(["sim", "--controller", f"policy:{bad}", "--duration", "1", "--out", str(tmp_path / "r")]) == 2
+    assert "policy.npz" in capsys.readouterr().err
+    gait = tmp_path / "gait.json"
+    gait.write_text('{"kind": "sine_clusters", "nominal": [')
+    assert main(["sim", "--controller", f"gait:{gait}", "--duration", "1", "--out", str(tmp_path / "r")]) == 2
+    assert "gait.json" in capsys.readouterr().err
+
+
+def test_robots_yaml_command_loads_back_as_the_same_robot(tmp_path, capsys):
+    for name in ("superball-v1", "superball-v2", "probe"):
+        assert main(["robots", "--yaml", name]) == 0
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(capsys.readouterr().out)
+        assert load_robot(path) == builtin(name)
+        assert yaml.safe_load(path.read_text())["schema"] == 1
+
+
+def test_unknown_robot_parameters_are_refused():
+    with pytest.raises(UserError):
+        builtin("superball-v1", rod_length=2.0)
