@@ -115,6 +115,7 @@ def test_self_calibration_converges_for_every_hardware_seed(tmp_path, hardware_s
     assert cal["trustworthy"] and not cal["warnings"]
 
 
+@pytest.mark.slow
 def test_a_recording_too_short_to_calibrate_says_so(tmp_path):
     """20 s of motion leave the far anchors undetermined: the fit is flagged, not reported as a success."""
     cal = _recorded(tmp_path, 20.0, 13)

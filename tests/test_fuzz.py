@@ -78,14 +78,21 @@ names = st.sampled_from(["hold", "flop", "roll", "sines", "gait", "policy", "nop
 keys = st.sampled_from(["amount", "cable", "start", "duration", "amplitude", "frequency", "move_time", "x", ""])
 
 
+def _spec(name: str, items: list) -> str:
+    return name + (":" + ",".join(f"{k}={v}" for k, v in items) if items else "")
+
+
+def _builds_or_refuses(build, spec: str) -> None:
+    try:
+        build(spec)
+    except UserError:
+        pass
+
+
 @FAST
 @given(name=names, items=st.lists(st.tuples(keys, values), max_size=3))
 def test_controller_specs_build_or_are_refused_cleanly(name, items):
-    spec = name + (":" + ",".join(f"{k}={v}" for k, v in items) if items else "")
-    try:
-        make_controller(spec, builtin("superball-v1"))
-    except UserError:
-        pass
+    _builds_or_refuses(lambda spec: make_controller(spec, builtin("superball-v1")), _spec(name, items))
 
 
 terrains = st.sampled_from(["flat", "uphill", "downhill", "slope", "rocky", "crater", "lava", ""])
@@ -95,11 +102,7 @@ tkeys = st.sampled_from(["angle", "roughness", "feature_size", "seed", "extent",
 @FAST
 @given(name=terrains, items=st.lists(st.tuples(tkeys, values), max_size=3))
 def test_terrain_specs_build_or_are_refused_cleanly(name, items):
-    spec = name + (":" + ",".join(f"{k}={v}" for k, v in items) if items else "")
-    try:
-        terrain_from_spec(spec)
-    except UserError:
-        pass
+    _builds_or_refuses(terrain_from_spec, _spec(name, items))
 
 
 numbers = st.one_of(st.sampled_from(["0", "-1", "-0", "nan", "inf", "-inf", "1e308", "abc", "", "1e-300"]),

@@ -114,3 +114,38 @@ def test_robots_yaml_command_loads_back_as_the_same_robot(tmp_path, capsys):
 def test_unknown_robot_parameters_are_refused():
     with pytest.raises(UserError):
         builtin("superball-v1", rod_length=2.0)
+
+
+def _numeric_options():
+    """(command, positional placeholders, option) for every numeric option of every command."""
+    from dataclasses import fields
+
+    from superball.cli.options import _base_type
+    from superball.experiments import configs
+    from superball.experiments.registry import ENTRIES
+
+    for e in ENTRIES:
+        cls = getattr(configs, e.config)
+        positional = ["placeholder.mcap" for f in fields(cls) if f.metadata.get("positional")]
+        has_out = any(f.name == "out" for f in fields(cls))
+        for f in fields(cls):
+            if _base_type(f.type) in ("int", "float") and not f.metadata.get("positional"):
+                yield list(e.command), positional, configs.option_name(f), has_out
+
+
+NUMERIC = list(_numeric_options())
+
+
+@pytest.mark.parametrize("value", ["nan", *(pytest.param(v, marks=pytest.mark.slow) for v in ("inf", "-1e308", "abc"))])
+def test_every_numeric_option_refuses_non_numbers_and_non_finite(tmp_path, capsys, value):
+    assert len(NUMERIC) > 100
+    for command, positional, option, has_out in NUMERIC:
+        out = tmp_path / "run"
+        try:
+            code = main([*command, *positional, option, value, *(["--out", str(out)] if has_out else [])])
+        except SystemExit as e:  # argparse refused a value its type cannot read
+            code = e.code
+        err = capsys.readouterr().err
+        assert code == 2, (command, option, value)
+        assert option in err and "Traceback" not in err, (command, option, err)
+        assert not out.exists()

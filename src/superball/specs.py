@@ -41,6 +41,24 @@ def one_of(*allowed: str) -> Callable[[str], str]:
     return word
 
 
+def number(kind: type = float, *, minimum: float | None = None, above: float | None = None,
+           maximum: float | None = None) -> Callable[[str], float]:  # fmt: skip
+    """A converter (for :func:`parse_options`) to a finite ``kind`` (float or int) within the given bounds."""
+
+    def convert(value: str):
+        v = kind(value)
+        if not math.isfinite(v) or (minimum is not None and v < minimum) or (above is not None and v <= above) \
+                or (maximum is not None and v > maximum):  # fmt: skip
+            raise ValueError(value)
+        return v
+
+    bounds = [f">= {minimum:g}" if minimum is not None else "", f"> {above:g}" if above is not None else "",
+              f"<= {maximum:g}" if maximum is not None else ""]  # fmt: skip
+    what = "an integer" if kind is int else "a number"
+    convert.__name__ = " ".join([what, " and ".join(b for b in bounds if b)]).strip()
+    return convert
+
+
 _KINDS = {float: "a number", int: "an integer", str: "text"}
 
 

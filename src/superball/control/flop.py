@@ -75,7 +75,9 @@ class FlopSequence(Stateless):
     open_loop = True
 
     def __post_init__(self):
-        require_ring(self.robot, "controller roll")
+        ring = require_ring(self.robot, "controller roll")
+        if not 0 <= self.start < len(ring):
+            raise UserError(f"roll start = {self.start}: a ring index, allowed 0..{len(ring) - 1}")
         names = [c.name for c in self.robot.motors]
         missing = [c for c in self.robot.meta["ring_cable"] if c not in names]
         if missing:

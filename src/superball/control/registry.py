@@ -29,7 +29,13 @@ from superball.errors import UnknownName, UserError
 from superball.estimation.faces import default_classifier
 from superball.model.structure import Tensegrity
 from superball.model.topology import require_ring
-from superball.specs import one_of, parse_options, split_spec
+from superball.specs import number, one_of, parse_options, split_spec
+
+#: Typed, bounded spec fields: a retraction or amplitude [m], a time [s], a period [s] (> 0), an index or seed.
+_LENGTH = number(minimum=0, maximum=10)
+_TIME = number(minimum=0, maximum=1e6)
+_PERIOD = number(above=0, maximum=1e6)
+_INDEX = number(int, minimum=0)
 
 
 @dataclass(frozen=True)
@@ -74,14 +80,14 @@ def _policy(robot: Tensegrity, path: str) -> Controller:
 
 REGISTRY: dict[str, Entry] = {
     "hold": Entry({}, lambda robot: Hold(robot), "every motor at its nominal rest length"),
-    "flop": Entry({"cable": str, "amount": float, "start": float, "duration": float}, _flop, "one flop"),
-    "roll": Entry({"amount": float, "move_time": float, "relax_time": float, "start": int},
+    "flop": Entry({"cable": str, "amount": _LENGTH, "start": _TIME, "duration": _PERIOD}, _flop, "one flop"),
+    "roll": Entry({"amount": _LENGTH, "move_time": _PERIOD, "relax_time": _TIME, "start": _INDEX},
                   lambda robot, **kw: FlopSequence(robot, **kw), "open-loop flops along the v1 ring", ring=True),
-    "sines": Entry({"amplitude": float, "frequency": float}, lambda robot, **kw: SineWaves(robot, **kw),
-                   "sine waves on every motor"),
-    "stepwise": Entry({"move_time": float, "relax_time": float, "wait_time": float, "steer": float,
-                       "steer_face": int, "seed": int}, _stepwise, "the stepwise controller of §6.2", ring=True),
-    "rolling": Entry({"seed": int, "configs": str, "detect": one_of("classifier", "state")}, _rolling,
+    "sines": Entry({"amplitude": _LENGTH, "frequency": number(above=0, maximum=100)},
+                   lambda robot, **kw: SineWaves(robot, **kw), "sine waves on every motor"),
+    "stepwise": Entry({"move_time": _PERIOD, "relax_time": _TIME, "wait_time": _PERIOD, "steer": number(),
+                       "steer_face": _INDEX, "seed": _INDEX}, _stepwise, "the stepwise controller of §6.2", ring=True),
+    "rolling": Entry({"seed": _INDEX, "configs": str, "detect": one_of("classifier", "state")}, _rolling,
                      "the face-triggered rolling gait", ring=True),
     "gait": Entry(None, _gait, "a saved open-loop gait file (coevolve, crater)"),
     "policy": Entry(None, _policy, "a learned MDGPS policy file"),
@@ -105,6 +111,11 @@ def make_controller(spec: str, robot: Tensegrity) -> Controller:
             raise UserError(f"controller {name} needs a file: {name}:PATH ({entry.summary})")
         return entry.build(robot, args)
     kwargs = parse_options("controller", spec, args, entry.options)
+    strokes = [c.motor.stroke + c.motor.extension for c in robot.motors]
+    for key in ("amount", "amplitude"):
+        if key in kwargs and strokes and kwargs[key] > max(strokes):
+            raise UserError(f"controller {spec!r}: {key} = {kwargs[key]:g} m is more than the motors' stroke "
+                            f"({max(strokes):g} m) on {robot.name}")  # fmt: skip
     try:
         return entry.build(robot, **kwargs)
     except TypeError as e:  # a builder that refuses a combination of options

@@ -112,6 +112,10 @@ class StepwiseController:
         self._nominal = nominal_rest(self.robot)
         check_configs(self.robot, self.configs)
         self._steer = np.zeros(len(self._nominal))
+        if self.steer_face is not None:
+            flanks = flank_motors(self.robot)
+            if int(self.steer_face) not in flanks:
+                raise UserError(f"steer_face = {self.steer_face}: allowed {sorted(flanks)} (the flank faces)")
         if self.steer:
             if self.steer_face is None:
                 raise UserError("steer needs steer_face (a flank face index)")

@@ -20,31 +20,28 @@ from superball.errors import UserError
 GUARD = "study.json"
 
 
-def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:
-    """Write ``obj`` as JSON to ``path`` atomically (NumPy scalars and arrays become numbers and lists)."""
+def _atomic(path: str | Path, write) -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``: the file is
+    whole or not there (a failed or killed write never leaves a partial file where a good one was)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=indent, default=_plain))
-    tmp.replace(path)
+    try:
+        write(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically (NumPy scalars and arrays become numbers and lists)."""
+    text = json.dumps(obj, indent=indent, default=_plain)
+    return _atomic(path, lambda tmp: tmp.write_text(text))
 
 
 def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` whole or not at all (a temporary file, then a rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
-
-
-def write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` whole or not at all (a temporary file, then a rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-    return path
+    return _atomic(path, lambda tmp: tmp.write_text(text))
 
 
 def _plain(v):

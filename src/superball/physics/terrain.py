@@ -117,6 +117,8 @@ class Rocky(_HeightField):
         _check("rocky.roughness", self.roughness, 0.0, 2.0)
         _check("rocky.feature_size", self.feature_size, 0.0, 50.0, lo_open=True)
         _check("rocky.extent", self.extent, 1.0, 500.0)
+        if not (float(self.seed).is_integer() and 0 <= self.seed < 2**63):
+            raise TerrainError(f"terrain parameter rocky.seed = {self.seed!r}: allowed an integer >= 0")
         if self.cell <= 0:
             object.__setattr__(self, "cell", min(0.25, self.feature_size / 4))
         if (2 * self.extent / self.cell) > 4000:
