@@ -29,6 +29,8 @@ _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 #: of the robot's energy scale (kinetic + cable + the work of lifting it by its own size) before the
 #: integration counts as unstable: contact and integration error stay far below it, a blow-up far above.
 ENERGY_MARGIN = 0.5
+#: The energy balance is checked every this many control periods.
+ENERGY_EVERY = 5
 
 
 @dataclass
@@ -200,6 +202,7 @@ class Simulator:
         self._motor_actadr = self._actadr[self.motor_index]
         self._safe = np.array([r.cables[k].motor.safe_tension for k in self.motor_index], float)
         self._check_safe = bool(np.isfinite(self._safe).any())
+        self._safe_min = float(self._safe.min()) if len(self._safe) else math.inf
         self._motor_power = float(
             sum(r.cables[k].motor.max_tension * r.cables[k].motor.max_speed for k in self.motor_index)
         )
@@ -432,6 +435,8 @@ class Simulator:
         return top
 
     def _record_safe(self) -> None:
+        if -self.data.actuator_force.min() <= self._safe_min:  # the common case: no cable above any limit
+            return
         tension = -self.data.actuator_force[self._motor_act]
         excess = tension - self._safe
         k = int(np.argmax(excess))
@@ -456,6 +461,11 @@ class Simulator:
         x_clamp = fmax / k
         elastic = np.where(stretch < x_clamp, 0.5 * k * stretch**2, fmax * stretch - 0.5 * fmax * x_clamp)
         return kinetic + grav + float(elastic.sum())
+
+    def _energy_due(self) -> bool:
+        """Every ``ENERGY_EVERY``-th check (a blow-up grows for many periods; the speed limits run every period)."""
+        self._energy_count = getattr(self, "_energy_count", 0) + 1
+        return self._energy_count % ENERGY_EVERY == 0
 
     def _energy_baseline(self) -> None:
         self._e0 = self.mechanical_energy()
@@ -485,7 +495,7 @@ class Simulator:
                 reason = f"a body reached {speed:.3g} m/s (limit {SPEED_LIMIT + 2 * self._v0:.3g})"
             elif spin > SPIN_LIMIT:
                 reason = f"a body spins at {spin:.3g} rad/s (limit {SPIN_LIMIT:g})"
-            else:
+            elif self._energy_due():
                 excess = self.energy_excess()
                 if excess > ENERGY_MARGIN:
                     reason = (
