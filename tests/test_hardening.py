@@ -44,8 +44,9 @@ def test_bad_options_refused_before_anything_is_written(tmp_path, capsys, argv, 
 
 
 def test_a_blow_up_is_caught_by_the_energy_balance():
-    """The probe's 44 kN/m cables at a 5 ms step: the energy grows long before any speed limit is reached."""
-    sim = Simulator(builtin("probe"), world=World(physics_dt=0.005))
+    """The probe's 44 kN/m cables at a 4 ms step (omega dt 2.2): the energy grows while every body stays below the
+    speed limit."""
+    sim = Simulator(builtin("probe"), world=World(physics_dt=0.004))
     with pytest.raises(SimulationUnstable, match="mechanical energy grew"):
         sim.reset()
 
