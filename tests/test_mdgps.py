@@ -181,6 +181,7 @@ def test_mdgps_step_rule_judges_the_global_policy_with_one_multiplier():
     assert mdgps_step_rule(s, {0: -1.0}) is None and s[0].epsilon == 2.0 and s[0].anchor_cost == -1.0
 
 
+@pytest.mark.slow
 def test_mdgps_iterations_keep_improving_under_the_step_rule():
     from superball.learning.mdgps.algorithm import collect, iteration
 
@@ -271,6 +272,7 @@ def test_superball_mdgps_environment_state_cost_and_dropout():
     assert d.std() == pytest.approx(0.1 * 2 * 9.81, rel=0.1)
 
 
+@pytest.mark.slow
 def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     from superball.cli import main
     from superball.control.policies import load_policy_controller
