@@ -239,3 +239,21 @@ def test_twelve_bar_loads_well_under_a_second(tmp_path):
     back = load_robot(path)  # the time is reported by benchmarks/probes/load_time.py, not asserted here
     assert back == robot.__class__(**{**robot.__dict__, "source": str(path)})
     assert len(faces(back)) > 0
+
+
+def test_cables_no_equilibrium_can_tension_warn_but_the_robot_runs(tmp_path):
+    """A payload hung in a prism by six cables: the prism's self-stress cannot tension them at the design
+    geometry, so the robot loads with a warning (it will settle into another shape) and simulates."""
+    from superball.model.validate import StructureWarning
+
+    doc = yaml.safe_load(PRISM)
+    doc["payloads"] = [{"name": "core", "mass": 1.0, "radius": 0.05, "position": [0.0, 0.0, 0.25]}]
+    for n in ("b0", "b1", "b2", "t0", "t1", "t2"):
+        doc["cables"].append({"name": f"p{n}", "ends": ["core", n], "stiffness": 500.0, "pretension": 5.0})
+    with pytest.warns(StructureWarning, match="can carry no tension"):
+        robot = _load_text(tmp_path, yaml.safe_dump(doc, sort_keys=False))
+    sim = Simulator(robot, world=World(physics_dt=stable_physics_dt(robot)))
+    state = sim.reset()
+    for _ in range(20):
+        state = sim.step()
+    assert np.isfinite(state.node_pos).all() and np.isfinite(state.payload_pos).all()

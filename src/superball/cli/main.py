@@ -12,6 +12,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 from superball.cli.options import add_options, config_from
 from superball.errors import UserError
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, for offscreen video
+    warnings.formatwarning = lambda message, *args, **kwargs: f"warning: {message}\n"
     module, name = e.run.split(":")
     run = getattr(importlib.import_module(module), name)
     from superball.physics.mujoco_sim import SimulationUnstable

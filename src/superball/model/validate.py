@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.linalg import null_space
@@ -12,6 +13,11 @@ from scipy.sparse.csgraph import connected_components
 
 from superball.model.structure import Cable, Tensegrity, TensegrityError
 from superball.model.topology import face_normals, faces, resting_face
+
+
+class StructureWarning(UserWarning):
+    """A description that loads but will not hold its design shape exactly (the CLI prints it as a warning)."""
+
 
 #: Stiffness given to rods, as a multiple of the stiffest cable, in the stability check.
 ROD_STIFFNESS_FACTOR = 1e3
@@ -182,13 +188,17 @@ def self_stress(t: Tensegrity) -> np.ndarray:
     bounds = [(-1e3, 1e3)] * s_dim + [(0.0, 1.0)] * nc
     res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(nc), bounds=bounds, method="highs")
     slack = [cables[i] for i in np.flatnonzero(res.x[s_dim:] < 1e-6)] if res.success else cables
-    if slack:
+    if len(slack) == nc:
         raise TensegrityError(
             t.source, "cables", slack,
-            f"{len(slack)} of {nc} cables can carry no tension in any equilibrium of the design geometry, so "
-            "the structure cannot be pretensioned: it is a mechanism (a missing cable, or node positions "
-            "that are not a tensegrity configuration)",
+            "no cable can carry tension in any equilibrium of the design geometry, so the structure cannot be "
+            "pretensioned: it is a mechanism (a missing cable, or node positions that are not a tensegrity "
+            "configuration)",
         )  # fmt: skip
+    if slack:
+        warnings.warn(StructureWarning(
+            f"{t.source}: cables {slack} can carry no tension in any equilibrium of the design geometry; "
+            "their pretension will deform the robot into another shape when it settles"), stacklevel=3)  # fmt: skip
     w = N @ res.x[:s_dim]
     return w * scale / w[:nc].mean()  # with no pretension at all (scale 0) no geometric stiffness
 
