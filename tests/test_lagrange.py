@@ -30,6 +30,7 @@ def _kick(model, robot, seed=0, speed=1.0):
     return model.state_from_nodes(robot.node_positions, nv, None, pv)
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_damping(probe):
     m = LagrangeModel(probe, damping=False)
     traj = m.integrate(_kick(m, probe), 0.5, dt=1e-4, record_dt=1e-3)

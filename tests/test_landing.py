@@ -55,6 +55,7 @@ def test_drop_momentum_balance(probe4):
     assert s["vel"][0, 2] == pytest.approx(-15.0) and s["vel"][-1, 2] > 0
 
 
+@pytest.mark.slow
 def test_cross_validation_meets_targets():
     r = cross_validate(builtin("probe", rod_length=2.0), speed=11.4)
     assert r.payload_contact is None and r.t_window == r.t_compression

@@ -211,6 +211,7 @@ class NoisyPointMass(PointMass):
         return self.clean_obs + self._rng.normal(0.0, self.noise, 4)
 
 
+@pytest.mark.slow
 def test_a_clean_anchor_keeps_the_input_noise_from_compounding():
     """Regressed on noisy inputs every iteration, on targets made from its own outputs, one network
     fits E[output | noisy input] again and again; the clean anchor carries the iterations instead and
@@ -402,6 +403,7 @@ def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
     assert env.sim.com()[0] - x0 > 1.0  # 6 s of rolling along +x
 
 
+@pytest.mark.slow
 def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
     from superball.learning.mdgps.global_policy import MLPPolicy
     from superball.learning.mdgps.train import TrainConfig, train
