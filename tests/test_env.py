@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from superball.envs import ENV_ID, SuperballRollEnv
+from superball.control import make_controller
+from superball.envs import ENV_ID, ENV_ID_V1, SuperballRollEnv
 
 
 @pytest.mark.parametrize("mode,dim", [("full", 36), ("limited", 12)])
@@ -50,3 +51,53 @@ def test_reward_is_forward_progress():
         assert not term
     assert total == pytest.approx(env.sim.com()[0] - x0, abs=1e-9)
     assert total > 1.0
+
+
+def test_v1_actions_in_unit_box_map_onto_the_rest_length_range():
+
+    env = gym.make("superball.envs:" + ENV_ID_V1).unwrapped
+    lo, hi = env.sim.rest_limits
+    assert env.action_space.low.min() == -1.0 and env.action_space.high.max() == 1.0
+    np.testing.assert_allclose(env.targets(-np.ones(12)), lo)
+    np.testing.assert_allclose(env.targets(np.ones(12)), hi)
+    np.testing.assert_allclose(env.targets(np.zeros(12)), (lo + hi) / 2)
+    t = lo + np.linspace(0.1, 0.9, 12) * (hi - lo)
+    np.testing.assert_allclose(env.targets(env.action(t)), t, atol=1e-6)  # the round trip (float32)
+    check_env(env, skip_render_check=True)
+
+
+def test_v1_penalises_tension_above_the_safe_limit():
+
+    env = gym.make("superball.envs:" + ENV_ID_V1, tension_penalty=0.01).unwrapped
+    env.reset(seed=0)
+    sines = make_controller("sines", env.sim.robot)  # pulls above 250 N (README's table)
+    steps = [env.step(env.action(sines(env.sim.time, None))) for _ in range(50)]
+    excess = [info["tension_excess"] for *_, info in steps]
+    assert max(excess) > 0 and sum(info["substeps_over_safe"] for *_, info in steps) > 0
+    for *_, info in steps:
+        assert info["tension_excess"] == max(0.0, info["peak_tension"] - 250.0)
+
+
+def test_v1_observation_noise_from_the_shared_corruption_module():
+    env = SuperballRollEnv(action_mode="normalized", input_noise=0.1, dropout=0.1)
+    a, _ = env.reset(seed=3)
+    b, _ = SuperballRollEnv(action_mode="normalized").reset(seed=3)
+    assert not np.allclose(a, b)
+    again, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(a, again)  # the same seed, the same noise
+
+
+def test_headless_render_without_mujoco_gl_set():
+    """In a fresh process with no display and no MUJOCO_GL, importing the env picks a headless back-end."""
+    import os
+    import subprocess
+    import sys
+
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")
+    }
+    code = ("import gymnasium as gym, superball.envs as e; env = gym.make('superball.envs:' + e.ENV_ID_V1, "
+            "render_mode='rgb_array'); env.reset(seed=0); f = env.render(); print(f.shape, f.dtype, int(f.std() > 0))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "(360, 480, 3) uint8 1" in out.stdout

@@ -1,4 +1,4 @@
-"""Gymnasium environment ``superball/Roll-v0``: roll SUPERball forward (§6.3.3 set-up).
+"""Gymnasium environments ``superball/Roll-v0`` and ``superball/Roll-v1``: roll SUPERball forward (§6.3.3 set-up).
 
 Observation modes (REFERENCE §4):
 
@@ -8,15 +8,29 @@ Observation modes (REFERENCE §4):
 * ``"limited"``: the acceleration along the bar axis of every end-cap accelerometer [m/s^2]
   (specific force, gravity included): n_nodes values (12 for v1).
 
-Action: motor rest-length targets [m], in ``Tensegrity.motors`` order, within the stroke.
+Action (``action_mode``): ``"raw"`` (v0): motor rest-length targets [m], in ``Tensegrity.motors``
+order, within the stroke; ``"normalized"`` (v1): one value in [-1, 1] per motor, mapped affinely onto
+its rest-length range (-1 = fully retracted, +1 = fully paid out; :meth:`SuperballRollEnv.targets`
+and :meth:`SuperballRollEnv.action` convert), so a fresh policy's mean action 0 is mid-stroke.
 Reward: forward progress, the displacement of the centre of mass along ``heading`` during the
-step [m]. An episode ends (``terminated``) only if the simulation becomes unstable; the time limit
-(default 60 s = 600 steps) truncates it.
+step [m], minus ``tension_penalty`` [m/N] times the largest tension above the motors' safe tension
+over the step's physics substeps [N]. An episode ends (``terminated``) only if the simulation becomes
+unstable; the time limit (default 60 s = 600 steps) truncates it (Gymnasium 1.x semantics).
+Observation noise and drop-out (``input_noise``, ``dropout``) come from
+:class:`superball.sensors.corrupt.ObservationNoise` (noise a share of each reading's range).
 
-Use ``gymnasium.make("superball.envs:superball/Roll-v0")`` (the module prefix registers the id).
+Use ``gymnasium.make("superball.envs:superball/Roll-v1")`` (the module prefix registers the ids).
+Without a display, importing this module before MuJoCo selects the EGL back-end for
+``render_mode="rgb_array"`` (unless ``MUJOCO_GL`` is set).
 """
 
 from __future__ import annotations
+
+import os
+import sys
+
+if "mujoco" not in sys.modules and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: the back-end is read when MuJoCo loads
 
 import gymnasium as gym
 import numpy as np
@@ -28,9 +42,12 @@ from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
-from superball.sensors.observation import OBS_MODES, observation_bounds, observe
+from superball.sensors.corrupt import ObservationNoise
+from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe
 
 ENV_ID = "superball/Roll-v0"
+ENV_ID_V1 = "superball/Roll-v1"
+ACTION_MODES = ("raw", "normalized")
 #: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
 
 
@@ -45,29 +62,71 @@ class SuperballRollEnv(gym.Env):
         world / variant: physics settings and robot variants.
         control_dt: control period [s] (default 0.1).
         random_start: start on a random equilateral face with a random yaw at each reset.
+        action_mode: ``"raw"`` rest lengths [m] or ``"normalized"`` [-1, 1] (see the module docstring).
+        input_noise / dropout: observation noise (share of each reading's range) and drop-out
+            probability, both in [0, 1) (default 0).
+        tension_penalty: reward penalty per newton above the safe tension [m/N] (default 0).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, robot: str = "superball-v1", terrain: Terrain | str | None = None, obs_mode: str = "full",
                  heading=(1.0, 0.0), world: World | None = None, variant: Variant | None = None,
-                 control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None):  # fmt: skip
+                 control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
+                 action_mode: str = "raw", input_noise: float = 0.0, dropout: float = 0.0,
+                 tension_penalty: float = 0.0):  # fmt: skip
         if obs_mode not in OBS_MODES:
             raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+        if action_mode not in ACTION_MODES:
+            raise UserError(f"action_mode = {action_mode!r}: allowed {ACTION_MODES}")
+        if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
+            raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         self.sim = Simulator(get_robot(robot), terrain, world, variant, control_dt)
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode
         h = np.asarray(heading, float)
         self.heading = h / np.linalg.norm(h)
+        self.action_mode, self.tension_penalty = action_mode, float(tension_penalty)
         lo, hi = self.sim.rest_limits
-        self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
+        if action_mode == "normalized":
+            n = self.sim.n_motors
+            self.action_space = spaces.Box(-np.ones(n, np.float32), np.ones(n, np.float32), dtype=np.float32)
+        else:
+            self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         low, high = observation_bounds(self.sim.robot, obs_mode)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.noise = None
+        if input_noise or dropout:
+            self.noise = ObservationNoise(input_noise, dropout, observation_range(self.sim.robot, obs_mode))
+        motors = self.sim.robot.motors
+        self._safe = np.array([c.motor.safe_tension for c in motors]) if motors else np.zeros(0)
         self._renderer = None
 
+    def targets(self, action) -> np.ndarray:
+        """Rest-length targets [m], (n_motors,), of an action of this environment's ``action_mode``."""
+        a = np.asarray(action, float)
+        if self.action_mode == "raw":
+            return a
+        lo, hi = self.sim.rest_limits
+        return lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+
+    def action(self, targets) -> np.ndarray:
+        """The action (float32) that commands rest-length ``targets`` [m]; the inverse of :meth:`targets`."""
+        t = np.asarray(targets, float)
+        if self.action_mode == "raw":
+            return t.astype(np.float32)
+        lo, hi = self.sim.rest_limits
+        span = np.where(hi > lo, hi - lo, 1.0)
+        return np.clip(2.0 * (t - lo) / span - 1.0, -1.0, 1.0).astype(np.float32)
+
     def observation(self, state) -> np.ndarray:
-        """The observation of a ``SimState`` in this environment's mode (float32, within the observation space)."""
-        return observe(self.sim.robot, state, self.obs_mode, (self.observation_space.low, self.observation_space.high))
+        """The observation of a ``SimState`` in this environment's mode (float32, within the observation space),
+        with the environment's noise and drop-out when it has them."""
+        bounds = (self.observation_space.low, self.observation_space.high)
+        obs = observe(self.sim.robot, state, self.obs_mode, bounds)
+        if self.noise is None:
+            return obs
+        return np.clip(self.noise(obs), bounds[0], bounds[1]).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -76,19 +135,32 @@ class SuperballRollEnv(gym.Env):
             kwargs.setdefault("face", "random")
             kwargs.setdefault("yaw", "random")
         kwargs.setdefault("seed", int(self.np_random.integers(2**31)))
+        if self.noise is not None:
+            self.noise.reset(int(self.np_random.integers(2**31)))
         state = self.sim.reset(**kwargs)
         self._state = state
         return self.observation(state), {"bottom_face": state.bottom_face}
 
     def step(self, action):
         before = self._state.com[:2] @ self.heading
+        over_before = self.sim.limits.substeps_over
         try:
-            state = self.sim.step(np.asarray(action, float))
+            if self.action_mode == "raw" and not self.tension_penalty:
+                state = self.sim.step(np.asarray(action, float))  # the v0 path, unchanged
+                peak = float(state.cable_tension.max())
+            else:
+                peak = self.sim.advance_peak(self.targets(action))
+                state = self.sim.state()
         except SimulationUnstable as e:
             return self.observation(self._state), 0.0, True, False, {"unstable": str(e)}
         self._state = state
         reward = float(state.com[:2] @ self.heading - before)
-        info = {"bottom_face": state.bottom_face, "peak_tension": float(state.cable_tension.max())}
+        excess = 0.0
+        if self.tension_penalty and len(self._safe):
+            excess = max(0.0, peak - float(self._safe.min()))
+            reward -= self.tension_penalty * excess
+        info = {"bottom_face": state.bottom_face, "peak_tension": peak, "tension_excess": excess,
+                "substeps_over_safe": self.sim.limits.substeps_over - over_before}  # fmt: skip
         return self.observation(state), reward, False, False, info
 
     def render(self):
@@ -106,9 +178,13 @@ class SuperballRollEnv(gym.Env):
 
 
 def register() -> None:
-    """Register ``superball/Roll-v0`` (idempotent)."""
+    """Register ``superball/Roll-v0`` (raw rest-length actions) and ``superball/Roll-v1`` (actions in [-1, 1])
+    (idempotent)."""
     if ENV_ID not in gym.registry:
         gym.register(ENV_ID, entry_point="superball.envs:SuperballRollEnv", max_episode_steps=600)
+    if ENV_ID_V1 not in gym.registry:
+        gym.register(ENV_ID_V1, entry_point="superball.envs:SuperballRollEnv", max_episode_steps=600,
+                     kwargs={"action_mode": "normalized"})  # fmt: skip
 
 
 register()
