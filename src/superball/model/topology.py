@@ -254,14 +254,14 @@ def centre_of_mass(t: Tensegrity) -> np.ndarray:
     return np.average(np.array(pts), axis=0, weights=masses)
 
 
-def face_margins(t: Tensegrity) -> np.ndarray:
+def face_margins(t: Tensegrity, fcs: tuple[Face, ...] | None = None) -> np.ndarray:
     """Static stability margin of resting on each hull face of the design geometry [m], (n_faces,).
 
     The distance from the centre of mass, projected along the face normal, to the nearest edge of the
     support polygon (every node in the face's plane, so coplanar triangles count as one polygon);
     positive: the robot rests on that face, negative: it tips over.
     """
-    fcs, pos = faces(t), t.node_positions
+    fcs, pos = (faces(t) if fcs is None else fcs), t.node_positions
     if not fcs:
         return np.zeros(0)
     com = centre_of_mass(t)
@@ -281,7 +281,7 @@ def face_margins(t: Tensegrity) -> np.ndarray:
     return out
 
 
-def resting_face(t: Tensegrity) -> int:
+def resting_face(t: Tensegrity, fcs: tuple[Face, ...] | None = None) -> int:
     """The face a robot is placed on when none is given; -1 when it has no hull faces.
 
     In order: the description's ``start_face``; the first face of its ring pattern; the first
@@ -291,19 +291,20 @@ def resting_face(t: Tensegrity) -> int:
         return int(t.meta["start_face"])
     if t.meta.get("ring"):
         return int(t.meta["ring"][0])
-    fcs = faces(t)
+    fcs = faces(t) if fcs is None else fcs
     if not fcs:
         return -1
-    margin = face_margins(t)
+    margin = face_margins(t, fcs)
     stable_eq = [f.index for f in fcs if f.kind == EQUILATERAL and margin[f.index] > 0]
     return stable_eq[0] if stable_eq else int(np.argmax(margin))
 
 
 def stable_faces(t: Tensegrity) -> list[int]:
     """Faces a random start may choose: the equilateral faces the robot rests on, else every face it rests on."""
-    fcs, margin = faces(t), face_margins(t)
+    fcs = faces(t)
+    margin = face_margins(t, fcs)
     eq = [f.index for f in fcs if f.kind == EQUILATERAL and margin[f.index] > 0]
-    return eq or [f.index for f in fcs if margin[f.index] > 0] or [resting_face(t)]
+    return eq or [f.index for f in fcs if margin[f.index] > 0] or [resting_face(t, fcs)]
 
 
 def require_ring(t: Tensegrity, what: str) -> tuple[int, ...]:

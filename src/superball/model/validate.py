@@ -329,7 +329,7 @@ def gravity_sag(t: Tensegrity, K: np.ndarray | None = None, g: float = 9.81) -> 
     fcs = faces(t)
     if not fcs:
         return 0.0
-    face = resting_face(t)
+    face = resting_face(t, fcs)
     down = face_normals(t.node_positions, fcs)[face]
     names, _ = _points(t)
     mass = np.zeros(len(names))

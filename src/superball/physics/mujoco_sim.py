@@ -211,6 +211,7 @@ class Simulator:
         size = float(np.ptp(r.node_positions, axis=0).max())
         self._lift_energy = float(self._body_mass.sum() * np.linalg.norm(m.opt.gravity) * size)
         self.limits = SafeLimitRecord()
+        self._energy_count = 0
         self.node_sites = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in r.node_names])
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
@@ -456,25 +457,24 @@ class Simulator:
         mujoco.mj_energyVel(m, d)
         kinetic = float(d.energy[1])
         grav = -float(self._body_mass @ (d.xipos[self._body_ids] @ m.opt.gravity))
+        return kinetic + grav + self._elastic_energy()
+
+    def _elastic_energy(self) -> float:
+        """Energy stored in the stretched cables [J], with the force clamp (work against a constant force beyond it)."""
+        d, k, fmax = self.data, self._k, self._force_max
         stretch = np.maximum(d.actuator_length[self._act] - d.act[self._actadr], 0.0)
-        k, fmax = self._k, self._force_max
         x_clamp = fmax / k
-        elastic = np.where(stretch < x_clamp, 0.5 * k * stretch**2, fmax * stretch - 0.5 * fmax * x_clamp)
-        return kinetic + grav + float(elastic.sum())
+        return float(np.where(stretch < x_clamp, 0.5 * k * stretch**2, fmax * (stretch - 0.5 * x_clamp)).sum())
 
     def _energy_due(self) -> bool:
         """Every ``ENERGY_EVERY``-th check (a blow-up grows for many periods; the speed limits run every period)."""
-        self._energy_count = getattr(self, "_energy_count", 0) + 1
+        self._energy_count += 1
         return self._energy_count % ENERGY_EVERY == 0
 
     def _energy_baseline(self) -> None:
-        self._e0 = self.mechanical_energy()
+        self._e0 = self.mechanical_energy()  # also fills data.energy[1], the kinetic energy
         self._t_base, self._time_base = float(self.data.time), self.time
-        d = self.data
-        elastic = float(
-            (0.5 * self._k * np.maximum(d.actuator_length[self._act] - d.act[self._actadr], 0.0) ** 2).sum()
-        )
-        self._e_scale = float(d.energy[1]) + elastic + self._lift_energy  # kinetic + cables + lifting by its size
+        self._e_scale = float(self.data.energy[1]) + self._elastic_energy() + self._lift_energy  # + lifting by its size
 
     def energy_excess(self) -> float:
         """Mechanical energy above its start value plus the most the motors could have injected since,
