@@ -11,8 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from superball.cli import main
+from superball.cli.main import parser
+from superball.cli.options import config_from
 from superball.control import make_controller
 from superball.errors import UserError
+from superball.experiments.configs import SimConfig
 from superball.model import TensegrityError, builtin, load_robot
 from superball.physics.terrain import terrain_from_spec
 
@@ -115,6 +118,8 @@ SIM_OPTIONS = ["--duration", "--gravity", "--physics-dt", "--mass-scale", "--yaw
 def test_sim_numeric_options_never_traceback_nor_write_nan(tmp_path_factory, capsys, option, value):
     out = tmp_path_factory.mktemp("sim") / "run"
     argv = ["sim", "--controller", "hold", "--duration", "0.5", option, value, "--out", str(out), "--quiet"]
+    if _costly(argv):  # a valid duration of days or a nanosecond step: accepted, too long to run here
+        return
     try:
         code = main(argv)
     except SystemExit as e:  # argparse: a value its type refuses
@@ -127,6 +132,20 @@ def test_sim_numeric_options_never_traceback_nor_write_nan(tmp_path_factory, cap
     else:
         err = capsys.readouterr().err
         assert "Traceback" not in err
+
+
+def _costly(argv) -> bool:
+    """Whether ``argv`` parses into a valid sim config of more than 2 s or with a step below 0.1 ms (it
+    is accepted with finite values; running it would take minutes)."""
+    try:
+        args = parser().parse_args(argv)
+        cfg = config_from(SimConfig, args)
+    except (SystemExit, UserError):
+        return False
+    costly = cfg.duration > 2.0 or (cfg.physics_dt is not None and cfg.physics_dt < 1e-4)
+    if costly:
+        assert math.isfinite(cfg.duration) and (cfg.physics_dt is None or math.isfinite(cfg.physics_dt))
+    return costly
 
 
 def _leaves(obj):
