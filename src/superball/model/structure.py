@@ -268,3 +268,11 @@ class Tensegrity:
         pays = tuple(replace(p, mass=p.mass * factor) for p in self.payloads)
         meta = {k: v for k, v in self.meta.items() if k != "parametric"}  # no longer what the form builds
         return replace(self, rods=rods, payloads=pays, name=f"{self.name}*mass{factor:g}", meta=meta)
+
+    def scaled_stiffness(self, factor: float) -> Tensegrity:
+        """The same robot with every cable's stiffness multiplied by ``factor`` at unchanged rest lengths
+        (so the pretensions scale with it)."""
+        cables = tuple(replace(c, stiffness=c.stiffness * factor, rest_length=self.cable_rest_length(c), pretension=None)
+                       for c in self.cables)  # fmt: skip
+        meta = {k: v for k, v in self.meta.items() if k != "parametric"}
+        return replace(self, cables=cables, name=f"{self.name}*stiffness{factor:g}", meta=meta)

@@ -129,6 +129,57 @@ class SimState:
     imu_acc: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Where a robot's quantities sit in its MuJoCo model, and the constants the simulator steps with: what
+    code that steps the same model elsewhere needs (:class:`superball.physics.batch.BatchSimulator`).
+
+    Attributes:
+        rod_qadr / rod_body: qpos address of each rod's free joint / its body id, (n_rods,).
+        pay_qadr: qpos address of each payload's free joint, (n_payloads,).
+        rod_mass / pay_mass: masses [kg], (n_rods,) / (n_payloads,).
+        node_rod / node_sign: each node's rod and end (-1 first, +1 second), (n_nodes,).
+        half_length: half of each rod's length [m], (n_rods,).
+        lin_dofs / ang_dofs: the linear / angular velocity dofs of every free body.
+        motor_act / motor_actadr: actuator id and its activation (rest length) address per motor, (n_motors,).
+        max_speed: each motor's cable speed [m/s], (n_motors,); rest_limits: (2, n_motors) [m].
+        nominal_rest: each motor cable's nominal rest length [m], (n_motors,).
+        safe_tension: each motor's safe tension [N] (inf: none), (n_motors,).
+        cable_act / cable_actadr: actuator id / activation address of every cable, (n_cables,).
+        acc_idx: sensordata indices of the end-cap accelerometers, (3 n_nodes,).
+        body_ids: the free bodies, rods then payloads (the order of ``lin_dofs`` / ``ang_dofs``).
+        stiffness / force_max: each cable's stiffness [N/m] / force clamp [N], (n_cables,).
+        energy_scale: the energy scale of the instability check without the kinetic and cable energy of the
+            start (the work of lifting the robot by its own size) [J]; motor_power: the most power the
+            motors can inject [W].
+    """
+
+    rod_qadr: np.ndarray
+    rod_body: np.ndarray
+    pay_qadr: np.ndarray
+    rod_mass: np.ndarray
+    pay_mass: np.ndarray
+    node_rod: np.ndarray
+    node_sign: np.ndarray
+    half_length: np.ndarray
+    lin_dofs: np.ndarray
+    ang_dofs: np.ndarray
+    motor_act: np.ndarray
+    motor_actadr: np.ndarray
+    max_speed: np.ndarray
+    rest_limits: np.ndarray
+    nominal_rest: np.ndarray
+    safe_tension: np.ndarray
+    cable_act: np.ndarray
+    acc_idx: np.ndarray
+    cable_actadr: np.ndarray
+    body_ids: np.ndarray
+    stiffness: np.ndarray
+    force_max: np.ndarray
+    energy_scale: float
+    motor_power: float
+
+
 class Simulator:
     """One MuJoCo simulation of ``robot`` on ``terrain``.
 
@@ -225,6 +276,15 @@ class Simulator:
     @property
     def n_motors(self) -> int:
         return len(self.motor_index)
+
+    @property
+    def layout(self) -> Layout:
+        """The model's indices and constants (:class:`Layout`)."""
+        return Layout(self._rod_qadr, self._rod_body, self._pay_qadr, self._rod_mass, self._pay_mass, self._node_rod,
+                      self._node_sign, self._half, self._lin_dofs, self._ang_dofs, self._motor_act,
+                      self._motor_actadr, self.max_speed, self.rest_limits, self.nominal_rest, self._safe, self._act,
+                      self._acc_idx, self._actadr, self._body_ids, self._k, self._force_max, self._lift_energy,
+                      self._motor_power)  # fmt: skip
 
     @property
     def down(self) -> np.ndarray:

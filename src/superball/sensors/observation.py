@@ -65,3 +65,24 @@ def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) 
     rotation = np.arctan2(axis[:, 1], axis[:, 0])
     obs = np.concatenate([state.motor_position, elevation, rotation])
     return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)
+
+
+def observe_batch(robot, node_pos: np.ndarray, motor_position: np.ndarray, imu_acc: np.ndarray, obs_mode: str,
+                  bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
+    """:func:`observe` of n states at once (float32, (n, d)), element for element the same numbers.
+
+    Args:
+        node_pos: end-cap positions [m], (n, n_nodes, 3); motor_position: [m], (n, n_motors);
+        imu_acc: accelerometer readings [m/s^2], (n, n_nodes, 3).
+    """
+    if obs_mode == "limited":
+        return np.clip(imu_acc[:, :, 2], bounds[0], bounds[1]).astype(np.float32)
+    idx = robot.rod_node_index
+    other = np.empty(robot.n_nodes, int)
+    other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
+    axis = node_pos - node_pos[:, other]
+    axis /= np.linalg.norm(axis, axis=2, keepdims=True)
+    elevation = np.arcsin(np.clip(axis[:, :, 2], -1, 1))
+    rotation = np.arctan2(axis[:, :, 1], axis[:, :, 0])
+    obs = np.concatenate([motor_position, elevation, rotation], axis=1)
+    return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)

@@ -19,18 +19,10 @@ unstable; the time limit (default 60 s = 600 steps) truncates it (Gymnasium 1.x 
 Observation noise and drop-out (``input_noise``, ``dropout``) come from
 :class:`superball.sensors.corrupt.ObservationNoise` (noise a share of each reading's range).
 
-Use ``gymnasium.make("superball.envs:superball/Roll-v1")`` (the module prefix registers the ids).
-Without a display, importing this module before MuJoCo selects the EGL back-end for
-``render_mode="rgb_array"`` (unless ``MUJOCO_GL`` is set).
+The ids are registered by :mod:`superball.envs`.
 """
 
 from __future__ import annotations
-
-import os
-import sys
-
-if "mujoco" not in sys.modules and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: the back-end is read when MuJoCo loads
 
 import gymnasium as gym
 import numpy as np
@@ -38,28 +30,26 @@ from gymnasium import spaces
 
 from superball.errors import UserError
 from superball.io.video import Camera
-from superball.model import get_robot
-from superball.physics.mjcf import Variant, World
+from superball.model import Tensegrity, get_robot
+from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe
 
-ENV_ID = "superball/Roll-v0"
-ENV_ID_V1 = "superball/Roll-v1"
 ACTION_MODES = ("raw", "normalized")
-#: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
 
 
 class SuperballRollEnv(gym.Env):
     """Rolling locomotion of a tensegrity on a terrain.
 
     Args:
-        robot: built-in name or YAML path (default ``superball-v1``).
+        robot: built-in name, YAML path or a ``Tensegrity`` (default ``superball-v1``).
         terrain: a terrain object or spec string (default flat).
         obs_mode: ``"full"`` or ``"limited"``.
         heading: direction of progress in the ground plane, (2,) (default +x).
-        world / variant: physics settings and robot variants.
+        world / variant: physics settings and robot variants (default world: the robot's stable physics step,
+            :func:`~superball.physics.mjcf.stable_physics_dt`, 10 ms for v1).
         control_dt: control period [s] (default 0.1).
         random_start: start on a random equilateral face with a random yaw at each reset.
         action_mode: ``"raw"`` rest lengths [m] or ``"normalized"`` [-1, 1] (see the module docstring).
@@ -70,7 +60,7 @@ class SuperballRollEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, robot: str = "superball-v1", terrain: Terrain | str | None = None, obs_mode: str = "full",
+    def __init__(self, robot: str | Tensegrity = "superball-v1", terrain: Terrain | str | None = None, obs_mode: str = "full",
                  heading=(1.0, 0.0), world: World | None = None, variant: Variant | None = None,
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "raw", input_noise: float = 0.0, dropout: float = 0.0,
@@ -82,7 +72,9 @@ class SuperballRollEnv(gym.Env):
         if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
             raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
-        self.sim = Simulator(get_robot(robot), terrain, world, variant, control_dt)
+        robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
+        world = world or World(physics_dt=stable_physics_dt(robot, control_dt))
+        self.sim = Simulator(robot, terrain, world, variant, control_dt)
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode
         h = np.asarray(heading, float)
         self.heading = h / np.linalg.norm(h)
@@ -175,16 +167,3 @@ class SuperballRollEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def register() -> None:
-    """Register ``superball/Roll-v0`` (raw rest-length actions) and ``superball/Roll-v1`` (actions in [-1, 1])
-    (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point="superball.envs:SuperballRollEnv", max_episode_steps=600)
-    if ENV_ID_V1 not in gym.registry:
-        gym.register(ENV_ID_V1, entry_point="superball.envs:SuperballRollEnv", max_episode_steps=600,
-                     kwargs={"action_mode": "normalized"})  # fmt: skip
-
-
-register()

@@ -1,0 +1,249 @@
+"""Many simulations of one robot stepped together on MuJoCo's thread pool (``mujoco.batch``).
+
+Each simulation keeps its own :class:`~superball.physics.mujoco_sim.Simulator` (its model, for the
+per-simulation parameters, and its data, for resets and the energy balance); the control periods run in
+one :class:`mujoco.batch.Batch` call over all of them. A period gives, bit for bit, what
+:meth:`Simulator.advance_peak` and :meth:`Simulator.state` give one simulation: the same controls,
+substeps, accelerometer mean, peak tension and safe-limit exceedances, and the same instability checks
+(the energy balance is computed from the batch's state at the period's end, as the simulator does).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from superball.errors import UserError
+from superball.physics.mujoco_sim import ENERGY_EVERY, ENERGY_MARGIN, SPEED_LIMIT, SPIN_LIMIT, Simulator
+
+_POS = int(mujoco.mjtStage.mjSTAGE_POS)
+
+
+@dataclass(frozen=True)
+class BatchPeriod:
+    """What one control period of the stepped simulations gave (arrays over the stepped ids).
+
+    Attributes:
+        ids: the simulations stepped, (n,).
+        peak_tension: the largest cable tension over the period's physics substeps [N], (n,).
+        substeps_over: substeps in which some motor cable pulled above its safe tension, (n,).
+        largest_over: the largest motor-cable tension above its safe tension [N], NaN when none, (n,).
+        unstable: the reason a simulation became unstable, or None, per stepped simulation.
+    """
+
+    ids: np.ndarray
+    peak_tension: np.ndarray
+    substeps_over: np.ndarray
+    largest_over: np.ndarray
+    unstable: tuple[str | None, ...]
+
+
+class BatchSimulator:
+    """``len(sims)`` simulations of one robot layout, stepped in one call per control period.
+
+    Args:
+        sims: one simulator per simulation; their models may differ in parameters (masses, friction,
+            stiffness, gravity, terrain heights) but not in sizes, motor limits or rest lengths. Each is placed with its own
+            :meth:`Simulator.reset` and copied in with :meth:`load`.
+        nthread: threads of the batch (default: the CPU cores this process may use).
+    """
+
+    def __init__(self, sims: Sequence[Simulator], nthread: int | None = None):
+        if not sims:
+            raise UserError("BatchSimulator needs at least one simulation")
+        first = sims[0]
+        sizes = ("nq", "nv", "na", "nu", "nbody", "ngeom", "nsensordata")
+        for k, s in enumerate(sims):
+            if any(getattr(s.model, n) != getattr(first.model, n) for n in sizes) or s.n_sub != first.n_sub:
+                raise UserError(f"simulation {k} has another model layout or physics step than simulation 0")
+        if nthread is None:
+            nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if int(nthread) < 1:
+            raise UserError(f"nthread = {nthread!r}: must be an integer >= 1")
+        self.sims = list(sims)
+        self.n = len(self.sims)
+        self.layout = first.layout
+        self.n_sub, self.control_dt, self.physics_dt = first.n_sub, first.control_dt, first.world.physics_dt
+        self.mean_acc = first.world.accelerometer == "mean"
+        self.batch = mujoco.batch.Batch(first.model, self.n, nthread=int(nthread))
+        self.set_models()
+        b = self.batch
+        self.qpos, self.qvel, self.act, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl")
+        self.warmstart, self.mjtime = b.bind("qacc_warmstart"), b.bind("time")
+        self.xmat = b.bind("xmat")
+        self.time = np.zeros(self.n)  # since each simulation's reset [s]
+        self.acc_mean = np.zeros((self.n, len(self.layout.acc_idx)))
+        self._periods = np.zeros(self.n, int)
+        self._v0 = np.zeros(self.n)
+        lay = self.layout
+        self._check_safe = bool(np.isfinite(lay.safe_tension).any())
+        self._mass = np.tile(np.concatenate([lay.rod_mass, lay.pay_mass]), (self.n, 1))  # per simulation [kg]
+        nb, nc = len(lay.body_ids), len(lay.cable_act)
+        self._inertia, self._gravity = np.zeros((self.n, nb, 3)), np.zeros((self.n, 3))
+        self._k, self._fmax = np.zeros((self.n, nc)), np.zeros((self.n, nc))
+        self._e0, self._e_scale, self._power, self._t_base = (np.zeros(self.n) for _ in range(4))
+        # the kinetic energy from qvel needs each body's frame at its centre of mass along its principal axes
+        m = first.model
+        self._exact_energy = not (np.abs(m.body_ipos[lay.body_ids]).max(initial=0) == 0
+                                  and (m.body_iquat[lay.body_ids] == [1, 0, 0, 0]).all())  # fmt: skip
+        self.length = b.bind("actuator_length")
+
+    def set_models(self) -> None:
+        """Run every simulation on its simulator's current model (call again after replacing one)."""
+        self.batch.set_models([s.model for s in self.sims])
+
+    # ---- placing ---------------------------------------------------------------------
+    def load(self, i: int) -> None:
+        """Copy simulation ``i``'s simulator state (after its :meth:`Simulator.reset`) into the batch."""
+        s, d = self.sims[i], self.sims[i].data
+        self.qpos[i], self.qvel[i], self.act[i], self.ctrl[i] = d.qpos, d.qvel, d.act, d.ctrl
+        self.warmstart[i], self.mjtime[i] = d.qacc_warmstart, d.time
+        snap = s.snapshot()
+        self.time[i] = float(snap["time"])
+        acc = snap.get("acc_mean")
+        self.acc_mean[i] = d.sensordata[self.layout.acc_idx] if acc is None else acc
+        self._periods[i] = 0
+        self._v0[i] = 0.0
+        own = s.layout
+        self._mass[i] = np.concatenate([own.rod_mass, own.pay_mass])
+        self._inertia[i] = s.model.body_inertia[own.body_ids]
+        self._gravity[i] = s.model.opt.gravity
+        self._k[i], self._fmax[i] = own.stiffness, own.force_max
+        kinetic, potential, elastic = self._energy([i])
+        self._e0[i] = kinetic[0] + potential[0] + elastic[0]
+        self._e_scale[i] = kinetic[0] + elastic[0] + own.energy_scale
+        self._power[i], self._t_base[i] = own.motor_power, self.mjtime[i]
+        self.batch.forward([i], stage=_POS)
+
+    # ---- stepping --------------------------------------------------------------------
+    def step(self, targets: np.ndarray | None, ids=None) -> BatchPeriod:
+        """One control period of simulations ``ids`` (default all) towards rest-length ``targets`` [m],
+        (len(ids), n_motors) (None: hold the rest lengths), as :meth:`Simulator.advance_peak` does."""
+        lay = self.layout
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        ctrl = np.zeros((len(ids), self.ctrl.shape[1]))
+        if targets is not None:
+            t = np.asarray(targets, float)
+            if t.shape != (len(ids), len(lay.motor_act)) or not np.all(np.isfinite(t)):
+                raise UserError(f"targets must be ({len(ids)}, {len(lay.motor_act)}) finite rest lengths [m], "
+                                f"got shape {t.shape}")  # fmt: skip
+            t = np.minimum(np.maximum(t, lay.rest_limits[0]), lay.rest_limits[1])
+            rate = (t - self.act[ids][:, lay.motor_actadr]) / self.control_dt
+            ctrl[:, lay.motor_act] = np.minimum(np.maximum(rate, -lay.max_speed), lay.max_speed)
+        self.ctrl[ids] = ctrl
+        t_end = self.mjtime[ids] + self.n_sub * self.physics_dt
+        rec = self.batch.rollout(self.n_sub, record=("sensordata", "actuator_force"), ids=ids)
+        force = rec["actuator_force"]  # (n, n_sub, nu)
+        if self.mean_acc:
+            acc = 0.0
+            for k in range(self.n_sub):  # summed in the simulator's order
+                acc = acc + rec["sensordata"][:, k, lay.acc_idx]
+            self.acc_mean[ids] = acc / self.n_sub
+        else:
+            self.acc_mean[ids] = rec["sensordata"][:, -1, lay.acc_idx]
+        peak = (-force[:, :, lay.cable_act]).max(axis=(1, 2))
+        over, largest = np.zeros(len(ids), int), np.full(len(ids), np.nan)
+        if self._check_safe:
+            tension = -force[:, :, lay.motor_act]  # (n, n_sub, n_motors)
+            hot = (tension - lay.safe_tension).max(axis=2) > 0
+            over = hot.sum(axis=1)
+            if hot.any():
+                top = np.where(tension > lay.safe_tension, tension, -np.inf).max(axis=(1, 2))
+                largest = np.where(over > 0, top, np.nan)
+        self.time[ids] += self.control_dt
+        self.batch.forward(ids, stage=_POS)
+        self._periods[ids] += 1
+        unstable = self._check(ids, t_end)
+        return BatchPeriod(ids, peak, over, largest, unstable)
+
+    def _check(self, ids: np.ndarray, t_end: np.ndarray) -> tuple[str | None, ...]:
+        """Why each simulation of ``ids`` is unstable after its period, or None: the checks of
+        :meth:`Simulator.check_stable`, on the batch's state."""
+        lay = self.layout
+        q, v = self.qpos[ids], self.qvel[ids]
+        reset = np.abs(self.mjtime[ids] - t_end) > 0.5 * self.physics_dt  # MuJoCo reset it, or the rollout stopped
+        finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
+        speed, spin = np.abs(v[:, lay.lin_dofs]).max(axis=1), np.abs(v[:, lay.ang_dofs]).max(axis=1)
+        limit = SPEED_LIMIT + 2 * self._v0[ids]
+        due = self._periods[ids] % ENERGY_EVERY == 0
+        excess = None
+        if due.any():
+            kinetic, potential, elastic = self._energy(ids)
+            injected = self._power[ids] * (self.mjtime[ids] - self._t_base[ids])
+            excess = np.where(due, (kinetic + potential + elastic - self._e0[ids] - injected) / self._e_scale[ids], 0.0)
+        out: list[str | None] = [None] * len(ids)
+        hot = excess is not None and excess > ENERGY_MARGIN
+        for k in np.flatnonzero(reset | ~finite | (speed > limit) | (spin > SPIN_LIMIT) | hot):
+            i = int(ids[k])
+            if reset[k] or not finite[k] or self.batch.error(i):
+                out[k] = "non-finite accelerations (MuJoCo reset the state)"
+            elif speed[k] > limit[k]:
+                out[k] = f"a body reached {speed[k]:.3g} m/s (limit {limit[k]:.3g})"
+            elif spin[k] > SPIN_LIMIT:
+                out[k] = f"a body spins at {spin[k]:.3g} rad/s (limit {SPIN_LIMIT:g})"
+            elif excess is not None and excess[k] > ENERGY_MARGIN:
+                out[k] = (f"the mechanical energy grew {excess[k]:.3g} x the robot's energy scale beyond what the "
+                          "motors could inject")  # fmt: skip
+        return tuple(out)
+
+    def _energy(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Kinetic, gravitational and cable elastic energy [J], (n,) each, of simulations ``ids`` (after a
+        forward pass: the cable lengths), as :meth:`Simulator.mechanical_energy` counts them."""
+        lay = self.layout
+        ids = np.asarray(ids, int)
+        if self._exact_energy:  # bodies off their frames: MuJoCo's own computation, one by one
+            out = []
+            for i in ids.tolist():
+                s = self.sims[i]
+                self.batch.get_data(i, s.data)
+                mujoco.mj_fwdPosition(s.model, s.data)
+                out.append(s.mechanical_energy())
+            return np.zeros(len(ids)), np.array(out), np.zeros(len(ids))
+        q, v, nb = self.qpos[ids], self.qvel[ids], len(lay.body_ids)
+        lin, ang = v[:, lay.lin_dofs].reshape(len(ids), nb, 3), v[:, lay.ang_dofs].reshape(len(ids), nb, 3)
+        kinetic = 0.5 * (self._mass[ids] * (lin**2).sum(axis=2)).sum(axis=1)
+        kinetic += 0.5 * (self._inertia[ids] * ang**2).sum(axis=(1, 2))
+        qadr = np.concatenate([lay.rod_qadr, lay.pay_qadr]).astype(int)
+        pos = q[:, qadr[:, None] + np.arange(3)]  # (n, nb, 3): the centres of mass
+        potential = -(self._mass[ids] * np.einsum("nbj,nj->nb", pos, self._gravity[ids])).sum(axis=1)
+        stretch = np.maximum(self.length[ids][:, lay.cable_act] - self.act[ids][:, lay.cable_actadr], 0.0)
+        k, fmax = self._k[ids], self._fmax[ids]
+        clamp = fmax / k
+        elastic = np.where(stretch < clamp, 0.5 * k * stretch**2, fmax * (stretch - 0.5 * clamp)).sum(axis=1)
+        return kinetic, potential, elastic
+
+    # ---- state -----------------------------------------------------------------------
+    def com(self, ids=None) -> np.ndarray:
+        """Centre of mass [m], (n, 3), as :class:`~superball.physics.mujoco_sim.SimState` computes it."""
+        lay = self.layout
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        centre = self.qpos[ids][:, lay.rod_qadr[:, None] + np.arange(3)]
+        if len(lay.pay_qadr):
+            centre = np.concatenate([centre, self.qpos[ids][:, lay.pay_qadr[:, None] + np.arange(3)]], axis=1)
+        mass = self._mass[ids]
+        return (mass[:, :, None] * centre).sum(axis=1) / mass.sum(axis=1)[:, None]
+
+    def node_pos(self, ids=None) -> np.ndarray:
+        """End-cap positions [m], (n, n_nodes, 3), as :class:`SimState` computes them."""
+        lay = self.layout
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        centre = self.qpos[ids][:, lay.rod_qadr[:, None] + np.arange(3)]  # (n, n_rods, 3)
+        zaxis = self.xmat[ids].reshape(len(ids), -1, 3, 3)[:, :, :, 2][:, lay.rod_body]  # (n, n_rods, 3)
+        arm = (lay.node_sign * lay.half_length[lay.node_rod])[:, None]
+        return centre[:, lay.node_rod] + arm * zaxis[:, lay.node_rod]
+
+    def motor_position(self, ids=None) -> np.ndarray:
+        """Cable reeled in by each motor relative to nominal [m], (n, n_motors)."""
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        rest = self.act[ids][:, self.layout.motor_actadr]
+        return self.layout.nominal_rest - rest
+
+    def imu_acc(self, ids=None) -> np.ndarray:
+        """End-cap accelerometer readings [m/s^2], (n, n_nodes, 3), as :meth:`Simulator.imu_acc`."""
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        return self.acc_mean[ids].reshape(len(ids), -1, 3).copy()

@@ -1,0 +1,86 @@
+"""The batched ``superball/Roll-v1`` (mujoco.batch) against single environments, bit for bit."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.wrappers import TimeLimit
+
+from superball.envs import ENV_ID_V1, SuperballRollEnv, SuperballRollVecEnv
+from superball.errors import UserError
+
+ALL = {"mass_scale": (0.8, 1.2), "stiffness_scale": (0.9, 1.1), "cap_friction": (0.6, 1.2),
+       "gravity_scale": (0.9, 1.1), "terrain_seed": (0, 100)}  # fmt: skip
+
+
+@pytest.mark.parametrize("obs_mode", ["full", "limited"])
+def test_vector_env_equals_sync_vector_env_bit_for_bit_through_autoreset(obs_mode):
+    kw = dict(obs_mode=obs_mode, input_noise=0.1, dropout=0.05, tension_penalty=0.01, max_episode_steps=12)
+    vec = gym.make_vec("superball.envs:" + ENV_ID_V1, num_envs=3, **kw)
+    assert isinstance(vec, SuperballRollVecEnv)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("superball.envs:" + ENV_ID_V1, **kw) for _ in range(3)])
+    o1, _ = vec.reset(seed=5)
+    o2, _ = sync.reset(seed=5)
+    assert np.array_equal(o1, o2)
+    rng = np.random.default_rng(0)
+    truncated = 0
+    for _ in range(27):  # two truncations and the next-step autoresets after them
+        a = rng.uniform(-1.2, 1.2, vec.action_space.shape).astype(np.float32)
+        r1, r2 = vec.step(a), sync.step(a)
+        for x, y in zip(r1[:4], r2[:4]):
+            assert np.array_equal(x, y)
+        i1, i2 = r1[4], r2[4]
+        assert np.array_equal(i1["peak_tension"][i1["_peak_tension"]],
+                              i2["peak_tension"][i2["_peak_tension"]] if "peak_tension" in i2 else [])  # fmt: skip
+        truncated += int(r1[3].sum())
+    assert truncated == 6
+    assert vec.observation_space.shape == (3, sync.single_observation_space.shape[0])
+
+
+def test_randomised_sub_environments_equal_single_environments_with_their_parameters():
+    vec = SuperballRollVecEnv(3, robot="superball-v2", terrain="rocky:roughness=0.03", obs_mode="limited",
+                              random_start=True, randomize=ALL)  # fmt: skip
+    o1, _ = vec.reset(seed=11)
+    params = vec.params
+    assert len({p.mass_scale for p in params}) == 3 and all(0 <= p.terrain_seed <= 100 for p in params)
+    singles = [TimeLimit(SuperballRollEnv(**vec.single_kwargs(i)), 600) for i in range(3)]
+    o2 = np.stack([e.reset(seed=11 + i)[0] for i, e in enumerate(singles)])
+    assert np.array_equal(o1, o2)
+    rng = np.random.default_rng(1)
+    for _ in range(15):
+        a = rng.uniform(-1, 1, vec.action_space.shape).astype(np.float32)
+        r1 = vec.step(a)
+        r2 = [e.step(a[i]) for i, e in enumerate(singles)]
+        for k in range(4):
+            assert np.array_equal(r1[k], np.stack([x[k] for x in r2]))
+    # the same seed draws the same parameters; another seed others
+    again = SuperballRollVecEnv(3, robot="superball-v2", terrain="rocky:roughness=0.03", randomize=ALL)
+    again.reset(seed=11)
+    assert again.params == params
+    again.reset(seed=12)
+    assert again.params[0] == params[1] and again.params[2] != params[2]
+
+
+def test_vector_env_refuses_bad_settings():
+    with pytest.raises(UserError, match="num_envs"):
+        SuperballRollVecEnv(0)
+    with pytest.raises(UserError, match="unknown parameter 'mass'"):
+        SuperballRollVecEnv(2, randomize={"mass": (0.9, 1.1)})
+    with pytest.raises(UserError, match="low <= high"):
+        SuperballRollVecEnv(2, randomize={"mass_scale": (1.2, 0.8)})
+    with pytest.raises(UserError, match="has no seed"):
+        SuperballRollVecEnv(2, randomize={"terrain_seed": (0, 9)})
+    env = SuperballRollVecEnv(2)
+    env.reset(seed=0)
+    with pytest.raises(UserError, match="shape"):
+        env.step(np.zeros((3, 12), np.float32))
+
+
+def test_an_unstable_sub_environment_terminates_alone():
+    env = SuperballRollVecEnv(2, world=None, max_episode_steps=50)
+    env.reset(seed=0)
+    env.batch.qvel[1, :] = 1e4  # a blow-up in simulation 1 only
+    obs, rew, term, trunc, info = env.step(np.zeros((2, 12), np.float32))
+    assert term.tolist() == [False, True] and rew[1] == 0.0
+    assert info["unstable"][0] is None and "non-finite" in info["unstable"][1]
+    obs, rew, term, trunc, info = env.step(np.zeros((2, 12), np.float32))  # next-step autoreset of 1
+    assert not term.any() and rew[1] == 0.0
