@@ -200,13 +200,14 @@ def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
 
 def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
                     noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
-    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol);
-    with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
+    """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol) of an
+    MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
     robot = get_robot(robot_name)
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
     out = []
     for k, reset in enumerate(ring_starts(sim, trials, seed)):
-        policy = load_policy_controller(path, robot, noise=noise, seed=seed + k, safety=safety)
+        load = load_rl_controller if Path(path).suffix in (".zip", ".json") else load_policy_controller
+        policy = load(path, robot, noise=noise, seed=seed + k, safety=safety)
         ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
         r = run_controller(sim, ctrl, duration, reset)
         layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
@@ -221,3 +222,85 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
         "std_m": float(d.std()),
         "mean_m_per_min": float(d.mean() / duration * 60),
     }
+
+
+#: Stable-Baselines3 algorithms of ``superball rl train`` (``policy.json``'s ``algo``).
+RL_ALGOS = ("ppo", "sac")
+
+
+def rl_obs_scale(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """(centre, half range) that an RL policy's observations are normalised with: (o - centre) / half, about
+    [-1, 1] (``limited``: 0 and 1 g, the span of a bar-axis reading at rest)."""
+    low, high = observation_bounds(robot, obs_mode)
+    centre = np.zeros(low.shape) if obs_mode == "limited" else (low.astype(float) + high) / 2
+    return centre, observation_range(robot, obs_mode) / 2
+
+
+def normalized_targets(action, rest_limits: np.ndarray) -> np.ndarray:
+    """Rest-length targets [m] of actions in [-1, 1] (..., n_motors), mapped affinely onto ``rest_limits``
+    (2, n_motors): -1 fully retracted, +1 fully paid out (the action of ``superball/Roll-v1``)."""
+    lo, hi = rest_limits
+    return lo + (np.clip(np.asarray(action, float), -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+
+
+def rest_limits(robot) -> np.ndarray:
+    """(2, n_motors) lowest and highest rest length of each motor cable [m] (the stroke and extension)."""
+    rest = np.array([robot.cable_rest_length(c) for c in robot.motors])
+    stroke = np.array([c.motor.stroke for c in robot.motors])
+    ext = np.array([c.motor.extension for c in robot.motors])
+    return np.stack([rest - stroke, rest + ext])
+
+
+class RLPolicyController:
+    """``rl:FILE``: a Stable-Baselines3 policy of ``superball rl train`` (its ``policy.zip`` and the
+    ``policy.json`` beside it) as a controller: the observation of its mode (with ``noise`` x range and
+    ``dropout``, as Table 6.1's conditions), normalised, its deterministic action, mapped onto rest lengths."""
+
+    open_loop = False
+
+    def __init__(self, path: str | Path, robot: Tensegrity, noise: float = 0.0, seed: int = 0, dropout: float = 0.0):
+        path = Path(path)
+        zip_path, meta_path = path.with_suffix(".zip"), path.with_suffix(".json")
+        try:
+            info = json.loads(meta_path.read_text())
+            algo, obs_mode = info["algo"], info["obs_mode"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise UserError(f"RL policy {path}: its metadata {meta_path} is missing or unreadable "
+                            f"({type(e).__name__}: {e}); write it with `superball rl train`") from None  # fmt: skip
+        if algo not in RL_ALGOS:
+            raise UserError(f"RL policy {meta_path}: field 'algo' = {algo!r}: allowed {', '.join(RL_ALGOS)}")
+        if info.get("robot") not in (robot.name, None):
+            raise UserError(
+                f"RL policy {meta_path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}"
+            )
+        sb3 = require("stable_baselines3", "rl")
+        try:
+            self.model = getattr(sb3, algo.upper()).load(str(zip_path), device="cpu")
+        except (OSError, EOFError, KeyError, ValueError, RuntimeError, zipfile.BadZipFile) as e:
+            raise UserError(f"RL policy {zip_path}: not a Stable-Baselines3 {algo.upper()} file "
+                            f"({type(e).__name__}: {e})") from None  # fmt: skip
+        self.robot, self.obs_mode, self.info, self.seed = robot, obs_mode, info, seed
+        self.bounds = observation_bounds(robot, obs_mode)
+        if self.model.observation_space.shape != self.bounds[0].shape:
+            raise UserError(f"RL policy {zip_path}: observations {self.model.observation_space.shape}, but {robot.name} "
+                            f"gives {self.bounds[0].shape} in mode {obs_mode}")  # fmt: skip
+        self.centre, self.half = rl_obs_scale(robot, obs_mode)
+        self.limits = rest_limits(robot)
+        self.corrupt = ObservationNoise(noise, dropout, observation_range(robot, obs_mode), seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart the input noise (with ``seed``, or the controller's own)."""
+        self.corrupt.reset(self.seed if seed is None else seed)
+
+    def __call__(self, t: float, state) -> np.ndarray:
+        o = self.corrupt(observe(self.robot, state, self.obs_mode, self.bounds).astype(float))
+        o = np.clip(o, self.bounds[0], self.bounds[1])
+        action, _ = self.model.predict(((o - self.centre) / self.half).astype(np.float32), deterministic=True)
+        return normalized_targets(action, self.limits)
+
+
+def load_rl_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,
+                       safety: str | Path | None = None):  # fmt: skip
+    """``rl:FILE``, with ``safety`` (a database folder) behind the safety layer."""
+    ctrl = RLPolicyController(path, robot, noise, seed, dropout)
+    return ctrl if safety is None else safe_wrapper(ctrl, robot, safety)

@@ -11,6 +11,7 @@
 ``rolling``    the face-triggered rolling gait: ``seed``, ``configs=FILE``, ``detect=classifier|state``
 ``gait:FILE``  a saved open-loop gait (``best_gait.json`` of coevolve, ``best_policy.json`` of crater)
 ``policy:FILE`` a learned MDGPS policy (``policy.npz`` of ``superball mdgps train``)
+``rl:FILE``     a Stable-Baselines3 policy (``policy.zip`` of ``superball rl train``)
 =============  =====================================================================================
 """
 
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 from superball.control.base import Controller
 from superball.control.flop import FlopSequence, Hold, SineWaves, SingleFlop
 from superball.control.gaits import load_policy
-from superball.control.policies import load_policy_controller
+from superball.control.policies import load_policy_controller, load_rl_controller
 from superball.control.rolling import RollingController, load_rolling
 from superball.control.stepwise import StepwiseController, load_configs, load_timing
 from superball.errors import UnknownName, UserError
@@ -78,6 +79,10 @@ def _policy(robot: Tensegrity, path: str) -> Controller:
     return load_policy_controller(path, robot)
 
 
+def _rl(robot: Tensegrity, path: str) -> Controller:
+    return load_rl_controller(path, robot)
+
+
 REGISTRY: dict[str, Entry] = {
     "hold": Entry({}, lambda robot: Hold(robot), "every motor at its nominal rest length"),
     "flop": Entry({"cable": str, "amount": _LENGTH, "start": _TIME, "duration": _PERIOD}, _flop, "one flop"),
@@ -91,6 +96,7 @@ REGISTRY: dict[str, Entry] = {
                      "the face-triggered rolling gait", ring=True),
     "gait": Entry(None, _gait, "a saved open-loop gait file (coevolve, crater)"),
     "policy": Entry(None, _policy, "a learned MDGPS policy file"),
+    "rl": Entry(None, _rl, "a Stable-Baselines3 policy of superball rl train (policy.zip)"),
 }  # fmt: skip
 
 

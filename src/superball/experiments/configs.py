@@ -809,3 +809,58 @@ class MdgpsRealityGapConfig(QuietOption):
     out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
 
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k", minimum=0)
+
+
+@dataclass(frozen=True)
+class RlTrainConfig(QuietOption):
+    """``superball rl train``."""
+
+    algo: str = opt("ppo", "Stable-Baselines3 algorithm (default: ppo)", choices=("ppo", "sac"))
+    obs: str = opt(
+        "full",
+        "policy input: full = motors + bar angles, limited = 12 bar-axis accelerations (default: full)",
+        choices=("full", "limited"),
+    )
+    steps: int = opt(200_000, "environment steps in all, 0.1 s each (default: 200000)", minimum=1, maximum=10**9)
+    envs: int = opt(16, "robots simulated together in one mujoco.batch (default: 16)", minimum=1, maximum=4096)
+    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    terrain: str = opt("flat", "terrain spec (default: flat)")
+    noise: float = opt(
+        0.1,
+        "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal condition (default: 0.1)",
+        minimum=0,
+        below=1,
+    )
+    tension_penalty: float = opt(
+        0.0, "reward penalty per newton above the motors' safe tension [m/N] (default: 0)", minimum=0, maximum=10
+    )
+    episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
+    checkpoint_every: int = opt(20_000, "environment steps between checkpoints (default: 20000)", minimum=1)
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    out: str = opt(
+        "runs/rl", "run folder; an existing run of the same settings resumes (default: runs/rl)", metavar="DIR"
+    )
+
+
+@dataclass(frozen=True)
+class RlEvalConfig(Checked):
+    """``superball rl eval``."""
+
+    policy: str = opt(None, "policy.zip from superball rl train", positional=True)
+    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
+    trials: int = opt(6, "trials, starting on the ring faces in turn (default: 6)", minimum=1)
+    terrain: str = opt("flat", "terrain spec (default: flat)")
+    noise: float = opt(
+        0.1,
+        "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal condition (default: 0.1)",
+        minimum=0,
+        below=1,
+    )
+    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    safety: str | None = opt(
+        None,
+        "safety database (superball safety build): run the policy behind the safety layer (default: none)",
+        metavar="DIR",
+    )
+    out: str | None = opt(None, "write DIR/eval.json (default: next to the policy)", metavar="DIR")

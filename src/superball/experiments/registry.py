@@ -20,6 +20,8 @@ ESTIMATION = ("All quantities are SI (m, s, rad; magnetometer in uT). Sensor log
               "superball.sensors/1, see superball.io.sensor_log). Same seed, same result.")  # fmt: skip
 MDGPS = ("Actions are motor rest-length targets [m] at 10 Hz; distances in m, speeds in m/min. "
          "Same seed, same result.")  # fmt: skip
+RL = ("Actions in [-1, 1] per motor, mapped onto its rest-length range, at 10 Hz; rewards and distances in m. "
+      "Needs superball[rl]. Same seed, same result on one machine.")  # fmt: skip
 
 #: command groups (``superball GROUP COMMAND``) and their help
 GROUPS = {
@@ -28,6 +30,7 @@ GROUPS = {
     "faces": ("k-NN face detection from IMU data (§6.2)", LOCOMOTION),
     "safety": ("safe-action database and nearest-safe-action lookup (§6.3.3)", SAFETY),
     "mdgps": ("Mirror Descent Guided Policy Search (§6.3.3): train, evaluate, reality gap", MDGPS),
+    "rl": ("reinforcement-learning baselines (Stable-Baselines3 PPO, SAC) on superball/Roll-v1", RL),
 }  # fmt: skip
 
 
@@ -68,6 +71,7 @@ _LOCO = "superball.experiments.locomotion"
 _SAFE = "superball.experiments.safety"
 _EST = "superball.experiments.estimation"
 _MDGPS = "superball.experiments.mdgps"
+_RL = "superball.experiments.rl"
 
 ENTRIES: tuple[Entry, ...] = (
     Entry(("robots",), "RobotsConfig", f"{_CLI}:robots", "table of built-in robots with key parameters"),
@@ -144,6 +148,11 @@ ENTRIES: tuple[Entry, ...] = (
     Entry(("mdgps", "reality-gap"), "MdgpsRealityGapConfig", f"{_MDGPS}:cmd_gap",
           "a policy and its open-loop mean on a perturbed robot (friction, mass, motor lag, packet loss, sensor "
           "noise), 100 s trials; resumable", MDGPS, "§6.3.3"),
+    Entry(("rl", "train"), "RlTrainConfig", f"{_RL}:cmd_train",
+          "train PPO or SAC on the batched environment (checkpointed, resumable; learning curve, policy)", RL,
+          "Table 6.1 (RL baseline)"),
+    Entry(("rl", "eval"), "RlEvalConfig", f"{_RL}:cmd_eval",
+          "distance of an RL policy per trial (Table 6.1 protocol)", RL, "Table 6.1"),
 )  # fmt: skip
 
 #: the studies: entries with a smoke run

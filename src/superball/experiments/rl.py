@@ -1,0 +1,43 @@
+"""``superball rl train | eval``: Stable-Baselines3 baselines on ``superball/Roll-v1`` against MDGPS."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from superball.control.policies import evaluate_policy
+from superball.io.runfolder import write_json
+from superball.learning.rl import RLSettings, Trainer
+from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
+
+
+def cmd_train(args) -> int:
+    s = RLSettings(algo=args.algo, obs_mode=args.obs, steps=args.steps, envs=args.envs, seed=args.seed,
+                   noise=args.noise, tension_penalty=args.tension_penalty, episode_s=args.episode, robot=args.robot,
+                   terrain=args.terrain, checkpoint_every=args.checkpoint_every)  # fmt: skip
+    r = Trainer(s, args.out).run(progress=not args.quiet)
+    out = Path(args.out)
+    print(f"{args.algo.upper()} ({args.obs}): {r['steps']} environment steps, {r['episodes']} episodes, "
+          f"{r['wall_s']:.0f} s; last mean episode return {r['final_mean_return_m']:.2f} m per {args.episode:g} s "
+          f"(thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited {MDGPS_LIMITED_M:.1f} m/min)")  # fmt: skip
+    print(f"  files in {out}/: policy.zip, policy.json, curve.csv, curve.png, checkpoint.zip, summary.json")
+    print(f"  evaluate it: superball rl eval {out / 'policy.zip'}")
+    if r["interrupted"]:
+        print("interrupted; the checkpoint is saved - rerun the same command to continue")
+        return 130
+    return 0
+
+
+def cmd_eval(args) -> int:
+    t0 = time.perf_counter()
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, 1.0, args.noise,
+                          False, args.seed, args.safety)  # fmt: skip
+    folder = Path(args.out) if args.out else Path(args.policy).parent
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / "eval.json", res, indent=2)
+    peak = max(t["peak_tension_N"] for t in res["trials"])
+    print(f"{args.policy} ({args.terrain}, input noise {args.noise:.0%}): {res['mean_m']:.2f} +- {res['std_m']:.2f} m "
+          f"per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over {args.trials} trials; peak tension "
+          f"{peak:.0f} N; {time.perf_counter() - t0:.0f} s (thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited "
+          f"{MDGPS_LIMITED_M:.1f} m/min) -> {folder / 'eval.json'}")  # fmt: skip
+    return 0

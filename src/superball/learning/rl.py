@@ -1,0 +1,274 @@
+"""Reinforcement-learning baselines: Stable-Baselines3 PPO and SAC on the batched ``superball/Roll-v1``.
+
+Stable-Baselines3 (PyTorch, CPU; ``pip install 'superball[rl]'``) because it is the maintained reference
+implementation of both algorithms that tensegrity RL work uses, with checkpoints that resume exactly.
+The batched environment (:class:`superball.envs.SuperballRollVecEnv`) is adapted to SB3's ``VecEnv``
+(SB3's same-step autoreset, ``terminal_observation``, ``TimeLimit.truncated``); observations are
+normalised to about [-1, 1] with fixed scales (:func:`~superball.control.policies.rl_obs_scale`), so a
+policy needs no running statistics and runs as the ``rl:FILE`` controller.
+
+A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
+curve so far), ``curve.csv`` / ``curve.png`` (learning curve), ``policy.zip`` + ``policy.json`` (the
+deployable policy) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from superball.control.policies import RL_ALGOS, rl_obs_scale
+from superball.envs import SuperballRollVecEnv
+from superball.errors import UserError
+from superball.extras import require
+from superball.io.figures import pyplot
+from superball.io.runfolder import write_json, write_text
+
+sb3 = require("stable_baselines3", "rl")
+vec_env = require("stable_baselines3.common.vec_env", "rl")
+callbacks = require("stable_baselines3.common.callbacks", "rl")
+
+
+@dataclass(frozen=True)
+class RLSettings:
+    """What a training run is (all SI; the episode is ``episode_s`` of ``superball/Roll-v1``).
+
+    Attributes:
+        algo: ``ppo`` or ``sac``; obs_mode: ``full`` or ``limited``; steps: environment steps in all.
+        envs: robots stepped together; seed: seed of the environments and the learner.
+        noise: input noise (share of each reading's range; 0.1 = Table 6.1's normal condition).
+        tension_penalty: reward penalty per newton above the safe tension [m/N].
+        episode_s: episode length [s]; robot / terrain: as for ``superball sim``.
+        randomize: parameter -> (low, high) of :class:`superball.envs.SuperballRollVecEnv`.
+        checkpoint_every: environment steps between checkpoints.
+    """
+
+    algo: str = "ppo"
+    obs_mode: str = "full"
+    steps: int = 200_000
+    envs: int = 16
+    seed: int = 0
+    noise: float = 0.1
+    tension_penalty: float = 0.0
+    episode_s: float = 60.0
+    robot: str = "superball-v1"
+    terrain: str = "flat"
+    randomize: dict | None = None
+    checkpoint_every: int = 20_000
+
+
+class SB3VecEnv(vec_env.VecEnv):
+    """:class:`SuperballRollVecEnv` as Stable-Baselines3's ``VecEnv``, observations normalised.
+
+    Episode statistics go into ``info["episode"]`` (``r`` return, ``l`` length, ``t`` wall time) at each
+    episode end, as SB3's ``Monitor`` writes them, and into :attr:`episodes` (return, length, distance [m]).
+    """
+
+    def __init__(self, env: SuperballRollVecEnv, seed: int):
+        self.env = env
+        space = env.single_observation_space
+        self.centre, self.half = rl_obs_scale(env.robot, env.obs_mode)
+        low = ((space.low - self.centre) / self.half).astype(np.float32)
+        high = ((space.high - self.centre) / self.half).astype(np.float32)
+        obs_space = type(space)(low, high, dtype=np.float32)
+        super().__init__(env.num_envs, obs_space, env.single_action_space)
+        self._seed, self.pending = seed, None
+        self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
+        self.episodes: list[tuple[float, int]] = []
+        self._t0 = time.perf_counter()
+
+    def _norm(self, obs):
+        return ((obs - self.centre) / self.half).astype(np.float32)
+
+    def reset(self):
+        obs, _ = self.env.reset(seed=self._seed)
+        self._seed += self.num_envs  # the next full reset draws new episodes
+        self._ret[:], self._len[:] = 0.0, 0
+        return self._norm(obs)
+
+    def step_async(self, actions):
+        self.pending = np.asarray(actions, np.float32)
+
+    def step_wait(self):
+        obs, rew, term, trunc, info = self.env.step(self.pending)
+        done = term | trunc
+        self._ret += rew
+        self._len += 1
+        infos = [{} for _ in range(self.num_envs)]
+        if done.any():
+            final = self._norm(obs)
+            obs, _ = self.env.reset(options={"reset_mask": done})  # SB3's same-step autoreset
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = final[i]
+                infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                infos[i]["episode"] = {"r": float(self._ret[i]), "l": int(self._len[i]),
+                                       "t": round(time.perf_counter() - self._t0, 6)}  # fmt: skip
+                self.episodes.append((float(self._ret[i]), int(self._len[i])))
+                self._ret[i], self._len[i] = 0.0, 0
+        return self._norm(obs), rew.astype(np.float32), done, infos
+
+    def close(self):
+        self.env.close()
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self.env, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None):
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self.env, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_env(s: RLSettings) -> SB3VecEnv:
+    steps = int(round(s.episode_s / 0.1))
+    env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode, random_start=True,
+                              input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
+                              randomize=s.randomize)  # fmt: skip
+    return SB3VecEnv(env, s.seed)
+
+
+def make_model(s: RLSettings, env: SB3VecEnv):
+    """A fresh learner with the hyper-parameters of SB3's locomotion defaults, scaled to ``s.envs``."""
+    if s.algo == "ppo":
+        n_steps = max(8, min(2048 // s.envs, -(-s.steps // s.envs)))  # a short run: one rollout of its steps
+        return sb3.PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(256, n_steps * s.envs), n_epochs=10,
+                       learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0,
+                       policy_kwargs={"net_arch": [128, 128], "log_std_init": -0.5}, seed=s.seed, device="cpu",
+                       verbose=0)  # fmt: skip
+    if s.algo == "sac":
+        return sb3.SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.99,
+                       learning_starts=2_000, train_freq=1, gradient_steps=max(1, s.envs // 8),
+                       policy_kwargs={"net_arch": [256, 256]}, seed=s.seed, device="cpu", verbose=0)  # fmt: skip
+    raise UserError(f"algo = {s.algo!r}: allowed {', '.join(RL_ALGOS)}")
+
+
+class _Progress(callbacks.BaseCallback):
+    """Learning-curve rows, checkpoints every ``every`` steps, a progress bar."""
+
+    def __init__(self, run: Trainer, bar):
+        super().__init__()
+        self.run, self.bar, self._next = run, bar, run.steps_done + run.settings.checkpoint_every
+
+    def _on_step(self) -> bool:
+        done = self.num_timesteps
+        if self.bar is not None:
+            self.bar.update(done - self.bar.n)
+        if done >= self._next:
+            self.run.record(done)
+            self.run.checkpoint(done)
+            self._next = done + self.run.settings.checkpoint_every
+        return True
+
+
+class Trainer:
+    """A resumable training run in ``out`` (see the module docstring)."""
+
+    def __init__(self, settings: RLSettings, out: str | Path):
+        self.settings, self.out = settings, Path(out)
+        self.curve: list[dict] = []
+        self.steps_done, self.wall_before = 0, 0.0
+        self._t0 = time.perf_counter()
+
+    def _load_or_start(self):
+        env = make_env(self.settings)
+        ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
+        if ck.exists() and meta.exists():
+            state = json.loads(meta.read_text())
+            if state.get("settings") != _jsonable(self.settings):
+                raise UserError(f"{self.out}: a checkpoint of other settings is there; use another --out")
+            model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
+            self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
+            env.episodes = [tuple(e) for e in state.get("episodes", [])]
+            return model, env
+        return make_model(self.settings, env), env
+
+    def record(self, steps: int) -> None:
+        eps = self.env.episodes[-4 * self.settings.envs :]
+        ret = float(np.mean([r for r, _ in eps])) if eps else float("nan")
+        self.curve.append({"steps": steps, "wall_s": round(self.wall(), 2), "episodes": len(self.env.episodes),
+                           "mean_return_m": ret, "m_per_60s": ret / self.settings.episode_s * 60})  # fmt: skip
+
+    def wall(self) -> float:
+        return self.wall_before + time.perf_counter() - self._t0
+
+    def checkpoint(self, steps: int) -> None:
+        tmp = self.out / "checkpoint.tmp.zip"
+        self.model.save(str(tmp))
+        tmp.replace(self.out / "checkpoint.zip")
+        write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
+                                                  "wall_s": self.wall(), "curve": self.curve,
+                                                  "episodes": self.env.episodes})  # fmt: skip
+
+    def run(self, progress: bool = True) -> dict:
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_json(self.out / "config.json", _jsonable(self.settings), indent=2)
+        self.model, self.env = self._load_or_start()
+        left = self.settings.steps - self.steps_done
+        bar = tqdm(total=self.settings.steps, initial=self.steps_done, desc=f"rl {self.settings.algo}", unit="step",
+                   disable=not progress, leave=False)  # fmt: skip
+        interrupted = False
+        try:
+            if left > 0:
+                self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+        steps = int(self.model.num_timesteps)
+        if not self.curve or self.curve[-1]["steps"] != steps:
+            self.record(steps)
+        self.checkpoint(steps)
+        tmp = self.out / "policy.tmp.zip"
+        self.model.save(str(tmp))
+        tmp.replace(self.out / "policy.zip")
+        s = self.settings
+        write_json(self.out / "policy.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.robot.name,
+                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise})  # fmt: skip
+        _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots")
+        summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
+                   "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
+                   "policy": str(self.out / "policy.zip")}  # fmt: skip
+        write_json(self.out / "summary.json", summary, indent=2)
+        return summary
+
+
+def _jsonable(s: RLSettings) -> dict:
+    return json.loads(json.dumps(asdict(s)))
+
+
+def _write_curve(curve: list[dict], out: Path, title: str) -> None:
+    if not curve:
+        return
+    lines = [",".join(curve[0])] + [",".join(str(r[k]) for k in curve[0]) for r in curve]
+    write_text(out / "curve.csv", "\n".join(lines) + "\n")
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    ax.plot([r["steps"] for r in curve], [r["m_per_60s"] for r in curve], marker="o", label="mean episode return")
+    for y, name in ((25.3, "MDGPS full (thesis)"), (24.1, "MDGPS limited (thesis)")):
+        ax.axhline(y, ls="--", lw=1, color="gray")
+        ax.text(0, y, f" {name}", va="bottom", fontsize=8, color="gray")
+    ax.set(xlabel="environment steps (0.1 s each)", ylabel="forward progress [m per 60 s]",
+           title=f"Learning curve: {title}")  # fmt: skip
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = out / "curve.tmp.png"
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    tmp.replace(out / "curve.png")
+
+
+def read_curve(path: str | Path) -> list[dict]:
+    """The rows of a ``curve.csv``."""
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]

@@ -1,0 +1,63 @@
+"""RL baselines (Stable-Baselines3): the SB3 adapter, training that learns, resume, the rl:FILE controller."""
+
+import json
+
+import numpy as np
+import pytest
+
+from superball.cli import main
+from superball.control import make_controller
+from superball.control.policies import normalized_targets, rest_limits
+from superball.envs import SuperballRollEnv
+from superball.errors import UserError
+from superball.learning.rl import RLSettings, make_env
+from superball.model import builtin
+
+
+def test_normalized_targets_match_the_env_and_the_robot_limits():
+    env = SuperballRollEnv(action_mode="normalized")
+    a = np.linspace(-1, 1, 12).astype(np.float32)
+    assert np.allclose(normalized_targets(a, rest_limits(builtin("superball-v1"))), env.targets(a), atol=1e-9)
+
+
+def test_sb3_adapter_resets_same_step_and_reports_episodes():
+    env = make_env(RLSettings(envs=3, episode_s=0.5, seed=1))
+    obs = env.reset()
+    assert obs.shape == (3, 36) and np.abs(obs).max() <= 1.0 + 1e-6
+    for _ in range(5):
+        env.step_async(np.zeros((3, 12), np.float32))
+        obs, rew, done, infos = env.step_wait()
+    assert done.all() and all("terminal_observation" in i and i["episode"]["l"] == 5 for i in infos)
+    assert all(i["TimeLimit.truncated"] for i in infos) and len(env.episodes) == 3
+
+
+@pytest.mark.slow
+def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["rl", "train", "--steps", "256", "--envs", "4", "--episode", "2", "--checkpoint-every", "128",
+            "--seed", "0", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    first = json.loads((out / "summary.json").read_text())
+    assert first["steps"] == 256 and (out / "curve.png").stat().st_size > 0
+    assert main([*argv[:3], "512", *argv[4:]]) == 2  # other settings in the same folder: refused
+    assert "other settings" in capsys.readouterr().err
+    ctl = make_controller(f"rl:{out / 'policy.zip'}", builtin("superball-v1"))
+    from superball.physics.mujoco_sim import Simulator
+
+    sim = Simulator(builtin("superball-v1"))
+    targets = ctl(0.0, sim.reset(seed=0))
+    lo, hi = sim.rest_limits
+    assert targets.shape == (12,) and np.all(targets >= lo - 1e-9) and np.all(targets <= hi + 1e-9)
+
+
+def test_broken_rl_policy_files_are_clear_errors(tmp_path):
+    robot = builtin("superball-v1")
+    with pytest.raises(UserError, match="metadata"):
+        make_controller(f"rl:{tmp_path / 'none.zip'}", robot)
+    (tmp_path / "p.json").write_text(json.dumps({"algo": "ppo", "obs_mode": "full", "robot": robot.name}))
+    (tmp_path / "p.zip").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(UserError, match="not a Stable-Baselines3 PPO file"):
+        make_controller(f"rl:{tmp_path / 'p.zip'}", robot)
+    (tmp_path / "p.json").write_text(json.dumps({"algo": "dqn", "obs_mode": "full"}))
+    with pytest.raises(UserError, match="'algo' = 'dqn'"):
+        make_controller(f"rl:{tmp_path / 'p.zip'}", robot)
