@@ -41,6 +41,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_locomotion.py
 	$(BIN)/python benchmarks/bench_estimation.py
 	$(BIN)/python benchmarks/bench_mdgps.py
+	$(BIN)/python benchmarks/bench_rl_env.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
