@@ -40,6 +40,16 @@ from superball.sensors.observation import OBS_MODES, observation_bounds, observa
 ACTION_MODES = ("raw", "normalized")
 
 
+def check_settings(obs_mode: str, action_mode: str, tension_penalty: float) -> None:
+    """Refuse an unknown observation or action mode or a negative or non-finite tension penalty."""
+    if obs_mode not in OBS_MODES:
+        raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+    if action_mode not in ACTION_MODES:
+        raise UserError(f"action_mode = {action_mode!r}: allowed {ACTION_MODES}")
+    if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
+        raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
+
+
 class SuperballRollEnv(gym.Env):
     """Rolling locomotion of a tensegrity on a terrain.
 
@@ -65,12 +75,7 @@ class SuperballRollEnv(gym.Env):
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "raw", input_noise: float = 0.0, dropout: float = 0.0,
                  tension_penalty: float = 0.0):  # fmt: skip
-        if obs_mode not in OBS_MODES:
-            raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
-        if action_mode not in ACTION_MODES:
-            raise UserError(f"action_mode = {action_mode!r}: allowed {ACTION_MODES}")
-        if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
-            raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
+        check_settings(obs_mode, action_mode, tension_penalty)
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
         world = world or World(physics_dt=stable_physics_dt(robot, control_dt))

@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from superball.envs.roll import ACTION_MODES
+from superball.envs.roll import check_settings
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -30,7 +30,7 @@ from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
-from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe, observe_batch
+from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
 
 
 @dataclass(frozen=True)
@@ -96,12 +96,7 @@ class SuperballRollVecEnv(VectorEnv):
             raise UserError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if not (isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1):
             raise UserError(f"max_episode_steps = {max_episode_steps!r}: must be an integer >= 1")
-        if obs_mode not in OBS_MODES:
-            raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
-        if action_mode not in ACTION_MODES:
-            raise UserError(f"action_mode = {action_mode!r}: allowed {ACTION_MODES}")
-        if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
-            raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
+        check_settings(obs_mode, action_mode, tension_penalty)
         self.num_envs, self.max_episode_steps = int(num_envs), int(max_episode_steps)
         self.robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
         self.terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
