@@ -1,6 +1,7 @@
 """The batched ``superball/Roll-v1`` (mujoco.batch) against single environments, bit for bit."""
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.wrappers import TimeLimit
@@ -84,3 +85,18 @@ def test_an_unstable_sub_environment_terminates_alone():
     assert info["unstable"][0] is None and "non-finite" in info["unstable"][1]
     obs, rew, term, trunc, info = env.step(np.zeros((2, 12), np.float32))  # next-step autoreset of 1
     assert not term.any() and rew[1] == 0.0
+
+
+def test_batch_energy_equals_the_simulators_after_a_reset_following_steps():
+    env = SuperballRollVecEnv(2, robot="superball-v2", randomize={"mass_scale": (0.7, 1.3)})
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.full(env.action_space.shape, 0.5, np.float32))
+    env.reset(seed=4)  # the batch holds the old episode's cable lengths until the new state is loaded
+    batch = env.batch
+    mine = batch.mechanical_energy()
+    theirs = []
+    for s in batch.sims:  # each simulator sits at its reset state; its derived fields made current
+        mujoco.mj_forward(s.model, s.data)
+        theirs.append(s.mechanical_energy())
+    assert np.allclose(mine, theirs, rtol=1e-9, atol=0)

@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from superball.control.policies import normalized_targets
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -104,8 +105,7 @@ class SuperballRollEnv(gym.Env):
         a = np.asarray(action, float)
         if self.action_mode == "raw":
             return a
-        lo, hi = self.sim.rest_limits
-        return lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+        return normalized_targets(a, self.sim.rest_limits)
 
     def action(self, targets) -> np.ndarray:
         """The action (float32) that commands rest-length ``targets`` [m]; the inverse of :meth:`targets`."""

@@ -21,6 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from superball.control.policies import normalized_targets
 from superball.envs.roll import check_settings
 from superball.errors import UserError
 from superball.io.video import Camera
@@ -112,8 +113,7 @@ class SuperballRollVecEnv(VectorEnv):
         self.params = [SimParams() for _ in range(self.num_envs)]
         sims = [self._simulator(p) for p in self.params]
         self.batch = BatchSimulator(sims, nthread)
-        lo, hi = sims[0].rest_limits
-        self._lo, self._hi = lo, hi
+        self._limits = lo, hi = sims[0].rest_limits
         n = sims[0].n_motors
         if action_mode == "normalized":
             self.single_action_space = spaces.Box(-np.ones(n, np.float32), np.ones(n, np.float32), dtype=np.float32)
@@ -222,7 +222,7 @@ class SuperballRollVecEnv(VectorEnv):
         a = np.asarray(actions, float)
         if self.action_mode == "raw":
             return a
-        return self._lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (self._hi - self._lo)
+        return normalized_targets(a, self._limits)
 
     def step(self, actions):
         actions = np.asarray(actions)
@@ -233,12 +233,13 @@ class SuperballRollVecEnv(VectorEnv):
         peak, excess, over = np.zeros(n), np.zeros(n), np.zeros(n, int)
         stepped = np.zeros(n, bool)
         unstable = np.full(n, None, object)
-        reset_ids = np.flatnonzero(self._autoreset)
+        resetting = self._autoreset.copy()
+        reset_ids = np.flatnonzero(resetting)
         for i in reset_ids:  # next-step autoreset: this step's action is ignored
             self._reset_one(int(i), None, None)
         if len(reset_ids) and self.randomize:
             self.batch.set_models()
-        ids = np.flatnonzero(~np.isin(np.arange(n), reset_ids))
+        ids = np.flatnonzero(~resetting)
         if len(ids):
             period = self.batch.step(self.targets(actions[ids]), ids)
             com = self.batch.com(ids)

@@ -1,8 +1,8 @@
 """Many simulations of one robot stepped together on MuJoCo's thread pool (``mujoco.batch``).
 
 Each simulation keeps its own :class:`~superball.physics.mujoco_sim.Simulator` (its model, for the
-per-simulation parameters, and its data, for resets and the energy balance); the control periods run in
-one :class:`mujoco.batch.Batch` call over all of them. A period gives, bit for bit, what
+per-simulation parameters, and its data, for resets); the control periods run in one
+:class:`mujoco.batch.Batch` call over all of them. A period gives, bit for bit, what
 :meth:`Simulator.advance_peak` and :meth:`Simulator.state` give one simulation: the same controls,
 substeps, accelerometer mean, peak tension and safe-limit exceedances, and the same instability checks
 (the energy balance is computed from the batch's state at the period's end, as the simulator does).
@@ -32,14 +32,12 @@ class BatchPeriod:
         ids: the simulations stepped, (n,).
         peak_tension: the largest cable tension over the period's physics substeps [N], (n,).
         substeps_over: substeps in which some motor cable pulled above its safe tension, (n,).
-        largest_over: the largest motor-cable tension above its safe tension [N], NaN when none, (n,).
         unstable: the reason a simulation became unstable, or None, per stepped simulation.
     """
 
     ids: np.ndarray
     peak_tension: np.ndarray
     substeps_over: np.ndarray
-    largest_over: np.ndarray
     unstable: tuple[str | None, ...]
 
 
@@ -76,9 +74,8 @@ class BatchSimulator:
         self.qpos, self.qvel, self.act, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl")
         self.warmstart, self.mjtime = b.bind("qacc_warmstart"), b.bind("time")
         self.xmat = b.bind("xmat")
-        self.time = np.zeros(self.n)  # since each simulation's reset [s]
         self.acc_mean = np.zeros((self.n, len(self.layout.acc_idx)))
-        self._periods = np.zeros(self.n, int)
+        self.periods = np.zeros(self.n, int)
         self._v0 = np.zeros(self.n)
         lay = self.layout
         self._check_safe = bool(np.isfinite(lay.safe_tension).any())
@@ -87,11 +84,12 @@ class BatchSimulator:
         self._inertia, self._gravity = np.zeros((self.n, nb, 3)), np.zeros((self.n, 3))
         self._k, self._fmax = np.zeros((self.n, nc)), np.zeros((self.n, nc))
         self._e0, self._e_scale, self._power, self._t_base = (np.zeros(self.n) for _ in range(4))
-        # the kinetic energy from qvel needs each body's frame at its centre of mass along its principal axes
-        m = first.model
-        self._exact_energy = not (np.abs(m.body_ipos[lay.body_ids]).max(initial=0) == 0
-                                  and (m.body_iquat[lay.body_ids] == [1, 0, 0, 0]).all())  # fmt: skip
         self.length = b.bind("actuator_length")
+
+    @property
+    def time(self) -> np.ndarray:
+        """Simulated time since each simulation's reset [s], (n,)."""
+        return self.periods * self.control_dt
 
     def set_models(self) -> None:
         """Run every simulation on its simulator's current model (call again after replacing one)."""
@@ -103,22 +101,20 @@ class BatchSimulator:
         s, d = self.sims[i], self.sims[i].data
         self.qpos[i], self.qvel[i], self.act[i], self.ctrl[i] = d.qpos, d.qvel, d.act, d.ctrl
         self.warmstart[i], self.mjtime[i] = d.qacc_warmstart, d.time
-        snap = s.snapshot()
-        self.time[i] = float(snap["time"])
-        acc = snap.get("acc_mean")
+        acc = s.snapshot().get("acc_mean")
         self.acc_mean[i] = d.sensordata[self.layout.acc_idx] if acc is None else acc
-        self._periods[i] = 0
+        self.periods[i] = 0
         self._v0[i] = 0.0
         own = s.layout
         self._mass[i] = np.concatenate([own.rod_mass, own.pay_mass])
         self._inertia[i] = s.model.body_inertia[own.body_ids]
         self._gravity[i] = s.model.opt.gravity
         self._k[i], self._fmax[i] = own.stiffness, own.force_max
+        self.batch.forward([i], stage=_POS)  # the cable lengths of the loaded state, for its energy
         kinetic, potential, elastic = self._energy([i])
         self._e0[i] = kinetic[0] + potential[0] + elastic[0]
         self._e_scale[i] = kinetic[0] + elastic[0] + own.energy_scale
         self._power[i], self._t_base[i] = own.motor_power, self.mjtime[i]
-        self.batch.forward([i], stage=_POS)
 
     # ---- stepping --------------------------------------------------------------------
     def step(self, targets: np.ndarray | None, ids=None) -> BatchPeriod:
@@ -147,19 +143,14 @@ class BatchSimulator:
         else:
             self.acc_mean[ids] = rec["sensordata"][:, -1, lay.acc_idx]
         peak = (-force[:, :, lay.cable_act]).max(axis=(1, 2))
-        over, largest = np.zeros(len(ids), int), np.full(len(ids), np.nan)
+        over = np.zeros(len(ids), int)
         if self._check_safe:
             tension = -force[:, :, lay.motor_act]  # (n, n_sub, n_motors)
-            hot = (tension - lay.safe_tension).max(axis=2) > 0
-            over = hot.sum(axis=1)
-            if hot.any():
-                top = np.where(tension > lay.safe_tension, tension, -np.inf).max(axis=(1, 2))
-                largest = np.where(over > 0, top, np.nan)
-        self.time[ids] += self.control_dt
+            over = ((tension - lay.safe_tension).max(axis=2) > 0).sum(axis=1)
         self.batch.forward(ids, stage=_POS)
-        self._periods[ids] += 1
+        self.periods[ids] += 1
         unstable = self._check(ids, t_end)
-        return BatchPeriod(ids, peak, over, largest, unstable)
+        return BatchPeriod(ids, peak, over, unstable)
 
     def _check(self, ids: np.ndarray, t_end: np.ndarray) -> tuple[str | None, ...]:
         """Why each simulation of ``ids`` is unstable after its period, or None: the checks of
@@ -170,7 +161,7 @@ class BatchSimulator:
         finite = np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1)
         speed, spin = np.abs(v[:, lay.lin_dofs]).max(axis=1), np.abs(v[:, lay.ang_dofs]).max(axis=1)
         limit = SPEED_LIMIT + 2 * self._v0[ids]
-        due = self._periods[ids] % ENERGY_EVERY == 0
+        due = self.periods[ids] % ENERGY_EVERY == 0
         excess = None
         if due.any():
             kinetic, potential, elastic = self._energy(ids)
@@ -191,19 +182,20 @@ class BatchSimulator:
                           "motors could inject")  # fmt: skip
         return tuple(out)
 
+    def mechanical_energy(self, ids=None) -> np.ndarray:
+        """Kinetic + gravitational + cable elastic energy [J] of simulations ``ids`` (default all), (n,), as
+        :meth:`Simulator.mechanical_energy` (contacts not counted)."""
+        ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
+        kinetic, potential, elastic = self._energy(ids)
+        return kinetic + potential + elastic
+
     def _energy(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Kinetic, gravitational and cable elastic energy [J], (n,) each, of simulations ``ids`` (after a
-        forward pass: the cable lengths), as :meth:`Simulator.mechanical_energy` counts them."""
+        forward pass: the cable lengths), as :meth:`Simulator.mechanical_energy` counts them. The kinetic
+        energy comes from qvel directly: ``build_mjcf`` puts every body's inertial frame at its origin, with a
+        diagonal inertia."""
         lay = self.layout
         ids = np.asarray(ids, int)
-        if self._exact_energy:  # bodies off their frames: MuJoCo's own computation, one by one
-            out = []
-            for i in ids.tolist():
-                s = self.sims[i]
-                self.batch.get_data(i, s.data)
-                mujoco.mj_fwdPosition(s.model, s.data)
-                out.append(s.mechanical_energy())
-            return np.zeros(len(ids)), np.array(out), np.zeros(len(ids))
         q, v, nb = self.qpos[ids], self.qvel[ids], len(lay.body_ids)
         lin, ang = v[:, lay.lin_dofs].reshape(len(ids), nb, 3), v[:, lay.ang_dofs].reshape(len(ids), nb, 3)
         kinetic = 0.5 * (self._mass[ids] * (lin**2).sum(axis=2)).sum(axis=1)
