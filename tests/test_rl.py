@@ -52,6 +52,8 @@ def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tm
 
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):
     robot = builtin("superball-v1")
+    with pytest.raises(UserError, match="expected the policy.zip"):
+        make_controller(f"rl:{tmp_path / 'policy.npz'}", robot)
     with pytest.raises(UserError, match="metadata"):
         make_controller(f"rl:{tmp_path / 'none.zip'}", robot)
     (tmp_path / "p.json").write_text(json.dumps({"algo": "ppo", "obs_mode": "full", "robot": robot.name}))
@@ -61,3 +63,10 @@ def test_broken_rl_policy_files_are_clear_errors(tmp_path):
     (tmp_path / "p.json").write_text(json.dumps({"algo": "dqn", "obs_mode": "full"}))
     with pytest.raises(UserError, match="'algo' = 'dqn'"):
         make_controller(f"rl:{tmp_path / 'p.zip'}", robot)
+
+
+def test_bad_training_input_writes_no_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["rl", "train", "--terrain", "lava", "--out", str(out), "--quiet"]) == 2
+    assert main(["rl", "train", "--robot", str(tmp_path / "missing.yaml"), "--out", str(out), "--quiet"]) == 2
+    assert "unknown terrain 'lava'" in capsys.readouterr().err and not out.exists()

@@ -199,14 +199,17 @@ def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
 
 
 def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
-                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None) -> dict:  # fmt: skip
+                    noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
+                    kind: str | None = None) -> dict:  # fmt: skip
     """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol) of an
-    MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
+    MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``), told apart by
+    ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
     robot = get_robot(robot_name)
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
     out = []
+    rl = kind == "rl" if kind else Path(path).suffix in (".zip", ".json")
+    load = load_rl_controller if rl else load_policy_controller
     for k, reset in enumerate(ring_starts(sim, trials, seed)):
-        load = load_rl_controller if Path(path).suffix in (".zip", ".json") else load_policy_controller
         policy = load(path, robot, noise=noise, seed=seed + k, safety=safety)
         ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
         r = run_controller(sim, ctrl, duration, reset)
@@ -260,6 +263,8 @@ class RLPolicyController:
 
     def __init__(self, path: str | Path, robot: Tensegrity, noise: float = 0.0, seed: int = 0, dropout: float = 0.0):
         path = Path(path)
+        if path.suffix not in (".zip", ".json"):
+            raise UserError(f"RL policy {path}: expected the policy.zip (or policy.json) of `superball rl train`")
         zip_path, meta_path = path.with_suffix(".zip"), path.with_suffix(".json")
         try:
             info = json.loads(meta_path.read_text())

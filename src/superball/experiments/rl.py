@@ -31,7 +31,7 @@ def cmd_train(args) -> int:
 def cmd_eval(args) -> int:
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, 1.0, args.noise,
-                          False, args.seed, args.safety)  # fmt: skip
+                          False, args.seed, args.safety, kind="rl")  # fmt: skip
     folder = Path(args.out) if args.out else Path(args.policy).parent
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "eval.json", res, indent=2)

@@ -210,9 +210,9 @@ class Trainer:
                                                   "episodes": self.env.episodes})  # fmt: skip
 
     def run(self, progress: bool = True) -> dict:
+        self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(self.out / "config.json", _jsonable(self.settings), indent=2)
-        self.model, self.env = self._load_or_start()
         left = self.settings.steps - self.steps_done
         bar = tqdm(total=self.settings.steps, initial=self.steps_done, desc=f"rl {self.settings.algo}", unit="step",
                    disable=not progress, leave=False)  # fmt: skip
