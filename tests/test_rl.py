@@ -48,6 +48,12 @@ def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tm
     targets = ctl(0.0, sim.reset(seed=0))
     lo, hi = sim.rest_limits
     assert targets.shape == (12,) and np.all(targets >= lo - 1e-9) and np.all(targets <= hi + 1e-9)
+    table = tmp_path / "t61"
+    argv = ["table61", "--controllers", "rl", "--policy-rl", str(out / "policy.zip"), "--conditions", "normal",
+            "--trials", "1", "--duration", "2", "--workers", "1", "--out", str(table), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    cell = json.loads((table / "table61.json").read_text())["table"]["normal"]["rl"]
+    assert cell["trials"] == 1 and np.isfinite(cell["mean_m"]) and cell["thesis_m"] is None
 
 
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):

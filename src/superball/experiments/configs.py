@@ -405,13 +405,16 @@ class Table61Config(ParallelOptions, QuietOption):
     out: str = opt("runs/table61", "run folder (default: runs/table61)", metavar="DIR")
     controllers: str | None = opt(
         None,
-        "comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, mdgps_limited_6, mdgps_limited_1, open_loop_mean (default: stepwise, rolling and every column given a policy)",
+        "comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, mdgps_limited_6, mdgps_limited_1, open_loop_mean, rl (ours: a Stable-Baselines3 policy) (default: stepwise, rolling and every column given a policy)",
     )
     policy_full: str | None = opt(None, "policy.npz of column mdgps_full_6 (default: none)", metavar="FILE")
     policy_limited: str | None = opt(None, "policy.npz of column mdgps_limited_6 (default: none)", metavar="FILE")
     policy_limited_1: str | None = opt(None, "policy.npz of column mdgps_limited_1 (default: none)", metavar="FILE")
     open_loop_policy: str | None = opt(
         None, "policy whose normal-condition actions are replayed open loop (column open_loop_mean)", metavar="FILE"
+    )
+    policy_rl: str | None = opt(
+        None, "policy.zip of column rl, from superball rl train (default: none)", metavar="FILE"
     )
     safety: str | None = opt(
         None,

@@ -308,7 +308,8 @@ def cmd_coevolve(args) -> int:
 
 def cmd_table61(args) -> int:
     policies = {"mdgps_full_6": args.policy_full, "mdgps_limited_6": args.policy_limited,
-                "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy}  # fmt: skip
+                "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy,
+                "rl": args.policy_rl}  # fmt: skip
     given = [k for k, v in policies.items() if v]
     ctls = [c for c in args.controllers.split(",") if c] if args.controllers else [*AVAILABLE, *given]
     conds = [c.strip() for c in args.conditions.split(",")] if args.conditions else None
@@ -323,7 +324,8 @@ def cmd_table61(args) -> int:
     missing = s["missing_columns"]
     if missing:
         print(f"columns without a policy (pass --policy-full / --policy-limited / --policy-limited-1 / "
-              f"--open-loop-policy FILE from superball mdgps train): {', '.join(missing)}")  # fmt: skip
+              f"--open-loop-policy FILE from superball mdgps train, --policy-rl FILE from superball rl train): "
+              f"{', '.join(missing)}")  # fmt: skip
     figs = sorted(p.name for p in out.glob("fig6_11_*.png"))
     print(f"files in {out}/: table61.md, table61.json, paths.png, trials.jsonl" + "".join(f", {f}" for f in figs))
     for ctl in dict.fromkeys(c for row in s["table"].values() for c in row):

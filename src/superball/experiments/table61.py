@@ -14,7 +14,9 @@ packaged configurations); ``rolling`` (ours, not in the thesis: the face-trigger
 :mod:`superball.control.rolling`, the MDGPS seed); ``mdgps_full_6``, ``mdgps_limited_6``, ``mdgps_limited_1`` when a policy
 file from ``superball mdgps train`` is given for them (``policies``); ``open_loop_mean``: the
 actions of the ``open_loop_policy`` recorded closed loop in normal conditions from the trial's
-start, replayed open loop in the trial's condition. Columns without a policy are reported missing.
+start, replayed open loop in the trial's condition; ``rl`` (ours): a Stable-Baselines3 policy of ``superball rl
+train`` (``policy.zip``), with the same input noise and safety layer as the MDGPS columns. Columns without a policy
+are reported missing.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.control.episode import run_controller
-from superball.control.policies import OpenLoop, load_policy_controller
+from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
 from superball.control.rolling import RollingController, load_rolling
 from superball.control.safety import index_tag, load_database, parse_safety
 from superball.control.stepwise import StepwiseController, load_configs, load_timing
@@ -43,7 +45,7 @@ from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.thesis import TABLE_6_1
 
-COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise", "rolling")
+COLUMNS = ("mdgps_full_6", "mdgps_limited_6", "mdgps_limited_1", "open_loop_mean", "stepwise", "rolling", "rl")
 AVAILABLE = ("stepwise", "rolling")
 #: columns that are not learned: they run without the safety layer and have no input-noise rows
 FIXED = ("stepwise", "rolling")
@@ -123,8 +125,8 @@ def run_trial(spec: TrialSpec) -> dict:
     elif spec.controller == "rolling":
         ctrl = rolling_controller(robot, spec.seed)
     else:
-        ctrl = load_policy_controller(spec.policy, robot, noise=cond.input_noise, seed=spec.seed,
-                                      safety=spec.safety)  # fmt: skip
+        load = load_rl_controller if spec.controller == "rl" else load_policy_controller
+        ctrl = load(spec.policy, robot, noise=cond.input_noise, seed=spec.seed, safety=spec.safety)
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
             ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)
     res = run_controller(sim, ctrl, spec.duration, reset)
@@ -203,7 +205,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
             row[ctl] = {"mean_m": float(np.mean(d)), "std_m": float(np.std(d)), "trials": len(d),
                         "peak_tension_N": max(res[k]["peak_tension_N"] for k in keys),
                         "safe_limit": SafeLimitRecord.merge(res[k].get("safe_limit") for k in keys)} if d else None  # fmt: skip
-            row[ctl] = {**(row[ctl] or {}), "thesis_m": TABLE_6_1[cond][ctl]}
+            row[ctl] = {**(row[ctl] or {}), "thesis_m": TABLE_6_1[cond].get(ctl)}  # none for our columns
         table[cond] = row
     summary = {"table": table, "conditions": {k: asdict(CONDITIONS[k]) for k in conditions}, "trials": trials,
                "duration_s": duration, "failures": [f.error for f in fails],
@@ -219,7 +221,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     _plot_paths(res, tasks, out / "paths.png")
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
-        if col != "open_loop_mean" and col in controllers:
+        if col not in ("open_loop_mean", "rl") and col in controllers:  # MDGPS policies
             signals_figure(pol, "superball-v1", out / f"fig6_11_{col}.png", safety=safety)
     return summary
 
