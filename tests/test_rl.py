@@ -10,7 +10,7 @@ from superball.control import make_controller
 from superball.control.policies import normalized_targets, rest_limits
 from superball.envs import SuperballRollEnv
 from superball.errors import UserError
-from superball.learning.rl import RLSettings, make_env
+from superball.learning.rl import RLSettings, Trainer, make_env
 from superball.model import builtin
 
 
@@ -76,3 +76,16 @@ def test_bad_training_input_writes_no_run_folder(tmp_path, capsys):
     assert main(["rl", "train", "--terrain", "lava", "--out", str(out), "--quiet"]) == 2
     assert main(["rl", "train", "--robot", str(tmp_path / "missing.yaml"), "--out", str(out), "--quiet"]) == 2
     assert "unknown terrain 'lava'" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.slow
+def test_training_behind_the_safety_layer_counts_the_replaced_commands(v1, tmp_path):
+    from superball.control.safety import build_database
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    s = RLSettings(envs=4, steps=64, episode_s=1.0, checkpoint_every=64, safety=f"ray:{tmp_path / 'db'}")
+    summary = Trainer(s, tmp_path / "run").run(progress=False)
+    curve = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["curve"]
+    assert summary["steps"] == 64 and 0.0 < curve[-1]["safety_replaced"] <= 1.0  # a fresh policy is often unsafe
+    meta = json.loads((tmp_path / "run" / "policy.json").read_text())
+    assert meta["trained_behind_safety"] == s.safety

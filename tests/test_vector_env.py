@@ -100,3 +100,28 @@ def test_batch_energy_equals_the_simulators_after_a_reset_following_steps():
         mujoco.mj_forward(s.model, s.data)
         theirs.append(s.mechanical_energy())
     assert np.allclose(mine, theirs, rtol=1e-9, atol=0)
+
+
+def test_safety_wrappers_pass_safe_actions_bit_for_bit_and_make_the_others_safe(v1, tmp_path):
+    from superball.control.safety import build_database
+    from superball.envs import SafeAction, SafeActions
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    vec = SafeActions(SuperballRollVecEnv(3), f"ray:{tmp_path / 'db'}")
+    single = SafeAction(SuperballRollEnv(action_mode="normalized"), f"ray:{tmp_path / 'db'}")
+    rng = np.random.default_rng(2)
+    a = np.vstack([np.zeros(12), rng.uniform(-1, 1, (2, 12))]).astype(np.float32)  # mid-stroke, then two random
+    a[1] = -1.0  # every motor fully retracted: far beyond the safe tension
+    safe, replaced = vec.safety(a)
+    model = vec.safety.layer.model
+    assert model.is_safe(model.nominal - vec.unwrapped.targets(safe)).all()
+    assert replaced[1] and np.array_equal(safe[~replaced], a[~replaced])
+    s1, r1 = single.safety(a[1:2])
+    assert np.array_equal(s1[0], safe[1]) and r1[0]
+    vec.reset(seed=0)
+    raw = SuperballRollVecEnv(3)
+    raw.reset(seed=0)
+    out_safe, out_raw = vec.step(a), raw.step(safe)  # the wrapper changes the actions and nothing else
+    for x, y in zip(out_safe[:4], out_raw[:4]):
+        assert np.array_equal(x, y)
+    assert out_safe[4]["safety_replaced"].tolist() == replaced.tolist()

@@ -246,6 +246,14 @@ def normalized_targets(action, rest_limits: np.ndarray) -> np.ndarray:
     return lo + (np.clip(np.asarray(action, float), -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
 
 
+def normalized_action(targets, rest_limits: np.ndarray) -> np.ndarray:
+    """The actions in [-1, 1] (float32) that command rest-length ``targets`` [m] (..., n_motors): the inverse of
+    :func:`normalized_targets` (a motor without range gets 0)."""
+    lo, hi = rest_limits
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return np.clip(2.0 * (np.asarray(targets, float) - lo) / span - 1.0, -1.0, 1.0).astype(np.float32)
+
+
 def rest_limits(robot) -> np.ndarray:
     """(2, n_motors) lowest and highest rest length of each motor cable [m] (the stroke and extension)."""
     rest = np.array([robot.cable_rest_length(c) for c in robot.motors])

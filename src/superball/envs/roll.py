@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from superball.control.policies import normalized_targets
+from superball.control.policies import normalized_action, normalized_targets
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -100,6 +100,16 @@ class SuperballRollEnv(gym.Env):
         self._safe = np.array([c.motor.safe_tension for c in motors]) if motors else np.zeros(0)
         self._renderer = None
 
+    @property
+    def robot(self) -> Tensegrity:
+        """The simulated robot."""
+        return self.sim.robot
+
+    @property
+    def rest_limits(self) -> np.ndarray:
+        """(2, n_motors) lowest and highest rest length of each motor [m] (the ends of the action range)."""
+        return self.sim.rest_limits
+
     def targets(self, action) -> np.ndarray:
         """Rest-length targets [m], (n_motors,), of an action of this environment's ``action_mode``."""
         a = np.asarray(action, float)
@@ -112,9 +122,7 @@ class SuperballRollEnv(gym.Env):
         t = np.asarray(targets, float)
         if self.action_mode == "raw":
             return t.astype(np.float32)
-        lo, hi = self.sim.rest_limits
-        span = np.where(hi > lo, hi - lo, 1.0)
-        return np.clip(2.0 * (t - lo) / span - 1.0, -1.0, 1.0).astype(np.float32)
+        return normalized_action(t, self.sim.rest_limits)
 
     def observation(self, state) -> np.ndarray:
         """The observation of a ``SimState`` in this environment's mode (float32, within the observation space),

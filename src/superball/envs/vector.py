@@ -113,7 +113,7 @@ class SuperballRollVecEnv(VectorEnv):
         self.params = [SimParams() for _ in range(self.num_envs)]
         sims = [self._simulator(p) for p in self.params]
         self.batch = BatchSimulator(sims, nthread)
-        self._limits = lo, hi = sims[0].rest_limits
+        self.rest_limits = lo, hi = sims[0].rest_limits  # (2, n_motors) [m]
         n = sims[0].n_motors
         if action_mode == "normalized":
             self.single_action_space = spaces.Box(-np.ones(n, np.float32), np.ones(n, np.float32), dtype=np.float32)
@@ -222,7 +222,7 @@ class SuperballRollVecEnv(VectorEnv):
         a = np.asarray(actions, float)
         if self.action_mode == "raw":
             return a
-        return normalized_targets(a, self._limits)
+        return normalized_targets(a, self.rest_limits)
 
     def step(self, actions):
         actions = np.asarray(actions)

@@ -839,6 +839,11 @@ class RlTrainConfig(QuietOption):
     )
     episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
     checkpoint_every: int = opt(20_000, "environment steps between checkpoints (default: 20000)", minimum=1)
+    safety: str | None = opt(
+        None,
+        "safety database (superball safety build): train behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action; ray:DIR: by the command scaled towards nominal until safe (default: none)",
+        metavar="DIR",
+    )
     seed: int = opt(0, "random seed (default: 0)", minimum=0)
     out: str = opt(
         "runs/rl", "run folder; an existing run of the same settings resumes (default: runs/rl)", metavar="DIR"

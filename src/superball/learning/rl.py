@@ -24,7 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.control.policies import RL_ALGOS, rl_obs_scale
-from superball.envs import SuperballRollVecEnv
+from superball.envs import SafeActions, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
@@ -46,6 +46,8 @@ class RLSettings:
         tension_penalty: reward penalty per newton above the safe tension [m/N].
         episode_s: episode length [s]; robot / terrain: as for ``superball sim``.
         randomize: parameter -> (low, high) of :class:`superball.envs.SuperballRollVecEnv`.
+        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, :func:`superball.control.safety.parse_safety`):
+            training behind the layer (:class:`superball.envs.SafeActions`), as the thesis trained MDGPS.
         checkpoint_every: environment steps between checkpoints.
     """
 
@@ -60,20 +62,22 @@ class RLSettings:
     robot: str = "superball-v1"
     terrain: str = "flat"
     randomize: dict | None = None
+    safety: str | None = None
     checkpoint_every: int = 20_000
 
 
 class SB3VecEnv(vec_env.VecEnv):
-    """:class:`SuperballRollVecEnv` as Stable-Baselines3's ``VecEnv``, observations normalised.
+    """:class:`SuperballRollVecEnv` (or a wrapper of it, e.g. :class:`superball.envs.SafeActions`) as
+    Stable-Baselines3's ``VecEnv``, observations normalised.
 
     Episode statistics go into ``info["episode"]`` (``r`` return, ``l`` length, ``t`` wall time) at each
     episode end, as SB3's ``Monitor`` writes them, and into :attr:`episodes` (return, length, distance [m]).
     """
 
-    def __init__(self, env: SuperballRollVecEnv, seed: int):
+    def __init__(self, env, seed: int):
         self.env = env
         space = env.single_observation_space
-        self.centre, self.half = rl_obs_scale(env.robot, env.obs_mode)
+        self.centre, self.half = rl_obs_scale(env.unwrapped.robot, env.unwrapped.obs_mode)
         low = ((space.low - self.centre) / self.half).astype(np.float32)
         high = ((space.high - self.centre) / self.half).astype(np.float32)
         obs_space = type(space)(low, high, dtype=np.float32)
@@ -81,6 +85,7 @@ class SB3VecEnv(vec_env.VecEnv):
         self._seed, self.pending = seed, None
         self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
         self.episodes: list[tuple[float, int]] = []
+        self.commands = self.replaced = 0  # actions sent, and those the safety layer replaced
         self._t0 = time.perf_counter()
 
     def _norm(self, obs):
@@ -97,6 +102,8 @@ class SB3VecEnv(vec_env.VecEnv):
 
     def step_wait(self):
         obs, rew, term, trunc, info = self.env.step(self.pending)
+        self.commands += self.num_envs
+        self.replaced += int(np.sum(info.get("safety_replaced", 0)))
         done = term | trunc
         self._ret += rew
         self._len += 1
@@ -134,7 +141,7 @@ def make_env(s: RLSettings) -> SB3VecEnv:
     env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode, random_start=True,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
                               randomize=s.randomize)  # fmt: skip
-    return SB3VecEnv(env, s.seed)
+    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety), s.seed)
 
 
 def make_model(s: RLSettings, env: SB3VecEnv):
@@ -189,6 +196,7 @@ class Trainer:
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
             env.episodes = [tuple(e) for e in state.get("episodes", [])]
+            env.commands, env.replaced = state.get("commands", 0), state.get("replaced", 0)
             return model, env
         return make_model(self.settings, env), env
 
@@ -196,7 +204,8 @@ class Trainer:
         eps = self.env.episodes[-4 * self.settings.envs :]
         ret = float(np.mean([r for r, _ in eps])) if eps else float("nan")
         self.curve.append({"steps": steps, "wall_s": round(self.wall(), 2), "episodes": len(self.env.episodes),
-                           "mean_return_m": ret, "m_per_60s": ret / self.settings.episode_s * 60})  # fmt: skip
+                           "mean_return_m": ret, "m_per_60s": ret / self.settings.episode_s * 60,
+                           "safety_replaced": self.env.replaced / max(self.env.commands, 1)})  # fmt: skip
 
     def wall(self) -> float:
         return self.wall_before + time.perf_counter() - self._t0
@@ -207,7 +216,8 @@ class Trainer:
         tmp.replace(self.out / "checkpoint.zip")
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
                                                   "wall_s": self.wall(), "curve": self.curve,
-                                                  "episodes": self.env.episodes})  # fmt: skip
+                                                  "episodes": self.env.episodes, "commands": self.env.commands,
+                                                  "replaced": self.env.replaced})  # fmt: skip
 
     def run(self, progress: bool = True) -> dict:
         self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
@@ -232,8 +242,9 @@ class Trainer:
         self.model.save(str(tmp))
         tmp.replace(self.out / "policy.zip")
         s = self.settings
-        write_json(self.out / "policy.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.robot.name,
-                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise})  # fmt: skip
+        write_json(self.out / "policy.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
+                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
+                                              "trained_behind_safety": s.safety})  # fmt: skip
         _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots")
         summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
                    "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
