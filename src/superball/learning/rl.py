@@ -267,7 +267,7 @@ def _write_curve(curve: list[dict], out: Path, title: str) -> None:
     ax.plot([r["steps"] for r in curve], [r["m_per_60s"] for r in curve], marker="o", label="mean episode return")
     for y, name in ((25.3, "MDGPS full (thesis)"), (24.1, "MDGPS limited (thesis)")):
         ax.axhline(y, ls="--", lw=1, color="gray")
-        ax.text(0, y, f" {name}", va="bottom", fontsize=8, color="gray")
+        ax.text(0.01, y, name, va="bottom", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
     ax.set(xlabel="environment steps (0.1 s each)", ylabel="forward progress [m per 60 s]",
            title=f"Learning curve: {title}")  # fmt: skip
     ax.legend(loc="lower right")
