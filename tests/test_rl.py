@@ -10,7 +10,7 @@ from superball.control import make_controller
 from superball.control.policies import normalized_targets, rest_limits
 from superball.envs import SuperballRollEnv
 from superball.errors import UserError
-from superball.learning.rl import RLSettings, Trainer, make_env
+from superball.learning.rl import RLSettings, Trainer, make_env, make_model
 from superball.model import builtin
 
 
@@ -29,6 +29,33 @@ def test_sb3_adapter_resets_same_step_and_reports_episodes():
         obs, rew, done, infos = env.step_wait()
     assert done.all() and all("terminal_observation" in i and i["episode"]["l"] == 5 for i in infos)
     assert all(i["TimeLimit.truncated"] for i in infos) and len(env.episodes) == 3
+
+
+def _stochastic_return(model, env, seed: int) -> float:
+    """Mean episode return [m] of the policy's sampled actions from fixed starts and a fixed sampling seed."""
+    import torch
+
+    env.next_seed = seed
+    torch.manual_seed(0)
+    obs, total = env.reset(), 0.0
+    for _ in range(env.env.unwrapped.max_episode_steps):
+        action, _ = model.predict(obs, deterministic=False)
+        env.step_async(action)
+        obs, rew, _, _ = env.step_wait()
+        total += float(rew.mean())
+    return total
+
+
+@pytest.mark.slow
+def test_short_ppo_training_raises_the_mean_return_on_fixed_seeds():
+    # the fastest thing to learn: keep the cables below the safe tension (the penalty is most of the return)
+    s = RLSettings(algo="ppo", envs=8, episode_s=5.0, steps=16_384, noise=0.0, tension_penalty=0.0005, seed=3)
+    env = make_env(s)
+    model = make_model(s, env)
+    before = np.mean([_stochastic_return(model, env, 1000 + 8 * k) for k in range(2)])
+    model.learn(s.steps)
+    after = np.mean([_stochastic_return(model, env, 1000 + 8 * k) for k in range(2)])
+    assert after > before + 0.05, (before, after)  # m per 5 s episode; measured -1.66 -> -1.51
 
 
 @pytest.mark.slow

@@ -82,7 +82,7 @@ class SB3VecEnv(vec_env.VecEnv):
         high = ((space.high - self.centre) / self.half).astype(np.float32)
         obs_space = type(space)(low, high, dtype=np.float32)
         super().__init__(env.num_envs, obs_space, env.single_action_space)
-        self._seed, self.pending = seed, None
+        self.next_seed, self.pending = seed, None
         self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
         self.episodes: list[tuple[float, int]] = []
         self.commands = self.replaced = 0  # actions sent, and those the safety layer replaced
@@ -92,8 +92,8 @@ class SB3VecEnv(vec_env.VecEnv):
         return ((obs - self.centre) / self.half).astype(np.float32)
 
     def reset(self):
-        obs, _ = self.env.reset(seed=self._seed)
-        self._seed += self.num_envs  # the next full reset draws new episodes
+        obs, _ = self.env.reset(seed=self.next_seed)
+        self.next_seed += self.num_envs  # the next full reset draws new episodes
         self._ret[:], self._len[:] = 0.0, 0
         return self._norm(obs)
 
