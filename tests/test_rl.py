@@ -116,3 +116,27 @@ def test_training_behind_the_safety_layer_counts_the_replaced_commands(v1, tmp_p
     assert summary["steps"] == 64 and 0.0 < curve[-1]["safety_replaced"] <= 1.0  # a fresh policy is often unsafe
     meta = json.loads((tmp_path / "run" / "policy.json").read_text())
     assert meta["trained_behind_safety"] == s.safety
+
+
+@pytest.mark.slow
+def test_a_killed_run_saves_its_policy_and_checkpoint(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "superball.cli.main", "rl", "train", "--steps", "1000000", "--envs", "2",
+           "--episode", "2", "--checkpoint-every", "1000000", "--out", str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "config.json").exists() and time.time() < deadline:  # written once training starts
+        time.sleep(0.2)
+    time.sleep(3)
+    proc.send_signal(signal.SIGTERM)
+    stdout, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    state = json.loads((out / "checkpoint.json").read_text())
+    assert summary["interrupted"] and 0 < summary["steps"] == state["steps"] < 1_000_000
+    assert (out / "policy.zip").stat().st_size > 0

@@ -7,7 +7,7 @@ The batched environment (:class:`superball.envs.SuperballRollVecEnv`) is adapted
 normalised to about [-1, 1] with fixed scales (:func:`~superball.control.policies.rl_obs_scale`), so a
 policy needs no running statistics and runs as the ``rl:FILE`` controller.
 
-A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
+Ctrl-C or a SIGTERM stops a run with its checkpoint and policy saved. A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
 curve so far), ``curve.csv`` / ``curve.png`` (learning curve), ``policy.zip`` + ``policy.json`` (the
 deployable policy) and ``summary.json``.
 """
@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -227,6 +229,9 @@ class Trainer:
         bar = tqdm(total=self.settings.steps, initial=self.steps_done, desc=f"rl {self.settings.algo}", unit="step",
                    disable=not progress, leave=False)  # fmt: skip
         interrupted = False
+        # a kill (SIGTERM: a scheduler, `kill`) stops the run as Ctrl-C does: checkpoint and policy saved
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _interrupt) if main else None
         try:
             if left > 0:
                 self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
@@ -234,6 +239,8 @@ class Trainer:
             interrupted = True
         finally:
             bar.close()
+            if main:
+                signal.signal(signal.SIGTERM, previous)
         steps = int(self.model.num_timesteps)
         if not self.curve or self.curve[-1]["steps"] != steps:
             self.record(steps)
@@ -251,6 +258,10 @@ class Trainer:
                    "policy": str(self.out / "policy.zip")}  # fmt: skip
         write_json(self.out / "summary.json", summary, indent=2)
         return summary
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def _jsonable(s: RLSettings) -> dict:
