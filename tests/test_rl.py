@@ -81,6 +81,28 @@ def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tm
     assert main(argv) == 0
     cell = json.loads((table / "table61.json").read_text())["table"]["normal"]["rl"]
     assert cell["trials"] == 1 and np.isfinite(cell["mean_m"]) and cell["thesis_m"] is None
+    ev = tmp_path / "eval"
+    assert main(["rl", "eval", str(out / "policy.zip"), "--trials", "2", "--duration", "1.5", "--video",
+                 "--out", str(ev)]) == 0  # fmt: skip
+    import imageio.v2 as imageio
+
+    with imageio.get_reader(str(ev / "video.mp4")) as video:  # the first trial, one frame per 0.1 s step
+        assert video.count_frames() == 15 and video.get_data(0).shape == (480, 640, 3)
+    assert len(json.loads((ev / "eval.json").read_text())["trials"]) == 2 and not list(ev.glob("*.tmp*"))
+
+
+def test_gsde_exploration_trains_and_its_policy_runs_deterministically(tmp_path):
+    s = RLSettings(envs=2, steps=32, episode_s=1.0, checkpoint_every=32, exploration="gsde", seed=2)
+    model = make_model(s, make_env(s))
+    assert model.use_sde and model.sde_sample_freq == 4
+    Trainer(s, tmp_path / "run").run(progress=False)
+    ctl = make_controller(f"rl:{tmp_path / 'run' / 'policy.zip'}", builtin("superball-v1"))
+    from superball.physics.mujoco_sim import Simulator
+
+    state = Simulator(builtin("superball-v1")).reset(seed=0)
+    assert np.array_equal(ctl(0.0, state), ctl(0.0, state))  # the deployed policy is the mean, no noise
+    with pytest.raises(UserError, match="exploration = 'ou'"):
+        make_model(RLSettings(exploration="ou"), make_env(s))
 
 
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):

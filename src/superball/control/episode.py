@@ -7,6 +7,7 @@ returns an :class:`EpisodeResult`; :func:`ring_starts` gives the resets of Table
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,11 +43,12 @@ class EpisodeResult:
 
 
 def run_controller(sim: Simulator, controller: Controller, duration: float, reset: dict | None = None,
-                   exact_peak: bool = True) -> EpisodeResult:  # fmt: skip
+                   exact_peak: bool = True, on_step: Callable[[], None] | None = None) -> EpisodeResult:  # fmt: skip
     """Run ``controller`` closed loop for ``duration`` [s] from ``sim.reset(**reset)``.
 
     The controller is reset first (its own seed). With ``exact_peak`` the peak tension is taken over
-    every physics substep, otherwise at the control rate.
+    every physics substep, otherwise at the control rate. ``on_step`` (e.g. a video frame grab) is
+    called after every control step.
     """
     controller = as_controller(controller)
     controller.reset()
@@ -62,6 +64,8 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
             state = sim.state()
             peak = max(peak, float(state.cable_tension.max()))
             path.append(state.com)
+            if on_step is not None:
+                on_step()
             if state.bottom_face != faces[-1]:
                 faces.append(state.bottom_face)
     except SimulationUnstable as e:

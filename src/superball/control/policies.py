@@ -20,6 +20,7 @@ from superball.control.episode import ring_starts, run_controller
 from superball.control.safety import SafeController, safe_wrapper
 from superball.errors import UserError
 from superball.extras import require
+from superball.io.video import VideoWriter
 from superball.model import get_robot
 from superball.model.structure import Tensegrity
 from superball.physics.mjcf import World
@@ -200,10 +201,12 @@ def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
 
 def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain: str = "flat", gravity: float = 1.0,
                     noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
-                    kind: str | None = None) -> dict:  # fmt: skip
+                    kind: str | None = None, video: str | Path | None = None) -> dict:  # fmt: skip
     """Distances [m] of ``trials`` runs of ``duration`` [s] from the ring faces in turn (Table 6.1's protocol) of an
     MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``), told apart by
-    ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped)."""
+    ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped).
+    With ``video`` (an ``.mp4`` path) the first trial is also rendered offscreen at the control rate (written
+    whole or not at all)."""
     robot = get_robot(robot_name)
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
     out = []
@@ -212,7 +215,10 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
     for k, reset in enumerate(ring_starts(sim, trials, seed)):
         policy = load(path, robot, noise=noise, seed=seed + k, safety=safety)
         ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
-        r = run_controller(sim, ctrl, duration, reset)
+        if video is not None and k == 0:
+            r = _filmed(sim, ctrl, duration, reset, Path(video))
+        else:
+            r = run_controller(sim, ctrl, duration, reset)
         layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
         replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
         shift = layer.moved_l1 / max(layer.replaced, 1) if layer else 0.0
@@ -225,6 +231,19 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
         "std_m": float(d.std()),
         "mean_m_per_min": float(d.mean() / duration * 60),
     }
+
+
+def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):
+    """:func:`run_controller` with every control step rendered into ``path`` (via a temporary file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    writer = VideoWriter(tmp, sim, fps=int(round(1 / sim.control_dt)))
+    try:
+        r = run_controller(sim, ctrl, duration, reset, on_step=writer.capture)
+    finally:
+        writer.close()
+    tmp.replace(path)
+    return r
 
 
 #: Stable-Baselines3 algorithms of ``superball rl train`` (``policy.json``'s ``algo``).

@@ -37,6 +37,21 @@ def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = 
     return field(default=default, metadata=meta)
 
 
+def robot_opt(default: str = "superball-v1", help: str = "built-in robot or YAML file"):
+    """The ``--robot`` option: a built-in name or a robot YAML file."""
+    return opt(default, f"{help} (default: {default})")
+
+
+def out_opt(default: str, help: str = "run folder"):
+    """The ``--out`` option: the folder a command writes."""
+    return opt(default, f"{help} (default: {default})", metavar="DIR")
+
+
+def seed_opt(default: int = 0, help: str = "random seed"):
+    """The ``--seed`` option: a seed >= 0 (the same seed gives the same result)."""
+    return opt(default, f"{help} (default: {default})", minimum=0)
+
+
 def option_name(f) -> str:
     """The command-line name of a config field."""
     return f.metadata.get("flag") or ("--" + f.name.replace("_", "-"))
@@ -197,10 +212,10 @@ class SimConfig(WorldOptions, QuietOption):
         "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll on a robot with a ring actuation pattern, else hold)",
     )
     duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0, maximum=1e6)
-    seed: int = opt(0, "seed for random reset choices (default: 0)", minimum=0)
+    seed: int = seed_opt(0, "seed for random reset choices")
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
     yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed) (default: 0)", metavar="DEG")
-    out: str = opt("runs/sim", "run folder (default: runs/sim)", metavar="DIR")
+    out: str = out_opt("runs/sim")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
     safety: str | None = opt(
         None,
@@ -224,7 +239,7 @@ class LandingXvalConfig(DropOptions):
     contact_timeconst: float = opt(
         0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)", above=0
     )
-    out: str = opt("runs/landing-xval", "run folder (default: runs/landing-xval)", metavar="DIR")
+    out: str = out_opt("runs/landing-xval")
     el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)", above=0)
     quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
@@ -233,7 +248,7 @@ class LandingXvalConfig(DropOptions):
 class LandingDropConfig(DropOptions):
     """``superball landing drop``."""
 
-    out: str = opt("runs/landing-drop", "run folder (default: runs/landing-drop)", metavar="DIR")
+    out: str = out_opt("runs/landing-drop")
     orientation: str = opt(
         "35,45",
         "DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or quat:w,x,y,z (default: 35,45)",
@@ -245,7 +260,7 @@ class LandingDropConfig(DropOptions):
 class LandingRodsConfig(DropOptions, QuietOption):
     """``superball landing rods``."""
 
-    out: str = opt("runs/landing-rods", "run folder (default: runs/landing-rods)", metavar="DIR")
+    out: str = out_opt("runs/landing-rods")
     orientation: str = opt("35,45", "as for `landing drop` (default: 35,45)")
     min: float = opt(1.0, "shortest rod [m] (default: 1.0)", above=0)
     max: float = opt(4.0, "longest rod [m] (default: 4.0)", above=0)
@@ -258,18 +273,18 @@ class LandingOrientationsConfig(DropOptions, ParallelOptions, QuietOption):
     """``superball landing orientations``."""
 
     rod_length: float = opt(4.0, "probe rod length [m] (default: 4)", above=0)
-    out: str = opt("runs/landing-orientations", "run folder (default: runs/landing-orientations)", metavar="DIR")
+    out: str = out_opt("runs/landing-orientations")
     count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)", minimum=1)
-    seed: int = opt(0, "sampling seed (default: 0)", minimum=0)
+    seed: int = seed_opt(0, "sampling seed")
 
 
 @dataclass(frozen=True)
 class FacesTrainConfig(QuietOption):
     """``superball faces train``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/faces", "run folder (default: runs/faces)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt()
+    out: str = out_opt("runs/faces")
+    seed: int = seed_opt()
     samples: int = opt(20, "poses per face (default: 20)", minimum=1)
     k: int = opt(3, "neighbours (default: 3)", minimum=1)
     motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)", minimum=0)
@@ -281,9 +296,9 @@ class FacesTrainConfig(QuietOption):
 class FacesEvalConfig(QuietOption):
     """``superball faces eval``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/faces-eval", "run folder (default: runs/faces-eval)", metavar="DIR")
-    seed: int = opt(7, "random seed of the test poses (default: 7)", minimum=0)
+    robot: str = robot_opt()
+    out: str = out_opt("runs/faces-eval")
+    seed: int = seed_opt(7, "random seed of the test poses")
     model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
     terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
     samples: int = opt(10, "poses per face (default: 10)", minimum=1)
@@ -298,9 +313,9 @@ class FacesEvalConfig(QuietOption):
 class StepwiseConfig(QuietOption):
     """``superball stepwise``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/stepwise", "run folder (default: runs/stepwise)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt()
+    out: str = out_opt("runs/stepwise")
+    seed: int = seed_opt()
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
@@ -313,9 +328,9 @@ class StepwiseConfig(QuietOption):
 class RollingConfig(QuietOption):
     """``superball rolling``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/rolling", "run folder (default: runs/rolling)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt()
+    out: str = out_opt("runs/rolling")
+    seed: int = seed_opt()
     configs: str | None = opt(
         None,
         "rolling configuration file to run, or with --search to start the search from (default: the packaged v1 data; the search starts from the stepwise configurations)",
@@ -347,9 +362,9 @@ class RollingConfig(QuietOption):
 class SteerConfig(QuietOption):
     """``superball steer``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/steer", "run folder (default: runs/steer)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt()
+    out: str = out_opt("runs/steer")
+    seed: int = seed_opt()
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
@@ -361,9 +376,9 @@ class SteerConfig(QuietOption):
 class CraterStudyConfig(ParallelOptions, QuietOption):
     """``superball crater``."""
 
-    robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
-    out: str = opt("runs/crater", "run folder (default: runs/crater)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt("superball-v2")
+    out: str = out_opt("runs/crater")
+    seed: int = seed_opt()
     radius: float = opt(5.0, "crater rim radius [m] (default: 5)", above=0)
     depth: float = opt(0.5, "crater depth [m] (default: 0.5)", above=0)
     wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)", above=0, maximum=80)
@@ -381,9 +396,9 @@ class CraterStudyConfig(ParallelOptions, QuietOption):
 class CoevolveConfig(ParallelOptions, QuietOption):
     """``superball coevolve``."""
 
-    robot: str = opt("superball-v2", "built-in robot or YAML file (default: superball-v2)")
-    out: str = opt("runs/coevolve", "run folder (default: runs/coevolve)", metavar="DIR")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    robot: str = robot_opt("superball-v2")
+    out: str = out_opt("runs/coevolve")
+    seed: int = seed_opt()
     n_sub: int = opt(5, "sub-intervals per period (default: 5)", minimum=1)
     period: float = opt(4.0, "signal period [s] (default: 4)", above=0)
     population: int = opt(10, "agents per actuator (default: 10)", minimum=1)
@@ -402,7 +417,7 @@ class CoevolveConfig(ParallelOptions, QuietOption):
 class Table61Config(ParallelOptions, QuietOption):
     """``superball table61``."""
 
-    out: str = opt("runs/table61", "run folder (default: runs/table61)", metavar="DIR")
+    out: str = out_opt("runs/table61")
     controllers: str | None = opt(
         None,
         "comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, mdgps_limited_6, mdgps_limited_1, open_loop_mean, rl (ours: a Stable-Baselines3 policy) (default: stepwise, rolling and every column given a policy)",
@@ -431,12 +446,12 @@ class Table61Config(ParallelOptions, QuietOption):
 class SafetyBuildConfig(ParallelOptions, QuietOption):
     """``superball safety build``."""
 
-    robot: str = opt("superball-v1", "built-in robot or YAML file (default: superball-v1)")
-    out: str = opt("runs/safety", "database folder (default: runs/safety)", metavar="DIR")
+    robot: str = robot_opt()
+    out: str = out_opt("runs/safety", "database folder")
     rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)", minimum=1)
     chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
     limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)", above=0)
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
 
 
 @dataclass(frozen=True)
@@ -466,7 +481,7 @@ class SafetyBenchConfig(IndexOptions):
     """``superball safety bench``."""
 
     queries: int = opt(1000, "test queries (default: 1000)", minimum=1)
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
     out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
     policy_queries: str | None = opt(
         None, "also time the commands recorded by superball safety queries (default: none)", metavar="NPY"
@@ -482,7 +497,7 @@ class SafetyQueriesConfig(Checked):
     """``superball safety queries``."""
 
     policy: str = opt(None, "policy files (superball mdgps train)", positional=True)
-    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    robot: str = robot_opt()
     database: str = opt("runs/safety", "database folder, for its tension limit (default: runs/safety)")
     trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)", minimum=1)
     duration: float = opt(60.0, "seconds per trial [s] (default: 60)", above=0, maximum=1e6)
@@ -491,7 +506,7 @@ class SafetyQueriesConfig(Checked):
         "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
         minimum=0,
     )
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
     out: str = opt("runs/safety", "run folder: writes DIR/policy_queries.npy", metavar="DIR")
 
 
@@ -499,7 +514,7 @@ class SafetyQueriesConfig(Checked):
 class RecordingConfig(QuietOption):
     """``superball record``."""
 
-    robot: str = opt("superball-v1", "built-in robot or robot YAML file (default: superball-v1)")
+    robot: str = robot_opt()
     scenario: str = opt(
         "global",
         "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field (default: global)",
@@ -511,7 +526,7 @@ class RecordingConfig(QuietOption):
         above=0,
         maximum=1e6,
     )
-    seed: int = opt(0, "noise, packet losses and starts (default: 0)", minimum=0)
+    seed: int = seed_opt(0, "noise, packet losses and starts")
     hardware_seed: int = opt(
         0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)", minimum=0
     )
@@ -593,8 +608,8 @@ class EstimateConfig(QuietOption):
 class EstimationStudyConfig(QuietOption):
     """``superball estimation-study``."""
 
-    out: str = opt("runs/estimation", "run folder (default: runs/estimation)", metavar="DIR")
-    seed: int = opt(0, "seed of the three recordings (default: 0)", minimum=0)
+    out: str = out_opt("runs/estimation")
+    seed: int = seed_opt(0, "seed of the three recordings")
     calibration_duration: float = opt(
         200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0, maximum=1e6
     )
@@ -610,7 +625,7 @@ class EstimationStudyConfig(QuietOption):
 class MdgpsTrainConfig(QuietOption):
     """``superball mdgps train``."""
 
-    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    robot: str = robot_opt()
     obs: str = opt(
         "limited",
         "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles (default: limited)",
@@ -694,8 +709,8 @@ class MdgpsTrainConfig(QuietOption):
     )
     epochs: int = opt(30, "MLP training epochs per iteration (default: 30)", minimum=1)
     max_env_steps: int = opt(600000, "environment-step budget (default: 600000)", minimum=1)
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
-    out: str = opt("runs/mdgps", "run folder (default: runs/mdgps)", metavar="DIR")
+    seed: int = seed_opt()
+    out: str = out_opt("runs/mdgps")
     resume: bool = opt(False, "continue the run in --out from its last iteration")
 
 
@@ -704,7 +719,7 @@ class MdgpsEvalConfig(Checked):
     """``superball mdgps eval``."""
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
-    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    robot: str = robot_opt()
     duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
     trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)", minimum=1)
     terrain: str = opt("flat", "terrain spec (default: flat)")
@@ -715,7 +730,7 @@ class MdgpsEvalConfig(Checked):
         minimum=0,
     )
     open_loop: bool = opt(False, "replay the policy's actions of each trial open loop")
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
     safety: str | None = opt(
         None,
         "safety database (superball safety build): run the policy behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
@@ -809,7 +824,7 @@ class MdgpsRealityGapConfig(QuietOption):
         metavar="DIR",
     )
     workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
-    out: str = opt("runs/reality-gap", "run folder (default: runs/reality-gap)", metavar="DIR")
+    out: str = out_opt("runs/reality-gap")
 
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k", minimum=0)
 
@@ -826,7 +841,7 @@ class RlTrainConfig(QuietOption):
     )
     steps: int = opt(200_000, "environment steps in all, 0.1 s each (default: 200000)", minimum=1, maximum=10**9)
     envs: int = opt(16, "robots simulated together in one mujoco.batch (default: 16)", minimum=1, maximum=4096)
-    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    robot: str = robot_opt()
     terrain: str = opt("flat", "terrain spec (default: flat)")
     noise: float = opt(
         0.1,
@@ -839,12 +854,18 @@ class RlTrainConfig(QuietOption):
     )
     episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
     checkpoint_every: int = opt(20_000, "environment steps between checkpoints (default: 20000)", minimum=1)
+    exploration: str = opt(
+        "gaussian",
+        "action noise while training: gaussian = independent on every step; gsde = state-dependent, its weights "
+        "redrawn every 4 steps (0.4 s), slow enough for the 0.2 m/s motors to follow (default: gaussian)",
+        choices=("gaussian", "gsde"),
+    )
     safety: str | None = opt(
         None,
         "safety database (superball safety build): train behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action; ray:DIR: by the command scaled towards nominal until safe (default: none)",
         metavar="DIR",
     )
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
     out: str = opt(
         "runs/rl", "run folder; an existing run of the same settings resumes (default: runs/rl)", metavar="DIR"
     )
@@ -855,7 +876,7 @@ class RlEvalConfig(Checked):
     """``superball rl eval``."""
 
     policy: str = opt(None, "policy.zip from superball rl train", positional=True)
-    robot: str = opt("superball-v1", "robot (default: superball-v1)")
+    robot: str = robot_opt()
     duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
     trials: int = opt(6, "trials, starting on the ring faces in turn (default: 6)", minimum=1)
     terrain: str = opt("flat", "terrain spec (default: flat)")
@@ -865,10 +886,11 @@ class RlEvalConfig(Checked):
         minimum=0,
         below=1,
     )
-    seed: int = opt(0, "random seed (default: 0)", minimum=0)
+    seed: int = seed_opt()
     safety: str | None = opt(
         None,
         "safety database (superball safety build): run the policy behind the safety layer (default: none)",
         metavar="DIR",
     )
-    out: str | None = opt(None, "write DIR/eval.json (default: next to the policy)", metavar="DIR")
+    video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
+    out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")

@@ -14,7 +14,8 @@ from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
 def cmd_train(args) -> int:
     s = RLSettings(algo=args.algo, obs_mode=args.obs, steps=args.steps, envs=args.envs, seed=args.seed,
                    noise=args.noise, tension_penalty=args.tension_penalty, episode_s=args.episode, robot=args.robot,
-                   terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety)  # fmt: skip
+                   terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
+                   exploration=args.exploration)  # fmt: skip
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
     print(f"{args.algo.upper()} ({args.obs}): {r['steps']} environment steps, {r['episodes']} episodes, "
@@ -30,9 +31,10 @@ def cmd_train(args) -> int:
 
 def cmd_eval(args) -> int:
     t0 = time.perf_counter()
-    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, 1.0, args.noise,
-                          False, args.seed, args.safety, kind="rl")  # fmt: skip
     folder = Path(args.out) if args.out else Path(args.policy).parent
+    video = folder / "video.mp4" if args.video else None
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, 1.0, args.noise,
+                          False, args.seed, args.safety, kind="rl", video=video)  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "eval.json", res, indent=2)
     peak = max(t["peak_tension_N"] for t in res["trials"])
@@ -40,4 +42,6 @@ def cmd_eval(args) -> int:
           f"per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over {args.trials} trials; peak tension "
           f"{peak:.0f} N; {time.perf_counter() - t0:.0f} s (thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited "
           f"{MDGPS_LIMITED_M:.1f} m/min) -> {folder / 'eval.json'}")  # fmt: skip
+    if video is not None:
+        print(f"  video of trial 1: {video}")
     return 0

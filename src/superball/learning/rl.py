@@ -36,6 +36,8 @@ sb3 = require("stable_baselines3", "rl")
 vec_env = require("stable_baselines3.common.vec_env", "rl")
 callbacks = require("stable_baselines3.common.callbacks", "rl")
 
+EXPLORATION = ("gaussian", "gsde")
+
 
 @dataclass(frozen=True)
 class RLSettings:
@@ -51,6 +53,10 @@ class RLSettings:
         safety: a safety-layer spec (``DIR`` or ``ray:DIR``, :func:`superball.control.safety.parse_safety`):
             training behind the layer (:class:`superball.envs.SafeActions`), as the thesis trained MDGPS.
         checkpoint_every: environment steps between checkpoints.
+        exploration: ``gaussian`` (independent noise on every action) or ``gsde`` (generalized state-dependent
+            exploration, Raffin et al. 2022: noise a function of the state, its weights redrawn every 4 steps,
+            so a perturbation persists long enough for the rate-limited motors, 0.2 m/s over a 0.4 m
+            stroke, to follow it).
     """
 
     algo: str = "ppo"
@@ -66,6 +72,7 @@ class RLSettings:
     randomize: dict | None = None
     safety: str | None = None
     checkpoint_every: int = 20_000
+    exploration: str = "gaussian"
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -148,16 +155,21 @@ def make_env(s: RLSettings) -> SB3VecEnv:
 
 def make_model(s: RLSettings, env: SB3VecEnv):
     """A fresh learner with the hyper-parameters of SB3's locomotion defaults, scaled to ``s.envs``."""
+    if s.exploration not in EXPLORATION:
+        raise UserError(f"exploration = {s.exploration!r}: allowed {', '.join(EXPLORATION)}")
+    sde = {"use_sde": True, "sde_sample_freq": 4} if s.exploration == "gsde" else {}
     if s.algo == "ppo":
+        log_std = -2.0 if sde else -0.5  # gSDE: the scale of the noise weights (the RL Zoo's value)
         n_steps = max(8, min(2048 // s.envs, -(-s.steps // s.envs)))  # a short run: one rollout of its steps
         return sb3.PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(256, n_steps * s.envs), n_epochs=10,
                        learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0,
-                       policy_kwargs={"net_arch": [128, 128], "log_std_init": -0.5}, seed=s.seed, device="cpu",
-                       verbose=0)  # fmt: skip
+                       policy_kwargs={"net_arch": [128, 128], "log_std_init": log_std}, seed=s.seed, device="cpu",
+                       verbose=0, **sde)  # fmt: skip
     if s.algo == "sac":
         return sb3.SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.99,
                        learning_starts=2_000, train_freq=1, gradient_steps=max(1, s.envs // 8),
-                       policy_kwargs={"net_arch": [256, 256]}, seed=s.seed, device="cpu", verbose=0)  # fmt: skip
+                       policy_kwargs={"net_arch": [256, 256], **({"log_std_init": -3.0} if sde else {})},
+                       seed=s.seed, device="cpu", verbose=0, **sde)  # fmt: skip
     raise UserError(f"algo = {s.algo!r}: allowed {', '.join(RL_ALGOS)}")
 
 
