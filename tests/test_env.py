@@ -53,6 +53,20 @@ def test_reward_is_forward_progress():
     assert total > 1.0
 
 
+def test_ring_starts_and_the_distance_reward_sums_to_the_distance_from_the_start():
+    env = SuperballRollEnv(obs_mode="full", ring_start=True, reward="distance")
+    faces = {env.reset(seed=s)[1]["bottom_face"] for s in range(6)}
+    assert faces <= set(env.robot.meta["ring"]) and len(faces) > 2  # drawn among the ring faces
+    from superball.control.flop import FlopSequence
+
+    env = SuperballRollEnv(obs_mode="full", reward="distance")  # the default face, from which the flop rolls
+    env.reset(seed=3)
+    ctl, start, total = FlopSequence(env.sim.robot), env.sim.com()[:2], 0.0
+    for _ in range(80):
+        total += env.step(ctl(env.sim.time))[1]
+    assert total == pytest.approx(np.linalg.norm(env.sim.com()[:2] - start), abs=1e-9) and total > 1.0
+
+
 def test_v1_actions_in_unit_box_map_onto_the_rest_length_range():
 
     env = gym.make("superball.envs:" + ENV_ID_V1).unwrapped

@@ -13,9 +13,10 @@ ALL = {"mass_scale": (0.8, 1.2), "stiffness_scale": (0.9, 1.1), "cap_friction": 
        "gravity_scale": (0.9, 1.1), "terrain_seed": (0, 100)}  # fmt: skip
 
 
-@pytest.mark.parametrize("obs_mode", ["full", "limited"])
-def test_vector_env_equals_sync_vector_env_bit_for_bit_through_autoreset(obs_mode):
-    kw = dict(obs_mode=obs_mode, input_noise=0.1, dropout=0.05, tension_penalty=0.01, max_episode_steps=12)
+@pytest.mark.parametrize("obs_mode, starts", [("full", {}), ("limited", {}),
+                                              ("full", {"ring_start": True, "reward": "distance"})])  # fmt: skip
+def test_vector_env_equals_sync_vector_env_bit_for_bit_through_autoreset(obs_mode, starts):
+    kw = dict(obs_mode=obs_mode, input_noise=0.1, dropout=0.05, tension_penalty=0.01, max_episode_steps=12, **starts)
     vec = gym.make_vec("superball.envs:" + ENV_ID_V1, num_envs=3, **kw)
     assert isinstance(vec, SuperballRollVecEnv)
     sync = gym.vector.SyncVectorEnv([lambda: gym.make("superball.envs:" + ENV_ID_V1, **kw) for _ in range(3)])
@@ -68,6 +69,10 @@ def test_vector_env_refuses_bad_settings():
         SuperballRollVecEnv(2, randomize={"mass": (0.9, 1.1)})
     with pytest.raises(UserError, match="low <= high"):
         SuperballRollVecEnv(2, randomize={"mass_scale": (1.2, 0.8)})
+    with pytest.raises(UserError, match="choose one"):
+        SuperballRollVecEnv(2, random_start=True, ring_start=True)
+    with pytest.raises(UserError, match="reward = 'speed'"):
+        SuperballRollVecEnv(2, reward="speed")
     with pytest.raises(UserError, match="has no seed"):
         SuperballRollVecEnv(2, randomize={"terrain_seed": (0, 9)})
     env = SuperballRollVecEnv(2)

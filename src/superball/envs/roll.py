@@ -13,7 +13,8 @@ order, within the stroke; ``"normalized"`` (v1): one value in [-1, 1] per motor,
 its rest-length range (-1 = fully retracted, +1 = fully paid out; :meth:`SuperballRollEnv.targets`
 and :meth:`SuperballRollEnv.action` convert), so a fresh policy's mean action 0 is mid-stroke.
 Reward: forward progress, the displacement of the centre of mass along ``heading`` during the
-step [m], minus ``tension_penalty`` [m/N] times the largest tension above the motors' safe tension
+step [m] (``reward="distance"``: the growth of its horizontal distance from the episode's start [m],
+whatever the direction, the measure of Table 6.1), minus ``tension_penalty`` [m/N] times the largest tension above the motors' safe tension
 over the step's physics substeps [N]. An episode ends (``terminated``) only if the simulation becomes
 unstable; the time limit (default 60 s = 600 steps) truncates it (Gymnasium 1.x semantics).
 Observation noise and drop-out (``input_noise``, ``dropout``) come from
@@ -39,16 +40,42 @@ from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe
 
 ACTION_MODES = ("raw", "normalized")
+REWARDS = ("heading", "distance")
 
 
-def check_settings(obs_mode: str, action_mode: str, tension_penalty: float) -> None:
-    """Refuse an unknown observation or action mode or a negative or non-finite tension penalty."""
+def check_settings(obs_mode: str, action_mode: str, tension_penalty: float, random_start: bool = False,
+                   ring_start: bool = False, reward: str = "heading") -> None:
+    """Refuse an unknown observation, action or reward mode, a negative or non-finite tension penalty, or both
+    start modes."""
+    if reward not in REWARDS:
+        raise UserError(f"reward = {reward!r}: allowed {REWARDS}")
+    if random_start and ring_start:
+        raise UserError("random_start and ring_start: choose one")
     if obs_mode not in OBS_MODES:
         raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
     if action_mode not in ACTION_MODES:
         raise UserError(f"action_mode = {action_mode!r}: allowed {ACTION_MODES}")
     if not (tension_penalty >= 0 and np.isfinite(tension_penalty)):
         raise UserError(f"tension_penalty = {tension_penalty!r}: must be a finite number >= 0 [m/N]")
+
+
+def start_options(robot: Tensegrity, rng: np.random.Generator, random_start: bool, ring_start: bool) -> dict:
+    """The face and yaw of a reset: ``random_start``: a random stable face and a random yaw; ``ring_start``:
+    one of the robot's ring faces drawn from ``rng``, heading 0 (Table 6.1's starts; the default face for a
+    robot without a ring); neither: the robot's default face, heading 0."""
+    if ring_start:
+        ring = list(robot.meta.get("ring") or [None])
+        return {"face": ring[int(rng.integers(len(ring)))], "yaw": 0.0}
+    return {"face": "random", "yaw": "random"} if random_start else {}
+
+
+def progress(reward: str, heading: np.ndarray, start, before, after) -> float:
+    """The progress term of the reward [m] for centre-of-mass ground positions (2,) [m]: ``heading``: the
+    displacement ``after - before`` along ``heading``; ``distance``: the growth of the distance from ``start``
+    (the episode's first position), whatever the direction, Table 6.1's measure."""
+    if reward == "distance":
+        return float(np.linalg.norm(after - start) - np.linalg.norm(before - start))
+    return float(after @ heading - before @ heading)
 
 
 class SuperballRollEnv(gym.Env):
@@ -63,10 +90,14 @@ class SuperballRollEnv(gym.Env):
             :func:`~superball.physics.mjcf.stable_physics_dt`, 10 ms for v1).
         control_dt: control period [s] (default 0.1).
         random_start: start on a random equilateral face with a random yaw at each reset.
+        ring_start: start on one of the robot's ring faces, drawn at each reset, heading 0 (Table 6.1's
+            starts; :func:`start_options`).
         action_mode: ``"raw"`` rest lengths [m] or ``"normalized"`` [-1, 1] (see the module docstring).
         input_noise / dropout: observation noise (share of each reading's range) and drop-out
             probability, both in [0, 1) (default 0).
         tension_penalty: reward penalty per newton above the safe tension [m/N] (default 0).
+        reward: the progress term, ``"heading"`` (along ``heading``, the default) or ``"distance"`` (growth of
+            the distance from the episode's start; :func:`progress`).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -75,13 +106,14 @@ class SuperballRollEnv(gym.Env):
                  heading=(1.0, 0.0), world: World | None = None, variant: Variant | None = None,
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "raw", input_noise: float = 0.0, dropout: float = 0.0,
-                 tension_penalty: float = 0.0):  # fmt: skip
-        check_settings(obs_mode, action_mode, tension_penalty)
+                 tension_penalty: float = 0.0, ring_start: bool = False, reward: str = "heading"):  # fmt: skip
+        check_settings(obs_mode, action_mode, tension_penalty, random_start, ring_start, reward)
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
         world = world or World(physics_dt=stable_physics_dt(robot, control_dt))
         self.sim = Simulator(robot, terrain, world, variant, control_dt)
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode
+        self.ring_start, self.reward = bool(ring_start), reward
         h = np.asarray(heading, float)
         self.heading = h / np.linalg.norm(h)
         self.action_mode, self.tension_penalty = action_mode, float(tension_penalty)
@@ -136,18 +168,17 @@ class SuperballRollEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         kwargs = dict(options or {})
-        if self.random_start:
-            kwargs.setdefault("face", "random")
-            kwargs.setdefault("yaw", "random")
+        for key, value in start_options(self.sim.robot, self.np_random, self.random_start, self.ring_start).items():
+            kwargs.setdefault(key, value)
         kwargs.setdefault("seed", int(self.np_random.integers(2**31)))
         if self.noise is not None:
             self.noise.reset(int(self.np_random.integers(2**31)))
         state = self.sim.reset(**kwargs)
-        self._state = state
+        self._state, self._start = state, state.com[:2].copy()
         return self.observation(state), {"bottom_face": state.bottom_face}
 
     def step(self, action):
-        before = self._state.com[:2] @ self.heading
+        before = self._state.com[:2]
         over_before = self.sim.limits.substeps_over
         try:
             if self.action_mode == "raw" and not self.tension_penalty:
@@ -159,7 +190,7 @@ class SuperballRollEnv(gym.Env):
         except SimulationUnstable as e:
             return self.observation(self._state), 0.0, True, False, {"unstable": str(e)}
         self._state = state
-        reward = float(state.com[:2] @ self.heading - before)
+        reward = progress(self.reward, self.heading, self._start, before, state.com[:2])
         excess = 0.0
         if self.tension_penalty and len(self._safe):
             excess = max(0.0, peak - float(self._safe.min()))

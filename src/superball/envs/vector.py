@@ -22,7 +22,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from superball.control.policies import normalized_targets
-from superball.envs.roll import check_settings
+from superball.envs.roll import check_settings, progress, start_options
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -92,12 +92,12 @@ class SuperballRollVecEnv(VectorEnv):
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "normalized", input_noise: float = 0.0, dropout: float = 0.0,
                  tension_penalty: float = 0.0, max_episode_steps: int = 600, randomize: dict | None = None,
-                 nthread: int | None = None):  # fmt: skip
+                 nthread: int | None = None, ring_start: bool = False, reward: str = "heading"):  # fmt: skip
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise UserError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if not (isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1):
             raise UserError(f"max_episode_steps = {max_episode_steps!r}: must be an integer >= 1")
-        check_settings(obs_mode, action_mode, tension_penalty)
+        check_settings(obs_mode, action_mode, tension_penalty, random_start, ring_start, reward)
         self.num_envs, self.max_episode_steps = int(num_envs), int(max_episode_steps)
         self.robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
         self.terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
@@ -107,6 +107,7 @@ class SuperballRollVecEnv(VectorEnv):
         if "terrain_seed" in self.randomize and not hasattr(self.terrain, "seed"):
             raise UserError(f"randomize['terrain_seed']: the terrain {self.terrain.name} has no seed (use rocky)")
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode
+        self.ring_start, self.reward = bool(ring_start), reward
         h = np.asarray(heading, float)
         self.heading = h / np.linalg.norm(h)
         self.action_mode, self.tension_penalty = action_mode, float(tension_penalty)
@@ -134,6 +135,7 @@ class SuperballRollVecEnv(VectorEnv):
         self._clean = np.zeros((self.num_envs, low.size), np.float32)  # noise-free observations
         self._obs = np.zeros((self.num_envs, low.size), np.float32)
         self._com = np.zeros((self.num_envs, 3))
+        self._start = np.zeros((self.num_envs, 2))  # ground position at the episode's start [m]
         self._steps = np.zeros(self.num_envs, int)
         self._autoreset = np.zeros(self.num_envs, bool)
         self._cameras: dict[int, Camera] = {}
@@ -161,7 +163,7 @@ class SuperballRollVecEnv(VectorEnv):
         robot, terrain, world, variant = self._parts(self.params[i])
         return dict(robot=robot, terrain=terrain, world=world, variant=variant, control_dt=self.control_dt,
                     obs_mode=self.obs_mode, heading=tuple(self.heading), random_start=self.random_start,
-                    action_mode=self.action_mode, tension_penalty=self.tension_penalty,
+                    ring_start=self.ring_start, reward=self.reward, action_mode=self.action_mode, tension_penalty=self.tension_penalty,
                     input_noise=self.noises[0].noise if self.noises else 0.0,
                     dropout=self.noises[0].dropout if self.noises else 0.0)  # fmt: skip
 
@@ -180,15 +182,15 @@ class SuperballRollVecEnv(VectorEnv):
             self._draw_params(i)
         rng, sim = self._rngs[i], self.batch.sims[i]
         kwargs = dict(options or {})
-        if self.random_start:
-            kwargs.setdefault("face", "random")
-            kwargs.setdefault("yaw", "random")
+        for key, value in start_options(sim.robot, rng, self.random_start, self.ring_start).items():
+            kwargs.setdefault(key, value)
         kwargs.setdefault("seed", int(rng.integers(2**31)))
         if self.noises is not None:
             self.noises[i].reset(int(rng.integers(2**31)))
         state = sim.reset(**kwargs)
         self.batch.load(i)
         self._com[i] = state.com
+        self._start[i] = state.com[:2]
         self._clean[i] = observe(sim.robot, state, self.obs_mode, self._bounds)
         self._obs[i] = self._noisy(i, self._clean[i])
         self._steps[i] = 0
@@ -252,7 +254,7 @@ class SuperballRollVecEnv(VectorEnv):
                     term[i], unstable[i] = True, period.unstable[k]
                     self._obs[i] = self._noisy(i, self._clean[i])
                 else:
-                    r = float(com[k, :2] @ self.heading - self._com[i, :2] @ self.heading)
+                    r = progress(self.reward, self.heading, self._start[i], self._com[i, :2], com[k, :2])
                     peak[i], over[i] = period.peak_tension[k], period.substeps_over[k]
                     if self.tension_penalty and np.isfinite(self._safe_min):
                         excess[i] = max(0.0, peak[i] - self._safe_min)

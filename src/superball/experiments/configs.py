@@ -860,6 +860,18 @@ class RlTrainConfig(QuietOption):
         "redrawn every 4 steps (0.4 s), slow enough for the 0.2 m/s motors to follow (default: gaussian)",
         choices=("gaussian", "gsde"),
     )
+    starts: str = opt(
+        "random",
+        "episode starts: random = a random stable face and heading; ring = a random ring face, heading 0 "
+        "(Table 6.1's starts) (default: random)",
+        choices=("random", "ring"),
+    )
+    reward: str = opt(
+        "heading",
+        "progress term of the reward: heading = displacement along +x [m]; distance = growth of the distance "
+        "from the episode's start [m], any direction, Table 6.1's measure (default: heading)",
+        choices=("heading", "distance"),
+    )
     safety: str | None = opt(
         None,
         "safety database (superball safety build): train behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action; ray:DIR: by the command scaled towards nominal until safe (default: none)",

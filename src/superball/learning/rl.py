@@ -37,6 +37,7 @@ vec_env = require("stable_baselines3.common.vec_env", "rl")
 callbacks = require("stable_baselines3.common.callbacks", "rl")
 
 EXPLORATION = ("gaussian", "gsde")
+STARTS = ("random", "ring")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,10 @@ class RLSettings:
             exploration, Raffin et al. 2022: noise a function of the state, its weights redrawn every 4 steps,
             so a perturbation persists long enough for the rate-limited motors, 0.2 m/s over a 0.4 m
             stroke, to follow it).
+        starts: ``random`` (a random stable face and heading at every reset) or ``ring`` (a random ring face,
+            heading 0: Table 6.1's starts, from which MDGPS's local policies start).
+        reward: the progress term, ``heading`` (along +x) or ``distance`` (growth of the distance from the
+            episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
     """
 
     algo: str = "ppo"
@@ -73,6 +78,8 @@ class RLSettings:
     safety: str | None = None
     checkpoint_every: int = 20_000
     exploration: str = "gaussian"
+    starts: str = "random"
+    reward: str = "heading"
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -147,7 +154,10 @@ class SB3VecEnv(vec_env.VecEnv):
 
 def make_env(s: RLSettings) -> SB3VecEnv:
     steps = int(round(s.episode_s / 0.1))
-    env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode, random_start=True,
+    if s.starts not in STARTS:
+        raise UserError(f"starts = {s.starts!r}: allowed {', '.join(STARTS)}")
+    env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
+                              random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
                               randomize=s.randomize)  # fmt: skip
     return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety), s.seed)
