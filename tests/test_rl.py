@@ -66,8 +66,10 @@ def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tm
     assert main(argv) == 0
     first = json.loads((out / "summary.json").read_text())
     assert first["steps"] == 256 and (out / "curve.png").stat().st_size > 0
-    assert main([*argv[:3], "512", *argv[4:]]) == 2  # other settings in the same folder: refused
-    assert "other settings" in capsys.readouterr().err
+    assert main([*argv[:-3], "--noise", "0.2", *argv[-3:]]) == 2  # other settings in the same folder: refused
+    assert "other settings is there (noise differ)" in capsys.readouterr().err
+    assert main([*argv[:3], "384", *argv[4:]]) == 0  # more steps: the run goes on from its checkpoint
+    assert json.loads((out / "summary.json").read_text())["steps"] == 512  # in whole PPO rollouts of 4 x 64 steps
     ctl = make_controller(f"rl:{out / 'policy.zip'}", builtin("superball-v1"))
     from superball.physics.mujoco_sim import Simulator
 

@@ -879,7 +879,7 @@ class RlTrainConfig(QuietOption):
     )
     seed: int = seed_opt()
     out: str = opt(
-        "runs/rl", "run folder; an existing run of the same settings resumes (default: runs/rl)", metavar="DIR"
+        "runs/rl", "run folder; an existing run of the same settings resumes, --steps may be raised to extend it (default: runs/rl)", metavar="DIR"
     )
 
 

@@ -38,6 +38,8 @@ callbacks = require("stable_baselines3.common.callbacks", "rl")
 
 EXPLORATION = ("gaussian", "gsde")
 STARTS = ("random", "ring")
+#: Settings that may change when a run resumes.
+RESUMABLE = ("steps", "checkpoint_every")
 
 
 @dataclass(frozen=True)
@@ -215,8 +217,13 @@ class Trainer:
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
-            if state.get("settings") != _jsonable(self.settings):
-                raise UserError(f"{self.out}: a checkpoint of other settings is there; use another --out")
+            saved, now = dict(state.get("settings") or {}), _jsonable(self.settings)
+            for key in RESUMABLE:  # a run may be extended (more steps) or checkpointed more or less often
+                saved.pop(key, None), now.pop(key, None)
+            if saved != now:
+                diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+                raise UserError(f"{self.out}: a checkpoint of other settings is there ({', '.join(diff)} differ); "
+                                "use another --out")  # fmt: skip
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
             env.episodes = [tuple(e) for e in state.get("episodes", [])]
