@@ -105,6 +105,19 @@ def test_gsde_exploration_trains_and_its_policy_runs_deterministically(tmp_path)
     assert np.array_equal(ctl(0.0, state), ctl(0.0, state))  # the deployed policy is the mean, no noise
     with pytest.raises(UserError, match="exploration = 'ou'"):
         make_model(RLSettings(exploration="ou"), make_env(s))
+    # --init: a new run starts from these weights; a policy of another kind is refused by name
+    from superball.learning.rl import start_from
+
+    init = str(tmp_path / "run" / "policy.zip")
+    again = RLSettings(envs=2, steps=32, episode_s=1.0, exploration="gsde", seed=5, init=init)
+    fresh = make_model(again, make_env(again))
+    start_from(fresh, again, builtin("superball-v1"))
+    want = ctl.model.policy.state_dict()
+    assert all(np.array_equal(v.numpy(), want[k].numpy()) for k, v in fresh.policy.state_dict().items())
+    with pytest.raises(UserError, match="other exploration"):
+        start_from(make_model(s, make_env(s)), RLSettings(envs=2, init=init), builtin("superball-v1"))
+    with pytest.raises(UserError, match="its obs_mode is 'full'"):
+        start_from(None, RLSettings(envs=2, obs_mode="limited", init=init), builtin("superball-v1"))
 
 
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):

@@ -872,6 +872,12 @@ class RlTrainConfig(QuietOption):
         "from the episode's start [m], any direction, Table 6.1's measure (default: heading)",
         choices=("heading", "distance"),
     )
+    init: str | None = opt(
+        None,
+        "policy.zip of an earlier rl train run (same --algo, --obs and --exploration) to start from, e.g. to go "
+        "on behind the safety layer (default: none, from scratch)",
+        metavar="FILE",
+    )
     safety: str | None = opt(
         None,
         "safety database (superball safety build): train behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action; ray:DIR: by the command scaled towards nominal until safe (default: none)",

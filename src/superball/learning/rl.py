@@ -64,6 +64,8 @@ class RLSettings:
             heading 0: Table 6.1's starts, from which MDGPS's local policies start).
         reward: the progress term, ``heading`` (along +x) or ``distance`` (growth of the distance from the
             episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
+        init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
+            the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
     """
 
     algo: str = "ppo"
@@ -82,6 +84,7 @@ class RLSettings:
     exploration: str = "gaussian"
     starts: str = "random"
     reward: str = "heading"
+    init: str | None = None
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -185,6 +188,24 @@ def make_model(s: RLSettings, env: SB3VecEnv):
     raise UserError(f"algo = {s.algo!r}: allowed {', '.join(RL_ALGOS)}")
 
 
+def start_from(model, s: RLSettings, robot) -> None:
+    """Load the weights of the policy ``s.init`` into a fresh ``model`` (its optimiser state too), after
+    checking that it is a policy of the same algorithm, observation mode and exploration for ``robot``."""
+    from superball.control.policies import RLPolicyController
+
+    source = RLPolicyController(s.init, robot)  # checks the files, the robot and the observation size
+    info = source.info
+    for key, want in (("algo", s.algo), ("obs_mode", s.obs_mode)):
+        if info.get(key) != want:
+            raise UserError(f"--init {s.init}: its {key} is {info.get(key)!r}, this run's {want!r}")
+    if bool(getattr(source.model, "use_sde", False)) != (s.exploration == "gsde"):
+        raise UserError(f"--init {s.init}: trained with other exploration than {s.exploration!r}")
+    try:
+        model.set_parameters(source.model.get_parameters(), exact_match=True, device="cpu")
+    except (ValueError, RuntimeError, KeyError) as e:
+        raise UserError(f"--init {s.init}: its network does not fit this run's ({type(e).__name__}: {e})") from None
+
+
 class _Progress(callbacks.BaseCallback):
     """Learning-curve rows, checkpoints every ``every`` steps, a progress bar."""
 
@@ -229,7 +250,10 @@ class Trainer:
             env.episodes = [tuple(e) for e in state.get("episodes", [])]
             env.commands, env.replaced = state.get("commands", 0), state.get("replaced", 0)
             return model, env
-        return make_model(self.settings, env), env
+        model = make_model(self.settings, env)
+        if self.settings.init is not None:
+            start_from(model, self.settings, env.env.unwrapped.robot)
+        return model, env
 
     def record(self, steps: int) -> None:
         eps = self.env.episodes[-4 * self.settings.envs :]
@@ -280,7 +304,7 @@ class Trainer:
         s = self.settings
         write_json(self.out / "policy.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
                                               "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
-                                              "trained_behind_safety": s.safety})  # fmt: skip
+                                              "trained_behind_safety": s.safety, "init": s.init})  # fmt: skip
         _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots")
         summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
                    "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
