@@ -117,11 +117,13 @@ def test_safety_wrappers_pass_safe_actions_bit_for_bit_and_make_the_others_safe(
     rng = np.random.default_rng(2)
     a = np.vstack([np.zeros(12), rng.uniform(-1, 1, (2, 12))]).astype(np.float32)  # mid-stroke, then two random
     a[1] = -1.0  # every motor fully retracted: far beyond the safe tension
-    safe, replaced = vec.safety(a)
+    safe, replaced, shift = vec.safety(a)
     model = vec.safety.layer.model
     assert model.is_safe(model.nominal - vec.unwrapped.targets(safe)).all()
-    assert replaced[1] and np.array_equal(safe[~replaced], a[~replaced])
-    s1, r1 = single.safety(a[1:2])
+    assert replaced[1] and np.array_equal(safe[~replaced], a[~replaced]) and np.all(shift[~replaced] == 0)
+    want = np.abs(vec.unwrapped.targets(safe) - vec.unwrapped.targets(a)).sum(axis=1)
+    assert np.allclose(shift, want, atol=1e-6) and shift[1] > 0.1  # L1 between commanded and safe rest lengths [m]
+    s1, r1, _ = single.safety(a[1:2])
     assert np.array_equal(s1[0], safe[1]) and r1[0]
     vec.reset(seed=0)
     raw = SuperballRollVecEnv(3)
@@ -130,3 +132,8 @@ def test_safety_wrappers_pass_safe_actions_bit_for_bit_and_make_the_others_safe(
     for x, y in zip(out_safe[:4], out_raw[:4]):
         assert np.array_equal(x, y)
     assert out_safe[4]["safety_replaced"].tolist() == replaced.tolist()
+    paying = SafeActions(SuperballRollVecEnv(3), f"ray:{tmp_path / 'db'}", shift_penalty=0.5)
+    paying.reset(seed=0)
+    assert np.array_equal(paying.step(a)[1], out_raw[1] - 0.5 * shift)  # the reward pays for the intervention
+    with pytest.raises(UserError, match="shift_penalty = -1"):
+        SafeAction(SuperballRollEnv(action_mode="normalized"), f"ray:{tmp_path / 'db'}", shift_penalty=-1)

@@ -5,7 +5,10 @@ once its static cable tensions are below the layer's limit (else the layer's rep
 one. Both take a database spec of :func:`superball.control.safety.parse_safety` (``DIR``: the nearest safe
 database action; ``ray:DIR``: the command scaled towards nominal until safe). A safe action passes
 unchanged (bit for bit); a replaced one becomes the action of its safe rest lengths. ``info`` gets
-``safety_replaced`` (per step; per robot for the batched env).
+``safety_replaced`` and ``safety_shift_m``, the L1 distance between the commanded and the safe rest
+lengths [m] (per step; per robot for the batched env). With ``shift_penalty`` [m of reward per m of
+shift] the reward pays for the layer's intervention, so a policy learns to command safe configurations
+instead of leaning on the layer (a replaced command varies little with the policy's output).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from gymnasium.vector import VectorWrapper
 
 from superball.control.policies import normalized_action
 from superball.control.safety import safe_wrapper
+from superball.errors import UserError
 
 
 class _Layer:
@@ -25,42 +29,53 @@ class _Layer:
         self.env, self.layer = env, safe_wrapper(None, env.robot, database)
         self.raw = env.action_mode == "raw"
 
-    def __call__(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(safe actions, replaced mask) of a batch of actions (n, n_motors)."""
+    def __call__(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(safe actions, replaced mask, L1 shift of the rest lengths [m]) of a batch of actions (n, n_motors)."""
         a = np.asarray(actions)
         targets = self.env.targets(a)
         model = self.layer.model
         ok = model.is_safe(np.clip(model.nominal - targets, model.lo, model.hi))
+        shift = np.zeros(len(a))
         if ok.all():
-            return a, ~ok
+            return a, ~ok, shift
         out = np.array(a, copy=True)
         safe = self.layer.safe_batch(targets[~ok])
+        shift[~ok] = np.abs(safe - targets[~ok]).sum(axis=1)
         out[~ok] = safe.astype(out.dtype) if self.raw else normalized_action(safe, self.env.rest_limits)
-        return out, ~ok
+        return out, ~ok, shift
+
+
+def _check_penalty(shift_penalty: float) -> float:
+    if not (np.isfinite(shift_penalty) and shift_penalty >= 0):
+        raise UserError(f"shift_penalty = {shift_penalty!r}: must be a finite number >= 0 [m/m]")
+    return float(shift_penalty)
 
 
 class SafeAction(gym.Wrapper):
-    """A single Roll environment behind the safety layer of ``database``."""
+    """A single Roll environment behind the safety layer of ``database`` (``shift_penalty``: see the module)."""
 
-    def __init__(self, env: gym.Env, database):
+    def __init__(self, env: gym.Env, database, shift_penalty: float = 0.0):
         super().__init__(env)
-        self.safety = _Layer(env.unwrapped, database)
+        self.safety, self.shift_penalty = _Layer(env.unwrapped, database), _check_penalty(shift_penalty)
 
     def step(self, action):
-        safe, replaced = self.safety(np.asarray(action)[None])
+        safe, replaced, shift = self.safety(np.asarray(action)[None])
         obs, reward, terminated, truncated, info = self.env.step(safe[0])
-        return obs, reward, terminated, truncated, {**info, "safety_replaced": bool(replaced[0])}
+        info = {**info, "safety_replaced": bool(replaced[0]), "safety_shift_m": float(shift[0])}
+        return obs, reward - self.shift_penalty * float(shift[0]), terminated, truncated, info
 
 
 class SafeActions(VectorWrapper):
     """The batched Roll environment (:class:`superball.envs.SuperballRollVecEnv`) behind the safety layer."""
 
-    def __init__(self, env, database):
+    def __init__(self, env, database, shift_penalty: float = 0.0):
         super().__init__(env)
-        self.safety = _Layer(env.unwrapped, database)
+        self.safety, self.shift_penalty = _Layer(env.unwrapped, database), _check_penalty(shift_penalty)
 
     def step(self, actions):
-        safe, replaced = self.safety(actions)
+        safe, replaced, shift = self.safety(actions)
         obs, reward, terminated, truncated, info = self.env.step(safe)
-        info = {**info, "safety_replaced": replaced, "_safety_replaced": np.ones_like(replaced)}
-        return obs, reward, terminated, truncated, info
+        every = np.ones_like(replaced)
+        info = {**info, "safety_replaced": replaced, "_safety_replaced": every, "safety_shift_m": shift,
+                "_safety_shift_m": every}  # fmt: skip
+        return obs, reward - self.shift_penalty * shift, terminated, truncated, info

@@ -872,6 +872,13 @@ class RlTrainConfig(QuietOption):
         "from the episode's start [m], any direction, Table 6.1's measure (default: heading)",
         choices=("heading", "distance"),
     )
+    safety_penalty: float = opt(
+        0.0,
+        "with --safety: reward penalty per metre of L1 shift between the commanded and the safe rest lengths "
+        "[m/m], so that the policy learns to command safe configurations (default: 0)",
+        minimum=0,
+        maximum=100,
+    )
     init: str | None = opt(
         None,
         "policy.zip of an earlier rl train run (same --algo, --obs and --exploration) to start from, e.g. to go "

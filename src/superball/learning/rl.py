@@ -64,6 +64,8 @@ class RLSettings:
             heading 0: Table 6.1's starts, from which MDGPS's local policies start).
         reward: the progress term, ``heading`` (along +x) or ``distance`` (growth of the distance from the
             episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
+        safety_penalty: behind the layer, the reward's price of its intervention [m per m of L1 shift between
+            the commanded and the safe rest lengths] (:class:`superball.envs.SafeActions`).
         init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
             the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
     """
@@ -85,6 +87,7 @@ class RLSettings:
     starts: str = "random"
     reward: str = "heading"
     init: str | None = None
+    safety_penalty: float = 0.0
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -165,7 +168,9 @@ def make_env(s: RLSettings) -> SB3VecEnv:
                               random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
                               randomize=s.randomize)  # fmt: skip
-    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety), s.seed)
+    if s.safety_penalty and s.safety is None:
+        raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
+    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty), s.seed)
 
 
 def make_model(s: RLSettings, env: SB3VecEnv):
