@@ -171,3 +171,36 @@ def test_ray_mode_scales_unsafe_commands_towards_nominal_until_safe(v1, tmp_path
     assert ray.replaced == near.replaced > 0 and ray.moved_l1 > 0
     with pytest.raises(ValueError, match="safety mode = 'x'"):
         SafeController(None, model, None, mode="x")
+
+
+def test_reach_mode_cuts_commands_to_one_period_of_motor_travel_which_moves_the_motors_alike(v1, tmp_path):
+    """``reach:DIR``: a command beyond one control period of motor travel is cut to where the rate-limited
+    motors get by the next command; the motors move exactly as under the far command (the cut is not a
+    replacement), and a reachable command that is unsafe is replaced as in ``ray``."""
+    from superball.control.safety import REACH_PERIOD, parse_safety, safe_wrapper
+    from superball.physics.mujoco_sim import Simulator
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    assert parse_safety(f"reach:{tmp_path / 'db'}") == (tmp_path / "db", "reach")
+    lo, hi = Simulator(v1).rest_limits
+    far = np.where(np.arange(12) % 2 == 0, lo, hi)  # the ends of the stroke: full speed on every motor
+    layer = safe_wrapper(lambda t, s: far, v1, f"reach:{tmp_path / 'db'}")
+    sims = [Simulator(v1), Simulator(v1)]
+    states = [sim.reset(seed=0) for sim in sims]
+    step = np.array([c.motor.max_speed for c in v1.motors]) * REACH_PERIOD
+    for _ in range(3):
+        cut = layer(0.0, states[1])
+        moved = np.abs((layer.model.nominal - cut) - states[1].motor_position)
+        assert np.all(moved <= step + 1e-12)  # within one period of travel of where the motors are
+        if layer.replaced:
+            break
+        states = [sims[0].step(far), sims[1].step(cut)]
+        assert np.allclose(states[0].rest_length, states[1].rest_length, atol=1e-12, rtol=0)
+    assert layer.calls == 3 and layer.replaced == 0  # the first periods from rest stay safe
+    unsafe = safe_wrapper(lambda t, s: far, v1, f"reach:{tmp_path / 'db'}")
+    hot = sims[1]
+    for _ in range(12):  # keep pulling until the reachable configuration is statically unsafe
+        state = hot.step(far)
+    out = unsafe(0.0, state)
+    assert layer.model.is_safe((layer.model.nominal - out)[None])[0]
+    assert unsafe.replaced == 1 and unsafe.moved_l1 > 0

@@ -263,13 +263,17 @@ class SafeActionIndex:
         return float(np.mean(da <= de * (1 + 1e-6) + 1e-7))
 
 
-SAFETY_MODES = ("nearest", "ray")
+SAFETY_MODES = ("nearest", "ray", "reach")
+#: Control period [s] that the ``reach`` mode assumes between commands (the simulator's 10 Hz).
+REACH_PERIOD = 0.1
 
 
 def parse_safety(spec) -> tuple[Path, str]:
     """A safety-layer spec: ``DIR`` (a database folder; unsafe commands replaced by the nearest
-    safe database action, the thesis's layer) or ``ray:DIR`` (replaced by the command scaled
-    towards nominal until it is safe, the database only as a fallback). Returns (folder, mode)."""
+    safe database action, the thesis's layer), ``ray:DIR`` (replaced by the command scaled
+    towards nominal until it is safe, the database only as a fallback) or ``reach:DIR`` (each command
+    first cut to what the motors reach in one control period, then checked as ``ray``). Returns
+    (folder, mode)."""
     text = str(spec)
     mode, sep, rest = text.partition(":")
     if sep and mode in SAFETY_MODES:
@@ -288,7 +292,15 @@ class SafeController:
     grid of 1/64 (two batched exact checks of 8 scales each; nominal itself carries only the
     pretension), falling back to the database if no scale is safe. In 12-D a database of any
     practical size is sparse: on the Table 6.1 policies' unsafe commands the nearest of 40 000
-    entries lay a median 0.61 m (L1) away, the ray's safe point 0.04 m."""
+    entries lay a median 0.61 m (L1) away, the ray's safe point 0.04 m.
+
+    ``"reach"`` — each command is first cut to the motor positions the rate-limited motors reach by
+    the next command (each motor within ``max_speed`` x :data:`REACH_PERIOD` of where it is, from the
+    state), which moves the motors exactly as the command would have over that period; that reachable
+    command is then checked and, if unsafe, replaced as in ``"ray"``. So the motors only ever hold a
+    setpoint that is statically safe and one period away, and a far setpoint that the motors would not
+    reach before the next command is not judged as if they would (a policy that commands the ends of
+    the stroke to move at full speed). Without a state (open loop) it is ``"ray"``."""
 
     def __init__(self, controller, model: SafetyModel, index: SafeActionIndex, mode: str = "nearest"):
         if mode not in SAFETY_MODES:
@@ -296,6 +308,7 @@ class SafeController:
         # controller None: a layer that only filters given commands (safe_targets / safe_batch)
         self.controller = None if controller is None else as_controller(controller)
         self.model, self.index, self.mode = model, index, mode
+        self.reach = np.array([c.motor.max_speed for c in model.robot.motors]) * REACH_PERIOD  # [m] per period
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
         self.open_loop = False
@@ -328,7 +341,7 @@ class SafeController:
         if self.model.is_safe(mp)[0]:
             return self.model.nominal - mp
         self.replaced += 1
-        safe = self.ray_safe(mp) if self.mode == "ray" else None
+        safe = self.ray_safe(mp) if self.mode != "nearest" else None
         if safe is None:
             safe = self.index.query(mp)[0][0].astype(float)
         self.moved_l1 += float(np.abs(safe - mp).sum())
@@ -340,12 +353,24 @@ class SafeController:
         behind the layer."""
         mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
         for i in np.flatnonzero(~self.model.is_safe(mp)):
-            safe = self.ray_safe(mp[i]) if self.mode == "ray" else None
+            safe = self.ray_safe(mp[i]) if self.mode != "nearest" else None
             mp[i] = self.index.query(mp[i])[0][0].astype(float) if safe is None else safe
         return self.model.nominal - mp
 
+    def reachable(self, targets: np.ndarray, motor_position: np.ndarray) -> np.ndarray:
+        """Rest-length targets (..., n_motors) [m] cut to what the motors reach in one control period from
+        ``motor_position`` (..., n_motors) [m] (``reach`` mode; other modes: unchanged)."""
+        if self.mode != "reach":
+            return np.asarray(targets, float)
+        now = np.asarray(motor_position, float)
+        mp = np.clip(self.model.nominal - np.asarray(targets, float), now - self.reach, now + self.reach)
+        return self.model.nominal - mp
+
     def __call__(self, t: float, state=None) -> np.ndarray:
-        return self.safe_targets(self.controller(t, state))
+        targets = self.controller(t, state)
+        if state is not None:
+            targets = self.reachable(targets, state.motor_position)
+        return self.safe_targets(targets)
 
 
 _LAYERS = ProcessCache("safety models and indexes")

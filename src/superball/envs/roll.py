@@ -43,8 +43,14 @@ ACTION_MODES = ("raw", "normalized")
 REWARDS = ("heading", "distance")
 
 
-def check_settings(obs_mode: str, action_mode: str, tension_penalty: float, random_start: bool = False,
-                   ring_start: bool = False, reward: str = "heading") -> None:
+def check_settings(
+    obs_mode: str,
+    action_mode: str,
+    tension_penalty: float,
+    random_start: bool = False,
+    ring_start: bool = False,
+    reward: str = "heading",
+) -> None:
     """Refuse an unknown observation, action or reward mode, a negative or non-finite tension penalty, or both
     start modes."""
     if reward not in REWARDS:
@@ -141,6 +147,11 @@ class SuperballRollEnv(gym.Env):
     def rest_limits(self) -> np.ndarray:
         """(2, n_motors) lowest and highest rest length of each motor [m] (the ends of the action range)."""
         return self.sim.rest_limits
+
+    @property
+    def motor_position(self) -> np.ndarray:
+        """Cable reeled in by each motor relative to nominal [m], (n_motors,), now."""
+        return self._state.motor_position
 
     def targets(self, action) -> np.ndarray:
         """Rest-length targets [m], (n_motors,), of an action of this environment's ``action_mode``."""

@@ -30,9 +30,14 @@ class _Layer:
         self.raw = env.action_mode == "raw"
 
     def __call__(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(safe actions, replaced mask, L1 shift of the rest lengths [m]) of a batch of actions (n, n_motors)."""
+        """(safe actions, replaced mask, L1 shift of the rest lengths [m]) of a batch of actions (n, n_motors).
+        In ``reach`` mode the commands are first cut to what the motors reach in one period (not a shift)."""
         a = np.asarray(actions)
         targets = self.env.targets(a)
+        if self.layer.mode == "reach":
+            targets = self.layer.reachable(targets, self.env.motor_position)
+            a = targets.astype(a.dtype) if self.raw else normalized_action(targets, self.env.rest_limits)
+            targets = self.env.targets(a)
         model = self.layer.model
         ok = model.is_safe(np.clip(model.nominal - targets, model.lo, model.hi))
         shift = np.zeros(len(a))

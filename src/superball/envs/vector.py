@@ -219,6 +219,11 @@ class SuperballRollVecEnv(VectorEnv):
             self.batch.set_models()
         return self._obs.copy(), {"bottom_face": faces, "_bottom_face": mask.copy()}
 
+    @property
+    def motor_position(self) -> np.ndarray:
+        """Cable reeled in by each motor relative to nominal [m], (num_envs, n_motors), now."""
+        return self.batch.motor_position()
+
     def targets(self, actions) -> np.ndarray:
         """Rest-length targets [m], (num_envs, n_motors), of a batch of actions."""
         a = np.asarray(actions, float)

@@ -52,6 +52,17 @@ def seed_opt(default: int = 0, help: str = "random seed"):
     return opt(default, f"{help} (default: {default})", minimum=0)
 
 
+def safety_opt(what: str):
+    """The ``--safety`` option: a safety database and the layer's mode (:func:`superball.control.safety.parse_safety`)."""
+    return opt(
+        None,
+        f"safety database (superball safety build): {what}; DIR: unsafe commands replaced by the nearest safe "
+        "database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe; "
+        "reach:DIR: cut to one control period of motor travel, then as ray (default: none)",
+        metavar="DIR",
+    )
+
+
 def option_name(f) -> str:
     """The command-line name of a config field."""
     return f.metadata.get("flag") or ("--" + f.name.replace("_", "-"))
@@ -217,11 +228,7 @@ class SimConfig(WorldOptions, QuietOption):
     yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed) (default: 0)", metavar="DEG")
     out: str = out_opt("runs/sim")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
-    safety: str | None = opt(
-        None,
-        "safety database (superball safety build): only commands with static cable tensions below its limit reach the motors; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
-        metavar="DIR",
-    )
+    safety: str | None = safety_opt("only commands with static cable tensions below its limit reach the motors")
 
 
 @dataclass(frozen=True)
@@ -431,10 +438,8 @@ class Table61Config(ParallelOptions, QuietOption):
     policy_rl: str | None = opt(
         None, "policy.zip of column rl, from superball rl train (default: none)", metavar="FILE"
     )
-    safety: str | None = opt(
-        None,
-        "safety database (superball safety build): the learned columns run behind the safety layer, static cable tensions < its limit; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
-        metavar="DIR",
+    safety: str | None = safety_opt(
+        "the learned columns run behind the safety layer, static cable tensions < its limit"
     )
     conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)", minimum=1)
     trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
@@ -656,10 +661,8 @@ class MdgpsTrainConfig(QuietOption):
         minimum=0,
     )
     eval_trials: int = opt(3, "trials per evaluation (default: 3)", minimum=1)
-    safety: str | None = opt(
-        None,
-        "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; DIR: nearest safe database action, ray:DIR: the command scaled towards nominal until safe; about 5 ms of exact check per step (default: none)",
-        metavar="DIR",
+    safety: str | None = safety_opt(
+        "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; about 5 ms of exact check per step"
     )
     eval_noise: float = opt(
         0.1,
@@ -731,11 +734,7 @@ class MdgpsEvalConfig(Checked):
     )
     open_loop: bool = opt(False, "replay the policy's actions of each trial open loop")
     seed: int = seed_opt()
-    safety: str | None = opt(
-        None,
-        "safety database (superball safety build): run the policy behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
-        metavar="DIR",
-    )
+    safety: str | None = safety_opt("run the policy behind the safety layer")
     out: str | None = opt(
         None,
         "run folder: writes DIR/eval.json and the Fig. 6.11 plot (default: none; the plot goes next to the policy)",
@@ -818,11 +817,7 @@ class MdgpsRealityGapConfig(QuietOption):
     sensor_noise: float = opt(
         _PERTURBED.sensor_noise, "extra input noise, share of the observation range (model 0)", minimum=0
     )
-    safety: str | None = opt(
-        None,
-        "run the policy behind this safety database; DIR: unsafe commands replaced by the nearest safe database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe (default: none)",
-        metavar="DIR",
-    )
+    safety: str | None = safety_opt("run the policy behind this safety database")
     workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     out: str = out_opt("runs/reality-gap")
 
@@ -885,14 +880,12 @@ class RlTrainConfig(QuietOption):
         "on behind the safety layer (default: none, from scratch)",
         metavar="FILE",
     )
-    safety: str | None = opt(
-        None,
-        "safety database (superball safety build): train behind the safety layer; DIR: unsafe commands replaced by the nearest safe database action; ray:DIR: by the command scaled towards nominal until safe (default: none)",
-        metavar="DIR",
-    )
+    safety: str | None = safety_opt("train behind the safety layer")
     seed: int = seed_opt()
     out: str = opt(
-        "runs/rl", "run folder; an existing run of the same settings resumes, --steps may be raised to extend it (default: runs/rl)", metavar="DIR"
+        "runs/rl",
+        "run folder; an existing run of the same settings resumes, --steps may be raised to extend it (default: runs/rl)",
+        metavar="DIR",
     )
 
 
@@ -912,10 +905,6 @@ class RlEvalConfig(Checked):
         below=1,
     )
     seed: int = seed_opt()
-    safety: str | None = opt(
-        None,
-        "safety database (superball safety build): run the policy behind the safety layer (default: none)",
-        metavar="DIR",
-    )
+    safety: str | None = safety_opt("run the policy behind the safety layer")
     video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
     out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")
