@@ -137,3 +137,19 @@ def test_safety_wrappers_pass_safe_actions_bit_for_bit_and_make_the_others_safe(
     assert np.array_equal(paying.step(a)[1], out_raw[1] - 0.5 * shift)  # the reward pays for the intervention
     with pytest.raises(UserError, match="shift_penalty = -1"):
         SafeAction(SuperballRollEnv(action_mode="normalized"), f"ray:{tmp_path / 'db'}", shift_penalty=-1)
+
+
+def test_static_tension_penalty_charges_the_layers_exact_check_of_the_reached_configuration(v1):
+    from superball.control.safety import SafetyModel
+    from superball.envs import StaticTensionPenalty
+
+    plain, charged = SuperballRollVecEnv(2), StaticTensionPenalty(SuperballRollVecEnv(2), penalty=0.01)
+    plain.reset(seed=3), charged.reset(seed=3)
+    model = SafetyModel(v1)
+    a = np.stack([np.ones(12), -np.ones(12)]).astype(np.float32)  # every motor paying out; every one pulling in
+    for _ in range(10):  # 0.2 m of travel: pulled in, the static tension passes the 250 N limit
+        r0, (_, r1, _, _, info) = plain.step(a)[1], charged.step(a)
+        cold = model.max_tension(np.clip(charged.unwrapped.motor_position, model.lo, model.hi))[0]
+        assert np.allclose(info["static_tension"], cold, atol=1e-2)  # warm-started = cold-started solve [N]
+        assert np.allclose(r0 - r1, 0.01 * np.maximum(cold - model.limit, 0.0), atol=1e-4)
+    assert r1[1] < r0[1] and info["static_tension"][1] > model.limit > info["static_tension"][0]

@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium.vector import VectorWrapper
 
 from superball.control.policies import normalized_action
-from superball.control.safety import safe_wrapper
+from superball.control.safety import SafetyModel, safe_wrapper
 from superball.errors import UserError
 
 
@@ -84,3 +84,38 @@ class SafeActions(VectorWrapper):
         info = {**info, "safety_replaced": replaced, "_safety_replaced": every, "safety_shift_m": shift,
                 "_safety_shift_m": every}  # fmt: skip
         return obs, reward - self.shift_penalty * shift, terminated, truncated, info
+
+
+class StaticTensionPenalty(VectorWrapper):
+    """The batched Roll environment with its reward charged for statically unsafe configurations.
+
+    After every step the reward loses ``penalty`` [m/N] times the excess over the layer's limit of the
+    largest static cable tension of the configuration the motors are in: the spring-net equilibrium
+    without gravity or ground of the current motor positions (:class:`superball.control.safety.SafetyModel`,
+    the safety layer's exact check; warm-started from the robot's previous step, so a few Newton
+    iterations). A policy trained with it learns to move through configurations that the safety layer
+    lets through, without the layer's replacements in the loop. ``info["static_tension"]`` [N] per robot.
+
+    Args:
+        env: a :class:`superball.envs.SuperballRollVecEnv` (or a wrapper of it).
+        penalty: reward per newton of excess [m/N], >= 0. limit: tension limit [N] (default: the motors'
+            safe tension, the layer's).
+    """
+
+    def __init__(self, env, penalty: float, limit: float | None = None):
+        super().__init__(env)
+        self.model = SafetyModel(env.unwrapped.robot, limit)
+        self.penalty = _check_penalty(penalty)
+        self._nodes = None  # each robot's last equilibrium, the next solve's start
+
+    def reset(self, **kwargs):
+        self._nodes = None
+        return super().reset(**kwargs)
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        mp = np.clip(self.env.unwrapped.motor_position, self.model.lo, self.model.hi)
+        tension, self._nodes = self.model.max_tension(mp, self._nodes)
+        excess = np.maximum(tension - self.model.limit, 0.0)
+        info = {**info, "static_tension": tension, "_static_tension": np.ones(len(tension), bool)}
+        return obs, reward - self.penalty * excess, terminated, truncated, info

@@ -874,6 +874,14 @@ class RlTrainConfig(QuietOption):
         minimum=0,
         maximum=100,
     )
+    static_penalty: float = opt(
+        0.0,
+        "reward penalty per newton of static tension above the safe limit of the configuration the motors are "
+        "in after each step, the safety layer's exact check [m/N], so that the policy learns configurations "
+        "the layer lets through (default: 0)",
+        minimum=0,
+        maximum=10,
+    )
     init: str | None = opt(
         None,
         "policy.zip of an earlier rl train run (same --algo, --obs and --exploration) to start from, e.g. to go "

@@ -26,7 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.control.policies import RL_ALGOS, rl_obs_scale
-from superball.envs import SafeActions, SuperballRollVecEnv
+from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
@@ -66,6 +66,8 @@ class RLSettings:
             episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
         safety_penalty: behind the layer, the reward's price of its intervention [m per m of L1 shift between
             the commanded and the safe rest lengths] (:class:`superball.envs.SafeActions`).
+        static_penalty: reward penalty per newton of static tension above the layer's limit of the
+            configuration the motors are in after each step [m/N] (:class:`superball.envs.StaticTensionPenalty`).
         init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
             the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
     """
@@ -88,6 +90,7 @@ class RLSettings:
     reward: str = "heading"
     init: str | None = None
     safety_penalty: float = 0.0
+    static_penalty: float = 0.0
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -170,6 +173,8 @@ def make_env(s: RLSettings) -> SB3VecEnv:
                               randomize=s.randomize)  # fmt: skip
     if s.safety_penalty and s.safety is None:
         raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
+    if s.static_penalty:
+        env = StaticTensionPenalty(env, s.static_penalty)
     return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty), s.seed)
 
 
