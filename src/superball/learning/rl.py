@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from superball.control.policies import RL_ALGOS, rl_obs_scale
+from superball.control.policies import RL_ALGOS, RLPolicyController, rl_obs_scale
 from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
@@ -201,8 +201,6 @@ def make_model(s: RLSettings, env: SB3VecEnv):
 def start_from(model, s: RLSettings, robot) -> None:
     """Load the weights of the policy ``s.init`` into a fresh ``model`` (its optimiser state too), after
     checking that it is a policy of the same algorithm, observation mode and exploration for ``robot``."""
-    from superball.control.policies import RLPolicyController
-
     source = RLPolicyController(s.init, robot)  # checks the files, the robot and the observation size
     info = source.info
     for key, want in (("algo", s.algo), ("obs_mode", s.obs_mode)):
