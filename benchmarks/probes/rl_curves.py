@@ -1,0 +1,42 @@
+"""Learning curves of several ``superball rl train`` runs in one figure (the issue-18 note's figure).
+
+    python benchmarks/probes/rl_curves.py OUT.png LABEL=RUN/curve.csv [LABEL=RUN/curve.csv ...] [--offset LABEL=STEPS]
+
+``--offset`` shifts a run that started from another's policy (``--init``) by the steps before it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from superball.io.figures import pyplot
+from superball.learning.rl import read_curve
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("out", help="PNG to write")
+    p.add_argument("runs", nargs="+", help="LABEL=PATH of a curve.csv")
+    p.add_argument("--offset", action="append", default=[], help="LABEL=STEPS: environment steps before the run")
+    a = p.parse_args()
+    offsets = {k: float(v) for k, v in (o.split("=", 1) for o in a.offset)}
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.8), dpi=120)
+    for spec in a.runs:
+        label, path = spec.split("=", 1)
+        rows = read_curve(path)
+        x0 = offsets.get(label, 0.0)
+        ax.plot([(r["steps"] + x0) / 1e6 for r in rows], [r["m_per_60s"] for r in rows], marker=".", label=label)
+    for y, name in ((25.3, "MDGPS full (thesis)"), (24.1, "MDGPS limited (thesis)")):
+        ax.axhline(y, ls="--", lw=1, color="gray")
+        ax.text(0.99, y, name, va="bottom", ha="right", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
+    ax.set(xlabel="environment steps [millions] (0.1 s each)", ylabel="mean training return [m per 60 s]",
+           title="PPO on superball/Roll-v1: training return (sampled actions, penalties in)")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="center right")
+    fig.tight_layout()
+    fig.savefig(a.out)
+
+
+if __name__ == "__main__":
+    main()
