@@ -308,7 +308,7 @@ class SafeController:
         # controller None: a layer that only filters given commands (safe_targets / safe_batch)
         self.controller = None if controller is None else as_controller(controller)
         self.model, self.index, self.mode = model, index, mode
-        self.reach = np.array([c.motor.max_speed for c in model.robot.motors]) * REACH_PERIOD  # [m] per period
+        self.speed = np.array([c.motor.max_speed for c in model.robot.motors])  # [m/s], for ``reach``
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
         self.open_loop = False
@@ -357,13 +357,13 @@ class SafeController:
             mp[i] = self.index.query(mp[i])[0][0].astype(float) if safe is None else safe
         return self.model.nominal - mp
 
-    def reachable(self, targets: np.ndarray, motor_position: np.ndarray) -> np.ndarray:
-        """Rest-length targets (..., n_motors) [m] cut to what the motors reach in one control period from
-        ``motor_position`` (..., n_motors) [m] (``reach`` mode; other modes: unchanged)."""
+    def reachable(self, targets: np.ndarray, motor_position: np.ndarray, period: float = REACH_PERIOD) -> np.ndarray:
+        """Rest-length targets (..., n_motors) [m] cut to what the motors reach in one control period
+        ``period`` [s] from ``motor_position`` (..., n_motors) [m] (``reach`` mode; other modes: unchanged)."""
         if self.mode != "reach":
             return np.asarray(targets, float)
-        now = np.asarray(motor_position, float)
-        mp = np.clip(self.model.nominal - np.asarray(targets, float), now - self.reach, now + self.reach)
+        now, step = np.asarray(motor_position, float), self.speed * period
+        mp = np.clip(self.model.nominal - np.asarray(targets, float), now - step, now + step)
         return self.model.nominal - mp
 
     def __call__(self, t: float, state=None) -> np.ndarray:

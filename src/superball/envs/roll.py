@@ -14,8 +14,8 @@ its rest-length range (-1 = fully retracted, +1 = fully paid out; :meth:`Superba
 and :meth:`SuperballRollEnv.action` convert), so a fresh policy's mean action 0 is mid-stroke.
 Reward: forward progress, the displacement of the centre of mass along ``heading`` during the
 step [m] (``reward="distance"``: the growth of its horizontal distance from the episode's start [m],
-whatever the direction, the measure of Table 6.1), minus ``tension_penalty`` [m/N] times the largest tension above the motors' safe tension
-over the step's physics substeps [N]. An episode ends (``terminated``) only if the simulation becomes
+whatever the direction, the measure of Table 6.1), minus ``tension_penalty`` [m/N] times the largest
+tension above the motors' safe tension over the step's physics substeps [N]. An episode ends (``terminated``) only if the simulation becomes
 unstable; the time limit (default 60 s = 600 steps) truncates it (Gymnasium 1.x semantics).
 Observation noise and drop-out (``input_noise``, ``dropout``) come from
 :class:`superball.sensors.corrupt.ObservationNoise` (noise a share of each reading's range).
@@ -147,6 +147,11 @@ class SuperballRollEnv(gym.Env):
     def rest_limits(self) -> np.ndarray:
         """(2, n_motors) lowest and highest rest length of each motor [m] (the ends of the action range)."""
         return self.sim.rest_limits
+
+    @property
+    def control_dt(self) -> float:
+        """Control period [s]."""
+        return self.sim.control_dt
 
     @property
     def motor_position(self) -> np.ndarray:

@@ -35,7 +35,7 @@ class _Layer:
         a = np.asarray(actions)
         targets = self.env.targets(a)
         if self.layer.mode == "reach":
-            targets = self.layer.reachable(targets, self.env.motor_position)
+            targets = self.layer.reachable(targets, self.env.motor_position, self.env.control_dt)
             a = targets.astype(a.dtype) if self.raw else normalized_action(targets, self.env.rest_limits)
             targets = self.env.targets(a)
         model = self.layer.model

@@ -163,7 +163,8 @@ class SuperballRollVecEnv(VectorEnv):
         robot, terrain, world, variant = self._parts(self.params[i])
         return dict(robot=robot, terrain=terrain, world=world, variant=variant, control_dt=self.control_dt,
                     obs_mode=self.obs_mode, heading=tuple(self.heading), random_start=self.random_start,
-                    ring_start=self.ring_start, reward=self.reward, action_mode=self.action_mode, tension_penalty=self.tension_penalty,
+                    ring_start=self.ring_start, reward=self.reward, action_mode=self.action_mode,
+                    tension_penalty=self.tension_penalty,
                     input_noise=self.noises[0].noise if self.noises else 0.0,
                     dropout=self.noises[0].dropout if self.noises else 0.0)  # fmt: skip
 
