@@ -204,3 +204,59 @@ def test_reach_mode_cuts_commands_to_one_period_of_motor_travel_which_moves_the_
     out = unsafe(0.0, state)
     assert layer.model.is_safe((layer.model.nominal - out)[None])[0]
     assert unsafe.replaced == 1 and unsafe.moved_l1 > 0
+
+
+def test_stop_mode_stops_the_motors_at_the_edge_of_the_safe_set_on_their_way_to_the_command(v1, tmp_path):
+    """``stop:DIR``: commands are cut as in ``reach``; an unsafe one becomes the farthest safe point found by
+    bisection on the way from the motors to it: exactly safe, on that segment, and 1/16 of the way farther
+    is unsafe. Pulling every motor in at full speed, the motors come to rest at the edge of the safe set
+    with the static tension below the limit, never beyond it."""
+    from superball.control.safety import REACH_PERIOD, parse_safety, safe_wrapper
+    from superball.physics.mujoco_sim import Simulator
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    assert parse_safety(f"stop:{tmp_path / 'db'}") == (tmp_path / "db", "stop")
+    lo, _ = Simulator(v1).rest_limits
+    layer = safe_wrapper(lambda t, s: lo, v1, f"stop:{tmp_path / 'db'}")  # every cable fully reeled in
+    model = layer.model
+    sim = Simulator(v1)
+    state = sim.reset(seed=0)
+    step = np.array([c.motor.max_speed for c in v1.motors]) * REACH_PERIOD
+    held = []
+    for _ in range(20):
+        now = state.motor_position.copy()
+        out = model.nominal - layer(0.0, state)
+        assert np.all(np.abs(out - now) <= step + 1e-12) and model.is_safe(out[None])[0]
+        cut = np.clip(model.nominal - lo, now - step, now + step)
+        if not model.is_safe(cut[None])[0]:  # replaced: on the way to the cut command, and the last safe point
+            way = cut - now
+            s = (out - now) @ way / (way @ way)
+            assert np.allclose(out, now + s * way, atol=1e-12) and 0 <= s < 1
+            assert not model.is_safe((now + min(s + 1 / 16, 1.0) * way)[None])[0]
+        held.append(out)
+        state = sim.step(model.nominal - out)
+    assert layer.replaced > 5  # the full pull-in passes the limit within 20 periods
+    assert np.abs(held[-1] - held[-2]).max() < 1e-3  # the motors have come to rest at the edge
+    assert 0.9 * model.limit < model.max_tension(held[-1][None])[0][0] < model.limit
+
+
+def test_warm_started_checks_give_the_cold_checks_answers(v1, tmp_path):
+    """The layer's batched checks start from the previous call's equilibria; the answers are those of
+    checks from the design geometry (a sequence of nearby and far commands, every mode)."""
+    from superball.control.safety import safe_wrapper
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    model = SafetyModel(v1)
+    rng = np.random.default_rng(7)
+    mp = np.cumsum(rng.uniform(-0.03, 0.05, (6, 4, 12)), axis=0).clip(model.lo, model.hi)
+    mp[3] = rng.uniform(model.lo, model.hi, (4, 12))  # a jump: beyond the warm radius
+    for mode in ("nearest", "ray", "stop"):
+        layer = safe_wrapper(None, v1, f"{mode}:{tmp_path / 'db'}" if mode != "nearest" else tmp_path / "db")
+        warm, replaced = None, []
+        for k in range(len(mp)):
+            now = mp[k - 1] if k else np.zeros((4, 12))
+            hot, rep_hot, warm = layer.filter(model.nominal - mp[k], warm, now)
+            cold, rep_cold, _ = layer.filter(model.nominal - mp[k], None, now)
+            assert np.array_equal(rep_hot, rep_cold) and np.allclose(hot, cold, atol=1e-12, rtol=0)
+            replaced.append(rep_cold)
+        assert np.any(replaced) and not np.all(replaced)

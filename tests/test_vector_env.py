@@ -139,6 +139,32 @@ def test_safety_wrappers_pass_safe_actions_bit_for_bit_and_make_the_others_safe(
         SafeAction(SuperballRollEnv(action_mode="normalized"), f"ray:{tmp_path / 'db'}", shift_penalty=-1)
 
 
+def test_the_stop_layer_in_the_batched_env_equals_single_envs_behind_it_bit_for_bit(v1, tmp_path):
+    """``stop:DIR`` behind the batched env (warm-started batched checks of all robots) and behind each single
+    env give the same steps, bit for bit, through a pull-in that the layer stops."""
+    from superball.control.safety import build_database
+    from superball.envs import SafeAction, SafeActions
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    spec = f"stop:{tmp_path / 'db'}"
+    vec = SafeActions(SuperballRollVecEnv(2), spec)
+    singles = [SafeAction(TimeLimit(SuperballRollEnv(**vec.unwrapped.single_kwargs(i)), 600), spec) for i in range(2)]
+    o1, _ = vec.reset(seed=5)
+    o2 = np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(singles)])
+    assert np.array_equal(o1, o2)
+    replaced = 0
+    for _ in range(12):
+        a = np.full((2, 12), -1.0, np.float32)  # every cable reeled in at full speed
+        a[1, ::3] = 1.0
+        r1 = vec.step(a)
+        r2 = [e.step(a[i]) for i, e in enumerate(singles)]
+        for j in range(4):
+            assert np.array_equal(r1[j], np.stack([x[j] for x in r2]))
+        assert r1[4]["safety_replaced"].tolist() == [x[4]["safety_replaced"] for x in r2]
+        replaced += int(r1[4]["safety_replaced"].sum())
+    assert replaced > 0
+
+
 def test_static_tension_penalty_charges_the_layers_exact_check_of_the_reached_configuration(v1):
     from superball.control.safety import SafetyModel
     from superball.envs import StaticTensionPenalty

@@ -20,7 +20,8 @@ from superball.learning.rl import RLSettings, make_env
 def main() -> None:
     db = sys.argv[1]
     cases = {"no layer": {}, "nearest": {"safety": db}, "ray": {"safety": f"ray:{db}"},
-             "reach": {"safety": f"reach:{db}"}, "static penalty": {"static_penalty": 3e-4}}  # fmt: skip
+             "reach": {"safety": f"reach:{db}"}, "stop": {"safety": f"stop:{db}"},
+             "static penalty": {"static_penalty": 3e-4}}  # fmt: skip
     for name, kw in cases.items():
         env = make_env(RLSettings(envs=32, **kw))
         env.reset()

@@ -75,11 +75,19 @@ class SafetyModel:
             )
         return T, X
 
-    def is_safe(self, motor_position: np.ndarray) -> np.ndarray:
-        """Exact check, (B,) bools: within the motor ranges and every static tension below the limit."""
+    def check(self, motor_position: np.ndarray, X0=None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact check of motor positions (B, n_motors) [m]: ((B,) bools, within the motor ranges and every
+        static tension below the limit; the equilibrium node positions (B, n, 3) [m], a later check's start).
+        ``X0``: starting node positions (B, n, 3) [m] (a nearby configuration's equilibrium: a few Newton
+        iterations instead of a solve from the design geometry)."""
         mp = np.atleast_2d(np.asarray(motor_position, float))
         inside = np.all((mp >= self.lo - 1e-12) & (mp <= self.hi + 1e-12), axis=1)
-        return inside & (self.max_tension(np.clip(mp, self.lo, self.hi))[0] < self.limit)
+        T, X = self.max_tension(np.clip(mp, self.lo, self.hi), X0)
+        return inside & (T < self.limit), X
+
+    def is_safe(self, motor_position: np.ndarray) -> np.ndarray:
+        """Exact check, (B,) bools: within the motor ranges and every static tension below the limit."""
+        return self.check(motor_position)[0]
 
 
 def boundary_samples(model: SafetyModel, n: int, seed: int, bisections: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -263,17 +271,23 @@ class SafeActionIndex:
         return float(np.mean(da <= de * (1 + 1e-6) + 1e-7))
 
 
-SAFETY_MODES = ("nearest", "ray", "reach")
-#: Control period [s] that the ``reach`` mode assumes between commands (the simulator's 10 Hz).
+SAFETY_MODES = ("nearest", "ray", "reach", "stop")
+#: A check starts from a previous equilibrium only where no motor moved farther than this [m] since (else
+#: from the design geometry: a far start can take more Newton iterations than the design).
+WARM_RADIUS = 0.05
+#: Bisections of the ``stop`` mode's way to an unsafe command (a resolution of 1/16 of one period's travel).
+STOP_BISECTIONS = 4
+#: Control period [s] that the ``reach`` and ``stop`` modes assume between commands (the simulator's 10 Hz).
 REACH_PERIOD = 0.1
 
 
 def parse_safety(spec) -> tuple[Path, str]:
     """A safety-layer spec: ``DIR`` (a database folder; unsafe commands replaced by the nearest
     safe database action, the thesis's layer), ``ray:DIR`` (replaced by the command scaled
-    towards nominal until it is safe, the database only as a fallback) or ``reach:DIR`` (each command
-    first cut to what the motors reach in one control period, then checked as ``ray``). Returns
-    (folder, mode)."""
+    towards nominal until it is safe, the database only as a fallback), ``reach:DIR`` (each command
+    first cut to what the motors reach in one control period, then checked as ``ray``) or ``stop:DIR``
+    (cut as ``reach``; an unsafe one is replaced by the farthest safe point on the way to it from the
+    motors' positions). Returns (folder, mode)."""
     text = str(spec)
     mode, sep, rest = text.partition(":")
     if sep and mode in SAFETY_MODES:
@@ -289,7 +303,7 @@ class SafeController:
     ``mode``: ``"nearest"`` — an unsafe command is replaced by the nearest (L1) safe database
     action (the thesis's layer: FLANN over ~100 M entries); ``"ray"`` — by the command scaled
     towards the nominal lengths, ``nominal + s (command - nominal)`` with the largest safe ``s`` on a
-    grid of 1/64 (two batched exact checks of 8 scales each; nominal itself carries only the
+    grid of 1/64 (two batched exact checks of 7 scales each; nominal itself carries only the
     pretension), falling back to the database if no scale is safe. In 12-D a database of any
     practical size is sparse: on the Table 6.1 policies' unsafe commands the nearest of 40 000
     entries lay a median 0.61 m (L1) away, the ray's safe point 0.04 m.
@@ -300,7 +314,14 @@ class SafeController:
     command is then checked and, if unsafe, replaced as in ``"ray"``. So the motors only ever hold a
     setpoint that is statically safe and one period away, and a far setpoint that the motors would not
     reach before the next command is not judged as if they would (a policy that commands the ends of
-    the stroke to move at full speed). Without a state (open loop) it is ``"ray"``."""
+    the stroke to move at full speed). Without a state (open loop) it is ``"ray"``.
+
+    ``"stop"`` — cut as ``"reach"``; an unsafe reachable command ``c`` is replaced by the farthest safe
+    point ``p + s (c - p)`` of the way from the motor positions ``p`` to it (``s`` bisected to 1/16),
+    ``p`` itself when none is found: the motors stop at the edge of the safe set instead of
+    heading for the nominal lengths, so the replacement varies smoothly with the command. Where ``p``
+    itself is unsafe (the motors not yet at a safe setpoint) it is ``"reach"``. Without a state it is
+    ``"ray"``."""
 
     def __init__(self, controller, model: SafetyModel, index: SafeActionIndex, mode: str = "nearest"):
         if mode not in SAFETY_MODES:
@@ -308,10 +329,12 @@ class SafeController:
         # controller None: a layer that only filters given commands (safe_targets / safe_batch)
         self.controller = None if controller is None else as_controller(controller)
         self.model, self.index, self.mode = model, index, mode
-        self.speed = np.array([c.motor.max_speed for c in model.robot.motors])  # [m/s], for ``reach``
+        self.speed = np.array([c.motor.max_speed for c in model.robot.motors])  # [m/s], ``reach`` and ``stop``
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
         self.open_loop = False
+        self._nominal_safe = None
+        self._warm = None  # the last check's motor positions and equilibrium
 
     def reset(self, seed: int | None = None) -> None:
         """Reset the wrapped controller and the counters."""
@@ -319,48 +342,113 @@ class SafeController:
             self.controller.reset(seed)
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
+        self._warm = None
 
-    def ray_safe(self, mp: np.ndarray) -> np.ndarray | None:
-        """The largest exactly checked safe ``s mp``, s on a 1/64 grid in [0, 1), for motor positions
-        ``mp`` (n_motors,) [m]; None if not even the nominal lengths (s = 0) are safe."""
-        lo = 0.0
+    def _largest_safe(self, start: np.ndarray, way: np.ndarray, X0=None) -> np.ndarray:
+        """Per row the largest exactly checked safe ``s`` on a 1/64 grid in (0, 1) of ``start + s way``
+        (rows (m, n_motors) [m]; two batched checks of 7 scales per row, started from ``X0`` (m, n, 3) [m]);
+        0 where none is."""
+        m, n = way.shape
+        lo = np.zeros(m)
         for grid in (np.arange(1, 8) / 8, np.arange(1, 8) / 64):
-            s = lo + grid
-            ok = self.model.is_safe(s[:, None] * mp[None])
-            if ok.any():
-                lo = float(s[ok].max())
-        if lo == 0.0 and not self.model.is_safe(np.zeros((1, len(mp))))[0]:
-            return None
-        return lo * mp
+            s = lo[:, None] + grid[None]
+            start_x = None if X0 is None else np.repeat(X0, len(grid), axis=0)
+            cand = start[:, None] + s[..., None] * way[:, None]
+            ok = self.model.check(cand.reshape(-1, n), start_x)[0].reshape(m, len(grid))
+            lo = np.where(ok.any(axis=1), np.where(ok, s, 0.0).max(axis=1), lo)
+        return lo
 
-    def safe_targets(self, targets: np.ndarray) -> np.ndarray:
+    def ray_safe(self, mp: np.ndarray) -> np.ndarray:
+        """The largest exactly checked safe ``s mp``, s on a 1/64 grid in [0, 1), for each row of motor
+        positions ``mp`` (m, n_motors) [m] at once; NaN rows where not even the nominal lengths (s = 0)
+        are safe."""
+        mp = np.atleast_2d(np.asarray(mp, float))
+        lo = self._largest_safe(np.zeros_like(mp), mp)
+        out = lo[:, None] * mp
+        if (lo == 0.0).any() and not self.nominal_safe:
+            out[lo == 0.0] = np.nan
+        return out
+
+    def stop_safe(self, mp: np.ndarray, now: np.ndarray, X0=None) -> np.ndarray:
+        """The farthest safe ``now + s (mp - now)`` found by bisection of ``s`` to 1/16 (four batched exact
+        checks, each started from the last one's equilibria, first from ``X0`` (m, n, 3) [m]), for each row
+        of motor positions ``mp`` and current positions ``now`` (m, n_motors) [m]; NaN rows where no
+        ``s`` > 0 is found safe and ``now`` itself is not."""
+        mp, now = np.atleast_2d(np.asarray(mp, float)), np.atleast_2d(np.asarray(now, float))
+        lo, hi = np.zeros(len(mp)), np.ones(len(mp))
+        X = X0
+        for _ in range(STOP_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            ok, X = self.model.check(now + mid[:, None] * (mp - now), X)
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        out = now + lo[:, None] * (mp - now)
+        held = np.flatnonzero(lo == 0.0)
+        if len(held):
+            ok = self.model.check(now[held], X[held])[0]
+            out[held[~ok]] = np.nan
+        return out
+
+    @property
+    def nominal_safe(self) -> bool:
+        """Whether the nominal lengths (every motor at 0) pass the exact check."""
+        if self._nominal_safe is None:
+            self._nominal_safe = bool(self.model.is_safe(np.zeros((1, self.model.n_motors)))[0])
+        return self._nominal_safe
+
+    def filter(self, targets: np.ndarray, warm=None, motor_position=None) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """Rest-length targets (m, n_motors) [m] -> (the same rows where their static tensions are safe, the
+        replacements of ``mode`` elsewhere; replaced (m,) bools; ``warm`` for the next call). One batched
+        exact check of all rows, then one batched search of the unsafe ones; the counters are not touched.
+
+        ``warm``: (motor positions (m, n_motors) [m], their equilibria (m, n, 3) [m]) of the previous call, the
+        checks' start where no motor moved more than :data:`WARM_RADIUS`. ``motor_position``: the motors'
+        positions (m, n_motors) [m], for ``stop`` (without them ``stop`` is ``ray``). The targets of ``reach``
+        and ``stop`` are expected cut already (:meth:`reachable`)."""
+        mp = np.clip(self.model.nominal - np.atleast_2d(np.asarray(targets, float)), self.model.lo, self.model.hi)
+        X0 = None
+        if warm is not None and warm[0].shape == mp.shape:
+            far = np.abs(mp - warm[0]).max(axis=1) > WARM_RADIUS
+            X0 = np.array(warm[1])
+            X0[far] = self.model.robot.node_positions
+        ok, X = self.model.check(mp, X0)
+        warm = (mp.copy(), X)
+        bad = np.flatnonzero(~ok)
+        if len(bad):
+            safe = np.full((len(bad), mp.shape[1]), np.nan)
+            if self.mode == "stop" and motor_position is not None:
+                now = np.clip(np.atleast_2d(np.asarray(motor_position, float))[bad], self.model.lo, self.model.hi)
+                safe = self.stop_safe(mp[bad], now, X[bad])
+            if self.mode != "nearest":
+                ray = np.isnan(safe[:, 0])
+                if ray.any():
+                    safe[ray] = self.ray_safe(mp[bad[ray]])
+            fall = np.isnan(safe[:, 0])
+            if fall.any():
+                safe[fall] = self.index.query(mp[bad[fall]])[0].astype(float)
+            mp[bad] = safe
+        return self.model.nominal - mp, ~ok, warm
+
+    def safe_targets(self, targets: np.ndarray, motor_position: np.ndarray | None = None) -> np.ndarray:
         """Rest-length targets (n_motors,) [m] -> the same if their static tensions are safe, else the
-        replacement of ``mode``."""
+        replacement of ``mode`` (``motor_position`` (n_motors,) [m]: where the motors are, for ``stop``)."""
         self.calls += 1
-        mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
-        if self.model.is_safe(mp)[0]:
-            return self.model.nominal - mp
-        self.replaced += 1
-        safe = self.ray_safe(mp) if self.mode != "nearest" else None
-        if safe is None:
-            safe = self.index.query(mp)[0][0].astype(float)
-        self.moved_l1 += float(np.abs(safe - mp).sum())
-        return self.model.nominal - safe
+        now = None if motor_position is None else np.asarray(motor_position, float)[None]
+        safe, replaced, self._warm = self.filter(np.asarray(targets, float)[None], self._warm, now)
+        if replaced[0]:
+            self.replaced += 1
+            mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
+            self.moved_l1 += float(np.abs((self.model.nominal - safe[0]) - mp).sum())
+        return safe[0]
 
     def safe_batch(self, targets: np.ndarray) -> np.ndarray:
-        """:meth:`safe_targets` for many rest-length targets (n, n_motors) [m] at once (one batched
-        exact check; the counters are not touched): e.g. the regression targets of a policy trained
-        behind the layer."""
-        mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
-        for i in np.flatnonzero(~self.model.is_safe(mp)):
-            safe = self.ray_safe(mp[i]) if self.mode != "nearest" else None
-            mp[i] = self.index.query(mp[i])[0][0].astype(float) if safe is None else safe
-        return self.model.nominal - mp
+        """:meth:`safe_targets` for many rest-length targets (n, n_motors) [m] at once (the counters are not
+        touched): e.g. the regression targets of a policy trained behind the layer."""
+        return self.filter(targets)[0]
 
     def reachable(self, targets: np.ndarray, motor_position: np.ndarray, period: float = REACH_PERIOD) -> np.ndarray:
         """Rest-length targets (..., n_motors) [m] cut to what the motors reach in one control period
-        ``period`` [s] from ``motor_position`` (..., n_motors) [m] (``reach`` mode; other modes: unchanged)."""
-        if self.mode != "reach":
+        ``period`` [s] from ``motor_position`` (..., n_motors) [m] (``reach`` and ``stop``; other modes: unchanged)."""
+        if self.mode not in ("reach", "stop"):
             return np.asarray(targets, float)
         now, step = np.asarray(motor_position, float), self.speed * period
         mp = np.clip(self.model.nominal - np.asarray(targets, float), now - step, now + step)
@@ -368,9 +456,9 @@ class SafeController:
 
     def __call__(self, t: float, state=None) -> np.ndarray:
         targets = self.controller(t, state)
-        if state is not None:
-            targets = self.reachable(targets, state.motor_position)
-        return self.safe_targets(targets)
+        if state is None:
+            return self.safe_targets(targets)
+        return self.safe_targets(self.reachable(targets, state.motor_position), state.motor_position)
 
 
 _LAYERS = ProcessCache("safety models and indexes")

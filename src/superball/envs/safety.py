@@ -23,31 +23,40 @@ from superball.errors import UserError
 
 
 class _Layer:
-    """Actions -> safe actions of a Roll env (its ``robot``, ``targets``, ``rest_limits`` and ``action_mode``)."""
+    """Actions -> safe actions of a Roll env (its ``robot``, ``targets``, ``rest_limits`` and ``action_mode``).
+
+    Each robot's checks start from the equilibrium of its previous command (a few Newton iterations), and a
+    batch's unsafe commands are searched together (:meth:`superball.control.safety.SafeController.filter`)."""
 
     def __init__(self, env, database):
         self.env, self.layer = env, safe_wrapper(None, env.robot, database)
         self.raw = env.action_mode == "raw"
+        self.warm = None  # each robot's last checked motor positions and their equilibrium
+
+    def reset(self) -> None:
+        self.warm = None
 
     def __call__(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(safe actions, replaced mask, L1 shift of the rest lengths [m]) of a batch of actions (n, n_motors).
-        In ``reach`` mode the commands are first cut to what the motors reach in one period (not a shift)."""
+        In ``reach`` and ``stop`` modes the commands are first cut to what the motors reach in one period (not a
+        shift)."""
         a = np.asarray(actions)
         targets = self.env.targets(a)
-        if self.layer.mode == "reach":
-            targets = self.layer.reachable(targets, self.env.motor_position, self.env.control_dt)
+        now = self.env.motor_position if self.layer.mode in ("reach", "stop") else None
+        if now is not None:
+            targets = self.layer.reachable(targets, now, self.env.control_dt)
             a = targets.astype(a.dtype) if self.raw else normalized_action(targets, self.env.rest_limits)
             targets = self.env.targets(a)
-        model = self.layer.model
-        ok = model.is_safe(np.clip(model.nominal - targets, model.lo, model.hi))
+        safe, replaced, self.warm = self.layer.filter(targets, self.warm, now)
         shift = np.zeros(len(a))
-        if ok.all():
-            return a, ~ok, shift
+        if not replaced.any():
+            return a, replaced, shift
         out = np.array(a, copy=True)
-        safe = self.layer.safe_batch(targets[~ok])
-        shift[~ok] = np.abs(safe - targets[~ok]).sum(axis=1)
-        out[~ok] = safe.astype(out.dtype) if self.raw else normalized_action(safe, self.env.rest_limits)
-        return out, ~ok, shift
+        shift[replaced] = np.abs(safe[replaced] - targets[replaced]).sum(axis=1)
+        out[replaced] = (
+            safe[replaced].astype(out.dtype) if self.raw else normalized_action(safe[replaced], self.env.rest_limits)
+        )
+        return out, replaced, shift
 
 
 def _check_penalty(shift_penalty: float) -> float:
@@ -63,6 +72,10 @@ class SafeAction(gym.Wrapper):
         super().__init__(env)
         self.safety, self.shift_penalty = _Layer(env.unwrapped, database), _check_penalty(shift_penalty)
 
+    def reset(self, **kwargs):
+        self.safety.reset()
+        return super().reset(**kwargs)
+
     def step(self, action):
         safe, replaced, shift = self.safety(np.asarray(action)[None])
         obs, reward, terminated, truncated, info = self.env.step(safe[0])
@@ -76,6 +89,10 @@ class SafeActions(VectorWrapper):
     def __init__(self, env, database, shift_penalty: float = 0.0):
         super().__init__(env)
         self.safety, self.shift_penalty = _Layer(env.unwrapped, database), _check_penalty(shift_penalty)
+
+    def reset(self, **kwargs):
+        self.safety.reset()
+        return super().reset(**kwargs)
 
     def step(self, actions):
         safe, replaced, shift = self.safety(actions)

@@ -58,7 +58,8 @@ def safety_opt(what: str):
         None,
         f"safety database (superball safety build): {what}; DIR: unsafe commands replaced by the nearest safe "
         "database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe; "
-        "reach:DIR: cut to one control period of motor travel, then as ray (default: none)",
+        "reach:DIR: cut to one control period of motor travel, then as ray; stop:DIR: cut as reach, then the "
+        "motors stop at the last safe point on their way to it (default: none)",
         metavar="DIR",
     )
 
