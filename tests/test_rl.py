@@ -120,6 +120,33 @@ def test_gsde_exploration_trains_and_its_policy_runs_deterministically(tmp_path)
         start_from(None, RLSettings(envs=2, obs_mode="limited", init=init), builtin("superball-v1"))
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_a_fresh_policy_started_at_nominal_commands_the_nominal_rest_lengths(algo):
+    """``start_action="nominal"``: the fresh policy's deterministic action is the robot at rest (every motor
+    at 0, statically safe), where SB3's own initialisation commands mid-stroke; with ``init`` it is refused."""
+    from superball.control.safety import SafetyModel
+    from superball.learning.rl import start_at_nominal
+
+    s = RLSettings(algo=algo, envs=2, steps=32, episode_s=1.0, exploration="gsde")
+    env = make_env(s)
+    obs = env.reset()
+    mid = make_model(s, env).predict(obs, deterministic=True)[0]
+    model = make_model(s, env)
+    target = start_at_nominal(model, env.env.unwrapped)
+    at_rest = model.predict(obs, deterministic=True)[0]
+    venv = env.env.unwrapped
+    model_safety = SafetyModel(venv.robot)
+    rest = venv.targets(at_rest)
+    assert np.abs(model_safety.nominal - rest).max() < (0.01 if algo == "ppo" else 0.03)  # [m]
+    assert model_safety.is_safe(model_safety.nominal - rest).all()
+    assert not model_safety.is_safe(model_safety.nominal - venv.targets(mid)).any()  # mid-stroke is beyond the limit
+    assert np.allclose(target, 1.0)  # v1's nominal lengths are the motors' fully paid-out end
+    with pytest.raises(UserError, match="start_action = 'nominal' with init"):
+        make_env(RLSettings(envs=2, start_action="nominal", init="x/policy.zip"))
+    with pytest.raises(UserError, match="start_action = 'zero'"):
+        make_env(RLSettings(envs=2, start_action="zero"))
+
+
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):
     robot = builtin("superball-v1")
     with pytest.raises(UserError, match="expected the policy.zip"):

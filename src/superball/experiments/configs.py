@@ -889,6 +889,13 @@ class RlTrainConfig(QuietOption):
         "on behind the safety layer (default: none, from scratch)",
         metavar="FILE",
     )
+    start_action: str = opt(
+        "mid",
+        "a fresh policy's mean action: mid = the network's output 0, mid-stroke (every motor 0.2 m reeled in, "
+        "beyond v1's safe tension); nominal = the nominal rest lengths, the robot at rest inside the safe set "
+        "(the output bias; not with --init) (default: mid)",
+        choices=("mid", "nominal"),
+    )
     safety: str | None = safety_opt("train behind the safety layer")
     seed: int = seed_opt()
     out: str = opt(

@@ -16,7 +16,8 @@ def cmd_train(args) -> int:
                    noise=args.noise, tension_penalty=args.tension_penalty, episode_s=args.episode, robot=args.robot,
                    terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
                    exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
-                   safety_penalty=args.safety_penalty, static_penalty=args.static_penalty)  # fmt: skip
+                   safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
+                   start_action=args.start_action)  # fmt: skip
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
     print(f"{args.algo.upper()} ({args.obs}): {r['steps']} environment steps, {r['episodes']} episodes, "

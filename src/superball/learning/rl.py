@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from superball.control.policies import RL_ALGOS, RLPolicyController, rl_obs_scale
+from superball.control.base import nominal_rest
+from superball.control.policies import RL_ALGOS, RLPolicyController, normalized_action, rl_obs_scale
 from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
@@ -35,9 +36,12 @@ from superball.io.runfolder import write_json, write_text
 sb3 = require("stable_baselines3", "rl")
 vec_env = require("stable_baselines3.common.vec_env", "rl")
 callbacks = require("stable_baselines3.common.callbacks", "rl")
+torch = require("torch", "rl")
 
 EXPLORATION = ("gaussian", "gsde")
 STARTS = ("random", "ring")
+#: Where a fresh policy's mean action lies: ``mid`` (the network's output 0, mid-stroke) or ``nominal``.
+START_ACTIONS = ("mid", "nominal")
 #: Settings that may change when a run resumes.
 RESUMABLE = ("steps", "checkpoint_every")
 
@@ -70,6 +74,10 @@ class RLSettings:
             configuration the motors are in after each step [m/N] (:class:`superball.envs.StaticTensionPenalty`).
         init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
             the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
+        start_action: a fresh policy's mean action: ``mid`` (SB3's initialisation, the network's output 0 =
+            mid-stroke, every motor 0.2 m reeled in: on v1 statically beyond the safe tension) or ``nominal``
+            (the output layer's bias set to the action of the nominal rest lengths, the robot at rest inside
+            the safe set; the weights are SB3's). No gait is put in either way.
     """
 
     algo: str = "ppo"
@@ -91,6 +99,7 @@ class RLSettings:
     init: str | None = None
     safety_penalty: float = 0.0
     static_penalty: float = 0.0
+    start_action: str = "mid"
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -165,6 +174,11 @@ class SB3VecEnv(vec_env.VecEnv):
 
 def make_env(s: RLSettings) -> SB3VecEnv:
     steps = int(round(s.episode_s / 0.1))
+    if s.start_action not in START_ACTIONS:
+        raise UserError(f"start_action = {s.start_action!r}: allowed {', '.join(START_ACTIONS)}")
+    if s.start_action != "mid" and s.init is not None:
+        raise UserError(f"start_action = {s.start_action!r} with init = {s.init}: a policy that starts from "
+                        "another's weights has its own mean action")  # fmt: skip
     if s.starts not in STARTS:
         raise UserError(f"starts = {s.starts!r}: allowed {', '.join(STARTS)}")
     env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
@@ -214,6 +228,21 @@ def start_from(model, s: RLSettings, robot) -> None:
         raise UserError(f"--init {s.init}: its network does not fit this run's ({type(e).__name__}: {e})") from None
 
 
+def start_at_nominal(model, env) -> np.ndarray:
+    """Set the output bias of a fresh ``model``'s policy so that its mean action, for any observation the
+    initial weights map near 0, is the action of ``env``'s nominal rest lengths (PPO: the action mean; SAC:
+    its tanh-squashed mean, the bias the atanh of the action cut to +-0.95). Returns that action (n_motors,)."""
+    target = normalized_action(nominal_rest(env.robot), env.rest_limits).astype(np.float32)
+    with torch.no_grad():
+        if hasattr(model.policy, "action_net"):  # PPO
+            model.policy.action_net.bias.copy_(torch.as_tensor(target))
+        else:  # SAC (with gSDE its mean layer is followed by a hard tanh)
+            mu = model.policy.actor.mu
+            mu = mu if isinstance(mu, torch.nn.Linear) else next(m for m in mu if isinstance(m, torch.nn.Linear))
+            mu.bias.copy_(torch.as_tensor(np.arctanh(np.clip(target, -0.95, 0.95)), dtype=torch.float32))
+    return target
+
+
 class _Progress(callbacks.BaseCallback):
     """Learning-curve rows, checkpoints every ``every`` steps, a progress bar."""
 
@@ -261,6 +290,8 @@ class Trainer:
         model = make_model(self.settings, env)
         if self.settings.init is not None:
             start_from(model, self.settings, env.env.unwrapped.robot)
+        if self.settings.start_action == "nominal":
+            start_at_nominal(model, env.env.unwrapped)
         return model, env
 
     def record(self, steps: int) -> None:
