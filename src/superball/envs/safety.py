@@ -3,8 +3,9 @@ once its static cable tensions are below the layer's limit (else the layer's rep
 
 :class:`SafeAction` wraps a single ``superball/Roll-v*`` environment, :class:`SafeActions` the batched
 one. Both take a database spec of :func:`superball.control.safety.parse_safety` (``DIR``: the nearest safe
-database action; ``ray:DIR``: the command scaled towards nominal until safe). A safe action passes
-unchanged (bit for bit); a replaced one becomes the action of its safe rest lengths. ``info`` gets
+database action; ``ray:DIR``: the command scaled towards nominal until safe; ``reach:DIR`` and
+``stop:DIR``: the command first cut to one control period of motor travel, then as ``ray``, or stopped at
+the last safe point on the motors' way to it). A safe action passes unchanged (bit for bit); a replaced one becomes the action of its safe rest lengths. ``info`` gets
 ``safety_replaced`` and ``safety_shift_m``, the L1 distance between the commanded and the safe rest
 lengths [m] (per step; per robot for the batched env). With ``shift_penalty`` [m of reward per m of
 shift] the reward pays for the layer's intervention, so a policy learns to command safe configurations
