@@ -344,26 +344,24 @@ class SafeController:
         self.moved_l1 = 0.0
         self._warm = None
 
-    def _largest_safe(self, start: np.ndarray, way: np.ndarray, X0=None) -> np.ndarray:
-        """Per row the largest exactly checked safe ``s`` on a 1/64 grid in (0, 1) of ``start + s way``
-        (rows (m, n_motors) [m]; two batched checks of 7 scales per row, started from ``X0`` (m, n, 3) [m]);
-        0 where none is."""
-        m, n = way.shape
-        lo = np.zeros(m)
-        for grid in (np.arange(1, 8) / 8, np.arange(1, 8) / 64):
-            s = lo[:, None] + grid[None]
-            start_x = None if X0 is None else np.repeat(X0, len(grid), axis=0)
-            cand = start[:, None] + s[..., None] * way[:, None]
-            ok = self.model.check(cand.reshape(-1, n), start_x)[0].reshape(m, len(grid))
-            lo = np.where(ok.any(axis=1), np.where(ok, s, 0.0).max(axis=1), lo)
-        return lo
-
     def ray_safe(self, mp: np.ndarray) -> np.ndarray:
         """The largest exactly checked safe ``s mp``, s on a 1/64 grid in [0, 1), for each row of motor
-        positions ``mp`` (m, n_motors) [m] at once; NaN rows where not even the nominal lengths (s = 0)
-        are safe."""
+        positions ``mp`` (m, n_motors) [m] at once: two batched checks of 7 scales per row, the 1/8 grid from
+        the design geometry, then the 1/64 steps above its largest safe scale, started from that scale's
+        equilibrium. NaN rows where not even the nominal lengths (s = 0) are safe."""
         mp = np.atleast_2d(np.asarray(mp, float))
-        lo = self._largest_safe(np.zeros_like(mp), mp)
+        m, n = mp.shape
+        lo = np.zeros(m)
+        best = np.broadcast_to(self.model.robot.node_positions, (m, *self.model.robot.node_positions.shape))
+        for grid in (np.arange(1, 8) / 8, np.arange(1, 8) / 64):
+            s = lo[:, None] + grid[None]
+            start = None if lo.max() == 0.0 else np.repeat(best, len(grid), axis=0)
+            ok, X = self.model.check((s[..., None] * mp[:, None]).reshape(-1, n), start)
+            ok, X = ok.reshape(m, len(grid)), X.reshape(m, len(grid), *X.shape[1:])
+            found = ok.any(axis=1)
+            top = np.where(ok, s, 0.0).argmax(axis=1)
+            lo = np.where(found, s[np.arange(m), top], lo)
+            best = np.where(found[:, None, None], X[np.arange(m), top], best)
         out = lo[:, None] * mp
         if (lo == 0.0).any() and not self.nominal_safe:
             out[lo == 0.0] = np.nan
