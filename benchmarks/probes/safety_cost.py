@@ -3,7 +3,7 @@
     python benchmarks/probes/safety_cost.py DATABASE
 
 32 robots of ``superball/Roll-v1``, random actions, 20 steps each way: milliseconds per step without the
-layer, behind ``DATABASE`` (nearest), ``ray:DATABASE`` and ``reach:DATABASE``, and with
+layer, behind ``DATABASE`` (nearest), ``ray:DATABASE``, ``reach:DATABASE`` and ``stop:DATABASE``, and with
 :class:`superball.envs.StaticTensionPenalty`. Needs superball[rl] and a database (``superball safety build``).
 """
 
