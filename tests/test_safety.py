@@ -11,6 +11,7 @@ from superball.control.safety import (
     build_database,
     load_database,
 )
+from superball.errors import UserError
 from superball.model import get_robot
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator
@@ -216,6 +217,9 @@ def test_stop_mode_stops_the_motors_at_the_edge_of_the_safe_set_on_their_way_to_
 
     build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
     assert parse_safety(f"stop:{tmp_path / 'db'}") == (tmp_path / "db", "stop")
+    for empty in ("stop:", "", "ray:  "):
+        with pytest.raises(UserError, match="names no database folder"):
+            parse_safety(empty)
     lo, _ = Simulator(v1).rest_limits
     layer = safe_wrapper(lambda t, s: lo, v1, f"stop:{tmp_path / 'db'}")  # every cable fully reeled in
     model = layer.model

@@ -34,6 +34,10 @@ from superball.model.structure import Tensegrity
 from superball.parallel import ProcessCache, run_tasks
 from superball.physics.springnet import SpringNet
 
+#: A check starts from a previous equilibrium only where no motor moved farther than this [m] since (else
+#: from the design geometry: a far start can take more Newton iterations than the design).
+WARM_RADIUS = 0.05
+
 
 class SafetyModel:
     """Exact static-tension check of motor positions for ``robot``.
@@ -88,6 +92,16 @@ class SafetyModel:
     def is_safe(self, motor_position: np.ndarray) -> np.ndarray:
         """Exact check, (B,) bools: within the motor ranges and every static tension below the limit."""
         return self.check(motor_position)[0]
+
+    def warm_start(self, motor_position: np.ndarray, warm) -> np.ndarray | None:
+        """Starting node positions (B, n, 3) [m] for solving motor positions (B, n_motors) [m] (clipped):
+        ``warm`` = (earlier motor positions, their equilibria) row by row, used where no motor moved more
+        than :data:`WARM_RADIUS`, the design geometry elsewhere; None without ``warm`` or for another batch."""
+        if warm is None or warm[0].shape != np.shape(motor_position):
+            return None
+        X0 = np.array(warm[1])
+        X0[np.abs(motor_position - warm[0]).max(axis=1) > WARM_RADIUS] = self.robot.node_positions
+        return X0
 
 
 def boundary_samples(model: SafetyModel, n: int, seed: int, bisections: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -272,9 +286,6 @@ class SafeActionIndex:
 
 
 SAFETY_MODES = ("nearest", "ray", "reach", "stop")
-#: A check starts from a previous equilibrium only where no motor moved farther than this [m] since (else
-#: from the design geometry: a far start can take more Newton iterations than the design).
-WARM_RADIUS = 0.05
 #: Bisections of the ``stop`` mode's way to an unsafe command (a resolution of 1/16 of one period's travel).
 STOP_BISECTIONS = 4
 #: Control period [s] that the ``reach`` and ``stop`` modes assume between commands (the simulator's 10 Hz).
@@ -291,8 +302,10 @@ def parse_safety(spec) -> tuple[Path, str]:
     text = str(spec)
     mode, sep, rest = text.partition(":")
     if sep and mode in SAFETY_MODES:
-        return Path(rest), mode
-    return Path(text), "nearest"
+        text = rest
+    if not text.strip():
+        raise UserError(f"safety spec {str(spec)!r}: names no database folder (DIR, ray:DIR, reach:DIR or stop:DIR)")
+    return Path(text), mode if sep and mode in SAFETY_MODES else "nearest"
 
 
 class SafeController:
@@ -403,12 +416,7 @@ class SafeController:
         positions (m, n_motors) [m], for ``stop`` (without them ``stop`` is ``ray``). The targets of ``reach``
         and ``stop`` are expected cut already (:meth:`reachable`)."""
         mp = np.clip(self.model.nominal - np.atleast_2d(np.asarray(targets, float)), self.model.lo, self.model.hi)
-        X0 = None
-        if warm is not None and warm[0].shape == mp.shape:
-            far = np.abs(mp - warm[0]).max(axis=1) > WARM_RADIUS
-            X0 = np.array(warm[1])
-            X0[far] = self.model.robot.node_positions
-        ok, X = self.model.check(mp, X0)
+        ok, X = self.model.check(mp, self.model.warm_start(mp, warm))
         warm = (mp.copy(), X)
         bad = np.flatnonzero(~ok)
         if len(bad):
@@ -432,10 +440,9 @@ class SafeController:
         self.calls += 1
         now = None if motor_position is None else np.asarray(motor_position, float)[None]
         safe, replaced, self._warm = self.filter(np.asarray(targets, float)[None], self._warm, now)
-        if replaced[0]:
+        if replaced[0]:  # the warm state holds the clipped command's motor positions
             self.replaced += 1
-            mp = np.clip(self.model.nominal - np.asarray(targets, float), self.model.lo, self.model.hi)
-            self.moved_l1 += float(np.abs((self.model.nominal - safe[0]) - mp).sum())
+            self.moved_l1 += float(np.abs((self.model.nominal - safe[0]) - self._warm[0][0]).sum())
         return safe[0]
 
     def safe_batch(self, targets: np.ndarray) -> np.ndarray:

@@ -110,9 +110,10 @@ class StaticTensionPenalty(VectorWrapper):
     After every step the reward loses ``penalty`` [m/N] times the excess over the layer's limit of the
     largest static cable tension of the configuration the motors are in: the spring-net equilibrium
     without gravity or ground of the current motor positions (:class:`superball.control.safety.SafetyModel`,
-    the safety layer's exact check; warm-started from the robot's previous step, so a few Newton
-    iterations). A policy trained with it learns to move through configurations that the safety layer
-    lets through, without the layer's replacements in the loop. ``info["static_tension"]`` [N] per robot.
+    the safety layer's exact check; warm-started from the robot's previous step where its motors moved
+    little, :meth:`~superball.control.safety.SafetyModel.warm_start`). A policy trained with it learns to
+    move through configurations that the safety layer lets through, without the layer's replacements in
+    the loop. ``info["static_tension"]`` [N] per robot.
 
     Args:
         env: a :class:`superball.envs.SuperballRollVecEnv` (or a wrapper of it).
@@ -124,16 +125,17 @@ class StaticTensionPenalty(VectorWrapper):
         super().__init__(env)
         self.model = SafetyModel(env.unwrapped.robot, limit)
         self.penalty = _check_penalty(penalty)
-        self._nodes = None  # each robot's last equilibrium, the next solve's start
+        self._warm = None  # each robot's last motor positions and equilibrium, the next solve's start
 
     def reset(self, **kwargs):
-        self._nodes = None
+        self._warm = None
         return super().reset(**kwargs)
 
     def step(self, actions):
         obs, reward, terminated, truncated, info = self.env.step(actions)
         mp = np.clip(self.env.unwrapped.motor_position, self.model.lo, self.model.hi)
-        tension, self._nodes = self.model.max_tension(mp, self._nodes)
+        tension, nodes = self.model.max_tension(mp, self.model.warm_start(mp, self._warm))
+        self._warm = (mp, nodes)
         excess = np.maximum(tension - self.model.limit, 0.0)
         info = {**info, "static_tension": tension, "_static_tension": np.ones(len(tension), bool)}
         return obs, reward - self.penalty * excess, terminated, truncated, info
