@@ -204,3 +204,44 @@ def test_a_killed_run_saves_its_policy_and_checkpoint(tmp_path):
     state = json.loads((out / "checkpoint.json").read_text())
     assert summary["interrupted"] and 0 < summary["steps"] == state["steps"] < 1_000_000
     assert (out / "policy.zip").stat().st_size > 0
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_learning_rate_setting_reaches_the_optimiser(algo):
+    s = RLSettings(algo=algo, envs=2, steps=32, episode_s=1.0, learning_rate=2.5e-5)
+    model = make_model(s, make_env(s))
+    optimisers = [model.policy.optimizer] if algo == "ppo" else [model.actor.optimizer, model.critic.optimizer]
+    assert all(g["lr"] == 2.5e-5 for o in optimisers for g in o.param_groups)
+
+
+@pytest.mark.slow
+def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp_path):
+    """``eval_every``: the starting policy and every ``eval_every`` steps are evaluated as ``rl eval`` does;
+    ``best_policy.zip`` is the one of the best evaluation, and evaluating it again gives that number."""
+    from superball.control.policies import evaluate_policy
+    from superball.learning.rl import EVAL_SEED_OFFSET
+
+    out = tmp_path / "run"
+    s = RLSettings(envs=2, steps=128, episode_s=1.0, checkpoint_every=64, eval_every=64, eval_trials=2, seed=4,
+                   learning_rate=3e-3)  # fmt: skip
+    first = Trainer(s, out).run(progress=False)
+    evals = json.loads((out / "checkpoint.json").read_text())["evals"]
+    assert [e["steps"] for e in evals] == [0, 64, 128]
+    best = max(evals, key=lambda e: e["mean_m"])
+    assert first["best_eval"] == best and json.loads((out / "best_eval.json").read_text())["mean_m"] == best["mean_m"]
+    again = evaluate_policy(out / "best_policy.zip", s.robot, s.episode_s, 2, noise=s.noise, seed=s.seed + EVAL_SEED_OFFSET,
+                            kind="rl")  # fmt: skip
+    assert again["mean_m"] == best["mean_m"]
+    assert json.loads((out / "best_policy.json").read_text())["steps"] == best["steps"]
+    assert not list(out.glob("eval_policy.*")) and not list(out.glob("*.tmp*"))
+    curve = (out / "curve.csv").read_text().splitlines()
+    assert curve[0].endswith(",eval_m") and len(curve) == 4  # steps 0, 64, 128
+    # a checkpoint written before a setting existed resumes with its default (the value the run had)
+    meta = json.loads((out / "checkpoint.json").read_text())
+    del meta["settings"]["learning_rate"], meta["settings"]["eval_trials"]
+    (out / "checkpoint.json").write_text(json.dumps(meta))
+    with pytest.raises(UserError, match="learning_rate differ"):
+        Trainer(RLSettings(**{**s.__dict__, "steps": 256}), out).run(progress=False)
+    resumed = Trainer(RLSettings(**{**s.__dict__, "steps": 256, "learning_rate": 3e-4}), out).run(progress=False)
+    steps = [e["steps"] for e in json.loads((out / "checkpoint.json").read_text())["evals"]]
+    assert resumed["steps"] == 256 and steps == [0, 64, 128, 192, 256]  # one more PPO rollout of 2 x 64 steps

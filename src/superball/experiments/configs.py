@@ -896,6 +896,21 @@ class RlTrainConfig(QuietOption):
         "(the output bias; not with --init) (default: mid)",
         choices=("mid", "nominal"),
     )
+    learning_rate: float = opt(
+        3e-4,
+        "the optimiser's (Adam's) step size, constant over the run; lower it for a fine-tune (--init) that should "
+        "keep what the starting policy does (default: 0.0003)",
+        above=0,
+        maximum=1,
+    )
+    eval_every: int = opt(
+        0,
+        "environment steps between in-run evaluations as rl eval makes them (deterministic policy, ring faces, "
+        "the run's --noise and --safety, seed --seed + 10000); the best is kept as DIR/best_policy.zip; 0: none "
+        "(default: 0)",
+        minimum=0,
+    )
+    eval_trials: int = opt(6, "trials of each in-run evaluation (default: 6)", minimum=1, maximum=1000)
     safety: str | None = safety_opt("train behind the safety layer")
     seed: int = seed_opt()
     out: str = opt(

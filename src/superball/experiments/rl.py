@@ -17,7 +17,8 @@ def cmd_train(args) -> int:
                    terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
                    exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
                    safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
-                   start_action=args.start_action)  # fmt: skip
+                   start_action=args.start_action, learning_rate=args.learning_rate, eval_every=args.eval_every,
+                   eval_trials=args.eval_trials)  # fmt: skip
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
     print(f"{args.algo.upper()} ({args.obs}): {r['steps']} environment steps, {r['episodes']} episodes, "
@@ -25,6 +26,10 @@ def cmd_train(args) -> int:
           f"(thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited {MDGPS_LIMITED_M:.1f} m/min)")  # fmt: skip
     print(f"  files in {out}/: policy.zip, policy.json, curve.csv, curve.png, checkpoint.zip, summary.json")
     print(f"  evaluate it: superball rl eval {out / 'policy.zip'}")
+    if "best_eval" in r:
+        b = r["best_eval"]
+        print(f"  best in-run evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode:g} s at "
+              f"{b['steps']} steps (peak tension {b['peak_tension_N']:.0f} N) -> {r['best_policy']}")  # fmt: skip
     if r["interrupted"]:
         print("interrupted; the checkpoint is saved - rerun the same command to continue")
         return 130

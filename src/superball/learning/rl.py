@@ -9,7 +9,8 @@ policy needs no running statistics and runs as the ``rl:FILE`` controller.
 
 Ctrl-C or a SIGTERM stops a run with its checkpoint and policy saved. A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
 curve so far), ``curve.csv`` / ``curve.png`` (learning curve), ``policy.zip`` + ``policy.json`` (the
-deployable policy) and ``summary.json``.
+deployable policy) and ``summary.json``; with in-run evaluations (``eval_every``) also ``best_policy.zip`` +
+``best_policy.json`` and ``best_eval.json``, the policy of the best evaluation so far.
 """
 
 from __future__ import annotations
@@ -26,7 +27,13 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.control.base import nominal_rest
-from superball.control.policies import RL_ALGOS, RLPolicyController, normalized_action, rl_obs_scale
+from superball.control.policies import (
+    RL_ALGOS,
+    RLPolicyController,
+    evaluate_policy,
+    normalized_action,
+    rl_obs_scale,
+)
 from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
@@ -43,7 +50,10 @@ STARTS = ("random", "ring")
 #: Where a fresh policy's mean action lies: ``mid`` (the network's output 0, mid-stroke) or ``nominal``.
 START_ACTIONS = ("mid", "nominal")
 #: Settings that may change when a run resumes.
-RESUMABLE = ("steps", "checkpoint_every")
+RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
+#: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
+#: policy chosen on them can be checked on trials that did not choose it.
+EVAL_SEED_OFFSET = 10_000
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,12 @@ class RLSettings:
             mid-stroke, every motor 0.2 m reeled in: on v1 statically beyond the safe tension) or ``nominal``
             (the output layer's bias set to the action of the nominal rest lengths, the robot at rest inside
             the safe set; the weights are SB3's). No gait is put in either way.
+        learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
+            (``init``) that should hold what the starting policy does.
+        eval_every: environment steps between in-run evaluations (0: none): the deterministic policy, ``rl eval``'s
+            protocol (``eval_trials`` trials of ``episode_s`` from the ring faces in turn, at the run's input noise,
+            behind the run's safety layer, on seed ``seed + EVAL_SEED_OFFSET``); the best is kept as
+            ``best_policy.zip``.
     """
 
     algo: str = "ppo"
@@ -100,6 +116,9 @@ class RLSettings:
     safety_penalty: float = 0.0
     static_penalty: float = 0.0
     start_action: str = "mid"
+    learning_rate: float = 3e-4
+    eval_every: int = 0
+    eval_trials: int = 6
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -201,11 +220,11 @@ def make_model(s: RLSettings, env: SB3VecEnv):
         log_std = -2.0 if sde else -0.5  # gSDE: the scale of the noise weights (the RL Zoo's value)
         n_steps = max(8, min(2048 // s.envs, -(-s.steps // s.envs)))  # a short run: one rollout of its steps
         return sb3.PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(256, n_steps * s.envs), n_epochs=10,
-                       learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0,
+                       learning_rate=s.learning_rate, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0,
                        policy_kwargs={"net_arch": [128, 128], "log_std_init": log_std}, seed=s.seed, device="cpu",
                        verbose=0, **sde)  # fmt: skip
     if s.algo == "sac":
-        return sb3.SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.99,
+        return sb3.SAC("MlpPolicy", env, learning_rate=s.learning_rate, buffer_size=300_000, batch_size=256, gamma=0.99,
                        learning_starts=2_000, train_freq=1, gradient_steps=max(1, s.envs // 8),
                        policy_kwargs={"net_arch": [256, 256], **({"log_std_init": -3.0} if sde else {})},
                        seed=s.seed, device="cpu", verbose=0, **sde)  # fmt: skip
@@ -244,17 +263,24 @@ def start_at_nominal(model, env) -> np.ndarray:
 
 
 class _Progress(callbacks.BaseCallback):
-    """Learning-curve rows, checkpoints every ``every`` steps, a progress bar."""
+    """Learning-curve rows, checkpoints every ``checkpoint_every`` steps, evaluations every ``eval_every``, a
+    progress bar."""
 
     def __init__(self, run: Trainer, bar):
         super().__init__()
-        self.run, self.bar, self._next = run, bar, run.steps_done + run.settings.checkpoint_every
+        s = run.settings
+        self.run, self.bar, self._next = run, bar, run.steps_done + s.checkpoint_every
+        self._next_eval = run.steps_done + s.eval_every if s.eval_every else None
 
     def _on_step(self) -> bool:
         done = self.num_timesteps
         if self.bar is not None:
             self.bar.update(done - self.bar.n)
-        if done >= self._next:
+        evaluated = self._next_eval is not None and done >= self._next_eval
+        if evaluated:
+            self.run.evaluate(done)
+            self._next_eval = done + self.run.settings.eval_every
+        if done >= self._next or evaluated:
             self.run.record(done)
             self.run.checkpoint(done)
             self._next = done + self.run.settings.checkpoint_every
@@ -268,6 +294,7 @@ class Trainer:
         self.settings, self.out = settings, Path(out)
         self.curve: list[dict] = []
         self.steps_done, self.wall_before = 0, 0.0
+        self.evals: list[dict] = []  # in-run evaluations: steps, mean_m, std_m, peak_tension_N
         self._t0 = time.perf_counter()
 
     def _load_or_start(self):
@@ -275,7 +302,9 @@ class Trainer:
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
-            saved, now = dict(state.get("settings") or {}), _jsonable(self.settings)
+            # settings a checkpoint predates take their defaults, which the run then had
+            saved = {**_jsonable(RLSettings()), **(state.get("settings") or {})}
+            now = _jsonable(self.settings)
             for key in RESUMABLE:  # a run may be extended (more steps) or checkpointed more or less often
                 saved.pop(key, None), now.pop(key, None)
             if saved != now:
@@ -284,6 +313,7 @@ class Trainer:
                                 "use another --out")  # fmt: skip
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
+            self.evals = state.get("evals", [])
             env.episodes = [tuple(e) for e in state.get("episodes", [])]
             env.commands, env.replaced = state.get("commands", 0), state.get("replaced", 0)
             return model, env
@@ -299,10 +329,42 @@ class Trainer:
         ret = float(np.mean([r for r, _ in eps])) if eps else float("nan")
         self.curve.append({"steps": steps, "wall_s": round(self.wall(), 2), "episodes": len(self.env.episodes),
                            "mean_return_m": ret, "m_per_60s": ret / self.settings.episode_s * 60,
-                           "safety_replaced": self.env.replaced / max(self.env.commands, 1)})  # fmt: skip
+                           "safety_replaced": self.env.replaced / max(self.env.commands, 1),
+                           "eval_m": self.evals[-1]["mean_m"] if self.evals and self.evals[-1]["steps"] == steps
+                           else float("nan")})  # fmt: skip
 
     def wall(self) -> float:
         return self.wall_before + time.perf_counter() - self._t0
+
+    def save_policy(self, stem: str, steps: int) -> Path:
+        """Write the current policy as ``stem.zip`` + ``stem.json`` (each through a temporary file)."""
+        tmp = self.out / f"{stem}.tmp.zip"
+        self.model.save(str(tmp))
+        tmp.replace(self.out / f"{stem}.zip")
+        s = self.settings
+        write_json(self.out / f"{stem}.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
+                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
+                                              "trained_behind_safety": s.safety, "init": s.init})  # fmt: skip
+        return self.out / f"{stem}.zip"
+
+    def evaluate(self, steps: int) -> dict:
+        """Evaluate the current policy as ``rl eval`` does (see :class:`RLSettings`, ``eval_every``); keep it as
+        ``best_policy.zip`` (+ ``.json``, ``best_eval.json``) if its mean distance is the best so far."""
+        s = self.settings
+        path = self.save_policy("eval_policy", steps)
+        res = evaluate_policy(path, s.robot, s.episode_s, s.eval_trials, s.terrain, 1.0,
+                              s.noise, False, s.seed + EVAL_SEED_OFFSET, s.safety, kind="rl")  # fmt: skip
+        row = {"steps": steps, "mean_m": res["mean_m"], "std_m": res["std_m"],
+               "peak_tension_N": max(t["peak_tension_N"] for t in res["trials"])}  # fmt: skip
+        if all(row["mean_m"] > e["mean_m"] for e in self.evals):
+            for ext in ("zip", "json"):
+                (self.out / f"eval_policy.{ext}").replace(self.out / f"best_policy.{ext}")
+            write_json(self.out / "best_eval.json", {**row, "trials": res["trials"]}, indent=2)
+        else:
+            for ext in ("zip", "json"):
+                (self.out / f"eval_policy.{ext}").unlink()
+        self.evals.append(row)
+        return row
 
     def checkpoint(self, steps: int) -> None:
         tmp = self.out / "checkpoint.tmp.zip"
@@ -311,7 +373,7 @@ class Trainer:
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
                                                   "wall_s": self.wall(), "curve": self.curve,
                                                   "episodes": self.env.episodes, "commands": self.env.commands,
-                                                  "replaced": self.env.replaced})  # fmt: skip
+                                                  "replaced": self.env.replaced, "evals": self.evals})  # fmt: skip
 
     def run(self, progress: bool = True) -> dict:
         self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
@@ -325,6 +387,9 @@ class Trainer:
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGTERM, _interrupt) if main else None
         try:
+            if self.settings.eval_every and self.steps_done == 0 and not self.evals:
+                self.evaluate(0)  # the starting policy (e.g. --init's) is the first candidate for best_policy.zip
+                self.record(0)
             if left > 0:
                 self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
         except KeyboardInterrupt:
@@ -337,17 +402,16 @@ class Trainer:
         if not self.curve or self.curve[-1]["steps"] != steps:
             self.record(steps)
         self.checkpoint(steps)
-        tmp = self.out / "policy.tmp.zip"
-        self.model.save(str(tmp))
-        tmp.replace(self.out / "policy.zip")
+        self.save_policy("policy", steps)
         s = self.settings
-        write_json(self.out / "policy.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
-                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
-                                              "trained_behind_safety": s.safety, "init": s.init})  # fmt: skip
-        _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots")
+        _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots", s.episode_s)
         summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
                    "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
                    "policy": str(self.out / "policy.zip")}  # fmt: skip
+        if self.evals:
+            best = max(self.evals, key=lambda e: e["mean_m"])
+            summary["best_eval"] = best
+            summary["best_policy"] = str(self.out / "best_policy.zip")
         write_json(self.out / "summary.json", summary, indent=2)
         return summary
 
@@ -360,14 +424,18 @@ def _jsonable(s: RLSettings) -> dict:
     return json.loads(json.dumps(asdict(s)))
 
 
-def _write_curve(curve: list[dict], out: Path, title: str) -> None:
+def _write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.0) -> None:
     if not curve:
         return
-    lines = [",".join(curve[0])] + [",".join(str(r[k]) for k in curve[0]) for r in curve]
+    keys = list(dict.fromkeys(k for r in curve for k in r))  # rows of a resumed run may predate a column
+    lines = [",".join(keys)] + [",".join(str(r.get(k, float("nan"))) for k in keys) for r in curve]
     write_text(out / "curve.csv", "\n".join(lines) + "\n")
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     ax.plot([r["steps"] for r in curve], [r["m_per_60s"] for r in curve], marker="o", label="mean episode return")
+    ev = [(r["steps"], r["eval_m"] / episode_s * 60) for r in curve if np.isfinite(r.get("eval_m", np.nan))]
+    if ev:
+        ax.plot(*zip(*ev), marker="s", label="evaluation (deterministic, ring faces)")
     for y, name in ((25.3, "MDGPS full (thesis)"), (24.1, "MDGPS limited (thesis)")):
         ax.axhline(y, ls="--", lw=1, color="gray")
         ax.text(0.01, y, name, va="bottom", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
