@@ -245,3 +245,57 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
     resumed = Trainer(RLSettings(**{**s.__dict__, "steps": 256, "learning_rate": 3e-4}), out).run(progress=False)
     steps = [e["steps"] for e in json.loads((out / "checkpoint.json").read_text())["evals"]]
     assert resumed["steps"] == 256 and steps == [0, 64, 128, 192, 256]  # one more PPO rollout of 2 x 64 steps
+
+
+def test_policy_input_with_history_holds_the_past_observations_and_actions_in_order():
+    from superball.control.policies import PolicyInput
+
+    pi = PolicyInput(2, 1, history=2, n=2)
+    o = [np.full((2, 2), k + 1.0) for k in range(3)]
+    a = [np.full((2, 1), -0.1 * (k + 1)) for k in range(2)]
+    assert pi.size == 8 and np.array_equal(pi(o[0])[0], [1, 1, 0, 0, 0, 0, 0, 0])
+    pi.acted(a[0])
+    assert np.allclose(pi(o[1])[0], [2, 2, 1, 1, 0, 0, -0.1, 0])
+    pi.acted(a[1])
+    assert np.allclose(pi(o[2])[1], [3, 3, 2, 2, 1, 1, -0.2, -0.1])  # newest first
+    pi.reset(np.array([True, False]))
+    x = pi(o[2])
+    assert np.array_equal(x[0], [3, 3, 0, 0, 0, 0, 0, 0]) and np.allclose(x[1], [3, 3, 2, 2, 1, 1, -0.2, -0.1])
+    lo, hi = pi.bounds(np.array([0.5, -1.0]), np.array([1.0, 1.0]))
+    assert lo[0] == 0.5 and lo[2] == 0.0 and np.all(lo[6:] == -1) and np.all(hi[6:] == 1)  # zeros before a start
+    assert np.array_equal(PolicyInput(2, 1, n=2)(o[0]), o[0])  # no history: the observation alone
+    with pytest.raises(UserError, match="history = -1"):
+        PolicyInput(2, 1, history=-1)
+
+
+def test_training_and_the_deployed_controller_build_the_same_history_inputs(tmp_path):
+    s = RLSettings(envs=2, obs_mode="limited", history=2, episode_s=0.3, noise=0.0, steps=32, checkpoint_every=32)
+    env = make_env(s)
+    x = env.reset()
+    assert x.shape == (2, 12 * 3 + 12 * 2) and env.observation_space.contains(x[0])
+    acts = [np.full((2, 12), v, np.float32) for v in (0.5, -0.25, 0.75)]
+    env.step_async(acts[0])
+    x1, _, _, _ = env.step_wait()
+    assert np.array_equal(x1[:, 12:24], x[:, :12]) and np.array_equal(x1[:, 36:48], acts[0])
+    env.step_async(acts[1])
+    env.step_wait()
+    env.step_async(acts[2])
+    x3, _, done, infos = env.step_wait()
+    assert done.all()  # 3 steps of 0.1 s; the terminal input has the episode's past, the next one none
+    assert np.array_equal(infos[0]["terminal_observation"][36:48], acts[2][0])
+    assert not x3[:, 12:].any()
+    Trainer(s, tmp_path / "run").run(progress=False)
+    ctl = make_controller(f"rl:{tmp_path / 'run' / 'policy.zip'}", builtin("superball-v1"))
+    from superball.physics.mujoco_sim import Simulator
+
+    sim = Simulator(builtin("superball-v1"))
+    state = sim.reset(seed=0)
+    ctl.reset()
+    first = ctl(0.0, state)
+    assert ctl.input.history == 2 and np.allclose(normalized_targets(ctl.input.past_act[0, 0], sim.rest_limits), first)
+    ctl(0.1, state)
+    assert np.array_equal(ctl.input.past_obs[0, 1], ctl.input.past_obs[0, 0])  # the same state read twice
+    meta = tmp_path / "run" / "policy.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "history": 1}))
+    with pytest.raises(UserError, match=r"with history 1"):
+        make_controller(f"rl:{tmp_path / 'run' / 'policy.zip'}", builtin("superball-v1"))

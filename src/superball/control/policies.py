@@ -281,6 +281,57 @@ def rest_limits(robot) -> np.ndarray:
     return np.stack([rest - stroke, rest + ext])
 
 
+class PolicyInput:
+    """What an RL policy reads: its normalised observation and, with ``history`` K > 0, the K observations and
+    the K actions before it (memory for a policy whose sensors do not show its own motors, e.g. ``limited``).
+
+    The input of step t is ``[o_t, o_(t-1) .. o_(t-K), a_(t-1) .. a_(t-K)]`` (rows: robots); before an
+    episode's start the past is zeros. The same class builds it in training (:mod:`superball.learning.rl`) and in
+    :class:`RLPolicyController`, so a policy reads in deployment exactly what it was trained on.
+    """
+
+    def __init__(self, n_obs: int, n_act: int, history: int = 0, n: int = 1):
+        if not isinstance(history, int) or history < 0:
+            raise UserError(f"history = {history!r}: must be a whole number of steps >= 0")
+        self.n_obs, self.n_act, self.history = n_obs, n_act, history
+        self.past_obs = np.zeros((n, history, n_obs), np.float32)
+        self.past_act = np.zeros((n, history, n_act), np.float32)
+        self.current = np.zeros((n, n_obs), np.float32)
+
+    @property
+    def size(self) -> int:
+        """Length of one robot's input."""
+        return (self.history + 1) * self.n_obs + self.history * self.n_act
+
+    def bounds(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of the input, given those of one normalised observation (actions lie in [-1, 1])."""
+        k, ones = self.history, np.ones(self.history * self.n_act, np.float32)
+        past_lo, past_hi = np.minimum(low, 0.0), np.maximum(high, 0.0)  # the zeros before an episode's start
+        lo = np.concatenate([low, np.tile(past_lo, k), -ones]).astype(np.float32)
+        hi = np.concatenate([high, np.tile(past_hi, k), ones]).astype(np.float32)
+        return lo, hi
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the past of the robots in ``mask`` (all: None)."""
+        rows = slice(None) if mask is None else np.asarray(mask, bool)
+        self.past_obs[rows], self.past_act[rows] = 0.0, 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The input (n, size) with ``obs`` (n, n_obs), normalised, as the current observation."""
+        self.current = np.asarray(obs, np.float32).reshape(len(self.past_obs), self.n_obs)
+        if not self.history:
+            return self.current
+        n = len(self.current)
+        return np.concatenate([self.current, self.past_obs.reshape(n, -1), self.past_act.reshape(n, -1)], axis=1)
+
+    def acted(self, actions: np.ndarray) -> None:
+        """Remember the current observation and the ``actions`` (n, n_act) taken on it."""
+        if self.history:
+            self.past_obs = np.concatenate([self.current[:, None], self.past_obs[:, :-1]], axis=1)
+            a = np.clip(np.asarray(actions, np.float32).reshape(len(self.current), self.n_act), -1.0, 1.0)
+            self.past_act = np.concatenate([a[:, None], self.past_act[:, :-1]], axis=1)
+
+
 class RLPolicyController:
     """``rl:FILE``: a Stable-Baselines3 policy of ``superball rl train`` (its ``policy.zip`` and the
     ``policy.json`` beside it) as a controller: the observation of its mode (with ``noise`` x range and
@@ -313,21 +364,28 @@ class RLPolicyController:
                             f"({type(e).__name__}: {e})") from None  # fmt: skip
         self.robot, self.obs_mode, self.info, self.seed = robot, obs_mode, info, seed
         self.bounds = observation_bounds(robot, obs_mode)
-        if self.model.observation_space.shape != self.bounds[0].shape:
-            raise UserError(f"RL policy {zip_path}: observations {self.model.observation_space.shape}, but {robot.name} "
-                            f"gives {self.bounds[0].shape} in mode {obs_mode}")  # fmt: skip
+        history = info.get("history", 0)
+        if not isinstance(history, int) or history < 0:
+            raise UserError(f"RL policy {meta_path}: field 'history' = {history!r}: allowed a whole number >= 0")
+        self.input = PolicyInput(len(self.bounds[0]), len(robot.motors), history)
+        if self.model.observation_space.shape != (self.input.size,):
+            raise UserError(f"RL policy {zip_path}: inputs {self.model.observation_space.shape}, but {robot.name} "
+                            f"gives ({self.input.size},) in mode {obs_mode} with history {history}")  # fmt: skip
         self.centre, self.half = rl_obs_scale(robot, obs_mode)
         self.limits = rest_limits(robot)
         self.corrupt = ObservationNoise(noise, dropout, observation_range(robot, obs_mode), seed)
 
     def reset(self, seed: int | None = None) -> None:
-        """Restart the input noise (with ``seed``, or the controller's own)."""
+        """Restart the input noise (with ``seed``, or the controller's own) and forget the past inputs."""
         self.corrupt.reset(self.seed if seed is None else seed)
+        self.input.reset()
 
     def __call__(self, t: float, state) -> np.ndarray:
         o = self.corrupt(observe(self.robot, state, self.obs_mode, self.bounds).astype(float))
         o = np.clip(o, self.bounds[0], self.bounds[1])
-        action, _ = self.model.predict(((o - self.centre) / self.half).astype(np.float32), deterministic=True)
+        x = self.input(((o - self.centre) / self.half).astype(np.float32)[None])
+        action, _ = self.model.predict(x[0], deterministic=True)
+        self.input.acted(action)
         return normalized_targets(action, self.limits)
 
 

@@ -885,7 +885,7 @@ class RlTrainConfig(QuietOption):
     )
     init: str | None = opt(
         None,
-        "policy.zip of an earlier rl train run (same --algo, --obs and --exploration) to start from, e.g. to go "
+        "policy.zip of an earlier rl train run (same --algo, --obs, --history and --exploration) to start from, e.g. to go "
         "on behind the safety layer (default: none, from scratch)",
         metavar="FILE",
     )
@@ -902,6 +902,15 @@ class RlTrainConfig(QuietOption):
         "keep what the starting policy does (default: 0.0003)",
         above=0,
         maximum=1,
+    )
+    history: int = opt(
+        0,
+        "memory: the policy also reads the K observations and the K actions before the current observation "
+        "(zeros before an episode's start), for --obs limited, which does not show the motors; 0: the observation "
+        "alone (default: 0)",
+        minimum=0,
+        maximum=100,
+        metavar="K",
     )
     eval_every: int = opt(
         0,

@@ -17,7 +17,7 @@ def cmd_train(args) -> int:
                    terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
                    exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
                    safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
-                   start_action=args.start_action, learning_rate=args.learning_rate, eval_every=args.eval_every,
+                   start_action=args.start_action, learning_rate=args.learning_rate, history=args.history, eval_every=args.eval_every,
                    eval_trials=args.eval_trials)  # fmt: skip
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)

@@ -29,6 +29,7 @@ from tqdm.auto import tqdm
 from superball.control.base import nominal_rest
 from superball.control.policies import (
     RL_ALGOS,
+    PolicyInput,
     RLPolicyController,
     evaluate_policy,
     normalized_action,
@@ -88,6 +89,9 @@ class RLSettings:
             mid-stroke, every motor 0.2 m reeled in: on v1 statically beyond the safe tension) or ``nominal``
             (the output layer's bias set to the action of the nominal rest lengths, the robot at rest inside
             the safe set; the weights are SB3's). No gait is put in either way.
+        history: past steps the policy also reads: with K > 0 its input is the observation, the K before it and
+            the K actions before it (:class:`superball.control.policies.PolicyInput`), memory for the ``limited``
+            observation, which does not show the motors.
         learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
             (``init``) that should hold what the starting policy does.
         eval_every: environment steps between in-run evaluations (0: none): the deterministic policy, ``rl eval``'s
@@ -117,6 +121,7 @@ class RLSettings:
     static_penalty: float = 0.0
     start_action: str = "mid"
     learning_rate: float = 3e-4
+    history: int = 0
     eval_every: int = 0
     eval_trials: int = 6
 
@@ -129,13 +134,14 @@ class SB3VecEnv(vec_env.VecEnv):
     episode end, as SB3's ``Monitor`` writes them, and into :attr:`episodes` (return, length, distance [m]).
     """
 
-    def __init__(self, env, seed: int):
+    def __init__(self, env, seed: int, history: int = 0):
         self.env = env
         space = env.single_observation_space
         self.centre, self.half = rl_obs_scale(env.unwrapped.robot, env.unwrapped.obs_mode)
         low = ((space.low - self.centre) / self.half).astype(np.float32)
         high = ((space.high - self.centre) / self.half).astype(np.float32)
-        obs_space = type(space)(low, high, dtype=np.float32)
+        self.input = PolicyInput(len(low), env.single_action_space.shape[0], history, env.num_envs)
+        obs_space = type(space)(*self.input.bounds(low, high), dtype=np.float32)
         super().__init__(env.num_envs, obs_space, env.single_action_space)
         self.next_seed, self.pending = seed, None
         self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
@@ -150,10 +156,12 @@ class SB3VecEnv(vec_env.VecEnv):
         obs, _ = self.env.reset(seed=self.next_seed)
         self.next_seed += self.num_envs  # the next full reset draws new episodes
         self._ret[:], self._len[:] = 0.0, 0
-        return self._norm(obs)
+        self.input.reset()
+        return self.input(self._norm(obs))
 
     def step_async(self, actions):
         self.pending = np.asarray(actions, np.float32)
+        self.input.acted(self.pending)
 
     def step_wait(self):
         obs, rew, term, trunc, info = self.env.step(self.pending)
@@ -164,8 +172,9 @@ class SB3VecEnv(vec_env.VecEnv):
         self._len += 1
         infos = [{} for _ in range(self.num_envs)]
         if done.any():
-            final = self._norm(obs)
+            final = self.input(self._norm(obs))
             obs, _ = self.env.reset(options={"reset_mask": done})  # SB3's same-step autoreset
+            self.input.reset(done)
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = final[i]
                 infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
@@ -173,7 +182,7 @@ class SB3VecEnv(vec_env.VecEnv):
                                        "t": round(time.perf_counter() - self._t0, 6)}  # fmt: skip
                 self.episodes.append((float(self._ret[i]), int(self._len[i])))
                 self._ret[i], self._len[i] = 0.0, 0
-        return self._norm(obs), rew.astype(np.float32), done, infos
+        return self.input(self._norm(obs)), rew.astype(np.float32), done, infos
 
     def close(self):
         self.env.close()
@@ -208,7 +217,7 @@ def make_env(s: RLSettings) -> SB3VecEnv:
         raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
     if s.static_penalty:
         env = StaticTensionPenalty(env, s.static_penalty)
-    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty), s.seed)
+    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty), s.seed, s.history)
 
 
 def make_model(s: RLSettings, env: SB3VecEnv):
@@ -233,11 +242,11 @@ def make_model(s: RLSettings, env: SB3VecEnv):
 
 def start_from(model, s: RLSettings, robot) -> None:
     """Load the weights of the policy ``s.init`` into a fresh ``model`` (its optimiser state too), after
-    checking that it is a policy of the same algorithm, observation mode and exploration for ``robot``."""
+    checking that it is a policy of the same algorithm, observation mode, history and exploration for ``robot``."""
     source = RLPolicyController(s.init, robot)  # checks the files, the robot and the observation size
     info = source.info
-    for key, want in (("algo", s.algo), ("obs_mode", s.obs_mode)):
-        if info.get(key) != want:
+    for key, want in (("algo", s.algo), ("obs_mode", s.obs_mode), ("history", s.history)):
+        if info.get(key, 0 if key == "history" else None) != want:
             raise UserError(f"--init {s.init}: its {key} is {info.get(key)!r}, this run's {want!r}")
     if bool(getattr(source.model, "use_sde", False)) != (s.exploration == "gsde"):
         raise UserError(f"--init {s.init}: trained with other exploration than {s.exploration!r}")
@@ -344,7 +353,7 @@ class Trainer:
         s = self.settings
         write_json(self.out / f"{stem}.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
                                               "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
-                                              "trained_behind_safety": s.safety, "init": s.init})  # fmt: skip
+                                              "trained_behind_safety": s.safety, "init": s.init, "history": s.history})  # fmt: skip
         return self.out / f"{stem}.zip"
 
     def evaluate(self, steps: int) -> dict:
