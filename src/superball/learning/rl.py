@@ -450,7 +450,7 @@ def _write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60
         ax.text(0.01, y, name, va="bottom", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
     ax.set(xlabel="environment steps (0.1 s each)", ylabel="forward progress [m per 60 s]",
            title=f"Learning curve: {title}")  # fmt: skip
-    ax.legend(loc="lower right")
+    ax.legend(loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     tmp = out / "curve.tmp.png"
