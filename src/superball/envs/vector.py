@@ -31,7 +31,7 @@ from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
-from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
+from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe, observe_batch
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,9 @@ class SuperballRollVecEnv(VectorEnv):
         randomize: parameter name (one of :data:`RANDOMIZABLE`) -> (low, high), drawn uniformly at each
             reset of each sub-environment (``terrain_seed``: an integer in [low, high]); None: no randomisation.
         nthread: threads of the batch (default: the usable CPU cores).
+        privileged_obs: another observation mode (``full`` or ``limited``) also kept, noise-free, for every
+            robot (:attr:`privileged_observation`), e.g. for a teacher policy that sees more than the one trained
+            (:mod:`superball.learning.distill`); None: none.
         The other arguments are those of :class:`~superball.envs.roll.SuperballRollEnv`
         (``action_mode`` defaults to ``"normalized"``, as for ``superball/Roll-v1``).
     """
@@ -92,7 +95,8 @@ class SuperballRollVecEnv(VectorEnv):
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "normalized", input_noise: float = 0.0, dropout: float = 0.0,
                  tension_penalty: float = 0.0, max_episode_steps: int = 600, randomize: dict | None = None,
-                 nthread: int | None = None, ring_start: bool = False, reward: str = "heading"):  # fmt: skip
+                 nthread: int | None = None, ring_start: bool = False, reward: str = "heading",
+                 privileged_obs: str | None = None):  # fmt: skip
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise UserError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if not (isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1):
@@ -133,6 +137,12 @@ class SuperballRollVecEnv(VectorEnv):
         self._rngs: list = [None] * self.num_envs
         self._param_rngs: list = [None] * self.num_envs
         self._clean = np.zeros((self.num_envs, low.size), np.float32)  # noise-free observations
+        self.privileged_obs = privileged_obs
+        if privileged_obs is not None:
+            if privileged_obs not in OBS_MODES:
+                raise UserError(f"privileged_obs = {privileged_obs!r}: allowed {OBS_MODES} or None")
+            self._priv_bounds = observation_bounds(sims[0].robot, privileged_obs)
+            self._priv = np.zeros((self.num_envs, self._priv_bounds[0].size), np.float32)
         self._obs = np.zeros((self.num_envs, low.size), np.float32)
         self._com = np.zeros((self.num_envs, 3))
         self._start = np.zeros((self.num_envs, 2))  # ground position at the episode's start [m]
@@ -193,6 +203,8 @@ class SuperballRollVecEnv(VectorEnv):
         self._com[i] = state.com
         self._start[i] = state.com[:2]
         self._clean[i] = observe(sim.robot, state, self.obs_mode, self._bounds)
+        if self.privileged_obs is not None:
+            self._priv[i] = observe(sim.robot, state, self.privileged_obs, self._priv_bounds)
         self._obs[i] = self._noisy(i, self._clean[i])
         self._steps[i] = 0
         self._autoreset[i] = False
@@ -219,6 +231,13 @@ class SuperballRollVecEnv(VectorEnv):
         if self.randomize:
             self.batch.set_models()
         return self._obs.copy(), {"bottom_face": faces, "_bottom_face": mask.copy()}
+
+    @property
+    def privileged_observation(self) -> np.ndarray:
+        """The noise-free observation in mode ``privileged_obs`` of every robot, now (num_envs, d), float32."""
+        if self.privileged_obs is None:
+            raise UserError("privileged_observation: the env was made without privileged_obs ('full' or 'limited')")
+        return self._priv.copy()
 
     @property
     def motor_position(self) -> np.ndarray:
@@ -253,6 +272,9 @@ class SuperballRollVecEnv(VectorEnv):
             com = self.batch.com(ids)
             clean = observe_batch(self.robot, self.batch.node_pos(ids), self.batch.motor_position(ids),
                                   self.batch.imu_acc(ids), self.obs_mode, self._bounds)  # fmt: skip
+            if self.privileged_obs is not None:
+                priv = observe_batch(self.robot, self.batch.node_pos(ids), self.batch.motor_position(ids),
+                                     self.batch.imu_acc(ids), self.privileged_obs, self._priv_bounds)  # fmt: skip
             for k, i in enumerate(ids.tolist()):
                 stepped[i] = True
                 self._steps[i] += 1
@@ -268,6 +290,8 @@ class SuperballRollVecEnv(VectorEnv):
                     rewards[i] = r
                     self._com[i] = com[k]
                     self._clean[i] = clean[k]
+                    if self.privileged_obs is not None:
+                        self._priv[i] = priv[k]
                     self._obs[i] = self._noisy(i, clean[k])
                 trunc[i] = self._steps[i] >= self.max_episode_steps
         self._autoreset = term | trunc

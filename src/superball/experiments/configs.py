@@ -930,6 +930,68 @@ class RlTrainConfig(QuietOption):
 
 
 @dataclass(frozen=True)
+class RlDistillConfig(QuietOption):
+    """``superball rl distill``."""
+
+    teacher: str = opt(None, "policy.zip of an rl train run (e.g. --obs full) whose actions the student imitates",
+                       positional=True)  # fmt: skip
+    obs: str = opt(
+        "limited",
+        "the student's input: full = motors + bar angles, limited = 12 bar-axis accelerations (default: limited)",
+        choices=("full", "limited"),
+    )
+    history: int = opt(
+        8,
+        "the student also reads its K previous observations and actions (as rl train --history) (default: 8)",
+        minimum=0,
+        maximum=100,
+        metavar="K",
+    )
+    iterations: int = opt(
+        10,
+        "DAgger iterations: the teacher's rollout, then the student's, each one episode (--episode) per robot, each "
+        "followed by a fit to all labels so far; raise it to extend a run (default: 10)",
+        minimum=1,
+        maximum=10_000,
+    )
+    envs: int = opt(32, "robots rolled out together in one mujoco.batch (default: 32)", minimum=1, maximum=4096)
+    episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
+    noise: float = opt(
+        0.1,
+        "the student's input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal "
+        "condition; the teacher reads noise-free (default: 0.1)",
+        minimum=0,
+        below=1,
+    )
+    starts: str = opt(
+        "random",
+        "episode starts: random = a random stable face and heading; ring = a random ring face, heading 0 "
+        "(default: random)",
+        choices=("random", "ring"),
+    )
+    epochs: int = opt(10, "passes over all labels in each fit (default: 10)", minimum=1, maximum=10_000)
+    batch_size: int = opt(512, "labels per Adam step (default: 512)", minimum=1, maximum=10**6)
+    learning_rate: float = opt(0.001, "Adam's step size in each fit (default: 0.001)", above=0, maximum=1)
+    eval_trials: int = opt(
+        6,
+        "trials of the evaluation after each iteration as rl eval makes them (seed --seed + 10000); the best "
+        "student is kept as DIR/best_policy.zip (default: 6)",
+        minimum=1,
+        maximum=1000,
+    )
+    robot: str = robot_opt()
+    terrain: str = opt("flat", "terrain spec (default: flat)")
+    safety: str | None = safety_opt("teacher and student run behind the safety layer")
+    seed: int = seed_opt()
+    out: str = opt(
+        "runs/distill",
+        "run folder; an existing run of the same settings resumes, --iterations may be raised to extend it "
+        "(default: runs/distill)",
+        metavar="DIR",
+    )
+
+
+@dataclass(frozen=True)
 class RlEvalConfig(Checked):
     """``superball rl eval``."""
 

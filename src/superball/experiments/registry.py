@@ -151,6 +151,9 @@ ENTRIES: tuple[Entry, ...] = (
     Entry(("rl", "train"), "RlTrainConfig", f"{_RL}:cmd_train",
           "train PPO or SAC on the batched environment (checkpointed, resumable; learning curve, policy)", RL,
           "Table 6.1 (RL baseline)"),
+    Entry(("rl", "distill"), "RlDistillConfig", f"{_RL}:cmd_distill",
+          "teacher-student distillation (DAgger): a policy that reads other sensors, e.g. the accelerometers alone, "
+          "learns from an rl train policy (checkpointed, resumable; curve, policy)", RL, "§6.3.3 (MDGPS's structure)"),
     Entry(("rl", "eval"), "RlEvalConfig", f"{_RL}:cmd_eval",
           "distance of an RL policy per trial (Table 6.1 protocol)", RL, "Table 6.1"),
 )  # fmt: skip

@@ -1,4 +1,4 @@
-"""``superball rl train | eval``: Stable-Baselines3 baselines on ``superball/Roll-v1`` against MDGPS."""
+"""``superball rl train | distill | eval``: Stable-Baselines3 baselines on ``superball/Roll-v1`` against MDGPS."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 
 from superball.control.policies import evaluate_policy
 from superball.io.runfolder import write_json
+from superball.learning.distill import Distiller, DistillSettings
 from superball.learning.rl import RLSettings, Trainer
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
 
@@ -32,6 +33,31 @@ def cmd_train(args) -> int:
               f"{b['steps']} steps (peak tension {b['peak_tension_N']:.0f} N) -> {r['best_policy']}")  # fmt: skip
     if r["interrupted"]:
         print("interrupted; the checkpoint is saved - rerun the same command to continue")
+        return 130
+    return 0
+
+
+def cmd_distill(args) -> int:
+    s = DistillSettings(teacher=args.teacher, obs_mode=args.obs, history=args.history, iterations=args.iterations,
+                        envs=args.envs, episode_s=args.episode, noise=args.noise, safety=args.safety,
+                        starts=args.starts, epochs=args.epochs, batch_size=args.batch_size,
+                        learning_rate=args.learning_rate, eval_trials=args.eval_trials, robot=args.robot,
+                        terrain=args.terrain, seed=args.seed)  # fmt: skip
+    r = Distiller(s, args.out).run(progress=not args.quiet)
+    out = Path(args.out)
+    print(f"DAgger student ({args.obs}, history {args.history}) of {args.teacher}: {r['iterations']} iterations, "
+          f"{r['samples']} labels, {r['wall_s']:.0f} s")  # fmt: skip
+    if "best_eval" in r:
+        b = r["best_eval"]
+        print(f"  best evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode:g} s after {b['steps']} "
+              f"environment steps (peak tension {b['peak_tension_N']:.0f} N) -> {r['best_policy']} (thesis MDGPS: "
+              f"limited {MDGPS_LIMITED_M:.1f} m/min)")  # fmt: skip
+    print(
+        f"  files in {out}/: policy.zip, policy.json, best_policy.zip, curve.csv, curve.png, checkpoint.zip, "
+        "dataset.npz, summary.json"
+    )
+    if r["interrupted"]:
+        print("interrupted; the last whole iteration is saved - rerun the same command to continue")
         return 130
     return 0
 

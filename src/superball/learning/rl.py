@@ -200,7 +200,9 @@ class SB3VecEnv(vec_env.VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
-def make_env(s: RLSettings) -> SB3VecEnv:
+def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
+    """The batched env of ``s`` as SB3's ``VecEnv`` (with ``privileged_obs``: that observation mode also kept,
+    :attr:`superball.envs.SuperballRollVecEnv.privileged_observation`)."""
     steps = int(round(s.episode_s / 0.1))
     if s.start_action not in START_ACTIONS:
         raise UserError(f"start_action = {s.start_action!r}: allowed {', '.join(START_ACTIONS)}")
@@ -212,7 +214,7 @@ def make_env(s: RLSettings) -> SB3VecEnv:
     env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
                               random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
-                              randomize=s.randomize)  # fmt: skip
+                              randomize=s.randomize, privileged_obs=privileged_obs)  # fmt: skip
     if s.safety_penalty and s.safety is None:
         raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
     if s.static_penalty:
@@ -345,35 +347,23 @@ class Trainer:
     def wall(self) -> float:
         return self.wall_before + time.perf_counter() - self._t0
 
-    def save_policy(self, stem: str, steps: int) -> Path:
-        """Write the current policy as ``stem.zip`` + ``stem.json`` (each through a temporary file)."""
-        tmp = self.out / f"{stem}.tmp.zip"
-        self.model.save(str(tmp))
-        tmp.replace(self.out / f"{stem}.zip")
+    def policy_info(self, steps: int) -> dict:
+        """The ``policy.json`` of the current policy."""
         s = self.settings
-        write_json(self.out / f"{stem}.json", {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
-                                              "action_mode": "normalized", "steps": steps, "input_noise": s.noise,
-                                              "trained_behind_safety": s.safety, "init": s.init, "history": s.history})  # fmt: skip
-        return self.out / f"{stem}.zip"
+        return {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
+                "action_mode": "normalized", "steps": steps, "input_noise": s.noise, "trained_behind_safety": s.safety,
+                "init": s.init, "history": s.history}  # fmt: skip
+
+    def save_policy(self, stem: str, steps: int) -> Path:
+        return save_policy(self.model, self.out, stem, self.policy_info(steps))
 
     def evaluate(self, steps: int) -> dict:
-        """Evaluate the current policy as ``rl eval`` does (see :class:`RLSettings`, ``eval_every``); keep it as
-        ``best_policy.zip`` (+ ``.json``, ``best_eval.json``) if its mean distance is the best so far."""
+        """Evaluate the current policy as ``rl eval`` does (see :class:`RLSettings`, ``eval_every``), keeping the
+        best (:func:`evaluate_and_keep`)."""
         s = self.settings
-        path = self.save_policy("eval_policy", steps)
-        res = evaluate_policy(path, s.robot, s.episode_s, s.eval_trials, s.terrain, 1.0,
-                              s.noise, False, s.seed + EVAL_SEED_OFFSET, s.safety, kind="rl")  # fmt: skip
-        row = {"steps": steps, "mean_m": res["mean_m"], "std_m": res["std_m"],
-               "peak_tension_N": max(t["peak_tension_N"] for t in res["trials"])}  # fmt: skip
-        if all(row["mean_m"] > e["mean_m"] for e in self.evals):
-            for ext in ("zip", "json"):
-                (self.out / f"eval_policy.{ext}").replace(self.out / f"best_policy.{ext}")
-            write_json(self.out / "best_eval.json", {**row, "trials": res["trials"]}, indent=2)
-        else:
-            for ext in ("zip", "json"):
-                (self.out / f"eval_policy.{ext}").unlink()
-        self.evals.append(row)
-        return row
+        return evaluate_and_keep(self.model, self.policy_info(steps), self.out, self.evals, steps, robot=s.robot,
+                                 episode_s=s.episode_s, trials=s.eval_trials, terrain=s.terrain, noise=s.noise,
+                                 seed=s.seed + EVAL_SEED_OFFSET, safety=s.safety)  # fmt: skip
 
     def checkpoint(self, steps: int) -> None:
         tmp = self.out / "checkpoint.tmp.zip"
@@ -413,7 +403,7 @@ class Trainer:
         self.checkpoint(steps)
         self.save_policy("policy", steps)
         s = self.settings
-        _write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots", s.episode_s)
+        write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots", s.episode_s)
         summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
                    "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
                    "policy": str(self.out / "policy.zip")}  # fmt: skip
@@ -425,6 +415,37 @@ class Trainer:
         return summary
 
 
+def save_policy(model, out: Path, stem: str, info: dict) -> Path:
+    """Write ``model`` as ``out/stem.zip`` and ``info`` as ``out/stem.json`` (each through a temporary file)."""
+    tmp = out / f"{stem}.tmp.zip"
+    model.save(str(tmp))
+    tmp.replace(out / f"{stem}.zip")
+    write_json(out / f"{stem}.json", info)
+    return out / f"{stem}.zip"
+
+
+def evaluate_and_keep(model, info: dict, out: Path, evals: list[dict], steps: int, *, robot: str, episode_s: float,
+                      trials: int, terrain: str, noise: float, seed: int, safety: str | None) -> dict:  # fmt: skip
+    """Evaluate ``model`` as ``rl eval`` does (:func:`~superball.control.policies.evaluate_policy`: ``trials`` of
+    ``episode_s`` [s] from the ring faces, deterministic); keep it as ``out/best_policy.zip`` (+ ``.json``,
+    ``best_eval.json``) if its mean distance beats every row of ``evals``, to which its row (steps, mean_m, std_m
+    [m], peak_tension_N) is appended and returned."""
+    path = save_policy(model, out, "eval_policy", info)
+    res = evaluate_policy(path, robot, episode_s, trials, terrain, 1.0, noise, False, seed, safety, kind="rl")
+    row = {"steps": steps, "mean_m": res["mean_m"], "std_m": res["std_m"],
+           "peak_tension_N": max(t["peak_tension_N"] for t in res["trials"])}  # fmt: skip
+    best = all(row["mean_m"] > e["mean_m"] for e in evals)
+    for ext in ("zip", "json"):
+        if best:
+            (out / f"eval_policy.{ext}").replace(out / f"best_policy.{ext}")
+        else:
+            (out / f"eval_policy.{ext}").unlink()
+    if best:
+        write_json(out / "best_eval.json", {**row, "trials": res["trials"]}, indent=2)
+    evals.append(row)
+    return row
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -433,7 +454,9 @@ def _jsonable(s: RLSettings) -> dict:
     return json.loads(json.dumps(asdict(s)))
 
 
-def _write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.0) -> None:
+def write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.0) -> None:
+    """Write ``curve`` (rows with ``steps``, ``m_per_60s`` and optionally ``eval_m`` [m]) as ``out/curve.csv``
+    and ``out/curve.png``."""
     if not curve:
         return
     keys = list(dict.fromkeys(k for r in curve for k in r))  # rows of a resumed run may predate a column

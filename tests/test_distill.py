@@ -1,0 +1,95 @@
+"""Teacher-student distillation (DAgger): the student recovers the teacher it was given; runs resume."""
+
+import json
+
+import numpy as np
+import pytest
+
+from superball.cli import main
+from superball.control import make_controller
+from superball.envs import SuperballRollVecEnv
+from superball.errors import UserError
+from superball.learning.distill import Distiller, DistillSettings, Teacher
+from superball.learning.rl import RLSettings, Trainer
+from superball.model import builtin
+
+
+@pytest.fixture(scope="module")
+def teacher(tmp_path_factory):
+    """A full-observation PPO policy whose mean action is a definite function of the state: its output layer's
+    weights are scaled up, so that its actions spread over [-1, 1] (a fresh policy's are all near 0)."""
+    import torch
+
+    out = tmp_path_factory.mktemp("teacher")
+    s = RLSettings(envs=2, steps=32, episode_s=1.0, checkpoint_every=32, exploration="gsde", seed=1)
+    trainer = Trainer(s, out)
+    trainer.run(progress=False)
+    with torch.no_grad():
+        trainer.model.policy.action_net.weight.mul_(60.0)
+    trainer.save_policy("policy", 32)
+    return str(out / "policy.zip")
+
+
+@pytest.mark.slow
+def test_a_student_with_the_teachers_sensors_recovers_the_teacher(teacher, tmp_path):
+    """The truth given is the teacher; a student that reads the same observation must learn its actions: the fit
+    error falls to a small share of the labels' variance and, on episodes of other seeds, the student's actions
+    lie far closer to the teacher's than a fresh policy's do."""
+    s = DistillSettings(teacher=teacher, obs_mode="full", history=0, iterations=3, envs=4, episode_s=3.0, noise=0.0,
+                        epochs=60, batch_size=64, eval_trials=1, seed=2)  # fmt: skip
+    summary = Distiller(s, tmp_path / "run").run(progress=False)
+    assert summary["iterations"] == 3 and summary["samples"] == 3 * 4 * 30
+    with np.load(tmp_path / "run" / "dataset.npz") as d:
+        label_var = float(np.var(d["y"]))
+    curve = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["curve"]
+    assert label_var > 0.1 and curve[-1]["fit_mse"] < 0.01 * label_var, (label_var, curve[-1]["fit_mse"])
+    env = SuperballRollVecEnv(2, obs_mode="full", random_start=True, privileged_obs="full")
+    obs, _ = env.reset(seed=99)
+    teach = Teacher(teacher, builtin("superball-v1"), 2)
+    student = make_controller(f"rl:{tmp_path / 'run' / 'policy.zip'}", builtin("superball-v1"))
+    errors, fresh = [], []
+    for _ in range(15):
+        a = teach(env.privileged_observation)
+        x = ((env.privileged_observation - student.centre) / student.half).astype(np.float32)
+        errors.append(np.abs(student.model.predict(x, deterministic=True)[0] - a).mean())
+        fresh.append(np.abs(a).mean())  # a fresh policy's actions are ~0
+        obs, *_ = env.step(a)
+    # measured: fit error 0.0005 against a label variance of 0.70; 0.039 against 0.90 on the other seeds
+    assert np.mean(errors) < 0.15 * np.mean(fresh), (np.mean(errors), np.mean(fresh))
+
+
+@pytest.mark.slow
+def test_a_limited_student_with_memory_resumes_and_runs_as_a_controller(teacher, tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["rl", "distill", teacher, "--iterations", "1", "--envs", "2", "--episode", "1", "--epochs", "2",
+            "--eval-trials", "1", "--history", "2", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    assert main([*argv[:3], "--iterations", "2", *argv[5:]]) == 0  # one more iteration on the pooled labels
+    state = json.loads((out / "checkpoint.json").read_text())
+    assert state["iteration"] == 2 and [r["samples"] for r in state["curve"]] == [20, 40]
+    with np.load(out / "dataset.npz") as d:
+        assert d["x"].shape == (40, 12 * 3 + 12 * 2) and d["y"].shape == (40, 12)
+    info = json.loads((out / "policy.json").read_text())
+    assert info["obs_mode"] == "limited" and info["history"] == 2 and info["distilled_from"] == teacher
+    assert main([*argv[:-3], "--noise", "0.2", *argv[-3:]]) == 2  # other settings in the same folder: refused
+    assert "other settings is there (noise differ)" in capsys.readouterr().err
+    from superball.physics.mujoco_sim import Simulator
+
+    sim = Simulator(builtin("superball-v1"))
+    ctl = make_controller(f"rl:{out / 'best_policy.zip'}", builtin("superball-v1"))
+    lo, hi = sim.rest_limits
+    targets = ctl(0.0, sim.reset(seed=0))
+    assert targets.shape == (12,) and np.all(targets >= lo - 1e-9) and np.all(targets <= hi + 1e-9)
+    assert not list(out.glob("*.tmp*")) and not list(out.glob("eval_policy.*"))
+
+
+def test_bad_distillation_input_is_refused_by_name_and_writes_nothing(teacher, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["rl", "distill", str(tmp_path / "none.zip"), "--out", str(out), "--quiet"]) == 2
+    assert "none" in capsys.readouterr().err and not out.exists()
+    assert main(["rl", "distill", teacher, "--iterations", "0", "--out", str(out), "--quiet"]) == 2
+    assert "--iterations 0" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(UserError, match="teacher: name the policy.zip"):
+        Distiller(DistillSettings(), out)
+    with pytest.raises(UserError, match="privileged_obs = 'x'"):
+        SuperballRollVecEnv(1, privileged_obs="x")
