@@ -262,7 +262,8 @@ class Distiller:
                 signal.signal(signal.SIGTERM, previous)
         save_policy(model, self.out, "policy", self.policy_info())
         write_curve(self.curve, self.out, f"DAgger student, {s.obs_mode} observation, history {s.history}", s.episode_s)
-        summary = {"iterations": self.iteration, "samples": 0 if self.x is None else len(self.x),
+        samples = self.curve[-1]["samples"] if self.curve else 0  # those of the whole iterations
+        summary = {"iterations": self.iteration, "samples": samples,
                    "wall_s": round(self.wall(), 1), "interrupted": interrupted, "policy": str(self.out / "policy.zip")}  # fmt: skip
         if self.evals:
             summary["best_eval"] = max(self.evals, key=lambda e: e["mean_m"])
