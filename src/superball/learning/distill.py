@@ -43,6 +43,7 @@ from superball.learning.rl import (
     evaluate_and_keep,
     make_env,
     make_model,
+    refuse_other_settings,
     save_policy,
     write_curve,
 )
@@ -169,13 +170,9 @@ class Distiller:
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
-            saved, now = dict(state["settings"]), _jsonable(s)
-            for key in RESUMABLE:
-                saved.pop(key, None), now.pop(key, None)
-            if saved != now:
-                diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
-                raise UserError(f"{self.out}: a checkpoint of other settings is there ({', '.join(diff)} differ); "
-                                "use another --out")  # fmt: skip
+            refuse_other_settings(
+                self.out, {**_jsonable(DistillSettings()), **state["settings"]}, _jsonable(s), RESUMABLE
+            )
             model.set_parameters(str(ck), exact_match=True, device="cpu")
             with np.load(self.out / "dataset.npz") as d:
                 self.x, self.y = d["x"], d["y"]

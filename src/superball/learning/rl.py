@@ -315,13 +315,7 @@ class Trainer:
             state = json.loads(meta.read_text())
             # settings a checkpoint predates take their defaults, which the run then had
             saved = {**_jsonable(RLSettings()), **(state.get("settings") or {})}
-            now = _jsonable(self.settings)
-            for key in RESUMABLE:  # a run may be extended (more steps) or checkpointed more or less often
-                saved.pop(key, None), now.pop(key, None)
-            if saved != now:
-                diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
-                raise UserError(f"{self.out}: a checkpoint of other settings is there ({', '.join(diff)} differ); "
-                                "use another --out")  # fmt: skip
+            refuse_other_settings(self.out, saved, _jsonable(self.settings), RESUMABLE)
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
             self.evals = state.get("evals", [])
@@ -413,6 +407,18 @@ class Trainer:
             summary["best_policy"] = str(self.out / "best_policy.zip")
         write_json(self.out / "summary.json", summary, indent=2)
         return summary
+
+
+def refuse_other_settings(out: Path, saved: dict, now: dict, resumable: tuple[str, ...]) -> None:
+    """Refuse to resume the checkpoint in ``out`` of ``saved`` settings with ``now``'s, naming the settings that
+    differ; those in ``resumable`` may change (a run may be extended or checkpointed more or less often)."""
+    saved, now = (
+        {k: v for k, v in saved.items() if k not in resumable},
+        {k: v for k, v in now.items() if k not in resumable},
+    )
+    if saved != now:
+        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        raise UserError(f"{out}: a checkpoint of other settings is there ({', '.join(diff)} differ); use another --out")
 
 
 def save_policy(model, out: Path, stem: str, info: dict) -> Path:
