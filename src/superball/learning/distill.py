@@ -101,7 +101,8 @@ RESUMABLE = ("iterations", "eval_trials")
 
 
 class Teacher:
-    """The teacher policy acting on ``n`` robots from their privileged (noise-free) observations."""
+    """The teacher policy acting on ``n`` robots from their privileged (noise-free) observations (a teacher with
+    history reads, as its past actions, the actions taken: its own in iteration 0, the student's after)."""
 
     def __init__(self, path: str, robot, n: int):
         ctrl = RLPolicyController(path, robot)  # checks the files, the robot and the input size
