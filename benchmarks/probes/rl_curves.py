@@ -10,6 +10,7 @@ the in-run evaluations (``rl train --eval-every``: deterministic policy, ring fa
 from __future__ import annotations
 
 import argparse
+import math
 
 from superball.io.figures import pyplot
 from superball.learning.rl import read_curve
@@ -29,7 +30,7 @@ def main() -> None:
         label, path = spec.split("=", 1)
         rows = read_curve(path)
         if a.eval:
-            rows = [r for r in rows if r.get("eval_m") == r.get("eval_m", float("nan"))]  # evaluated rows (not NaN)
+            rows = [r for r in rows if math.isfinite(r.get("eval_m", math.nan))]  # the evaluated rows
         x0 = offsets.get(label, 0.0)
         ys = [r["eval_m"] if a.eval else r["m_per_60s"] for r in rows]
         ax.plot([(r["steps"] + x0) / 1e6 for r in rows], ys, marker="s" if a.eval else ".", label=label)

@@ -270,11 +270,10 @@ class SuperballRollVecEnv(VectorEnv):
         if len(ids):
             period = self.batch.step(self.targets(actions[ids]), ids)
             com = self.batch.com(ids)
-            clean = observe_batch(self.robot, self.batch.node_pos(ids), self.batch.motor_position(ids),
-                                  self.batch.imu_acc(ids), self.obs_mode, self._bounds)  # fmt: skip
+            readings = (self.batch.node_pos(ids), self.batch.motor_position(ids), self.batch.imu_acc(ids))
+            clean = observe_batch(self.robot, *readings, self.obs_mode, self._bounds)
             if self.privileged_obs is not None:
-                priv = observe_batch(self.robot, self.batch.node_pos(ids), self.batch.motor_position(ids),
-                                     self.batch.imu_acc(ids), self.privileged_obs, self._priv_bounds)  # fmt: skip
+                priv = observe_batch(self.robot, *readings, self.privileged_obs, self._priv_bounds)
             for k, i in enumerate(ids.tolist()):
                 stepped[i] = True
                 self._steps[i] += 1

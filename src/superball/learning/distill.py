@@ -26,7 +26,7 @@ import json
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +167,8 @@ class Distiller:
         robot = get_robot(s.robot)
         teacher = Teacher(s.teacher, robot, s.envs)
         env = make_env(s.student(), privileged_obs=teacher.obs_mode)
-        model = make_model(replace(s.student(), steps=10**9), env)
+        model = make_model(s.student(), env)
+        self.robot_name = robot.name
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
@@ -207,7 +208,7 @@ class Distiller:
 
     def policy_info(self) -> dict:
         s = self.settings
-        return {"kind": "rl", "algo": "ppo", "obs_mode": s.obs_mode, "robot": get_robot(s.robot).name,
+        return {"kind": "rl", "algo": "ppo", "obs_mode": s.obs_mode, "robot": self.robot_name,
                 "action_mode": "normalized", "steps": self.iteration * s.envs * round(s.episode_s / 0.1),
                 "input_noise": s.noise, "trained_behind_safety": s.safety, "init": None, "history": s.history,
                 "distilled_from": s.teacher, "iterations": self.iteration}  # fmt: skip
