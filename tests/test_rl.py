@@ -238,11 +238,12 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
     assert curve[0].endswith(",eval_m") and len(curve) == 4  # steps 0, 64, 128
     # a checkpoint written before a setting existed resumes with its default (the value the run had)
     meta = json.loads((out / "checkpoint.json").read_text())
-    del meta["settings"]["learning_rate"], meta["settings"]["eval_trials"]
+    del meta["settings"]["learning_rate"], meta["settings"]["eval_trials"], meta["settings"]["history_actions"]
     (out / "checkpoint.json").write_text(json.dumps(meta))
-    with pytest.raises(UserError, match="learning_rate differ"):
-        Trainer(RLSettings(**{**s.__dict__, "steps": 256}), out).run(progress=False)
-    resumed = Trainer(RLSettings(**{**s.__dict__, "steps": 256, "learning_rate": 3e-4}), out).run(progress=False)
+    with pytest.raises(UserError, match="history_actions, learning_rate differ"):  # a run before history_actions
+        Trainer(RLSettings(**{**s.__dict__, "steps": 256}), out).run(progress=False)  # read the policy's outputs
+    resumed = Trainer(RLSettings(**{**s.__dict__, "steps": 256, "learning_rate": 3e-4, "history_actions": "policy"}),
+                      out).run(progress=False)  # fmt: skip
     steps = [e["steps"] for e in json.loads((out / "checkpoint.json").read_text())["evals"]]
     assert resumed["steps"] == 256 and steps == [0, 64, 128, 192, 256]  # one more PPO rollout of 2 x 64 steps
 
@@ -264,6 +265,9 @@ def test_policy_input_with_history_holds_the_past_observations_and_actions_in_or
     lo, hi = pi.bounds(np.array([0.5, -1.0]), np.array([1.0, 1.0]))
     assert lo[0] == 0.5 and lo[2] == 0.0 and np.all(lo[6:] == -1) and np.all(hi[6:] == 1)  # zeros before a start
     assert np.array_equal(PolicyInput(2, 1, n=2)(o[0]), o[0])  # no history: the observation alone
+    pi.acted(np.full((2, 1), 0.3))
+    pi.amend(np.array([[0.5], [-2.0]]))  # what the motors received instead; clipped to the action range
+    assert np.allclose(pi(o[0])[:, 6:], [[0.5, 0.0], [-1.0, -0.2]])
     with pytest.raises(UserError, match="history = -1"):
         PolicyInput(2, 1, history=-1)
 
@@ -299,3 +303,42 @@ def test_training_and_the_deployed_controller_build_the_same_history_inputs(tmp_
     meta.write_text(json.dumps({**json.loads(meta.read_text()), "history": 1}))
     with pytest.raises(UserError, match=r"with history 1"):
         make_controller(f"rl:{tmp_path / 'run' / 'policy.zip'}", builtin("superball-v1"))
+
+
+def test_behind_the_layer_the_history_holds_the_commands_the_motors_received(v1, tmp_path):
+    """``history_actions``: with ``applied`` the past actions a policy reads are those the safety layer sent (here
+    ``reach``'s cut of a full pull-in to one period of motor travel), in training and in the deployed controller;
+    with ``policy``, and for a policy file without the field, they are the policy's own outputs."""
+    from superball.control.policies import load_rl_controller, normalized_action
+    from superball.control.safety import build_database
+    from superball.physics.mujoco_sim import Simulator
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    pull = np.full((2, 12), -1.0, np.float32)  # every motor fully in: far beyond one period of travel
+    rows = {}
+    for mode in ("applied", "policy"):
+        env = make_env(RLSettings(envs=2, obs_mode="limited", history=2, episode_s=1.0, noise=0.0, history_actions=mode,
+                                  safety=f"reach:{tmp_path / 'db'}"))  # fmt: skip
+        env.reset()
+        env.step_async(pull)
+        x, _, _, _ = env.step_wait()
+        rows[mode] = x[:, 36:48]
+        assert not np.allclose(env.sent, pull)  # the layer cut the command
+    assert np.array_equal(rows["applied"], env.sent) and np.array_equal(rows["policy"], pull)
+
+    run = tmp_path / "run"
+    Trainer(RLSettings(envs=2, obs_mode="limited", history=2, episode_s=0.3, steps=32, checkpoint_every=32), run).run(
+        progress=False
+    )
+    assert json.loads((run / "policy.json").read_text())["history_actions"] == "applied"
+    sim = Simulator(v1)
+    for field, applied in (("applied", True), (None, False)):
+        if field is None:  # a policy written before the field existed read its own outputs
+            meta = json.loads((run / "policy.json").read_text())
+            del meta["history_actions"]
+            (run / "policy.json").write_text(json.dumps(meta))
+        layer = load_rl_controller(run / "policy.zip", v1, safety=f"reach:{tmp_path / 'db'}")
+        layer.reset()
+        sent = layer(0.0, sim.reset(seed=0))  # a fresh policy's mid-stroke command, cut to one period of travel
+        remembered = layer.controller.input.past_act[0, 0]
+        assert np.allclose(remembered, normalized_action(sent, sim.rest_limits), atol=1e-6) == applied

@@ -35,6 +35,15 @@ class Controller(Protocol):
         """Targets (n_motors,) [m] in ``Tensegrity.motors`` order."""
 
 
+@runtime_checkable
+class CommandAware(Protocol):
+    """A controller that wants to know what the motors received for its last targets, when a wrapper (the
+    safety layer) changed them: e.g. a policy that remembers its past actions."""
+
+    def commanded(self, targets: np.ndarray) -> None:
+        """The rest-length targets (n_motors,) [m] sent to the motors for the controller's last call."""
+
+
 class Stateless:
     """Mixin for controllers without state: ``reset`` does nothing."""
 

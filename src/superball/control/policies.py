@@ -281,6 +281,22 @@ def rest_limits(robot) -> np.ndarray:
     return np.stack([rest - stroke, rest + ext])
 
 
+#: What a policy with history reads as its past actions (``policy.json`` field ``history_actions``): ``applied``,
+#: the commands the motors received, after any safety layer (what the robot's computer sent); ``policy``, the
+#: policy's own outputs. Without a safety layer the two are the same.
+HISTORY_ACTIONS = ("applied", "policy")
+
+#: ``history_actions`` of a policy or run written before the field existed.
+HISTORY_ACTIONS_BEFORE = "policy"
+
+
+def check_history_actions(value, where: str) -> str:
+    """``value`` if it is one of :data:`HISTORY_ACTIONS`, else a :class:`UserError` naming ``where``."""
+    if value not in HISTORY_ACTIONS:
+        raise UserError(f"{where} = {value!r}: allowed {', '.join(HISTORY_ACTIONS)}")
+    return value
+
+
 class PolicyInput:
     """What an RL policy reads: its normalised observation and, with ``history`` K > 0, the K observations and
     the K actions before it (memory for a policy whose sensors do not show its own motors, e.g. ``limited``).
@@ -331,6 +347,13 @@ class PolicyInput:
             a = np.clip(np.asarray(actions, np.float32).reshape(len(self.current), self.n_act), -1.0, 1.0)
             self.past_act = np.concatenate([a[:, None], self.past_act[:, :-1]], axis=1)
 
+    def amend(self, actions: np.ndarray) -> None:
+        """Replace the newest remembered actions with ``actions`` (n, n_act) in [-1, 1]: the commands the motors
+        received instead of those the policy took (a safety layer's cut or replacement)."""
+        if self.history:
+            a = np.asarray(actions, np.float32).reshape(len(self.past_act), self.n_act)
+            self.past_act[:, 0] = np.clip(a, -1.0, 1.0)
+
 
 class RLPolicyController:
     """``rl:FILE``: a Stable-Baselines3 policy of ``superball rl train`` (its ``policy.zip`` and the
@@ -368,6 +391,9 @@ class RLPolicyController:
         if not isinstance(history, int) or history < 0:
             raise UserError(f"RL policy {meta_path}: field 'history' = {history!r}: allowed a whole number >= 0")
         self.input = PolicyInput(len(self.bounds[0]), len(robot.motors), history)
+        self.history_actions = check_history_actions(
+            info.get("history_actions", HISTORY_ACTIONS_BEFORE), f"RL policy {meta_path}: field 'history_actions'"
+        )
         if self.model.observation_space.shape != (self.input.size,):
             raise UserError(f"RL policy {zip_path}: inputs {self.model.observation_space.shape}, but {robot.name} "
                             f"gives ({self.input.size},) in mode {obs_mode} with history {history}")  # fmt: skip
@@ -387,6 +413,12 @@ class RLPolicyController:
         action, _ = self.model.predict(x[0], deterministic=True)
         self.input.acted(action)
         return normalized_targets(action, self.limits)
+
+    def commanded(self, targets: np.ndarray) -> None:
+        """Told by a safety layer the rest-length targets (n_motors,) [m] the motors received for the last
+        action: a policy of ``history_actions`` ``applied`` remembers them as that action."""
+        if self.history_actions == "applied":
+            self.input.amend(normalized_action(targets, self.limits)[None])
 
 
 def load_rl_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.control.base import as_controller, nominal_rest
+from superball.control.base import CommandAware, as_controller, nominal_rest
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.runfolder import guard, write_json
@@ -311,7 +311,8 @@ def parse_safety(spec) -> tuple[Path, str]:
 class SafeController:
     """Wrap a controller ``controller(t, state) -> rest-length targets [m]`` so that only safe
     commands reach the motors. ``replaced`` counts the commands that were swapped, ``moved_l1``
-    sums how far (L1, motor positions [m]) the replacements were from the commands.
+    sums how far (L1, motor positions [m]) the replacements were from the commands. A wrapped
+    :class:`~superball.control.base.CommandAware` controller is told the targets sent after each call.
 
     ``mode``: ``"nearest"`` — an unsafe command is replaced by the nearest (L1) safe database
     action (the thesis's layer: FLANN over ~100 M entries); ``"ray"`` — by the command scaled
@@ -462,8 +463,12 @@ class SafeController:
     def __call__(self, t: float, state=None) -> np.ndarray:
         targets = self.controller(t, state)
         if state is None:
-            return self.safe_targets(targets)
-        return self.safe_targets(self.reachable(targets, state.motor_position), state.motor_position)
+            out = self.safe_targets(targets)
+        else:
+            out = self.safe_targets(self.reachable(targets, state.motor_position), state.motor_position)
+        if isinstance(self.controller, CommandAware):
+            self.controller.commanded(out)
+        return out
 
 
 _LAYERS = ProcessCache("safety models and indexes")

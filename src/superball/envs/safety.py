@@ -6,8 +6,8 @@ one. Both take a database spec of :func:`superball.control.safety.parse_safety` 
 database action; ``ray:DIR``: the command scaled towards nominal until safe; ``reach:DIR`` and
 ``stop:DIR``: the command first cut to one control period of motor travel, then as ``ray``, or stopped at
 the last safe point on the motors' way to it). A safe action passes unchanged (bit for bit); a replaced one becomes the action of its safe rest lengths. ``info`` gets
-``safety_replaced`` and ``safety_shift_m``, the L1 distance between the commanded and the safe rest
-lengths [m] (per step; per robot for the batched env). With ``shift_penalty`` [m of reward per m of
+``safety_replaced``, ``safety_shift_m``, the L1 distance between the commanded and the safe rest
+lengths [m], and ``safety_action``, the action sent to the motors (per step; per robot for the batched env). With ``shift_penalty`` [m of reward per m of
 shift] the reward pays for the layer's intervention, so a policy learns to command safe configurations
 instead of leaning on the layer (a replaced command varies little with the policy's output).
 """
@@ -80,7 +80,12 @@ class SafeAction(gym.Wrapper):
     def step(self, action):
         safe, replaced, shift = self.safety(np.asarray(action)[None])
         obs, reward, terminated, truncated, info = self.env.step(safe[0])
-        info = {**info, "safety_replaced": bool(replaced[0]), "safety_shift_m": float(shift[0])}
+        info = {
+            **info,
+            "safety_replaced": bool(replaced[0]),
+            "safety_shift_m": float(shift[0]),
+            "safety_action": safe[0],
+        }
         return obs, reward - self.shift_penalty * float(shift[0]), terminated, truncated, info
 
 
@@ -100,7 +105,7 @@ class SafeActions(VectorWrapper):
         obs, reward, terminated, truncated, info = self.env.step(safe)
         every = np.ones_like(replaced)
         info = {**info, "safety_replaced": replaced, "_safety_replaced": every, "safety_shift_m": shift,
-                "_safety_shift_m": every}  # fmt: skip
+                "_safety_shift_m": every, "safety_action": safe, "_safety_action": every}  # fmt: skip
         return obs, reward - self.shift_penalty * shift, terminated, truncated, info
 
 

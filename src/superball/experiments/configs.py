@@ -912,6 +912,13 @@ class RlTrainConfig(QuietOption):
         maximum=100,
         metavar="K",
     )
+    history_actions: str = opt(
+        "applied",
+        "with --history and --safety, the past actions the policy reads: applied = the commands the motors received, "
+        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
+        "outputs; the same without a layer (default: applied)",
+        choices=("applied", "policy"),
+    )
     eval_every: int = opt(
         0,
         "environment steps between in-run evaluations as rl eval makes them (deterministic policy, ring faces, "
@@ -946,6 +953,13 @@ class RlDistillConfig(QuietOption):
         minimum=0,
         maximum=100,
         metavar="K",
+    )
+    history_actions: str = opt(
+        "applied",
+        "with --history and --safety, the past actions the student reads: applied = the commands the motors received, "
+        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
+        "outputs; the same without a layer (default: applied)",
+        choices=("applied", "policy"),
     )
     iterations: int = opt(
         10,

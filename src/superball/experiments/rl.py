@@ -18,7 +18,8 @@ def cmd_train(args) -> int:
                    terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
                    exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
                    safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
-                   start_action=args.start_action, learning_rate=args.learning_rate, history=args.history, eval_every=args.eval_every,
+                   start_action=args.start_action, learning_rate=args.learning_rate, history=args.history,
+                   history_actions=args.history_actions, eval_every=args.eval_every,
                    eval_trials=args.eval_trials)  # fmt: skip
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
@@ -38,7 +39,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_distill(args) -> int:
-    s = DistillSettings(teacher=args.teacher, obs_mode=args.obs, history=args.history, iterations=args.iterations,
+    s = DistillSettings(teacher=args.teacher, obs_mode=args.obs, history=args.history,
+                        history_actions=args.history_actions, iterations=args.iterations,
                         envs=args.envs, episode_s=args.episode, noise=args.noise, safety=args.safety,
                         starts=args.starts, epochs=args.epochs, batch_size=args.batch_size,
                         learning_rate=args.learning_rate, eval_trials=args.eval_trials, robot=args.robot,

@@ -38,6 +38,7 @@ from superball.extras import require
 from superball.io.runfolder import write_json
 from superball.learning.rl import (
     EVAL_SEED_OFFSET,
+    PREDATED,
     STARTS,
     RLSettings,
     evaluate_and_keep,
@@ -60,6 +61,8 @@ class DistillSettings:
     Attributes:
         teacher: the ``policy.zip`` of an ``rl train`` run (its ``policy.json`` beside it) to imitate.
         obs_mode / history: what the student reads (:class:`superball.control.policies.PolicyInput`).
+        history_actions: the student's past actions behind a safety layer, ``applied`` or ``policy``
+            (:class:`superball.learning.rl.RLSettings`).
         iterations: DAgger iterations (rollouts of one episode per robot, each followed by a fit).
         envs: robots rolled out together; episode_s: episode length [s].
         noise: the student's input noise (share of each reading's range); the teacher reads noise-free.
@@ -74,6 +77,7 @@ class DistillSettings:
     teacher: str = ""
     obs_mode: str = "limited"
     history: int = 8
+    history_actions: str = "applied"
     iterations: int = 10
     envs: int = 32
     episode_s: float = 60.0
@@ -90,7 +94,8 @@ class DistillSettings:
 
     def student(self) -> RLSettings:
         """The ``rl train`` settings of the student (the same network, observation and exploration)."""
-        return RLSettings(algo="ppo", obs_mode=self.obs_mode, history=self.history, envs=self.envs,
+        return RLSettings(algo="ppo", obs_mode=self.obs_mode, history=self.history,
+                          history_actions=self.history_actions, envs=self.envs,
                           seed=self.seed, noise=self.noise, episode_s=self.episode_s, robot=self.robot,
                           terrain=self.terrain, safety=self.safety, exploration="gsde", starts=self.starts,
                           reward="distance")  # fmt: skip
@@ -102,13 +107,15 @@ RESUMABLE = ("iterations", "eval_trials")
 
 class Teacher:
     """The teacher policy acting on ``n`` robots from their privileged (noise-free) observations (a teacher with
-    history reads, as its past actions, the actions taken: its own in iteration 0, the student's after)."""
+    history reads, as its past actions, the actions taken: its own in iteration 0, the student's after; as the
+    motors received them, after the safety layer, if its ``history_actions`` is ``applied``)."""
 
     def __init__(self, path: str, robot, n: int):
         ctrl = RLPolicyController(path, robot)  # checks the files, the robot and the input size
         self.model, self.obs_mode = ctrl.model, ctrl.obs_mode
         self.centre, self.half = rl_obs_scale(robot, ctrl.obs_mode)
         self.input = PolicyInput(ctrl.input.n_obs, ctrl.input.n_act, ctrl.input.history, n)
+        self.applied = ctrl.history_actions == "applied"
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions (n, n_motors) in [-1, 1] on the clean observations ``obs`` (n, d)."""
@@ -173,7 +180,7 @@ class Distiller:
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
             refuse_other_settings(
-                self.out, {**_jsonable(DistillSettings()), **state["settings"]}, _jsonable(s), RESUMABLE
+                self.out, {**_jsonable(DistillSettings()), **PREDATED, **state["settings"]}, _jsonable(s), RESUMABLE
             )
             model.set_parameters(str(ck), exact_match=True, device="cpu")
             with np.load(self.out / "dataset.npz") as d:
@@ -202,6 +209,8 @@ class Distiller:
             teacher.input.acted(act)
             env.step_async(act)
             x, _, done, _ = env.step_wait()
+            if teacher.applied:
+                teacher.input.amend(env.sent)
             teacher.input.reset(done)
         eps = env.episodes[start:]
         return np.concatenate(xs), np.concatenate(ys), float(np.mean([r for r, _ in eps])) if eps else float("nan")
@@ -211,6 +220,7 @@ class Distiller:
         return {"kind": "rl", "algo": "ppo", "obs_mode": s.obs_mode, "robot": self.robot_name,
                 "action_mode": "normalized", "steps": self.iteration * s.envs * round(s.episode_s / 0.1),
                 "input_noise": s.noise, "trained_behind_safety": s.safety, "init": None, "history": s.history,
+                "history_actions": s.history_actions,
                 "distilled_from": s.teacher, "iterations": self.iteration}  # fmt: skip
 
     def checkpoint(self, model, env) -> None:

@@ -28,9 +28,11 @@ from tqdm.auto import tqdm
 
 from superball.control.base import nominal_rest
 from superball.control.policies import (
+    HISTORY_ACTIONS_BEFORE,
     RL_ALGOS,
     PolicyInput,
     RLPolicyController,
+    check_history_actions,
     evaluate_policy,
     normalized_action,
     rl_obs_scale,
@@ -55,6 +57,8 @@ RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 #: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
 #: policy chosen on them can be checked on trials that did not choose it.
 EVAL_SEED_OFFSET = 10_000
+#: What a run did before a setting existed, where that is not the setting's default.
+PREDATED = {"history_actions": HISTORY_ACTIONS_BEFORE}
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,9 @@ class RLSettings:
         history: past steps the policy also reads: with K > 0 its input is the observation, the K before it and
             the K actions before it (:class:`superball.control.policies.PolicyInput`), memory for the ``limited``
             observation, which does not show the motors.
+        history_actions: which past actions a policy with history reads behind a safety layer: ``applied``, the
+            commands the motors received (the layer's cut or replacement), or ``policy``, its own outputs
+            (:data:`superball.control.policies.HISTORY_ACTIONS`).
         learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
             (``init``) that should hold what the starting policy does.
         eval_every: environment steps between in-run evaluations (0: none): the deterministic policy, ``rl eval``'s
@@ -122,6 +129,7 @@ class RLSettings:
     start_action: str = "mid"
     learning_rate: float = 3e-4
     history: int = 0
+    history_actions: str = "applied"
     eval_every: int = 0
     eval_trials: int = 6
 
@@ -132,9 +140,11 @@ class SB3VecEnv(vec_env.VecEnv):
 
     Episode statistics go into ``info["episode"]`` (``r`` return, ``l`` length, ``t`` wall time) at each
     episode end, as SB3's ``Monitor`` writes them, and into :attr:`episodes` (return, length, distance [m]).
+    :attr:`sent` holds the actions (num_envs, n_motors) the motors received at the last step (behind a safety layer
+    its output, else the actions given); with ``applied`` the input's past actions are those.
     """
 
-    def __init__(self, env, seed: int, history: int = 0):
+    def __init__(self, env, seed: int, history: int = 0, applied: bool = True):
         self.env = env
         space = env.single_observation_space
         self.centre, self.half = rl_obs_scale(env.unwrapped.robot, env.unwrapped.obs_mode)
@@ -143,7 +153,7 @@ class SB3VecEnv(vec_env.VecEnv):
         self.input = PolicyInput(len(low), env.single_action_space.shape[0], history, env.num_envs)
         obs_space = type(space)(*self.input.bounds(low, high), dtype=np.float32)
         super().__init__(env.num_envs, obs_space, env.single_action_space)
-        self.next_seed, self.pending = seed, None
+        self.next_seed, self.pending, self.sent, self.applied = seed, None, None, applied
         self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
         self.episodes: list[tuple[float, int]] = []
         self.commands = self.replaced = 0  # actions sent, and those the safety layer replaced
@@ -165,6 +175,9 @@ class SB3VecEnv(vec_env.VecEnv):
 
     def step_wait(self):
         obs, rew, term, trunc, info = self.env.step(self.pending)
+        self.sent = np.asarray(info.get("safety_action", self.pending), np.float32)
+        if self.applied:
+            self.input.amend(self.sent)
         self.commands += self.num_envs
         self.replaced += int(np.sum(info.get("safety_replaced", 0)))
         done = term | trunc
@@ -211,6 +224,7 @@ def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
                         "another's weights has its own mean action")  # fmt: skip
     if s.starts not in STARTS:
         raise UserError(f"starts = {s.starts!r}: allowed {', '.join(STARTS)}")
+    check_history_actions(s.history_actions, "history_actions")
     env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
                               random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
@@ -219,7 +233,8 @@ def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
         raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
     if s.static_penalty:
         env = StaticTensionPenalty(env, s.static_penalty)
-    return SB3VecEnv(env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty), s.seed, s.history)
+    env = env if s.safety is None else SafeActions(env, s.safety, s.safety_penalty)
+    return SB3VecEnv(env, s.seed, s.history, applied=s.history_actions == "applied")
 
 
 def make_model(s: RLSettings, env: SB3VecEnv):
@@ -313,8 +328,8 @@ class Trainer:
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
         if ck.exists() and meta.exists():
             state = json.loads(meta.read_text())
-            # settings a checkpoint predates take their defaults, which the run then had
-            saved = {**_jsonable(RLSettings()), **(state.get("settings") or {})}
+            # settings a checkpoint predates take the values the run then had
+            saved = {**_jsonable(RLSettings()), **PREDATED, **(state.get("settings") or {})}
             refuse_other_settings(self.out, saved, _jsonable(self.settings), RESUMABLE)
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
@@ -346,7 +361,7 @@ class Trainer:
         s = self.settings
         return {"kind": "rl", "algo": s.algo, "obs_mode": s.obs_mode, "robot": self.env.env.unwrapped.robot.name,
                 "action_mode": "normalized", "steps": steps, "input_noise": s.noise, "trained_behind_safety": s.safety,
-                "init": s.init, "history": s.history}  # fmt: skip
+                "init": s.init, "history": s.history, "history_actions": s.history_actions}  # fmt: skip
 
     def save_policy(self, stem: str, steps: int) -> Path:
         return save_policy(self.model, self.out, stem, self.policy_info(steps))
