@@ -90,7 +90,10 @@ def test_training_checkpoints_resumes_and_writes_a_policy_the_controller_runs(tm
 
     with imageio.get_reader(str(ev / "video.mp4")) as video:  # the first trial, one frame per 0.1 s step
         assert video.count_frames() == 15 and video.get_data(0).shape == (480, 640, 3)
-    assert len(json.loads((ev / "eval.json").read_text())["trials"]) == 2 and not list(ev.glob("*.tmp*"))
+    res = json.loads((ev / "eval.json").read_text())
+    d = [t["distance_m"] for t in res["trials"]]
+    assert len(d) == 2 and not list(ev.glob("*.tmp*"))
+    assert np.isclose(res["median_m"], np.median(d)) and np.isclose(res["se_m"], np.std(d) / np.sqrt(2))
 
 
 def test_gsde_exploration_trains_and_its_policy_runs_deterministically(tmp_path):

@@ -206,7 +206,9 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
     MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``), told apart by
     ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix); with ``safety`` (a database folder) behind the safety layer (``replaced``: share of commands swapped).
     With ``video`` (an ``.mp4`` path) the first trial is also rendered offscreen at the control rate (written
-    whole or not at all)."""
+    whole or not at all). Returns ``trials`` (one dict per trial) and over them ``mean_m``, ``std_m`` (the
+    population standard deviation), ``se_m`` (standard error, ``std_m`` / sqrt(trials)), ``median_m`` [m] and
+    ``mean_m_per_min``."""
     robot = get_robot(robot_name)
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
     out = []
@@ -229,6 +231,8 @@ def evaluate_policy(path, robot_name: str, duration: float, trials: int, terrain
         "trials": out,
         "mean_m": float(d.mean()),
         "std_m": float(d.std()),
+        "se_m": float(d.std() / np.sqrt(len(d))),
+        "median_m": float(np.median(d)),
         "mean_m_per_min": float(d.mean() / duration * 60),
     }
 

@@ -74,7 +74,8 @@ def cmd_eval(args) -> int:
     write_json(folder / "eval.json", res, indent=2)
     peak = max(t["peak_tension_N"] for t in res["trials"])
     print(f"{args.policy} ({args.terrain}, input noise {args.noise:.0%}): {res['mean_m']:.2f} +- {res['std_m']:.2f} m "
-          f"per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over {args.trials} trials; peak tension "
+          f"per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over {args.trials} trials (standard error "
+          f"{res['se_m']:.2f}, median {res['median_m']:.2f} m); peak tension "
           f"{peak:.0f} N; {time.perf_counter() - t0:.0f} s (thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited "
           f"{MDGPS_LIMITED_M:.1f} m/min) -> {folder / 'eval.json'}")  # fmt: skip
     if video is not None:
