@@ -1,7 +1,7 @@
 """Learning curves of several ``superball rl train`` runs in one figure (the issue-18 note's figure).
 
     python benchmarks/probes/rl_curves.py OUT.png LABEL=RUN/curve.csv [LABEL=RUN/curve.csv ...] [--offset LABEL=STEPS]
-        [--eval]
+        [--eval] [--title TEXT] [--legend LOC]
 
 ``--offset`` shifts a run that started from another's policy (``--init``) by the steps before it. ``--eval`` plots
 the in-run evaluations (``rl train --eval-every``: deterministic policy, ring faces) instead of the training return.
@@ -22,6 +22,10 @@ def main() -> None:
     p.add_argument("runs", nargs="+", help="LABEL=PATH of a curve.csv")
     p.add_argument("--offset", action="append", default=[], help="LABEL=STEPS: environment steps before the run")
     p.add_argument("--eval", action="store_true", help="plot the in-run evaluations (column eval_m)")
+    p.add_argument("--title", help="the figure's title (default: one naming PPO and what is plotted)")
+    p.add_argument(
+        "--legend", default="center right", help="the legend's place, as matplotlib's loc (default: center right)"
+    )
     a = p.parse_args()
     offsets = {k: float(v) for k, v in (o.split("=", 1) for o in a.offset)}
     plt = pyplot()
@@ -39,12 +43,12 @@ def main() -> None:
         ax.text(0.99, y, name, va="bottom", ha="right", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
     if a.eval:
         ax.set(xlabel="environment steps [millions] (0.1 s each)", ylabel="in-run evaluation [m per 60 s]",
-               title="PPO on superball/Roll-v1: in-run evaluations (deterministic policy, ring faces)")  # fmt: skip
+               title=a.title or "PPO on superball/Roll-v1: in-run evaluations (deterministic policy, ring faces)")  # fmt: skip
     else:
         ax.set(xlabel="environment steps [millions] (0.1 s each)", ylabel="mean training return [m per 60 s]",
-               title="PPO on superball/Roll-v1: training return (sampled actions, penalties in)")  # fmt: skip
+               title=a.title or "PPO on superball/Roll-v1: training return (sampled actions, penalties in)")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="center right")
+    ax.legend(fontsize=8, loc=a.legend)
     fig.tight_layout()
     fig.savefig(a.out)
 
