@@ -52,6 +52,17 @@ def seed_opt(default: int = 0, help: str = "random seed"):
     return opt(default, f"{help} (default: {default})", minimum=0)
 
 
+def history_actions_opt(who: str):
+    """The ``--history-actions`` option (:data:`superball.control.policies.HISTORY_ACTIONS`) of ``who``'s memory."""
+    return opt(
+        "applied",
+        f"with --history and --safety, the past actions {who} reads: applied = the commands the motors received, "
+        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
+        "outputs; the same without a layer (default: applied)",
+        choices=("applied", "policy"),
+    )
+
+
 def safety_opt(what: str):
     """The ``--safety`` option: a safety database and the layer's mode (:func:`superball.control.safety.parse_safety`)."""
     return opt(
@@ -912,13 +923,7 @@ class RlTrainConfig(QuietOption):
         maximum=100,
         metavar="K",
     )
-    history_actions: str = opt(
-        "applied",
-        "with --history and --safety, the past actions the policy reads: applied = the commands the motors received, "
-        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
-        "outputs; the same without a layer (default: applied)",
-        choices=("applied", "policy"),
-    )
+    history_actions: str = history_actions_opt("the policy")
     eval_every: int = opt(
         0,
         "environment steps between in-run evaluations as rl eval makes them (deterministic policy, ring faces, "
@@ -954,13 +959,7 @@ class RlDistillConfig(QuietOption):
         maximum=100,
         metavar="K",
     )
-    history_actions: str = opt(
-        "applied",
-        "with --history and --safety, the past actions the student reads: applied = the commands the motors received, "
-        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
-        "outputs; the same without a layer (default: applied)",
-        choices=("applied", "policy"),
-    )
+    history_actions: str = history_actions_opt("the student")
     iterations: int = opt(
         10,
         "DAgger iterations: the teacher's rollout, then the student's, each one episode (--episode) per robot, each "
