@@ -172,6 +172,27 @@ def test_bad_training_input_writes_no_run_folder(tmp_path, capsys):
     assert "unknown terrain 'lava'" in capsys.readouterr().err and not out.exists()
 
 
+def test_randomize_spec_reaches_each_training_robot_and_bad_specs_are_refused(tmp_path, capsys):
+    from superball.envs import parse_randomize
+
+    spec = parse_randomize("gravity_scale=0.1:1, mass_scale=0.9:1.1")
+    assert spec == {"gravity_scale": (0.1, 1.0), "mass_scale": (0.9, 1.1)} and parse_randomize("") is None
+    env = make_env(RLSettings(envs=4, episode_s=0.5, seed=5, randomize=spec))
+    env.reset()
+    inner = env.env.unwrapped
+    g = np.array([-s.model.opt.gravity[2] / 9.81 for s in inner.batch.sims])
+    assert np.all((g >= 0.1) & (g <= 1.0)) and len(set(np.round(g, 9))) == 4  # one draw per robot, in range
+    assert all(0.9 <= p.mass_scale <= 1.1 for p in inner.params)
+    out = tmp_path / "run"
+    for bad, says in [("gravity=0.1:1", "unknown parameter 'gravity'"), ("gravity_scale=0.5", "NAME=LOW:HIGH"),
+                      ("gravity_scale=1:0.1", "low <= high"), ("mass_scale=a:b", "must be numbers"),
+                      ("mass_scale=1:1,mass_scale=1:2", "given twice")]:  # fmt: skip
+        assert main(["rl", "train", "--randomize", bad, "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "--randomize" in err and says in err, err
+    assert not out.exists()
+
+
 @pytest.mark.slow
 def test_training_behind_the_safety_layer_counts_the_replaced_commands(v1, tmp_path):
     from superball.control.safety import build_database

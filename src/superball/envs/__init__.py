@@ -18,13 +18,13 @@ import gymnasium as gym  # noqa: E402
 
 from superball.envs.roll import ACTION_MODES, SuperballRollEnv  # noqa: E402
 from superball.envs.safety import SafeAction, SafeActions, StaticTensionPenalty  # noqa: E402
-from superball.envs.vector import RANDOMIZABLE, SimParams, SuperballRollVecEnv  # noqa: E402
+from superball.envs.vector import RANDOMIZABLE, SimParams, SuperballRollVecEnv, parse_randomize  # noqa: E402
 
 ENV_ID = "superball/Roll-v0"
 ENV_ID_V1 = "superball/Roll-v1"
 
 __all__ = ["ACTION_MODES", "ENV_ID", "ENV_ID_V1", "RANDOMIZABLE", "SafeAction", "SafeActions", "SimParams",
-           "StaticTensionPenalty", "SuperballRollEnv", "SuperballRollVecEnv", "register"]  # fmt: skip
+           "StaticTensionPenalty", "SuperballRollEnv", "SuperballRollVecEnv", "parse_randomize", "register"]  # fmt: skip
 
 
 def register() -> None:

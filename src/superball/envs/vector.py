@@ -72,6 +72,29 @@ def _check_randomize(randomize: dict | None) -> dict:
     return out
 
 
+def parse_randomize(spec: str | None, option: str = "--randomize") -> dict | None:
+    """``NAME=LOW:HIGH[,NAME=LOW:HIGH...]`` (e.g. ``gravity_scale=0.1:1,mass_scale=0.9:1.1``) -> the
+    ``randomize`` mapping of :class:`SuperballRollVecEnv`, checked; None or ``""``: None."""
+    if not spec:
+        return None
+    out = {}
+    for part in spec.split(","):
+        name, eq, span = part.strip().partition("=")
+        lo, colon, hi = span.partition(":")
+        if not (eq and colon and name):
+            raise UserError(f"{option} {spec!r}: {part!r} is not NAME=LOW:HIGH; NAME one of {', '.join(RANDOMIZABLE)}")
+        if name in out:
+            raise UserError(f"{option} {spec!r}: {name} is given twice")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise UserError(f"{option} {spec!r}: {part!r}: LOW and HIGH must be numbers") from None
+    try:
+        return _check_randomize(out)
+    except UserError as e:
+        raise UserError(f"{option} {spec!r}: {e}") from None
+
+
 class SuperballRollVecEnv(VectorEnv):
     """``num_envs`` copies of :class:`superball.envs.roll.SuperballRollEnv` stepped as one batch.
 

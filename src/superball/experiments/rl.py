@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from superball.control.policies import evaluate_policy
+from superball.envs import parse_randomize
 from superball.io.runfolder import write_json
 from superball.learning.distill import Distiller, DistillSettings
 from superball.learning.rl import RLSettings, Trainer
@@ -15,7 +16,8 @@ from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
 def cmd_train(args) -> int:
     s = RLSettings(algo=args.algo, obs_mode=args.obs, steps=args.steps, envs=args.envs, seed=args.seed,
                    noise=args.noise, tension_penalty=args.tension_penalty, episode_s=args.episode, robot=args.robot,
-                   terrain=args.terrain, checkpoint_every=args.checkpoint_every, safety=args.safety,
+                   terrain=args.terrain, randomize=parse_randomize(args.randomize),
+                   checkpoint_every=args.checkpoint_every, safety=args.safety,
                    exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
                    safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
                    start_action=args.start_action, learning_rate=args.learning_rate, history=args.history,
