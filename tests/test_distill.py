@@ -93,3 +93,38 @@ def test_bad_distillation_input_is_refused_by_name_and_writes_nothing(teacher, t
         Distiller(DistillSettings(), out)
     with pytest.raises(UserError, match="privileged_obs = 'x'"):
         SuperballRollVecEnv(1, privileged_obs="x")
+
+
+def test_a_teacher_with_memory_behind_the_layer_labels_as_it_acted_in_training(v1, tmp_path):
+    """A teacher with history behind a safety layer remembers the commands the motors received (``applied``), as
+    its training env fed them: its labels along a distillation rollout equal the actions of the same policy driving
+    the training env (``make_env``) from the same starts, while the layer cuts its commands."""
+    import torch
+
+    from superball.control.safety import build_database
+    from superball.learning.rl import make_env
+
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    safety = f"reach:{tmp_path / 'db'}"
+    trainer = Trainer(RLSettings(envs=2, steps=32, episode_s=1.0, checkpoint_every=32, exploration="gsde", seed=1,
+                                 history=2, safety=safety), tmp_path / "teacher")  # fmt: skip
+    trainer.run(progress=False)
+    with torch.no_grad():
+        trainer.model.policy.action_net.weight.mul_(60.0)  # actions over [-1, 1]: pulls the layer must cut
+    trainer.save_policy("policy", 32)
+    s = DistillSettings(teacher=str(tmp_path / "teacher" / "policy.zip"), obs_mode="full", history=2, envs=2,
+                        episode_s=1.0, noise=0.0, safety=safety, seed=4)  # fmt: skip
+    teacher = Teacher(s.teacher, v1, s.envs)
+    assert teacher.applied and teacher.input.history == 2
+    env = make_env(s.student(), privileged_obs="full")
+    _, labels, _ = Distiller(s, tmp_path / "run").rollout(teacher, env, None, by_teacher=True)
+    again = make_env(s.student())  # the training env of the teacher's settings: its input amended by the layer
+    x, acted, cut = again.reset(), [], False
+    for _ in range(10):
+        a = np.clip(trainer.model.predict(x, deterministic=True)[0], -1, 1).astype(np.float32)
+        acted.append(a)
+        again.step_async(a)
+        x, *_ = again.step_wait()
+        cut |= not np.allclose(again.sent, a)
+    assert cut  # the layer changed some command, so remembering the outputs instead would differ
+    assert np.allclose(labels, np.concatenate(acted), atol=1e-5)
