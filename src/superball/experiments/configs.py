@@ -865,7 +865,7 @@ class RlTrainConfig(QuietOption):
         "domain randomisation: NAME=LOW:HIGH[,...], each robot's value drawn uniformly at every reset; NAME one of "
         "mass_scale (x every mass), stiffness_scale (x every cable's stiffness), cap_friction (end-cap sliding "
         "friction), gravity_scale (x 9.81 m/s^2), terrain_seed (integer, rocky terrain); e.g. "
-        "gravity_scale=0.1:1 for Table 6.1's gravity rows; in-run evaluations stay nominal (default: none)",
+        "gravity_scale=0.1:2 spans Table 6.1's gravity rows; in-run evaluations stay nominal (default: none)",
         metavar="SPEC",
     )
     checkpoint_every: int = opt(20_000, "environment steps between checkpoints (default: 20000)", minimum=1)
