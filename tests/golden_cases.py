@@ -144,7 +144,9 @@ def differences(expected, got, rtol: float = 0.0, atol: float = 0.0, where: str 
     if isinstance(expected, list) and isinstance(got, list):
         if len(expected) != len(got):
             return [f"{where}: {len(expected)} items -> {len(got)}"]
-        return [d for k, (e, g) in enumerate(zip(expected, got)) for d in differences(e, g, rtol, atol, f"{where}[{k}]")]
+        return [
+            d for k, (e, g) in enumerate(zip(expected, got)) for d in differences(e, g, rtol, atol, f"{where}[{k}]")
+        ]
     if _is_number(expected) and _is_number(got):
         delta = abs(got - expected)
         if delta > atol + rtol * abs(expected):
