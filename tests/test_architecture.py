@@ -179,3 +179,29 @@ def test_empty_text_is_refused_before_anything_is_written(argv, tmp_path, monkey
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "must not be empty" in err
     assert list(tmp_path.iterdir()) == []  # no run folder in the working directory
+
+
+#: tensions [N] that are some robot's motor limit; they may be written only where the robots are described
+LIMIT_LITERALS = {250, 389, 1500}
+#: (module, the names whose values may hold such a number for another reason)
+LIMIT_LITERAL_HOMES = {"superball.model.robots": None, "superball.physics.mjcf": {"SUBSTEP_CHOICES"}}
+
+
+def test_motor_limits_have_one_home():
+    """No tension limit is typed outside the robot descriptions: everything reads ``Tensegrity.safe_limit`` or the
+    motors' own fields (e.g. a stray ``250.0`` would search v2, rated 1500 N, under v1's limit)."""
+    stray = []
+    for name, path in MODULES.items():
+        allowed = LIMIT_LITERAL_HOMES.get(name, set())
+        if allowed is None:
+            continue
+        tree = ast.parse(path.read_text())
+        exempt = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id in allowed for t in node.targets):
+                exempt.update(id(n) for n in ast.walk(node.value))
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Constant) and type(node.value) in (int, float) and node.value in LIMIT_LITERALS
+                    and id(node) not in exempt):  # fmt: skip
+                stray.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: {node.value!r}")
+    assert not stray, "tension limits typed outside superball.model.robots:\n" + "\n".join(stray)

@@ -195,6 +195,8 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
         raise UserError(f"policy file {path} does not exist") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise UserError(f"policy file {path} is not valid JSON: {e}") from None
+    except (OSError, ValueError) as e:  # a folder, no permission, a NUL in the name
+        raise UserError(f"policy file {str(path)!r} cannot be read: {e}") from None
     kind = d.get("kind") if isinstance(d, dict) else None
     if kind not in POLICY_KINDS:
         raise UserError(f"policy file {path}: field 'kind' = {kind!r}: allowed {sorted(POLICY_KINDS)}")

@@ -43,14 +43,14 @@ class SafetyModel:
     """Exact static-tension check of motor positions for ``robot``.
 
     Args:
-        robot: the robot; limit: tension limit [N] (default: the motors' smallest safe tension).
+        robot: the robot; limit: tension limit [N] (default: :attr:`Tensegrity.safe_limit`).
     """
 
     def __init__(self, robot: Tensegrity, limit: float | None = None):
         self.robot = robot
         self.net = SpringNet(robot)
         motors = robot.motors
-        self.limit = float(min(c.motor.safe_tension for c in motors)) if limit is None else float(limit)
+        self.limit = robot.safe_limit if limit is None else float(limit)
         if not (math.isfinite(self.limit) and self.limit > 0):
             raise UserError(f"safety limit = {self.limit} N: must be a finite tension > 0")
         self.lo = np.array([-c.motor.extension for c in motors])  # motor position = cable reeled in [m]

@@ -467,7 +467,11 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
     out: str = out_opt("runs/safety", "database folder")
     rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)", minimum=1)
     chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
-    limit: float | None = opt(None, "tension limit [N] (default: the motors' safe tension, 250)", above=0)
+    limit: float | None = opt(
+        None,
+        "tension limit [N] (default: the robot's safe limit, the smallest motor safe tension: 250 for v1, 1500 for v2)",
+        above=0,
+    )
     seed: int = seed_opt()
 
 

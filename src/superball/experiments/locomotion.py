@@ -116,7 +116,7 @@ def cmd_stepwise(args) -> int:
     sim = Simulator(robot)
     ctrl = StepwiseController(robot, configs, clf, move, relax, seed=args.seed)
     res = run_controller(sim, ctrl, args.duration)
-    limit = min(c.motor.safe_tension for c in robot.motors)
+    limit = robot.safe_limit
     stroke = max(float(np.max(u)) for u in configs.values())
     s = {"robot": robot.name, "move_time_s": move, "relax_time_s": relax, "duration_s": res.duration,
          "distance_m": res.distance, "speed_m_per_min": res.speed_m_per_min, "thesis_m_per_min": STEPWISE_M,

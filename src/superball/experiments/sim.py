@@ -143,7 +143,6 @@ class SimSummary:
 def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> SimSummary:
     sim_time = (len(coms) - 1) * sim.control_dt
     distance = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
-    limits = [c.motor.safe_tension for c in robot.motors if np.isfinite(c.motor.safe_tension)]
     return SimSummary(
         robot=robot.name,
         terrain=sim.terrain.name,
@@ -154,7 +153,7 @@ def _summary(robot, sim, coms, faces, peak, wall, error, interrupted) -> SimSumm
         faces_visited=faces,
         face_changes=len(faces) - 1,
         peak_tension_N=peak,
-        safe_tension_N=max(limits) if limits else None,
+        safe_tension_N=robot.safe_limit if np.isfinite(robot.safe_limit) else None,
         safe_limit=sim.limits.as_dict(),
         wall_time_s=wall,
         real_time_factor=sim_time / wall if wall > 0 else None,

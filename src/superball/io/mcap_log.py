@@ -98,8 +98,10 @@ class RunLog(McapFile):
         self._state_ch = self._w.register_channel(STATE_TOPIC, "json", sid)
         self._scene_ch = self._w.register_channel(SCENE_TOPIC, "protobuf", register_schema(self._w, SceneUpdate))
         self._seq = 0
-        limits = [c.motor.safe_tension for c in robot.motors if np.isfinite(c.motor.safe_tension)]
-        self._limit = max(limits) if limits else 250.0
+        # the colour scale of the cables: green at no tension, red at the safe limit (a robot without one: at
+        # twice its largest pretension)
+        pretension = max((robot.cable_pretension(c) for c in robot.cables), default=1.0)
+        self._limit = robot.safe_limit if np.isfinite(robot.safe_limit) else max(2.0 * pretension, 1.0)
         self._extent = terrain_extent
         self._ends = sim.cable_ends
         self._rod_idx = robot.rod_node_index

@@ -117,9 +117,8 @@ def run_job(spec: SimSpec, job: EpisodeJob, duration: float, stop_distance: floa
 
 
 def tension_limit_of(spec: SimSpec) -> float:
-    """The controller tension limit of the robot [N]: the smallest motor ``safe_tension`` below its clamp."""
-    limits = [min(c.motor.safe_tension, c.motor.max_tension) for c in spec.robot.motors]
-    return float(min(limits)) if limits else math.inf
+    """The controller tension limit of the robot [N] (:attr:`superball.model.structure.Tensegrity.safe_limit`)."""
+    return spec.robot.safe_limit
 
 
 def evaluate(spec: SimSpec, jobs: list[EpisodeJob], duration: float, *, stop_distance: float | None = None,

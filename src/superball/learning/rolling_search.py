@@ -1,11 +1,11 @@
-"""CMA-ES search of the face-triggered rolling configurations for speed under the static 250 N limit."""
+"""CMA-ES search of the face-triggered rolling configurations for speed under the robot's static safe limit."""
 
 from __future__ import annotations
 
 import math
 import pickle
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,8 @@ class RollingSearch:
         duration: simulated time per evaluation roll [s]; starts: ring-face indices each candidate
             starts from (its cost is the mean over them).
         popsize / generations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES and noise seed.
-        tension_limit: static (spring-net) tension limit of every configuration [N].
+        tension_limit: static (spring-net) tension limit of every configuration [N]; None: the robot's
+            :attr:`~superball.model.structure.Tensegrity.safe_limit` (v1 250 N, v2 1500 N).
         detect: how the controller knows the bottom face: ``classifier`` (accelerometers, as
             deployed) or ``state`` (the simulator's true face; the privileged MDGPS seed).
     """
@@ -45,7 +46,7 @@ class RollingSearch:
     generations: int = 50
     sigma0: float = 0.05
     seed: int = 3
-    tension_limit: float = 250.0
+    tension_limit: float | None = None
     detect: str = "classifier"
 
     def __post_init__(self):
@@ -98,6 +99,8 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
     ring = [int(f) for f in robot.meta.get("ring") or ()]
     if len(ring) == 0:
         raise UserError(f"{robot.name} has no ring faces (needs the v1 actuation pattern metadata)")
+    if settings.tension_limit is None:
+        settings = replace(settings, tension_limit=robot.safe_limit)
     n = len(robot.motors)
     stroke = np.array([c.motor.stroke for c in robot.motors])
     safe = SafetyModel(robot, settings.tension_limit)

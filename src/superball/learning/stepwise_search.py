@@ -9,7 +9,7 @@ exact peak cable tension reaches 250 N (or that ends on another face) rejected b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,14 +27,15 @@ class SearchSettings:
     """CMA-ES search of one configuration (all SI).
 
     Attributes:
-        tension_limit: exact peak cable tension that rejects a step [N] (v1 safe limit 250 N).
+        tension_limit: exact peak cable tension that rejects a step [N]; None: the robot's
+            :attr:`~superball.model.structure.Tensegrity.safe_limit` (v1 250 N, v2 1500 N).
         hold: the configuration is held at most this long [s] (released when the robot tips).
         settle: time after release that the robot must lie on the next ring face [s].
         popsize / iterations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES seed.
         effort_weight: cost per metre of total retraction [s/m] (prefers small motions).
     """
 
-    tension_limit: float = 250.0
+    tension_limit: float | None = None
     hold: float = 4.0
     settle: float = 2.0
     popsize: int = 10
@@ -42,6 +43,10 @@ class SearchSettings:
     sigma0: float = 0.1
     seed: int = 1
     effort_weight: float = 0.5
+
+    def for_robot(self, robot: Tensegrity) -> SearchSettings:
+        """These settings with ``tension_limit`` resolved to ``robot``'s safe limit when it is None."""
+        return self if self.tension_limit is not None else replace(self, tension_limit=robot.safe_limit)
 
 
 def try_configuration(sim: Simulator, face: int, target: int, u: np.ndarray, settings: SearchSettings) -> dict:
@@ -80,6 +85,7 @@ def _cost(r: dict, u: np.ndarray, target: int, s: SearchSettings) -> float:
 
 def search_configuration(sim: Simulator, face: int, target: int, x0: np.ndarray,
                          settings: SearchSettings = SearchSettings()) -> dict:  # fmt: skip
+    settings = settings.for_robot(sim.robot)
     """CMA-ES (``cma``) over the motor retractions in [0, stroke] that tip ``face`` onto ``target``."""
     cma = require("cma", "learning")
     stroke = np.array([c.motor.stroke for c in sim.robot.motors])
@@ -114,6 +120,7 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     """Search one configuration per ring face; starts from the ring cable retracted to 0.35 m."""
     from tqdm.auto import tqdm
 
+    settings = settings.for_robot(robot)
     ring, ring_cable = require_ring(robot, "the stepwise search"), robot.meta["ring_cable"]
     sim = Simulator(robot)
     names = list(sim.motor_names)
@@ -126,19 +133,21 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
 
 
 def choose_timing(robot: Tensegrity, configs: dict, classifier: FaceClassifier, move_times=(2.0, 2.25, 2.5),
-                  relax_times=(0.5, 1.0, 1.5), duration: float = 60.0, tension_limit: float = 250.0,
+                  relax_times=(0.5, 1.0, 1.5), duration: float = 60.0, tension_limit: float | None = None,
                   progress: bool = True) -> dict:  # fmt: skip
     """Grid over the state durations: the fastest 60 s run on flat ground whose exact peak cable
-    tension stays below ``tension_limit``; returns the chosen timing and every grid result."""
+    tension stays below ``tension_limit`` [N] (None: the robot's safe limit); returns the chosen timing and
+    every grid result."""
     from tqdm.auto import tqdm
 
+    limit = robot.safe_limit if tension_limit is None else tension_limit
     sim = Simulator(robot)
     grid = []
     cells = [(m, r) for m in move_times for r in relax_times]
     for m, r in tqdm(cells, desc="timing grid", unit="run", disable=not progress):
         res = run_controller(sim, StepwiseController(robot, configs, classifier, m, r), duration)
         grid.append({"move_time": m, "relax_time": r, "speed_m_per_min": res.speed_m_per_min,
-                     "peak_tension": res.peak_tension, "ok": res.error is None and res.peak_tension < tension_limit})  # fmt: skip
+                     "peak_tension": res.peak_tension, "ok": res.error is None and res.peak_tension < limit})  # fmt: skip
     ok = [g for g in grid if g["ok"]]
     best = max(ok or grid, key=lambda g: g["speed_m_per_min"])
     return {"move_time": best["move_time"], "relax_time": best["relax_time"], "within_limit": bool(ok), "grid": grid}

@@ -214,6 +214,19 @@ class Tensegrity:
         return tuple(c for c in self.cables if c.actuated)
 
     @property
+    def safe_limit(self) -> float:
+        """The controller tension limit [N]: the smallest finite motor ``safe_tension``, each capped by its
+        stall tension ``max_tension`` (§6.3.3: v1 250 N, v2 1500 N); inf when no motor has a safe tension.
+
+        This is the one place the limit is derived: the safety layer, the searches, the run summaries and
+        the logs read it from here.
+        """
+        limits = [
+            min(c.motor.safe_tension, c.motor.max_tension) for c in self.motors if math.isfinite(c.motor.safe_tension)
+        ]
+        return float(min(limits)) if limits else math.inf
+
+    @property
     def rod_node_index(self) -> np.ndarray:
         """(n_rods, 2) node indices of each rod's ends."""
         return np.array([[self.node_index(a), self.node_index(b)] for a, b in (r.nodes for r in self.rods)])
