@@ -15,7 +15,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "superball"
 FLOORS = {
     "errors": 0,
     "thesis": 1, "choices": 1, "extras": 1,
-    "specs": 2, "parallel": 2, "io": 2,
+    "specs": 2, "settings": 2, "parallel": 2, "io": 2,
     "model": 3,
     "physics": 4,
     "sensors": 5,

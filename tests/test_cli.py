@@ -3,8 +3,10 @@
 import json
 
 import mujoco
+import pytest
 
 from superball.cli import main
+from superball.errors import UserError
 from superball.io.mcap_log import read_metadata, read_states
 
 
@@ -46,3 +48,36 @@ def test_errors_are_clear(tmp_path, capsys):
     assert "whole multiple" in capsys.readouterr().err
     assert main(["sim", "--robot", "nosuchbot", "--out", str(tmp_path / "r")]) == 2
     assert "unknown robot" in capsys.readouterr().err
+
+
+def test_a_field_added_to_a_library_settings_class_is_an_option_with_its_default_shown():
+    import argparse
+    from dataclasses import dataclass
+
+    from superball.cli.options import add_options, config_from
+    from superball.learning.settings import RLSettings
+    from superball.settings import opt
+
+    @dataclass(frozen=True)
+    class Extended(RLSettings):
+        entropy_bonus: float = opt(0.01, "entropy bonus of the loss [1]", minimum=0)
+
+    p = argparse.ArgumentParser()
+    add_options(p, Extended)
+    assert "entropy bonus of the loss [1] (default: 0.01)" in p.format_help()
+    c = config_from(Extended, p.parse_args(["--entropy-bonus", "0.5", "--obs", "limited"]))
+    assert (c.entropy_bonus, c.obs_mode) == (0.5, "limited")
+    with pytest.raises(UserError, match="--entropy-bonus -1.0: must be >= 0"):
+        config_from(Extended, p.parse_args(["--entropy-bonus", "-1"]))
+
+
+def test_rl_commands_add_only_their_run_folder_to_the_library_settings():
+    from dataclasses import fields
+
+    from superball.experiments.configs import RlDistillConfig, RlTrainConfig
+    from superball.learning.settings import DistillSettings, RLSettings
+
+    for config, settings in ((RlTrainConfig, RLSettings), (RlDistillConfig, DistillSettings)):
+        own = {f.name for f in fields(config)} - {f.name for f in fields(settings)}
+        assert own == {"out", "quiet"}, (config.__name__, own)
+        assert issubclass(config, settings)

@@ -11,6 +11,7 @@ from superball.errors import UserError
 from superball.model import builtin, load_robot
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
+from superball.settings import option_name
 
 BAD_OPTIONS = [
     (["landing", "drop", "--rod-length", "-1"], "--rod-length"),
@@ -131,7 +132,7 @@ def _numeric_options():
         has_out = any(f.name == "out" for f in fields(cls))
         for f in fields(cls):
             if _base_type(f.type) in ("int", "float") and not f.metadata.get("positional"):
-                yield list(e.command), positional, configs.option_name(f), has_out
+                yield list(e.command), positional, option_name(f), has_out
 
 
 NUMERIC = list(_numeric_options())

@@ -106,8 +106,8 @@ def test_gsde_exploration_trains_and_its_policy_runs_deterministically(tmp_path)
 
     state = Simulator(builtin("superball-v1")).reset(seed=0)
     assert np.array_equal(ctl(0.0, state), ctl(0.0, state))  # the deployed policy is the mean, no noise
-    with pytest.raises(UserError, match="exploration = 'ou'"):
-        make_model(RLSettings(exploration="ou"), make_env(s))
+    with pytest.raises(UserError, match="--exploration 'ou': allowed gaussian, gsde"):
+        RLSettings(exploration="ou")  # refused when the settings are made, before any work
     # --init: a new run starts from these weights; a policy of another kind is refused by name
     from superball.learning.rl import start_from
 
@@ -146,8 +146,8 @@ def test_a_fresh_policy_started_at_nominal_commands_the_nominal_rest_lengths(alg
     assert np.allclose(target, 1.0)  # v1's nominal lengths are the motors' fully paid-out end
     with pytest.raises(UserError, match="start_action = 'nominal' with init"):
         make_env(RLSettings(envs=2, start_action="nominal", init="x/policy.zip"))
-    with pytest.raises(UserError, match="start_action = 'zero'"):
-        make_env(RLSettings(envs=2, start_action="zero"))
+    with pytest.raises(UserError, match="--start-action 'zero': allowed mid, nominal"):
+        RLSettings(envs=2, start_action="zero")
 
 
 def test_broken_rl_policy_files_are_clear_errors(tmp_path):
@@ -177,7 +177,7 @@ def test_randomize_spec_reaches_each_training_robot_and_bad_specs_are_refused(tm
 
     spec = parse_randomize("gravity_scale=0.1:1, mass_scale=0.9:1.1")
     assert spec == {"gravity_scale": (0.1, 1.0), "mass_scale": (0.9, 1.1)} and parse_randomize("") is None
-    env = make_env(RLSettings(envs=4, episode_s=0.5, seed=5, randomize=spec))
+    env = make_env(RLSettings(envs=4, episode_s=0.5, seed=5, randomize="gravity_scale=0.1:1, mass_scale=0.9:1.1"))
     env.reset()
     inner = env.env.unwrapped
     g = np.array([-s.model.opt.gravity[2] / 9.81 for s in inner.batch.sims])

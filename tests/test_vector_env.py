@@ -179,3 +179,12 @@ def test_static_tension_penalty_charges_the_layers_exact_check_of_the_reached_co
         assert np.allclose(info["static_tension"], cold, atol=1e-2)  # warm-started = cold-started solve [N]
         assert np.allclose(r0 - r1, 0.01 * np.maximum(cold - model.limit, 0.0), atol=1e-4)
     assert r1[1] < r0[1] and info["static_tension"][1] > model.limit > info["static_tension"][0]
+
+
+def test_the_randomizable_names_are_the_fields_of_simparams():
+    from dataclasses import fields
+
+    from superball.choices import RANDOMIZABLE
+    from superball.envs import SimParams
+
+    assert RANDOMIZABLE == tuple(f.name for f in fields(SimParams))

@@ -12,3 +12,20 @@ TRACKER_SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 RECORD_SCENARIOS = ("global", "local", "calibration")
 #: controllers of the reality-gap check (``superball mdgps reality-gap --controllers``)
 GAP_CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
+
+#: what a policy reads: ``full`` = motor positions + bar angles, ``limited`` = 12 bar-axis accelerations
+OBS_MODES = ("full", "limited")
+#: Stable-Baselines3 algorithms of ``superball rl train``
+RL_ALGOS = ("ppo", "sac")
+#: the past actions a policy with history reads behind a safety layer (the motors' or its own)
+HISTORY_ACTIONS = ("applied", "policy")
+#: action noise of ``rl train``
+EXPLORATIONS = ("gaussian", "gsde")
+#: episode starts of the RL environment
+STARTS = ("random", "ring")
+#: the progress term of the RL reward
+REWARDS = ("heading", "distance")
+#: a fresh RL policy's mean action
+START_ACTIONS = ("mid", "nominal")
+#: the parameters a domain randomisation may draw per robot (the fields of :class:`superball.envs.vector.SimParams`)
+RANDOMIZABLE = ("mass_scale", "stiffness_scale", "cap_friction", "gravity_scale", "terrain_seed")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 
+from superball.choices import RANDOMIZABLE
 from superball.errors import UserError
 
 
@@ -96,3 +97,44 @@ def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[
             raise error(f"{kind} {spec!r}: {key} = {val!r} must be a finite number")
         out[key] = value
     return out
+
+
+def check_randomize(randomize: dict | None) -> dict:
+    """A domain-randomisation mapping parameter -> (low, high) checked: names among :data:`RANDOMIZABLE`,
+    finite 0 < low <= high (``terrain_seed``: 0 <= low)."""
+    out = {}
+    for name, span in (randomize or {}).items():
+        if name not in RANDOMIZABLE:
+            raise UserError(f"randomize: unknown parameter {name!r}: allowed {', '.join(RANDOMIZABLE)}")
+        try:
+            lo, hi = (float(v) for v in span)
+        except (TypeError, ValueError):
+            raise UserError(f"randomize[{name!r}] = {span!r}: give a (low, high) pair") from None
+        ok = math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or name == "terrain_seed") and lo >= 0
+        if not ok:
+            raise UserError(f"randomize[{name!r}] = {span!r}: need finite 0 < low <= high (terrain_seed: 0 <= low)")
+        out[name] = (lo, hi)
+    return out
+
+
+def parse_randomize(spec: str | None, option: str = "--randomize") -> dict | None:
+    """``NAME=LOW:HIGH[,NAME=LOW:HIGH...]`` (e.g. ``gravity_scale=0.1:1,mass_scale=0.9:1.1``) -> the
+    ``randomize`` mapping of :class:`superball.envs.SuperballRollVecEnv`, checked; None or ``""``: None."""
+    if not spec:
+        return None
+    out = {}
+    for part in spec.split(","):
+        name, eq, span = part.strip().partition("=")
+        lo, colon, hi = span.partition(":")
+        if not (eq and colon and name):
+            raise UserError(f"{option} {spec!r}: {part!r} is not NAME=LOW:HIGH; NAME one of {', '.join(RANDOMIZABLE)}")
+        if name in out:
+            raise UserError(f"{option} {spec!r}: {name} is given twice")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise UserError(f"{option} {spec!r}: {part!r}: LOW and HIGH must be numbers") from None
+    try:
+        return check_randomize(out)
+    except UserError as e:
+        raise UserError(f"{option} {spec!r}: {e}") from None

@@ -1,4 +1,4 @@
-"""Command-line options generated from a config dataclass (:mod:`superball.experiments.configs`).
+"""Command-line options generated from a config dataclass (:mod:`superball.settings`).
 
 A field ``name: T = opt(default, help, ...)`` becomes ``--name`` (``bool``: a switch; ``tuple``: a
 repeatable option; a positional field: an argument); the help gets the default appended unless it
@@ -10,22 +10,15 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from superball.experiments.configs import option_name
+from superball.settings import help_text, option_name
 
 _TYPES = {"int": int, "float": float, "str": str}
 
 
-def _base_type(annotation: str) -> str:
+def _base_type(annotation) -> str:
+    if not isinstance(annotation, str):  # a class defined without ``from __future__ import annotations``
+        annotation = getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
     return annotation.replace(" | None", "").replace("None | ", "").strip()
-
-
-def _help(f) -> str:
-    text = f.metadata["help"]
-    if "default:" in text or f.metadata.get("positional") or f.type == "bool":
-        return text
-    d = f.default
-    shown = "none" if d is None else ("none" if d == () else (f"{d:g}" if isinstance(d, float) else d))
-    return f"{text} (default: {shown})"
 
 
 def add_options(p: argparse.ArgumentParser, cls) -> None:
@@ -35,7 +28,7 @@ def add_options(p: argparse.ArgumentParser, cls) -> None:
         if m.get("positional"):
             p.add_argument(f.name, help=m["help"], metavar=m.get("metavar") or f.name.upper())
             continue
-        kw: dict = {"dest": f.name, "help": _help(f)}
+        kw: dict = {"dest": f.name, "help": help_text(f)}
         if kind == "bool":
             kw["action"] = "store_true"
         elif kind.startswith("tuple"):
@@ -44,8 +37,8 @@ def add_options(p: argparse.ArgumentParser, cls) -> None:
             kw.update(type=_TYPES[kind], default=f.default)
         if m.get("choices"):
             kw["choices"] = m["choices"]
-        if m.get("metavar"):
-            kw["metavar"] = m["metavar"]
+        if m.get("metavar") or m.get("flag"):
+            kw["metavar"] = m.get("metavar") or option_name(f).lstrip("-").replace("-", "_").upper()
         p.add_argument(option_name(f), **kw)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.choices import HISTORY_ACTIONS, RL_ALGOS
 from superball.control.base import nominal_rest
 from superball.control.episode import ring_starts, run_controller
 from superball.control.safety import SafeController, safe_wrapper
@@ -251,7 +252,6 @@ def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):
 
 
 #: Stable-Baselines3 algorithms of ``superball rl train`` (``policy.json``'s ``algo``).
-RL_ALGOS = ("ppo", "sac")
 
 
 def rl_obs_scale(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
@@ -288,7 +288,6 @@ def rest_limits(robot) -> np.ndarray:
 #: What a policy with history reads as its past actions (``policy.json`` field ``history_actions``): ``applied``,
 #: the commands the motors received, after any safety layer (what the robot's computer sent); ``policy``, the
 #: policy's own outputs. Without a safety layer the two are the same.
-HISTORY_ACTIONS = ("applied", "policy")
 
 #: ``history_actions`` of a policy or run written before the field existed.
 HISTORY_ACTIONS_BEFORE = "policy"

@@ -16,9 +16,11 @@ if "mujoco" not in sys.modules and not (os.environ.get("DISPLAY") or os.environ.
 
 import gymnasium as gym  # noqa: E402
 
+from superball.choices import RANDOMIZABLE  # noqa: E402
 from superball.envs.roll import ACTION_MODES, SuperballRollEnv  # noqa: E402
 from superball.envs.safety import SafeAction, SafeActions, StaticTensionPenalty  # noqa: E402
-from superball.envs.vector import RANDOMIZABLE, SimParams, SuperballRollVecEnv, parse_randomize  # noqa: E402
+from superball.envs.vector import SimParams, SuperballRollVecEnv  # noqa: E402
+from superball.specs import parse_randomize  # noqa: E402
 
 ENV_ID = "superball/Roll-v0"
 ENV_ID_V1 = "superball/Roll-v1"

@@ -29,6 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from superball.choices import OBS_MODES, REWARDS
 from superball.control.policies import normalized_action, normalized_targets
 from superball.errors import UserError
 from superball.io.video import Camera
@@ -37,10 +38,9 @@ from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
-from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe
+from superball.sensors.observation import observation_bounds, observation_range, observe
 
 ACTION_MODES = ("raw", "normalized")
-REWARDS = ("heading", "distance")
 
 
 def check_settings(

@@ -12,7 +12,7 @@ reset seed), so the rest of the episode's random draws stay those of a single en
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -21,6 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from superball.choices import OBS_MODES
 from superball.control.policies import normalized_targets
 from superball.envs.roll import check_settings, progress, start_options
 from superball.errors import UserError
@@ -31,7 +32,8 @@ from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
-from superball.sensors.observation import OBS_MODES, observation_bounds, observation_range, observe, observe_batch
+from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
+from superball.specs import check_randomize
 
 
 @dataclass(frozen=True)
@@ -51,48 +53,6 @@ class SimParams:
     cap_friction: float | None = None
     gravity_scale: float | None = None
     terrain_seed: int | None = None
-
-
-RANDOMIZABLE = tuple(f.name for f in fields(SimParams))
-
-
-def _check_randomize(randomize: dict | None) -> dict:
-    out = {}
-    for name, span in (randomize or {}).items():
-        if name not in RANDOMIZABLE:
-            raise UserError(f"randomize: unknown parameter {name!r}: allowed {', '.join(RANDOMIZABLE)}")
-        try:
-            lo, hi = (float(v) for v in span)
-        except (TypeError, ValueError):
-            raise UserError(f"randomize[{name!r}] = {span!r}: give a (low, high) pair") from None
-        ok = np.isfinite([lo, hi]).all() and lo <= hi and (lo > 0 or name == "terrain_seed") and lo >= 0
-        if not ok:
-            raise UserError(f"randomize[{name!r}] = {span!r}: need finite 0 < low <= high (terrain_seed: 0 <= low)")
-        out[name] = (lo, hi)
-    return out
-
-
-def parse_randomize(spec: str | None, option: str = "--randomize") -> dict | None:
-    """``NAME=LOW:HIGH[,NAME=LOW:HIGH...]`` (e.g. ``gravity_scale=0.1:1,mass_scale=0.9:1.1``) -> the
-    ``randomize`` mapping of :class:`SuperballRollVecEnv`, checked; None or ``""``: None."""
-    if not spec:
-        return None
-    out = {}
-    for part in spec.split(","):
-        name, eq, span = part.strip().partition("=")
-        lo, colon, hi = span.partition(":")
-        if not (eq and colon and name):
-            raise UserError(f"{option} {spec!r}: {part!r} is not NAME=LOW:HIGH; NAME one of {', '.join(RANDOMIZABLE)}")
-        if name in out:
-            raise UserError(f"{option} {spec!r}: {name} is given twice")
-        try:
-            out[name] = (float(lo), float(hi))
-        except ValueError:
-            raise UserError(f"{option} {spec!r}: {part!r}: LOW and HIGH must be numbers") from None
-    try:
-        return _check_randomize(out)
-    except UserError as e:
-        raise UserError(f"{option} {spec!r}: {e}") from None
 
 
 class SuperballRollVecEnv(VectorEnv):
@@ -130,7 +90,7 @@ class SuperballRollVecEnv(VectorEnv):
         self.terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         self.world = world or World(physics_dt=stable_physics_dt(self.robot, control_dt))
         self.variant, self.control_dt = variant or Variant(), control_dt
-        self.randomize = _check_randomize(randomize)
+        self.randomize = check_randomize(randomize)
         if "terrain_seed" in self.randomize and not hasattr(self.terrain, "seed"):
             raise UserError(f"randomize['terrain_seed']: the terrain {self.terrain.name} has no seed (use rocky)")
         self.obs_mode, self.random_start, self.render_mode = obs_mode, random_start, render_mode

@@ -10,119 +10,11 @@ choices among the allowed, with a message naming the option, the value and what 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 from superball.errors import UserError
-
-#: Largest magnitude any numeric option may have (a typo guard; each option also has its own range).
-LARGEST = 1e12
-
-
-def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | None = None,
-        positional: bool = False, minimum: float | None = None, above: float | None = None,
-        maximum: float | None = None, below: float | None = None):  # fmt: skip
-    """A config field: its default and, as metadata, the command-line help (unit included) and checks.
-
-    Args:
-        default: the default (None for a positional argument: the command line requires it).
-        help: what the option does, with its unit; the default is appended on the command line.
-        flag: the option's name when it is not ``--field-name``.
-        choices: allowed values; metavar: the placeholder in ``--help``.
-        positional: a positional argument (a file) instead of an option.
-        minimum / above: the value must be >= ``minimum`` / > ``above`` (None: no bound).
-        maximum / below: the value must be <= ``maximum`` / < ``below`` (None: no bound).
-    """
-    meta = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "positional": positional,
-            "minimum": minimum, "above": above, "maximum": maximum, "below": below}  # fmt: skip
-    return field(default=default, metadata=meta)
-
-
-def robot_opt(default: str = "superball-v1", help: str = "built-in robot or YAML file"):
-    """The ``--robot`` option: a built-in name or a robot YAML file."""
-    return opt(default, f"{help} (default: {default})")
-
-
-def out_opt(default: str, help: str = "run folder"):
-    """The ``--out`` option: the folder a command writes."""
-    return opt(default, f"{help} (default: {default})", metavar="DIR")
-
-
-def seed_opt(default: int = 0, help: str = "random seed"):
-    """The ``--seed`` option: a seed >= 0 (the same seed gives the same result)."""
-    return opt(default, f"{help} (default: {default})", minimum=0)
-
-
-def history_actions_opt(who: str):
-    """The ``--history-actions`` option (:data:`superball.control.policies.HISTORY_ACTIONS`) of ``who``'s memory."""
-    return opt(
-        "applied",
-        f"with --history and --safety, the past actions {who} reads: applied = the commands the motors received, "
-        "after the safety layer's cut or replacement (what the robot's computer sent); policy = the policy's own "
-        "outputs; the same without a layer (default: applied)",
-        choices=("applied", "policy"),
-    )
-
-
-def safety_opt(what: str):
-    """The ``--safety`` option: a safety database and the layer's mode (:func:`superball.control.safety.parse_safety`)."""
-    return opt(
-        None,
-        f"safety database (superball safety build): {what}; DIR: unsafe commands replaced by the nearest safe "
-        "database action (the thesis's layer); ray:DIR: by the command scaled towards nominal until safe; "
-        "reach:DIR: cut to one control period of motor travel, then as ray; stop:DIR: cut as reach, then the "
-        "motors stop at the last safe point on their way to it (default: none)",
-        metavar="DIR",
-    )
-
-
-def option_name(f) -> str:
-    """The command-line name of a config field."""
-    return f.metadata.get("flag") or ("--" + f.name.replace("_", "-"))
-
-
-def check(config) -> None:
-    """Refuse a config whose values are empty, not finite, out of range or not among the choices."""
-    for f in fields(config):
-        v, m = getattr(config, f.name), f.metadata
-        name = f.name if m.get("positional") else option_name(f)
-        if isinstance(v, float) and not math.isfinite(v):
-            raise UserError(f"{name} {v!r}: must be a finite number")
-        if v is None or isinstance(v, bool):
-            continue
-        if isinstance(v, str) and not v.strip():
-            raise UserError(f"{name} {v!r}: must not be empty")
-        if m.get("choices") and v not in m["choices"]:
-            raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
-        if isinstance(v, (int, float)) and abs(v) > LARGEST:
-            raise UserError(f"{name} {v!r}: implausibly large (|value| <= {LARGEST:g})")
-        if isinstance(v, (int, float)):
-            bounds = [("minimum", ">=", v >= (m.get("minimum") or 0)), ("above", ">", v > (m.get("above") or 0)),
-                      ("maximum", "<=", v <= (m.get("maximum") or 0)), ("below", "<", v < (m.get("below") or 0))]  # fmt: skip
-            for key, rel, ok in bounds:
-                if m.get(key) is not None and not ok:
-                    raise UserError(f"{name} {v!r}: must be {rel} {m[key]:g} ({allowed_range(m)})")
-
-
-def allowed_range(m) -> str:
-    """The allowed range of a field's metadata as text, e.g. ``allowed: 0 <= value < 1``."""
-    lo = (
-        f"{m['minimum']:g} <= "
-        if m.get("minimum") is not None
-        else (f"{m['above']:g} < " if m.get("above") is not None else "")
-    )
-    hi = (
-        f" <= {m['maximum']:g}"
-        if m.get("maximum") is not None
-        else (f" < {m['below']:g}" if m.get("below") is not None else "")
-    )
-    return f"allowed: {lo}value{hi}"
-
-
-class Checked:
-    """Mixin: check the values when a config is made (see :func:`check`)."""
-
-    def __post_init__(self):
-        check(self)
+from superball.learning.settings import DistillSettings, RLSettings
+from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
 
 
 @dataclass(frozen=True)
@@ -841,177 +733,23 @@ class MdgpsRealityGapConfig(QuietOption):
 
 
 @dataclass(frozen=True)
-class RlTrainConfig(QuietOption):
-    """``superball rl train``."""
+class RlTrainConfig(RLSettings, QuietOption):
+    """``superball rl train``: :class:`~superball.learning.settings.RLSettings` and where the run goes."""
 
-    algo: str = opt("ppo", "Stable-Baselines3 algorithm (default: ppo)", choices=("ppo", "sac"))
-    obs: str = opt(
-        "full",
-        "policy input: full = motors + bar angles, limited = 12 bar-axis accelerations (default: full)",
-        choices=("full", "limited"),
-    )
-    steps: int = opt(200_000, "environment steps in all, 0.1 s each (default: 200000)", minimum=1, maximum=10**9)
-    envs: int = opt(16, "robots simulated together in one mujoco.batch (default: 16)", minimum=1, maximum=4096)
-    robot: str = robot_opt()
-    terrain: str = opt("flat", "terrain spec (default: flat)")
-    noise: float = opt(
-        0.1,
-        "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal condition (default: 0.1)",
-        minimum=0,
-        below=1,
-    )
-    tension_penalty: float = opt(
-        0.0, "reward penalty per newton above the motors' safe tension [m/N] (default: 0)", minimum=0, maximum=10
-    )
-    episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
-    randomize: str | None = opt(
-        None,
-        "domain randomisation: NAME=LOW:HIGH[,...], each robot's value drawn uniformly at every reset; NAME one of "
-        "mass_scale (x every mass), stiffness_scale (x every cable's stiffness), cap_friction (end-cap sliding "
-        "friction), gravity_scale (x 9.81 m/s^2), terrain_seed (integer, rocky terrain); e.g. "
-        "gravity_scale=0.1:2 spans Table 6.1's gravity rows; in-run evaluations stay nominal (default: none)",
-        metavar="SPEC",
-    )
-    checkpoint_every: int = opt(20_000, "environment steps between checkpoints (default: 20000)", minimum=1)
-    exploration: str = opt(
-        "gaussian",
-        "action noise while training: gaussian = independent on every step; gsde = state-dependent, its weights "
-        "redrawn every 4 steps (0.4 s), slow enough for the 0.2 m/s motors to follow (default: gaussian)",
-        choices=("gaussian", "gsde"),
-    )
-    starts: str = opt(
-        "random",
-        "episode starts: random = a random stable face and heading; ring = a random ring face, heading 0 "
-        "(Table 6.1's starts) (default: random)",
-        choices=("random", "ring"),
-    )
-    reward: str = opt(
-        "heading",
-        "progress term of the reward: heading = displacement along +x [m]; distance = growth of the distance "
-        "from the episode's start [m], any direction, Table 6.1's measure (default: heading)",
-        choices=("heading", "distance"),
-    )
-    safety_penalty: float = opt(
-        0.0,
-        "with --safety: reward penalty per metre of L1 shift between the commanded and the safe rest lengths "
-        "[m/m], so that the policy learns to command safe configurations (default: 0)",
-        minimum=0,
-        maximum=100,
-    )
-    static_penalty: float = opt(
-        0.0,
-        "reward penalty per newton of static tension above the safe limit of the configuration the motors are "
-        "in after each step, the safety layer's exact check [m/N], so that the policy learns configurations "
-        "the layer lets through (default: 0)",
-        minimum=0,
-        maximum=10,
-    )
-    init: str | None = opt(
-        None,
-        "policy.zip of an earlier rl train run (same --algo, --obs, --history and --exploration) to start from, e.g. to go "
-        "on behind the safety layer (default: none, from scratch)",
-        metavar="FILE",
-    )
-    start_action: str = opt(
-        "mid",
-        "a fresh policy's mean action: mid = the network's output 0, mid-stroke (every motor 0.2 m reeled in, "
-        "beyond v1's safe tension); nominal = the nominal rest lengths, the robot at rest inside the safe set "
-        "(the output bias; not with --init) (default: mid)",
-        choices=("mid", "nominal"),
-    )
-    learning_rate: float = opt(
-        3e-4,
-        "the optimiser's (Adam's) step size, constant over the run; lower it for a fine-tune (--init) that should "
-        "keep what the starting policy does (default: 0.0003)",
-        above=0,
-        maximum=1,
-    )
-    history: int = opt(
-        0,
-        "memory: the policy also reads the K observations and the K actions before the current observation "
-        "(zeros before an episode's start), for --obs limited, which does not show the motors; 0: the observation "
-        "alone (default: 0)",
-        minimum=0,
-        maximum=100,
-        metavar="K",
-    )
-    history_actions: str = history_actions_opt("the policy")
-    eval_every: int = opt(
-        0,
-        "environment steps between in-run evaluations as rl eval makes them (deterministic policy, ring faces, "
-        "the run's --noise and --safety, seed --seed + 10000); the best is kept as DIR/best_policy.zip; 0: none "
-        "(default: 0)",
-        minimum=0,
-    )
-    eval_trials: int = opt(6, "trials of each in-run evaluation (default: 6)", minimum=1, maximum=1000)
-    safety: str | None = safety_opt("train behind the safety layer")
-    seed: int = seed_opt()
     out: str = opt(
         "runs/rl",
-        "run folder; an existing run of the same settings resumes, --steps may be raised to extend it (default: runs/rl)",
+        "run folder; an existing run of the same settings resumes, --steps may be raised to extend it",
         metavar="DIR",
     )
 
 
 @dataclass(frozen=True)
-class RlDistillConfig(QuietOption):
-    """``superball rl distill``."""
+class RlDistillConfig(DistillSettings, QuietOption):
+    """``superball rl distill``: :class:`~superball.learning.settings.DistillSettings` and where the run goes."""
 
-    teacher: str = opt(None, "policy.zip of an rl train run (e.g. --obs full) whose actions the student imitates",
-                       positional=True)  # fmt: skip
-    obs: str = opt(
-        "limited",
-        "the student's input: full = motors + bar angles, limited = 12 bar-axis accelerations (default: limited)",
-        choices=("full", "limited"),
-    )
-    history: int = opt(
-        8,
-        "the student also reads its K previous observations and actions (as rl train --history) (default: 8)",
-        minimum=0,
-        maximum=100,
-        metavar="K",
-    )
-    history_actions: str = history_actions_opt("the student")
-    iterations: int = opt(
-        10,
-        "DAgger iterations: the teacher's rollout, then the student's, each one episode (--episode) per robot, each "
-        "followed by a fit to all labels so far; raise it to extend a run (default: 10)",
-        minimum=1,
-        maximum=10_000,
-    )
-    envs: int = opt(32, "robots rolled out together in one mujoco.batch (default: 32)", minimum=1, maximum=4096)
-    episode: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=3600)
-    noise: float = opt(
-        0.1,
-        "the student's input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal "
-        "condition; the teacher reads noise-free (default: 0.1)",
-        minimum=0,
-        below=1,
-    )
-    starts: str = opt(
-        "random",
-        "episode starts: random = a random stable face and heading; ring = a random ring face, heading 0 "
-        "(default: random)",
-        choices=("random", "ring"),
-    )
-    epochs: int = opt(10, "passes over all labels in each fit (default: 10)", minimum=1, maximum=10_000)
-    batch_size: int = opt(512, "labels per Adam step (default: 512)", minimum=1, maximum=10**6)
-    learning_rate: float = opt(0.001, "Adam's step size in each fit (default: 0.001)", above=0, maximum=1)
-    eval_trials: int = opt(
-        6,
-        "trials of the evaluation after each iteration as rl eval makes them (seed --seed + 10000); the best "
-        "student is kept as DIR/best_policy.zip (default: 6)",
-        minimum=1,
-        maximum=1000,
-    )
-    robot: str = robot_opt()
-    terrain: str = opt("flat", "terrain spec (default: flat)")
-    safety: str | None = safety_opt("teacher and student run behind the safety layer")
-    seed: int = seed_opt()
     out: str = opt(
         "runs/distill",
-        "run folder; an existing run of the same settings resumes, --iterations may be raised to extend it "
-        "(default: runs/distill)",
+        "run folder; an existing run of the same settings resumes, --iterations may be raised to extend it",
         metavar="DIR",
     )
 

@@ -6,33 +6,27 @@ import time
 from pathlib import Path
 
 from superball.control.policies import evaluate_policy
-from superball.envs import parse_randomize
+from superball.experiments.configs import RlDistillConfig, RlEvalConfig, RlTrainConfig
 from superball.io.runfolder import write_json
-from superball.learning.distill import Distiller, DistillSettings
-from superball.learning.rl import RLSettings, Trainer
+from superball.learning.distill import Distiller
+from superball.learning.rl import Trainer
+from superball.learning.settings import DistillSettings, RLSettings
+from superball.settings import settings_of
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
 
 
-def cmd_train(args) -> int:
-    s = RLSettings(algo=args.algo, obs_mode=args.obs, steps=args.steps, envs=args.envs, seed=args.seed,
-                   noise=args.noise, tension_penalty=args.tension_penalty, episode_s=args.episode, robot=args.robot,
-                   terrain=args.terrain, randomize=parse_randomize(args.randomize),
-                   checkpoint_every=args.checkpoint_every, safety=args.safety,
-                   exploration=args.exploration, starts=args.starts, reward=args.reward, init=args.init,
-                   safety_penalty=args.safety_penalty, static_penalty=args.static_penalty,
-                   start_action=args.start_action, learning_rate=args.learning_rate, history=args.history,
-                   history_actions=args.history_actions, eval_every=args.eval_every,
-                   eval_trials=args.eval_trials)  # fmt: skip
+def cmd_train(args: RlTrainConfig) -> int:
+    s = settings_of(args, RLSettings)
     r = Trainer(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
-    print(f"{args.algo.upper()} ({args.obs}): {r['steps']} environment steps, {r['episodes']} episodes, "
-          f"{r['wall_s']:.0f} s; last mean episode return {r['final_mean_return_m']:.2f} m per {args.episode:g} s "
+    print(f"{args.algo.upper()} ({args.obs_mode}): {r['steps']} environment steps, {r['episodes']} episodes, "
+          f"{r['wall_s']:.0f} s; last mean episode return {r['final_mean_return_m']:.2f} m per {args.episode_s:g} s "
           f"(thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited {MDGPS_LIMITED_M:.1f} m/min)")  # fmt: skip
     print(f"  files in {out}/: policy.zip, policy.json, curve.csv, curve.png, checkpoint.zip, summary.json")
     print(f"  evaluate it: superball rl eval {out / 'policy.zip'}")
     if "best_eval" in r:
         b = r["best_eval"]
-        print(f"  best in-run evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode:g} s at "
+        print(f"  best in-run evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode_s:g} s at "
               f"{b['steps']} steps (peak tension {b['peak_tension_N']:.0f} N) -> {r['best_policy']}")  # fmt: skip
     if r["interrupted"]:
         print("interrupted; the checkpoint is saved - rerun the same command to continue")
@@ -40,20 +34,15 @@ def cmd_train(args) -> int:
     return 0
 
 
-def cmd_distill(args) -> int:
-    s = DistillSettings(teacher=args.teacher, obs_mode=args.obs, history=args.history,
-                        history_actions=args.history_actions, iterations=args.iterations,
-                        envs=args.envs, episode_s=args.episode, noise=args.noise, safety=args.safety,
-                        starts=args.starts, epochs=args.epochs, batch_size=args.batch_size,
-                        learning_rate=args.learning_rate, eval_trials=args.eval_trials, robot=args.robot,
-                        terrain=args.terrain, seed=args.seed)  # fmt: skip
+def cmd_distill(args: RlDistillConfig) -> int:
+    s = settings_of(args, DistillSettings)
     r = Distiller(s, args.out).run(progress=not args.quiet)
     out = Path(args.out)
-    print(f"DAgger student ({args.obs}, history {args.history}) of {args.teacher}: {r['iterations']} iterations, "
+    print(f"DAgger student ({args.obs_mode}, history {args.history}) of {args.teacher}: {r['iterations']} iterations, "
           f"{r['samples']} labels, {r['wall_s']:.0f} s")  # fmt: skip
     if "best_eval" in r:
         b = r["best_eval"]
-        print(f"  best evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode:g} s after {b['steps']} "
+        print(f"  best evaluation: {b['mean_m']:.2f} +- {b['std_m']:.2f} m per {args.episode_s:g} s after {b['steps']} "
               f"environment steps (peak tension {b['peak_tension_N']:.0f} N) -> {r['best_policy']} (thesis MDGPS: "
               f"limited {MDGPS_LIMITED_M:.1f} m/min)")  # fmt: skip
     print(
@@ -66,7 +55,7 @@ def cmd_distill(args) -> int:
     return 0
 
 
-def cmd_eval(args) -> int:
+def cmd_eval(args: RlEvalConfig) -> int:
     t0 = time.perf_counter()
     folder = Path(args.out) if args.out else Path(args.policy).parent
     video = folder / "video.mp4" if args.video else None

@@ -1,7 +1,23 @@
 """Learning and studies of ch. 6: the episode executor, open-loop policy classes, crater escape
-(two-stage Monte Carlo and CMA-ES) and cooperative co-evolution."""
+(two-stage Monte Carlo and CMA-ES) and cooperative co-evolution.
 
-from superball.control.gaits import SineClusters, StepSignals, load_policy, save_policy
-from superball.learning.executor import EpisodeJob, Outcome, evaluate
+The names below load on first use, so that importing a light submodule (:mod:`superball.learning.settings`,
+read by the command line) does not import MuJoCo.
+"""
 
-__all__ = ["EpisodeJob", "Outcome", "SineClusters", "StepSignals", "evaluate", "load_policy", "save_policy"]
+from importlib import import_module
+
+_HOMES = {
+    "SineClusters": "superball.control.gaits", "StepSignals": "superball.control.gaits",
+    "load_policy": "superball.control.gaits", "save_policy": "superball.control.gaits",
+    "EpisodeJob": "superball.learning.executor", "Outcome": "superball.learning.executor",
+    "evaluate": "superball.learning.executor",
+}  # fmt: skip
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(import_module(_HOMES[name]), name)
+    raise AttributeError(f"module 'superball.learning' has no attribute {name!r}")

@@ -26,12 +26,13 @@ import json
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from superball.choices import OBS_MODES, STARTS
 from superball.control.policies import PolicyInput, RLPolicyController, rl_obs_scale
 from superball.errors import UserError
 from superball.extras import require
@@ -39,8 +40,6 @@ from superball.io.runfolder import write_json
 from superball.learning.rl import (
     EVAL_SEED_OFFSET,
     PREDATED,
-    STARTS,
-    RLSettings,
     evaluate_and_keep,
     make_env,
     make_model,
@@ -48,57 +47,10 @@ from superball.learning.rl import (
     save_policy,
     write_curve,
 )
+from superball.learning.settings import DistillSettings
 from superball.model import get_robot
-from superball.sensors.observation import OBS_MODES
 
 torch = require("torch", "rl")
-
-
-@dataclass(frozen=True)
-class DistillSettings:
-    """What a distillation run is (all SI).
-
-    Attributes:
-        teacher: the ``policy.zip`` of an ``rl train`` run (its ``policy.json`` beside it) to imitate.
-        obs_mode / history: what the student reads (:class:`superball.control.policies.PolicyInput`).
-        history_actions: the student's past actions behind a safety layer, ``applied`` or ``policy``
-            (:class:`superball.learning.rl.RLSettings`).
-        iterations: DAgger iterations (rollouts of one episode per robot, each followed by a fit).
-        envs: robots rolled out together; episode_s: episode length [s].
-        noise: the student's input noise (share of each reading's range); the teacher reads noise-free.
-        safety: a safety-layer spec (:func:`superball.control.safety.parse_safety`) both run behind; None: none.
-        starts: ``random`` or ``ring`` episode starts (:class:`superball.learning.rl.RLSettings`).
-        epochs / batch_size / learning_rate: the fit of each iteration (Adam on the mean squared error between
-            the student's mean action and the teacher's, over all labels so far).
-        eval_trials: trials of the evaluation after every iteration (``rl eval``'s protocol).
-        robot / terrain / seed: as for ``rl train``.
-    """
-
-    teacher: str = ""
-    obs_mode: str = "limited"
-    history: int = 8
-    history_actions: str = "applied"
-    iterations: int = 10
-    envs: int = 32
-    episode_s: float = 60.0
-    noise: float = 0.1
-    safety: str | None = None
-    starts: str = "random"
-    epochs: int = 10
-    batch_size: int = 512
-    learning_rate: float = 1e-3
-    eval_trials: int = 6
-    robot: str = "superball-v1"
-    terrain: str = "flat"
-    seed: int = 0
-
-    def student(self) -> RLSettings:
-        """The ``rl train`` settings of the student (the same network, observation and exploration)."""
-        return RLSettings(algo="ppo", obs_mode=self.obs_mode, history=self.history,
-                          history_actions=self.history_actions, envs=self.envs,
-                          seed=self.seed, noise=self.noise, episode_s=self.episode_s, robot=self.robot,
-                          terrain=self.terrain, safety=self.safety, exploration="gsde", starts=self.starts,
-                          reward="distance")  # fmt: skip
 
 
 #: Settings that may change when a run resumes.

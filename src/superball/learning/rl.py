@@ -20,16 +20,16 @@ import json
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from superball.choices import EXPLORATIONS, RL_ALGOS, START_ACTIONS, STARTS
 from superball.control.base import nominal_rest
 from superball.control.policies import (
     HISTORY_ACTIONS_BEFORE,
-    RL_ALGOS,
     PolicyInput,
     RLPolicyController,
     check_history_actions,
@@ -42,16 +42,13 @@ from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
 from superball.io.runfolder import write_json, write_text
+from superball.learning.settings import RLSettings
 
 sb3 = require("stable_baselines3", "rl")
 vec_env = require("stable_baselines3.common.vec_env", "rl")
 callbacks = require("stable_baselines3.common.callbacks", "rl")
 torch = require("torch", "rl")
 
-EXPLORATION = ("gaussian", "gsde")
-STARTS = ("random", "ring")
-#: Where a fresh policy's mean action lies: ``mid`` (the network's output 0, mid-stroke) or ``nominal``.
-START_ACTIONS = ("mid", "nominal")
 #: Settings that may change when a run resumes.
 RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 #: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
@@ -59,79 +56,6 @@ RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 EVAL_SEED_OFFSET = 10_000
 #: What a run did before a setting existed, where that is not the setting's default.
 PREDATED = {"history_actions": HISTORY_ACTIONS_BEFORE}
-
-
-@dataclass(frozen=True)
-class RLSettings:
-    """What a training run is (all SI; the episode is ``episode_s`` of ``superball/Roll-v1``).
-
-    Attributes:
-        algo: ``ppo`` or ``sac``; obs_mode: ``full`` or ``limited``; steps: environment steps in all.
-        envs: robots stepped together; seed: seed of the environments and the learner.
-        noise: input noise (share of each reading's range; 0.1 = Table 6.1's normal condition).
-        tension_penalty: reward penalty per newton above the safe tension [m/N].
-        episode_s: episode length [s]; robot / terrain: as for ``superball sim``.
-        randomize: parameter -> (low, high) of :class:`superball.envs.SuperballRollVecEnv`.
-        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, :func:`superball.control.safety.parse_safety`):
-            training behind the layer (:class:`superball.envs.SafeActions`), as the thesis trained MDGPS.
-        checkpoint_every: environment steps between checkpoints.
-        exploration: ``gaussian`` (independent noise on every action) or ``gsde`` (generalized state-dependent
-            exploration, Raffin et al. 2022: noise a function of the state, its weights redrawn every 4 steps,
-            so a perturbation persists long enough for the rate-limited motors, 0.2 m/s over a 0.4 m
-            stroke, to follow it).
-        starts: ``random`` (a random stable face and heading at every reset) or ``ring`` (a random ring face,
-            heading 0: Table 6.1's starts, from which MDGPS's local policies start).
-        reward: the progress term, ``heading`` (along +x) or ``distance`` (growth of the distance from the
-            episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
-        safety_penalty: behind the layer, the reward's price of its intervention [m per m of L1 shift between
-            the commanded and the safe rest lengths] (:class:`superball.envs.SafeActions`).
-        static_penalty: reward penalty per newton of static tension above the layer's limit of the
-            configuration the motors are in after each step [m/N] (:class:`superball.envs.StaticTensionPenalty`).
-        init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
-            the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
-        start_action: a fresh policy's mean action: ``mid`` (SB3's initialisation, the network's output 0 =
-            mid-stroke, every motor 0.2 m reeled in: on v1 statically beyond the safe tension) or ``nominal``
-            (the output layer's bias set to the action of the nominal rest lengths, the robot at rest inside
-            the safe set; the weights are SB3's). No gait is put in either way.
-        history: past steps the policy also reads: with K > 0 its input is the observation, the K before it and
-            the K actions before it (:class:`superball.control.policies.PolicyInput`), memory for the ``limited``
-            observation, which does not show the motors.
-        history_actions: which past actions a policy with history reads behind a safety layer: ``applied``, the
-            commands the motors received (the layer's cut or replacement), or ``policy``, its own outputs
-            (:data:`superball.control.policies.HISTORY_ACTIONS`).
-        learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
-            (``init``) that should hold what the starting policy does.
-        eval_every: environment steps between in-run evaluations (0: none): the deterministic policy, ``rl eval``'s
-            protocol (``eval_trials`` trials of ``episode_s`` from the ring faces in turn, at the run's input noise,
-            behind the run's safety layer, on seed ``seed + EVAL_SEED_OFFSET``); the best is kept as
-            ``best_policy.zip``.
-    """
-
-    algo: str = "ppo"
-    obs_mode: str = "full"
-    steps: int = 200_000
-    envs: int = 16
-    seed: int = 0
-    noise: float = 0.1
-    tension_penalty: float = 0.0
-    episode_s: float = 60.0
-    robot: str = "superball-v1"
-    terrain: str = "flat"
-    randomize: dict | None = None
-    safety: str | None = None
-    checkpoint_every: int = 20_000
-    exploration: str = "gaussian"
-    starts: str = "random"
-    reward: str = "heading"
-    init: str | None = None
-    safety_penalty: float = 0.0
-    static_penalty: float = 0.0
-    start_action: str = "mid"
-    learning_rate: float = 3e-4
-    history: int = 0
-    history_actions: str = "applied"
-    eval_every: int = 0
-    eval_trials: int = 6
 
 
 class SB3VecEnv(vec_env.VecEnv):
@@ -228,7 +152,7 @@ def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
     env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
                               random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
-                              randomize=s.randomize, privileged_obs=privileged_obs)  # fmt: skip
+                              randomize=s.randomization(), privileged_obs=privileged_obs)  # fmt: skip
     if s.safety_penalty and s.safety is None:
         raise UserError(f"safety_penalty = {s.safety_penalty}: needs a safety layer (--safety DIR)")
     if s.static_penalty:
@@ -239,8 +163,8 @@ def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
 
 def make_model(s: RLSettings, env: SB3VecEnv):
     """A fresh learner with the hyper-parameters of SB3's locomotion defaults, scaled to ``s.envs``."""
-    if s.exploration not in EXPLORATION:
-        raise UserError(f"exploration = {s.exploration!r}: allowed {', '.join(EXPLORATION)}")
+    if s.exploration not in EXPLORATIONS:
+        raise UserError(f"exploration = {s.exploration!r}: allowed {', '.join(EXPLORATIONS)}")
     sde = {"use_sde": True, "sde_sample_freq": 4} if s.exploration == "gsde" else {}
     if s.algo == "ppo":
         log_std = -2.0 if sde else -0.5  # gSDE: the scale of the noise weights (the RL Zoo's value)
@@ -472,7 +396,8 @@ def _interrupt(signum, frame):
 
 
 def _jsonable(s: RLSettings) -> dict:
-    return json.loads(json.dumps(asdict(s)))
+    """The settings as saved with a run: the randomisation as parameter -> [low, high]."""
+    return json.loads(json.dumps({**asdict(s), "randomize": s.randomization()}))
 
 
 def write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.0) -> None:

@@ -13,10 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from superball.choices import OBS_MODES
 from superball.errors import UserError
-
-OBS_MODES = ("full", "limited")
-
 
 #: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
 ACC_RANGE = 16 * 9.81

@@ -1,0 +1,229 @@
+"""The settings of the learning runs, each one class that is also its command's options (``rl train``,
+``rl distill``): one definition of every field, its unit, bounds, choices and default.
+
+Kept apart from the learners (:mod:`superball.learning.rl`, :mod:`superball.learning.distill`), which import
+Stable-Baselines3 and PyTorch, so that the command line can read these classes cheaply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from superball.choices import EXPLORATIONS, OBS_MODES, REWARDS, RL_ALGOS, START_ACTIONS, STARTS
+from superball.settings import Checked, history_actions_opt, opt, robot_opt, safety_opt, seed_opt, terrain_opt
+from superball.specs import parse_randomize
+
+
+@dataclass(frozen=True)
+class RLSettings(Checked):
+    """What a training run is (all SI; the episode is ``episode_s`` of ``superball/Roll-v1``); each field is also an
+    option of ``superball rl train``.
+
+    Attributes:
+        algo: ``ppo`` or ``sac``; obs_mode: ``full`` or ``limited``; steps: environment steps in all.
+        envs: robots stepped together; seed: seed of the environments and the learner.
+        noise: input noise (share of each reading's range; 0.1 = Table 6.1's normal condition).
+        tension_penalty: reward penalty per newton above the safe tension [m/N].
+        episode_s: episode length [s]; robot / terrain: as for ``superball sim``.
+        randomize: domain randomisation spec ``NAME=LOW:HIGH,...`` (:func:`superball.envs.parse_randomize`, checked
+            when the settings are made) of :class:`superball.envs.SuperballRollVecEnv`; None: none.
+        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, :func:`superball.control.safety.parse_safety`):
+            training behind the layer (:class:`superball.envs.SafeActions`), as the thesis trained MDGPS.
+        checkpoint_every: environment steps between checkpoints.
+        exploration: ``gaussian`` (independent noise on every action) or ``gsde`` (generalized state-dependent
+            exploration, Raffin et al. 2022: noise a function of the state, its weights redrawn every 4 steps,
+            so a perturbation persists long enough for the rate-limited motors, 0.2 m/s over a 0.4 m
+            stroke, to follow it).
+        starts: ``random`` (a random stable face and heading at every reset) or ``ring`` (a random ring face,
+            heading 0: Table 6.1's starts, from which MDGPS's local policies start).
+        reward: the progress term, ``heading`` (along +x) or ``distance`` (growth of the distance from the
+            episode's start, Table 6.1's measure; :func:`superball.envs.roll.progress`).
+        safety_penalty: behind the layer, the reward's price of its intervention [m per m of L1 shift between
+            the commanded and the safe rest lengths] (:class:`superball.envs.SafeActions`).
+        static_penalty: reward penalty per newton of static tension above the layer's limit of the
+            configuration the motors are in after each step [m/N] (:class:`superball.envs.StaticTensionPenalty`).
+        init: a ``policy.zip`` of an earlier run (same algorithm, observation and exploration) whose weights
+            the learner starts from, e.g. to go on training behind the safety layer; None: from scratch.
+        start_action: a fresh policy's mean action: ``mid`` (SB3's initialisation, the network's output 0 =
+            mid-stroke, every motor 0.2 m reeled in: on v1 statically beyond the safe tension) or ``nominal``
+            (the output layer's bias set to the action of the nominal rest lengths, the robot at rest inside
+            the safe set; the weights are SB3's). No gait is put in either way.
+        learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
+            (``init``) that should hold what the starting policy does.
+        history: past steps the policy also reads: with K > 0 its input is the observation, the K before it and
+            the K actions before it (:class:`superball.control.policies.PolicyInput`), memory for the ``limited``
+            observation, which does not show the motors.
+        history_actions: which past actions a policy with history reads behind a safety layer: ``applied``, the
+            commands the motors received (the layer's cut or replacement), or ``policy``, its own outputs.
+        eval_every: environment steps between in-run evaluations (0: none): the deterministic policy, ``rl eval``'s
+            protocol (``eval_trials`` trials of ``episode_s`` from the ring faces in turn, at the run's input noise,
+            behind the run's safety layer, on seed ``seed + EVAL_SEED_OFFSET``); the best is kept as
+            ``best_policy.zip``.
+    """
+
+    algo: str = opt("ppo", "Stable-Baselines3 algorithm", choices=RL_ALGOS)
+    obs_mode: str = opt("full", "policy input: full = motors + bar angles, limited = 12 bar-axis accelerations",
+                        flag="--obs", choices=OBS_MODES)  # fmt: skip
+    steps: int = opt(200_000, "environment steps in all, 0.1 s each", minimum=1, maximum=10**9)
+    envs: int = opt(16, "robots simulated together in one mujoco.batch", minimum=1, maximum=4096)
+    seed: int = seed_opt()
+    noise: float = opt(0.1, "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal "
+                       "condition", minimum=0, below=1)  # fmt: skip
+    tension_penalty: float = opt(0.0, "reward penalty per newton above the motors' safe tension [m/N]", minimum=0,
+                                 maximum=10)  # fmt: skip
+    episode_s: float = opt(60.0, "episode length [s]", flag="--episode", above=0, maximum=3600)
+    robot: str = robot_opt()
+    terrain: str = terrain_opt()
+    randomize: str | None = opt(
+        None,
+        "domain randomisation: NAME=LOW:HIGH[,...], each robot's value drawn uniformly at every reset; NAME one of "
+        "mass_scale (x every mass), stiffness_scale (x every cable's stiffness), cap_friction (end-cap sliding "
+        "friction), gravity_scale (x 9.81 m/s^2), terrain_seed (integer, rocky terrain); e.g. "
+        "gravity_scale=0.1:2 spans Table 6.1's gravity rows; in-run evaluations stay nominal",
+        metavar="SPEC",
+    )
+    safety: str | None = safety_opt("train behind the safety layer")
+    checkpoint_every: int = opt(20_000, "environment steps between checkpoints", minimum=1)
+    exploration: str = opt(
+        "gaussian",
+        "action noise while training: gaussian = independent on every step; gsde = state-dependent, its weights "
+        "redrawn every 4 steps (0.4 s), slow enough for the 0.2 m/s motors to follow",
+        choices=EXPLORATIONS,
+    )
+    starts: str = opt("random", "episode starts: random = a random stable face and heading; ring = a random ring "
+                      "face, heading 0 (Table 6.1's starts)", choices=STARTS)  # fmt: skip
+    reward: str = opt(
+        "heading",
+        "progress term of the reward: heading = displacement along +x [m]; distance = growth of the distance "
+        "from the episode's start [m], any direction, Table 6.1's measure",
+        choices=REWARDS,
+    )
+    init: str | None = opt(
+        None,
+        "policy.zip of an earlier rl train run (same --algo, --obs, --history and --exploration) to start from, e.g. "
+        "to go on behind the safety layer (default: none, from scratch)",
+        metavar="FILE",
+    )
+    safety_penalty: float = opt(
+        0.0,
+        "with --safety: reward penalty per metre of L1 shift between the commanded and the safe rest lengths "
+        "[m/m], so that the policy learns to command safe configurations",
+        minimum=0,
+        maximum=100,
+    )
+    static_penalty: float = opt(
+        0.0,
+        "reward penalty per newton of static tension above the safe limit of the configuration the motors are "
+        "in after each step, the safety layer's exact check [m/N], so that the policy learns configurations "
+        "the layer lets through",
+        minimum=0,
+        maximum=10,
+    )
+    start_action: str = opt(
+        "mid",
+        "a fresh policy's mean action: mid = the network's output 0, mid-stroke (every motor 0.2 m reeled in, "
+        "beyond v1's safe tension); nominal = the nominal rest lengths, the robot at rest inside the safe set "
+        "(the output bias; not with --init)",
+        choices=START_ACTIONS,
+    )
+    learning_rate: float = opt(
+        3e-4,
+        "the optimiser's (Adam's) step size, constant over the run; lower it for a fine-tune (--init) that should "
+        "keep what the starting policy does",
+        above=0,
+        maximum=1,
+    )
+    history: int = opt(
+        0,
+        "memory: the policy also reads the K observations and the K actions before the current observation "
+        "(zeros before an episode's start), for --obs limited, which does not show the motors; 0: the observation "
+        "alone",
+        minimum=0,
+        maximum=100,
+        metavar="K",
+    )
+    history_actions: str = history_actions_opt("the policy")
+    eval_every: int = opt(
+        0,
+        "environment steps between in-run evaluations as rl eval makes them (deterministic policy, ring faces, "
+        "the run's --noise and --safety, seed --seed + 10000); the best is kept as DIR/best_policy.zip; 0: none",
+        minimum=0,
+    )
+    eval_trials: int = opt(6, "trials of each in-run evaluation", minimum=1, maximum=1000)
+
+    def __post_init__(self):
+        super().__post_init__()
+        self.randomization()  # refuse a bad spec when the settings are made, not after the first checkpoint
+
+    def randomization(self) -> dict[str, tuple[float, float]] | None:
+        """``randomize`` parsed: parameter -> (low, high) (:func:`superball.specs.parse_randomize`)."""
+        return parse_randomize(self.randomize)
+
+
+@dataclass(frozen=True)
+class DistillSettings(Checked):
+    """What a distillation run is (all SI); each field is also an option of ``superball rl distill``.
+
+    Attributes:
+        teacher: the ``policy.zip`` of an ``rl train`` run (its ``policy.json`` beside it) to imitate.
+        obs_mode / history: what the student reads (:class:`superball.control.policies.PolicyInput`).
+        history_actions: the student's past actions behind a safety layer, ``applied`` or ``policy``
+            (:class:`RLSettings`).
+        iterations: DAgger iterations (rollouts of one episode per robot, each followed by a fit).
+        envs: robots rolled out together; episode_s: episode length [s].
+        noise: the student's input noise (share of each reading's range); the teacher reads noise-free.
+        safety: a safety-layer spec (:func:`superball.control.safety.parse_safety`) both run behind; None: none.
+        starts: ``random`` or ``ring`` episode starts (:class:`RLSettings`).
+        epochs / batch_size / learning_rate: the fit of each iteration (Adam on the mean squared error between
+            the student's mean action and the teacher's, over all labels so far).
+        eval_trials: trials of the evaluation after every iteration (``rl eval``'s protocol).
+        robot / terrain / seed: as for ``rl train``.
+    """
+
+    teacher: str = opt(None, "policy.zip of an rl train run (e.g. --obs full) whose actions the student imitates",
+                       positional=True)  # fmt: skip
+    obs_mode: str = opt("limited", "the student's input: full = motors + bar angles, limited = 12 bar-axis "
+                        "accelerations", flag="--obs", choices=OBS_MODES)  # fmt: skip
+    history: int = opt(8, "the student also reads its K previous observations and actions (as rl train --history)",
+                       minimum=0, maximum=100, metavar="K")  # fmt: skip
+    history_actions: str = history_actions_opt("the student")
+    iterations: int = opt(
+        10,
+        "DAgger iterations: the teacher's rollout, then the student's, each one episode (--episode) per robot, each "
+        "followed by a fit to all labels so far; raise it to extend a run",
+        minimum=1,
+        maximum=10_000,
+    )
+    envs: int = opt(32, "robots rolled out together in one mujoco.batch", minimum=1, maximum=4096)
+    episode_s: float = opt(60.0, "episode length [s]", flag="--episode", above=0, maximum=3600)
+    noise: float = opt(
+        0.1,
+        "the student's input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal "
+        "condition; the teacher reads noise-free",
+        minimum=0,
+        below=1,
+    )
+    safety: str | None = safety_opt("teacher and student run behind the safety layer")
+    starts: str = opt("random", "episode starts: random = a random stable face and heading; ring = a random ring "
+                      "face, heading 0", choices=STARTS)  # fmt: skip
+    epochs: int = opt(10, "passes over all labels in each fit", minimum=1, maximum=10_000)
+    batch_size: int = opt(512, "labels per Adam step", minimum=1, maximum=10**6)
+    learning_rate: float = opt(1e-3, "Adam's step size in each fit", above=0, maximum=1)
+    eval_trials: int = opt(
+        6,
+        "trials of the evaluation after each iteration as rl eval makes them (seed --seed + 10000); the best "
+        "student is kept as DIR/best_policy.zip",
+        minimum=1,
+        maximum=1000,
+    )
+    robot: str = robot_opt()
+    terrain: str = terrain_opt()
+    seed: int = seed_opt()
+
+    def student(self) -> RLSettings:
+        """The ``rl train`` settings of the student (the same network, observation and exploration)."""
+        return RLSettings(algo="ppo", obs_mode=self.obs_mode, history=self.history,
+                          history_actions=self.history_actions, envs=self.envs,
+                          seed=self.seed, noise=self.noise, episode_s=self.episode_s, robot=self.robot,
+                          terrain=self.terrain, safety=self.safety, exploration="gsde", starts=self.starts,
+                          reward="distance")  # fmt: skip
