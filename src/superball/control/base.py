@@ -76,10 +76,65 @@ class FunctionController(Stateless):
         return self.fn(t, state)
 
 
+#: the members of the :class:`Controller` Protocol
+CONTROLLER_MEMBERS = ("open_loop", "reset", "__call__")
+
+
 def as_controller(c) -> Controller:
-    """``c`` itself if it satisfies :class:`Controller`, else a plain callable wrapped as one."""
+    """``c`` itself if it satisfies :class:`Controller`; a plain function ``(t, state) -> targets`` wrapped as a
+    closed-loop one. An object that implements part of the Protocol (e.g. ``reset`` and ``__call__`` without
+    ``open_loop``) is refused, naming what it lacks: wrapping it would hide its ``reset``."""
     if isinstance(c, Controller):
         return c
+    has = [m for m in CONTROLLER_MEMBERS if m != "__call__" and hasattr(c, m)]
+    if has:
+        lacks = [m for m in CONTROLLER_MEMBERS if not hasattr(c, m)]
+        raise TypeError(f"{type(c).__name__} implements part of the Controller protocol ({', '.join(has)}) but "
+                        f"lacks {', '.join(lacks)}: give it the rest, or pass a plain function")  # fmt: skip
     if not callable(c):
         raise UserError(f"{type(c).__name__} is not a controller: give a callable (t, state) -> targets [m]")
     return FunctionController(c)
+
+
+def check_controller(controller, robot: Tensegrity, state: SimState, *, steps: int = 3, dt: float = 0.1) -> None:
+    """Exercise ``controller`` against the :class:`Controller` contract and raise ``AssertionError`` saying what
+    is wrong (in the spirit of Gymnasium's ``check_env``).
+
+    Checked: every member of the Protocol is there; ``open_loop`` is a bool; ``reset(seed)`` and ``reset()``
+    return None; each call returns a finite float array of shape (n_motors,) [m] that is a new array (a caller
+    may keep it); after ``reset(seed)`` with the same seed the same targets come back (the same seed, the same
+    result); an open-loop controller gives the same targets with ``state=None``.
+
+    Args:
+        controller: the object to check; robot: the robot it was made for; state: a state of that robot.
+        steps: calls per episode checked; dt: time between them [s].
+    """
+    lacks = [m for m in CONTROLLER_MEMBERS if not hasattr(controller, m)]
+    assert not lacks, f"{type(controller).__name__} lacks {', '.join(lacks)} of the Controller protocol"
+    assert isinstance(controller.open_loop, bool), f"open_loop = {controller.open_loop!r}: must be a bool"
+    n = len(robot.motors)
+
+    def episode(seed: int) -> list[np.ndarray]:
+        assert controller.reset(seed) is None, "reset(seed) must return None"
+        out, returned = [], []
+        for k in range(steps):
+            u = controller(k * dt, state)
+            assert not any(u is r for r in returned), (
+                f"call {k}: returned an array it returned before; return a new one"
+            )
+            returned.append(u)
+            assert isinstance(u, np.ndarray), f"call {k}: returned {type(u).__name__}, not a numpy array"
+            assert u.shape == (n,), f"call {k}: targets of shape {u.shape}, expected ({n},) for {robot.name}"
+            assert np.issubdtype(u.dtype, np.floating) and np.isfinite(u).all(), f"call {k}: non-finite targets {u}"
+            out.append(u.copy())
+        return out
+
+    first, again = episode(7), episode(7)
+    for k, (a, b) in enumerate(zip(first, again)):
+        assert np.array_equal(a, b), f"call {k}: reset(7) twice gave other targets ({a} vs {b}): reset misses state"
+    if controller.open_loop:
+        controller.reset(7)
+        blind = [controller(k * dt, None) for k in range(steps)]
+        for k, (a, b) in enumerate(zip(first, blind)):
+            assert np.array_equal(a, b), f"call {k}: open_loop is True but the targets depend on the state"
+    assert controller.reset() is None, "reset() must return None"

@@ -53,6 +53,8 @@ class Link:
             motors hold before the first command arrives [m]; seed: of the losses.
     """
 
+    open_loop = False  # what arrives depends on the losses, and on the state when the controller reads it
+
     def __init__(self, controller: Controller, initial: np.ndarray, lag_steps: int, loss: float, seed: int):
         self.controller = as_controller(controller)
         self.channel = CommandLink(initial, lag_steps, loss, seed)
