@@ -41,25 +41,21 @@ class ParallelOptions(Checked):
 class WorldOptions(Checked):
     """The robot, its terrain and the physics settings (``sim``, ``export-mjcf``, ``view``)."""
 
-    robot: str = opt(
-        "superball-v1", "built-in robot name (see `superball robots`) or a robot YAML file (default: superball-v1)"
-    )
+    robot: str = opt("superball-v1", "built-in robot name (see `superball robots`) or a robot YAML file")
     rod_length: float | None = opt(None, "rod length [m] for the built-in 'probe' (default: 1.5)", above=0)
     terrain: str = opt(
         "flat",
-        "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg) (default: flat)",
+        "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg)",
     )
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)", minimum=0)
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
     physics_dt: float | None = opt(
         None,
         "physics step [s]; must divide the 0.1 s control period (default: the largest round step stable for the "
         "robot's stiffest cable and lightest end cap: 0.01 for superball-v1, 0.005 for v2, 0.00125 for the probe)",
         above=0,
     )
-    integrator: str = opt(
-        "Euler", "MuJoCo integrator (default: Euler)", choices=("Euler", "implicitfast", "implicit", "RK4")
-    )
-    mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot' (default: 1.0)", above=0)
+    integrator: str = opt("Euler", "MuJoCo integrator", choices=("Euler", "implicitfast", "implicit", "RK4"))
+    mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot'", above=0)
     dead_motor: tuple[str, ...] = opt(
         (),
         "make a motor dead: MODE held (locked at reset position), passive (nominal rest length) or slack (cable carries no tension); repeatable",
@@ -74,26 +70,18 @@ class WorldOptions(Checked):
 class DropOptions(Checked):
     """The probe, the impact and the drop simulation (``landing ...``)."""
 
-    robot: str = opt("probe", "built-in probe or a probe YAML file with a payload (default: probe)")
-    rod_length: float = opt(1.5, "probe rod length [m] (default: 1.5)", above=0)
-    outer_pretension: float = opt(
-        2000.0, "probe outer-cable pretension [N] (not in the thesis; default: 2000)", minimum=0
-    )
-    payload_pretension: float = opt(
-        500.0, "probe payload-cable pretension [N] (not in the thesis; default: 500)", minimum=0
-    )
-    speed: float = opt(15.0, "impact speed [m/s] (default: 15)", above=0)
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1.0)", minimum=0)
-    physics_dt: float = opt(0.00025, "MuJoCo step [s] (default: 0.00025)", above=0)
-    contact_timeconst: float = opt(
-        0.001, "ground contact time constant [s], >= 2 x physics-dt (default: 0.001)", above=0
-    )
-    friction: float = opt(1.0, "ground friction coefficient (default: 1.0)", minimum=0)
-    cfc: float = opt(
-        60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw (default: 60)", minimum=0
-    )
-    g_limit: float = opt(25.0, "safe peak G load (default: 25)", above=0)
-    max_duration: float = opt(0.6, "longest simulated time per drop [s] (default: 0.6)", above=0, maximum=1e6)
+    robot: str = opt("probe", "built-in probe or a probe YAML file with a payload")
+    rod_length: float = opt(1.5, "probe rod length [m]", above=0)
+    outer_pretension: float = opt(2000.0, "probe outer-cable pretension [N] (not in the thesis)", minimum=0)
+    payload_pretension: float = opt(500.0, "probe payload-cable pretension [N] (not in the thesis)", minimum=0)
+    speed: float = opt(15.0, "impact speed [m/s]", above=0)
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
+    physics_dt: float = opt(0.00025, "MuJoCo step [s]", above=0)
+    contact_timeconst: float = opt(0.001, "ground contact time constant [s], >= 2 x physics-dt", above=0)
+    friction: float = opt(1.0, "ground friction coefficient", minimum=0)
+    cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw", minimum=0)
+    g_limit: float = opt(25.0, "safe peak G load", above=0)
+    max_duration: float = opt(0.6, "longest simulated time per drop [s]", above=0, maximum=1e6)
 
 
 @dataclass(frozen=True)
@@ -113,7 +101,7 @@ class ExportMjcfConfig(WorldOptions):
 
     out: str = opt(
         "runs/mjcf",
-        "run folder: writes DIR/model.xml; '-' prints the XML to stdout (default: runs/mjcf)",
+        "run folder: writes DIR/model.xml; '-' prints the XML to stdout",
         metavar="DIR",
     )
 
@@ -126,10 +114,10 @@ class SimConfig(WorldOptions, QuietOption):
         None,
         "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll on a robot with a ring actuation pattern, else hold)",
     )
-    duration: float = opt(30.0, "simulated time [s] (default: 30)", above=0, maximum=1e6)
+    duration: float = opt(30.0, "simulated time [s]", above=0, maximum=1e6)
     seed: int = seed_opt(0, "seed for random reset choices")
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
-    yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed) (default: 0)", metavar="DEG")
+    yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed)", metavar="DEG")
     out: str = out_opt("runs/sim")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
     safety: str | None = safety_opt("only commands with static cable tensions below its limit reach the motors")
@@ -144,14 +132,12 @@ class ViewConfig(WorldOptions):
 class LandingXvalConfig(DropOptions):
     """``superball landing xval``."""
 
-    rod_length: float = opt(2.0, "probe rod length [m] (default: 2)", above=0)
-    speed: float = opt(11.4, "impact speed [m/s] (default: 11.4)", above=0)
-    physics_dt: float = opt(5e-05, "MuJoCo step [s] (default: 5e-05)", above=0)
-    contact_timeconst: float = opt(
-        0.0002, "ground contact time constant [s], >= 2 x physics-dt (default: 0.0002)", above=0
-    )
+    rod_length: float = opt(2.0, "probe rod length [m]", above=0)
+    speed: float = opt(11.4, "impact speed [m/s]", above=0)
+    physics_dt: float = opt(5e-05, "MuJoCo step [s]", above=0)
+    contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt", above=0)
     out: str = out_opt("runs/landing-xval")
-    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s] (default: 5e-05)", above=0)
+    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s]", above=0)
     quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
 
@@ -162,7 +148,7 @@ class LandingDropConfig(DropOptions):
     out: str = out_opt("runs/landing-drop")
     orientation: str = opt(
         "35,45",
-        "DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or quat:w,x,y,z (default: 35,45)",
+        "DEGX,DEGZ (rotate the design geometry about X, then about Z; thesis 35,45), 'face', or quat:w,x,y,z",
     )
     quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
@@ -172,10 +158,10 @@ class LandingRodsConfig(DropOptions, QuietOption):
     """``superball landing rods``."""
 
     out: str = out_opt("runs/landing-rods")
-    orientation: str = opt("35,45", "as for `landing drop` (default: 35,45)")
-    min: float = opt(1.0, "shortest rod [m] (default: 1.0)", above=0)
-    max: float = opt(4.0, "longest rod [m] (default: 4.0)", above=0)
-    step: float = opt(0.25, "rod-length step [m] (default: 0.25)", above=0)
+    orientation: str = opt("35,45", "as for `landing drop`")
+    min: float = opt(1.0, "shortest rod [m]", above=0)
+    max: float = opt(4.0, "longest rod [m]", above=0)
+    step: float = opt(0.25, "rod-length step [m]", above=0)
     lengths: str | None = opt(None, "explicit comma-separated rod lengths [m] (overrides min/max/step)")
 
 
@@ -183,9 +169,9 @@ class LandingRodsConfig(DropOptions, QuietOption):
 class LandingOrientationsConfig(DropOptions, ParallelOptions, QuietOption):
     """``superball landing orientations``."""
 
-    rod_length: float = opt(4.0, "probe rod length [m] (default: 4)", above=0)
+    rod_length: float = opt(4.0, "probe rod length [m]", above=0)
     out: str = out_opt("runs/landing-orientations")
-    count: int = opt(2000, "orientations, uniform over SO(3) (default: 2000)", minimum=1)
+    count: int = opt(2000, "orientations, uniform over SO(3)", minimum=1)
     seed: int = seed_opt(0, "sampling seed")
 
 
@@ -196,11 +182,11 @@ class FacesTrainConfig(QuietOption):
     robot: str = robot_opt()
     out: str = out_opt("runs/faces")
     seed: int = seed_opt()
-    samples: int = opt(20, "poses per face (default: 20)", minimum=1)
-    k: int = opt(3, "neighbours (default: 3)", minimum=1)
-    motor_jitter: float = opt(0.05, "random motor retraction at rest [m] (default: 0.05)", minimum=0)
-    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)", minimum=0)
-    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)", minimum=0)
+    samples: int = opt(20, "poses per face", minimum=1)
+    k: int = opt(3, "neighbours", minimum=1)
+    motor_jitter: float = opt(0.05, "random motor retraction at rest [m]", minimum=0)
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2]", minimum=0)
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2]", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -210,14 +196,14 @@ class FacesEvalConfig(QuietOption):
     robot: str = robot_opt()
     out: str = out_opt("runs/faces-eval")
     seed: int = seed_opt(7, "random seed of the test poses")
-    model: str = opt("runs/faces/faces.npz", "model file (default: runs/faces/faces.npz)")
-    terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1 (default: rocky)")
-    samples: int = opt(10, "poses per face (default: 10)", minimum=1)
+    model: str = opt("runs/faces/faces.npz", "model file")
+    terrain: str = opt("rocky", "terrain spec, e.g. flat, rocky:roughness=0.1")
+    samples: int = opt(10, "poses per face", minimum=1)
     position_range: float = opt(
-        8.0, "half-size of the square of random start positions on non-flat ground [m] (default: 8)", minimum=0
+        8.0, "half-size of the square of random start positions on non-flat ground [m]", minimum=0
     )
-    noise: float = opt(0.04, "accelerometer white noise [m/s^2] (default: 0.04)", minimum=0)
-    bias: float = opt(0.1, "accelerometer bias std [m/s^2] (default: 0.1)", minimum=0)
+    noise: float = opt(0.04, "accelerometer white noise [m/s^2]", minimum=0)
+    bias: float = opt(0.1, "accelerometer bias std [m/s^2]", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -230,7 +216,7 @@ class StepwiseConfig(QuietOption):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0, maximum=1e6)
+    duration: float = opt(60.0, "simulated time [s]", above=0, maximum=1e6)
     move_time: float | None = opt(None, "detect-and-move state [s] (default: from the configs)", above=0)
     relax_time: float | None = opt(None, "relax state [s] (default: from the configs)", above=0)
 
@@ -250,23 +236,23 @@ class RollingConfig(QuietOption):
         False,
         "search the configurations anew (CMA-ES from the stepwise ones or --configs; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)",
     )
-    generations: int = opt(50, "CMA-ES generations (default: 50)", minimum=1)
-    popsize: int = opt(16, "CMA-ES candidates per generation (default: 16)", minimum=1)
+    generations: int = opt(50, "CMA-ES generations", minimum=1)
+    popsize: int = opt(16, "CMA-ES candidates per generation", minimum=1)
     search_duration: float = opt(
         20.0,
-        "simulated time of each candidate's rolls (from ring faces 0 and 3) [s] (default: 20)",
+        "simulated time of each candidate's rolls (from ring faces 0 and 3) [s]",
         above=0,
         maximum=1e6,
     )
     detect: str = opt(
         "classifier",
-        "bottom face from the accelerometer classifier (as deployed) or from the simulator's true state (privileged: the MDGPS seed --init rolling-state) (default: classifier)",
+        "bottom face from the accelerometer classifier (as deployed) or from the simulator's true state (privileged: the MDGPS seed --init rolling-state)",
         choices=("classifier", "state"),
     )
     resume: bool = opt(False, "continue the search saved in --out")
     workers: int | None = opt(None, "processes for the search (default: all cores)", minimum=1)
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time of each evaluation roll [s] (default: 60)", above=0, maximum=1e6)
+    duration: float = opt(60.0, "simulated time of each evaluation roll [s]", above=0, maximum=1e6)
 
 
 @dataclass(frozen=True)
@@ -279,8 +265,8 @@ class SteerConfig(QuietOption):
     configs: str | None = opt(None, "stepwise configuration file (default: the packaged v1 data)")
     search: bool = opt(False, "search the configurations and timing anew (CMA-ES, ~25 s)")
     classifier: str | None = opt(None, "face classifier .npz (default: train one, ~4 s)")
-    duration: float = opt(60.0, "simulated time [s] (default: 60)", above=0, maximum=1e6)
-    squeeze: float = opt(0.1, "retraction of the 3 flank motors [m] (default: 0.1)", minimum=0)
+    duration: float = opt(60.0, "simulated time [s]", above=0, maximum=1e6)
+    squeeze: float = opt(0.1, "retraction of the 3 flank motors [m]", minimum=0)
 
 
 @dataclass(frozen=True)
@@ -290,16 +276,16 @@ class CraterStudyConfig(ParallelOptions, QuietOption):
     robot: str = robot_opt("superball-v2")
     out: str = out_opt("runs/crater")
     seed: int = seed_opt()
-    radius: float = opt(5.0, "crater rim radius [m] (default: 5)", above=0)
-    depth: float = opt(0.5, "crater depth [m] (default: 0.5)", above=0)
-    wall_angle: float = opt(10.0, "wall slope [deg] (default: 10)", above=0, maximum=80)
-    escape: float = opt(25.0, "success distance from the start [m] (default: 25, thesis)", above=0)
-    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=1e6)
-    gen0: int = opt(1000, "random policies in generation 0 (default: 1000)", minimum=1)
-    perturbations: int = opt(10, "generation-1 policies per success (default: 10)", minimum=1)
-    spread: float = opt(0.005, "relative perturbation of each value (default: 0.005)", minimum=0)
-    compare: int = opt(100, "policies in the full vs half comparison (default: 100)", minimum=1)
-    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES (default: 16)", minimum=0)
+    radius: float = opt(5.0, "crater rim radius [m]", above=0)
+    depth: float = opt(0.5, "crater depth [m]", above=0)
+    wall_angle: float = opt(10.0, "wall slope [deg]", above=0, maximum=80)
+    escape: float = opt(25.0, "success distance from the start [m] (thesis)", above=0)
+    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
+    gen0: int = opt(1000, "random policies in generation 0", minimum=1)
+    perturbations: int = opt(10, "generation-1 policies per success", minimum=1)
+    spread: float = opt(0.005, "relative perturbation of each value", minimum=0)
+    compare: int = opt(100, "policies in the full vs half comparison", minimum=1)
+    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES", minimum=0)
     cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)", minimum=1)
 
 
@@ -310,14 +296,14 @@ class CoevolveConfig(ParallelOptions, QuietOption):
     robot: str = robot_opt("superball-v2")
     out: str = out_opt("runs/coevolve")
     seed: int = seed_opt()
-    n_sub: int = opt(5, "sub-intervals per period (default: 5)", minimum=1)
-    period: float = opt(4.0, "signal period [s] (default: 4)", above=0)
-    population: int = opt(10, "agents per actuator (default: 10)", minimum=1)
-    replace: int = opt(5, "agents replaced per generation (default: 5)", minimum=0)
-    evaluations: int = opt(50, "teams evaluated per generation (default: 50)", minimum=1)
-    generations: int = opt(100, "generations to run (default: 100)", minimum=1)
-    duration: float = opt(60.0, "episode length [s] (default: 60)", above=0, maximum=1e6)
-    mutation: float = opt(0.1, "mutation std as a fraction of the range (default: 0.1)", above=0)
+    n_sub: int = opt(5, "sub-intervals per period", minimum=1)
+    period: float = opt(4.0, "signal period [s]", above=0)
+    population: int = opt(10, "agents per actuator", minimum=1)
+    replace: int = opt(5, "agents replaced per generation", minimum=0)
+    evaluations: int = opt(50, "teams evaluated per generation", minimum=1)
+    generations: int = opt(100, "generations to run", minimum=1)
+    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
+    mutation: float = opt(0.1, "mutation std as a fraction of the range", above=0)
     sampled_peak: bool = opt(
         False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
     )
@@ -333,21 +319,19 @@ class Table61Config(ParallelOptions, QuietOption):
         None,
         "comma-separated columns: stepwise, rolling (ours: the face-triggered gait), mdgps_full_6, mdgps_limited_6, mdgps_limited_1, open_loop_mean, rl (ours: a Stable-Baselines3 policy) (default: stepwise, rolling and every column given a policy)",
     )
-    policy_full: str | None = opt(None, "policy.npz of column mdgps_full_6 (default: none)", metavar="FILE")
-    policy_limited: str | None = opt(None, "policy.npz of column mdgps_limited_6 (default: none)", metavar="FILE")
-    policy_limited_1: str | None = opt(None, "policy.npz of column mdgps_limited_1 (default: none)", metavar="FILE")
+    policy_full: str | None = opt(None, "policy.npz of column mdgps_full_6", metavar="FILE")
+    policy_limited: str | None = opt(None, "policy.npz of column mdgps_limited_6", metavar="FILE")
+    policy_limited_1: str | None = opt(None, "policy.npz of column mdgps_limited_1", metavar="FILE")
     open_loop_policy: str | None = opt(
         None, "policy whose normal-condition actions are replayed open loop (column open_loop_mean)", metavar="FILE"
     )
-    policy_rl: str | None = opt(
-        None, "policy.zip of column rl, from superball rl train (default: none)", metavar="FILE"
-    )
+    policy_rl: str | None = opt(None, "policy.zip of column rl, from superball rl train", metavar="FILE")
     safety: str | None = safety_opt(
         "the learned columns run behind the safety layer, static cable tensions < its limit"
     )
     conditions: str | None = opt(None, "comma-separated rows, e.g. 'normal,rocky' (default: all)", minimum=1)
-    trials: int = opt(5, "trials per cell (default: 5)", minimum=1)
-    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
+    trials: int = opt(5, "trials per cell", minimum=1)
+    duration: float = opt(60.0, "trial length [s]", above=0, maximum=1e6)
     seed: int = opt(0, "seed of the first trial; trial k uses seed + k (start face, heading, noise)", minimum=0)
 
 
@@ -357,8 +341,8 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
 
     robot: str = robot_opt()
     out: str = out_opt("runs/safety", "database folder")
-    rays: int = opt(20000, "sampled rays, ~2 safe vectors each (default: 20000)", minimum=1)
-    chunk: int = opt(2000, "rays per task / .npy chunk (default: 2000)", minimum=1)
+    rays: int = opt(20000, "sampled rays, ~2 safe vectors each", minimum=1)
+    chunk: int = opt(2000, "rays per task / .npy chunk", minimum=1)
     limit: float | None = opt(
         None,
         "tension limit [N] (default: the robot's safe limit, the smallest motor safe tension: 250 for v1, 1500 for v2)",
@@ -371,15 +355,13 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
 class IndexOptions(Checked):
     """A safe-action database and the settings of its nearest-neighbour index (``safety query``, ``bench``)."""
 
-    robot: str = opt("superball-v1", "robot of the database (default: superball-v1)")
-    database: str = opt("runs/safety", "database folder (default: runs/safety)")
-    index: str = opt(
-        "hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file (default: hnsw)", choices=("hnsw", "ivf")
-    )
-    ef: int = opt(80, "HNSW candidates per search (default: 80)", minimum=1)
-    M: int = opt(16, "HNSW links per node (default: 16)", minimum=2)
-    ef_construction: int = opt(200, "HNSW candidates while building the graph (default: 200)", minimum=1)
-    nprobe: int = opt(64, "IVF cells scanned per query (default: 64)", minimum=1)
+    robot: str = opt("superball-v1", "robot of the database")
+    database: str = opt("runs/safety", "database folder")
+    index: str = opt("hnsw", "hnsw: L1 small-world graph; ivf: L1 inverted file", choices=("hnsw", "ivf"))
+    ef: int = opt(80, "HNSW candidates per search", minimum=1)
+    M: int = opt(16, "HNSW links per node", minimum=2)
+    ef_construction: int = opt(200, "HNSW candidates while building the graph", minimum=1)
+    nprobe: int = opt(64, "IVF cells scanned per query", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -393,12 +375,10 @@ class SafetyQueryConfig(IndexOptions):
 class SafetyBenchConfig(IndexOptions):
     """``superball safety bench``."""
 
-    queries: int = opt(1000, "test queries (default: 1000)", minimum=1)
+    queries: int = opt(1000, "test queries", minimum=1)
     seed: int = seed_opt()
     out: str | None = opt(None, "run folder: writes DIR/bench.json (default: none, print only)", metavar="DIR")
-    policy_queries: str | None = opt(
-        None, "also time the commands recorded by superball safety queries (default: none)", metavar="NPY"
-    )
+    policy_queries: str | None = opt(None, "also time the commands recorded by superball safety queries", metavar="NPY")
     save: bool = opt(
         False,
         "record these index settings in the database (database.json, field 'index'): the safety layer of every --safety DIR then searches with them (default: off; without a record the layer uses HNSW M 16, ef 80)",
@@ -411,9 +391,9 @@ class SafetyQueriesConfig(Checked):
 
     policy: str = opt(None, "policy files (superball mdgps train)", positional=True)
     robot: str = robot_opt()
-    database: str = opt("runs/safety", "database folder, for its tension limit (default: runs/safety)")
-    trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn (default: 6)", minimum=1)
-    duration: float = opt(60.0, "seconds per trial [s] (default: 60)", above=0, maximum=1e6)
+    database: str = opt("runs/safety", "database folder, for its tension limit")
+    trials: int = opt(6, "trials per policy and noise level, from the ring faces in turn", minimum=1)
+    duration: float = opt(60.0, "seconds per trial [s]", above=0, maximum=1e6)
     noise: str = opt(
         "0.1,0.2",
         "input noise levels, shares of the observation range (default: 0.1,0.2: Table 6.1's normal condition and its 20 %% row)",
@@ -430,7 +410,7 @@ class RecordingConfig(QuietOption):
     robot: str = robot_opt()
     scenario: str = opt(
         "global",
-        "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field (default: global)",
+        "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field",
         choices=("global", "local", "calibration"),
     )
     duration: float | None = opt(
@@ -440,20 +420,18 @@ class RecordingConfig(QuietOption):
         maximum=1e6,
     )
     seed: int = seed_opt(0, "noise, packet losses and starts")
-    hardware_seed: int = opt(
-        0, "module clocks and antenna-delay offsets, shared by all runs of one setup (default: 0)", minimum=0
-    )
-    ranging: str = opt("broadcast", "UWB schedule (default: broadcast)", choices=("broadcast", "pairwise"))
-    rate: float = opt(15.0, "ranging cycle rate [Hz] (default: 15)", above=0)
-    sigma: float = opt(0.03, "range noise std [m] (default: 0.03)", above=0)
-    rejection: float = opt(0.5, "share of packets rejected, 0-0.9 (default: 0.5)", minimum=0, maximum=0.9)
-    start: str = opt("-3,-3", "X,Y start of the global run [m] (default: -3,-3)")
+    hardware_seed: int = opt(0, "module clocks and antenna-delay offsets, shared by all runs of one setup", minimum=0)
+    ranging: str = opt("broadcast", "UWB schedule", choices=("broadcast", "pairwise"))
+    rate: float = opt(15.0, "ranging cycle rate [Hz]", above=0)
+    sigma: float = opt(0.03, "range noise std [m]", above=0)
+    rejection: float = opt(0.5, "share of packets rejected, 0-0.9", minimum=0, maximum=0.9)
+    start: str = opt("-3,-3", "X,Y start of the global run [m]")
     anchors: str | None = opt(
         None,
         "anchor positions [m]: JSON [[x, y, z], ...] or CSV x,y,z lines (default: 8 anchors over 91 m^2 at 0.2-2.5 m)",
         metavar="FILE",
     )
-    segment: float = opt(20.0, "length of each calibration segment [s] (default: 20)", above=0)
+    segment: float = opt(20.0, "length of each calibration segment [s]", above=0)
     failed_imu: tuple[str, ...] = opt((), "end cap whose IMU reads nothing; repeatable", metavar="NODE")
     out: str = opt("runs/record", "run folder: writes DIR/SCENARIO.mcap", metavar="DIR")
 
@@ -464,13 +442,13 @@ class CalibrateConfig(Checked):
 
     log: str = opt(None, "sensor log (.mcap) with a few minutes of motion", positional=True)
     robot: str | None = opt(None, "robot (default: the one named in the log)")
-    period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s] (default: 0.5)", above=0)
+    period: float = opt(0.5, "one ranging cycle per PERIOD seconds is used [s]", above=0)
     no_measured: bool = opt(False, "ignore the log's hand-measured anchors (gauge from anchors 0-2)")
-    loss: str = opt("cauchy", "robust loss (default: cauchy)", choices=("cauchy", "soft_l1", "huber", "linear"))
-    max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages (default: 300)", minimum=1)
+    loss: str = opt("cauchy", "robust loss", choices=("cauchy", "soft_l1", "huber", "linear"))
+    max_iter: int = opt(300, "Levenberg-Marquardt iteration limit, all stages", minimum=1)
     offsets: str = opt(
         "module",
-        "offset model: module (o_ja = d_j + d_a, one antenna delay per device) or pair (one free offset per module-anchor pair, as in the thesis) (default: module)",
+        "offset model: module (o_ja = d_j + d_a, one antenna delay per device) or pair (one free offset per module-anchor pair, as in the thesis)",
         choices=("module", "pair"),
     )
     out: str | None = opt(
@@ -489,26 +467,22 @@ class EstimateConfig(QuietOption):
     robot: str | None = opt(None, "robot (default: the one named in the log)")
     setting: str = opt(
         "full",
-        "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, 6 only) (default: full)",
+        "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, 6 only)",
         choices=("full", "no_imu", "constant_offsets", "four_anchors"),
     )
-    sigma_range: float = opt(0.03, "range noise std of the filter [m] (default: 0.03)", above=0)
-    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad) (default: 0.05)", above=0)
-    q_pos: float = opt(
-        0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction (default: 0.02)", above=0
-    )
-    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)] (default: 0.3)", above=0)
-    gate: float = opt(
-        4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating (default: 4)"
-    )
-    internal_dt: float = opt(0.005, "spring-mass model step [s] (default: 0.005)", above=0)
-    backend: str = opt("jax", "spring-mass backend (default: jax)", choices=("jax", "numpy"))
-    alpha: float = opt(0.0139, "UKF sigma-point spread (default: 0.0139, thesis)", above=0, maximum=1)
-    beta: float = opt(2.0, "UKF prior-distribution parameter (default: 2, thesis)", minimum=0)
-    kappa: float = opt(0.0, "UKF secondary scaling (default: 0, thesis)", minimum=0)
+    sigma_range: float = opt(0.03, "range noise std of the filter [m]", above=0)
+    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad)", above=0)
+    q_pos: float = opt(0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction", above=0)
+    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)]", above=0)
+    gate: float = opt(4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating")
+    internal_dt: float = opt(0.005, "spring-mass model step [s]", above=0)
+    backend: str = opt("jax", "spring-mass backend", choices=("jax", "numpy"))
+    alpha: float = opt(0.0139, "UKF sigma-point spread (thesis)", above=0, maximum=1)
+    beta: float = opt(2.0, "UKF prior-distribution parameter (thesis)", minimum=0)
+    kappa: float = opt(0.0, "UKF secondary scaling (thesis)", minimum=0)
     init: str = opt(
         "rigid",
-        "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start) (default: rigid)",
+        "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start)",
         choices=("rigid", "design"),
     )
     per_message: bool = opt(
@@ -527,10 +501,10 @@ class EstimationStudyConfig(QuietOption):
         200.0, "calibration recording [s] (default: 200 = 400 samples)", above=0, maximum=1e6
     )
     local_duration: float = opt(
-        30.0, "local-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5, maximum=1e6
+        30.0, "local-tracking run [s]; the accuracy counts after the first 5 s", above=5, maximum=1e6
     )
     global_duration: float = opt(
-        30.0, "global-tracking run [s]; the accuracy counts after the first 5 s (default: 30)", above=5, maximum=1e6
+        30.0, "global-tracking run [s]; the accuracy counts after the first 5 s", above=5, maximum=1e6
     )
 
 
@@ -541,85 +515,83 @@ class MdgpsTrainConfig(QuietOption):
     robot: str = robot_opt()
     obs: str = opt(
         "limited",
-        "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles (default: limited)",
+        "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles",
         choices=("limited", "full"),
     )
-    conditions: int = opt(6, "local policies in the chain (default: 6, one per ring face)", minimum=1)
+    conditions: int = opt(6, "local policies in the chain (one per ring face)", minimum=1)
     steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)", minimum=1)
-    samples: int = opt(5, "rollouts per local policy and iteration (default: 5)", minimum=1)
-    iterations: int = opt(20, "MDGPS iterations (default: 20)", minimum=1)
+    samples: int = opt(5, "rollouts per local policy and iteration", minimum=1)
+    iterations: int = opt(20, "MDGPS iterations", minimum=1)
     independent: bool = opt(
         False, "every local policy starts on the first ring face instead of where the previous one ended"
     )
-    chains: int = opt(
-        1, "sequential chains of --conditions local policies; chain j starts on ring face j (default: 1)", minimum=1
-    )
+    chains: int = opt(1, "sequential chains of --conditions local policies; chain j starts on ring face j", minimum=1)
     ring_starts: bool = opt(
         False, "condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies --independent)"
     )
     init: str = opt(
         "stepwise",
-        "initial local policies: the commands of the stepwise controller, of the face-triggered rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) or of a policy file of another MDGPS run (policy:PATH, e.g. a full-observation policy seeding a limited one; its training steps count in the budget) along the chain, or nominal rest lengths (default: stepwise)",
+        "initial local policies: the commands of the stepwise controller, of the face-triggered rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) or of a policy file of another MDGPS run (policy:PATH, e.g. a full-observation policy seeding a limited one; its training steps count in the budget) along the chain, or nominal rest lengths",
         metavar="{stepwise,rolling,rolling-state,nominal,policy:PATH}",
     )  # type _init_spec
     eval_every: int = opt(
         0,
-        "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (default: 0, never)",
+        "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (never)",
         metavar="K",
         minimum=0,
     )
-    eval_trials: int = opt(3, "trials per evaluation (default: 3)", minimum=1)
+    eval_trials: int = opt(3, "trials per evaluation", minimum=1)
     safety: str | None = safety_opt(
         "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; about 5 ms of exact check per step"
     )
     eval_noise: float = opt(
         0.1,
-        "input noise of those trials, share of each observation's range (default: 0.1, Table 6.1's normal condition)",
+        "input noise of those trials, share of each observation's range (Table 6.1's normal condition)",
         minimum=0,
     )
     pretrain: float = opt(
         0.0,
-        "before iteration 0, regress the global policy on S seconds of the --init controller run closed loop from each chain's start face (its env steps count) [s] (default: 0, none)",
+        "before iteration 0, regress the global policy on S seconds of the --init controller run closed loop from each chain's start face (its env steps count) [s] (none)",
         metavar="S",
         minimum=0,
     )
-    init_std: float = opt(0.02, "initial exploration std of the local policies [m] (default: 0.02)", above=0)
+    init_std: float = opt(0.02, "initial exploration std of the local policies [m]", above=0)
     anchor: str = opt(
         "global",
-        "KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the previous local policy (ablation) (default: global)",
+        "KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the previous local policy (ablation)",
         choices=("global", "local"),
     )
     sample_from: str = opt(
         "local",
-        "roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy (on-policy) (default: local)",
+        "roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy (on-policy)",
         choices=("local", "global"),
     )
     step_rule: str = opt(
         "mdgps",
-        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs (default: mdgps)",
+        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs",
         choices=("mdgps", "local"),
     )
     no_clean_anchor: bool = opt(
         False,
-        "one global network, regressed on the noisy observations and linearised as the local policies' anchor; by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations (default: off)",
+        "one global network, regressed on the noisy observations and linearised as the local policies' anchor; by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations",
     )
     init_from: str | None = opt(
         None,
-        "start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a noise-free run continued with training noise; its env steps count towards the budget (default: none)",
+        "start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a noise-free run continued with training noise; its env steps count towards the budget",
         metavar="RUN",
     )
-    kl_step: float = opt(2.0, "initial KL bound per local policy (default: 2)", above=0)
+    kl_step: float = opt(2.0, "initial KL bound per local policy", above=0)
     noise: float = opt(
         0.1,
-        "observation noise during training: std as a share of each observation's range (2 g for limited accelerations, stroke and angle ranges for full) (default: 0.1)",
+        "observation noise during training: std as a share of each observation's range (2 g for limited accelerations, stroke and angle ranges for full)",
         minimum=0,
     )
-    dropout: float = opt(0.1, "probability that a reading holds its last value (default: 0.1)", minimum=0, below=1)
+    dropout: float = opt(0.1, "probability that a reading holds its last value", minimum=0, below=1)
     prior_tuples: int = opt(
-        1200, "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first (default: 1200)", minimum=1
+        1200, "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first", minimum=1
     )
-    epochs: int = opt(30, "MLP training epochs per iteration (default: 30)", minimum=1)
-    max_env_steps: int = opt(600000, "environment-step budget (default: 600000)", minimum=1)
+    epochs: int = opt(30, "MLP training epochs per iteration", minimum=1)
+    max_env_steps: int = opt(600000, "environment-step budget", minimum=1)
     seed: int = seed_opt()
     out: str = out_opt("runs/mdgps")
     resume: bool = opt(False, "continue the run in --out from its last iteration")
@@ -631,13 +603,13 @@ class MdgpsEvalConfig(Checked):
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
     robot: str = robot_opt()
-    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
-    trials: int = opt(5, "trials, starting on the ring faces in turn (default: 5)", minimum=1)
-    terrain: str = opt("flat", "terrain spec (default: flat)")
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (default: 1)", minimum=0)
+    duration: float = opt(60.0, "trial length [s]", above=0, maximum=1e6)
+    trials: int = opt(5, "trials, starting on the ring faces in turn", minimum=1)
+    terrain: str = opt("flat", "terrain spec")
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
     noise: float = opt(
         0.1,
-        "input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's normal condition (the thesis's training conditions) (default: 0.1)",
+        "input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's normal condition (the thesis's training conditions)",
         minimum=0,
     )
     open_loop: bool = opt(False, "replay the policy's actions of each trial open loop")
@@ -701,8 +673,8 @@ class MdgpsRealityGapConfig(QuietOption):
     """``superball mdgps reality-gap``."""
 
     policy: str = opt(None, "policy.npz from superball mdgps train", positional=True)
-    trials: int = opt(3, "trials per controller, from the ring faces in turn (default: 3)", minimum=1)
-    duration: float = opt(100.0, "trial length [s] (default: 100, as on the hardware)", above=0, maximum=1e6)
+    trials: int = opt(3, "trials per controller, from the ring faces in turn", minimum=1)
+    duration: float = opt(100.0, "trial length [s] (as on the hardware)", above=0, maximum=1e6)
     controllers: str = opt(
         "policy,open_loop,stepwise,policy_nominal",
         "comma-separated, from policy, open_loop, stepwise, policy_nominal (default: all)",
@@ -760,12 +732,12 @@ class RlEvalConfig(Checked):
 
     policy: str = opt(None, "policy.zip from superball rl train", positional=True)
     robot: str = robot_opt()
-    duration: float = opt(60.0, "trial length [s] (default: 60)", above=0, maximum=1e6)
-    trials: int = opt(6, "trials, starting on the ring faces in turn (default: 6)", minimum=1)
-    terrain: str = opt("flat", "terrain spec (default: flat)")
+    duration: float = opt(60.0, "trial length [s]", above=0, maximum=1e6)
+    trials: int = opt(6, "trials, starting on the ring faces in turn", minimum=1)
+    terrain: str = opt("flat", "terrain spec")
     noise: float = opt(
         0.1,
-        "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal condition (default: 0.1)",
+        "input noise: std as a share of each observation's range; 0.1 is Table 6.1's normal condition",
         minimum=0,
         below=1,
     )
