@@ -205,3 +205,26 @@ def test_motor_limits_have_one_home():
                     and id(node) not in exempt):  # fmt: skip
                 stray.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: {node.value!r}")
     assert not stray, "tension limits typed outside superball.model.robots:\n" + "\n".join(stray)
+
+
+def test_every_registry_entry_runs_a_function_typed_with_its_config():
+    """The registry names each command's config class by object and its run function as ``module:function`` (so that
+    --help imports no study module); the function exists, takes that config class and returns the exit code."""
+    import importlib
+    import typing
+
+    from superball.experiments.registry import ENTRIES
+
+    for e in ENTRIES:
+        module, name = e.run.split(":")
+        fn = getattr(importlib.import_module(module), name)
+        hints = typing.get_type_hints(fn)
+        first = next(iter(inspect_parameters(fn)))
+        assert hints.get(first) is e.config, f"{e.name}: {e.run}({first}: {hints.get(first)}) but config {e.config}"
+        assert hints.get("return") is int, f"{e.name}: {e.run} must return the exit code (int)"
+
+
+def inspect_parameters(fn):
+    import inspect
+
+    return inspect.signature(fn).parameters

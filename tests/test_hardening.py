@@ -123,11 +123,10 @@ def _numeric_options():
     from dataclasses import fields
 
     from superball.cli.options import _base_type
-    from superball.experiments import configs
     from superball.experiments.registry import ENTRIES
 
     for e in ENTRIES:
-        cls = getattr(configs, e.config)
+        cls = e.config
         positional = ["placeholder.mcap" for f in fields(cls) if f.metadata.get("positional")]
         has_out = any(f.name == "out" for f in fields(cls))
         for f in fields(cls):

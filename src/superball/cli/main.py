@@ -16,7 +16,6 @@ import warnings
 
 from superball.cli.options import add_options, config_from
 from superball.errors import UserError
-from superball.experiments import configs
 from superball.experiments.registry import ENTRIES, GROUPS, SI
 
 
@@ -45,7 +44,7 @@ def parser() -> argparse.ArgumentParser:
             target = groups[g]
         desc = e.help + (f" [thesis: {e.thesis}]" if e.thesis else "")
         sp = target.add_parser(e.command[-1], help=e.help, description=desc, epilog=e.epilog)
-        add_options(sp, getattr(configs, e.config))
+        add_options(sp, e.config)
         sp.set_defaults(entry=e)
     return p
 
@@ -56,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     e = args.entry
     try:
-        config = config_from(getattr(configs, e.config), args)
+        config = config_from(e.config, args)
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from superball.errors import UserError
 from superball.estimation.logs import calibrate_log, load_calibration, save_calibration, truth_calibration
 from superball.estimation.tracker import FilterSettings
 from superball.estimation.ukf import UKFParams
+from superball.experiments.configs import CalibrateConfig, EstimateConfig, EstimationStudyConfig, RecordingConfig
 from superball.experiments.estimation_study import (
     plot_global,
     plot_local,
@@ -55,7 +56,7 @@ def load_anchors(path: str) -> np.ndarray:
     return a
 
 
-def cmd_record(args) -> int:
+def cmd_record(args: RecordingConfig) -> int:
     duration = (
         args.duration if args.duration is not None else (CALIBRATION_S if args.scenario == "calibration" else 30.0)
     )
@@ -78,7 +79,7 @@ def cmd_record(args) -> int:
     return 0
 
 
-def cmd_calibrate(args) -> int:
+def cmd_calibrate(args: CalibrateConfig) -> int:
     log = read_sensor_log(args.log, topics=["/sensors/uwb"])
     robot = get_robot(args.robot or log.setup["robot"])
     cal = calibrate_log(log, robot, args.period, not args.no_measured, args.max_iter, args.loss, args.offsets)
@@ -111,7 +112,7 @@ def _settings(args, n_anchors: int):
     return FilterSettings.named(args.setting, n_anchors, **kw)
 
 
-def cmd_estimate(args) -> int:
+def cmd_estimate(args: EstimateConfig) -> int:
     log = read_sensor_log(args.log)
     robot = get_robot(args.robot or log.setup["robot"])
     n, na = robot.n_nodes, int(log.setup["n_anchors"])
@@ -154,7 +155,7 @@ def cmd_estimate(args) -> int:
     return 0
 
 
-def cmd_study(args) -> int:
+def cmd_study(args: EstimationStudyConfig) -> int:
     t0 = time.perf_counter()
     try:
         s = run_study(Path(args.out), args.seed, args.calibration_duration, args.local_duration, args.global_duration,

@@ -9,6 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from superball.errors import UserError
+from superball.experiments.configs import (
+    LandingDropConfig,
+    LandingOrientationsConfig,
+    LandingRodsConfig,
+    LandingXvalConfig,
+)
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
 from superball.landing.drop import DropConfig, drop_test, orientation_matrix
@@ -63,7 +69,7 @@ def _finish(fig, axes, title: str, path: Path) -> None:
 
 
 # ---- xval ---------------------------------------------------------------------------------------
-def cmd_xval(args) -> int:
+def cmd_xval(args: LandingXvalConfig) -> int:
     out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()
@@ -142,7 +148,7 @@ def _drop_line(r) -> str:
             f"{'SAFE' if r.safe else 'UNSAFE'}")  # fmt: skip
 
 
-def cmd_drop(args) -> int:
+def cmd_drop(args: LandingDropConfig) -> int:
     out = begin(args.out, args)
     robot = _robot(args)
     rot = _orientation(args.orientation, robot)
@@ -183,7 +189,7 @@ def cmd_drop(args) -> int:
 
 
 # ---- rods ---------------------------------------------------------------------------------------
-def cmd_rods(args) -> int:
+def cmd_rods(args: LandingRodsConfig) -> int:
     from tqdm.auto import tqdm
 
     out = begin(args.out, args)
@@ -246,7 +252,7 @@ def cmd_rods(args) -> int:
 
 
 # ---- orientations -------------------------------------------------------------------------------
-def cmd_orientations(args) -> int:
+def cmd_orientations(args: LandingOrientationsConfig) -> int:
     out = begin(args.out, args)
     robot = _robot(args)
     t0 = time.perf_counter()

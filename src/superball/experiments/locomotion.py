@@ -17,6 +17,16 @@ from superball.control.episode import run_controller
 from superball.control.rolling import RollingController, load_rolling
 from superball.control.stepwise import StepwiseController, load_configs, load_timing, steering_sides
 from superball.estimation.faces import FaceClassifier, collect, train
+from superball.experiments.configs import (
+    CoevolveConfig,
+    CraterStudyConfig,
+    FacesEvalConfig,
+    FacesTrainConfig,
+    RollingConfig,
+    SteerConfig,
+    StepwiseConfig,
+    Table61Config,
+)
 from superball.experiments.table61 import AVAILABLE, run_table
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
@@ -39,7 +49,7 @@ def _classifier(args, robot):
 
 
 # ---- faces -------------------------------------------------------------------------------------
-def cmd_faces_train(args) -> int:
+def cmd_faces_train(args: FacesTrainConfig) -> int:
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     noise = ImuNoise(args.noise, args.bias)
@@ -55,7 +65,7 @@ def cmd_faces_train(args) -> int:
     return 0
 
 
-def cmd_faces_eval(args) -> int:
+def cmd_faces_eval(args: FacesEvalConfig) -> int:
     robot = get_robot(args.robot)
     clf = FaceClassifier.load(args.model, robot)
     terrain = terrain_from_spec(args.terrain)
@@ -107,7 +117,7 @@ def _plot_paths(paths: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def cmd_stepwise(args) -> int:
+def cmd_stepwise(args: StepwiseConfig) -> int:
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     configs, timing, clf, search = _stepwise_setup(args, robot, out)
@@ -141,7 +151,7 @@ def cmd_stepwise(args) -> int:
     return 3 if res.error else 0
 
 
-def cmd_rolling(args) -> int:
+def cmd_rolling(args: RollingConfig) -> int:
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     search = None
@@ -202,7 +212,7 @@ def heading_change(path: np.ndarray, window: float = 2.0) -> tuple[float, float]
     return d, d / (s[-1] - window)
 
 
-def cmd_steer(args) -> int:
+def cmd_steer(args: SteerConfig) -> int:
     robot = get_robot(args.robot)
     out = begin(args.out, args)
     configs, timing, clf, _ = _stepwise_setup(args, robot, out)
@@ -244,7 +254,7 @@ def cmd_steer(args) -> int:
 
 
 # ---- crater / co-evolution ----------------------------------------------------------------------------
-def cmd_crater(args) -> int:
+def cmd_crater(args: CraterStudyConfig) -> int:
     cfg = CraterConfig(args.robot, args.radius, args.depth, args.wall_angle, args.escape, args.duration, args.gen0,
                        args.perturbations, args.spread, args.compare, 0.5, args.cma_popsize, args.cma_budget, args.seed)  # fmt: skip
     out = begin(args.out, args, crater=asdict(cfg))
@@ -275,7 +285,7 @@ def cmd_crater(args) -> int:
     return 0
 
 
-def cmd_coevolve(args) -> int:
+def cmd_coevolve(args: CoevolveConfig) -> int:
     cfg = CoevoConfig(args.robot, args.n_sub, args.period, args.population, args.replace, args.evaluations,
                       args.generations, args.duration, args.mutation, not args.sampled_peak, args.seed)  # fmt: skip
     out = begin(args.out, args, coevolve=asdict(cfg))
@@ -306,7 +316,7 @@ def cmd_coevolve(args) -> int:
     return 0
 
 
-def cmd_table61(args) -> int:
+def cmd_table61(args: Table61Config) -> int:
     policies = {"mdgps_full_6": args.policy_full, "mdgps_limited_6": args.policy_limited,
                 "mdgps_limited_1": args.policy_limited_1, "open_loop_mean": args.open_loop_policy,
                 "rl": args.policy_rl}  # fmt: skip

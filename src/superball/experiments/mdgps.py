@@ -9,6 +9,7 @@ import numpy as np
 
 from superball.control.policies import evaluate_policy
 from superball.errors import UserError
+from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig, MdgpsTrainConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
 from superball.experiments.signals import signals_figure
 from superball.io.runfolder import write_json
@@ -16,7 +17,7 @@ from superball.learning.mdgps.train import TrainConfig, train
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M, TABLE_6_1
 
 
-def cmd_train(args) -> int:
+def cmd_train(args: MdgpsTrainConfig) -> int:
     cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
                       samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
                       init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
@@ -50,7 +51,7 @@ def cmd_train(args) -> int:
     return 0
 
 
-def cmd_eval(args) -> int:
+def cmd_eval(args: MdgpsEvalConfig) -> int:
     t0 = time.perf_counter()
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
                           args.open_loop, args.seed, args.safety)  # fmt: skip
@@ -83,7 +84,7 @@ def _thesis_line(noise: float) -> str:
     return f"Thesis, {name}: limited {lim:.1f}, full {full:.1f} m/min"
 
 
-def cmd_gap(args) -> int:
+def cmd_gap(args: MdgpsRealityGapConfig) -> int:
     p = Perturbation(args.friction, args.rolling_friction, args.mass_scale, args.motor_speed, args.lag,
                      args.packet_loss, args.sensor_noise)  # fmt: skip
     ctls = [c.strip() for c in args.controllers.split(",") if c.strip()]

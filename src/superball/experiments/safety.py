@@ -18,6 +18,7 @@ from superball.control.safety import (
     parse_safety,
 )
 from superball.errors import UserError
+from superball.experiments.configs import SafetyBenchConfig, SafetyBuildConfig, SafetyQueriesConfig, SafetyQueryConfig
 from superball.extras import require
 from superball.io.runfolder import write_json
 from superball.model import get_robot
@@ -25,7 +26,7 @@ from superball.physics.mujoco_sim import Simulator
 from superball.specs import float_list
 
 
-def cmd_build(args) -> int:
+def cmd_build(args: SafetyBuildConfig) -> int:
     robot = get_robot(args.robot)
     try:
         m = build_database(robot, args.out, args.rays, args.chunk, args.seed, args.limit, args.workers, args.ray,
@@ -51,7 +52,7 @@ def _load(args):
     )
 
 
-def cmd_query(args) -> int:
+def cmd_query(args: SafetyQueryConfig) -> int:
     model, index, _ = _load(args)
     try:
         x = np.array([float(v) for v in args.motor_position.split(",")])
@@ -93,7 +94,7 @@ def load_queries(path, n_motors: int) -> np.ndarray:
     return Q
 
 
-def cmd_bench(args) -> int:
+def cmd_bench(args: SafetyBenchConfig) -> int:
     faiss = require("faiss", "safety")
     faiss.omp_set_num_threads(1)  # single queries, as the controller makes them at 10 Hz
     model, index, data = _load(args)
@@ -132,7 +133,7 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def cmd_queries(args) -> int:
+def cmd_queries(args: SafetyQueriesConfig) -> int:
     """Record what the safety layer is asked in use: each policy's commands that fail the exact check."""
     from threadpoolctl import threadpool_limits
 

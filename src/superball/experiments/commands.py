@@ -1,4 +1,4 @@
-"""The commands of the command line that are not studies: robots, export-mjcf, sim, view.
+"""The commands that are not studies: robots, export-mjcf, sim, view.
 
 Each takes its config (:mod:`superball.experiments.configs`) and returns the exit code.
 """
@@ -11,8 +11,11 @@ import sys
 from pathlib import Path
 
 from superball.errors import UserError
+from superball.experiments.configs import ExportMjcfConfig, RobotsConfig, SimConfig, ViewConfig
+from superball.experiments.sim import RunConfig, simulate
 from superball.model import REGISTRY, get_robot, to_yaml
 from superball.physics.mjcf import Variant, World, build_mjcf, stable_physics_dt
+from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 
 
@@ -34,7 +37,7 @@ def _build(args):
     return robot, terrain, world, variant
 
 
-def robots(args) -> int:
+def robots(args: RobotsConfig) -> int:
     """``superball robots``: the table of built-ins, or one as YAML."""
 
     if args.yaml:
@@ -64,7 +67,7 @@ def robots(args) -> int:
     return 0
 
 
-def export_mjcf(args) -> int:
+def export_mjcf(args: ExportMjcfConfig) -> int:
     """``superball export-mjcf``: DIR/model.xml (written whole or not at all), or stdout."""
 
     robot, terrain, world, variant = _build(args)
@@ -81,11 +84,8 @@ def export_mjcf(args) -> int:
     return 0
 
 
-def sim(args) -> int:
+def sim(args: SimConfig) -> int:
     """``superball sim``: a run folder; exit 3 when the simulation became unstable, 130 on Ctrl-C."""
-    from superball.experiments.sim import RunConfig, simulate
-    from superball.physics.mujoco_sim import SafeLimitRecord
-
     robot, terrain, world, variant = _build(args)
     face = args.face
     if face not in (None, "random"):
@@ -122,16 +122,14 @@ def sim(args) -> int:
     return 130 if s.interrupted else 0
 
 
-def view(args) -> int:
+def view(args: ViewConfig) -> int:
     """``superball view``: the interactive MuJoCo viewer."""
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print("error: superball view needs a display (DISPLAY is not set); use `superball sim --video` "
               "for an offscreen MP4 instead", file=sys.stderr)  # fmt: skip
         return 2
     os.environ.pop("MUJOCO_GL", None)
-    import mujoco.viewer
-
-    from superball.physics.mujoco_sim import Simulator
+    import mujoco.viewer  # after MUJOCO_GL is unset: the viewer opens a window
 
     robot, terrain, world, variant = _build(args)
     sim = Simulator(robot, terrain, world, variant)
