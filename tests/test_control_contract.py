@@ -8,7 +8,7 @@ import pytest
 
 from superball.control.base import FunctionController, as_controller, check_controller, nominal_rest
 from superball.control.gaits import StepSignals, save_policy
-from superball.control.policies import MLP
+from superball.control.policy_files import MLP
 from superball.control.registry import REGISTRY, make_controller
 from superball.experiments.reality_gap import Link
 from superball.physics.mujoco_sim import Simulator

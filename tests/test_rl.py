@@ -7,11 +7,11 @@ import pytest
 
 from superball.cli import main
 from superball.control import make_controller
-from superball.control.policies import normalized_targets, rest_limits
 from superball.envs import SuperballRollEnv
 from superball.errors import UserError
 from superball.learning.rl import RLSettings, Trainer, make_env, make_model
 from superball.model import builtin
+from superball.sensors.policy_input import normalized_targets, rest_limits
 
 
 def test_normalized_targets_match_the_env_and_the_robot_limits():
@@ -242,7 +242,7 @@ def test_the_learning_rate_setting_reaches_the_optimiser(algo):
 def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp_path):
     """``eval_every``: the starting policy and every ``eval_every`` steps are evaluated as ``rl eval`` does;
     ``best_policy.zip`` is the one of the best evaluation, and evaluating it again gives that number."""
-    from superball.control.policies import evaluate_policy
+    from superball.control.evaluation import evaluate_policy
     from superball.learning.rl import EVAL_SEED_OFFSET
 
     out = tmp_path / "run"
@@ -273,7 +273,7 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
 
 
 def test_policy_input_with_history_holds_the_past_observations_and_actions_in_order():
-    from superball.control.policies import PolicyInput
+    from superball.sensors.policy_input import PolicyInput
 
     pi = PolicyInput(2, 1, history=2, n=2)
     o = [np.full((2, 2), k + 1.0) for k in range(3)]
@@ -333,9 +333,10 @@ def test_behind_the_layer_the_history_holds_the_commands_the_motors_received(v1,
     """``history_actions``: with ``applied`` the past actions a policy reads are those the safety layer sent (here
     ``reach``'s cut of a full pull-in to one period of motor travel), in training and in the deployed controller;
     with ``policy``, and for a policy file without the field, they are the policy's own outputs."""
-    from superball.control.policies import load_rl_controller, normalized_action
+    from superball.control.policies import load_rl_controller
     from superball.control.safety import build_database
     from superball.physics.mujoco_sim import Simulator
+    from superball.sensors.policy_input import normalized_action
 
     build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
     pull = np.full((2, 12), -1.0, np.float32)  # every motor fully in: far beyond one period of travel

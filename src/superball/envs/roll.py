@@ -30,7 +30,6 @@ import numpy as np
 from gymnasium import spaces
 
 from superball.choices import OBS_MODES, REWARDS
-from superball.control.policies import normalized_action, normalized_targets
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -39,6 +38,7 @@ from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe
+from superball.sensors.policy_input import normalized_action, normalized_targets
 
 ACTION_MODES = ("raw", "normalized")
 

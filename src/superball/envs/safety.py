@@ -18,9 +18,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorWrapper
 
-from superball.control.policies import normalized_action
 from superball.control.safety import SafetyModel, safe_wrapper
 from superball.errors import UserError
+from superball.sensors.policy_input import normalized_action
 
 
 class _Layer:

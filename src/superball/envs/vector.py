@@ -22,7 +22,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from superball.choices import OBS_MODES
-from superball.control.policies import normalized_targets
 from superball.envs.roll import check_settings, progress, start_options
 from superball.errors import UserError
 from superball.io.video import Camera
@@ -33,6 +32,7 @@ from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
+from superball.sensors.policy_input import normalized_targets
 from superball.specs import check_randomize
 
 

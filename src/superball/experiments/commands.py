@@ -13,6 +13,7 @@ from pathlib import Path
 from superball.errors import UserError
 from superball.experiments.configs import ExportMjcfConfig, RobotsConfig, SimConfig, ViewConfig
 from superball.experiments.sim import RunConfig, simulate
+from superball.io.runfolder import write_text
 from superball.model import REGISTRY, get_robot, to_yaml
 from superball.physics.mjcf import Variant, World, build_mjcf, stable_physics_dt
 from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
@@ -77,9 +78,7 @@ def export_mjcf(args: ExportMjcfConfig) -> int:
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "model.xml.tmp"
-    tmp.write_text(xml)
-    tmp.replace(out / "model.xml")  # never a partial file where a good one was
+    write_text(out / "model.xml", xml)  # never a partial file where a good one was
     print(f"wrote {out / 'model.xml'} ({robot.name} on {terrain.name})")
     return 0
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.control.policies import evaluate_policy
+from superball.control.evaluation import evaluate_policy
 from superball.errors import UserError
 from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig, MdgpsTrainConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from superball.control.policies import evaluate_policy
+from superball.control.evaluation import evaluate_policy
 from superball.experiments.configs import RlDistillConfig, RlEvalConfig, RlTrainConfig
 from superball.io.runfolder import write_json
 from superball.learning.distill import Distiller

@@ -20,7 +20,7 @@ from superball.control.safety import (
 from superball.errors import UserError
 from superball.experiments.configs import SafetyBenchConfig, SafetyBuildConfig, SafetyQueriesConfig, SafetyQueryConfig
 from superball.extras import require
-from superball.io.runfolder import write_json
+from superball.io.runfolder import atomic_write, write_json
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
 from superball.specs import float_list
@@ -163,10 +163,7 @@ def cmd_queries(args: SafetyQueriesConfig) -> int:
     Q = np.concatenate(Q)
     path = Path(args.out) / "policy_queries.npy"
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as f:
-        np.save(f, Q)
-    tmp.replace(path)
+    atomic_write(path, lambda tmp: np.save(tmp, Q))
     print(f"{len(Q)} of {total} commands ({len(Q) / max(total, 1):.1%}) of {len(args.policy)} policies at input noise "
           f"{noises} failed the exact check; saved to {path} ({time.perf_counter() - t0:.0f} s). "
           f"Time the lookup on them: superball safety bench --policy-queries {path}")  # fmt: skip

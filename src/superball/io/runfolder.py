@@ -3,7 +3,7 @@
 Every study writes into one folder (``--out DIR``). :func:`guard` records what the folder holds
 (``study.json``) and refuses a rerun with other settings, so a resumed study never mixes results of
 two; :func:`write_json` replaces a file only once its new content is complete (a temporary file, then
-a rename), so a good file is never left half-written; :func:`meta` is the run's provenance.
+a rename, :func:`atomic_write` for any writer), so a good file is never left half-written; :func:`meta` is the run's provenance.
 """
 
 from __future__ import annotations
@@ -20,11 +20,15 @@ from superball.errors import UserError
 GUARD = "study.json"
 
 
-def _atomic(path: str | Path, write) -> Path:
+def atomic_write(path: str | Path, write) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``: the file is
-    whole or not there (a failed or killed write never leaves a partial file where a good one was)."""
+    whole or not there (a failed or killed write never leaves a partial file where a good one was).
+
+    The temporary file keeps ``path``'s suffix (``.zip``, ``.npz``, ``.png``, ``.mp4``), so writers that choose
+    their format by it (Stable-Baselines3, NumPy, matplotlib, ffmpeg) write the same bytes as to ``path``.
+    """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
         write(tmp)
         tmp.replace(path)
@@ -36,12 +40,12 @@ def _atomic(path: str | Path, write) -> Path:
 def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:
     """Write ``obj`` as JSON to ``path`` atomically (NumPy scalars and arrays become numbers and lists)."""
     text = json.dumps(obj, indent=indent, default=_plain)
-    return _atomic(path, lambda tmp: tmp.write_text(text))
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` whole or not at all (a temporary file, then a rename)."""
-    return _atomic(path, lambda tmp: tmp.write_text(text))
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def _plain(v):

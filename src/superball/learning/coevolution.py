@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from superball.control.gaits import StepSignals, length_bounds, save_policy
 from superball.errors import UserError
 from superball.io.figures import pyplot
-from superball.io.runfolder import GUARD, guard, write_json
+from superball.io.runfolder import GUARD, guard, write_json, write_text
 from superball.learning.executor import EpisodeJob, evaluate
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
@@ -170,7 +170,7 @@ def run(cfg: CoevoConfig, out: str | Path, resume: bool = False, workers: int | 
             state.curve.append({"generation": g, "best_m": float(scores.max()), "mean_m": float(scores.mean()),
                                 "infeasible_rate": float(infeasible.mean()), "failures": len(failures),
                                 "best_so_far_m": state.best["score"], "wall_s": time.perf_counter() - t_start})  # fmt: skip
-            _atomic_write(state_file, json.dumps(state.to_json()))
+            write_text(state_file, json.dumps(state.to_json()))
             bar.update(1)
             bar.set_postfix(
                 best=f"{scores.max():.1f} m", mean=f"{scores.mean():.1f} m", infeasible=f"{infeasible.mean():.0%}"
@@ -189,12 +189,6 @@ def replay_headings(gait: StepSignals, spec: SimSpec, duration: float, n: int = 
     jobs = [EpisodeJob(f"yaw{i}", gait, seed=i, reset={"yaw": "random"}) for i in range(n)]
     outs, _ = evaluate(spec, jobs, duration, workers=workers, ray_address=ray_address, progress=None)
     return [o.distance for o in outs]
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _finish(cfg: CoevoConfig, state: CoevoState, robot, out: Path, workers=None, ray_address=None) -> dict:

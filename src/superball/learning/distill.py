@@ -33,10 +33,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from superball.choices import OBS_MODES, STARTS
-from superball.control.policies import PolicyInput, RLPolicyController, rl_obs_scale
+from superball.control.policies import RLPolicyController
 from superball.errors import UserError
 from superball.extras import require
-from superball.io.runfolder import write_json
+from superball.io.runfolder import atomic_write, write_json
 from superball.learning.rl import (
     EVAL_SEED_OFFSET,
     PREDATED,
@@ -49,6 +49,7 @@ from superball.learning.rl import (
 )
 from superball.learning.settings import DistillSettings
 from superball.model import get_robot
+from superball.sensors.policy_input import PolicyInput, rl_obs_scale
 
 torch = require("torch", "rl")
 
@@ -176,13 +177,8 @@ class Distiller:
                 "distilled_from": s.teacher, "iterations": self.iteration}  # fmt: skip
 
     def checkpoint(self, model, env) -> None:
-        tmp = self.out / "dataset.tmp.npz"
-        with open(tmp, "wb") as f:
-            np.savez(f, x=self.x, y=self.y)
-        tmp.replace(self.out / "dataset.npz")
-        tmp = self.out / "checkpoint.tmp.zip"
-        model.save(str(tmp))
-        tmp.replace(self.out / "checkpoint.zip")
+        atomic_write(self.out / "dataset.npz", lambda tmp: np.savez(tmp, x=self.x, y=self.y))
+        atomic_write(self.out / "checkpoint.zip", lambda tmp: model.save(str(tmp)))
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "iteration": self.iteration,
                                                   "wall_s": self.wall(), "curve": self.curve, "evals": self.evals,
                                                   "next_seed": env.next_seed})  # fmt: skip

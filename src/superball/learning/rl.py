@@ -4,7 +4,7 @@ Stable-Baselines3 (PyTorch, CPU; ``pip install 'superball[rl]'``) because it is 
 implementation of both algorithms that tensegrity RL work uses, with checkpoints that resume exactly.
 The batched environment (:class:`superball.envs.SuperballRollVecEnv`) is adapted to SB3's ``VecEnv``
 (SB3's same-step autoreset, ``terminal_observation``, ``TimeLimit.truncated``); observations are
-normalised to about [-1, 1] with fixed scales (:func:`~superball.control.policies.rl_obs_scale`), so a
+normalised to about [-1, 1] with fixed scales (:func:`~superball.sensors.policy_input.rl_obs_scale`), so a
 policy needs no running statistics and runs as the ``rl:FILE`` controller.
 
 Ctrl-C or a SIGTERM stops a run with its checkpoint and policy saved. A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
@@ -28,21 +28,21 @@ from tqdm.auto import tqdm
 
 from superball.choices import EXPLORATIONS, RL_ALGOS, START_ACTIONS, STARTS
 from superball.control.base import nominal_rest
-from superball.control.policies import (
-    HISTORY_ACTIONS_BEFORE,
-    PolicyInput,
-    RLPolicyController,
-    check_history_actions,
-    evaluate_policy,
-    normalized_action,
-    rl_obs_scale,
-)
+from superball.control.evaluation import evaluate_policy
+from superball.control.policies import RLPolicyController
 from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEnv
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
-from superball.io.runfolder import write_json, write_text
+from superball.io.runfolder import atomic_write, write_json, write_text
 from superball.learning.settings import RLSettings
+from superball.sensors.policy_input import (
+    HISTORY_ACTIONS_BEFORE,
+    PolicyInput,
+    check_history_actions,
+    normalized_action,
+    rl_obs_scale,
+)
 
 sb3 = require("stable_baselines3", "rl")
 vec_env = require("stable_baselines3.common.vec_env", "rl")
@@ -299,9 +299,7 @@ class Trainer:
                                  seed=s.seed + EVAL_SEED_OFFSET, safety=s.safety)  # fmt: skip
 
     def checkpoint(self, steps: int) -> None:
-        tmp = self.out / "checkpoint.tmp.zip"
-        self.model.save(str(tmp))
-        tmp.replace(self.out / "checkpoint.zip")
+        atomic_write(self.out / "checkpoint.zip", lambda tmp: self.model.save(str(tmp)))
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
                                                   "wall_s": self.wall(), "curve": self.curve,
                                                   "episodes": self.env.episodes, "commands": self.env.commands,
@@ -362,16 +360,14 @@ def refuse_other_settings(out: Path, saved: dict, now: dict, resumable: tuple[st
 
 def save_policy(model, out: Path, stem: str, info: dict) -> Path:
     """Write ``model`` as ``out/stem.zip`` and ``info`` as ``out/stem.json`` (each through a temporary file)."""
-    tmp = out / f"{stem}.tmp.zip"
-    model.save(str(tmp))
-    tmp.replace(out / f"{stem}.zip")
+    atomic_write(out / f"{stem}.zip", lambda tmp: model.save(str(tmp)))
     write_json(out / f"{stem}.json", info)
     return out / f"{stem}.zip"
 
 
 def evaluate_and_keep(model, info: dict, out: Path, evals: list[dict], steps: int, *, robot: str, episode_s: float,
                       trials: int, terrain: str, noise: float, seed: int, safety: str | None) -> dict:  # fmt: skip
-    """Evaluate ``model`` as ``rl eval`` does (:func:`~superball.control.policies.evaluate_policy`: ``trials`` of
+    """Evaluate ``model`` as ``rl eval`` does (:func:`~superball.control.evaluation.evaluate_policy`: ``trials`` of
     ``episode_s`` [s] from the ring faces, deterministic); keep it as ``out/best_policy.zip`` (+ ``.json``,
     ``best_eval.json``) if its mean distance beats every row of ``evals``, to which its row (steps, mean_m, std_m
     [m], peak_tension_N) is appended and returned."""
@@ -422,10 +418,8 @@ def write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = out / "curve.tmp.png"
-    fig.savefig(tmp, format="png")
+    atomic_write(out / "curve.png", lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
-    tmp.replace(out / "curve.png")
 
 
 def read_curve(path: str | Path) -> list[dict]:

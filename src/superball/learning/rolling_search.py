@@ -17,7 +17,7 @@ from superball.control.stepwise import load_configs
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.extras import require
-from superball.io.runfolder import write_json
+from superball.io.runfolder import atomic_write, write_json
 from superball.model.structure import Tensegrity
 from superball.model.topology import require_ring
 from superball.parallel import ProcessCache, pool_context
@@ -152,10 +152,9 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
                             "generation_median_m_per_min": float(np.median(ok)) if ok else None,
                             "statically_unsafe": int(np.sum(over > 0))})  # fmt: skip
             if ckpt is not None:
-                tmp = ckpt.with_suffix(".tmp")
-                tmp.write_bytes(pickle.dumps({"settings": asdict(settings), "robot": robot.name, "es": es,
-                                              "best": best, "history": history, "start_speed": start_speed}))  # fmt: skip
-                tmp.replace(ckpt)
+                state = pickle.dumps({"settings": asdict(settings), "robot": robot.name, "es": es, "best": best,
+                                      "history": history, "start_speed": start_speed})  # fmt: skip
+                atomic_write(ckpt, lambda tmp: tmp.write_bytes(state))  # noqa: B023 - called at once
             bar.update(1)
             bar.set_postfix(best=f"{-best['cost']:.1f} m/min")
     finally:

@@ -51,7 +51,7 @@ class RLSettings(Checked):
         learning_rate: the optimiser's step size (Adam), constant over the run; lower for a fine-tune
             (``init``) that should hold what the starting policy does.
         history: past steps the policy also reads: with K > 0 its input is the observation, the K before it and
-            the K actions before it (:class:`superball.control.policies.PolicyInput`), memory for the ``limited``
+            the K actions before it (:class:`superball.sensors.policy_input.PolicyInput`), memory for the ``limited``
             observation, which does not show the motors.
         history_actions: which past actions a policy with history reads behind a safety layer: ``applied``, the
             commands the motors received (the layer's cut or replacement), or ``policy``, its own outputs.
@@ -166,7 +166,7 @@ class DistillSettings(Checked):
 
     Attributes:
         teacher: the ``policy.zip`` of an ``rl train`` run (its ``policy.json`` beside it) to imitate.
-        obs_mode / history: what the student reads (:class:`superball.control.policies.PolicyInput`).
+        obs_mode / history: what the student reads (:class:`superball.sensors.policy_input.PolicyInput`).
         history_actions: the student's past actions behind a safety layer, ``applied`` or ``policy``
             (:class:`RLSettings`).
         iterations: DAgger iterations (rollouts of one episode per robot, each followed by a fit).

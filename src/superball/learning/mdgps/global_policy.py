@@ -4,7 +4,7 @@ Trained by weighted supervised regression on the local controllers' mean actions
 time t weighs its action error by the local controller's precision Sigma_t^-1 (Alg. 2, line 6),
 so confident local actions count more. Inputs and outputs are normalised with the statistics of
 the first training set. Parameters are plain arrays (saved with :meth:`save` as ``.npz``); the forward pass and the file
-format are the deploy-time :class:`superball.control.policies.MLP`.
+format are the deploy-time :class:`superball.control.policy_files.MLP`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superball.control.policies import MLP, forward
+from superball.control.policy_files import MLP, forward
 from superball.extras import require
 
 
@@ -29,7 +29,7 @@ def _init(sizes, key):
 
 @dataclass
 class MLPPolicy(MLP):
-    """The trainable global policy: an :class:`~superball.control.policies.MLP` initialised from ``seed``
+    """The trainable global policy: an :class:`~superball.control.policy_files.MLP` initialised from ``seed``
     (He normal) and fitted with Adam.
 
     Args:

@@ -31,11 +31,11 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from superball.control.policies import evaluate_policy
+from superball.control.evaluation import evaluate_policy
 from superball.control.registry import make_controller
 from superball.control.safety import load_database, safe_wrapper
 from superball.errors import UserError
-from superball.io.runfolder import write_json
+from superball.io.runfolder import atomic_write, write_json
 from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
@@ -300,20 +300,17 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
             arrays[f"prior{c}"] = cs.prior.data
     for c, snap in env.starts.items():
         arrays.update({f"start{c}_{k}": v for k, v in snap.items()})
-    tmp = out / "state.tmp.npz"
-    with tmp.open("wb") as f:
-        np.savez(f, **arrays)
-    tmp.replace(out / "state.npz")
+    atomic_write(out / "state.npz", lambda tmp: np.savez(tmp, **arrays))
     used = getattr(env, "inherited_env_steps", 0) + sum(h["env_steps"] for h in history)
-    policy.save(out / "policy.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "policy.npz")
+    info = _policy_info(cfg, env, used)
+    atomic_write(out / "policy.npz", lambda tmp: policy.save(tmp, info=info))
     if anchor is not None:  # the clean anchor (TrainConfig.clean_anchor)
-        anchor.save(out / "anchor.tmp.npz", info=_policy_info(cfg, env, used)).replace(out / "anchor.npz")
+        atomic_write(out / "anchor.npz", lambda tmp: anchor.save(tmp, info=info))
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost, "anchor_cost": cs.anchor_cost} for c, cs in states.items()}}  # fmt: skip
-    write_json((out / "state.tmp.json"), meta, indent=1)
-    (out / "state.tmp.json").replace(out / "state.json")
+    write_json(out / "state.json", meta, indent=1)
 
 
 def _policy_info(cfg: TrainConfig, env, env_steps: int | None = None) -> dict:
@@ -474,8 +471,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         if cfg.eval_every and ((it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations):
             rec.update(_evaluate(out, cfg, policy, env, it, history))
             if rec["best_so_far"]:  # written before the checkpoint that records it
-                best = policy.save(out / "policy_best.tmp.npz", info=_policy_info(cfg, env, used))
-                best.replace(out / "policy_best.npz")
+                info = _policy_info(cfg, env, used)
+                atomic_write(out / "policy_best.npz", lambda tmp: policy.save(tmp, info=info))  # noqa: B023
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
         _save(out, cfg, it, states, policy, env, rng, history, anchor)

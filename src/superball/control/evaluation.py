@@ -1,0 +1,95 @@
+"""Table 6.1's evaluation protocol: trials of a controller from the ring faces in turn, their distances and peak
+tensions. :func:`evaluate` takes the objects (a simulator and a controller per trial); :func:`evaluate_policy`
+builds them from a policy file for the commands and the learners.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from superball.control.base import Controller
+from superball.control.episode import ring_starts, run_controller
+from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
+from superball.control.safety import SafeController
+from superball.io.runfolder import atomic_write
+from superball.io.video import VideoWriter
+from superball.model import get_robot
+from superball.model.structure import Tensegrity
+from superball.physics.mjcf import World
+from superball.physics.mujoco_sim import Simulator
+from superball.physics.terrain import terrain_from_spec
+
+
+def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], duration: float, trials: int, seed: int = 0,
+             *, open_loop: bool = False, video: str | Path | None = None) -> dict:  # fmt: skip
+    """Distances [m] of ``trials`` runs of ``duration`` [s] on ``sim`` from its ring faces in turn (Table 6.1's
+    protocol; trial k starts from :func:`~superball.control.episode.ring_starts` with ``seed``).
+
+    Args:
+        sim: the simulator (robot, terrain, world); controller_for: trial k -> its controller (e.g. a policy with
+            input noise seeded ``seed + k``); duration [s]; trials; seed.
+        open_loop: replay each trial's closed-loop actions open loop instead (:class:`OpenLoop`).
+        video: an ``.mp4`` path: the first trial is also rendered offscreen at the control rate (written whole or
+            not at all).
+
+    Returns:
+        ``trials`` (one dict per trial: distance, speed, peak tension, face changes, error, and behind a safety
+        layer the share of commands it replaced and their mean L1 shift) and over them ``mean_m``, ``std_m`` (the
+        population standard deviation), ``se_m`` (standard error), ``median_m`` [m] and ``mean_m_per_min``.
+    """
+    out = []
+    for k, reset in enumerate(ring_starts(sim, trials, seed)):
+        policy = controller_for(k)
+        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
+        if video is not None and k == 0:
+            r = _filmed(sim, ctrl, duration, reset, Path(video))
+        else:
+            r = run_controller(sim, ctrl, duration, reset)
+        layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
+        replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
+        shift = layer.moved_l1 / max(layer.replaced, 1) if layer else 0.0
+        out.append({"distance_m": r.distance, "speed_m_per_min": r.speed_m_per_min, "peak_tension_N": r.peak_tension,
+                    "faces": len(r.faces) - 1, "error": r.error, "replaced": replaced, "mean_shift_l1_m": shift})  # fmt: skip
+    d = np.array([o["distance_m"] for o in out])
+    return {
+        "trials": out,
+        "mean_m": float(d.mean()),
+        "std_m": float(d.std()),
+        "se_m": float(d.std() / np.sqrt(len(d))),
+        "median_m": float(np.median(d)),
+        "mean_m_per_min": float(d.mean() / duration * 60),
+    }
+
+
+def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int, terrain: str = "flat",
+                    gravity: float = 1.0, noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
+                    kind: str | None = None, video: str | Path | None = None) -> dict:  # fmt: skip
+    """:func:`evaluate` of an MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``),
+    told apart by ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix), on ``robot`` (or a robot name) on
+    ``terrain`` at ``gravity`` x 9.81 m/s^2, trial k with input ``noise`` seeded ``seed + k``; with ``safety`` (a
+    database folder) behind the safety layer."""
+    robot = get_robot(robot) if isinstance(robot, str) else robot
+    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
+    rl = kind == "rl" if kind else Path(path).suffix in (".zip", ".json")
+    load = load_rl_controller if rl else load_policy_controller
+    return evaluate(sim, lambda k: load(path, robot, noise=noise, seed=seed + k, safety=safety), duration, trials,
+                    seed, open_loop=open_loop, video=video)  # fmt: skip
+
+
+def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):
+    """:func:`run_controller` with every control step rendered into ``path`` (via a temporary file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    result = []
+
+    def film(tmp: Path) -> None:
+        writer = VideoWriter(tmp, sim, fps=int(round(1 / sim.control_dt)))
+        try:
+            result.append(run_controller(sim, ctrl, duration, reset, on_step=writer.capture))
+        finally:
+            writer.close()
+
+    atomic_write(path, film)
+    return result[0]

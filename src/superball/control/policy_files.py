@@ -1,0 +1,90 @@
+"""The learned MLP's file format and forward pass: weights, normalisation and exploration noise in a ``.npz``
+without pickle, and its metadata (robot, observation mode). Training it is
+:class:`superball.learning.mdgps.global_policy.MLPPolicy`; running it as a controller is
+:class:`superball.control.policies.PolicyController`.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from superball.errors import UserError
+from superball.extras import require
+
+
+def forward(params, x):
+    """The MLP's mean output for inputs ``x`` (B, d): ReLU hidden layers, linear output (JAX)."""
+    jnp = require("jax.numpy", "learning")
+
+    for W, b in params[:-1]:
+        x = jnp.maximum(x @ W + b, 0.0)
+    W, b = params[-1]
+    return x @ W + b
+
+
+@dataclass
+class MLP:
+    """pi(o) = MLP(o): a learned policy's network, with exploration noise ``sigma`` [action units].
+
+    Inputs and outputs are normalised with ``stats`` (``o_mean``, ``o_std``, ``u_mean``, ``u_std``).
+
+    Args:
+        obs_dim / act_dim: input and output sizes; hidden: hidden layer widths.
+        sigma: (act_dim,) exploration std; stats: normalisation; info: metadata (robot, observation mode).
+    """
+
+    obs_dim: int
+    act_dim: int
+    hidden: tuple[int, ...] = (64, 64, 64)
+    sigma: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.params: list = []
+        if self.sigma is None:
+            self.sigma = np.ones(self.act_dim)
+
+    def _norm(self, Ob):
+        s = self.stats
+        return (Ob - s["o_mean"]) / s["o_std"] if s else Ob
+
+    def __call__(self, Ob: np.ndarray) -> np.ndarray:
+        """Mean actions (B, act_dim) for observations (B, obs_dim)."""
+        Ob = np.atleast_2d(np.asarray(Ob, float))
+        out = np.asarray(forward(self.params, self._norm(Ob)))
+        s = self.stats
+        return out * s["u_std"] + s["u_mean"] if s else out
+
+    def save(self, path: str | Path, info: dict | None = None) -> Path:
+        """Weights, normalisation and exploration noise as ``.npz`` (no pickle); ``info`` = metadata
+        such as the robot and observation mode (read back as ``.info``)."""
+        path = Path(path)
+        arrays = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
+        arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
+        arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
+        meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
+                "info": info if info is not None else self.info}  # fmt: skip
+        with path.open("wb") as f:
+            np.savez(f, sigma=self.sigma, meta=np.array(json.dumps(meta)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLP:
+        """The policy saved at ``path``; a clear error for a missing, truncated or foreign file."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                pol = cls(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]), sigma=z["sigma"])
+                n = len(meta["hidden"]) + 1
+                pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
+                pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
+                pol.info = meta.get("info", {})
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
+        return pol

@@ -1,0 +1,83 @@
+"""The safe-action database: safe motor-position vectors built in parallel (checkpointed, resumable), stored as
+``.npy`` chunks plus a ``database.json`` manifest, and read back checked against the robot."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from superball.control.safety.check import SafetyModel, boundary_samples
+from superball.control.safety.modes import parse_safety
+from superball.errors import UserError
+from superball.io.runfolder import guard, write_json
+from superball.model.structure import Tensegrity
+from superball.parallel import run_tasks
+
+
+def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str) -> dict:
+    model = SafetyModel(robot, limit)
+    t0 = time.perf_counter()
+    pts, tens = boundary_samples(model, n, seed)
+    path = Path(folder) / f"chunk-{seed}.npy"
+    np.save(path, pts.astype(np.float32))
+    return {"file": path.name, "count": int(len(pts)), "max_tension_N": float(tens.max()) if len(tens) else None,
+            "rays": n, "wall_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2000, seed: int = 0,
+                   limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
+                   progress: bool = True) -> dict:  # fmt: skip
+    """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest."""
+
+    model = SafetyModel(robot, limit)
+    ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
+    out = guard(out, ident, "a safety database", "use another --out")
+    n_chunks = max(1, math.ceil(rays / chunk))
+    tasks = [(f"chunk-{seed * 100003 + i}", (robot, model.limit, chunk, seed * 100003 + i, str(out)))
+             for i in range(n_chunks)]  # fmt: skip
+    t0 = time.perf_counter()
+    res, fails = run_tasks(_chunk_task, tasks, workers=workers, ray_address=ray_address,
+                           checkpoint=out / "chunks.jsonl", progress="safety database" if progress else None)  # fmt: skip
+    wall = time.perf_counter() - t0
+    if fails:
+        raise RuntimeError(f"{len(fails)} database chunks failed; first: {fails[0].error}")
+    chunks = [res[k] for k, _ in tasks]
+    count = sum(c["count"] for c in chunks)
+    manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
+                "files": [c["file"] for c in chunks], "count": count, "rays": n_chunks * chunk,
+                "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
+    write_json((out / "database.json"), manifest, indent=1)
+    return manifest
+
+
+def manifest_file(folder: Path) -> Path:
+    """``folder``/database.json, or a clear error when the folder holds no database."""
+    mf = folder / "database.json"
+    if not mf.exists():
+        raise UserError(
+            f"{folder} is not a safety database (no database.json); build one with `superball safety build`"
+        )
+    return mf
+
+
+def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
+    """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder (or a safety
+    spec ``ray:FOLDER``, see :func:`parse_safety`)."""
+    folder, _ = parse_safety(folder)
+    mf = manifest_file(folder)
+    try:
+        manifest = json.loads(mf.read_text())
+        data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
+    except (json.JSONDecodeError, KeyError, OSError, EOFError, ValueError) as e:
+        raise UserError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
+    if robot is not None and manifest.get("robot") != robot.name:
+        raise UserError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")
+    if data.ndim != 2 or data.shape[1] != len(manifest["motors"]):
+        raise UserError(
+            f"safety database {folder}: data shape {data.shape} does not match {len(manifest['motors'])} motors"
+        )
+    return data, manifest
