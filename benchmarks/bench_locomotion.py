@@ -20,7 +20,7 @@ import numpy as np
 from report import machine, report
 from superball.control.gaits import SineClusters, equilateral_clusters
 from superball.learning.coevolution import CoevoConfig, run
-from superball.learning.crater import CraterConfig
+from superball.learning.crater import CraterConfig, crater_terrain
 from superball.learning.executor import EpisodeJob, evaluate
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
@@ -30,7 +30,7 @@ def crater_rate(episodes: int, workers: int, repeats: int) -> dict:
     cfg = CraterConfig()
     robot = get_robot(cfg.robot)
     clusters = equilateral_clusters(robot)
-    spec = SimSpec(robot, cfg.terrain())
+    spec = SimSpec(robot, crater_terrain(cfg))
     rates = []
     for r in range(repeats):
         rng = np.random.default_rng(100 + r)

@@ -81,3 +81,21 @@ def test_rl_commands_add_only_their_run_folder_to_the_library_settings():
         own = {f.name for f in fields(config)} - {f.name for f in fields(settings)}
         assert own == {"out", "quiet"}, (config.__name__, own)
         assert issubclass(config, settings)
+
+
+def test_crater_and_coevolve_are_their_library_settings_and_a_negative_flag_turns_a_default_off():
+    from dataclasses import fields
+
+    from superball.cli.main import parser
+    from superball.cli.options import config_from
+    from superball.experiments.configs import CoevolveConfig, CraterStudyConfig
+    from superball.learning.settings import CoevoConfig, CraterConfig
+
+    for config, settings in ((CraterStudyConfig, CraterConfig), (CoevolveConfig, CoevoConfig)):
+        own = {f.name for f in fields(config)} - {f.name for f in fields(settings)}
+        assert own <= {"out", "quiet", "workers", "ray", "resume"}, (config.__name__, own)
+    args = parser().parse_args(["coevolve", "--sampled-peak"])
+    assert config_from(CoevolveConfig, args).exact_peak is False
+    assert config_from(CoevolveConfig, parser().parse_args(["coevolve"])).exact_peak is True
+    with pytest.raises(UserError, match="--replace 6: allowed 0..population/2 = 5"):
+        CoevoConfig(replace=6)

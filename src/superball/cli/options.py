@@ -29,15 +29,19 @@ def add_options(p: argparse.ArgumentParser, cls) -> None:
             p.add_argument(f.name, help=m["help"], metavar=m.get("metavar") or f.name.upper())
             continue
         kw: dict = {"dest": f.name, "help": help_text(f)}
-        if kind == "bool":
-            kw["action"] = "store_true"
+        if kind == "bool":  # a switch; a field that defaults to True is switched off by its (negative) flag
+            if f.default is True and not m.get("flag"):
+                raise TypeError(
+                    f"{cls.__name__}.{f.name}: a bool option that defaults to True needs a flag that turns it off"
+                )
+            kw["action"] = "store_false" if f.default is True else "store_true"
         elif kind.startswith("tuple"):
             kw.update(action="append", default=None)
         else:
             kw.update(type=_TYPES[kind], default=f.default)
         if m.get("choices"):
             kw["choices"] = m["choices"]
-        if m.get("metavar") or m.get("flag"):
+        if kind != "bool" and (m.get("metavar") or m.get("flag")):
             kw["metavar"] = m.get("metavar") or option_name(f).lstrip("-").replace("-", "_").upper()
         p.add_argument(option_name(f), **kw)
 

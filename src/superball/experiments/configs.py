@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, fields
 
 from superball.errors import UserError
-from superball.learning.settings import DistillSettings, RLSettings
+from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings
 from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
 
 
@@ -270,43 +270,17 @@ class SteerConfig(QuietOption):
 
 
 @dataclass(frozen=True)
-class CraterStudyConfig(ParallelOptions, QuietOption):
-    """``superball crater``."""
+class CraterStudyConfig(CraterConfig, ParallelOptions, QuietOption):
+    """``superball crater``: :class:`~superball.learning.settings.CraterConfig` and where and how the study runs."""
 
-    robot: str = robot_opt("superball-v2")
     out: str = out_opt("runs/crater")
-    seed: int = seed_opt()
-    radius: float = opt(5.0, "crater rim radius [m]", above=0)
-    depth: float = opt(0.5, "crater depth [m]", above=0)
-    wall_angle: float = opt(10.0, "wall slope [deg]", above=0, maximum=80)
-    escape: float = opt(25.0, "success distance from the start [m] (thesis)", above=0)
-    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
-    gen0: int = opt(1000, "random policies in generation 0", minimum=1)
-    perturbations: int = opt(10, "generation-1 policies per success", minimum=1)
-    spread: float = opt(0.005, "relative perturbation of each value", minimum=0)
-    compare: int = opt(100, "policies in the full vs half comparison", minimum=1)
-    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES", minimum=0)
-    cma_budget: int | None = opt(None, "CMA-ES episodes (default: as many as the two stages)", minimum=1)
 
 
 @dataclass(frozen=True)
-class CoevolveConfig(ParallelOptions, QuietOption):
-    """``superball coevolve``."""
+class CoevolveConfig(CoevoConfig, ParallelOptions, QuietOption):
+    """``superball coevolve``: :class:`~superball.learning.settings.CoevoConfig` and where and how the run goes."""
 
-    robot: str = robot_opt("superball-v2")
     out: str = out_opt("runs/coevolve")
-    seed: int = seed_opt()
-    n_sub: int = opt(5, "sub-intervals per period", minimum=1)
-    period: float = opt(4.0, "signal period [s]", above=0)
-    population: int = opt(10, "agents per actuator", minimum=1)
-    replace: int = opt(5, "agents replaced per generation", minimum=0)
-    evaluations: int = opt(50, "teams evaluated per generation", minimum=1)
-    generations: int = opt(100, "generations to run", minimum=1)
-    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
-    mutation: float = opt(0.1, "mutation std as a fraction of the range", above=0)
-    sampled_peak: bool = opt(
-        False, "check tensions at the 10 Hz control rate only (faster; default: every physics step)"
-    )
     resume: bool = opt(False, "continue the run in --out")
 
 

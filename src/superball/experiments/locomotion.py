@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -30,15 +29,17 @@ from superball.experiments.configs import (
 from superball.experiments.table61 import AVAILABLE, run_table
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
-from superball.learning.coevolution import CoevoConfig, run
-from superball.learning.crater import CraterConfig, run_study
+from superball.learning.coevolution import run
+from superball.learning.crater import run_study
 from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
+from superball.learning.settings import CoevoConfig, CraterConfig
 from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 from superball.model import get_robot
 from superball.model.topology import require_ring
 from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.sensors.corrupt import ImuNoise
+from superball.settings import settings_of
 from superball.thesis import COEVOLUTION_M, CRATER, MDGPS_LIMITED_M, STEPWISE_M
 
 
@@ -255,9 +256,8 @@ def cmd_steer(args: SteerConfig) -> int:
 
 # ---- crater / co-evolution ----------------------------------------------------------------------------
 def cmd_crater(args: CraterStudyConfig) -> int:
-    cfg = CraterConfig(args.robot, args.radius, args.depth, args.wall_angle, args.escape, args.duration, args.gen0,
-                       args.perturbations, args.spread, args.compare, 0.5, args.cma_popsize, args.cma_budget, args.seed)  # fmt: skip
-    out = begin(args.out, args, crater=asdict(cfg))
+    cfg = settings_of(args, CraterConfig)
+    out = begin(args.out, args)
     t0 = time.perf_counter()
     try:
         s = run_study(cfg, out, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
@@ -286,9 +286,8 @@ def cmd_crater(args: CraterStudyConfig) -> int:
 
 
 def cmd_coevolve(args: CoevolveConfig) -> int:
-    cfg = CoevoConfig(args.robot, args.n_sub, args.period, args.population, args.replace, args.evaluations,
-                      args.generations, args.duration, args.mutation, not args.sampled_peak, args.seed)  # fmt: skip
-    out = begin(args.out, args, coevolve=asdict(cfg))
+    cfg = settings_of(args, CoevoConfig)
+    out = begin(args.out, args)
     try:
         s = run(cfg, out, resume=args.resume, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
     except KeyboardInterrupt:

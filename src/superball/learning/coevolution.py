@@ -17,7 +17,6 @@ is written to ``state.json`` after every generation and episodes to ``episodes.j
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -30,46 +29,10 @@ from superball.errors import UserError
 from superball.io.figures import pyplot
 from superball.io.runfolder import GUARD, guard, write_json, write_text
 from superball.learning.executor import EpisodeJob, evaluate
+from superball.learning.settings import CoevoConfig
 from superball.model import get_robot
 from superball.physics.rollout import SimSpec
 from superball.thesis import COEVOLUTION_M
-
-
-@dataclass(frozen=True)
-class CoevoConfig:
-    """Settings of a co-evolution run (defaults: the thesis example and the 2017 release).
-
-    Attributes:
-        robot: fully actuated robot; n_sub / period: signal sub-intervals and period [s].
-        population: agents per actuator; replace: agents replaced per generation (z);
-        evaluations: teams evaluated per generation; generations: how many to run.
-        duration: episode length [s]; mutation: mutation standard deviation / value range.
-        exact_peak: check the tension limit at every physics substep.
-        seed: seeds the initial populations, team draws and mutations.
-    """
-
-    robot: str = "superball-v2"
-    n_sub: int = 5
-    period: float = 4.0
-    population: int = 10
-    replace: int = 5
-    evaluations: int = 50
-    generations: int = 100
-    duration: float = 60.0
-    mutation: float = 0.1
-    exact_peak: bool = True
-    seed: int = 0
-
-    def __post_init__(self):
-        for name in ("n_sub", "population", "evaluations", "generations"):
-            if getattr(self, name) < 1:
-                raise UserError(f"coevolve.{name} = {getattr(self, name)}: must be >= 1")
-        if not 0 <= self.replace <= self.population // 2:
-            raise UserError(f"coevolve.replace = {self.replace}: allowed 0..population/2 = {self.population // 2}")
-        for name in ("period", "duration", "mutation"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise UserError(f"coevolve.{name} = {v}: must be > 0")
 
 
 @dataclass

@@ -17,19 +17,18 @@ executor (pool or Ray) and one checkpoint, so an interrupted study resumes where
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from superball.control.gaits import SineClusters, equilateral_clusters, save_policy
-from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
 from superball.io.runfolder import guard, write_json
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
+from superball.learning.settings import CraterConfig
 from superball.model import get_robot
 from superball.physics.mjcf import Variant, World
 from superball.physics.rollout import SimSpec
@@ -37,60 +36,11 @@ from superball.physics.terrain import Crater
 from superball.thesis import CRATER
 
 
-@dataclass(frozen=True)
-class CraterConfig:
-    """Settings of the crater study (all SI; see the module docstring).
-
-    Attributes:
-        robot: a fully actuated robot (default superball-v2).
-        radius / depth / wall_angle: crater rim radius [m], depth [m], wall slope [deg]. The thesis
-            gives no crater geometry; ours is a shallow hole (0.5 m deep, 10 deg walls, floor
-            radius 2.2 m) that the policies of this class can get out of at all (a 1 m deep,
-            20 deg crater held every one of 747 random policies below its rim).
-        escape: success distance [m] (thesis 25 m); duration: episode length [s].
-        gen0 / perturbations / spread: stage sizes and the relative perturbation (0.005 = 0.5 %).
-        compare: random policies in the full vs half-actuated comparison (0 skips it).
-        dead_fraction: share of actuators dead in the comparison.
-        cma_popsize: CMA-ES population; cma_budget: episodes for CMA-ES (None: as many as the
-            two-stage search used; 0 skips it).
-        seed: seeds the policies, the dead actuators, CMA-ES and the start headings.
-    """
-
-    robot: str = "superball-v2"
-    radius: float = 5.0
-    depth: float = 0.5
-    wall_angle: float = 10.0
-    escape: float = 25.0
-    duration: float = 60.0
-    gen0: int = 1000
-    perturbations: int = 10
-    spread: float = 0.005
-    compare: int = 100
-    dead_fraction: float = 0.5
-    cma_popsize: int = 16
-    cma_budget: int | None = None
-    seed: int = 0
-
-    def __post_init__(self):
-        for name in ("escape", "duration"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise UserError(f"crater.{name} = {v}: must be > 0")
-        for name in ("gen0", "perturbations", "compare", "cma_popsize"):
-            if getattr(self, name) < 0:
-                raise UserError(f"crater.{name} = {getattr(self, name)}: must be >= 0")
-        if not 0 <= self.spread < 1:
-            raise UserError(f"crater.spread = {self.spread}: must be in [0, 1)")
-        if not 0 < self.dead_fraction < 1:
-            raise UserError(f"crater.dead_fraction = {self.dead_fraction}: must be in (0, 1)")
-        if self.cma_popsize == 1:
-            raise UserError("crater.cma_popsize must be >= 2 (or 0 to skip CMA-ES)")
-
-    def terrain(self) -> Crater:
-        """The crater heightfield: 0.25 m cells (the surface is two cones and two planes, so a finer
-        grid adds nothing but collision cost: 0.1 m cells ran 25 % slower with the same statistics)."""
-        extent = max(30.0, self.escape + 5.0, self.radius + 5.0)
-        return Crater(radius=self.radius, depth=self.depth, wall_angle=self.wall_angle, extent=extent, cell=0.25)
+def crater_terrain(cfg: CraterConfig) -> Crater:
+    """The crater heightfield of ``cfg``: 0.25 m cells (the surface is two cones and two planes, so a finer grid
+    adds nothing but collision cost: 0.1 m cells ran 25 % slower with the same statistics)."""
+    extent = max(30.0, cfg.escape + 5.0, cfg.radius + 5.0)
+    return Crater(radius=cfg.radius, depth=cfg.depth, wall_angle=cfg.wall_angle, extent=extent, cell=0.25)
 
 
 def perturb(x: np.ndarray, spread: float, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -120,7 +70,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     robot = get_robot(cfg.robot)
     clusters = equilateral_clusters(robot)
     n_par = 4 * len(clusters)
-    spec = SimSpec(robot, cfg.terrain(), World())
+    spec = SimSpec(robot, crater_terrain(cfg), World())
     ckpt = out / "episodes.jsonl"
     kw = dict(stop_distance=cfg.escape, workers=workers, ray_address=ray_address, checkpoint=ckpt)
     label = (lambda s: s) if progress else (lambda s: None)
@@ -149,7 +99,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
         Xc = SineClusters.unit_to_physical(rng.random((cfg.compare, n_par)))
         names = [c.name for c in robot.motors]
         dead = sorted(rng.choice(names, int(round(cfg.dead_fraction * len(names))), replace=False).tolist())
-        half = SimSpec(robot, cfg.terrain(), World(), Variant(dead_motors={n: "passive" for n in dead}))
+        half = SimSpec(robot, crater_terrain(cfg), World(), Variant(dead_motors={n: "passive" for n in dead}))
         cmp_full, _ = evaluate(
             spec, _jobs("cf-", robot, Xc, cfg.seed, clusters), cfg.duration, progress=label("compare, all"), **kw
         )

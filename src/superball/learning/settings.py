@@ -1,8 +1,9 @@
-"""The settings of the learning runs, each one class that is also its command's options (``rl train``,
-``rl distill``): one definition of every field, its unit, bounds, choices and default.
+"""The settings of the learning runs and studies, each one class that is also its command's options (``rl train``,
+``rl distill``, ``crater``, ``coevolve``): one definition of every field, its unit, bounds, choices and default.
 
-Kept apart from the learners (:mod:`superball.learning.rl`, :mod:`superball.learning.distill`), which import
-Stable-Baselines3 and PyTorch, so that the command line can read these classes cheaply.
+Kept apart from the learners (:mod:`superball.learning.rl`, :mod:`superball.learning.distill`,
+:mod:`superball.learning.crater`, :mod:`superball.learning.coevolution`), which import MuJoCo, Stable-Baselines3 and
+PyTorch, so that the command line can read these classes cheaply.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from superball.choices import EXPLORATIONS, OBS_MODES, REWARDS, RL_ALGOS, START_ACTIONS, STARTS
+from superball.errors import UserError
 from superball.settings import Checked, history_actions_opt, opt, robot_opt, safety_opt, seed_opt, terrain_opt
 from superball.specs import parse_randomize
 
@@ -227,3 +229,78 @@ class DistillSettings(Checked):
                           seed=self.seed, noise=self.noise, episode_s=self.episode_s, robot=self.robot,
                           terrain=self.terrain, safety=self.safety, exploration="gsde", starts=self.starts,
                           reward="distance")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class CraterConfig(Checked):
+    """Settings of the crater study (§6.3.1, all SI; :mod:`superball.learning.crater`); each field is also an
+    option of ``superball crater``.
+
+    Attributes:
+        robot: a fully actuated robot (default superball-v2).
+        radius / depth / wall_angle: crater rim radius [m], depth [m], wall slope [deg]. The thesis
+            gives no crater geometry; ours is a shallow hole (0.5 m deep, 10 deg walls, floor
+            radius 2.2 m) that the policies of this class can get out of at all (a 1 m deep,
+            20 deg crater held every one of 747 random policies below its rim).
+        escape: success distance [m] (thesis 25 m); duration: episode length [s].
+        gen0 / perturbations / spread: stage sizes and the relative perturbation (0.005 = 0.5 %).
+        compare: random policies in the full vs half-actuated comparison (0 skips it).
+        dead_fraction: share of actuators dead in the comparison.
+        cma_popsize: CMA-ES population (0 skips CMA-ES); cma_budget: episodes for CMA-ES (None: as many as the
+            two-stage search used; 0 skips it).
+        seed: seeds the policies, the dead actuators, CMA-ES and the start headings.
+    """
+
+    robot: str = robot_opt("superball-v2", "a fully actuated built-in robot or YAML file")
+    radius: float = opt(5.0, "crater rim radius [m]", above=0)
+    depth: float = opt(0.5, "crater depth [m]", above=0)
+    wall_angle: float = opt(10.0, "wall slope [deg]", above=0, maximum=80)
+    escape: float = opt(25.0, "success distance from the start [m] (thesis)", above=0)
+    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
+    gen0: int = opt(1000, "random policies in generation 0", minimum=1)
+    perturbations: int = opt(10, "generation-1 policies per success", minimum=1)
+    spread: float = opt(0.005, "relative perturbation of each value", minimum=0, below=1)
+    compare: int = opt(100, "policies in the full vs half-actuated comparison, 0 skips it", minimum=0)
+    dead_fraction: float = opt(0.5, "share of actuators dead in the comparison", above=0, below=1)
+    cma_popsize: int = opt(16, "CMA-ES population, 0 skips CMA-ES", minimum=0)
+    cma_budget: int | None = opt(None, "CMA-ES episodes, 0 skips CMA-ES (default: as many as the two stages)",
+                                 minimum=0)  # fmt: skip
+    seed: int = seed_opt()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.cma_popsize == 1:
+            raise UserError("--cma-popsize 1: CMA-ES needs a population >= 2 (or 0 to skip CMA-ES)")
+
+
+@dataclass(frozen=True)
+class CoevoConfig(Checked):
+    """Settings of a co-evolution run (§6.3.2, Alg. 1; defaults: the thesis example and the 2017 release); each field
+    is also an option of ``superball coevolve``.
+
+    Attributes:
+        robot: fully actuated robot; n_sub / period: signal sub-intervals and period [s].
+        population: agents per actuator; replace: agents replaced per generation (z, at most half the population);
+        evaluations: teams evaluated per generation; generations: how many to run.
+        duration: episode length [s]; mutation: mutation standard deviation / value range.
+        exact_peak: check the tension limit at every physics substep (else at the 10 Hz control rate).
+        seed: seeds the initial populations, team draws and mutations.
+    """
+
+    robot: str = robot_opt("superball-v2", "a fully actuated built-in robot or YAML file")
+    n_sub: int = opt(5, "sub-intervals per period", minimum=1)
+    period: float = opt(4.0, "signal period [s]", above=0)
+    population: int = opt(10, "agents per actuator", minimum=1)
+    replace: int = opt(5, "agents replaced per generation, at most half the population", minimum=0)
+    evaluations: int = opt(50, "teams evaluated per generation", minimum=1)
+    generations: int = opt(100, "generations to run", minimum=1)
+    duration: float = opt(60.0, "episode length [s]", above=0, maximum=1e6)
+    mutation: float = opt(0.1, "mutation std as a fraction of the range", above=0)
+    exact_peak: bool = opt(True, "check tensions at the 10 Hz control rate only (faster; default: every physics "
+                           "step)", flag="--sampled-peak")  # fmt: skip
+    seed: int = seed_opt()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.replace > self.population // 2:
+            raise UserError(f"--replace {self.replace}: allowed 0..population/2 = {self.population // 2}")
