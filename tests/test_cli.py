@@ -99,3 +99,24 @@ def test_crater_and_coevolve_are_their_library_settings_and_a_negative_flag_turn
     assert config_from(CoevolveConfig, parser().parse_args(["coevolve"])).exact_peak is True
     with pytest.raises(UserError, match="--replace 6: allowed 0..population/2 = 5"):
         CoevoConfig(replace=6)
+
+
+def test_mdgps_train_is_its_library_settings_with_negative_and_repeatable_flags():
+    from dataclasses import fields
+
+    from superball.cli.main import parser
+    from superball.cli.options import config_from
+    from superball.experiments.configs import MdgpsTrainConfig
+    from superball.learning.settings import TrainConfig
+
+    own = {f.name for f in fields(MdgpsTrainConfig)} - {f.name for f in fields(TrainConfig)}
+    assert own == {"out", "quiet", "resume"}
+    c = config_from(MdgpsTrainConfig, parser().parse_args(["mdgps", "train"]))
+    assert (c.sequential, c.clean_anchor, c.hidden, c.T) == (True, True, (64, 64, 64), 30)
+    argv = ["mdgps", "train", "--independent", "--start-faces", "ring", "--no-clean-anchor", "--hidden", "8",
+            "--hidden", "4", "--steps", "5", "--obs", "full"]  # fmt: skip
+    c = config_from(MdgpsTrainConfig, parser().parse_args(argv))
+    assert (c.sequential, c.start_faces, c.clean_anchor, c.hidden, c.T, c.obs_mode) == (False, "ring", False, (8, 4), 5,
+                                                                                         "full")  # fmt: skip
+    with pytest.raises(UserError, match="--hidden 0: must be >= 1"):
+        config_from(MdgpsTrainConfig, parser().parse_args(["mdgps", "train", "--hidden", "0"]))

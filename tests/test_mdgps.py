@@ -347,11 +347,11 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
 def test_ring_starts_put_each_condition_on_its_own_face(tmp_path):
     from superball.learning.mdgps.train import TrainConfig, train
 
-    with pytest.raises(ValueError, match="sequential = False"):
+    with pytest.raises(ValueError, match="--start-faces ring .* add --independent"):
         TrainConfig(start_faces="ring")
-    with pytest.raises(ValueError, match="anchor = 'x'"):
+    with pytest.raises(ValueError, match="--anchor 'x': allowed global, local"):
         TrainConfig(anchor="x")
-    with pytest.raises(ValueError, match="samples = 1"):
+    with pytest.raises(ValueError, match="--samples 1: must be >= 2"):
         TrainConfig(samples=1)
     cfg = TrainConfig(conditions=2, T=3, samples=2, iterations=1, epochs=1, init="nominal", hidden=(8, 8, 8),
                       sequential=False, start_faces="ring", anchor="local", prior_tuples=50)  # fmt: skip
@@ -410,9 +410,9 @@ def test_pretraining_fits_the_seed_controller_and_counts_its_steps(tmp_path):
 
     with pytest.raises(ValueError, match="needs a seed controller"):
         TrainConfig(init="nominal", pretrain=1.0)
-    with pytest.raises(ValueError, match="pretrain = -1"):
+    with pytest.raises(ValueError, match="--pretrain -1: must be >= 0"):
         TrainConfig(pretrain=-1)
-    with pytest.raises(ValueError, match="eval_every = -1"):
+    with pytest.raises(ValueError, match="--eval-every -1: must be >= 0"):
         TrainConfig(eval_every=-1)
     cfg = TrainConfig(conditions=1, chains=2, T=3, samples=2, iterations=2, epochs=1, init="rolling", pretrain=0.5,
                       hidden=(8, 8, 8), prior_tuples=50, noise=0, dropout=0, eval_every=1, eval_trials=1)  # fmt: skip
@@ -473,8 +473,9 @@ def test_training_behind_the_safety_layer_records_and_learns_safe_actions(tmp_pa
 
     v1 = get_robot("superball-v1")
     build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
-    with pytest.raises(ValueError, match="not a safety database"):
-        TrainConfig(safety=str(tmp_path))
+    with pytest.raises(ValueError, match="not a safety database"):  # before anything is written
+        train(TrainConfig(safety=str(tmp_path)), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
     env = SuperballMDGPSEnv(T=4, noise=0.0, dropout=0.0)
     env.safety = safe_wrapper(None, v1, f"ray:{tmp_path / 'db'}")
     model = SafetyModel(v1)

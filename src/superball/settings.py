@@ -45,26 +45,34 @@ def option_name(f) -> str:
 
 
 def check(config) -> None:
-    """Refuse a config whose values are empty, not finite, out of range or not among the choices."""
+    """Refuse a config whose values are empty, not finite, out of range or not among the choices (each value of a
+    repeatable option checked alike)."""
     for f in fields(config):
         v, m = getattr(config, f.name), f.metadata
         name = f.name if m.get("positional") else option_name(f)
-        if isinstance(v, float) and not math.isfinite(v):
-            raise UserError(f"{name} {v!r}: must be a finite number")
-        if v is None or isinstance(v, bool):
-            continue
-        if isinstance(v, str) and not v.strip():
-            raise UserError(f"{name} {v!r}: must not be empty")
-        if m.get("choices") and v not in m["choices"]:
-            raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
-        if isinstance(v, (int, float)) and abs(v) > LARGEST:
-            raise UserError(f"{name} {v!r}: implausibly large (|value| <= {LARGEST:g})")
-        if isinstance(v, (int, float)):
-            bounds = [("minimum", ">=", v >= (m.get("minimum") or 0)), ("above", ">", v > (m.get("above") or 0)),
-                      ("maximum", "<=", v <= (m.get("maximum") or 0)), ("below", "<", v < (m.get("below") or 0))]  # fmt: skip
-            for key, rel, ok in bounds:
-                if m.get(key) is not None and not ok:
-                    raise UserError(f"{name} {v!r}: must be {rel} {m[key]:g} ({allowed_range(m)})")
+        for item in v if isinstance(v, tuple) else (v,):
+            check_value(name, item, m)
+
+
+def check_value(name: str, v, m) -> None:
+    """Refuse one value ``v`` of option ``name`` that is not finite, empty, out of the range or not among the choices
+    of the field metadata ``m``; None and booleans pass."""
+    if isinstance(v, float) and not math.isfinite(v):
+        raise UserError(f"{name} {v!r}: must be a finite number")
+    if v is None or isinstance(v, bool):
+        return
+    if isinstance(v, str) and not v.strip():
+        raise UserError(f"{name} {v!r}: must not be empty")
+    if m.get("choices") and v not in m["choices"]:
+        raise UserError(f"{name} {v!r}: allowed {', '.join(map(str, m['choices']))}")
+    if isinstance(v, (int, float)) and abs(v) > LARGEST:
+        raise UserError(f"{name} {v!r}: implausibly large (|value| <= {LARGEST:g})")
+    if isinstance(v, (int, float)):
+        bounds = [("minimum", ">=", v >= (m.get("minimum") or 0)), ("above", ">", v > (m.get("above") or 0)),
+                  ("maximum", "<=", v <= (m.get("maximum") or 0)), ("below", "<", v < (m.get("below") or 0))]  # fmt: skip
+        for key, rel, ok in bounds:
+            if m.get(key) is not None and not ok:
+                raise UserError(f"{name} {v!r}: must be {rel} {m[key]:g} ({allowed_range(m)})")
 
 
 def allowed_range(m) -> str:
@@ -96,6 +104,8 @@ def shown_default(f) -> str | None:
     d = f.default
     if d is None or d == ():
         return "none"
+    if isinstance(d, tuple):
+        return " ".join(map(str, d))
     return f"{d:g}" if isinstance(d, float) else str(d)
 
 

@@ -35,8 +35,9 @@ def add_options(p: argparse.ArgumentParser, cls) -> None:
                     f"{cls.__name__}.{f.name}: a bool option that defaults to True needs a flag that turns it off"
                 )
             kw["action"] = "store_false" if f.default is True else "store_true"
-        elif kind.startswith("tuple"):
-            kw.update(action="append", default=None)
+        elif kind.startswith("tuple"):  # repeatable: tuple[str, ...], tuple[int, ...]
+            item = kind.removeprefix("tuple[").split(",")[0].strip()
+            kw.update(action="append", default=None, type=_TYPES.get(item, str))
         else:
             kw.update(type=_TYPES[kind], default=f.default)
         if m.get("choices"):
@@ -51,5 +52,7 @@ def config_from(cls, args: argparse.Namespace):
     values = {}
     for f in fields(cls):
         v = getattr(args, f.name)
-        values[f.name] = tuple(v or ()) if _base_type(f.type).startswith("tuple") else v
+        if _base_type(f.type).startswith("tuple"):  # not given: the field's default
+            v = f.default if v is None else tuple(v)
+        values[f.name] = v
     return cls(**values)

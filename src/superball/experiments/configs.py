@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, fields
 
 from superball.errors import UserError
-from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings
+from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
 from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
 
 
@@ -483,90 +483,9 @@ class EstimationStudyConfig(QuietOption):
 
 
 @dataclass(frozen=True)
-class MdgpsTrainConfig(QuietOption):
-    """``superball mdgps train``."""
+class MdgpsTrainConfig(TrainConfig, QuietOption):
+    """``superball mdgps train``: :class:`~superball.learning.settings.TrainConfig` and where the run goes."""
 
-    robot: str = robot_opt()
-    obs: str = opt(
-        "limited",
-        "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar angles",
-        choices=("limited", "full"),
-    )
-    conditions: int = opt(6, "local policies in the chain (one per ring face)", minimum=1)
-    steps: int = opt(30, "time steps per local policy at 10 Hz (default: 30 = 3 s)", minimum=1)
-    samples: int = opt(5, "rollouts per local policy and iteration", minimum=1)
-    iterations: int = opt(20, "MDGPS iterations", minimum=1)
-    independent: bool = opt(
-        False, "every local policy starts on the first ring face instead of where the previous one ended"
-    )
-    chains: int = opt(1, "sequential chains of --conditions local policies; chain j starts on ring face j", minimum=1)
-    ring_starts: bool = opt(
-        False, "condition c starts resting on ring face c mod 6 (the thesis's 6 initial states; implies --independent)"
-    )
-    init: str = opt(
-        "stepwise",
-        "initial local policies: the commands of the stepwise controller, of the face-triggered rolling gait (superball rolling; rolling-state: reading the true bottom face, privileged) or of a policy file of another MDGPS run (policy:PATH, e.g. a full-observation policy seeding a limited one; its training steps count in the budget) along the chain, or nominal rest lengths",
-        metavar="{stepwise,rolling,rolling-state,nominal,policy:PATH}",
-    )  # type _init_spec
-    eval_every: int = opt(
-        0,
-        "every K iterations run the global policy for --eval-trials 60 s trials from the ring faces (no safety layer) and keep the best as policy_best.npz; these steps train nothing and are reported apart from the budget (never)",
-        metavar="K",
-        minimum=0,
-    )
-    eval_trials: int = opt(3, "trials per evaluation", minimum=1)
-    safety: str | None = safety_opt(
-        "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP learns the actions after it; about 5 ms of exact check per step"
-    )
-    eval_noise: float = opt(
-        0.1,
-        "input noise of those trials, share of each observation's range (Table 6.1's normal condition)",
-        minimum=0,
-    )
-    pretrain: float = opt(
-        0.0,
-        "before iteration 0, regress the global policy on S seconds of the --init controller run closed loop from each chain's start face (its env steps count) [s] (none)",
-        metavar="S",
-        minimum=0,
-    )
-    init_std: float = opt(0.02, "initial exploration std of the local policies [m]", above=0)
-    anchor: str = opt(
-        "global",
-        "KL anchor of the local steps: global = the linearised global policy (MDGPS), local = the previous local policy (ablation)",
-        choices=("global", "local"),
-    )
-    sample_from: str = opt(
-        "local",
-        "roll out the local policies (off-policy MDGPS) or, once trained, the noisy global policy (on-policy)",
-        choices=("local", "global"),
-    )
-    step_rule: str = opt(
-        "mdgps",
-        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample costs",
-        choices=("mdgps", "local"),
-    )
-    no_clean_anchor: bool = opt(
-        False,
-        "one global network, regressed on the noisy observations and linearised as the local policies' anchor; by default a second network regressed on the clean observations is the anchor, so the input noise blurs the deployed policy once instead of compounding over the iterations",
-    )
-    init_from: str | None = opt(
-        None,
-        "start from another run's last iteration (local policies, priors, chain starts, MLP), e.g. a noise-free run continued with training noise; its env steps count towards the budget",
-        metavar="RUN",
-    )
-    kl_step: float = opt(2.0, "initial KL bound per local policy", above=0)
-    noise: float = opt(
-        0.1,
-        "observation noise during training: std as a share of each observation's range (2 g for limited accelerations, stroke and angle ranges for full)",
-        minimum=0,
-    )
-    dropout: float = opt(0.1, "probability that a reading holds its last value", minimum=0, below=1)
-    prior_tuples: int = opt(
-        1200, "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first", minimum=1
-    )
-    epochs: int = opt(30, "MLP training epochs per iteration", minimum=1)
-    max_env_steps: int = opt(600000, "environment-step budget", minimum=1)
-    seed: int = seed_opt()
     out: str = out_opt("runs/mdgps")
     resume: bool = opt(False, "continue the run in --out from its last iteration")
 

@@ -13,19 +13,14 @@ from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
 from superball.experiments.signals import signals_figure
 from superball.io.runfolder import write_json
-from superball.learning.mdgps.train import TrainConfig, train
+from superball.learning.mdgps.train import train
+from superball.learning.settings import TrainConfig
+from superball.settings import settings_of
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M, TABLE_6_1
 
 
 def cmd_train(args: MdgpsTrainConfig) -> int:
-    cfg = TrainConfig(robot=args.robot, obs_mode=args.obs, conditions=args.conditions, T=args.steps,
-                      samples=args.samples, iterations=args.iterations, sequential=not (args.independent or args.ring_starts),
-                      init=args.init, init_std=args.init_std, kl_step=args.kl_step, noise=args.noise,
-                      dropout=args.dropout, epochs=args.epochs, max_env_steps=args.max_env_steps, seed=args.seed,
-                      anchor=args.anchor, start_faces="ring" if args.ring_starts else "first",
-                      chains=args.chains, sample_from=args.sample_from, step_rule=args.step_rule, clean_anchor=not args.no_clean_anchor, init_from=args.init_from,
-                      prior_tuples=args.prior_tuples, pretrain=args.pretrain, eval_every=args.eval_every,
-                      eval_trials=args.eval_trials, eval_noise=args.eval_noise, safety=args.safety)  # fmt: skip
+    cfg = settings_of(args, TrainConfig)
     out = Path(args.out)
     if (out / "state.json").exists() and not args.resume:
         raise UserError(f"{out} already holds a run (state.json); pass --resume to continue it or choose another --out")
@@ -37,7 +32,7 @@ def cmd_train(args: MdgpsTrainConfig) -> int:
     h = s["history"]
     if h:
         best = max(h, key=lambda r: r["chain_speed_m_per_min"])
-        print(f"MDGPS ({args.obs}): {len(h)} iterations, {s['env_steps']} environment steps "
+        print(f"MDGPS ({args.obs_mode}): {len(h)} iterations, {s['env_steps']} environment steps "
               f"(budget {args.max_env_steps}), {sum(r['wall_s'] for r in h):.0f} s; local-policy chain "
               f"{h[0]['chain_speed_m_per_min']:.1f} -> {h[-1]['chain_speed_m_per_min']:.1f} m/min (best "
               f"{best['chain_speed_m_per_min']:.1f} at iteration {best['iteration']}); policy -> {s['policy']}")  # fmt: skip

@@ -9,8 +9,9 @@ PyTorch, so that the command line can read these classes cheaply.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-from superball.choices import EXPLORATIONS, OBS_MODES, REWARDS, RL_ALGOS, START_ACTIONS, STARTS
+from superball.choices import EXPLORATIONS, MDGPS_INITS, OBS_MODES, REWARDS, RL_ALGOS, START_ACTIONS, STARTS, STEP_RULES
 from superball.errors import UserError
 from superball.settings import Checked, history_actions_opt, opt, robot_opt, safety_opt, seed_opt, terrain_opt
 from superball.specs import parse_randomize
@@ -304,3 +305,154 @@ class CoevoConfig(Checked):
         super().__post_init__()
         if self.replace > self.population // 2:
             raise UserError(f"--replace {self.replace}: allowed 0..population/2 = {self.population // 2}")
+
+
+@dataclass(frozen=True)
+class TrainConfig(Checked):
+    """MDGPS settings (§6.3.3, Alg. 2; SI; actions are rest-length targets [m]); each field is also an option of
+    ``superball mdgps train``.
+
+    Attributes:
+        robot; obs_mode: ``limited`` (12 bar-axis accelerations) or ``full`` (36);
+        conditions: local policies in the chain (6: one per ring face); T: steps per local
+            policy (10 Hz); samples: rollouts per local policy and iteration; iterations.
+        sequential: chain the conditions (each starts where the previous one ended).
+        init: ``stepwise`` (the hand-engineered stepwise controller), ``rolling`` (the face-triggered
+            rolling gait of :mod:`superball.control.rolling`), ``rolling-state`` (the same gait
+            reading the true bottom face from the simulator, with the configurations searched that
+            way: privileged state, as GPS allows its local policies), ``policy:PATH`` (a policy file
+            of another MDGPS run, e.g. a full-observation policy seeding a limited-observation run;
+            its own training steps count towards ``max_env_steps``) or ``nominal``; init_std:
+            initial exploration std [m].
+        kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
+            of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
+            iteration; max_env_steps: budget; seed.
+        prior_tuples: (x, u, x') tuples each condition's GMM dynamics prior keeps, the newest
+            (1200: about 8 iterations of 5 samples x 30 steps; the GMM refit grows with it).
+        chains: sequential chains of ``conditions`` local policies each; chain j starts resting on
+            ring face j mod 6.
+        pretrain: before iteration 0, regress the global policy on this many seconds [s] of the
+            seed controller (``init``) run closed loop from each chain's start face, on the
+            observations it saw (with the training noise and drop-out); 0: no pretraining. Its
+            environment steps count towards ``max_env_steps``.
+        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, see
+            :func:`superball.control.safety.parse_safety`) in the training loop, as in the thesis
+            ("embedded into both training and testing"): every sampled command passes through it (the
+            executed action is what the samples record) and the global policy is regressed on the
+            local controllers' actions after it; the evaluations run behind it too. None: no layer.
+        eval_every / eval_trials / eval_noise: every ``eval_every`` iterations (0: never) run the
+            global policy for ``eval_trials`` 60 s trials from the ring faces in turn with input noise
+            ``eval_noise`` (share of the range; 0.1: Table 6.1's normal condition, the thesis's
+            training conditions; behind ``safety`` when given) and keep the best one as ``policy_best.npz``; these
+            evaluation steps do not train anything and are reported apart from ``max_env_steps``.
+        start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
+            ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
+            "6 initial states").
+        anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
+            policy) or ``local`` (ablation: around the previous local policy, as plain
+            trajectory optimisation; the global policy is still trained on the results).
+        step_rule: how the KL bounds adapt: ``mdgps`` (the MDGPS rule of Montgomery & Levine: one
+            multiplier for all conditions from the linearised global policy's predicted against
+            actual improvement, Laplace estimates, :func:`~.algorithm.mdgps_step_rule`) or ``local``
+            (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`).
+        clean_anchor: keep a second MLP regressed on the clean observations, the one the local
+            policies are anchored to (linearised), while the deployed policy (``policy.npz``) is
+            regressed on the same targets from the noisy, drop-out observations
+            (:func:`~.algorithm.iteration`'s ``deployed``). With one network, regressed on noisy inputs
+            every iteration on targets made from its own outputs, the blur of the input noise
+            compounds; the anchor stops that. Without noise and drop-out there is one network
+            either way.
+        sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
+            noisy global policy once trained, on-policy MDGPS).
+        init_from: another run folder to start from (its local policies, dynamics priors, chain
+            starts and MLP; e.g. a noise-free run continued with training noise). It must have the
+            same robot, observation, chains, conditions, T, start faces and MLP widths; its
+            environment steps count towards ``max_env_steps``.
+    """
+
+    robot: str = robot_opt()
+    obs_mode: str = opt("limited", "global-policy input: limited = 12 bar-axis accelerations, full = motors + bar "
+                        "angles", flag="--obs", choices=OBS_MODES)  # fmt: skip
+    conditions: int = opt(6, "local policies in the chain (one per ring face)", minimum=1)
+    T: int = opt(30, "time steps per local policy at 10 Hz (30 = 3 s)", flag="--steps", minimum=1)
+    samples: int = opt(5, "rollouts per local policy and iteration; the dynamics are fitted per step from them",
+                       minimum=2)  # fmt: skip
+    iterations: int = opt(20, "MDGPS iterations", minimum=1)
+    sequential: bool = opt(True, "every local policy starts on the first ring face instead of where the previous "
+                           "one ended", flag="--independent")  # fmt: skip
+    init: str = opt(
+        "stepwise",
+        "initial local policies: the commands of the stepwise controller, of the face-triggered rolling gait "
+        "(superball rolling; rolling-state: reading the true bottom face, privileged) or of a policy file of another "
+        "MDGPS run (policy:PATH, e.g. a full-observation policy seeding a limited one; its training steps count in "
+        "the budget) along the chain, or nominal rest lengths",
+        metavar="{stepwise,rolling,rolling-state,nominal,policy:PATH}",
+    )
+    init_std: float = opt(0.02, "initial exploration std of the local policies [m]", above=0)
+    kl_step: float = opt(2.0, "initial KL bound per local policy", above=0)
+    noise: float = opt(0.1, "observation noise during training: std as a share of each observation's range (2 g "
+                       "for limited accelerations, stroke and angle ranges for full)", minimum=0)  # fmt: skip
+    dropout: float = opt(0.1, "probability that a reading holds its last value", minimum=0, below=1)
+    hidden: tuple[int, ...] = opt((64, 64, 64), "width of one hidden layer of the MLP policy; repeat for each layer", metavar="WIDTH", minimum=1)  # fmt: skip
+    epochs: int = opt(30, "MLP training epochs per iteration", minimum=1)
+    max_env_steps: int = opt(600_000, "environment-step budget", minimum=1)
+    seed: int = seed_opt()
+    prior_tuples: int = opt(1200, "(x, u, x') tuples kept per condition for the GMM dynamics prior, newest first",
+                            minimum=1)  # fmt: skip
+    anchor: str = opt("global", "KL anchor of the local steps: global = the linearised global policy (MDGPS), local "
+                      "= the previous local policy (ablation)", choices=("global", "local"))  # fmt: skip
+    sample_from: str = opt("local", "roll out the local policies (off-policy MDGPS) or, once trained, the noisy "
+                           "global policy (on-policy)", choices=("local", "global"))  # fmt: skip
+    step_rule: str = opt(
+        "mdgps",
+        "how the KL bounds adapt: mdgps = one multiplier for all local policies from the linearised global policy's "
+        "predicted against actual improvement (Montgomery & Levine); local = each local policy from its own sample "
+        "costs",
+        choices=STEP_RULES,
+    )
+    clean_anchor: bool = opt(
+        True,
+        "one global network, regressed on the noisy observations and linearised as the local policies' anchor; by "
+        "default a second network regressed on the clean observations is the anchor, so the input noise blurs the "
+        "deployed policy once instead of compounding over the iterations",
+        flag="--no-clean-anchor",
+    )
+    init_from: str | None = opt(None, "start from another run's last iteration (local policies, priors, chain starts, "
+                                "MLP), e.g. a noise-free run continued with training noise; its env steps count "
+                                "towards the budget", metavar="RUN")  # fmt: skip
+    start_faces: str = opt("first", "first = chain j starts resting on ring face j; ring = condition c starts on "
+                           "ring face c mod 6 (the thesis's 6 initial states; with --independent)",
+                           choices=("first", "ring"))  # fmt: skip
+    chains: int = opt(1, "sequential chains of --conditions local policies; chain j starts on ring face j", minimum=1)
+    pretrain: float = opt(0.0, "before iteration 0, regress the global policy on S seconds of the --init controller "
+                          "run closed loop from each chain's start face (its env steps count) [s]; 0: none",
+                          metavar="S", minimum=0)  # fmt: skip
+    eval_every: int = opt(0, "every K iterations run the global policy for --eval-trials 60 s trials from the ring "
+                          "faces (behind --safety when given) and keep the best as policy_best.npz; these steps train "
+                          "nothing and are reported apart from the budget; 0: never", metavar="K", minimum=0)  # fmt: skip
+    eval_trials: int = opt(3, "trials per evaluation", minimum=1)
+    eval_noise: float = opt(0.1, "input noise of those trials, share of each observation's range (0.1: Table 6.1's "
+                            "normal condition)", minimum=0, below=1)  # fmt: skip
+    safety: str | None = safety_opt(
+        "train behind the safety layer, as the thesis did: every sampled command passes through it and the MLP "
+        "learns the actions after it; about 5 ms of exact check per step"
+    )
+
+    @property
+    def total(self) -> int:
+        """All local policies: ``chains`` x ``conditions``."""
+        return self.chains * self.conditions
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.start_faces == "ring" and self.sequential:
+            raise UserError("--start-faces ring starts every condition on its own face: add --independent "
+                            "(sequential = False)")  # fmt: skip
+        if self.init.startswith("policy:"):
+            if not Path(self.init[len("policy:") :]).is_file():
+                raise UserError(f"--init {self.init!r}: no such policy file (a policy.npz of superball mdgps train)")
+        elif self.init not in MDGPS_INITS:
+            raise UserError(f"--init {self.init!r}: allowed {', '.join(map(repr, MDGPS_INITS))}, 'policy:PATH'")
+        if self.pretrain and self.init == "nominal":
+            raise UserError(f"--pretrain {self.pretrain:g} s needs a seed controller (--init 'stepwise', 'rolling', "
+                            "'rolling-state' or 'policy:PATH')")  # fmt: skip

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.choices import STEP_RULES
 from superball.errors import UserError
 from superball.learning.mdgps.dynamics import GMMPrior, fit_dynamics
 from superball.learning.mdgps.global_policy import MLPPolicy
@@ -197,9 +198,6 @@ def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> fl
         cs.epsilon = float(np.clip(cs.epsilon * np.clip(mult, 0.1, 10.0), *eps_range))
     cs.last_cost = float(new_cost)
     return cs.epsilon
-
-
-STEP_RULES = ("mdgps", "local")
 
 
 def mdgps_step_rule(states: dict, anchor_costs: dict, eps_range=(1e-3, 1e3)) -> float | None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -36,146 +36,12 @@ from superball.control.registry import make_controller
 from superball.control.safety import load_database, safe_wrapper
 from superball.errors import UserError
 from superball.io.runfolder import atomic_write, write_json
-from superball.learning.mdgps.algorithm import STEP_RULES, ConditionState, iteration
+from superball.learning.mdgps.algorithm import ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
 from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
+from superball.learning.settings import TrainConfig
 from superball.parallel import ProcessCache
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """MDGPS settings (SI; actions are rest-length targets [m]).
-
-    Attributes:
-        robot; obs_mode: ``limited`` (12 bar-axis accelerations) or ``full`` (36);
-        conditions: local policies in the chain (6: one per ring face); T: steps per local
-            policy (10 Hz); samples: rollouts per local policy and iteration; iterations.
-        sequential: chain the conditions (each starts where the previous one ended).
-        init: ``stepwise`` (the hand-engineered stepwise controller), ``rolling`` (the face-triggered
-            rolling gait of :mod:`superball.control.rolling`), ``rolling-state`` (the same gait
-            reading the true bottom face from the simulator, with the configurations searched that
-            way: privileged state, as GPS allows its local policies), ``policy:PATH`` (a policy file
-            of another MDGPS run, e.g. a full-observation policy seeding a limited-observation run;
-            its own training steps count towards ``max_env_steps``) or ``nominal``; init_std:
-            initial exploration std [m].
-        kl_step: initial KL bound per condition; noise / dropout: observation training noise (share
-            of the range) and drop-out probability; hidden: MLP widths; epochs: MLP epochs per
-            iteration; max_env_steps: budget; seed.
-        prior_tuples: (x, u, x') tuples each condition's GMM dynamics prior keeps, the newest
-            (1200: about 8 iterations of 5 samples x 30 steps; the GMM refit grows with it).
-        chains: sequential chains of ``conditions`` local policies each; chain j starts resting on
-            ring face j mod 6.
-        pretrain: before iteration 0, regress the global policy on this many seconds [s] of the
-            seed controller (``init``) run closed loop from each chain's start face, on the
-            observations it saw (with the training noise and drop-out); 0: no pretraining. Its
-            environment steps count towards ``max_env_steps``.
-        safety: a safety-layer spec (``DIR`` or ``ray:DIR``, see
-            :func:`superball.control.safety.parse_safety`) in the training loop, as in the thesis
-            ("embedded into both training and testing"): every sampled command passes through it (the
-            executed action is what the samples record) and the global policy is regressed on the
-            local controllers' actions after it; the evaluations run behind it too. None: no layer.
-        eval_every / eval_trials / eval_noise: every ``eval_every`` iterations (0: never) run the
-            global policy for ``eval_trials`` 60 s trials from the ring faces in turn with input noise
-            ``eval_noise`` (share of the range; 0.1: Table 6.1's normal condition, the thesis's
-            training conditions; behind ``safety`` when given) and keep the best one as ``policy_best.npz``; these
-            evaluation steps do not train anything and are reported apart from ``max_env_steps``.
-        start_faces: ``first`` (chain j starts on ring face j) or ``ring`` (with
-            ``sequential=False``: condition c rests on ring face c mod 6 at its start, the thesis's
-            "6 initial states").
-        anchor: ``global`` (MDGPS: each local step is KL-bounded around the linearised global
-            policy) or ``local`` (ablation: around the previous local policy, as plain
-            trajectory optimisation; the global policy is still trained on the results).
-        step_rule: how the KL bounds adapt: ``mdgps`` (the MDGPS rule of Montgomery & Levine: one
-            multiplier for all conditions from the linearised global policy's predicted against
-            actual improvement, Laplace estimates, :func:`~.algorithm.mdgps_step_rule`) or ``local``
-            (each condition from its own local policy's sample costs, :func:`~.algorithm.adapt_step`).
-        clean_anchor: keep a second MLP regressed on the clean observations, the one the local
-            policies are anchored to (linearised), while the deployed policy (``policy.npz``) is
-            regressed on the same targets from the noisy, drop-out observations
-            (:func:`~.algorithm.iteration`'s ``deployed``). With one network, regressed on noisy inputs
-            every iteration on targets made from its own outputs, the blur of the input noise
-            compounds; the anchor stops that. Without noise and drop-out there is one network
-            either way.
-        sample_from: ``local`` (roll out the local policies, off-policy MDGPS) or ``global`` (the
-            noisy global policy once trained, on-policy MDGPS).
-        init_from: another run folder to start from (its local policies, dynamics priors, chain
-            starts and MLP; e.g. a noise-free run continued with training noise). It must have the
-            same robot, observation, chains, conditions, T, start faces and MLP widths; its
-            environment steps count towards ``max_env_steps``.
-    """
-
-    robot: str = "superball-v1"
-    obs_mode: str = "limited"
-    conditions: int = 6
-    T: int = 30
-    samples: int = 5
-    iterations: int = 20
-    sequential: bool = True
-    init: str = "stepwise"
-    init_std: float = 0.02
-    kl_step: float = 2.0
-    noise: float = 0.1
-    dropout: float = 0.1
-    hidden: tuple[int, ...] = (64, 64, 64)
-    epochs: int = 30
-    max_env_steps: int = 600_000
-    seed: int = 0
-    prior_tuples: int = 1200
-    anchor: str = "global"
-    sample_from: str = "local"
-    step_rule: str = "mdgps"
-    clean_anchor: bool = True
-    init_from: str | None = None
-    start_faces: str = "first"
-    chains: int = 1
-    pretrain: float = 0.0
-    eval_every: int = 0
-    eval_trials: int = 3
-    eval_noise: float = 0.1
-    safety: str | None = None
-
-    @property
-    def total(self) -> int:
-        """All local policies: ``chains`` x ``conditions``."""
-        return self.chains * self.conditions
-
-    def __post_init__(self):
-        if self.start_faces not in ("first", "ring"):
-            raise UserError(f"start_faces = {self.start_faces!r}: allowed 'first', 'ring'")
-        if self.start_faces == "ring" and self.sequential:
-            raise UserError(
-                "start_faces = 'ring' starts every condition on its own face: use it with sequential = False"
-            )
-        if self.anchor not in ("global", "local"):
-            raise UserError(f"anchor = {self.anchor!r}: allowed 'global' (MDGPS), 'local' (ablation)")
-        if self.step_rule not in STEP_RULES:
-            raise UserError(f"step_rule = {self.step_rule!r}: allowed {', '.join(map(repr, STEP_RULES))}")
-        if self.sample_from not in ("local", "global"):
-            raise UserError(f"sample_from = {self.sample_from!r}: allowed 'local', 'global'")
-        if self.init.startswith("policy:"):
-            if not Path(self.init[len("policy:") :]).is_file():
-                raise UserError(f"init = {self.init!r}: no such policy file (a policy.npz of superball mdgps train)")
-        elif self.init not in ("stepwise", "rolling", "rolling-state", "nominal"):
-            raise UserError(f"init = {self.init!r}: allowed 'stepwise', 'rolling', 'rolling-state', 'nominal', "
-                             "'policy:PATH'")  # fmt: skip
-        if self.safety is not None:
-            load_database(self.safety)  # a clear error now: not a database folder
-        if not 0.0 <= self.eval_noise < 1.0:
-            raise UserError(f"eval_noise = {self.eval_noise}: must be in [0, 1) (a share of the observation range)")
-        if self.eval_every < 0:
-            raise UserError(f"eval_every = {self.eval_every}: must be >= 0 (0: no evaluation)")
-        for name in ("conditions", "T", "samples", "iterations", "epochs", "chains", "prior_tuples", "eval_trials"):
-            if int(getattr(self, name)) < 1:
-                raise UserError(f"{name} = {getattr(self, name)}: must be >= 1")
-        if self.samples < 2:
-            raise UserError(f"samples = {self.samples}: MDGPS fits dynamics per step from the samples; need >= 2")
-        if not self.init_std > 0:
-            raise UserError(f"init_std = {self.init_std} m: must be > 0")
-        if not (0 <= self.pretrain < float("inf")) or (self.pretrain and self.init == "nominal"):
-            raise UserError(f"pretrain = {self.pretrain} s: must be >= 0, and needs a seed controller "
-                             "(init 'stepwise', 'rolling', 'rolling-state' or 'policy:PATH')")  # fmt: skip
-
 
 _SEEDS = ProcessCache("MDGPS seed controllers")
 
@@ -383,6 +249,8 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
 # ---- the loop -------------------------------------------------------------------------------------------
 def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
     """Run (or continue) MDGPS; returns the summary (also in ``out``/summary.json)."""
+    if cfg.safety is not None:
+        load_database(cfg.safety)  # a clear error before anything is written: not a database folder
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = SuperballMDGPSEnv(cfg.robot, cfg.obs_mode, T=cfg.T, noise=cfg.noise, dropout=cfg.dropout)
