@@ -136,7 +136,7 @@ def test_one_mdgps_iteration_lowers_the_cost_and_the_global_policy_follows():
 
     env, rng, states, glob = _point_mass_problem(seed=0, epsilon=5.0, epochs=200)
     phases: dict = {}
-    first = iteration(env, states, glob, 10, rng, timings=phases)
+    first = iteration(env, states, glob, 10, rng, timings=phases).costs
     assert set(phases) == {"collect", "linearize", "dynamics", "local", "global"} and min(phases.values()) >= 0
     after = {c: collect(env, c, states[c].policy, 10, rng).mean_cost for c in env.conditions}
     for c in env.conditions:
@@ -188,8 +188,9 @@ def test_mdgps_iterations_keep_improving_under_the_step_rule():
     env, rng, states, glob = _point_mass_problem(seed=1, epsilon=2.0, epochs=100)
     costs, mults = [], []
     for _ in range(4):
-        costs.append(np.mean(list(iteration(env, states, glob, 8, rng).values())))
-        mults.append(glob.last_step_mult)
+        result = iteration(env, states, glob, 8, rng)
+        costs.append(np.mean(list(result.costs.values())))
+        mults.append(result.step_mult)
         assert states[0].epsilon == states[1].epsilon  # one step size for all conditions
     assert mults[0] is None and all(0.1 <= m <= 5.0 for m in mults[1:]) and states[0].epsilon > 2.0
     assert costs[-1] < costs[1] < costs[0]
@@ -223,8 +224,8 @@ def test_a_clean_anchor_keeps_the_input_noise_from_compounding():
     _, rng, states, anchor = _point_mass_problem(seed=2, epsilon=5.0, epochs=100)
     deployed = MLPPolicy(4, 2, hidden=(32, 32), epochs=100, sigma=np.full(2, 0.1))
     for _ in range(2):
-        iteration(env, states, anchor, 8, rng, deployed=deployed)
-    assert anchor.anchor_loss > 0 and deployed.stats and anchor.stats
+        result = iteration(env, states, anchor, 8, rng, deployed=deployed)
+    assert result.anchor_loss > 0 and deployed.stats and anchor.stats
     # both learned from the same targets: on the clean states the anchor reproduces them, the noisy-input copy
     # less well, and the deployed copy is the one that rolls out on-policy (its noisy inputs)
     s = collect(env, 0, states[0].policy, 8, rng)
@@ -477,7 +478,7 @@ def test_training_behind_the_safety_layer_records_and_learns_safe_actions(tmp_pa
         train(TrainConfig(safety=str(tmp_path)), tmp_path / "run")
     assert not (tmp_path / "run").exists()
     env = SuperballMDGPSEnv(T=4, noise=0.0, dropout=0.0)
-    env.safety = safe_wrapper(None, v1, f"ray:{tmp_path / 'db'}")
+    env.set_safety(safe_wrapper(None, v1, f"ray:{tmp_path / 'db'}"))
     model = SafetyModel(v1)
     # local policy commanding deep retractions: unsafe, replaced
     pol = LinearGaussianPolicy(np.zeros((4, 12, env.dx)), np.repeat((model.nominal - 0.35)[None], 4, 0),

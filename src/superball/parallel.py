@@ -69,7 +69,7 @@ class Checkpoint:
             os.fsync(f.fileno())
 
 
-def _call(fn, key, args):
+def _call(fn, key, args) -> tuple[str, object, tuple[str, str] | None]:
     try:
         return key, fn(*args), None
     except Exception as e:  # a failing task is reported, not fatal

@@ -60,7 +60,7 @@ def number(kind: type = float, *, minimum: float | None = None, above: float | N
     return convert
 
 
-_KINDS = {float: "a number", int: "an integer", str: "text"}
+_KINDS: dict[object, str] = {float: "a number", int: "an integer", str: "text"}
 
 
 def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[[str], object]],

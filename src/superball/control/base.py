@@ -116,7 +116,8 @@ def check_controller(controller, robot: Tensegrity, state: SimState, *, steps: i
 
     def episode(seed: int) -> list[np.ndarray]:
         assert controller.reset(seed) is None, "reset(seed) must return None"
-        out, returned = [], []
+        out: list[np.ndarray] = []
+        returned: list[np.ndarray] = []
         for k in range(steps):
             u = controller(k * dt, state)
             assert not any(u is r for r in returned), (

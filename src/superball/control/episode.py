@@ -70,10 +70,10 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
                 faces.append(state.bottom_face)
     except SimulationUnstable as e:
         error = str(e)
-    path = np.array(path)
-    dist = float(np.linalg.norm(path[-1, :2] - path[0, :2]))
-    t = (len(path) - 1) * sim.control_dt
-    return EpisodeResult(dist, dist / t * 60 if t else 0.0, path, peak, faces, error, t, sim.limits.as_dict())
+    coms = np.array(path)
+    dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
+    t = (len(coms) - 1) * sim.control_dt
+    return EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, peak, faces, error, t, sim.limits.as_dict())
 
 
 def ring_starts(sim: Simulator, trials: int, seed: int = 0) -> list[dict]:

@@ -40,7 +40,7 @@ def equilateral_clusters(robot: Tensegrity) -> tuple[tuple[int, ...], ...]:
         if f.kind != EQUILATERAL:
             continue
         a, b, c = f.nodes
-        sides = [pairs[tuple(sorted(e))] for e in ((a, b), (b, c), (a, c))]
+        sides = [pairs[(min(e), max(e))] for e in ((a, b), (b, c), (a, c))]
         missing = [robot.cables[s].name for s in sides if s not in motor_of]
         if missing:
             raise UserError(
@@ -54,8 +54,8 @@ def equilateral_clusters(robot: Tensegrity) -> tuple[tuple[int, ...], ...]:
 def length_bounds(robot: Tensegrity) -> tuple[np.ndarray, np.ndarray]:
     """Allowed rest lengths [m] of each motor: L0 (1 +- 0.5) within the motor's stroke, (2, n_motors)."""
     nominal = nominal_rest(robot)
-    stroke = np.array([c.motor.stroke for c in robot.motors])
-    ext = np.array([c.motor.extension for c in robot.motors])
+    stroke = np.array([c.drive.stroke for c in robot.motors])
+    ext = np.array([c.drive.extension for c in robot.motors])
     lo = np.maximum(nominal * (1 - LENGTH_RANGE), nominal - stroke)
     hi = np.minimum(nominal * (1 + LENGTH_RANGE), nominal + ext)
     return lo, hi
@@ -93,7 +93,7 @@ class SineClusters(Stateless):
         clusters = clusters or equilateral_clusters(robot)
         nominal = tuple(float(robot.cable_rest_length(c)) for c in robot.motors)
         p = np.asarray(x, float).reshape(len(clusters), 4)
-        return cls(nominal, tuple(clusters), tuple(tuple(map(float, r)) for r in p))
+        return cls(nominal, tuple(clusters), tuple((float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in p))
 
     @classmethod
     def unit_to_physical(cls, u: np.ndarray) -> np.ndarray:
@@ -120,7 +120,7 @@ class SineClusters(Stateless):
         return self.at(np.arange(n_steps) * control_dt)
 
     def __call__(self, t: float, state=None) -> np.ndarray:
-        return self.at([t])[0]
+        return self.at(np.array([t]))[0]
 
 
 @dataclass(frozen=True)
@@ -161,7 +161,7 @@ class StepSignals(Stateless):
         return v[:, j].T
 
     def __call__(self, t: float, state=None) -> np.ndarray:
-        return np.asarray(self.values, float)[:, int(self.index(t + 1e-9))]
+        return np.asarray(self.values, float)[:, int(self.index(np.asarray(t + 1e-9)))]
 
 
 POLICY_KINDS = {"sine_clusters": SineClusters, "step_signals": StepSignals}
@@ -201,13 +201,14 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
     if kind not in POLICY_KINDS:
         raise UserError(f"policy file {path}: field 'kind' = {kind!r}: allowed {sorted(POLICY_KINDS)}")
     try:
+        pol: SineClusters | StepSignals
         if kind == "sine_clusters":
             pol = SineClusters(tuple(d["nominal"]), tuple(tuple(c) for c in d["clusters"]),
                                tuple(tuple(p) for p in d["params"]))  # fmt: skip
             n = len(pol.nominal)
         else:
-            pol = StepSignals(tuple(tuple(v) for v in d["values"]), float(d["period"]))
-            n = len(pol.values)
+            steps = StepSignals(tuple(tuple(v) for v in d["values"]), float(d["period"]))
+            pol, n = steps, len(steps.values)
     except KeyError as e:
         raise UserError(f"policy file {path}: missing field {e.args[0]!r} for kind {kind!r}") from None
     except (TypeError, ValueError) as e:

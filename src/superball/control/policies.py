@@ -96,8 +96,8 @@ class PolicyController:
         self.bounds = observation_bounds(self.robot, self.obs_mode)
         self.range = observation_range(self.robot, self.obs_mode)
         nominal = nominal_rest(self.robot)
-        self.lo = nominal - np.array([c.motor.stroke for c in self.robot.motors])
-        self.hi = nominal + np.array([c.motor.extension for c in self.robot.motors])
+        self.lo = nominal - np.array([c.drive.stroke for c in self.robot.motors])
+        self.hi = nominal + np.array([c.drive.extension for c in self.robot.motors])
         self.corrupt = ObservationNoise(self.noise, self.dropout, self.range, self.seed)
 
     def reset(self, seed: int | None = None) -> None:

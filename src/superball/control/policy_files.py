@@ -10,6 +10,7 @@ import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Self
 
 import numpy as np
 
@@ -65,17 +66,17 @@ class MLP:
         """Weights, normalisation and exploration noise as ``.npz`` (no pickle); ``info`` = metadata
         such as the robot and observation mode (read back as ``.info``)."""
         path = Path(path)
-        arrays = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
+        arrays: dict[str, Any] = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
         arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
         arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
         meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
                 "info": info if info is not None else self.info}  # fmt: skip
         with path.open("wb") as f:
-            np.savez(f, sigma=self.sigma, meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(f, sigma=np.asarray(self.sigma), meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> MLP:
+    def load(cls, path: str | Path) -> Self:
         """The policy saved at ``path``; a clear error for a missing, truncated or foreign file."""
         try:
             with np.load(path, allow_pickle=False) as z:

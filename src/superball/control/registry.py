@@ -117,7 +117,7 @@ def make_controller(spec: str, robot: Tensegrity) -> Controller:
             raise UserError(f"controller {name} needs a file: {name}:PATH ({entry.summary})")
         return entry.build(robot, args)
     kwargs = parse_options("controller", spec, args, entry.options)
-    strokes = [c.motor.stroke + c.motor.extension for c in robot.motors]
+    strokes = [c.drive.stroke + c.drive.extension for c in robot.motors]
     for key in ("amount", "amplitude"):
         if key in kwargs and strokes and kwargs[key] > max(strokes):
             raise UserError(f"controller {spec!r}: {key} = {kwargs[key]:g} m is more than the motors' stroke "

@@ -77,7 +77,7 @@ class RollingController:
         if seed is not None:
             self.seed = seed
         self._rng = np.random.default_rng(self.seed)
-        self._face = None
+        self._face: int | None = None
         self.log = []
 
     def __call__(self, t: float, state) -> np.ndarray:

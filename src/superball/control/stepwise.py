@@ -58,16 +58,16 @@ def steering_sides(sim: Simulator, face: int, heading=(1.0, 0.0)) -> dict[str, i
     h = h / np.linalg.norm(h)
     rot = sim.face_rotation(face, sim.heading_yaw(face))
     p = (sim.robot.node_positions - sim.robot.node_positions.mean(axis=0)) @ rot.T
-    side = {}
+    side: dict[int, float] = {}
     for f in flank_motors(sim.robot):
         c = p[list(sim.faces[f].nodes)].mean(axis=0)[:2]
         side[f] = float(h[0] * c[1] - h[1] * c[0])  # > 0: left of the heading
-    return {"left": max(side, key=side.get), "right": min(side, key=side.get)}
+    return {"left": max(side, key=lambda f: side[f]), "right": min(side, key=lambda f: side[f])}
 
 
 def check_configs(robot: Tensegrity, configs: dict) -> None:
     """Raise ValueError unless every face configuration is ``n_motors`` retractions in [0, stroke] [m]."""
-    stroke = np.array([c.motor.stroke for c in robot.motors])
+    stroke = np.array([c.drive.stroke for c in robot.motors])
     for f, u in configs.items():
         u = np.asarray(u, float)
         if u.shape != stroke.shape or not np.all(np.isfinite(u)) or np.any(u < -1e-12) or np.any(u > stroke + 1e-9):

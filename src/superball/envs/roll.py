@@ -106,6 +106,8 @@ class SuperballRollEnv(gym.Env):
             the distance from the episode's start; :func:`progress`).
     """
 
+    observation_space: spaces.Box
+    action_space: spaces.Box
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, robot: str | Tensegrity = "superball-v1", terrain: Terrain | str | None = None, obs_mode: str = "full",
@@ -135,7 +137,7 @@ class SuperballRollEnv(gym.Env):
         if input_noise or dropout:
             self.noise = ObservationNoise(input_noise, dropout, observation_range(self.sim.robot, obs_mode))
         motors = self.sim.robot.motors
-        self._safe = np.array([c.motor.safe_tension for c in motors]) if motors else np.zeros(0)
+        self._safe = np.array([c.drive.safe_tension for c in motors]) if motors else np.zeros(0)
         self._renderer = None
 
     @property

@@ -13,6 +13,7 @@ reset seed), so the rest of the episode's random draws stay those of a single en
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -136,7 +137,7 @@ class SuperballRollVecEnv(VectorEnv):
     # ---- the sub-environments ----------------------------------------------------------
     def _parts(self, p: SimParams) -> tuple[Tensegrity, Terrain, World, Variant]:
         robot = self.robot if p.stiffness_scale == 1.0 else self.robot.scaled_stiffness(p.stiffness_scale)
-        terrain = self.terrain if p.terrain_seed is None else replace(self.terrain, seed=p.terrain_seed)
+        terrain = self.terrain if p.terrain_seed is None else replace(self.terrain, seed=p.terrain_seed)  # type: ignore[arg-type]  # a seeded (rocky) terrain, checked at construction
         world = self.world
         if p.cap_friction is not None:
             world = replace(world, cap_friction=p.cap_friction)
@@ -162,7 +163,8 @@ class SuperballRollVecEnv(VectorEnv):
                     dropout=self.noises[0].dropout if self.noises else 0.0)  # fmt: skip
 
     def _draw_params(self, i: int) -> None:
-        rng, p = self._param_rngs[i], {}
+        rng = self._param_rngs[i]
+        p: dict[str, Any] = {}  # SimParams field -> its drawn value
         for name, (lo, hi) in self.randomize.items():
             p[name] = int(rng.integers(int(lo), int(hi) + 1)) if name == "terrain_seed" else float(rng.uniform(lo, hi))
         self.params[i] = SimParams(**p)
@@ -200,9 +202,13 @@ class SuperballRollVecEnv(VectorEnv):
 
     # ---- Gymnasium's vector API ----------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        seeds = [None] * self.num_envs if seed is None else seed
-        if isinstance(seeds, (int, np.integer)):
-            seeds = [int(seeds) + i for i in range(self.num_envs)]
+        seeds: list[int | None]
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise UserError(f"reset(seed=...): {len(seeds)} seeds for {self.num_envs} sub-environments")
         options = dict(options or {})

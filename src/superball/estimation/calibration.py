@@ -153,7 +153,8 @@ def rigid_fit(anchors: np.ndarray, ranges: np.ndarray, body: np.ndarray, starts:
     body = body - body.mean(axis=0)
     rng = np.random.default_rng(seed)
     centre0 = np.broadcast_to(anchors.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + [0.0, 0.0, 0.7], (T, 3))
-    best_x, best_cost = None, np.full(T, np.inf)
+    best_x: np.ndarray | None = None
+    best_cost = np.full(T, np.inf)
     for _start in range(starts):
         R = Rotation.random(T, random_state=rng.integers(2**31)).as_matrix()
         c = np.array(centre0, float)
@@ -182,6 +183,7 @@ def rigid_fit(anchors: np.ndarray, ranges: np.ndarray, body: np.ndarray, starts:
         better = cost < best_cost
         best_cost[better] = cost[better]
         best_x = X if best_x is None else np.where(better[:, None, None], X, best_x)
+    assert best_x is not None  # at least one iteration ran
     return best_x
 
 

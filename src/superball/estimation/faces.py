@@ -60,7 +60,7 @@ def collect(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, terrai
     """
     sim = Simulator(robot, terrain or Flat())
     rng = np.random.default_rng(seed)
-    stroke = np.array([c.motor.stroke for c in sim.robot.motors])
+    stroke = np.array([c.drive.stroke for c in sim.robot.motors])
     X, y = [], []
     total = samples_per_face * len(sim.faces)
     with tqdm(total=total, desc="face data", unit="pose", disable=not progress) as bar:

@@ -103,7 +103,7 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
         "schema": CAL_SCHEMA, "log": str(log.path), "anchors": cal.anchors.tolist(),
         "anchor_offsets": cal.offsets.tolist(), "robot_offsets": both.tolist(),
         "residual_rms_m": cal.residual_rms, "robust_residual_m": cal.robust_sigma,
-        "anchor_std_m": cal.anchor_std.tolist(), "trustworthy": cal.trustworthy, "samples": int(len(m)), "used_ranges": int(cal.used),
+        "anchor_std_m": None if cal.anchor_std is None else cal.anchor_std.tolist(), "trustworthy": cal.trustworthy, "samples": int(len(m)), "used_ranges": int(cal.used),
         "iterations": int(cal.nfev), "warnings": list(cal.warnings), "measured_anchors": sorted(measured), "offset_model": offsets,
         "wall_s": wall,
     }  # fmt: skip

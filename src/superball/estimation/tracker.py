@@ -177,7 +177,7 @@ class Tracker:
         n = self.n
         return np.diag(np.concatenate([np.full(3 * n, self.s.q_pos**2 * dt), np.full(3 * n, self.s.q_vel**2 * dt)]))
 
-    def measurement(self, ranges: list, axes: np.ndarray | None):
+    def measurement(self, ranges: np.ndarray, axes: np.ndarray | None):
         """(z, h, R) for this step's ranges [[t, reporter, other, m], ...] and strut axes (n_rods, 3)."""
         n, s = self.n, self.s
         r = np.asarray(ranges, float).reshape(-1, 4)
@@ -191,8 +191,8 @@ class Tracker:
         z = np.concatenate([m[is_anchor] - self.offset_a[ja, ia], m[~is_anchor] - self.offset_r[jr, ir]])
         Rv = np.full(len(z), s.sigma_range**2)
         use_axes = axes is not None and s.use_imu
-        ok_axes = np.isfinite(axes).all(1) if use_axes else np.zeros(0, bool)
-        if use_axes:
+        ok_axes = np.isfinite(axes).all(1) if axes is not None and use_axes else np.zeros(0, bool)
+        if axes is not None and use_axes:
             z = np.concatenate([z, axes[ok_axes].ravel()])
             Rv = np.concatenate([Rv, np.full(3 * int(ok_axes.sum()), s.sigma_axis**2)])
         A, bars = self.A[ia], self.bars[ok_axes] if use_axes else None
@@ -236,7 +236,8 @@ class Tracker:
         x0, P0 = self.initial_state(first)
         self.ukf = ukf = UKF(x0, P0, self._q(0.1), s.ukf)
         t_prev = float(msgs[0]["time"])
-        out = {k: [] for k in ("time", "node_pos", "node_vel", "position_std", "bottom_face", "used", "gated")}
+        out: dict[str, list] = {k: [] for k in ("time", "node_pos", "node_vel", "position_std", "bottom_face", "used",
+                                                "gated")}  # fmt: skip
         wall, window, reinits = [], [], []
         for msg in tqdm(msgs, desc="UKF", unit="update", disable=not progress, mininterval=0.5):
             t = float(msg["time"])
@@ -256,7 +257,7 @@ class Tracker:
                     ukf.predict(lambda X, dt=dt, rest=rest: self.model.propagate(X, rest, dt), self._q(dt))
                     t_prev = tg
                 axes = None
-                if last and quats is not None:
+                if last and quats is not None and imu_t is not None:
                     q = quats[min(int(np.searchsorted(imu_t, t)), len(imu_t) - 1)]
                     axes = bar_axes(q, self.bars)
                 z, h, Rv, n_anchor = self.measurement(g, axes)

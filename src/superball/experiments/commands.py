@@ -86,15 +86,15 @@ def export_mjcf(args: ExportMjcfConfig) -> int:
 def sim(args: SimConfig) -> int:
     """``superball sim``: a run folder; exit 3 when the simulation became unstable, 130 on Ctrl-C."""
     robot, terrain, world, variant = _build(args)
-    face = args.face
-    if face not in (None, "random"):
-        if not face.lstrip("-").isdigit():
-            raise UserError(f"--face {face!r}: give a face index (an integer) or 'random'")
-        face = int(face)
-    yaw = args.yaw
-    if yaw != "random":
+    face: int | str | None = args.face
+    if args.face not in (None, "random"):
+        if not args.face.lstrip("-").isdigit():
+            raise UserError(f"--face {args.face!r}: give a face index (an integer) or 'random'")
+        face = int(args.face)
+    yaw: float | str = args.yaw
+    if args.yaw != "random":
         try:
-            yaw = math.radians(math.fmod(float(yaw), 360.0))
+            yaw = math.radians(math.fmod(float(args.yaw), 360.0))
         except ValueError:
             raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
         if not math.isfinite(yaw):

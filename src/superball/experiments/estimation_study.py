@@ -180,7 +180,7 @@ def run_study(out: Path, seed: int = 0, calibration_duration: float = 200.0, loc
     save_calibration(cal, out / "calibration.json")
     calib = load_calibration(out / "calibration.json", robot.n_nodes, int(cal_log.setup["n_anchors"]))
     summary = {"calibration": {k: v for k, v in cal.items() if k not in ("anchors", "anchor_offsets", "robot_offsets")}}
-    results = {}
+    results: dict = {}
     for run in ("local", "global"):
         log = read_sensor_log(paths[run])
         ests, results[run] = {}, {}

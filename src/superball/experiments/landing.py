@@ -94,7 +94,7 @@ def cmd_xval(args: LandingXvalConfig) -> int:
     stop = f"{r.el_stop_time * 1e3:.1f} ms" if r.el_stop_time is not None else "not reached"
     print(f"E-L vs MuJoCo, {robot.name}, {args.speed:g} m/s impact on an equilateral face "
           f"(compared 0-{r.t_window * 1e3:.1f} ms; the E-L payload stops at {stop})")  # fmt: skip
-    if r.payload_contact:
+    if r.payload_contact and r.payload_contact_time is not None:
         print(f"  MuJoCo payload hits {r.payload_contact} at {r.payload_contact_time * 1e3:.1f} ms: the window stops "
               "there (the E-L model has no collisions)")  # fmt: skip
     print(f"  position error  {e['position'] * 100:6.3f} % of diameter ({r.diameter:.2f} m)   target <= "
@@ -243,9 +243,9 @@ def cmd_rods(args: LandingRodsConfig) -> int:
             out / "rods.png")  # fmt: skip
     print(f"rod-length sweep at {args.speed:g} m/s, orientation {args.orientation}:")
     print("  rod [m]   peak G   G before collision   peak cable [kN]   payload collision")
-    for r in rows:
-        print(f"  {r['rod_length']:7.2f}  {r['peak_g']:7.1f}  {r['peak_g_before_contact']:14.1f}  "
-              f"{r['peak_tension'] / 1e3:16.2f}      {r['payload_contact'] or '-'}")  # fmt: skip
+    for row in rows:
+        print(f"  {row['rod_length']:7.2f}  {row['peak_g']:7.1f}  {row['peak_g_before_contact']:14.1f}  "
+              f"{row['peak_tension'] / 1e3:16.2f}      {row['payload_contact'] or '-'}")  # fmt: skip
     print(f"  at 1.5 m: {at['peak_g']:.1f} G ({at['payload_contact'] or 'no collision'}); thesis {G_AT_1P5_M_RODS} G")
     print(f"  files in {out}/: summary.json, results.csv, results.json, rods.png")
     return 0

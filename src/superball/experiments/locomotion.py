@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -176,7 +177,7 @@ def cmd_rolling(args: RollingConfig) -> int:
     runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
                            reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
     speeds = [0.0 if r.error else r.speed_m_per_min for r in runs]
-    s = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
+    s: dict[str, Any] = {"robot": robot.name, "detect": args.detect, "duration_s": args.duration, "start_faces": list(map(int, ring)),
          "speed_m_per_min": speeds, "mean_m_per_min": float(np.mean(speeds)), "std_m_per_min": float(np.std(speeds)),
          "peak_tension_N": max(r.peak_tension for r in runs), "unstable": [r.error for r in runs if r.error],
          "thesis_stepwise_m_per_min": STEPWISE_M, "thesis_mdgps_limited_m_per_min": MDGPS_LIMITED_M,
@@ -233,7 +234,8 @@ def cmd_steer(args: SteerConfig) -> int:
     left, right = sides["left"], sides["right"]
     runs = {"straight": straight, "left": run_controller(sim, mk(left, args.squeeze), args.duration),
             "right": run_controller(sim, mk(right, args.squeeze), args.duration)}  # fmt: skip
-    s = {"robot": robot.name, "squeeze_m": args.squeeze, "left_flank_face": left, "right_flank_face": right}
+    s: dict[str, Any] = {"robot": robot.name, "squeeze_m": args.squeeze, "left_flank_face": left,
+                         "right_flank_face": right}  # fmt: skip
     for k, r in runs.items():
         dpsi, per_m = heading_change(r.path)
         end = (r.path[-1] - r.path[0])[:2]

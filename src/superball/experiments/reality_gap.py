@@ -25,7 +25,7 @@ import numpy as np
 
 from superball.choices import GAP_CONTROLLERS
 from superball.control.base import Controller, as_controller
-from superball.control.episode import run_controller
+from superball.control.episode import EpisodeResult, run_controller
 from superball.control.policies import OpenLoop, load_policy_controller
 from superball.control.safety import index_tag
 from superball.errors import UserError
@@ -130,7 +130,7 @@ def run_gap_trial(spec: GapTrial) -> dict:
     return _result(r, link)
 
 
-def _result(r: dict, link: Link | None) -> dict:
+def _result(r: EpisodeResult, link: Link | None) -> dict:
     return {"distance_m": r.distance, "peak_tension_N": r.peak_tension, "error": r.error,
             "faces": len(r.faces) - 1, "path": np.round(r.path[::10, :2], 3).tolist(),
             "commands_lost": (link.lost / link.sent) if link and link.sent else 0.0, "safe_limit": r.safe_limit}  # fmt: skip

@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from superball.choices import RECORD_SCENARIOS
-from superball.control.base import Stateless
+from superball.control.base import Controller, Stateless
 from superball.control.registry import make_controller
 from superball.errors import UserError
 from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
@@ -142,6 +142,7 @@ def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None 
     net = UWBNetwork(robot.n_nodes, anchors, cfg.ranging, cfg.rate, cfg.noise(), seed=cfg.hardware_seed,
                      noise_seed=cfg.seed + 2)  # fmt: skip
     enc = EncoderModel()
+    controller: Controller
     if cfg.scenario == "local":
         controller = _LocalSines(sim.nominal_rest, [0, 1], cfg.local_amplitude, cfg.local_period, cfg.local_step)
     else:
@@ -167,7 +168,8 @@ def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None 
         for seg in segs:
             controller.reset()
             state = sim.reset(**seg["reset"])
-            next_cycle, pending, targets, last_face = 0.0, [], sim.nominal_rest.copy(), None
+            pending: list = []
+            next_cycle, targets, last_face = 0.0, sim.nominal_rest.copy(), None
             for k in range(int(round(seg["duration"] / IMU_DT))):
                 t = t0 + sim.time
                 if k % per_control == 0:

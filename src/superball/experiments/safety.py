@@ -54,6 +54,8 @@ def _load(args):
 
 def cmd_query(args: SafetyQueryConfig) -> int:
     model, index, _ = _load(args)
+    if args.motor_position is None:
+        raise UserError("--motor-position: give the comma-separated motor positions [m] to check")
     try:
         x = np.array([float(v) for v in args.motor_position.split(",")])
     except ValueError:
@@ -152,19 +154,19 @@ def cmd_queries(args: SafetyQueriesConfig) -> int:
                     ctrl = policy_controller(pol, robot, noise, args.seed + k, 0.0)
                     ctrl.reset()
                     state = sim.reset(face=ring[k % len(ring)], seed=args.seed + k)
-                    M = []
+                    rows = []
                     for _ in range(int(round(args.duration / sim.control_dt))):
                         u = ctrl(sim.time, state)
-                        M.append(np.clip(model.nominal - u, model.lo, model.hi))
+                        rows.append(np.clip(model.nominal - u, model.lo, model.hi))
                         state = sim.step(u)
-                    M = np.array(M)
+                    M = np.array(rows)
                     total += len(M)
                     Q.append(M[~model.is_safe(M)])
-    Q = np.concatenate(Q)
+    unsafe = np.concatenate(Q)
     path = Path(args.out) / "policy_queries.npy"
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, lambda tmp: np.save(tmp, Q))
-    print(f"{len(Q)} of {total} commands ({len(Q) / max(total, 1):.1%}) of {len(args.policy)} policies at input noise "
+    atomic_write(path, lambda tmp: np.save(tmp, unsafe))
+    print(f"{len(unsafe)} of {total} commands ({len(unsafe) / max(total, 1):.1%}) of {len(args.policy)} policies at input noise "
           f"{noises} failed the exact check; saved to {path} ({time.perf_counter() - t0:.0f} s). "
           f"Time the lookup on them: superball safety bench --policy-queries {path}")  # fmt: skip
     return 0

@@ -21,14 +21,14 @@ def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=No
     ctrl = load_policy_controller(path, robot, seed=seed, safety=safety)
     ring = list(robot.meta.get("ring") or [sim.default_face()])
     state = sim.reset(face=ring[0], seed=seed)
-    t, cmd, acc = [], [], []
+    times, cmds, accs = [], [], []
     for _ in range(int(round(duration / sim.control_dt))):
         u = ctrl(sim.time, state)
-        t.append(sim.time)
-        cmd.append(sim.nominal_rest - u)  # retraction [m]
-        acc.append(state.imu_acc[:, 2])
+        times.append(sim.time)
+        cmds.append(sim.nominal_rest - u)  # retraction [m]
+        accs.append(state.imu_acc[:, 2])  # type: ignore[index]  # the simulator reads its IMUs at every step
         state = sim.step(u)
-    t, cmd, acc = np.array(t), np.array(cmd), np.array(acc)
+    t, cmd, acc = np.array(times), np.array(cmds), np.array(accs)
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     a1.plot(t, cmd * 100, lw=0.9)

@@ -91,11 +91,11 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
             if video:
                 video.close()
     wall = time.perf_counter() - t0
-    coms = np.array(coms)
-    summary = _summary(robot, sim, coms, faces, peak, wall, error, interrupted)
+    path = np.array(coms)
+    summary = _summary(robot, sim, path, faces, peak, wall, error, interrupted)
     write_json(out / "summary.json", summary.to_json(), indent=2)
     write_json(out / "meta.json", {**meta(), "wall_time_s": wall}, indent=2)
-    plot_com_path(coms, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
+    plot_com_path(path, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
     return summary
 
 

@@ -117,7 +117,7 @@ def run_trial(spec: TrialSpec) -> dict:
     rng = np.random.default_rng(spec.seed)
     ring = list(require_ring(robot, "table61"))
     # the roll starts towards +x (up the slope for uphill, down for downhill), within +-0.2 rad
-    reset = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
+    reset: dict[str, object] = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
     if cond.random_position:
         reset["position"] = tuple(rng.uniform(-cond.random_position, cond.random_position, 2))
     if spec.controller == "stepwise":
@@ -126,6 +126,7 @@ def run_trial(spec: TrialSpec) -> dict:
         ctrl = rolling_controller(robot, spec.seed)
     else:
         load = load_rl_controller if spec.controller == "rl" else load_policy_controller
+        assert spec.policy is not None, f"column {spec.controller} runs a policy file"
         ctrl = load(spec.policy, robot, noise=cond.input_noise, seed=spec.seed, safety=spec.safety)
         if spec.controller == "open_loop_mean":  # the policy's actions in normal conditions, replayed
             ctrl = OpenLoop.record(ctrl, Simulator(robot), spec.duration, reset)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
@@ -66,7 +67,7 @@ class McapFile:
 
     def _open(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
+        self._fh: BinaryIO | None = open(self.path, "wb")
         self._w = Writer(self._fh)
         self._w.start(profile="", library="superball")
 

@@ -62,7 +62,11 @@ def begin(out: str | Path, config, **extra) -> Path:
     """Make the run folder ``out`` and write ``config.json`` (the config dataclass's fields and ``extra``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fields = dataclasses.asdict(config) if dataclasses.is_dataclass(config) else dict(config)
+    fields = (
+        dataclasses.asdict(config)
+        if dataclasses.is_dataclass(config) and not isinstance(config, type)
+        else dict(config)
+    )
     write_json(out / "config.json", {**fields, **extra})
     return out
 

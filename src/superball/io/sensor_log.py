@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.stream_reader import CRCValidationError
@@ -45,7 +46,7 @@ IMU, UWB, ENCODERS, TRUTH, ESTIMATE = (
     "/estimate/state",
 )
 _arr = {"type": "array"}
-SCHEMAS = {
+SCHEMAS: dict[str, dict[str, Any]] = {
     IMU: {"title": "superball.Imu", "type": "object", "properties": {
         "time": {"type": "number", "description": "sample time [s]"},
         "acc": {**_arr, "description": "accelerometers, specific force [m/s^2], (n, 3), sensor frame"},
@@ -137,7 +138,8 @@ def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such sensor log")
-    setup, truth, messages = None, None, {}
+    setup, truth = None, None
+    messages: dict[str, list[dict]] = {}
     try:
         with open(path, "rb") as fh:
             for rec in checked_reader(fh).iter_metadata():

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -201,7 +202,11 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     terrain = sim.terrain_geoms
     n_max = int(round(cfg.max_duration / cfg.physics_dt))
     n_after = max(1, int(round(cfg.after_rebound / cfg.physics_dt)))
-    pos, vel, acc, tmax, nodes = [], [], [], [], []
+    pos: Any = []  # per step; stacked into arrays once the drop ends
+    vel: Any = []
+    acc: Any = []
+    tmax: list[float] = []
+    nodes: list[np.ndarray] = []
     contact, contact_time = None, None
     up_since, note = None, None
     acc_lin = d.qacc[vadr : vadr + 3]

@@ -85,7 +85,7 @@ def bottom_face_rotation(robot: Tensegrity) -> tuple[np.ndarray, tuple[int, int,
     """Rotation that puts an equilateral face down (flat) and that face's node indices."""
     sim = Simulator(robot)
     face = next(f for f in faces(robot) if f.kind == EQUILATERAL)
-    return sim.face_rotation(face.index), tuple(face.nodes)
+    return sim.face_rotation(face.index), face.nodes
 
 
 def cross_validate(robot: Tensegrity, speed: float = XVAL_SPEED, duration: float | None = None,

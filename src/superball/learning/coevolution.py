@@ -59,8 +59,10 @@ def initial_state(cfg: CoevoConfig, lo: np.ndarray, hi: np.ndarray) -> CoevoStat
     rng = np.random.default_rng(cfg.seed)
     n = len(lo)
     pops = lo[:, None, None] + rng.random((n, cfg.population, cfg.n_sub)) * (hi - lo)[:, None, None]
-    history = [[[] for _ in range(cfg.population)] for _ in range(n)]
-    return CoevoState(0, pops, history, rng.bit_generator.state, {"score": -1.0, "values": None, "generation": -1}, [])
+    history: list = [[[] for _ in range(cfg.population)] for _ in range(n)]
+    return CoevoState(
+        0, pops, history, dict(rng.bit_generator.state), {"score": -1.0, "values": None, "generation": -1}, []
+    )
 
 
 def select_and_mutate(state: CoevoState, cfg: CoevoConfig, lo: np.ndarray, hi: np.ndarray,

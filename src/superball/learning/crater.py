@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     n_par = 4 * len(clusters)
     spec = SimSpec(robot, crater_terrain(cfg), World())
     ckpt = out / "episodes.jsonl"
-    kw = dict(stop_distance=cfg.escape, workers=workers, ray_address=ray_address, checkpoint=ckpt)
+    kw: dict[str, Any] = dict(stop_distance=cfg.escape, workers=workers, ray_address=ray_address, checkpoint=ckpt)
     label = (lambda s: s) if progress else (lambda s: None)
     rng = np.random.default_rng(cfg.seed)
     t0 = time.perf_counter()
@@ -94,7 +95,9 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     t_mc = time.perf_counter() - t0
 
     # full vs half-actuated
-    cmp_full, cmp_half, dead = [], [], []
+    cmp_full: list[Outcome] = []
+    cmp_half: list[Outcome] = []
+    dead: list = []
     if cfg.compare:
         Xc = SineClusters.unit_to_physical(rng.random((cfg.compare, n_par)))
         names = [c.name for c in robot.motors]
@@ -109,7 +112,8 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
 
     # CMA-ES with the same episode budget
     budget = len(gen0) + len(gen1) if cfg.cma_budget is None else cfg.cma_budget
-    cma_outs, cma_first, cma_best = [], None, (None, -1.0)
+    cma_outs: list[Outcome] = []
+    cma_first, cma_best = None, (None, -1.0)
     if budget and cfg.cma_popsize:
         cma = require("cma", "learning")
         es = cma.CMAEvolutionStrategy(np.full(n_par, 0.5), 0.3, {"bounds": [0, 1], "popsize": cfg.cma_popsize,
@@ -184,12 +188,12 @@ def plot_study(gen0, gen1, full, half, cma_outs, cfg: CraterConfig, path: Path) 
         a.legend()
     a = ax[1, 1]
     if cma_outs:
-        d = np.array([o.max_distance for o in cma_outs])
+        best_so_far = np.array([o.max_distance for o in cma_outs])
         mc = np.array([o.max_distance for o in gen0 + gen1])
-        a.plot(np.maximum.accumulate(d), label="CMA-ES, best so far")
+        a.plot(np.maximum.accumulate(best_so_far), label="CMA-ES, best so far")
         if len(mc):
             a.plot(np.maximum.accumulate(mc), label="two-stage MC, best so far")
-        a.plot(d, ".", ms=2, alpha=0.3, color="tab:blue")
+        a.plot(best_so_far, ".", ms=2, alpha=0.3, color="tab:blue")
         a.axhline(cfg.escape, color="k", ls="--", lw=0.8)
         a.set_xlabel("episodes")
         a.set_ylabel("largest displacement [m]")

@@ -119,7 +119,8 @@ class Distiller:
         self.curve: list[dict] = []
         self.evals: list[dict] = []
         self.iteration, self.wall_before = 0, 0.0
-        self.x = self.y = None
+        self.x: np.ndarray | None = None  # every label so far: inputs and the teacher's actions
+        self.y: np.ndarray | None = None
         self._t0 = time.perf_counter()
 
     def _setup(self):
@@ -177,6 +178,7 @@ class Distiller:
                 "distilled_from": s.teacher, "iterations": self.iteration}  # fmt: skip
 
     def checkpoint(self, model, env) -> None:
+        assert self.x is not None and self.y is not None, "a checkpoint follows a fit"
         atomic_write(self.out / "dataset.npz", lambda tmp: np.savez(tmp, x=self.x, y=self.y))
         atomic_write(self.out / "checkpoint.zip", lambda tmp: model.save(str(tmp)))
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "iteration": self.iteration,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -24,6 +25,14 @@ from superball.parallel import ProcessCache, TaskFailure, run_tasks
 from superball.physics.rollout import Episode, SimSpec, run_episode
 
 _SIMS = ProcessCache("episode simulators")
+
+
+class OpenLoopPolicy(Protocol):
+    """An open-loop policy of the executor (a gait: :class:`~superball.control.gaits.SineClusters`,
+    :class:`~superball.control.gaits.StepSignals`)."""
+
+    def targets(self, control_dt: float, n_steps: int) -> np.ndarray:
+        """Rest-length targets [m] at t = 0, dt, ..., (n_steps, n_motors)."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +45,7 @@ class EpisodeJob:
     """
 
     key: str
-    policy: object
+    policy: OpenLoopPolicy
     seed: int = 0
     reset: dict = field(default_factory=dict)
 
@@ -155,7 +164,7 @@ def evaluate(spec: SimSpec, jobs: list[EpisodeJob], duration: float, *, stop_dis
         job = by_key.get(f.key)
         if job is not None:
             try:
-                params = policy_to_dict(job.policy, spec.robot.name)
+                params: object = policy_to_dict(job.policy, spec.robot.name)
             except TypeError:
                 params = repr(job.policy)
             f = replace(f, error=f"{f.error} (episode {f.key}, seed={job.seed}, policy={str(params)[:300]})")

@@ -58,7 +58,7 @@ EVAL_SEED_OFFSET = 10_000
 PREDATED = {"history_actions": HISTORY_ACTIONS_BEFORE}
 
 
-class SB3VecEnv(vec_env.VecEnv):
+class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported through require() for a clear error
     """:class:`SuperballRollVecEnv` (or a wrapper of it, e.g. :class:`superball.envs.SafeActions`) as
     Stable-Baselines3's ``VecEnv``, observations normalised.
 
@@ -149,7 +149,7 @@ def make_env(s: RLSettings, privileged_obs: str | None = None) -> SB3VecEnv:
     if s.starts not in STARTS:
         raise UserError(f"starts = {s.starts!r}: allowed {', '.join(STARTS)}")
     check_history_actions(s.history_actions, "history_actions")
-    env = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
+    env: SuperballRollVecEnv | StaticTensionPenalty | SafeActions = SuperballRollVecEnv(s.envs, robot=s.robot, terrain=s.terrain, obs_mode=s.obs_mode,
                               random_start=s.starts == "random", ring_start=s.starts == "ring", reward=s.reward,
                               input_noise=s.noise, tension_penalty=s.tension_penalty, max_episode_steps=steps,
                               randomize=s.randomization(), privileged_obs=privileged_obs)  # fmt: skip
@@ -184,6 +184,7 @@ def make_model(s: RLSettings, env: SB3VecEnv):
 def start_from(model, s: RLSettings, robot) -> None:
     """Load the weights of the policy ``s.init`` into a fresh ``model`` (its optimiser state too), after
     checking that it is a policy of the same algorithm, observation mode, history and exploration for ``robot``."""
+    assert s.init is not None, "start_from needs settings with init"
     source = RLPolicyController(s.init, robot)  # checks the files, the robot and the observation size
     info = source.info
     for key, want in (("algo", s.algo), ("obs_mode", s.obs_mode), ("history", s.history)):
@@ -212,7 +213,7 @@ def start_at_nominal(model, env) -> np.ndarray:
     return target
 
 
-class _Progress(callbacks.BaseCallback):
+class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3VecEnv
     """Learning-curve rows, checkpoints every ``checkpoint_every`` steps, evaluations every ``eval_every``, a
     progress bar."""
 

@@ -102,7 +102,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
     if settings.tension_limit is None:
         settings = replace(settings, tension_limit=robot.safe_limit)
     n = len(robot.motors)
-    stroke = np.array([c.motor.stroke for c in robot.motors])
+    stroke = np.array([c.drive.stroke for c in robot.motors])
     safe = SafetyModel(robot, settings.tension_limit)
     x0 = load_configs(None, robot) if x0 is None else x0
     start = np.concatenate([np.clip(np.asarray(x0[f], float), 0, stroke) for f in ring])

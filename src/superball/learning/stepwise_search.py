@@ -88,13 +88,12 @@ def search_configuration(sim: Simulator, face: int, target: int, x0: np.ndarray,
     settings = settings.for_robot(sim.robot)
     """CMA-ES (``cma``) over the motor retractions in [0, stroke] that tip ``face`` onto ``target``."""
     cma = require("cma", "learning")
-    stroke = np.array([c.motor.stroke for c in sim.robot.motors])
+    stroke = np.array([c.drive.stroke for c in sim.robot.motors])
     es = cma.CMAEvolutionStrategy(
         np.clip(x0, 0, stroke), settings.sigma0,
         {"bounds": [np.zeros_like(stroke), stroke], "popsize": settings.popsize, "seed": settings.seed,
          "verbose": -9, "maxiter": settings.iterations},
     )  # fmt: skip
-    best = (math.inf, None, None)
     evals = 0
     r0 = try_configuration(sim, face, target, x0, settings)
     best = (_cost(r0, x0, target, settings), np.asarray(x0, float), r0)
@@ -127,7 +126,7 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     out = []
     for i in tqdm(range(len(ring)), desc="stepwise search", unit="face", disable=not progress):
         x0 = np.zeros(sim.n_motors)
-        x0[names.index(ring_cable[i])] = min(0.35, robot.motors[names.index(ring_cable[i])].motor.stroke)
+        x0[names.index(ring_cable[i])] = min(0.35, robot.motors[names.index(ring_cable[i])].drive.stroke)
         out.append(search_configuration(sim, int(ring[i]), int(ring[(i + 1) % len(ring)]), x0, settings))
     return {"robot": robot.name, "motors": names, "settings": settings.__dict__, "configurations": out}
 

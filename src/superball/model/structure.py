@@ -134,6 +134,13 @@ class Cable:
     def actuated(self) -> bool:
         return self.motor is not None
 
+    @property
+    def drive(self) -> Motor:
+        """The motor of an actuated cable (``Tensegrity.motors`` are those); a passive cable has none."""
+        if self.motor is None:
+            raise ValueError(f"cable {self.name} is passive: it has no motor")
+        return self.motor
+
 
 @dataclass(frozen=True)
 class Payload:
@@ -222,7 +229,7 @@ class Tensegrity:
         the logs read it from here.
         """
         limits = [
-            min(c.motor.safe_tension, c.motor.max_tension) for c in self.motors if math.isfinite(c.motor.safe_tension)
+            min(c.drive.safe_tension, c.drive.max_tension) for c in self.motors if math.isfinite(c.drive.safe_tension)
         ]
         return float(min(limits)) if limits else math.inf
 

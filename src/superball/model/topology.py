@@ -88,7 +88,9 @@ def faces(t: Tensegrity) -> tuple[Face, ...]:
     except QhullError:  # flat or collinear structure: no faces
         return ()
     pairs = cable_node_pairs(t)
-    tris = sorted(tuple(sorted(int(v) for v in s)) for s in hull.simplices)
+    tris: list[tuple[int, int, int]] = sorted(
+        (int(a), int(b), int(c)) for a, b, c in (sorted(s) for s in hull.simplices)
+    )
     out = []
     for k, tri in enumerate(tris):
         sides = [pairs.get((a, b)) for a, b in combinations(tri, 2)]
@@ -186,14 +188,14 @@ def v1_actuation_pattern(t: Tensegrity, flank: int | None = None) -> ActuationPa
     first = min(adj) if flank is None else flank
     dist = _graph_distance(adj, first)
     opposite = max(dist, key=lambda k: (dist[k], -k))
-    flank = (first, opposite)
+    pair = (first, opposite)
     flank_nodes = set(fcs[first].nodes) | set(fcs[opposite].nodes)
-    ring_set = [k for k in sorted(adj) if k not in flank]
+    ring_set = [k for k in sorted(adj) if k not in pair]
     ring = _ring_order(adj, ring_set)
     ring = _orient_ring(t, fcs, ring, [ring_cable_for(t, fcs, k, flank_nodes) for k in ring])
     ring_cable = [ring_cable_for(t, fcs, k, flank_nodes) for k in ring]
     actuated = sorted(set(ring_cable) | set(fcs[first].cables) | set(fcs[opposite].cables))
-    return ActuationPattern(flank, tuple(ring), tuple(ring_cable), tuple(actuated), _motor_nodes(t, actuated))
+    return ActuationPattern(pair, tuple(ring), tuple(ring_cable), tuple(actuated), _motor_nodes(t, actuated))
 
 
 def ring_cable_for(t: Tensegrity, fcs, k: int, flank_nodes: set[int]) -> int:
@@ -235,8 +237,8 @@ def _motor_nodes(t: Tensegrity, actuated: list[int]) -> dict[int, int]:
     ends = {k: (t.node_index(t.cables[k].ends[0]), t.node_index(t.cables[k].ends[1])) for k in actuated}
     remaining, motor_node = set(actuated), {}
     while remaining:
-        k = min(remaining)
-        node = ends[k][0]
+        k: int | None = min(remaining)
+        node = ends[min(remaining)][0]
         while k is not None:
             remaining.discard(k)
             motor_node[k] = node

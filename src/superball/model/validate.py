@@ -96,7 +96,7 @@ def _check_cable(t: Tensegrity, i: int, c: Cable) -> None:
         raise TensegrityError(t.source, where, None, "give exactly one of rest_length and pretension")
     if c.rest_length is not None:
         _positive(t.source, f"{where}.rest_length", c.rest_length)
-    else:
+    elif c.pretension is not None:
         _positive(t.source, f"{where}.pretension", c.pretension, allow_zero=True)
         rest = t.cable_rest_length(c)
         if rest <= 0:
@@ -313,8 +313,8 @@ def _check_magnitudes(t: Tensegrity) -> None:
         _plausible(t, f"{where}.damping", "damping", c.damping)
         _plausible(t, f"{where}.pretension", "tension", t.cable_pretension(c))
         if c.motor is not None:
-            _plausible(t, f"{where}.motor.max_speed", "speed", c.motor.max_speed)
-            _plausible(t, f"{where}.motor.max_tension", "tension", c.motor.max_tension)
+            _plausible(t, f"{where}.motor.max_speed", "speed", c.drive.max_speed)
+            _plausible(t, f"{where}.motor.max_tension", "tension", c.drive.max_tension)
     for i, p in enumerate(t.payloads):
         _plausible(t, f"payloads[{i}] ({p.name}).mass", "mass", p.mass)
         _plausible(t, f"payloads[{i}] ({p.name}).radius", "radius", p.radius)

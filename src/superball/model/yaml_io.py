@@ -148,7 +148,9 @@ def _is_name(v: object) -> bool:
     return isinstance(v, str) and 0 < len(v) <= 200 and v.strip() == v
 
 
-def _keys(src: str, where: str, d: object, allowed: set[str], required: set[str] = frozenset()) -> dict:
+def _keys(
+    src: str, where: str, d: object, allowed: set[str], required: frozenset[str] | set[str] = frozenset()
+) -> dict:
     if not isinstance(d, dict):
         raise TensegrityError(src, where, d, "must be a mapping (key: value)")
     unknown = sorted(map(str, set(d) - allowed))
@@ -163,7 +165,9 @@ def _keys(src: str, where: str, d: object, allowed: set[str], required: set[str]
 
 
 def _vec3(src: str, where: str, v: object) -> list[float]:
-    ok = isinstance(v, (list, tuple)) and len(v) == 3
+    if not isinstance(v, (list, tuple)):
+        raise TensegrityError(src, where, v, "must be [x, y, z], three finite numbers in metres")
+    ok = len(v) == 3
     ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
     if not ok:
         raise TensegrityError(src, where, v, "must be [x, y, z], three finite numbers in metres")
@@ -290,10 +294,10 @@ def _pattern(src: str, t: Tensegrity, spec: object) -> dict:
         _face_of(src, f"actuation_pattern.ring[{i}]", t, f)
         for i, f in enumerate(_list(src, "actuation_pattern.ring", spec["ring"]))
     )
-    flank = _list(src, "actuation_pattern.flank", spec["flank"])
-    if len(flank) != 2:
-        raise TensegrityError(src, "actuation_pattern.flank", flank, "must list the two flank faces")
-    flank = tuple(_face_of(src, f"actuation_pattern.flank[{i}]", t, f) for i, f in enumerate(flank))
+    flank_spec = _list(src, "actuation_pattern.flank", spec["flank"])
+    if len(flank_spec) != 2:
+        raise TensegrityError(src, "actuation_pattern.flank", flank_spec, "must list the two flank faces")
+    flank = tuple(_face_of(src, f"actuation_pattern.flank[{i}]", t, f) for i, f in enumerate(flank_spec))
     ring_cable = _names(src, "actuation_pattern.ring_cables", spec["ring_cables"], len(ring))
     motors = {c.name for c in t.motors}
     for k, name in enumerate(ring_cable):
@@ -330,7 +334,7 @@ def load_robot(path: str | Path) -> Tensegrity:
     doc = read_yaml(path)
     if doc is None:
         raise TensegrityError(src, "file", "", "is empty; see examples/ for the schema")
-    _keys(src, "(top level)", doc, TOP_KEYS, {"name"})
+    doc = _keys(src, "(top level)", doc, TOP_KEYS, {"name"})
     if doc.get("schema", SCHEMA) != SCHEMA:
         raise TensegrityError(src, "schema", doc["schema"], f"this version of superball reads schema {SCHEMA}")
     name, description = doc["name"], doc.get("description", "")

@@ -125,7 +125,7 @@ class LagrangeModel:
             self.C[i, points.index(c.ends[1])] = -1.0
         self.k_cable = np.array([c.stiffness for c in r.cables])
         self.c_cable = np.array([c.damping for c in r.cables]) * (1.0 if self.damping else 0.0)
-        self.t_max = np.array([c.motor.max_tension if c.actuated else np.inf for c in r.cables])
+        self.t_max = np.array([c.drive.max_tension if c.actuated else np.inf for c in r.cables])
         nominal = np.array([r.cable_rest_length(c) for c in r.cables])
         self.rest = nominal if self.rest_length is None else np.asarray(self.rest_length, float).reshape(nominal.shape)
         self.n_q = 2 * self.k_rods + self.n_pay  # 3-vectors per half state

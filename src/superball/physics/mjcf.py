@@ -55,9 +55,9 @@ def stable_physics_dt(robot: Tensegrity, control_dt: float = 0.1, courant: float
             mass[n] = m_eff
     mass.update({p.name: p.mass for p in robot.payloads})
     omega = max(math.sqrt(2.0 * k_sum[n] / mass[n]) for n in names if k_sum[n] > 0)
-    for n in SUBSTEP_CHOICES:
-        if omega * control_dt / n <= courant:
-            return control_dt / n
+    for substeps in SUBSTEP_CHOICES:
+        if omega * control_dt / substeps <= courant:
+            return control_dt / substeps
     return control_dt / SUBSTEP_CHOICES[-1]
 
 
@@ -132,7 +132,7 @@ class Variant:
             if node not in robot.node_names:
                 raise UserError(f"failed_end_caps: {node!r} is not a node; choose from {list(robot.node_names)}")
             for c in robot.motors:
-                if c.motor.node == node:
+                if c.drive.node == node:
                     modes.setdefault(c.name, "passive")
         return modes
 
@@ -152,13 +152,13 @@ def rod_frame_quat(direction: np.ndarray) -> np.ndarray:
 
 def _terrain_xml(world_el: ET.Element, asset: ET.Element, terrain: Terrain) -> None:
     fr = f"{terrain.friction:g} 0 0"
-    common = dict(name="terrain", friction=fr, material="ground", condim="3")
+    common: dict[str, str] = {"name": "terrain", "friction": fr, "material": "ground", "condim": "3"}
     if isinstance(terrain, Flat):
-        ET.SubElement(world_el, "geom", type="plane", size="0 0 0.05", **common)
+        ET.SubElement(world_el, "geom", {"type": "plane", "size": "0 0 0.05", **common})
     elif isinstance(terrain, Slope):
         a = math.radians(terrain.angle)
         quat = _fmt([math.cos(-a / 2), 0, math.sin(-a / 2), 0])
-        ET.SubElement(world_el, "geom", type="plane", size="0 0 0.05", quat=quat, **common)
+        ET.SubElement(world_el, "geom", {"type": "plane", "size": "0 0 0.05", "quat": quat, **common})
     elif isinstance(terrain, (Rocky, Crater)):
         h = terrain.heights()
         lo, hi = float(h.min()), float(h.max())
@@ -173,7 +173,7 @@ def _terrain_xml(world_el: ET.Element, asset: ET.Element, terrain: Terrain) -> N
             size=_fmt([terrain.extent, terrain.extent, span, 0.5]),
             elevation=_fmt(rows[::-1].ravel()),  # MJCF lists rows from +y to -y
         )
-        ET.SubElement(world_el, "geom", type="hfield", hfield="terrain", pos=_fmt([0, 0, lo]), **common)
+        ET.SubElement(world_el, "geom", {"type": "hfield", "hfield": "terrain", "pos": _fmt([0, 0, lo]), **common})
         # beyond the patch: a plane just under its lowest point (the edge of the modelled world)
         ET.SubElement(
             world_el, "geom", name="terrain_outside", type="plane", size="0 0 0.05", pos=_fmt([0, 0, lo - 1e-3]),
@@ -253,7 +253,7 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
         mode = modes.get(c.name)
         # every cable: activation = rest length [m], control = rest-length rate [m/s]
         if c.actuated:
-            m = c.motor
+            m = c.drive
             speed = 0.0 if mode else m.max_speed
             lo, hi = rest - m.stroke, rest + m.extension
             limit = 0.0 if mode == "slack" else m.max_tension

@@ -200,7 +200,7 @@ class Simulator:
 
         if self.world.accelerometer not in ACCELEROMETER_MODELS:
             raise UserError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")
-        self._acc_mean = None  # mean accelerometer reading over the last control period
+        self._acc_mean: np.ndarray | None = None  # mean accelerometer reading over the last control period
         self.xml = build_mjcf(robot, self.terrain, self.world, self.variant)
         try:
             self.model = mujoco.MjModel.from_xml_string(self.xml)
@@ -251,11 +251,11 @@ class Simulator:
         self.max_speed = m.actuator_ctrlrange[self._act[self.motor_index], 1].copy()
         self._motor_act = self._act[self.motor_index]
         self._motor_actadr = self._actadr[self.motor_index]
-        self._safe = np.array([r.cables[k].motor.safe_tension for k in self.motor_index], float)
+        self._safe = np.array([r.cables[k].drive.safe_tension for k in self.motor_index], float)
         self._check_safe = bool(np.isfinite(self._safe).any())
         self._safe_min = float(self._safe.min()) if len(self._safe) else math.inf
         self._motor_power = float(
-            sum(r.cables[k].motor.max_tension * r.cables[k].motor.max_speed for k in self.motor_index)
+            sum(r.cables[k].drive.max_tension * r.cables[k].drive.max_speed for k in self.motor_index)
         )
         self._body_ids = np.concatenate([self._rod_body, np.array(pb, dtype=int)]).astype(int)
         self._body_mass = m.body_mass[self._body_ids].copy()
@@ -481,7 +481,8 @@ class Simulator:
         tension when ``peak`` [N] (else 0), then the instability check."""
         m, d = self.model, self.data
         mean = self.world.accelerometer == "mean"
-        acc, top = 0.0, 0.0
+        acc: np.ndarray | float = 0.0
+        top = 0.0
         for _ in range(self.n_sub):
             mujoco.mj_step(m, d)
             if mean:
@@ -491,7 +492,7 @@ class Simulator:
             if self._check_safe:
                 self._record_safe()
         if mean:
-            self._acc_mean = acc / self.n_sub
+            self._acc_mean = np.asarray(acc) / self.n_sub
         self.check_stable()
         return top
 

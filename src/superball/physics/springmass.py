@@ -79,7 +79,7 @@ class SpringMass:
         self.ground = ground
         self.sweeps = int(sweeps)
         self._int = self._internal()
-        self._jit = {}
+        self._jit: dict = {}
 
     def rest_lengths(self, motor_position: np.ndarray) -> np.ndarray:
         """Cable rest lengths (n_cables,) [m] for motor positions (n_motors,) [m] (+ = reeled in)."""

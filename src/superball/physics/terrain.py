@@ -65,9 +65,12 @@ class Slope:
         return np.array([-math.sin(a), 0.0, math.cos(a)])
 
 
-@dataclass(frozen=True)
 class _HeightField:
-    """Common parts of heightfield terrains: a square grid of half-size ``extent`` [m]."""
+    """Common parts of heightfield terrains (frozen dataclasses with fields ``extent`` and ``cell``): a square grid
+    of half-size ``extent`` [m] and spacing ``cell`` [m]."""
+
+    extent: float
+    cell: float
 
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
         n = int(round(2 * self.extent / self.cell)) + 1

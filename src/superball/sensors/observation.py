@@ -24,8 +24,8 @@ def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of the observation of ``obs_mode`` for ``robot`` (see the module docstring)."""
     n = robot.n_nodes
     if obs_mode == "full":
-        stroke = np.array([c.motor.stroke for c in robot.motors])
-        ext = np.array([c.motor.extension for c in robot.motors])
+        stroke = np.array([c.drive.stroke for c in robot.motors])
+        ext = np.array([c.drive.extension for c in robot.motors])
         low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
         high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
     elif obs_mode == "limited":  # the MPU6000 accelerometer range is +-16 g

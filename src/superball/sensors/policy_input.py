@@ -39,8 +39,8 @@ def normalized_action(targets, rest_limits: np.ndarray) -> np.ndarray:
 def rest_limits(robot) -> np.ndarray:
     """(2, n_motors) lowest and highest rest length of each motor cable [m] (the stroke and extension)."""
     rest = np.array([robot.cable_rest_length(c) for c in robot.motors])
-    stroke = np.array([c.motor.stroke for c in robot.motors])
-    ext = np.array([c.motor.extension for c in robot.motors])
+    stroke = np.array([c.drive.stroke for c in robot.motors])
+    ext = np.array([c.drive.extension for c in robot.motors])
     return np.stack([rest - stroke, rest + ext])
 
 

@@ -31,8 +31,8 @@ class SafetyModel:
         self.limit = robot.safe_limit if limit is None else float(limit)
         if not (math.isfinite(self.limit) and self.limit > 0):
             raise UserError(f"safety limit = {self.limit} N: must be a finite tension > 0")
-        self.lo = np.array([-c.motor.extension for c in motors])  # motor position = cable reeled in [m]
-        self.hi = np.array([c.motor.stroke for c in motors])
+        self.lo = np.array([-c.drive.extension for c in motors])  # motor position = cable reeled in [m]
+        self.hi = np.array([c.drive.stroke for c in motors])
         self.nominal = nominal_rest(robot)
 
     @property

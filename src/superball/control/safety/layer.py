@@ -60,12 +60,12 @@ class SafeController:
         # controller None: a layer that only filters given commands (safe_targets / safe_batch)
         self.controller = None if controller is None else as_controller(controller)
         self.model, self.index, self.mode = model, index, mode
-        self.speed = np.array([c.motor.max_speed for c in model.robot.motors])  # [m/s], ``reach`` and ``stop``
+        self.speed = np.array([c.drive.max_speed for c in model.robot.motors])  # [m/s], ``reach`` and ``stop``
         self.replaced = self.calls = 0
         self.moved_l1 = 0.0
         self.open_loop = False
-        self._nominal_safe = None
-        self._warm = None  # the last check's motor positions and equilibrium
+        self._nominal_safe: bool | None = None
+        self._warm: tuple | None = None  # the last check's motor positions and equilibrium
 
     def reset(self, seed: int | None = None) -> None:
         """Reset the wrapped controller and the counters."""
@@ -89,7 +89,7 @@ class SafeController:
             start = None if lo.max() == 0.0 else np.repeat(best, len(grid), axis=0)
             ok, X = self.model.check((s[..., None] * mp[:, None]).reshape(-1, n), start)
             ok, X = ok.reshape(m, len(grid)), X.reshape(m, len(grid), *X.shape[1:])
-            found = ok.any(axis=1)
+            found = np.asarray(ok.any(axis=1))
             top = np.where(ok, s, 0.0).argmax(axis=1)
             lo = np.where(found, s[np.arange(m), top], lo)
             best = np.where(found[:, None, None], X[np.arange(m), top], best)
@@ -178,6 +178,8 @@ class SafeController:
         return self.model.nominal - mp
 
     def __call__(self, t: float, state=None) -> np.ndarray:
+        if self.controller is None:
+            raise TypeError("a SafeController made without a controller only filters commands (safe_targets)")
         targets = self.controller(t, state)
         if state is None:
             out = self.safe_targets(targets)

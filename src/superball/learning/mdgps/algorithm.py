@@ -57,6 +57,7 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
             obs.append(o)
             clean.append(getattr(env, "clean_obs", o))
             if use_global:
+                assert global_policy is not None and global_policy.sigma is not None, "use_global needs the policy"
                 u = global_policy(o[None])[0] + rng.normal(0.0, global_policy.sigma)
             else:
                 u = policy.act(t, x, rng)
@@ -146,6 +147,7 @@ def local_step(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianP
     computed (:func:`initial_state_distribution`). ``timings``: seconds added under ``local``."""
     t0 = time.perf_counter()
     mu0, S0 = x0 if x0 is not None else initial_state_distribution(env, samples)
+    assert cs.dynamics is not None, "the dynamics are fitted before the local step"
     step = kl_bounded_update(cs.dynamics, env.quadratic_cost(), pibar, cs.epsilon, mu0, S0, eta0=cs.eta)
     cs.policy, cs.eta = step.policy, step.eta
     cs.predicted_cost = expected_cost(cs.dynamics, step.policy, env.quadratic_cost(), mu0, S0)
@@ -179,10 +181,10 @@ def update_global(global_policy: MLPPolicy, data: list[tuple[Samples, LinearGaus
             Ob.append(obs[:, t])
             U.append(s.X[:, t] @ pol.K[t].T + pol.k[t])
             P.append(np.repeat(np.linalg.inv(pol.Sigma[t])[None], N, axis=0))
-    U = np.vstack(U)
+    targets = np.vstack(U)
     if safety is not None:
-        U = safety.safe_batch(U)
-    return global_policy.fit(np.vstack(Ob), U, np.vstack(P), seed=seed)
+        targets = safety.safe_batch(targets)
+    return global_policy.fit(np.vstack(Ob), targets, np.vstack(P), seed=seed)
 
 
 def adapt_step(cs: ConditionState, new_cost: float, eps_range=(1e-3, 1e3)) -> float:
@@ -232,10 +234,29 @@ def mdgps_step_rule(states: dict, anchor_costs: dict, eps_range=(1e-3, 1e3)) -> 
     return mult
 
 
+@dataclass(frozen=True)
+class IterationResult:
+    """What one MDGPS iteration returns.
+
+    Attributes:
+        costs: condition -> mean sample cost of its rollouts.
+        loss: the final loss of the global regression (of the deployed network when there is one).
+        anchor_loss: with a clean anchor, the anchor's regression loss (else None).
+        step_mult: the ``mdgps`` step rule's multiplier (None before there is a previous step, or with ``local``).
+    """
+
+    costs: dict
+    loss: float
+    anchor_loss: float | None = None
+    step_mult: float | None = None
+
+
 def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
               anchor_global: bool = True, on_samples=None, timings: dict | None = None,
-              sample_global: bool = False, step_rule: str = "mdgps", deployed: MLPPolicy | None = None) -> dict:  # fmt: skip
-    """One MDGPS iteration over all conditions; returns the mean sample cost per condition.
+              sample_global: bool = False, step_rule: str = "mdgps", deployed: MLPPolicy | None = None
+              ) -> IterationResult:  # fmt: skip
+    """One MDGPS iteration over all conditions; returns the mean sample cost per condition and the losses
+    (:class:`IterationResult`).
 
     Per condition: collect, fit the dynamics, linearise the global policy on the samples; then the
     step sizes (``step_rule``: ``mdgps``, :func:`mdgps_step_rule`, or ``local``, :func:`adapt_step`);
@@ -244,16 +265,13 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
     linearised global policy (an ablation); ``on_samples(condition, samples)`` is called right
     after each condition's rollouts (e.g. to chain the next condition's start).
     ``sample_global``: roll out the (noisy) global policy instead of the local ones, once it has been
-    trained (the on-policy variant of MDGPS; the first iteration samples the local policies). The global
-    regression's final loss is left in ``global_policy.last_loss``; the step multiplier of the
-    ``mdgps`` rule in ``global_policy.last_step_mult`` (None before there is a previous step).
+    trained (the on-policy variant of MDGPS; the first iteration samples the local policies).
     ``deployed``: a second MLP, the policy that is deployed (it rolls out when ``sample_global``):
     then ``global_policy`` is the *clean anchor*, regressed on the clean observations and the one
     linearised, and ``deployed`` is regressed on the same targets from the noisy, drop-out
     observations. Regressing one network on the noisy inputs every iteration, on targets that come
     from its own previous outputs, fits E[its output | noisy input] again and again: a blur that
     compounds with each iteration. With a clean anchor the noise acts once, in the deployed copy.
-    ``global_policy.last_loss`` then holds the deployed network's loss, ``anchor_loss`` the anchor's.
     ``timings``: seconds per step (``collect``, ``linearize``, ``dynamics``, ``local``, ``global``)
     are added to this dict."""
     if step_rule not in STEP_RULES:
@@ -286,17 +304,18 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
             anchor_costs[c] = expected_cost(cs.dynamics, pibar, env.quadratic_cost(), *x0)
             clock("local", t0)
         fitted[c] = (s, pibar, x0)
-    global_policy.last_step_mult = mdgps_step_rule(states, anchor_costs) if step_rule == "mdgps" else None
+    step_mult = mdgps_step_rule(states, anchor_costs) if step_rule == "mdgps" else None
     for c, cs in states.items():
         s, pibar, x0 = fitted[c]
         local_step(env, cs, s, pibar, tm, x0)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
     seed, safety = int(rng.integers(2**31)), getattr(env, "safety", None)
+    anchor_loss = None
     if deployed is None:
-        global_policy.last_loss = update_global(global_policy, data, seed=seed, safety=safety)
+        loss = update_global(global_policy, data, seed=seed, safety=safety)
     else:
-        global_policy.last_loss = update_global(deployed, data, seed=seed, safety=safety)
-        global_policy.anchor_loss = update_global(global_policy, data, seed=seed + 1, safety=safety, inputs="clean")
+        loss = update_global(deployed, data, seed=seed, safety=safety)
+        anchor_loss = update_global(global_policy, data, seed=seed + 1, safety=safety, inputs="clean")
     clock("global", t0)
-    return costs
+    return IterationResult(costs, loss, anchor_loss, step_mult)

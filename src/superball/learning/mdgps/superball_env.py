@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from superball.control.safety import SafeController
 from superball.envs import SuperballRollEnv
 from superball.learning.mdgps.lqr import QuadraticCost
 from superball.sensors.corrupt import ObservationNoise
@@ -42,6 +43,16 @@ class SuperballMDGPSEnv:
         self._corrupt = ObservationNoise(self.noise, self.dropout, observation_range(self.sim.robot, obs_mode))
         self.starts: dict = {}  # condition -> snapshot to start from (sequential local policies)
         self.faces: dict = {}  # condition -> start face when there is no snapshot
+        self.safety: SafeController | None = None  # the layer every sampled command passes (set_safety)
+        self.clean_obs: np.ndarray | None = None  # the last observation before noise and drop-out
+
+    def set_conditions(self, faces: dict[int, int]) -> None:
+        """Train the conditions ``faces`` names (condition -> the ring face it starts resting on)."""
+        self.conditions, self.faces = tuple(faces), dict(faces)
+
+    def set_safety(self, layer: SafeController | None) -> None:
+        """Pass every sampled command through the safety layer ``layer`` (None: none)."""
+        self.safety = layer
 
     def _state_vector(self, state, prev_motor) -> np.ndarray:
         mv = (state.motor_position - prev_motor) / self.sim.control_dt

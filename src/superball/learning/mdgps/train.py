@@ -55,8 +55,7 @@ def _seed_controller(cfg: TrainConfig, robot):
 def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
     """The seed controller's (``cfg.init``) commands (T, du) per condition and the chain's start snapshots."""
     ctrl = _seed_controller(cfg, env.sim.robot)
-    ctrl.seed = cfg.seed
-    ctrl.reset()
+    ctrl.reset(cfg.seed)
     state = env.sim.reset(face=face, seed=cfg.seed)
     cmds, starts = [], []
     for _c in range(cfg.conditions):
@@ -112,12 +111,13 @@ def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: 
 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
+    cmds: list[np.ndarray] = []
+    starts: list[dict | None] = []
     if cfg.init != "nominal" and cfg.start_faces == "ring":  # one seed-controller start per condition and face
-        cmds, starts = [], [None] * cfg.total
+        starts = [None] * cfg.total
         for c in range(cfg.total):
             cmds.append(_controller_chain(env, TrainConfig(**{**asdict(cfg), "conditions": 1}), env.faces[c])[0][0])
     elif cfg.init != "nominal":
-        cmds, starts = [], []
         for j in range(cfg.chains):
             cj, sj = _controller_chain(env, cfg, env.faces[j * cfg.conditions])
             cmds += cj
@@ -158,7 +158,8 @@ def _distance(env: SuperballMDGPSEnv, X: np.ndarray) -> float:
 
 # ---- checkpoints --------------------------------------------------------------------------------------
 def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy, env, rng, history: list,
-          anchor: MLPPolicy | None = None) -> None:  # fmt: skip
+          anchor: MLPPolicy | None = None, inherited: int = 0) -> None:  # fmt: skip
+    """Checkpoint the run; ``inherited``: environment steps of the runs and seeds this one continues."""
     arrays = {}
     for c, cs in states.items():
         arrays.update({f"K{c}": cs.policy.K, f"k{c}": cs.policy.k, f"S{c}": cs.policy.Sigma})
@@ -167,13 +168,13 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
     for c, snap in env.starts.items():
         arrays.update({f"start{c}_{k}": v for k, v in snap.items()})
     atomic_write(out / "state.npz", lambda tmp: np.savez(tmp, **arrays))
-    used = getattr(env, "inherited_env_steps", 0) + sum(h["env_steps"] for h in history)
+    used = inherited + sum(h["env_steps"] for h in history)
     info = _policy_info(cfg, env, used)
     atomic_write(out / "policy.npz", lambda tmp: policy.save(tmp, info=info))
     if anchor is not None:  # the clean anchor (TrainConfig.clean_anchor)
         atomic_write(out / "anchor.npz", lambda tmp: anchor.save(tmp, info=info))
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
-            "inherited_env_steps": getattr(env, "inherited_env_steps", 0),
+            "inherited_env_steps": inherited,
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost, "anchor_cost": cs.anchor_cost} for c, cs in states.items()}}  # fmt: skip
     write_json(out / "state.json", meta, indent=1)
@@ -255,14 +256,14 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     out.mkdir(parents=True, exist_ok=True)
     env = SuperballMDGPSEnv(cfg.robot, cfg.obs_mode, T=cfg.T, noise=cfg.noise, dropout=cfg.dropout)
     ring = list(env.conditions)
-    env.conditions = tuple(range(cfg.total))
-    env.faces = {c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)] for c in env.conditions}
-    env.inherited_env_steps = 0
+    env.set_conditions({c: ring[(c if cfg.start_faces == "ring" else c // cfg.conditions) % len(ring)]
+                        for c in range(cfg.total)})  # fmt: skip
     if cfg.safety:
-        env.safety = safe_wrapper(None, env.sim.robot, cfg.safety)
+        env.set_safety(safe_wrapper(None, env.sim.robot, cfg.safety))
+    anchor: MLPPolicy | None
     if resume and (out / "state.json").exists():
         start, states, policy, rng, history = _load(out, cfg, env)
-        env.inherited_env_steps = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
+        inherited = int(json.loads((out / "state.json").read_text()).get("inherited_env_steps", 0))
         anchor = _load_anchor(out, cfg)
     elif cfg.init_from:
         src = Path(cfg.init_from)
@@ -280,7 +281,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         policy.epochs = cfg.epochs
         anchor = _load_anchor(src, cfg)
         rng, start, history = np.random.default_rng(cfg.seed), 0, []
-        env.inherited_env_steps = int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in src_hist)
+        inherited = int(meta.get("inherited_env_steps", 0)) + sum(h["env_steps"] for h in src_hist)
     else:
         rng = np.random.default_rng(cfg.seed)
         obs_dim = len(env.gym.observation_space.low)
@@ -294,12 +295,12 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         states = _initial(env, cfg)
         start, history = 0, []
         # counted: the seed's own training, the seed controller's run along the chains, pretraining
-        env.inherited_env_steps = seed_env_steps(cfg) + (cfg.total * cfg.T if cfg.init != "nominal" else 0)
+        inherited = seed_env_steps(cfg) + (cfg.total * cfg.T if cfg.init != "nominal" else 0)
         if cfg.pretrain:
             with threadpool_limits(1):
-                env.inherited_env_steps += _pretrain(env, cfg, policy, rng, anchor)
+                inherited += _pretrain(env, cfg, policy, rng, anchor)
     steps_per_it = cfg.total * cfg.samples * cfg.T
-    used = env.inherited_env_steps + sum(h["env_steps"] for h in history)
+    used = inherited + sum(h["env_steps"] for h in history)
     bar = tqdm(range(start, cfg.iterations), desc="MDGPS", unit="it", disable=not progress, initial=start,
                total=cfg.iterations)  # fmt: skip
     t0 = time.perf_counter()
@@ -308,7 +309,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
             print(f"stopping before iteration {it}: the budget of {cfg.max_env_steps} environment steps is used")
             break
         w0 = time.perf_counter()
-        dists = {}
+        dists: dict[int, float] = {}
 
         def chain(c, s, dists=dists):
             if cfg.sequential and (c + 1) % cfg.conditions:
@@ -320,20 +321,20 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         # contend (the GMM fits ran 2.7x faster with one thread on 2 busy cores)
         with threadpool_limits(1):
             lead = anchor if anchor is not None else policy  # the network the local policies are held near
-            costs = iteration(env, states, lead, cfg.samples, rng, cfg.anchor == "global", chain, phases,
-                              cfg.sample_from == "global", cfg.step_rule, deployed=policy if anchor else None)  # fmt: skip
-        loss = lead.last_loss
+            result = iteration(env, states, lead, cfg.samples, rng, cfg.anchor == "global", chain, phases,
+                               cfg.sample_from == "global", cfg.step_rule, deployed=policy if anchor else None)  # fmt: skip
+        costs, loss = result.costs, result.loss
         used += steps_per_it
         total = sum(dists.values())
         rec = {"iteration": it, "cost": float(np.mean(list(costs.values()))), "chain_distance_m": total,
                "chain_speed_m_per_min": total / (cfg.total * cfg.T * env.sim.control_dt) * 60,
                "global_loss": loss, "env_steps": steps_per_it, "wall_s": time.perf_counter() - w0,
                "epsilon": [states[c].epsilon for c in env.conditions],
-               "step_mult": getattr(lead, "last_step_mult", None),
+               "step_mult": result.step_mult,
                "phase_s": {k: round(v, 3) for k, v in phases.items()}}  # fmt: skip
         if anchor is not None:
-            rec["anchor_loss"] = anchor.anchor_loss
-        if getattr(env, "safety", None) is not None:  # share of the sampled commands the layer replaced
+            rec["anchor_loss"] = result.anchor_loss
+        if env.safety is not None:  # share of the sampled commands the layer replaced
             rec["safety_replaced"] = env.safety.replaced / max(env.safety.calls, 1)
             env.safety.reset()
         if cfg.eval_every and ((it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations):
@@ -343,10 +344,10 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
                 atomic_write(out / "policy_best.npz", lambda tmp: policy.save(tmp, info=info))  # noqa: B023
         history.append(rec)
         bar.set_postfix(cost=f"{rec['cost']:+.3f}", chain=f"{total:.2f} m")
-        _save(out, cfg, it, states, policy, env, rng, history, anchor)
+        _save(out, cfg, it, states, policy, env, rng, history, anchor, inherited)
     evals = [h for h in history if "eval_m_per_60s" in h]
     best = max(evals, key=lambda h: h["eval_m_per_60s"]) if evals else None
-    summary = {"iterations_done": len(history), "env_steps": used, "inherited_env_steps": env.inherited_env_steps, "wall_s_this_run": time.perf_counter() - t0,
+    summary = {"iterations_done": len(history), "env_steps": used, "inherited_env_steps": inherited, "wall_s_this_run": time.perf_counter() - t0,
                "history": history, "policy": str(out / "policy.npz"),
                "best_eval": {"iteration": best["iteration"], "m_per_60s": best["eval_m_per_60s"],
                              "policy": str(out / "policy_best.npz")} if best else None,
