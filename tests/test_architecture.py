@@ -228,3 +228,18 @@ def inspect_parameters(fn):
     import inspect
 
     return inspect.signature(fn).parameters
+
+
+#: numbers of the thesis distinctive enough to find: they may be typed only in superball/thesis.py
+THESIS_LITERALS = {21.4, 25.307, 24.141, 20.008, 10.266, 25.3, 24.1, 11.4, 32.0, 0.0139}
+
+
+def test_thesis_numbers_are_read_from_thesis_py():
+    stray = []
+    for name, path in MODULES.items():
+        if name == "superball.thesis":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and type(node.value) is float and node.value in THESIS_LITERALS:
+                stray.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: {node.value!r}")
+    assert not stray, "thesis numbers typed outside superball/thesis.py:\n" + "\n".join(stray)

@@ -32,6 +32,8 @@ def _spec_files(name: str, robot, tmp: Path) -> str:
         return f"policy:{tmp / 'policy.npz'}"
     if name == "rl":
         return f"rl:{POLICIES / 'limited-history8' / 'policy.zip'}"
+    if name == "rolling":  # the true bottom face: the same controller without training a face classifier
+        return "rolling:detect=state"
     return name
 
 
@@ -49,7 +51,7 @@ def test_wrappers_pass_the_checker(v1):
     state = sim.reset(seed=0)
     rest = nominal_rest(v1)
     check_controller(FunctionController(lambda t, s: rest - 0.01 * t), v1, state)
-    link = Link(make_controller("stepwise", v1), rest, lag_steps=1, loss=0.3, seed=4)
+    link = Link(make_controller("rolling:detect=state", v1), rest, lag_steps=1, loss=0.3, seed=4)
     check_controller(link, v1, state)
     assert as_controller(link) is link  # the episode runner resets the link and the controller inside it
 

@@ -13,11 +13,6 @@ from superball.physics.mujoco_sim import Simulator
 from superball.physics.springmass import SpringMass
 
 
-@pytest.fixture(scope="module")
-def v1():
-    return builtin("superball-v1")
-
-
 def test_spring_mass_matches_mujoco_in_flight(v1):
     """Point masses + pull-only cables + rigid struts follow MuJoCo's rods for 0.5 s while motors move."""
     sim = Simulator(v1, world=World(physics_dt=0.001), control_dt=0.01)

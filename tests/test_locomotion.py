@@ -29,11 +29,6 @@ from superball.physics.rollout import SimSpec
 
 
 @pytest.fixture(scope="module")
-def v1():
-    return get_robot("superball-v1")
-
-
-@pytest.fixture(scope="module")
 def v2():
     return get_robot("superball-v2")
 

@@ -7,12 +7,6 @@ import numpy as np
 import pytest
 
 from superball.experiments.reality_gap import Link, Perturbation, _simulator, run_reality_gap
-from superball.model import builtin
-
-
-@pytest.fixture(scope="module")
-def v1():
-    return builtin("superball-v1")
 
 
 def test_link_delays_commands_by_whole_periods_and_holds_lost_ones():

@@ -10,12 +10,6 @@ from superball.control.rolling import RollingController, load_rolling
 from superball.control.safety import SafetyModel
 from superball.control.stepwise import load_configs
 from superball.learning.rolling_search import RollingSearch, search_rolling
-from superball.model import get_robot
-
-
-@pytest.fixture(scope="module")
-def v1():
-    return get_robot("superball-v1")
 
 
 class _Script:

@@ -12,15 +12,9 @@ from superball.control.safety import (
     load_database,
 )
 from superball.errors import UserError
-from superball.model import get_robot
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.springnet import SpringNet
-
-
-@pytest.fixture(scope="module")
-def v1():
-    return get_robot("superball-v1")
 
 
 def test_nominal_rest_lengths_give_the_design_pretension(v1):

@@ -135,19 +135,17 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple[Hashable, tuple]], workers: in
     return {k: results[k] for k in keys if k in results}, list(failures.values())
 
 
-_PRELOAD = ["numpy", "mujoco", "superball.parallel", "superball.physics.rollout", "superball.learning.executor"]
-
-
-def pool_context():
+def pool_context(*preload: str):
     """Start method of the worker pools: ``forkserver`` on POSIX. Plain ``fork`` would copy the
     threads of JAX (MDGPS) or BLAS into the workers and can deadlock them; the fork server is one
-    clean, single-threaded process (with superball and MuJoCo preloaded) that workers fork from."""
+    clean, single-threaded process that workers fork from, with NumPy and the modules ``preload`` names (the
+    callers' task modules, so that each worker does not import them anew) already imported."""
     import multiprocessing as mp
 
     if "forkserver" not in mp.get_all_start_methods():
         return mp.get_context("spawn")
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD)
+    ctx.set_forkserver_preload(["numpy", *preload])
     return ctx
 
 
@@ -155,7 +153,8 @@ def _run_pool(fn, todo, workers, record) -> None:
     args_of = dict(todo)
     pending = set()
     it = iter(todo)
-    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=pool_context()) as pool:
+    context = pool_context(getattr(fn, "__module__", "superball.parallel"))  # the task function's module
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context) as pool:
         try:
             for key, args in it:  # keep a bounded queue so Ctrl-C stops quickly
                 pending.add(pool.submit(_call, fn, key, args))

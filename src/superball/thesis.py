@@ -35,3 +35,6 @@ CRATER = {"gen0_success": 0.11, "gen1_success": 0.24, "full_success": 0.09, "hal
 # Figs 3.4-3.6: the set-up of the MuJoCo vs Euler-Lagrange cross-validation
 XVAL_ROD_LENGTH = 2.0  #: rod length [m]; at 1.5 m a rod reaches the payload mid-compression (E-L has no collisions)
 XVAL_SPEED = 11.4  #: impact speed [m/s] of the NASA E-L drop script of the time (REFERENCE §2)
+
+# ch. 5, state estimation
+UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.0139, 2.0, 0.0  #: the UKF's sigma-point spread, prior and secondary scaling (§5.2)

@@ -16,15 +16,16 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from superball.errors import UserError
+from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA
 
 
 @dataclass(frozen=True)
 class UKFParams:
     """Sigma-point spread alpha, prior-knowledge beta and secondary scaling kappa (thesis: 0.0139, 2, 0)."""
 
-    alpha: float = 0.0139
-    beta: float = 2.0
-    kappa: float = 0.0
+    alpha: float = UKF_ALPHA
+    beta: float = UKF_BETA
+    kappa: float = UKF_KAPPA
 
     def __post_init__(self):
         if not (0 < self.alpha <= 1):

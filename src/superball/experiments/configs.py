@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 from superball.errors import UserError
 from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
 from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
+from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA, XVAL_ROD_LENGTH, XVAL_SPEED
 
 
 @dataclass(frozen=True)
@@ -132,8 +133,8 @@ class ViewConfig(WorldOptions):
 class LandingXvalConfig(DropOptions):
     """``superball landing xval``."""
 
-    rod_length: float = opt(2.0, "probe rod length [m]", above=0)
-    speed: float = opt(11.4, "impact speed [m/s]", above=0)
+    rod_length: float = opt(XVAL_ROD_LENGTH, "probe rod length [m]", above=0)
+    speed: float = opt(XVAL_SPEED, "impact speed [m/s] (thesis)", above=0)
     physics_dt: float = opt(5e-05, "MuJoCo step [s]", above=0)
     contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt", above=0)
     out: str = out_opt("runs/landing-xval")
@@ -451,9 +452,9 @@ class EstimateConfig(QuietOption):
     gate: float = opt(4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating")
     internal_dt: float = opt(0.005, "spring-mass model step [s]", above=0)
     backend: str = opt("jax", "spring-mass backend", choices=("jax", "numpy"))
-    alpha: float = opt(0.0139, "UKF sigma-point spread (thesis)", above=0, maximum=1)
-    beta: float = opt(2.0, "UKF prior-distribution parameter (thesis)", minimum=0)
-    kappa: float = opt(0.0, "UKF secondary scaling (thesis)", minimum=0)
+    alpha: float = opt(UKF_ALPHA, "UKF sigma-point spread (thesis)", above=0, maximum=1)
+    beta: float = opt(UKF_BETA, "UKF prior-distribution parameter (thesis)", minimum=0)
+    kappa: float = opt(UKF_KAPPA, "UKF secondary scaling (thesis)", minimum=0)
     init: str = opt(
         "rigid",
         "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start)",

@@ -28,6 +28,7 @@ from superball.landing.drop import DropConfig, drop_test
 from superball.model.structure import Tensegrity
 from superball.model.topology import faces
 from superball.parallel import run_tasks
+from superball.thesis import HUYGENS_G
 
 
 def sample_orientations(n: int, seed: int = 0) -> np.ndarray:
@@ -203,7 +204,7 @@ def plot_map(result: MapResult, path: str | Path, title: str = "") -> None:
     bins = np.logspace(math.log10(max(g.min(), 1.0) * 0.9), math.log10(g.max() * 1.1 + 1), 40)
     ah.hist(g, bins=bins, color="0.4")
     ah.axvline(result.config.g_limit, color="r", label=f"{result.config.g_limit:g} G limit")
-    ah.axvline(32.0, color="orange", ls="--", label="Huygens 32 G")
+    ah.axvline(HUYGENS_G, color="orange", ls="--", label=f"Huygens {HUYGENS_G:g} G")
     ah.set_xscale("log")
     ah.set_xlabel("peak payload G load")
     ah.set_ylabel("orientations")

@@ -43,6 +43,7 @@ from superball.sensors.policy_input import (
     normalized_action,
     rl_obs_scale,
 )
+from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
 
 sb3 = require("stable_baselines3", "rl")
 vec_env = require("stable_baselines3.common.vec_env", "rl")
@@ -411,7 +412,7 @@ def write_curve(curve: list[dict], out: Path, title: str, episode_s: float = 60.
     ev = [(r["steps"], r["eval_m"] / episode_s * 60) for r in curve if np.isfinite(r.get("eval_m", np.nan))]
     if ev:
         ax.plot(*zip(*ev), marker="s", label="evaluation (deterministic, ring faces)")
-    for y, name in ((25.3, "MDGPS full (thesis)"), (24.1, "MDGPS limited (thesis)")):
+    for y, name in ((MDGPS_FULL_M, "MDGPS full (thesis)"), (MDGPS_LIMITED_M, "MDGPS limited (thesis)")):
         ax.axhline(y, ls="--", lw=1, color="gray")
         ax.text(0.01, y, name, va="bottom", fontsize=8, color="gray", transform=ax.get_yaxis_transform())
     ax.set(xlabel="environment steps (0.1 s each)", ylabel="forward progress [m per 60 s]",

@@ -125,7 +125,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
             best = {"cost": -r["speed"], "x": start, "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
         start_speed = -best["cost"] if best["speeds"] is not None else None
     workers = workers or os.cpu_count() or 1
-    pool = ProcessPoolExecutor(workers, mp_context=pool_context()) if workers > 1 else None
+    pool = ProcessPoolExecutor(workers, mp_context=pool_context(__name__)) if workers > 1 else None
     bar = tqdm(
         total=settings.generations, initial=len(history), desc="rolling search", unit="gen", disable=not progress
     )

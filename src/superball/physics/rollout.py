@@ -136,7 +136,9 @@ def rollout(spec: SimSpec, episodes: list[Episode], workers: int | None = None,
         return out
     chunk = max(1, len(episodes) // (workers * 8))
 
-    with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context()) as pool:
+    with ProcessPoolExecutor(
+        workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context(__name__)
+    ) as pool:
         out = []
         for res in pool.map(_run_in_worker, episodes, chunksize=chunk):
             out.append(res)
