@@ -122,7 +122,9 @@ def test_cli_bad_input_is_named(capsys):
     assert main(["landing", "drop", "--orientation", "north", "--out", "/tmp/unused-superball"]) == 2
     assert "--orientation 'north'" in capsys.readouterr().err
     assert main(["landing", "drop", "--physics-dt", "0.01", "--out", "/tmp/unused-superball"]) == 2
-    assert "physics_dt" in capsys.readouterr().err
+    assert "--physics-dt 0.01: must be <= 0.001" in capsys.readouterr().err
+    assert main(["landing", "drop", "--contact-timeconst", "1e-4", "--out", "/tmp/unused-superball"]) == 2
+    assert "--contact-timeconst 0.0001: must be >= 2 x --physics-dt" in capsys.readouterr().err
     assert main(["landing", "drop", "--robot", "superball-v1", "--out", "/tmp/unused-superball"]) == 2
     assert "need a payload" in capsys.readouterr().err
     assert main(["landing", "rods", "--lengths", "1.5,abc", "--out", "/tmp/unused-superball"]) == 2

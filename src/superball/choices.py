@@ -33,3 +33,6 @@ RANDOMIZABLE = ("mass_scale", "stiffness_scale", "cap_friction", "gravity_scale"
 STEP_RULES = ("mdgps", "local")
 #: the seed controllers of MDGPS's initial local policies (besides ``policy:PATH``)
 MDGPS_INITS = ("stepwise", "rolling", "rolling-state", "nominal")
+
+#: MuJoCo integrators a world may use (``physics.mjcf.World.integrator``).
+INTEGRATORS = ("Euler", "implicitfast", "implicit", "RK4")

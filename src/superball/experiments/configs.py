@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, fields
 
 from superball.errors import UserError
+from superball.landing.settings import DropConfig
 from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
 from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
 from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA, XVAL_ROD_LENGTH, XVAL_SPEED
@@ -68,21 +69,13 @@ class WorldOptions(Checked):
 
 
 @dataclass(frozen=True)
-class DropOptions(Checked):
-    """The probe, the impact and the drop simulation (``landing ...``)."""
+class DropOptions(DropConfig):
+    """The probe of every ``superball landing`` command, and the drop's settings (:class:`DropConfig`)."""
 
     robot: str = opt("probe", "built-in probe or a probe YAML file with a payload")
     rod_length: float = opt(1.5, "probe rod length [m]", above=0)
     outer_pretension: float = opt(2000.0, "probe outer-cable pretension [N] (not in the thesis)", minimum=0)
     payload_pretension: float = opt(500.0, "probe payload-cable pretension [N] (not in the thesis)", minimum=0)
-    speed: float = opt(15.0, "impact speed [m/s]", above=0)
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
-    physics_dt: float = opt(0.00025, "MuJoCo step [s]", above=0)
-    contact_timeconst: float = opt(0.001, "ground contact time constant [s], >= 2 x physics-dt", above=0)
-    friction: float = opt(1.0, "ground friction coefficient", minimum=0)
-    cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw", minimum=0)
-    g_limit: float = opt(25.0, "safe peak G load", above=0)
-    max_duration: float = opt(0.6, "longest simulated time per drop [s]", above=0, maximum=1e6)
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,12 @@ from superball.experiments.configs import (
 )
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
-from superball.landing.drop import DropConfig, drop_test, orientation_matrix
+from superball.landing.drop import drop_test, orientation_matrix
 from superball.landing.orientations import orientation_map, plot_map, write_csv
+from superball.landing.settings import DropConfig
 from superball.landing.xval import TARGETS, bottom_face_rotation, cross_validate
 from superball.model import get_robot
+from superball.settings import settings_of
 from superball.specs import float_list
 from superball.thesis import G_AT_1P5_M_RODS, HUYGENS_G, SAFE_G
 
@@ -36,12 +38,9 @@ def _robot(args, rod_length=None):
     return get_robot(args.robot, **params)
 
 
-def _config(args, **over) -> DropConfig:
-    kw = dict(speed=args.speed, physics_dt=args.physics_dt, contact_timeconst=args.contact_timeconst,
-              friction=args.friction, gravity_scale=args.gravity, cfc=args.cfc, g_limit=args.g_limit,
-              max_duration=args.max_duration)  # fmt: skip
-    kw.update(over)
-    return DropConfig(**kw)
+def _config(args: DropConfig) -> DropConfig:
+    """The drop settings of a ``landing`` command's config (which extends :class:`DropConfig`)."""
+    return settings_of(args, DropConfig)
 
 
 def _orientation(spec: str, robot):
@@ -74,7 +73,7 @@ def cmd_xval(args: LandingXvalConfig) -> int:
     robot = _robot(args)
     t0 = time.perf_counter()
     r = cross_validate(robot, speed=args.speed, physics_dt=args.physics_dt, el_dt=args.el_dt,
-                       contact_timeconst=args.contact_timeconst, gravity_scale=args.gravity)  # fmt: skip
+                       contact_timeconst=args.contact_timeconst, gravity_scale=args.gravity_scale)  # fmt: skip
     wall = time.perf_counter() - t0
     passed = r.passed()
     summary = {"robot": robot.name, **r.settings, "t_compression_s": r.t_compression, "t_window_s": r.t_window,

@@ -31,60 +31,17 @@ from scipy.signal import filtfilt
 from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
+from superball.landing.settings import DropConfig
 from superball.model.structure import Tensegrity
 from superball.physics.mjcf import G, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat
-from superball.thesis import SAFE_G
 
 
-@dataclass(frozen=True)
-class DropConfig:
-    """Numerical and physical settings of one drop.
-
-    Attributes:
-        speed: impact speed [m/s] (thesis: 15; 11.4 = Titan terminal velocity in the cross-check).
-        physics_dt: MuJoCo step [s].
-        integrator: MuJoCo integrator; ``Euler`` (semi-implicit) keeps ``qacc`` equal to the
-            acceleration of each recorded state.
-        contact_timeconst: contact time constant [s] (hard surface: small; >= 2 physics_dt).
-        contact_dampratio: contact damping ratio.
-        friction: ground sliding friction coefficient.
-        gravity_scale: multiple of 9.81 m/s^2.
-        max_duration: longest simulated time [s].
-        after_rebound: time to keep simulating once the payload moves up [s].
-        cfc: SAE J211 channel frequency class of the acceleration filter [Hz] (0: unfiltered).
-        g_limit: safe peak G load (thesis 25 G).
-    """
-
-    speed: float = 15.0
-    physics_dt: float = 2.5e-4
-    integrator: str = "Euler"
-    contact_timeconst: float = 1e-3
-    contact_dampratio: float = 1.0
-    friction: float = 1.0
-    gravity_scale: float = 1.0
-    max_duration: float = 0.6
-    after_rebound: float = 0.05
-    cfc: float = 60.0
-    g_limit: float = SAFE_G
-
-    def __post_init__(self):
-        checks = {
-            "speed": (self.speed > 0, "> 0 m/s"),
-            "physics_dt": (0 < self.physics_dt <= 1e-3, "in (0, 1e-3] s"),
-            "contact_timeconst": (self.contact_timeconst >= 2 * self.physics_dt, ">= 2 x physics_dt"),
-            "max_duration": (self.max_duration > 0, "> 0 s"),
-            "cfc": (self.cfc == 0 or 0 < self.cfc * 2.0775 * 2 < 1 / self.physics_dt, "0 or below Nyquist"),
-            "g_limit": (self.g_limit > 0, "> 0 G"),
-        }
-        for name, (ok, allowed) in checks.items():
-            if not ok:
-                raise UserError(f"drop config: {name} = {getattr(self, name)!r}; allowed {allowed}")
-
-    def world(self) -> World:
-        return World(gravity_scale=self.gravity_scale, physics_dt=self.physics_dt, integrator=self.integrator,
-                     contact_timeconst=self.contact_timeconst, contact_dampratio=self.contact_dampratio)  # fmt: skip
+def drop_world(cfg: DropConfig) -> World:
+    """The MuJoCo world of a drop: its gravity, step, integrator and contact."""
+    return World(gravity_scale=cfg.gravity_scale, physics_dt=cfg.physics_dt, integrator=cfg.integrator,
+                 contact_timeconst=cfg.contact_timeconst, contact_dampratio=cfg.contact_dampratio)  # fmt: skip
 
 
 @dataclass
@@ -192,7 +149,7 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     if not robot.payloads:
         raise UserError(f"{robot.name} ({robot.source}): drop tests need a payload; this robot has none")
     rot = orientation_matrix(orientation)
-    sim = Simulator(robot, Flat(cfg.friction), cfg.world(), control_dt=cfg.physics_dt)
+    sim = Simulator(robot, Flat(cfg.friction), drop_world(cfg), control_dt=cfg.physics_dt)
     sim.reset(orientation=rot, velocity=(0.0, 0.0, -cfg.speed), height=0.0, settle=False)
     m, d = sim.model, sim.data
     pay = robot.payloads[0]
