@@ -120,3 +120,27 @@ def test_mdgps_train_is_its_library_settings_with_negative_and_repeatable_flags(
                                                                                          "full")  # fmt: skip
     with pytest.raises(UserError, match="--hidden 0: must be >= 1"):
         config_from(MdgpsTrainConfig, parser().parse_args(["mdgps", "train", "--hidden", "0"]))
+
+
+def test_record_and_landing_commands_are_their_library_settings_and_a_pair_takes_two_numbers(capsys):
+    from dataclasses import fields
+
+    from superball.cli.main import parser
+    from superball.cli.options import config_from
+    from superball.experiments.configs import DropOptions, LandingDropConfig, RecordConfig, RecordingConfig
+    from superball.landing.settings import DropConfig
+
+    assert {f.name for f in fields(RecordingConfig)} - {f.name for f in fields(RecordConfig)} == {
+        "anchors", "out", "quiet"
+    }  # fmt: skip
+    probe = {"robot", "rod_length", "outer_pretension", "payload_pretension"}
+    assert {f.name for f in fields(DropOptions)} - {f.name for f in fields(DropConfig)} == probe
+    assert issubclass(LandingDropConfig, DropConfig)
+    args = parser().parse_args(["record", "--start", "1.5", "-2", "--scenario", "calibration", "--failed-imu", "s0"])
+    c = config_from(RecordingConfig, args)
+    assert (c.start, c.duration, c.failed_imus, c.imu) == ((1.5, -2.0), 200.0, ("s0",), None)
+    assert config_from(RecordingConfig, parser().parse_args(["record"])).duration == 30.0
+    with pytest.raises(SystemExit):
+        parser().parse_args(["record", "--start", "1.5"])
+    assert "--start: expected 2 arguments" in capsys.readouterr().err
+    assert "imu" not in vars(args)  # a field without opt() is not an option

@@ -10,6 +10,8 @@ from __future__ import annotations
 TRACKER_SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 #: recording scenarios (``superball record --scenario``)
 RECORD_SCENARIOS = ("global", "local", "calibration")
+#: UWB ranging schedules: every module broadcasts in its slot, or one two-way exchange per pair
+UWB_RANGING = ("broadcast", "pairwise")
 #: controllers of the reality-gap check (``superball mdgps reality-gap --controllers``)
 GAP_CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
 

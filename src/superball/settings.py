@@ -20,7 +20,7 @@ from superball.errors import UserError
 LARGEST = 1e12
 
 
-def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | None = None,
+def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | tuple[str, ...] | None = None,
         positional: bool = False, minimum: float | None = None, above: float | None = None,
         maximum: float | None = None, below: float | None = None):  # fmt: skip
     """A config field: its default and, as metadata, the command-line help (unit included) and checks.
@@ -29,7 +29,7 @@ def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = 
         default: the default (None for a positional argument: the command line requires it).
         help: what the option does, with its unit; the default is appended on the command line.
         flag: the option's name when it is not ``--field-name``.
-        choices: allowed values; metavar: the placeholder in ``--help``.
+        choices: allowed values; metavar: the placeholder in ``--help`` (one per value of a fixed-length tuple).
         positional: a positional argument (a file) instead of an option.
         minimum / above: the value must be >= ``minimum`` / > ``above`` (None: no bound).
         maximum / below: the value must be <= ``maximum`` / < ``below`` (None: no bound).
@@ -105,7 +105,7 @@ def shown_default(f) -> str | None:
     if d is None or d == ():
         return "none"
     if isinstance(d, tuple):
-        return " ".join(map(str, d))
+        return " ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in d)
     return f"{d:g}" if isinstance(d, float) else str(d)
 
 

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
+from superball.choices import RECORD_SCENARIOS, UWB_RANGING
 from superball.errors import UserError
 from superball.landing.settings import DropConfig
 from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
-from superball.settings import Checked, opt, out_opt, robot_opt, safety_opt, seed_opt
+from superball.settings import Checked, check, opt, out_opt, robot_opt, safety_opt, seed_opt
 from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA, XVAL_ROD_LENGTH, XVAL_SPEED
+
+if TYPE_CHECKING:
+    from superball.sensors.imu import ImuModel
 
 
 @dataclass(frozen=True)
@@ -371,36 +376,82 @@ class SafetyQueriesConfig(Checked):
     out: str = opt("runs/safety", "run folder: writes DIR/policy_queries.npy", metavar="DIR")
 
 
+#: Default length of a calibration recording [s]: ten 20 s segments across the anchor field (30 s leave the
+#: anchors poorly determined).
+CALIBRATION_S = 200.0
+#: Default length of a global or local recording [s].
+RECORD_S = 30.0
+
+
 @dataclass(frozen=True)
-class RecordingConfig(QuietOption):
-    """``superball record``."""
+class RecordConfig(Checked):
+    """What :func:`superball.experiments.record.record` simulates and logs (SI units); each field is also the
+    ``superball record`` option of the same name (``failed_imus`` is ``--failed-imu``).
+
+    Attributes:
+        robot: built-in robot name or robot YAML file; scenario: one of RECORD_SCENARIOS.
+        duration: recording length [s]; None: :data:`CALIBRATION_S` for the calibration scenario,
+            :data:`RECORD_S` for the others (resolved when the config is made).
+        seed: this run's random choices (noise, packet losses, starts); hardware_seed: the modules'
+            clocks and antenna-delay pair offsets, the same for every recording of one robot and anchor
+            set (so a calibration carries over).
+        ranging: ``broadcast`` or ``pairwise``; rate: ranging cycle rate [Hz].
+        sigma: range noise [m]; rejection: share of packets the signal-power test drops (0-0.9).
+        start: (x, y) start of the global run [m]; segment: calibration segment length [s].
+        local_amplitude / local_period / local_step: stepwise sines of the local scenario: amplitude
+            [m], period [s], hold time of each step [s].
+        anchor_layout_error: std of the rough anchor layout given to the calibration [m].
+        measured_error: std of the hand (tape) measurements of anchors 0-2 [m].
+        failed_imus: end caps whose IMU reads nothing.
+        imu: the IMU error model (:class:`superball.sensors.imu.ImuModel`; None: its defaults); not an option.
+    """
 
     robot: str = robot_opt()
     scenario: str = opt(
         "global",
-        "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of rolls across the anchor field",
-        choices=("global", "local", "calibration"),
+        "global: stepwise face rolls; local: robot still, two actuators on stepwise sines; calibration: minutes of "
+        "rolls across the anchor field",
+        choices=RECORD_SCENARIOS,
     )
-    duration: float | None = opt(
+    duration: float = opt(  # None: resolved by __post_init__
         None,
-        "recording length [s] (default: 200 for the calibration scenario, 30 for the others)",
+        f"recording length [s] (default: {CALIBRATION_S:g} for the calibration scenario, {RECORD_S:g} for the others)",
         above=0,
         maximum=1e6,
     )
     seed: int = seed_opt(0, "noise, packet losses and starts")
     hardware_seed: int = opt(0, "module clocks and antenna-delay offsets, shared by all runs of one setup", minimum=0)
-    ranging: str = opt("broadcast", "UWB schedule", choices=("broadcast", "pairwise"))
-    rate: float = opt(15.0, "ranging cycle rate [Hz]", above=0)
-    sigma: float = opt(0.03, "range noise std [m]", above=0)
-    rejection: float = opt(0.5, "share of packets rejected, 0-0.9", minimum=0, maximum=0.9)
-    start: str = opt("-3,-3", "X,Y start of the global run [m]")
+    ranging: str = opt("broadcast", "UWB schedule", choices=UWB_RANGING)
+    rate: float = opt(15.0, "ranging cycle rate [Hz]", above=0, maximum=1e3)
+    sigma: float = opt(0.03, "range noise std [m]", minimum=0, maximum=10)
+    rejection: float = opt(0.5, "share of packets rejected", minimum=0, maximum=0.9)
+    start: tuple[float, float] = opt((-3.0, -3.0), "start of the global run [m]", metavar=("X", "Y"))
+    segment: float = opt(20.0, "length of each calibration segment [s]", above=0)
+    local_amplitude: float = opt(0.1, "amplitude of the local scenario's stepwise sines [m]", minimum=0)
+    local_period: float = opt(8.0, "period of the local scenario's stepwise sines [s]", above=0)
+    local_step: float = opt(0.5, "hold time of each step of the local scenario's sines [s]", above=0)
+    anchor_layout_error: float = opt(0.5, "std of the rough anchor layout given to the calibration [m]", minimum=0)
+    measured_error: float = opt(0.01, "std of the hand (tape) measurements of anchors 0-2 [m]", minimum=0)
+    failed_imus: tuple[str, ...] = opt(
+        (), "end cap whose IMU reads nothing; repeatable", flag="--failed-imu", metavar="NODE"
+    )
+    imu: ImuModel | None = None
+
+    def __post_init__(self):
+        check(self)
+        if self.duration is None:
+            object.__setattr__(self, "duration", CALIBRATION_S if self.scenario == "calibration" else RECORD_S)
+
+
+@dataclass(frozen=True)
+class RecordingConfig(RecordConfig, QuietOption):
+    """``superball record``: what to record (:class:`RecordConfig`), the anchors and the run folder."""
+
     anchors: str | None = opt(
         None,
         "anchor positions [m]: JSON [[x, y, z], ...] or CSV x,y,z lines (default: 8 anchors over 91 m^2 at 0.2-2.5 m)",
         metavar="FILE",
     )
-    segment: float = opt(20.0, "length of each calibration segment [s]", above=0)
-    failed_imu: tuple[str, ...] = opt((), "end cap whose IMU reads nothing; repeatable", metavar="NODE")
     out: str = opt("runs/record", "run folder: writes DIR/SCENARIO.mcap", metavar="DIR")
 
 

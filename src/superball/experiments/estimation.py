@@ -13,7 +13,13 @@ from superball.errors import UserError
 from superball.estimation.logs import calibrate_log, load_calibration, save_calibration, truth_calibration
 from superball.estimation.tracker import FilterSettings
 from superball.estimation.ukf import UKFParams
-from superball.experiments.configs import CalibrateConfig, EstimateConfig, EstimationStudyConfig, RecordingConfig
+from superball.experiments.configs import (
+    CalibrateConfig,
+    EstimateConfig,
+    EstimationStudyConfig,
+    RecordConfig,
+    RecordingConfig,
+)
 from superball.experiments.estimation_study import (
     plot_global,
     plot_local,
@@ -22,22 +28,11 @@ from superball.experiments.estimation_study import (
     run_study,
     write_estimate,
 )
-from superball.experiments.record import RecordConfig, record
+from superball.experiments.record import record
 from superball.io.runfolder import write_json
 from superball.io.sensor_log import read_sensor_log
 from superball.model import get_robot
-
-#: Default length of a calibration recording [s]: ten 20 s segments across the anchor field (30 s leave the
-#: anchors poorly determined).
-CALIBRATION_S = 200.0
-
-
-def _pair(text: str, name: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise UserError(f"{name} {text!r}: expected X,Y in metres, e.g. -3,-3") from None
-    return x, y
+from superball.settings import settings_of
 
 
 def load_anchors(path: str) -> np.ndarray:
@@ -57,13 +52,7 @@ def load_anchors(path: str) -> np.ndarray:
 
 
 def cmd_record(args: RecordingConfig) -> int:
-    duration = (
-        args.duration if args.duration is not None else (CALIBRATION_S if args.scenario == "calibration" else 30.0)
-    )
-    cfg = RecordConfig(robot=args.robot, scenario=args.scenario, duration=duration, seed=args.seed,
-                       hardware_seed=args.hardware_seed, ranging=args.ranging, rate=args.rate, sigma=args.sigma,
-                       rejection=args.rejection, start=_pair(args.start, "--start"), segment=args.segment,
-                       failed_imus=tuple(args.failed_imu))  # fmt: skip
+    cfg = settings_of(args, RecordConfig)
     out = Path(args.out) / f"{args.scenario}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -16,7 +16,7 @@ network ranges in cycles of ``rate`` Hz and its reports are fused into one messa
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import numpy as np
 from tqdm import tqdm
@@ -24,7 +24,7 @@ from tqdm import tqdm
 from superball.choices import RECORD_SCENARIOS
 from superball.control.base import Controller, Stateless
 from superball.control.registry import make_controller
-from superball.errors import UserError
+from superball.experiments.configs import RecordConfig
 from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
@@ -35,64 +35,14 @@ SCENARIOS = RECORD_SCENARIOS
 CONTROL_DT, IMU_DT = 0.1, 0.01
 
 
-@dataclass(frozen=True)
-class RecordConfig:
-    """What to record (SI units).
-
-    Attributes:
-        robot: built-in robot name or robot YAML file; scenario: one of SCENARIOS.
-        duration: recording length [s]; seed: this run's random choices (noise, packet losses,
-            starts); hardware_seed: the modules' clocks and antenna-delay pair offsets, the same
-            for every recording of one robot and anchor set (so a calibration carries over).
-        ranging: ``broadcast`` or ``pairwise``; rate: ranging cycle rate [Hz].
-        sigma: range noise [m]; rejection: share of packets the signal-power test drops (0-0.9).
-        start: (x, y) start of the global run [m]; segment: calibration segment length [s].
-        local_amplitude / local_period / local_step: stepwise sines of the local scenario: amplitude
-            [m], period [s], hold time of each step [s].
-        anchor_layout_error: std of the rough anchor layout given to the calibration [m].
-        measured_error: std of the hand (tape) measurements of anchors 0-2 [m].
-        failed_imus: end caps whose IMU reads nothing.
-    """
-
-    robot: str = "superball-v1"
-    scenario: str = "global"
-    duration: float = 30.0
-    seed: int = 0
-    hardware_seed: int = 0
-    ranging: str = "broadcast"
-    rate: float = 15.0
-    sigma: float = 0.03
-    rejection: float = 0.5
-    start: tuple[float, float] = (-3.0, -3.0)
-    segment: float = 20.0
-    local_amplitude: float = 0.1
-    local_period: float = 8.0
-    local_step: float = 0.5
-    anchor_layout_error: float = 0.5
-    measured_error: float = 0.01
-    failed_imus: tuple[str, ...] = ()
-    imu: ImuModel = field(default_factory=ImuModel)
-
-    def __post_init__(self):
-        if self.scenario not in SCENARIOS:
-            raise UserError(f"scenario = {self.scenario!r}: allowed {', '.join(SCENARIOS)}")
-        if not (self.duration > 0 and math.isfinite(self.duration)):
-            raise UserError(f"duration = {self.duration} s: must be > 0")
-        if not 0 <= self.rejection <= 0.9:
-            raise UserError(f"rejection = {self.rejection}: allowed 0 to 0.9 (share of dropped packets)")
-        if not self.sigma >= 0:
-            raise UserError(f"sigma = {self.sigma} m: must be >= 0")
-        if self.segment <= 0:
-            raise UserError(f"segment = {self.segment} s: must be > 0")
-
-    def noise(self) -> RangingNoise:
-        """Range errors with the LOS rejection probability set so that ``rejection`` of all packets go."""
-        base = RangingNoise(sigma=self.sigma)
-        p, rn = base.nlos_probability, base.reject_nlos
-        if self.rejection < p * rn:
-            rn = self.rejection / p
-        rl = (self.rejection - p * rn) / (1 - p)
-        return RangingNoise(sigma=self.sigma, reject_nlos=rn, reject_los=rl)
+def ranging_noise(cfg: RecordConfig) -> RangingNoise:
+    """Range errors of ``cfg`` with the LOS rejection probability set so that ``cfg.rejection`` of all packets go."""
+    base = RangingNoise(sigma=cfg.sigma)
+    p, rn = base.nlos_probability, base.reject_nlos
+    if cfg.rejection < p * rn:
+        rn = cfg.rejection / p
+    rl = (cfg.rejection - p * rn) / (1 - p)
+    return RangingNoise(sigma=cfg.sigma, reject_nlos=rn, reject_los=rl)
 
 
 class _LocalSines(Stateless):
@@ -130,16 +80,19 @@ def _segments(cfg: RecordConfig, rng, half_extent: np.ndarray) -> list[dict]:
     return out
 
 
-def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None = None, progress: bool = True) -> dict:
-    """Simulate ``cfg`` and write the sensor log to ``path``. Returns a summary dict."""
+def record(path, cfg: RecordConfig | None = None, anchors: np.ndarray | None = None, progress: bool = True) -> dict:
+    """Simulate ``cfg`` (None: :class:`RecordConfig`'s defaults) and write the sensor log to ``path``. Returns a
+    summary dict."""
+    cfg = cfg or RecordConfig()
 
     robot = get_robot(cfg.robot)
     anchors = default_anchors() if anchors is None else np.asarray(anchors, float).reshape(-1, 3)
     rng = np.random.default_rng(cfg.seed)
     layout_rng = np.random.default_rng(cfg.hardware_seed + 1000)  # the site survey, shared by all runs
     sim = Simulator(robot, control_dt=IMU_DT)
-    imu = ImuArray(sim, cfg.imu, seed=cfg.seed + 1, failed=cfg.failed_imus)
-    net = UWBNetwork(robot.n_nodes, anchors, cfg.ranging, cfg.rate, cfg.noise(), seed=cfg.hardware_seed,
+    imu_model = cfg.imu or ImuModel()
+    imu = ImuArray(sim, imu_model, seed=cfg.seed + 1, failed=cfg.failed_imus)
+    net = UWBNetwork(robot.n_nodes, anchors, cfg.ranging, cfg.rate, ranging_noise(cfg), seed=cfg.hardware_seed,
                      noise_seed=cfg.seed + 2)  # fmt: skip
     enc = EncoderModel()
     controller: Controller
@@ -154,7 +107,7 @@ def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None 
         "anchors_measured": {str(i): anchors[i] + layout_rng.normal(0, cfg.measured_error, 3) for i in measured_idx},
         "sensor_offset": robot.rods[0].sensor_offset, "ranging": {"mode": cfg.ranging, "rate": cfg.rate},
         "imu_rate": 1 / IMU_DT, "scenario": cfg.scenario, "seed": cfg.seed,
-        "config": {k: v for k, v in asdict(cfg).items() if k != "imu"}, "imu_model": asdict(cfg.imu),
+        "config": {k: v for k, v in asdict(cfg).items() if k != "imu"}, "imu_model": asdict(imu_model),
     }  # fmt: skip
     truth = {"anchors": anchors, "offsets": net.offsets}
     half = np.abs(anchors[:, :2]).max(axis=0)
@@ -186,7 +139,7 @@ def record(path, cfg: RecordConfig = RecordConfig(), anchors: np.ndarray | None 
                         counts["faces"] += last_face is not None
                         last_face = state.bottom_face
                 r = imu.read()
-                log.write(IMU, {"time": t + cfg.imu.latency, **r})
+                log.write(IMU, {"time": t + imu_model.latency, **r})
                 counts["imu"] += 1
                 if sim.time + 1e-9 >= next_cycle:
                     for m in net.measure(t, imu.site_positions()):

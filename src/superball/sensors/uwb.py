@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.choices import UWB_RANGING
 from superball.errors import UserError
 
 C = 299_792_458.0  # speed of light [m/s]
@@ -148,7 +149,7 @@ def schedule_pairs(robot: list[int], anchors: list[int], mode: str) -> list[tupl
         out = [(j, i) for k, j in enumerate(robot) for i in robot[k + 1 :]]
         out += [(j, a) for j in robot for a in anchors]
         return out
-    raise UserError(f"ranging mode = {mode!r}: allowed 'broadcast', 'pairwise'")
+    raise UserError(f"ranging mode = {mode!r}: allowed {', '.join(UWB_RANGING)}")
 
 
 def cycle_duration(n_modules: int, n_pairs: int, mode: str, slot: float = 1e-3, pair_time: float = 3e-3) -> float:
