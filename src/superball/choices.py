@@ -12,6 +12,10 @@ TRACKER_SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 RECORD_SCENARIOS = ("global", "local", "calibration")
 #: UWB ranging schedules: every module broadcasts in its slot, or one two-way exchange per pair
 UWB_RANGING = ("broadcast", "pairwise")
+#: how the state estimator starts: a rigid fit to the first anchor ranges, or the design shape at a given place
+TRACKER_INITS = ("rigid", "design")
+#: spring-mass model backends of the state estimator
+SPRING_BACKENDS = ("jax", "numpy")
 #: controllers of the reality-gap check (``superball mdgps reality-gap --controllers``)
 GAP_CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
 

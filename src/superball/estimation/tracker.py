@@ -17,7 +17,7 @@ Settings of §5.3.3: ``full``, ``no_imu``, ``constant_offsets``, ``four_anchors`
 from __future__ import annotations
 
 import time as _time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -26,7 +26,8 @@ from tqdm import tqdm
 from superball.choices import TRACKER_SETTINGS
 from superball.errors import UserError
 from superball.estimation.calibration import rigid_fit
-from superball.estimation.ukf import UKF, UKFParams
+from superball.estimation.settings import FilterSettings
+from superball.estimation.ukf import UKF
 from superball.io.sensor_log import ENCODERS, IMU, UWB, SensorLog
 from superball.model.structure import Tensegrity
 from superball.model.topology import bottom_face, faces
@@ -46,71 +47,12 @@ class CalibrationResult:
     robot_offsets: np.ndarray
 
 
-@dataclass(frozen=True)
-class FilterSettings:
-    """Filter options (SI).
-
-    Attributes:
-        use_imu: fuse the IMU strut axes; anchors: anchor indices used (None = all);
-        constant_offsets: replace every calibrated offset by their median; robot_ranges: fuse
-            end-cap-to-end-cap ranges.
-        sigma_range: range noise std [m] (3 cm, [release]); sigma_axis: strut-axis noise std (unit vector
-            components, ~rad).
-        q_pos / q_vel: process noise std per second^0.5 of positions [m] and velocities [m/s]
-            (covariance q^2 dt I per prediction of dt seconds).
-        gate: drop scalars whose |innovation| exceeds gate x predicted std (None = no gating).
-        internal_dt: spring-mass step [s]; ukf: alpha, beta, kappa; backend: ``jax`` or ``numpy``.
-        init: ``rigid`` (a rigid fit of the robot to the first message's anchor ranges) or ``design``
-            (the design shape at ``init_position`` [m], a poor start).
-        init_std: initial position std [m] (velocity std 0.5 m/s).
-        reinit_after / reinit_level: divergence monitor: when the median |innovation| of the anchor
-            ranges stays above ``reinit_level`` [m] for ``reinit_after`` updates in a row (~1 s),
-            the filter restarts from a rigid fit to the current ranges (0 = never).
-        per_cycle: update once per ranging cycle at the cycle's time (a fused message carries one or
-            two cycles up to 0.1 s old); False = one update per message at its time.
-    """
-
-    use_imu: bool = True
-    anchors: tuple[int, ...] | None = None
-    constant_offsets: bool = False
-    robot_ranges: bool = True
-    sigma_range: float = 0.03
-    sigma_axis: float = 0.05
-    q_pos: float = 0.02
-    q_vel: float = 0.3
-    gate: float | None = 4.0
-    internal_dt: float = 0.005
-    ukf: UKFParams = field(default_factory=UKFParams)
-    backend: str = "jax"
-    init: str = "rigid"
-    init_position: tuple[float, float, float] = (0.0, 0.0, 0.9)
-    init_std: float = 0.3
-    per_cycle: bool = True
-    reinit_after: int = 15
-    reinit_level: float = 0.15
-
-    @staticmethod
-    def named(name: str, n_anchors: int = 8, **kw) -> FilterSettings:
-        """The settings of §5.3.3: full, no_imu, constant_offsets, four_anchors (every other anchor)."""
-        base = FilterSettings(**kw)
-        if name == "full":
-            return base
-        if name == "no_imu":
-            return replace(base, use_imu=False)
-        if name == "constant_offsets":
-            return replace(base, constant_offsets=True)
-        if name == "four_anchors":
-            return replace(base, anchors=tuple(range(0, n_anchors, 2)))
-        raise UserError(f"filter setting {name!r}: allowed {', '.join(SETTINGS)}")
-
-
 class Tracker:
     """The UKF of §5.2 for ``robot`` with a calibration (see the module docstring)."""
 
-    def __init__(self, robot: Tensegrity, calib: CalibrationResult, settings: FilterSettings = FilterSettings(),
+    def __init__(self, robot: Tensegrity, calib: CalibrationResult, settings: FilterSettings | None = None,
                  sensor_offset: float | None = None):  # fmt: skip
-        if settings.init not in ("rigid", "design"):
-            raise UserError(f"init = {settings.init!r}: allowed 'rigid', 'design'")
+        settings = settings or FilterSettings()
         self.robot, self.s = robot, settings
         self.model = SpringMass(robot, dt=settings.internal_dt, backend=settings.backend)
         self.n = robot.n_nodes

@@ -10,28 +10,11 @@ mean weights at small alpha), and each scalar measurement whose normalised innov
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from superball.errors import UserError
-from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA
-
-
-@dataclass(frozen=True)
-class UKFParams:
-    """Sigma-point spread alpha, prior-knowledge beta and secondary scaling kappa (thesis: 0.0139, 2, 0)."""
-
-    alpha: float = UKF_ALPHA
-    beta: float = UKF_BETA
-    kappa: float = UKF_KAPPA
-
-    def __post_init__(self):
-        if not (0 < self.alpha <= 1):
-            raise UserError(f"UKF alpha = {self.alpha}: must be in (0, 1]")
-        if not np.isfinite(self.beta) or not np.isfinite(self.kappa):
-            raise UserError("UKF beta and kappa must be finite")
+from superball.estimation.settings import UKFParams
 
 
 def robust_cholesky(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
@@ -46,16 +29,16 @@ def robust_cholesky(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
 
 
 class UKF:
-    """State mean ``x`` (L,) and covariance ``P`` (L, L); process noise ``Q`` (L, L)."""
+    """State mean ``x`` (L,) and covariance ``P`` (L, L); process noise ``Q`` (L, L); ``params`` (None: the thesis's)."""
 
-    def __init__(self, x0: np.ndarray, P0: np.ndarray, Q: np.ndarray, params: UKFParams = UKFParams()):
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, Q: np.ndarray, params: UKFParams | None = None):
         self.x = np.asarray(x0, float).copy()
         self.P = np.asarray(P0, float).copy()
         self.Q = np.asarray(Q, float)
         L = len(self.x)
         if self.P.shape != (L, L) or self.Q.shape != (L, L):
             raise UserError(f"P0 and Q must be ({L}, {L}), got {self.P.shape} and {self.Q.shape}")
-        self.params = params
+        self.params = params = params or UKFParams()
         a, b, k = params.alpha, params.beta, params.kappa
         self.lam = a * a * (L + k) - L
         self.c = L + self.lam

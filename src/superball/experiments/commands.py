@@ -27,7 +27,7 @@ def _build(args):
     robot = get_robot(args.robot, **params)
     terrain = terrain_from_spec(args.terrain)
     dt = stable_physics_dt(robot) if args.physics_dt is None else args.physics_dt
-    world = World(gravity_scale=args.gravity, physics_dt=dt, integrator=args.integrator)
+    world = World(gravity_scale=args.gravity_scale, physics_dt=dt, integrator=args.integrator)
     dead = {}
     for item in args.dead_motor:
         name, eq, mode = item.partition("=")

@@ -13,12 +13,13 @@ import math
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
-from superball.choices import RECORD_SCENARIOS, UWB_RANGING
+from superball.choices import INTEGRATORS, RECORD_SCENARIOS, TRACKER_SETTINGS, UWB_RANGING
 from superball.errors import UserError
+from superball.estimation.settings import FilterSettings
 from superball.landing.settings import DropConfig
 from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
 from superball.settings import Checked, check, opt, out_opt, robot_opt, safety_opt, seed_opt
-from superball.thesis import UKF_ALPHA, UKF_BETA, UKF_KAPPA, XVAL_ROD_LENGTH, XVAL_SPEED
+from superball.thesis import XVAL_ROD_LENGTH, XVAL_SPEED
 
 if TYPE_CHECKING:
     from superball.sensors.imu import ImuModel
@@ -54,14 +55,14 @@ class WorldOptions(Checked):
         "flat",
         "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg)",
     )
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
+    gravity_scale: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", flag="--gravity", minimum=0)
     physics_dt: float | None = opt(
         None,
         "physics step [s]; must divide the 0.1 s control period (default: the largest round step stable for the "
         "robot's stiffest cable and lightest end cap: 0.01 for superball-v1, 0.005 for v2, 0.00125 for the probe)",
         above=0,
     )
-    integrator: str = opt("Euler", "MuJoCo integrator", choices=("Euler", "implicitfast", "implicit", "RK4"))
+    integrator: str = opt("Euler", "MuJoCo integrator", choices=INTEGRATORS)
     mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot'", above=0)
     dead_motor: tuple[str, ...] = opt(
         (),
@@ -476,8 +477,9 @@ class CalibrateConfig(Checked):
 
 
 @dataclass(frozen=True)
-class EstimateConfig(QuietOption):
-    """``superball estimate``."""
+class EstimateConfig(FilterSettings, QuietOption):
+    """``superball estimate``: the log, its calibration, the filter's settings (:class:`FilterSettings`) and the
+    §5.3.3 configuration they are run in."""
 
     log: str = opt(None, "sensor log (.mcap)", positional=True)
     calibration: str | None = opt(
@@ -486,26 +488,9 @@ class EstimateConfig(QuietOption):
     robot: str | None = opt(None, "robot (default: the one named in the log)")
     setting: str = opt(
         "full",
-        "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, 6 only)",
-        choices=("full", "no_imu", "constant_offsets", "four_anchors"),
-    )
-    sigma_range: float = opt(0.03, "range noise std of the filter [m]", above=0)
-    sigma_axis: float = opt(0.05, "IMU strut-axis noise std (unit-vector components ~ rad)", above=0)
-    q_pos: float = opt(0.02, "process noise of positions [m/sqrt(s)]: covariance q^2 dt per prediction", above=0)
-    q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)]", above=0)
-    gate: float = opt(4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating")
-    internal_dt: float = opt(0.005, "spring-mass model step [s]", above=0)
-    backend: str = opt("jax", "spring-mass backend", choices=("jax", "numpy"))
-    alpha: float = opt(UKF_ALPHA, "UKF sigma-point spread (thesis)", above=0, maximum=1)
-    beta: float = opt(UKF_BETA, "UKF prior-distribution parameter (thesis)", minimum=0)
-    kappa: float = opt(UKF_KAPPA, "UKF secondary scaling (thesis)", minimum=0)
-    init: str = opt(
-        "rigid",
-        "initial state: rigid fit to the first anchor ranges, or the design shape at the origin (a poor start)",
-        choices=("rigid", "design"),
-    )
-    per_message: bool = opt(
-        False, "one update per fused 10 Hz message instead of one per ranging cycle at its own time"
+        "full; no_imu (ranges only); constant_offsets (every offset = their median); four_anchors (anchors 0, 2, 4, "
+        "6 only); applied on top of the options below",
+        choices=TRACKER_SETTINGS,
     )
     out: str | None = opt(None, "run folder (default: runs/estimate/LOGNAME)", metavar="DIR")
 

@@ -11,8 +11,7 @@ import numpy as np
 
 from superball.errors import UserError
 from superball.estimation.logs import calibrate_log, load_calibration, save_calibration, truth_calibration
-from superball.estimation.tracker import FilterSettings
-from superball.estimation.ukf import UKFParams
+from superball.estimation.settings import FilterSettings
 from superball.experiments.configs import (
     CalibrateConfig,
     EstimateConfig,
@@ -94,13 +93,6 @@ def cmd_calibrate(args: CalibrateConfig) -> int:
     return 0
 
 
-def _settings(args, n_anchors: int):
-    kw = dict(sigma_range=args.sigma_range, sigma_axis=args.sigma_axis, q_pos=args.q_pos, q_vel=args.q_vel,
-              gate=None if args.gate <= 0 else args.gate, internal_dt=args.internal_dt, backend=args.backend,
-              ukf=UKFParams(args.alpha, args.beta, args.kappa), init=args.init, per_cycle=not args.per_message)  # fmt: skip
-    return FilterSettings.named(args.setting, n_anchors, **kw)
-
-
 def cmd_estimate(args: EstimateConfig) -> int:
     log = read_sensor_log(args.log)
     robot = get_robot(args.robot or log.setup["robot"])
@@ -116,7 +108,7 @@ def cmd_estimate(args: EstimateConfig) -> int:
         calib = load_calibration(cal_path, n, na)
     out = Path(args.out or Path("runs/estimate") / Path(args.log).stem)
     out.mkdir(parents=True, exist_ok=True)
-    settings = _settings(args, na)
+    settings = settings_of(args, FilterSettings).preset(args.setting, na)
     est, ev = run_filter(log, robot, calib, settings, progress=not args.quiet)
     write_estimate(out / "estimate.mcap", log, est)
     wall = est["wall_per_update_s"]

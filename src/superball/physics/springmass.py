@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superball.choices import SPRING_BACKENDS
 from superball.errors import UserError
 from superball.extras import require
 from superball.model.net import Net
@@ -68,7 +69,7 @@ class SpringMass:
             raise UserError(f"{robot.name}: the spring-mass model handles payload-free robots only")
         if not (np.isfinite(dt) and dt > 0):
             raise UserError(f"dt = {dt} s: must be > 0")
-        if backend not in ("jax", "numpy"):
+        if backend not in SPRING_BACKENDS:
             raise UserError(f"backend = {backend!r}: allowed 'jax', 'numpy'")
         self.robot, self.dt, self.backend, self.gravity = robot, float(dt), backend, float(gravity)
         net = Net.of(robot)
