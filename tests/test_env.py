@@ -56,7 +56,7 @@ def test_reward_is_forward_progress():
 def test_ring_starts_and_the_distance_reward_sums_to_the_distance_from_the_start():
     env = SuperballRollEnv(obs_mode="full", ring_start=True, reward="distance")
     faces = {env.reset(seed=s)[1]["bottom_face"] for s in range(6)}
-    assert faces <= set(env.robot.meta["ring"]) and len(faces) > 2  # drawn among the ring faces
+    assert faces <= set(env.robot.ring.faces) and len(faces) > 2  # drawn among the ring faces
     from superball.control.flop import FlopSequence
 
     env = SuperballRollEnv(obs_mode="full", reward="distance")  # the default face, from which the flop rolls

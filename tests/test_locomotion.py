@@ -156,7 +156,7 @@ def test_face_classifier_held_out_accuracy_and_file(tmp_path, v1):
 
 def test_packaged_stepwise_configurations_tip_onto_the_next_ring_face(v1):
     configs = load_configs(None, v1)
-    ring = v1.meta["ring"]
+    ring = v1.ring.faces
     assert sorted(configs) == sorted(ring)
     sim = Simulator(v1)
     for i, face in enumerate(ring):

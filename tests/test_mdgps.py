@@ -360,7 +360,7 @@ def test_ring_starts_put_each_condition_on_its_own_face(tmp_path):
     assert s["env_steps"] == 2 * 2 * 3
     from superball.model import builtin
 
-    ring = builtin("superball-v1").meta["ring"]
+    ring = builtin("superball-v1").ring.faces
     assert s["start_faces"] == {0: ring[0], 1: ring[1]} and ring[0] != ring[1]
     with np.load(tmp_path / "state.npz") as z:
         assert not [k for k in z.files if k.startswith("start")]  # independent conditions keep no chain snapshots
@@ -373,7 +373,7 @@ def test_chains_start_on_successive_ring_faces_and_do_not_leak_into_each_other(t
     cfg = TrainConfig(conditions=2, chains=2, T=3, samples=2, iterations=1, epochs=1, init="nominal",
                       hidden=(8, 8, 8), anchor="local", prior_tuples=50)  # fmt: skip
     s = train(cfg, tmp_path, progress=False)
-    ring = builtin("superball-v1").meta["ring"]
+    ring = builtin("superball-v1").ring.faces
     assert s["start_faces"] == {0: ring[0], 1: ring[0], 2: ring[1], 3: ring[1]}
     assert s["env_steps"] == 4 * 2 * 3
     with np.load(tmp_path / "state.npz") as z:
@@ -392,7 +392,7 @@ def test_rolling_seed_commands_are_ring_face_configurations_and_roll_forward():
         TrainConfig(init="policy:/no/such/policy.npz")
     env = SuperballMDGPSEnv(T=30)
     cfg = TrainConfig(conditions=2, T=30, init="rolling")
-    ring = env.sim.robot.meta["ring"]
+    ring = env.sim.robot.ring.faces
     x0 = env.sim.reset(face=ring[0]).com[0]
     cmds, starts = _controller_chain(env, cfg, ring[0])
     assert len(cmds) == len(starts) == 2 and cmds[0].shape == (30, env.du)
@@ -455,9 +455,9 @@ def test_a_policy_seed_drives_the_chain_and_its_training_steps_count(tmp_path):
     from superball.model import get_robot
 
     env = SuperballMDGPSEnv(T=3)
-    cmds, _ = _controller_chain(env, cfg, env.sim.robot.meta["ring"][0])
+    cmds, _ = _controller_chain(env, cfg, env.sim.robot.ring.faces[0])
     ctrl = PolicyController(MLPPolicy.load(seed), get_robot("superball-v1"), "full")
-    state = env.sim.reset(face=env.sim.robot.meta["ring"][0], seed=cfg.seed)
+    state = env.sim.reset(face=env.sim.robot.ring.faces[0], seed=cfg.seed)
     assert np.allclose(cmds[0][0], ctrl(0.0, state))
 
 

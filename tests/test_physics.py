@@ -116,7 +116,7 @@ def _contact_normal(sim, i) -> float:
 
 @pytest.mark.parametrize("k", range(6))
 def test_flop_lands_on_next_ring_face(v1, k):
-    ring, ring_cable = v1.meta["ring"], v1.meta["ring_cable"]
+    ring, ring_cable = v1.ring.faces, v1.ring.cables
     sim = Simulator(v1)
     s = sim.reset(face=ring[k])
     start = s.com.copy()
@@ -139,8 +139,8 @@ def test_roll_sequence_visits_ring_in_order(v1):
         s = sim.step(ctl(sim.time))
         if s.bottom_face != visited[-1]:
             visited.append(s.bottom_face)
-    ring_visits = [f for f in visited if f in v1.meta["ring"]]
-    ring = list(v1.meta["ring"])
+    ring_visits = [f for f in visited if f in v1.ring.faces]
+    ring = list(v1.ring.faces)
     assert len(ring_visits) >= 6
     for a, b in zip(ring_visits, ring_visits[1:]):
         assert ring.index(b) == (ring.index(a) + 1) % 6

@@ -146,7 +146,7 @@ def test_weak_structure_cannot_carry_its_weight(tmp_path):
 def _explicit(robot):
     import dataclasses
 
-    return dataclasses.replace(robot, meta={k: v for k, v in robot.meta.items() if k != "parametric"})
+    return dataclasses.replace(robot, form=None)
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))
@@ -155,8 +155,9 @@ def test_builtin_yaml_round_trips_exactly(tmp_path, name):
     for variant in (robot, _explicit(robot)):
         back = _load_text(tmp_path, to_yaml(variant))
         assert back == variant
-        assert back.meta == variant.meta and resting_face(back) == resting_face(variant)
-    if robot.meta.get("ring"):
+        assert (back.ring, back.start_face, back.form) == (variant.ring, variant.start_face, variant.form)
+        assert resting_face(back) == resting_face(variant)
+    if robot.ring is not None:
         assert "icosahedron:" in to_yaml(robot)  # the parametric form where the robot is parametric
         assert "actuation_pattern:" in to_yaml(_explicit(robot))
 
@@ -172,7 +173,7 @@ def test_explicit_icosahedron_derives_its_ring(tmp_path):
     doc = yaml.safe_load(to_yaml(_explicit(v1)))
     doc.pop("actuation_pattern")
     back = _load_text(tmp_path, yaml.safe_dump(doc, sort_keys=False))
-    assert back.meta == _explicit(v1).meta
+    assert back.ring == v1.ring and back.ring is not None
 
 
 def test_round_tripped_v1_rolls_exactly_like_the_builtin(tmp_path):

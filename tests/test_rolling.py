@@ -24,7 +24,7 @@ class _Script:
 
 def test_controller_switches_on_ring_faces_and_holds_elsewhere(v1):
     configs = load_configs(None, v1)
-    ring = v1.meta["ring"]
+    ring = v1.ring.faces
     off_ring = next(f for f in range(20) if f not in ring)
     nominal = np.array([v1.cable_rest_length(c) for c in v1.motors])
     script = [off_ring, ring[0], ring[0], off_ring, ring[1], off_ring]
@@ -39,7 +39,7 @@ def test_controller_switches_on_ring_faces_and_holds_elsewhere(v1):
 
 def test_bad_configurations_are_refused_with_the_face_and_values(v1, tmp_path):
     configs = load_configs(None, v1)
-    bad = {**configs, v1.meta["ring"][0]: np.full(12, 0.5)}
+    bad = {**configs, v1.ring.faces[0]: np.full(12, 0.5)}
     with pytest.raises(ValueError, match="face 3 must be 12 retractions in \\[0, stroke = 0.4 m\\]"):
         RollingController(v1, bad, _Script([]))
     path = tmp_path / "rolling.json"
@@ -52,7 +52,7 @@ def test_bad_configurations_are_refused_with_the_face_and_values(v1, tmp_path):
 @pytest.mark.parametrize("detect", ["classifier", "state"])
 def test_packaged_rolling_gaits_are_statically_safe_and_cover_the_ring(v1, detect):
     configs = load_rolling(None, v1, detect)
-    assert sorted(configs) == sorted(v1.meta["ring"])
+    assert sorted(configs) == sorted(v1.ring.faces)
     assert SafetyModel(v1).is_safe(np.array(list(configs.values()))).all()
 
 
@@ -76,7 +76,7 @@ def test_search_keeps_every_configuration_safe_and_resumes_to_the_same_result(v1
 
 def test_state_detection_reads_the_true_bottom_face(v1):
     configs = load_rolling(None, v1, detect="state")
-    ring = v1.meta["ring"]
+    ring = v1.ring.faces
     nominal = np.array([v1.cable_rest_length(c) for c in v1.motors])
     ctrl = RollingController(v1, configs, None)
     u = ctrl(0.0, SimpleNamespace(bottom_face=ring[2], imu_acc=None))  # no accelerometers needed

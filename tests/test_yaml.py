@@ -16,7 +16,7 @@ def test_examples_load():
     assert len(prism.rods) == 3 and len(prism.cables) == 9 and len(prism.motors) == 1
     big = load_robot(EXAMPLES / "superball-long-struts.yaml")
     assert big.rod_length(big.rods[0]) == pytest.approx(2.0)
-    assert len(big.motors) == 12 and big.meta["ring"]
+    assert len(big.motors) == 12 and big.ring is not None
 
 
 def test_round_trip(tmp_path, v1):

@@ -79,5 +79,5 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
 def ring_starts(sim: Simulator, trials: int, seed: int = 0) -> list[dict]:
     """Resets of Table 6.1's protocol: trial k rests on ring face k mod 6 (the default face for a robot
     without a ring), seed ``seed + k``; pass each to :func:`run_controller`."""
-    ring = list(sim.robot.meta.get("ring") or [sim.default_face()])
+    ring = list(sim.robot.ring.faces if sim.robot.ring else [sim.default_face()])
     return [{"face": ring[k % len(ring)], "seed": seed + k} for k in range(trials)]

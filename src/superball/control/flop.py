@@ -76,10 +76,10 @@ class FlopSequence(Stateless):
 
     def __post_init__(self):
         ring = require_ring(self.robot, "controller roll")
-        if not 0 <= self.start < len(ring):
-            raise UserError(f"roll start = {self.start}: a ring index, allowed 0..{len(ring) - 1}")
+        if not 0 <= self.start < len(ring.faces):
+            raise UserError(f"roll start = {self.start}: a ring index, allowed 0..{len(ring.faces) - 1}")
         names = [c.name for c in self.robot.motors]
-        missing = [c for c in self.robot.meta["ring_cable"] if c not in names]
+        missing = [c for c in ring.cables if c not in names]
         if missing:
             raise UserError(f"ring cables {missing} of {self.robot.name} are not actuated")
 
@@ -91,7 +91,7 @@ class FlopSequence(Stateless):
         out = nominal_rest(self.robot)
         k, phase = divmod(t, self.period)
         if phase < self.move_time:
-            ring_cable = self.robot.meta["ring_cable"]
+            ring_cable = require_ring(self.robot, "controller roll").cables
             cable = ring_cable[(self.start + int(k)) % len(ring_cable)]
             out[[c.name for c in self.robot.motors].index(cable)] -= self.amount
         return out

@@ -51,10 +51,9 @@ class Entry:
 
 def _flop(robot: Tensegrity, **kw) -> Controller:
     if "cable" not in kw:
-        ring = robot.meta.get("ring_cable")
-        if not ring:
+        if robot.ring is None:
             raise UserError(f"controller flop on {robot.name}: give cable=NAME (the robot has no ring pattern)")
-        kw["cable"] = ring[0]
+        kw["cable"] = robot.ring.cables[0]
     return SingleFlop(robot, **kw)
 
 

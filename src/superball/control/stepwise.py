@@ -27,7 +27,7 @@ from superball.control.base import nominal_rest
 from superball.errors import UserError
 from superball.estimation.faces import FaceClassifier
 from superball.model.structure import Tensegrity
-from superball.model.topology import cable_node_pairs, faces
+from superball.model.topology import cable_node_pairs, faces, require_ring
 from superball.physics.mujoco_sim import Simulator
 from superball.sensors.corrupt import ImuNoise
 
@@ -36,9 +36,7 @@ DEFAULT_CONFIGS = "stepwise_v1.json"
 
 def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     """Flank face -> motor indices of its three sides (v1: both flank faces are fully actuated)."""
-    flank = robot.meta.get("flank")
-    if not flank:
-        raise UserError(f"{robot.name} has no flank faces (needs the v1 actuation pattern metadata)")
+    flank = require_ring(robot, "the stepwise controller").flank
 
     fcs = faces(robot)
     pairs = cable_node_pairs(robot)
@@ -46,7 +44,7 @@ def flank_motors(robot: Tensegrity) -> dict[int, list[int]]:
     out = {}
     for f in flank:
         a, b, c = fcs[f].nodes
-        sides = [pairs[tuple(sorted(e))] for e in ((a, b), (b, c), (a, c))]
+        sides = [pairs[(min(e), max(e))] for e in ((a, b), (b, c), (a, c))]
         out[int(f)] = sorted(motor_of[s] for s in sides if s in motor_of)
     return out
 

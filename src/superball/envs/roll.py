@@ -70,7 +70,7 @@ def start_options(robot: Tensegrity, rng: np.random.Generator, random_start: boo
     one of the robot's ring faces drawn from ``rng``, heading 0 (Table 6.1's starts; the default face for a
     robot without a ring); neither: the robot's default face, heading 0."""
     if ring_start:
-        ring = list(robot.meta.get("ring") or [None])
+        ring = list(robot.ring.faces if robot.ring else [None])
         return {"face": ring[int(rng.integers(len(ring)))], "yaw": 0.0}
     return {"face": "random", "yaw": "random"} if random_start else {}
 

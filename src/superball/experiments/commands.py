@@ -99,7 +99,7 @@ def sim(args: SimConfig) -> int:
             raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
         if not math.isfinite(yaw):
             raise UserError(f"--yaw {args.yaw!r}: must be a finite angle in degrees or 'random'")
-    controller = args.controller or ("roll" if robot.meta.get("ring") else "hold")
+    controller = args.controller or ("roll" if robot.ring else "hold")
     cfg = RunConfig(controller, args.duration, args.seed, face, yaw, args.video, args.safety)
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)

@@ -173,7 +173,7 @@ def cmd_rolling(args: RollingConfig) -> int:
         configs = load_rolling(args.configs, robot, args.detect)
     clf = _classifier(args, robot) if args.detect == "classifier" else None
     sim = Simulator(robot)
-    ring = require_ring(robot, "this study")
+    ring = require_ring(robot, "this study").faces
     runs = [run_controller(sim, RollingController(robot, configs, clf, seed=args.seed + i), args.duration,
                            reset={"face": int(f)}) for i, f in enumerate(ring)]  # fmt: skip
     speeds = [0.0 if r.error else r.speed_m_per_min for r in runs]

@@ -109,7 +109,7 @@ def run_gap_trial(spec: GapTrial) -> dict:
         raise UserError(f"reality-gap controller {spec.controller!r}: allowed {CONTROLLERS}")
     robot = get_robot(spec.robot)
     p = spec.perturbation
-    ring = list(robot.meta.get("ring") or [0])
+    ring = list(robot.ring.faces if robot.ring else [0])
     reset = {"face": ring[spec.seed % len(ring)], "seed": spec.seed}
     nominal = _simulator(robot, None)
     if spec.controller == "policy_nominal":

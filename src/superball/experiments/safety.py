@@ -144,7 +144,7 @@ def cmd_queries(args: SafetyQueriesConfig) -> int:
     model = SafetyModel(robot, manifest["limit_N"])
 
     noises = float_list(args.noise, "--noise", "0.1,0.2 (shares of the observation range)")
-    sim, ring = Simulator(robot), list(robot.meta.get("ring") or [None])
+    sim, ring = Simulator(robot), list(robot.ring.faces if robot.ring else [None])
     Q, total = [], 0
     t0 = time.perf_counter()
     with threadpool_limits(1):

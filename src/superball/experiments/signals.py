@@ -19,7 +19,7 @@ def signals_figure(path, robot_name: str, out, duration: float = 20.0, safety=No
     robot = get_robot(robot_name)
     sim = Simulator(robot)
     ctrl = load_policy_controller(path, robot, seed=seed, safety=safety)
-    ring = list(robot.meta.get("ring") or [sim.default_face()])
+    ring = list(robot.ring.faces if robot.ring else [sim.default_face()])
     state = sim.reset(face=ring[0], seed=seed)
     times, cmds, accs = [], [], []
     for _ in range(int(round(duration / sim.control_dt))):

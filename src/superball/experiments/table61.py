@@ -115,7 +115,7 @@ def run_trial(spec: TrialSpec) -> dict:
     variant = Variant(mass_scale=cond.mass_scale, failed_end_caps=cond.failed_end_caps)
     sim = Simulator(robot, terrain_from_spec(cond.terrain), world, variant)
     rng = np.random.default_rng(spec.seed)
-    ring = list(require_ring(robot, "table61"))
+    ring = list(require_ring(robot, "table61").faces)
     # the roll starts towards +x (up the slope for uphill, down for downhill), within +-0.2 rad
     reset: dict[str, object] = {"face": int(rng.choice(ring)), "yaw": float(rng.uniform(-0.2, 0.2)), "seed": spec.seed}
     if cond.random_position:

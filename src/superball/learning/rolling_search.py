@@ -67,7 +67,7 @@ def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, 
 
     sim = _SIMS.get((robot,), lambda: Simulator(robot))
     clf = default_classifier(robot) if detect == "classifier" else None  # "state" needs no classifier
-    ring = require_ring(robot, "the rolling search")
+    ring = require_ring(robot, "the rolling search").faces
     speeds, peak, error = [], 0.0, None
     for i in starts:
         ctrl = RollingController(robot, configs, clf, seed=seed + int(i))
@@ -96,9 +96,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
     cma = require("cma", "learning")
     from tqdm.auto import tqdm
 
-    ring = [int(f) for f in robot.meta.get("ring") or ()]
-    if len(ring) == 0:
-        raise UserError(f"{robot.name} has no ring faces (needs the v1 actuation pattern metadata)")
+    ring = list(require_ring(robot, "the rolling search").faces)
     if settings.tension_limit is None:
         settings = replace(settings, tension_limit=robot.safe_limit)
     n = len(robot.motors)

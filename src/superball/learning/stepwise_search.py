@@ -120,7 +120,8 @@ def search_all(robot: Tensegrity, settings: SearchSettings = SearchSettings(), p
     from tqdm.auto import tqdm
 
     settings = settings.for_robot(robot)
-    ring, ring_cable = require_ring(robot, "the stepwise search"), robot.meta["ring_cable"]
+    pattern = require_ring(robot, "the stepwise search")
+    ring, ring_cable = pattern.faces, pattern.cables
     sim = Simulator(robot)
     names = list(sim.motor_names)
     out = []

@@ -4,7 +4,16 @@ from pathlib import Path
 
 from superball.errors import UserError
 from superball.model.robots import REGISTRY, builtin, resolve_name
-from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.structure import (
+    Cable,
+    Motor,
+    ParametricForm,
+    Payload,
+    RingPattern,
+    Rod,
+    Tensegrity,
+    TensegrityError,
+)
 from superball.model.topology import (
     ActuationPattern,
     Face,
@@ -27,7 +36,7 @@ def get_robot(name_or_path: str, **params) -> Tensegrity:
 
 
 __all__ = [
-    "REGISTRY", "ActuationPattern", "Cable", "Face", "Motor", "Payload", "Rod", "Tensegrity", "TensegrityError",
+    "REGISTRY", "ActuationPattern", "Cable", "Face", "Motor", "ParametricForm", "Payload", "RingPattern", "Rod", "Tensegrity", "TensegrityError",
     "bottom_face", "builtin", "equilateral_adjacency", "faces", "get_robot", "load_robot", "resolve_name",
     "to_yaml", "v1_actuation_pattern", "validate",
 ]  # fmt: skip

@@ -16,7 +16,16 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from superball.errors import UnknownName, UserError
-from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.structure import (
+    Cable,
+    Motor,
+    ParametricForm,
+    Payload,
+    RingPattern,
+    Rod,
+    Tensegrity,
+    TensegrityError,
+)
 from superball.model.topology import icosahedron_geometry, v1_actuation_pattern
 from superball.model.validate import rod_forces, validate
 
@@ -78,8 +87,8 @@ def icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str
     )
     base = Tensegrity(name, NODE_NAMES, pos, rod_objs, passive, description=description)
     pattern = v1_actuation_pattern(base)
-    meta = {"ring": pattern.ring, "flank": pattern.flank, "ring_cable": tuple(f"c{k}" for k in pattern.ring_cable),
-            "parametric": {"icosahedron": {**dataclasses.asdict(p), "actuation": actuated}}}  # fmt: skip
+    ring = RingPattern(pattern.ring, pattern.flank, tuple(f"c{k}" for k in pattern.ring_cable))
+    form = ParametricForm("icosahedron", {**dataclasses.asdict(p), "actuation": actuated})
     if actuated == "v1":
         motor_node = pattern.motor_node
     else:  # every cable actuated, motor at the lower-numbered end
@@ -90,7 +99,9 @@ def icosahedron(name: str, p: IcosahedronParams, actuated: str, description: str
             m = Motor(p.motor_speed, p.stroke, p.max_tension, NODE_NAMES[motor_node[k]], p.extension, p.safe_tension)
             c = Cable(c.name, c.ends, p.actuated_stiffness, p.damping, pretension=p.pretension, motor=m)
         out.append(c)
-    return validate(Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(out), description=description, meta=meta))
+    return validate(
+        Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(out), description=description, ring=ring, form=form)
+    )
 
 
 def superball_v1_r1() -> Tensegrity:
@@ -143,10 +154,12 @@ def probe_r1(
     payload = Payload("payload", 70.0, 0.15)
     name = f"probe-r1(L={rod_length:g})"
     desc = f"landing probe, {rod_length:g} m rods, 70 kg payload (§3.3)"
-    meta = {"parametric": {"probe": {"rod_length": rod_length, "outer_pretension": outer_pretension,
-                                     "payload_pretension": payload_pretension}}}  # fmt: skip
+    form = ParametricForm(
+        "probe",
+        {"rod_length": rod_length, "outer_pretension": outer_pretension, "payload_pretension": payload_pretension},
+    )
     return validate(
-        Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(outer + pay), (payload,), description=desc, meta=meta)
+        Tensegrity(name, NODE_NAMES, pos, rod_objs, tuple(outer + pay), (payload,), description=desc, form=form)
     )
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import reprlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -164,6 +164,35 @@ class Payload:
         return 0.4 * self.mass * self.radius**2
 
 
+@dataclass(frozen=True)
+class RingPattern:
+    """The ring actuation pattern of a SUPERball-style icosahedron (§6.1.1, Fig. 6.3): what it rolls along.
+
+    Attributes:
+        faces: the ring faces in rolling order (face indices of
+            :func:`superball.model.topology.faces`); ``faces[k]`` rolls onto ``faces[k + 1]``.
+        flank: the two opposite, fully actuated faces.
+        cables: for each ring face, the name of its one actuated side (same length as ``faces``).
+    """
+
+    faces: tuple[int, ...]
+    flank: tuple[int, ...]
+    cables: tuple[str, ...]
+
+    def __post_init__(self):
+        if len(self.cables) != len(self.faces):
+            raise UserError(f"ring pattern: {len(self.faces)} ring faces but {len(self.cables)} ring cables")
+
+
+@dataclass(frozen=True)
+class ParametricForm:
+    """The parametric form a robot was built from: ``kind`` (``icosahedron`` or ``probe``, the YAML key)
+    and its parameters as written in that key (SI)."""
+
+    kind: str
+    params: dict
+
+
 @dataclass(frozen=True, eq=False)
 class Tensegrity:
     """A complete tensegrity description.
@@ -177,10 +206,11 @@ class Tensegrity:
         payloads: rigid payload bodies.
         source: where the description came from (a file path or ``"built-in"``), for errors.
         description: one-line human description.
-        meta: what the structure alone does not say: ``ring`` / ``flank`` (face indices of the
-            v1-style ring actuation pattern, ring in rolling order), ``ring_cable`` (the actuated
-            side of each ring face, cable names), ``start_face`` (the resting face when none is
-            given), ``parametric`` (the parametric form the robot was built from).
+        ring: the ring actuation pattern it rolls with (:class:`RingPattern`), or None.
+        start_face: the face index it rests on when none is given, or None (derived: see
+            :func:`superball.model.topology.resting_face`).
+        form: the parametric form it was built from (:class:`ParametricForm`), or None; its YAML is
+            that form.
 
     Two descriptions are equal when every field but ``source`` is (positions compared exactly).
     """
@@ -193,7 +223,9 @@ class Tensegrity:
     payloads: tuple[Payload, ...] = ()
     source: str = "built-in"
     description: str = ""
-    meta: dict = field(default_factory=dict, compare=False)
+    ring: RingPattern | None = None
+    start_face: int | None = None
+    form: ParametricForm | None = None
 
     def __post_init__(self):
         pos = np.array(self.node_positions, dtype=float)
@@ -203,8 +235,8 @@ class Tensegrity:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Tensegrity):
             return NotImplemented
-        same = (self.name, self.node_names, self.rods, self.cables, self.payloads, self.description, self.meta) == (
-            other.name, other.node_names, other.rods, other.cables, other.payloads, other.description, other.meta)  # fmt: skip
+        keys = ("name", "node_names", "rods", "cables", "payloads", "description", "ring", "start_face", "form")
+        same = all(getattr(self, k) == getattr(other, k) for k in keys)
         return same and np.array_equal(self.node_positions, other.node_positions)
 
     # ---- lookups -------------------------------------------------------------------
@@ -286,13 +318,11 @@ class Tensegrity:
         """The same robot with every rod and payload mass multiplied by ``factor``."""
         rods = tuple(replace(r, mass=r.mass * factor) for r in self.rods)
         pays = tuple(replace(p, mass=p.mass * factor) for p in self.payloads)
-        meta = {k: v for k, v in self.meta.items() if k != "parametric"}  # no longer what the form builds
-        return replace(self, rods=rods, payloads=pays, name=f"{self.name}*mass{factor:g}", meta=meta)
+        return replace(self, rods=rods, payloads=pays, name=f"{self.name}*mass{factor:g}", form=None)  # not the form
 
     def scaled_stiffness(self, factor: float) -> Tensegrity:
         """The same robot with every cable's stiffness multiplied by ``factor`` at unchanged rest lengths
         (so the pretensions scale with it)."""
         cables = tuple(replace(c, stiffness=c.stiffness * factor, rest_length=self.cable_rest_length(c), pretension=None)
                        for c in self.cables)  # fmt: skip
-        meta = {k: v for k, v in self.meta.items() if k != "parametric"}
-        return replace(self, cables=cables, name=f"{self.name}*stiffness{factor:g}", meta=meta)
+        return replace(self, cables=cables, name=f"{self.name}*stiffness{factor:g}", form=None)

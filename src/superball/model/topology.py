@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from superball.errors import UserError
-from superball.model.structure import Tensegrity
+from superball.model.structure import RingPattern, Tensegrity
 
 EQUILATERAL, ISOSCELES = "equilateral", "isosceles"
 
@@ -289,10 +289,10 @@ def resting_face(t: Tensegrity, fcs: tuple[Face, ...] | None = None) -> int:
     In order: the description's ``start_face``; the first face of its ring pattern; the first
     equilateral face (3 cable sides) it rests on stably; the face with the largest stability margin.
     """
-    if t.meta.get("start_face") is not None:
-        return int(t.meta["start_face"])
-    if t.meta.get("ring"):
-        return int(t.meta["ring"][0])
+    if t.start_face is not None:
+        return t.start_face
+    if t.ring is not None:
+        return t.ring.faces[0]
     fcs = faces(t) if fcs is None else fcs
     if not fcs:
         return -1
@@ -309,14 +309,13 @@ def stable_faces(t: Tensegrity) -> list[int]:
     return eq or [f.index for f in fcs if margin[f.index] > 0] or [resting_face(t, fcs)]
 
 
-def require_ring(t: Tensegrity, what: str) -> tuple[int, ...]:
-    """The ring faces of ``t`` (rolling order), or a :class:`UserError` naming the robot, its file and ``what``
-    needs them."""
-    ring = t.meta.get("ring")
-    if not ring:
+def require_ring(t: Tensegrity, what: str) -> RingPattern:
+    """The ring pattern of ``t`` (faces in rolling order and their actuated sides), or a :class:`UserError`
+    naming the robot, its file and what needs it."""
+    if t.ring is None:
         raise UserError(
             f"{what} needs a ring actuation pattern (a SUPERball-style icosahedron whose ring cables are actuated), "
             f"and robot {t.name} ({t.source}) has none; declare actuation_pattern in its file, or use a controller "
             "that works on any robot: hold, sines, flop:cable=NAME, gait:FILE, policy:FILE"
         )
-    return tuple(int(k) for k in ring)
+    return t.ring

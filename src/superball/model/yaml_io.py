@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from superball.model.robots import IcosahedronParams, icosahedron, probe_r1
-from superball.model.structure import Cable, Motor, Payload, Rod, Tensegrity, TensegrityError
+from superball.model.structure import Cable, Motor, Payload, RingPattern, Rod, Tensegrity, TensegrityError
 from superball.model.topology import equilateral_adjacency, faces, v1_actuation_pattern
 from superball.model.validate import validate
 
@@ -285,7 +285,7 @@ def _face_names(t: Tensegrity, k: int) -> list[str]:
     return [t.node_names[i] for i in faces(t)[k].nodes]
 
 
-def _pattern(src: str, t: Tensegrity, spec: object) -> dict:
+def _pattern(src: str, t: Tensegrity, spec: object) -> RingPattern | None:
     """The ring actuation pattern declared in the file, or derived for an icosahedron whose ring is actuated."""
     if spec is None:
         return _derived_pattern(t)
@@ -305,27 +305,27 @@ def _pattern(src: str, t: Tensegrity, spec: object) -> dict:
             raise TensegrityError(
                 src, f"actuation_pattern.ring_cables[{k}]", name, f"must be an actuated cable; motors: {sorted(motors)}"
             )
-    return {"ring": ring, "flank": flank, "ring_cable": ring_cable}  # fmt: skip
+    return RingPattern(ring, flank, tuple(ring_cable))
 
 
-def _derived_pattern(t: Tensegrity) -> dict:
+def _derived_pattern(t: Tensegrity) -> RingPattern | None:
     """The v1 ring pattern of an icosahedron whose actuated cables are exactly those of one choice of
     flanks (§6.1.1), else none."""
     motors = {c.name for c in t.motors}
     try:
         adj = equilateral_adjacency(t)
     except Exception:  # noqa: BLE001 - a topology without the icosahedron's face structure has no ring
-        return {}
+        return None
     if len(adj) != 8 or any(len(v) != 3 for v in adj.values()):
-        return {}
+        return None
     for first in sorted(adj):
         try:
             p = v1_actuation_pattern(t, first)
         except Exception:  # noqa: BLE001 - the v1 rules do not fit this choice of flank
             continue
         if {t.cables[k].name for k in p.actuated} == motors:
-            return {"ring": p.ring, "flank": p.flank, "ring_cable": tuple(t.cables[k].name for k in p.ring_cable)}
-    return {}
+            return RingPattern(p.ring, p.flank, tuple(t.cables[k].name for k in p.ring_cable))
+    return None
 
 
 def load_robot(path: str | Path) -> Tensegrity:
@@ -353,10 +353,9 @@ def load_robot(path: str | Path) -> Tensegrity:
         t = build(src, doc[forms[0]], name, description)
     else:
         t = _explicit(src, doc, name, description)
-        t = dataclasses.replace(t, meta=_pattern(src, t, doc.get("actuation_pattern")))
+        t = dataclasses.replace(t, ring=_pattern(src, t, doc.get("actuation_pattern")))
     if doc.get("start_face") is not None:
-        meta = {**t.meta, "start_face": _face_of(src, "start_face", t, doc["start_face"])}
-        t = dataclasses.replace(t, meta=meta)
+        t = dataclasses.replace(t, start_face=_face_of(src, "start_face", t, doc["start_face"]))
     return validate(t)
 
 
@@ -374,24 +373,22 @@ def to_yaml(t: Tensegrity) -> str:
     one, else the explicit form (cables as given: rest length or pretension), with its actuation pattern and
     start face."""
     doc: dict = {"schema": SCHEMA, "name": t.name, "description": t.description}
-    form = t.meta.get("parametric")
-    if form:
-        kind, params = next(iter(form.items()))
-        doc[kind] = {k: _plain(v) for k, v in params.items()}
+    if t.form is not None:
+        doc[t.form.kind] = {k: _plain(v) for k, v in t.form.params.items()}
     else:
         doc["nodes"] = {n: [float(x) for x in p] for n, p in zip(t.node_names, t.node_positions)}
         doc["rods"] = [{k: _plain(v) for k, v in dataclasses.asdict(r).items()} for r in t.rods]
         doc["cables"] = [_cable_doc(c) for c in t.cables]
         if t.payloads:
             doc["payloads"] = [{k: _plain(v) for k, v in dataclasses.asdict(p).items()} for p in t.payloads]
-        if t.meta.get("ring"):
+        if t.ring is not None:
             doc["actuation_pattern"] = {
-                "flank": [_face_names(t, k) for k in t.meta["flank"]],
-                "ring": [_face_names(t, k) for k in t.meta["ring"]],
-                "ring_cables": list(t.meta["ring_cable"]),
+                "flank": [_face_names(t, k) for k in t.ring.flank],
+                "ring": [_face_names(t, k) for k in t.ring.faces],
+                "ring_cables": list(t.ring.cables),
             }
-    if t.meta.get("start_face") is not None:
-        doc["start_face"] = _face_names(t, t.meta["start_face"])
+    if t.start_face is not None:
+        doc["start_face"] = _face_names(t, t.start_face)
     return yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, default_flow_style=None, width=120)
 
 

@@ -359,8 +359,8 @@ class Simulator:
 
     def heading_yaw(self, face: int) -> float:
         """Yaw that points the rolling direction (towards the next ring face) along +x; 0 without a ring."""
-        ring = self.robot.meta.get("ring")
-        if not ring or face not in ring:
+        ring = self.robot.ring.faces if self.robot.ring else ()
+        if face not in ring:
             return 0.0
         nxt = ring[(list(ring).index(face) + 1) % len(ring)]
         rot = self.face_rotation(face)

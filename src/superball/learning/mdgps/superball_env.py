@@ -35,8 +35,8 @@ class SuperballMDGPSEnv:
         self.sim = self.gym.sim
         self.noise, self.dropout, self.T = float(noise), float(dropout), int(T)
         self.heading = np.array([*self.gym.heading, 0.0])
-        ring = self.sim.robot.meta.get("ring")
-        self.conditions = tuple(conditions if conditions is not None else (ring or [self.sim.default_face()]))
+        ring = self.sim.robot.ring.faces if self.sim.robot.ring else (self.sim.default_face(),)
+        self.conditions = tuple(conditions if conditions is not None else ring)
         n, m = self.sim.robot.n_nodes, self.sim.n_motors
         self.dx, self.du = 6 * n + 2 * m, m
         self._obs_bounds = observation_bounds(self.sim.robot, obs_mode)
