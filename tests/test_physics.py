@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from superball.control.flop import FlopSequence, SingleFlop
+from superball.errors import UserError
 from superball.model import Cable, Rod, Tensegrity, builtin, load_robot
 from superball.physics.mjcf import Variant, World
-from superball.physics.mujoco_sim import SimulationUnstable, Simulator, substeps
+from superball.physics.mujoco_sim import SimulationUnstable, Simulator, Snapshot, substeps
 
 G = 9.81
 
@@ -272,3 +273,26 @@ def test_accelerometer_reads_the_period_mean_of_the_substep_readings(v1):
     assert np.allclose(np.linalg.norm(acc, axis=1), 9.81, rtol=0.02)  # the gravity reaction at rest
     with pytest.raises(ValueError, match="World.accelerometer = 'avg'"):
         Simulator(v1, world=World(accelerometer="avg"))
+
+
+def test_snapshot_continues_bit_exactly_and_refuses_another_model(v1):
+    """A snapshot (MuJoCo's integration state) restored into a fresh simulator continues exactly as the
+    original does, through the npz arrays a checkpoint stores; a snapshot of another robot is refused."""
+    a = Simulator(v1)
+    a.reset(seed=0)
+    for _ in range(5):
+        a.step(a.nominal_rest - 0.1)
+    snap = Snapshot.from_arrays(a.snapshot().arrays(), "test")
+    ref = [a.step(a.nominal_rest - 0.05 * k) for k in range(4)]
+    b = Simulator(v1)
+    b.reset(seed=3)
+    b.restore(snap)
+    got = [b.step(b.nominal_rest - 0.05 * k) for k in range(4)]
+    for r, g in zip(ref, got):
+        assert r.time == g.time and np.array_equal(r.node_pos, g.node_pos) and np.array_equal(r.node_vel, g.node_vel)
+        assert np.array_equal(r.cable_tension, g.cable_tension) and np.array_equal(r.imu_acc, g.imu_acc)
+    other = Simulator(builtin("probe"))
+    with pytest.raises(UserError, match="another robot"):
+        other.restore(snap)
+    with pytest.raises(UserError, match="not a simulator snapshot"):
+        Snapshot.from_arrays({"qpos": np.zeros(3)}, "old.npz")

@@ -101,7 +101,7 @@ class BatchSimulator:
         s, d = self.sims[i], self.sims[i].data
         self.qpos[i], self.qvel[i], self.act[i], self.ctrl[i] = d.qpos, d.qvel, d.act, d.ctrl
         self.warmstart[i], self.mjtime[i] = d.qacc_warmstart, d.time
-        acc = s.snapshot().get("acc_mean")
+        acc = s.snapshot().acc_mean
         self.acc_mean[i] = d.sensordata[self.layout.acc_idx] if acc is None else acc
         self.periods[i] = 0
         self._v0[i] = 0.0

@@ -96,6 +96,45 @@ def substeps(control_dt: float, physics_dt: float) -> int:
     return n
 
 
+SNAPSHOT_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  #: what a snapshot holds: everything integration reads
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A simulation's full state, to continue from it exactly.
+
+    Attributes:
+        mjstate: MuJoCo's integration state (:func:`mujoco.mj_getState` with ``mjSTATE_INTEGRATION``: MuJoCo
+            time, qpos, qvel, act (the cables' rest lengths [m]), the solver's warm start, ctrl, applied forces).
+        time: the simulator's time since its reset [s].
+        acc_mean: when the accelerometers average over the control period, their mean reading of the last
+            period [m/s^2], (3 n_caps,); else None.
+    """
+
+    mjstate: np.ndarray
+    time: float
+    acc_mean: np.ndarray | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The snapshot as named arrays (for an ``.npz`` file); :meth:`from_arrays` reads them back."""
+        out = {"mjstate": self.mjstate, "time": np.array(self.time)}
+        if self.acc_mean is not None:
+            out["acc_mean"] = self.acc_mean
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, source: str) -> Snapshot:
+        """The snapshot of :meth:`arrays`; a :class:`UserError` naming ``source`` when they are not one."""
+        if "mjstate" not in arrays or "time" not in arrays:
+            raise UserError(
+                f"{source}: not a simulator snapshot (needs arrays 'mjstate' and 'time', has {sorted(arrays)}); "
+                "it was written by an older superball: start a new run"
+            )
+        acc = arrays.get("acc_mean")
+        return cls(np.asarray(arrays["mjstate"], float).copy(), float(arrays["time"]),
+                   None if acc is None else np.asarray(acc, float).ravel().copy())  # fmt: skip
+
+
 @dataclass(frozen=True)
 class SimState:
     """Full state after a step (all SI).
@@ -409,26 +448,27 @@ class Simulator:
             self._advance()
 
     # ---- snapshots -----------------------------------------------------------------
-    def snapshot(self) -> dict:
-        """The full simulation state as arrays: qpos, qvel, act (rest lengths), the solver's warm start,
-        the time [s] and, when the accelerometers average over the period, their mean reading."""
-        d = self.data
-        snap = {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
-                "qacc_warmstart": d.qacc_warmstart.copy(), "time": np.array(self.time)}  # fmt: skip
-        if self._acc_mean is not None:  # so the next observation is the same
-            snap["acc_mean"] = self._acc_mean.copy()
-        return snap
+    def snapshot(self) -> Snapshot:
+        """The full simulation state (:class:`Snapshot`, read with :func:`mujoco.mj_getState`)."""
+        state = np.empty(mujoco.mj_stateSize(self.model, SNAPSHOT_STATE))
+        mujoco.mj_getState(self.model, self.data, state, SNAPSHOT_STATE)
+        acc = None if self._acc_mean is None else self._acc_mean.copy()  # so the next observation is the same
+        return Snapshot(state, self.time, acc)
 
-    def restore(self, snap: dict) -> SimState:
-        """Put the simulation back into a :meth:`snapshot`; returns its state. The instability check
-        restarts from it as after :meth:`reset` (at rest)."""
+    def restore(self, snap: Snapshot) -> SimState:
+        """Put the simulation back into a :meth:`snapshot` (:func:`mujoco.mj_setState`); returns its state.
+        The instability check restarts from it as after :meth:`reset` (at rest)."""
+        size = mujoco.mj_stateSize(self.model, SNAPSHOT_STATE)
+        if snap.mjstate.shape != (size,):
+            raise UserError(
+                f"snapshot of {snap.mjstate.size} state values does not fit {self.robot.name}'s model "
+                f"({size} values): it was taken of another robot or variant"
+            )
         d = self.data
-        d.qpos[:], d.qvel[:], d.act[:] = snap["qpos"], snap["qvel"], snap["act"]
-        d.qacc_warmstart[:] = snap["qacc_warmstart"]
+        mujoco.mj_setState(self.model, d, snap.mjstate, SNAPSHOT_STATE)
         mujoco.mj_forward(self.model, d)
-        acc = snap.get("acc_mean")
-        self._acc_mean = None if acc is None else np.asarray(acc, float).ravel().copy()
-        self.time = float(snap["time"])
+        self._acc_mean = None if snap.acc_mean is None else snap.acc_mean.copy()
+        self.time = snap.time
         self._v0 = 0.0
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self._energy_baseline()

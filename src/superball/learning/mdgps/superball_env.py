@@ -19,6 +19,7 @@ import numpy as np
 from superball.control.safety import SafeController
 from superball.envs import SuperballRollEnv
 from superball.learning.mdgps.lqr import QuadraticCost
+from superball.physics.mujoco_sim import Snapshot
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe
 
@@ -41,7 +42,7 @@ class SuperballMDGPSEnv:
         self.dx, self.du = 6 * n + 2 * m, m
         self._obs_bounds = observation_bounds(self.sim.robot, obs_mode)
         self._corrupt = ObservationNoise(self.noise, self.dropout, observation_range(self.sim.robot, obs_mode))
-        self.starts: dict = {}  # condition -> snapshot to start from (sequential local policies)
+        self.starts: dict[int, Snapshot] = {}  # condition -> snapshot to start from (sequential local policies)
         self.faces: dict = {}  # condition -> start face when there is no snapshot
         self.safety: SafeController | None = None  # the layer every sampled command passes (set_safety)
         self.clean_obs: np.ndarray | None = None  # the last observation before noise and drop-out
@@ -71,11 +72,11 @@ class SuperballMDGPSEnv:
         self.state = state
         return self._state_vector(state, state.motor_position)
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> Snapshot:
         """The simulator's full state (:meth:`Simulator.snapshot`)."""
         return self.sim.snapshot()
 
-    def restore(self, snap: dict):
+    def restore(self, snap: Snapshot):
         """Put the simulator back into a :meth:`snapshot`; returns the state."""
         return self.sim.restore(snap)
 

@@ -42,6 +42,7 @@ from superball.learning.mdgps.lqr import LinearGaussianPolicy
 from superball.learning.mdgps.superball_env import SuperballMDGPSEnv
 from superball.learning.settings import TrainConfig
 from superball.parallel import ProcessCache
+from superball.physics.mujoco_sim import Snapshot
 
 _SEEDS = ProcessCache("MDGPS seed controllers")
 
@@ -52,7 +53,7 @@ def _seed_controller(cfg: TrainConfig, robot):
     return _SEEDS.get((spec, robot), lambda: make_controller(spec, robot))
 
 
-def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[dict]]:
+def _controller_chain(env: SuperballMDGPSEnv, cfg: TrainConfig, face: int) -> tuple[list[np.ndarray], list[Snapshot]]:
     """The seed controller's (``cfg.init``) commands (T, du) per condition and the chain's start snapshots."""
     ctrl = _seed_controller(cfg, env.sim.robot)
     ctrl.reset(cfg.seed)
@@ -112,7 +113,7 @@ def _pretrain(env: SuperballMDGPSEnv, cfg: TrainConfig, policy: MLPPolicy, rng: 
 
 def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
     cmds: list[np.ndarray] = []
-    starts: list[dict | None] = []
+    starts: list[Snapshot | None] = []
     if cfg.init != "nominal" and cfg.start_faces == "ring":  # one seed-controller start per condition and face
         starts = [None] * cfg.total
         for c in range(cfg.total):
@@ -166,7 +167,7 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
         if cs.prior.data is not None:
             arrays[f"prior{c}"] = cs.prior.data
     for c, snap in env.starts.items():
-        arrays.update({f"start{c}_{k}": v for k, v in snap.items()})
+        arrays.update({f"start{c}_{k}": v for k, v in snap.arrays().items()})
     atomic_write(out / "state.npz", lambda tmp: np.savez(tmp, **arrays))
     used = inherited + sum(h["env_steps"] for h in history)
     info = _policy_info(cfg, env, used)
@@ -239,7 +240,8 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
         for c in range(cfg.total):
             keys = [k for k in z.files if k.startswith(f"start{c}_")]
             if keys:
-                env.starts[c] = {k[len(f"start{c}_") :]: z[k] for k in keys}
+                named = {k[len(f"start{c}_") :]: z[k] for k in keys}
+                env.starts[c] = Snapshot.from_arrays(named, f"{out / 'state.npz'} start {c}")
     policy = MLPPolicy.load(out / "policy.npz")
     policy.epochs = cfg.epochs
     rng = np.random.default_rng()
