@@ -243,3 +243,24 @@ def test_thesis_numbers_are_read_from_thesis_py():
             if isinstance(node, ast.Constant) and type(node.value) is float and node.value in THESIS_LITERALS:
                 stray.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: {node.value!r}")
     assert not stray, "thesis numbers typed outside superball/thesis.py:\n" + "\n".join(stray)
+
+
+# calls whose one boolean argument is the whole meaning of the call (a default in opt(), a library's switch)
+BARE_BOOL_CALLS = {"opt", "enable_x64", "set_training_mode", "getattr"}
+
+
+def test_no_call_passes_a_bare_boolean_positionally():
+    """A ``True``/``False`` passed by position says nothing at the call site (``evaluate(..., 1.0, 0.1, False, 3)``):
+    such parameters are keyword-only, and every call names them."""
+    bare = []
+    for path in MODULES.values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+            if name in BARE_BOOL_CALLS:
+                continue
+            if any(isinstance(a, ast.Constant) and isinstance(a.value, bool) for a in node.args):
+                bare.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: {ast.unparse(node)[:80]}")
+    assert not bare, "bare booleans passed by position:\n" + "\n".join(bare)

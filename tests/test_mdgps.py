@@ -94,6 +94,7 @@ class PointMass:
     """A 2-D point mass pushed by a force towards the origin: x = (p, v), u = force, dt = 0.1 s."""
 
     dx, du, T, conditions = 4, 2, 20, (0, 1)
+    safety, clean_obs = None, None  # no safety layer, no observation noise
 
     def __init__(self):
         dt = 0.1

@@ -296,3 +296,20 @@ def test_snapshot_continues_bit_exactly_and_refuses_another_model(v1):
         other.restore(snap)
     with pytest.raises(UserError, match="not a simulator snapshot"):
         Snapshot.from_arrays({"qpos": np.zeros(3)}, "old.npz")
+
+
+def test_motor_speed_variant_is_built_into_the_model(v1):
+    """A slower-motor variant is compiled into the actuators' ctrlrange (what MuJoCo clamps), so the
+    simulator, its batch layout and an exported model agree; a cable then reels at most the scaled speed."""
+    slow = Simulator(v1, variant=Variant(motor_speed=0.5))
+    nominal = Simulator(v1)
+    assert np.allclose(slow.max_speed, 0.5 * nominal.max_speed, rtol=1e-9)
+    assert np.array_equal(slow.layout.max_speed, slow.max_speed)
+    assert np.allclose(slow.model.actuator_ctrlrange[slow.layout.motor_act, 1], slow.max_speed)
+    slow.reset(seed=0)
+    before = slow.state().rest_length.copy()
+    after = slow.step(slow.nominal_rest - 1.0).rest_length  # asks for far more than one period allows
+    reeled = (before - after)[[v1.cables.index(c) for c in v1.motors]]
+    assert np.allclose(reeled, slow.max_speed * slow.control_dt, rtol=1e-6)
+    with pytest.raises(UserError, match="motor_speed"):
+        Variant(motor_speed=0.0)

@@ -64,7 +64,7 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
     }
 
 
-def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int, terrain: str = "flat",
+def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int, *, terrain: str = "flat",
                     gravity: float = 1.0, noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
                     kind: str | None = None, video: str | Path | None = None) -> dict:  # fmt: skip
     """:func:`evaluate` of an MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``),

@@ -48,8 +48,9 @@ def cmd_train(args: MdgpsTrainConfig) -> int:
 
 def cmd_eval(args: MdgpsEvalConfig) -> int:
     t0 = time.perf_counter()
-    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, args.gravity, args.noise,
-                          args.open_loop, args.seed, args.safety)  # fmt: skip
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain,
+                          gravity=args.gravity, noise=args.noise, open_loop=args.open_loop, seed=args.seed,
+                          safety=args.safety)  # fmt: skip
     folder = Path(args.out) if args.out else Path(args.policy).parent
     if args.out:
         folder.mkdir(parents=True, exist_ok=True)

@@ -97,9 +97,9 @@ def _simulator(robot, p: Perturbation | None):
     if p is None:
         return Simulator(robot)
     world = World(cap_friction=p.friction, rolling_friction=p.rolling_friction)  # MuJoCo takes the larger coefficient
-    sim = Simulator(robot, Flat(friction=p.friction), world, Variant(mass_scale=p.mass_scale))
-    sim.max_speed = sim.max_speed * p.motor_speed
-    return sim
+    return Simulator(
+        robot, Flat(friction=p.friction), world, Variant(mass_scale=p.mass_scale, motor_speed=p.motor_speed)
+    )
 
 
 def run_gap_trial(spec: GapTrial) -> dict:

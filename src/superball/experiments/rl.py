@@ -59,8 +59,8 @@ def cmd_eval(args: RlEvalConfig) -> int:
     t0 = time.perf_counter()
     folder = Path(args.out) if args.out else Path(args.policy).parent
     video = folder / "video.mp4" if args.video else None
-    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, args.terrain, 1.0, args.noise,
-                          False, args.seed, args.safety, kind="rl", video=video)  # fmt: skip
+    res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain, noise=args.noise,
+                          seed=args.seed, safety=args.safety, kind="rl", video=video)  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "eval.json", res, indent=2)
     peak = max(t["peak_tension_N"] for t in res["trials"])

@@ -141,7 +141,7 @@ class Distiller:
                 self.x, self.y = d["x"], d["y"]
             self.iteration, self.wall_before = state["iteration"], state["wall_s"]
             self.curve, self.evals = state["curve"], state["evals"]
-            env.next_seed = state["next_seed"]
+            env.resume(next_seed=state["next_seed"])
         return teacher, env, model
 
     def wall(self) -> float:

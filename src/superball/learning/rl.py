@@ -84,6 +84,18 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
         self.commands = self.replaced = 0  # actions sent, and those the safety layer replaced
         self._t0 = time.perf_counter()
 
+    def counters(self) -> dict:
+        """What a checkpoint keeps of this env: finished ``episodes`` (return, length), actions sent
+        (``commands``) and replaced by the safety layer (``replaced``)."""
+        return {"episodes": list(self.episodes), "commands": self.commands, "replaced": self.replaced}
+
+    def resume(self, *, episodes=(), commands: int = 0, replaced: int = 0, next_seed: int | None = None) -> None:
+        """Continue from a checkpoint's :meth:`counters` (and, where given, the seed of the next full reset)."""
+        self.episodes = [(float(r), int(n)) for r, n in episodes]
+        self.commands, self.replaced = int(commands), int(replaced)
+        if next_seed is not None:
+            self.next_seed = int(next_seed)
+
     def _norm(self, obs):
         return ((obs - self.centre) / self.half).astype(np.float32)
 
@@ -260,8 +272,7 @@ class Trainer:
             model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
             self.evals = state.get("evals", [])
-            env.episodes = [tuple(e) for e in state.get("episodes", [])]
-            env.commands, env.replaced = state.get("commands", 0), state.get("replaced", 0)
+            env.resume(**{k: state[k] for k in ("episodes", "commands", "replaced") if k in state})
             return model, env
         model = make_model(self.settings, env)
         if self.settings.init is not None:
@@ -304,8 +315,7 @@ class Trainer:
         atomic_write(self.out / "checkpoint.zip", lambda tmp: self.model.save(str(tmp)))
         write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
                                                   "wall_s": self.wall(), "curve": self.curve,
-                                                  "episodes": self.env.episodes, "commands": self.env.commands,
-                                                  "replaced": self.env.replaced, "evals": self.evals})  # fmt: skip
+                                                  **self.env.counters(), "evals": self.evals})  # fmt: skip
 
     def run(self, progress: bool = True) -> dict:
         self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
@@ -374,7 +384,9 @@ def evaluate_and_keep(model, info: dict, out: Path, evals: list[dict], steps: in
     ``best_eval.json``) if its mean distance beats every row of ``evals``, to which its row (steps, mean_m, std_m
     [m], peak_tension_N) is appended and returned."""
     path = save_policy(model, out, "eval_policy", info)
-    res = evaluate_policy(path, robot, episode_s, trials, terrain, 1.0, noise, False, seed, safety, kind="rl")
+    res = evaluate_policy(
+        path, robot, episode_s, trials, terrain=terrain, noise=noise, seed=seed, safety=safety, kind="rl"
+    )
     row = {"steps": steps, "mean_m": res["mean_m"], "std_m": res["std_m"],
            "peak_tension_N": max(t["peak_tension_N"] for t in res["trials"])}  # fmt: skip
     best = all(row["mean_m"] > e["mean_m"] for e in evals)

@@ -112,11 +112,20 @@ class Variant:
             (free-wheeling motor: the cable pays out and carries no tension).
         failed_end_caps: end caps (node names) whose MTR is dead: their motor is ``"passive"``
             and their sensors are flagged as failed for the sensor models.
+        motor_speed: multiplies every motor's cable speed limit (the actuators' ``ctrlrange``), e.g. 0.8
+            for motors 20 % slower than rated.
     """
 
     mass_scale: float = 1.0
     dead_motors: dict = field(default_factory=dict)
     failed_end_caps: tuple[str, ...] = ()
+    motor_speed: float = 1.0
+
+    def __post_init__(self):
+        for name in ("mass_scale", "motor_speed"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise UserError(f"Variant.{name} = {v!r}: must be a finite number > 0")
 
     def motor_modes(self, robot: Tensegrity) -> dict[str, str]:
         """Cable name -> dead mode for every dead motor, validated against ``robot``."""
@@ -254,7 +263,7 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
         # every cable: activation = rest length [m], control = rest-length rate [m/s]
         if c.actuated:
             m = c.drive
-            speed = 0.0 if mode else m.max_speed
+            speed = 0.0 if mode else m.max_speed * variant.motor_speed
             lo, hi = rest - m.stroke, rest + m.extension
             limit = 0.0 if mode == "slack" else m.max_tension
         else:

@@ -295,6 +295,7 @@ class Simulator:
         self._safe_min = float(self._safe.min()) if len(self._safe) else math.inf
         self._motor_power = float(
             sum(r.cables[k].drive.max_tension * r.cables[k].drive.max_speed for k in self.motor_index)
+            * self.variant.motor_speed
         )
         self._body_ids = np.concatenate([self._rod_body, np.array(pb, dtype=int)]).astype(int)
         self._body_mass = m.body_mass[self._body_ids].copy()

@@ -7,15 +7,15 @@ in floating point; ``adapt_step`` is the per-condition rule on the local policie
 → ``update_local`` (KL-bounded LQR towards lower cost) → ``update_global`` (precision-weighted
 regression of the MLP on the local controllers' mean actions).
 
-An environment provides ``dx``, ``du``, ``T``, ``conditions``, ``reset(condition, rng) -> x0``,
-``step(x, u) -> x_next``, ``observe(x) -> o``, ``cost(x, u) -> float`` and
-``quadratic_cost() -> QuadraticCost`` (the cost's quadratic expansion, constant over samples).
+An environment is a :class:`TrajectoryEnv`.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -23,7 +23,52 @@ from superball.choices import STEP_RULES
 from superball.errors import UserError
 from superball.learning.mdgps.dynamics import GMMPrior, fit_dynamics
 from superball.learning.mdgps.global_policy import MLPPolicy
-from superball.learning.mdgps.lqr import LinearDynamics, LinearGaussianPolicy, expected_cost, kl_bounded_update
+from superball.learning.mdgps.lqr import (
+    LinearDynamics,
+    LinearGaussianPolicy,
+    QuadraticCost,
+    expected_cost,
+    kl_bounded_update,
+)
+
+
+class TargetFilter(Protocol):
+    """What stands between a sampled action and the motors (the safety layer)."""
+
+    def safe_targets(self, targets: np.ndarray) -> np.ndarray: ...
+
+
+class TrajectoryEnv(Protocol):
+    """What MDGPS trains on: states of ``dx``, actions of ``du``, ``T`` steps per rollout from each of
+    ``conditions``; ``cost(x, u)`` with its constant quadratic expansion ``quadratic_cost()``.
+
+    ``safety``: the layer every sampled action passes before it reaches the plant, or None.
+    ``clean_obs``: the last observation before training noise and drop-out, or None where
+    :meth:`observe` adds none.
+    """
+
+    dx: int
+    du: int
+    T: int
+
+    @property
+    def conditions(self) -> Sequence: ...
+
+    @property
+    def safety(self) -> TargetFilter | None: ...
+
+    @property
+    def clean_obs(self) -> np.ndarray | None: ...
+
+    def reset(self, condition, rng: np.random.Generator) -> np.ndarray: ...
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray: ...
+
+    def observe(self, x: np.ndarray) -> np.ndarray: ...
+
+    def cost(self, x: np.ndarray, u: np.ndarray) -> float: ...
+
+    def quadratic_cost(self) -> QuadraticCost: ...
 
 
 @dataclass
@@ -43,7 +88,7 @@ class Samples:
         return float(self.L.sum(axis=1).mean())
 
 
-def collect(env, condition, policy, n: int, rng: np.random.Generator, global_policy: MLPPolicy | None = None,
+def collect(env: TrajectoryEnv, condition, policy, n: int, rng: np.random.Generator, global_policy: MLPPolicy | None = None,
             use_global: bool = False) -> Samples:  # fmt: skip
     """``n`` rollouts of the local TVLG ``policy`` (or of the noisy global policy)."""
     T = env.T
@@ -55,13 +100,13 @@ def collect(env, condition, policy, n: int, rng: np.random.Generator, global_pol
         for t in range(T):
             o = env.observe(x)
             obs.append(o)
-            clean.append(getattr(env, "clean_obs", o))
+            clean.append(o if env.clean_obs is None else env.clean_obs)
             if use_global:
                 assert global_policy is not None and global_policy.sigma is not None, "use_global needs the policy"
                 u = global_policy(o[None])[0] + rng.normal(0.0, global_policy.sigma)
             else:
                 u = policy.act(t, x, rng)
-            if getattr(env, "safety", None) is not None:  # the action that reaches the motors
+            if env.safety is not None:  # the action that reaches the motors
                 u = env.safety.safe_targets(u)
             X[i, t], U[i, t] = x, u
             L[i, t] = env.cost(x, u)
@@ -134,13 +179,13 @@ def fit_local_dynamics(cs: ConditionState, samples: Samples, timings: dict | Non
     return cs.dynamics
 
 
-def initial_state_distribution(env, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
+def initial_state_distribution(env: TrajectoryEnv, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
     """(mu0 (dx,), S0 (dx, dx)): the Gaussian of the samples' first states (+ 1e-6 I)."""
     x0 = samples.X[:, 0]
     return x0.mean(0), np.cov(x0.T) + 1e-6 * np.eye(env.dx)
 
 
-def local_step(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
+def local_step(env: TrajectoryEnv, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
                timings: dict | None = None, x0=None) -> float:  # fmt: skip
     """The KL-bounded LQR step around ``pibar`` under ``cs.dynamics`` (fitted first); returns the
     predicted expected cost of the new local policy. ``x0``: the samples' (mu0, S0) when already
@@ -156,7 +201,7 @@ def local_step(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianP
     return cs.predicted_cost
 
 
-def update_local(env, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
+def update_local(env: TrajectoryEnv, cs: ConditionState, samples: Samples, pibar: LinearGaussianPolicy,
                  timings: dict | None = None) -> float:  # fmt: skip
     """Fit dynamics and take the KL-bounded step; returns the predicted expected cost of the new policy.
     ``timings``: seconds added under ``dynamics`` (GMM prior + fit) and ``local`` (KL-bounded LQR)."""
@@ -251,7 +296,7 @@ class IterationResult:
     step_mult: float | None = None
 
 
-def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
+def iteration(env: TrajectoryEnv, states: dict, global_policy: MLPPolicy, n: int, rng: np.random.Generator,
               anchor_global: bool = True, on_samples=None, timings: dict | None = None,
               sample_global: bool = False, step_rule: str = "mdgps", deployed: MLPPolicy | None = None
               ) -> IterationResult:  # fmt: skip
@@ -310,7 +355,7 @@ def iteration(env, states: dict, global_policy: MLPPolicy, n: int, rng: np.rando
         local_step(env, cs, s, pibar, tm, x0)
         data.append((s, cs.policy))
     t0 = time.perf_counter()
-    seed, safety = int(rng.integers(2**31)), getattr(env, "safety", None)
+    seed, safety = int(rng.integers(2**31)), env.safety
     anchor_loss = None
     if deployed is None:
         loss = update_global(global_policy, data, seed=seed, safety=safety)
