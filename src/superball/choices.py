@@ -6,6 +6,8 @@ so ``--help`` stays fast and the lists cannot drift apart.
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 #: filter settings of §5.3 (``superball estimate --setting``)
 TRACKER_SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 #: recording scenarios (``superball record --scenario``)
@@ -19,8 +21,16 @@ SPRING_BACKENDS = ("jax", "numpy")
 #: controllers of the reality-gap check (``superball mdgps reality-gap --controllers``)
 GAP_CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
 
-#: what a policy reads: ``full`` = motor positions + bar angles, ``limited`` = 12 bar-axis accelerations
-OBS_MODES = ("full", "limited")
+
+class ObsMode(StrEnum):
+    """What a policy reads (equal to its name as text, so a config's ``"full"`` is ``ObsMode.FULL``)."""
+
+    FULL = "full"  # motor positions [m], then every end cap's bar elevation and rotation [rad]
+    LIMITED = "limited"  # the bar-axis acceleration of every end-cap accelerometer [m/s^2]
+
+
+#: the observation modes' names (``--obs``)
+OBS_MODES = tuple(m.value for m in ObsMode)
 #: Stable-Baselines3 algorithms of ``superball rl train``
 RL_ALGOS = ("ppo", "sac")
 #: the past actions a policy with history reads behind a safety layer (the motors' or its own)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from superball.choices import OBS_MODES
+from superball.choices import OBS_MODES, ObsMode
 from superball.errors import UserError
 
 #: Accelerometer range [m/s^2] (MPU6000, +-16 g, §4.2.2).
@@ -23,12 +23,12 @@ ACC_RANGE = 16 * 9.81
 def observation_bounds(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of the observation of ``obs_mode`` for ``robot`` (see the module docstring)."""
     n = robot.n_nodes
-    if obs_mode == "full":
+    if obs_mode == ObsMode.FULL:
         stroke = np.array([c.drive.stroke for c in robot.motors])
         ext = np.array([c.drive.extension for c in robot.motors])
         low = np.concatenate([-ext, np.full(n, -np.pi / 2), np.full(n, -np.pi)])
         high = np.concatenate([stroke, np.full(n, np.pi / 2), np.full(n, np.pi)])
-    elif obs_mode == "limited":  # the MPU6000 accelerometer range is +-16 g
+    elif obs_mode == ObsMode.LIMITED:  # the MPU6000 accelerometer range is +-16 g
         low, high = np.full(n, -ACC_RANGE), np.full(n, ACC_RANGE)
     else:
         raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
@@ -42,7 +42,7 @@ def observation_range(robot, obs_mode: str) -> np.ndarray:
     2 g, the span of a bar-axis reading over all orientations at rest (-g..+g), not the
     accelerometer's +-16 g full scale: 10 % of 32 g would be 3 g of noise on a 1 g signal.
     """
-    if obs_mode == "limited":
+    if obs_mode == ObsMode.LIMITED:
         return np.full(robot.n_nodes, 2 * 9.81)
     low, high = observation_bounds(robot, obs_mode)
     return (high - low).astype(float)
@@ -51,7 +51,7 @@ def observation_range(robot, obs_mode: str) -> np.ndarray:
 def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The observation of a ``SimState`` (float32), clipped to ``bounds``; the same for the Gymnasium
     environment, MDGPS training and a learned policy running as a controller."""
-    if obs_mode == "limited":
+    if obs_mode == ObsMode.LIMITED:
         acc = state.imu_acc[:, 2]  # site z = bar axis
         return np.clip(acc, bounds[0], bounds[1]).astype(np.float32)
     idx = robot.rod_node_index
@@ -73,7 +73,7 @@ def observe_batch(robot, node_pos: np.ndarray, motor_position: np.ndarray, imu_a
         node_pos: end-cap positions [m], (n, n_nodes, 3); motor_position: [m], (n, n_motors);
         imu_acc: accelerometer readings [m/s^2], (n, n_nodes, 3).
     """
-    if obs_mode == "limited":
+    if obs_mode == ObsMode.LIMITED:
         return np.clip(imu_acc[:, :, 2], bounds[0], bounds[1]).astype(np.float32)
     idx = robot.rod_node_index
     other = np.empty(robot.n_nodes, int)

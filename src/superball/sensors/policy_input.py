@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from superball.choices import HISTORY_ACTIONS
+from superball.choices import HISTORY_ACTIONS, ObsMode
 from superball.errors import UserError
 from superball.sensors.observation import observation_bounds, observation_range
 
@@ -17,7 +17,7 @@ def rl_obs_scale(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(centre, half range) that an RL policy's observations are normalised with: (o - centre) / half, about
     [-1, 1] (``limited``: 0 and 1 g, the span of a bar-axis reading at rest)."""
     low, high = observation_bounds(robot, obs_mode)
-    centre = np.zeros(low.shape) if obs_mode == "limited" else (low.astype(float) + high) / 2
+    centre = np.zeros(low.shape) if obs_mode == ObsMode.LIMITED else (low.astype(float) + high) / 2
     return centre, observation_range(robot, obs_mode) / 2
 
 
