@@ -5,14 +5,13 @@ Each takes its config (:mod:`superball.experiments.configs`) and returns the exi
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 from pathlib import Path
 
 from superball.errors import UserError
 from superball.experiments.configs import ExportMjcfConfig, RobotsConfig, SimConfig, ViewConfig
-from superball.experiments.sim import RunConfig, simulate
+from superball.experiments.sim import simulate
 from superball.io.runfolder import write_text
 from superball.model import REGISTRY, get_robot, to_yaml
 from superball.physics.mjcf import Variant, World, build_mjcf, stable_physics_dt
@@ -86,23 +85,9 @@ def export_mjcf(args: ExportMjcfConfig) -> int:
 def sim(args: SimConfig) -> int:
     """``superball sim``: a run folder; exit 3 when the simulation became unstable, 130 on Ctrl-C."""
     robot, terrain, world, variant = _build(args)
-    face: int | str | None = args.face
-    if args.face not in (None, "random"):
-        if not args.face.lstrip("-").isdigit():
-            raise UserError(f"--face {args.face!r}: give a face index (an integer) or 'random'")
-        face = int(args.face)
-    yaw: float | str = args.yaw
-    if args.yaw != "random":
-        try:
-            yaw = math.radians(math.fmod(float(args.yaw), 360.0))
-        except ValueError:
-            raise UserError(f"--yaw {args.yaw!r}: give an angle in degrees or 'random'") from None
-        if not math.isfinite(yaw):
-            raise UserError(f"--yaw {args.yaw!r}: must be a finite angle in degrees or 'random'")
     controller = args.controller or ("roll" if robot.ring else "hold")
-    cfg = RunConfig(controller, args.duration, args.seed, face, yaw, args.video, args.safety)
     out = Path(args.out)
-    s = simulate(robot, terrain, world, variant, cfg, out, progress=not args.quiet)
+    s = simulate(robot, terrain, world, variant, args, out, progress=not args.quiet)
     print(f"{s.robot} on {s.terrain}, controller {controller}: {s.simulated_time_s:.1f} s simulated "
           f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
     print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "

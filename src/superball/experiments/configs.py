@@ -107,8 +107,12 @@ class ExportMjcfConfig(WorldOptions):
 
 
 @dataclass(frozen=True)
-class SimConfig(WorldOptions, QuietOption):
-    """``superball sim``."""
+class RunConfig(Checked):
+    """What one ``superball sim`` run does (:func:`superball.experiments.sim.simulate`), SI.
+
+    ``face`` and ``yaw`` are kept as given (text, as on the command line); :attr:`start_face` and
+    :attr:`yaw_rad` are what the reset receives.
+    """
 
     controller: str | None = opt(
         None,
@@ -118,9 +122,41 @@ class SimConfig(WorldOptions, QuietOption):
     seed: int = seed_opt(0, "seed for random reset choices")
     face: str | None = opt(None, "starting face index or 'random' (default: robot's default face)")
     yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed)", metavar="DEG")
-    out: str = out_opt("runs/sim")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
     safety: str | None = safety_opt("only commands with static cable tensions below its limit reach the motors")
+
+    def __post_init__(self):
+        super().__post_init__()
+        face, yaw = str(self.face), str(self.yaw)
+        if self.face is not None and face != "random" and not face.lstrip("-").isdigit():
+            raise UserError(f"--face {face!r}: give a face index (an integer) or 'random'")
+        if yaw != "random":
+            try:
+                ok = math.isfinite(float(yaw))
+            except ValueError:
+                raise UserError(f"--yaw {yaw!r}: give an angle in degrees or 'random'") from None
+            if not ok:
+                raise UserError(f"--yaw {yaw!r}: must be a finite angle in degrees or 'random'")
+
+    @property
+    def start_face(self) -> int | str | None:
+        """The face index to start on, ``"random"`` or None (the robot's default face)."""
+        if self.face is None or str(self.face) == "random":
+            return self.face
+        return int(self.face)
+
+    @property
+    def yaw_rad(self) -> float | str:
+        """The heading offset at reset [rad] (in [-2 pi, 2 pi]), or ``"random"``."""
+        yaw = str(self.yaw)
+        return yaw if yaw == "random" else math.radians(math.fmod(float(yaw), 360.0))
+
+
+@dataclass(frozen=True)
+class SimConfig(WorldOptions, RunConfig, QuietOption):
+    """``superball sim``."""
+
+    out: str = out_opt("runs/sim")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +11,7 @@ from tqdm.auto import tqdm
 
 from superball.control import make_controller
 from superball.control.safety import safe_wrapper
+from superball.experiments.configs import RunConfig
 from superball.io.figures import pyplot
 from superball.io.mcap_log import RunLog
 from superball.io.runfolder import meta, write_json
@@ -21,48 +22,25 @@ from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Terrain
 
 
-@dataclass
-class RunConfig:
-    """Settings of ``superball sim`` (all SI).
-
-    Attributes:
-        controller: controller spec, e.g. ``roll`` or ``flop:amount=0.3``.
-        duration: simulated time [s].
-        seed: seed of the reset's random choices.
-        face: starting face index, ``"random"`` or None (the robot's default face).
-        yaw: heading offset at reset [rad], or ``"random"`` (uniform, from ``seed``).
-        video: also render an MP4.
-        safety: safety database folder (``superball safety build``): the controller runs behind the
-            safety layer (only commands with static cable tensions below its limit reach the motors).
-    """
-
-    controller: str = "roll"
-    duration: float = 30.0
-    seed: int = 0
-    face: int | str | None = None
-    yaw: float | str = 0.0
-    video: bool = False
-    safety: str | None = None
-    extra: dict = field(default_factory=dict)
-
-
 def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant, cfg: RunConfig,
              out: str | Path, progress: bool = True) -> SimSummary:  # fmt: skip
-    """Run ``cfg.controller`` on ``robot`` for ``cfg.duration`` s; write the run folder; return the summary.
+    """Run ``cfg.controller`` (None: ``roll`` on a robot with a ring pattern, else ``hold``) on ``robot`` for
+    ``cfg.duration`` s; write the run folder; return the summary.
 
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
     """
 
     sim = Simulator(robot, terrain, world, variant)
-    controller = make_controller(cfg.controller, sim.robot)
+    spec = cfg.controller or ("roll" if robot.ring else "hold")
+    controller = make_controller(spec, sim.robot)
     if cfg.safety:
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
     out = Path(out)  # made once the inputs are known good
     out.mkdir(parents=True, exist_ok=True)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),
-              "variant": asdict(variant), "run": asdict(cfg)}  # fmt: skip
+              "variant": asdict(variant), "run": {**{f.name: getattr(cfg, f.name) for f in fields(RunConfig)}, "controller": spec}}  # fmt: skip
     write_json(out / "config.json", config, indent=2)
-    state = sim.reset(seed=cfg.seed, face=cfg.face, yaw=cfg.yaw)
+    state = sim.reset(seed=cfg.seed, face=cfg.start_face, yaw=cfg.yaw_rad)
     n_steps = int(round(cfg.duration / sim.control_dt))
     coms, faces, peak, error, interrupted = [state.com], [state.bottom_face], 0.0, None, False
     video = None
@@ -95,7 +73,7 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     summary = _summary(robot, sim, path, faces, peak, wall, error, interrupted)
     write_json(out / "summary.json", summary.to_json(), indent=2)
     write_json(out / "meta.json", {**meta(), "wall_time_s": wall}, indent=2)
-    plot_com_path(path, out / "com_path.png", f"{robot.name} on {terrain.name}: {cfg.controller}")
+    plot_com_path(path, out / "com_path.png", f"{robot.name} on {terrain.name}: {spec}")
     return summary
 
 
