@@ -57,13 +57,13 @@ def test_packaged_rolling_gaits_are_statically_safe_and_cover_the_ring(v1, detec
 
 
 def test_search_keeps_every_configuration_safe_and_resumes_to_the_same_result(v1, tmp_path):
-    s1 = RollingSearch(duration=1.5, starts=(0,), popsize=4, generations=1, seed=5)
-    s2 = RollingSearch(duration=1.5, starts=(0,), popsize=4, generations=2, seed=5)
+    s1 = RollingSearch(search_duration=1.5, starts=(0,), popsize=4, generations=1, seed=5)
+    s2 = RollingSearch(search_duration=1.5, starts=(0,), popsize=4, generations=2, seed=5)
     direct = search_rolling(v1, s2, workers=1, progress=False)
     ckpt = tmp_path / "state.pkl"
     search_rolling(v1, s1, workers=1, checkpoint=ckpt, progress=False)
     with pytest.raises(ValueError, match="other settings"):
-        search_rolling(v1, RollingSearch(duration=1.5, starts=(0,), popsize=4, generations=2, seed=6), workers=1,
+        search_rolling(v1, RollingSearch(search_duration=1.5, starts=(0,), popsize=4, generations=2, seed=6), workers=1,
                        checkpoint=ckpt, progress=False)  # fmt: skip
     resumed = search_rolling(v1, s2, workers=1, checkpoint=ckpt, progress=False)  # one more generation
     assert resumed["best_m_per_min"] == direct["best_m_per_min"]
@@ -83,5 +83,5 @@ def test_state_detection_reads_the_true_bottom_face(v1):
     np.testing.assert_allclose(u, nominal - configs[ring[2]])
     with pytest.raises(ValueError, match="detect = 'imu'"):
         load_rolling(None, v1, detect="imu")
-    with pytest.raises(ValueError, match="detect = 'imu'"):
+    with pytest.raises(ValueError, match="--detect 'imu'"):
         RollingSearch(detect="imu")

@@ -18,6 +18,8 @@ UWB_RANGING = ("broadcast", "pairwise")
 TRACKER_INITS = ("rigid", "design")
 #: spring-mass model backends of the state estimator
 SPRING_BACKENDS = ("jax", "numpy")
+#: how the rolling controller knows its bottom face: the accelerometer classifier, or the simulator's true state
+ROLLING_DETECT = ("classifier", "state")
 #: controllers of the reality-gap check (``superball mdgps reality-gap --controllers``)
 GAP_CONTROLLERS = ("policy", "open_loop", "stepwise", "policy_nominal")
 

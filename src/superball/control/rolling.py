@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.choices import ROLLING_DETECT
 from superball.control.base import nominal_rest
 from superball.control.stepwise import check_configs, load_configs
 from superball.errors import UserError
@@ -100,4 +101,4 @@ def load_rolling(path: str | Path | None, robot: Tensegrity, detect: str = "clas
     return load_configs(path, robot, default=DEFAULT_ROLLING if detect == "classifier" else DEFAULT_ROLLING_STATE)
 
 
-DETECT = ("classifier", "state")
+DETECT = ROLLING_DETECT

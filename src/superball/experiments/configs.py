@@ -17,7 +17,14 @@ from superball.choices import INTEGRATORS, RECORD_SCENARIOS, TRACKER_SETTINGS, U
 from superball.errors import UserError
 from superball.estimation.settings import FilterSettings
 from superball.landing.settings import DropConfig
-from superball.learning.settings import CoevoConfig, CraterConfig, DistillSettings, RLSettings, TrainConfig
+from superball.learning.settings import (
+    CoevoConfig,
+    CraterConfig,
+    DistillSettings,
+    RLSettings,
+    RollingSearch,
+    TrainConfig,
+)
 from superball.settings import Checked, check, opt, out_opt, robot_opt, safety_opt, seed_opt
 from superball.thesis import XVAL_ROD_LENGTH, XVAL_SPEED
 
@@ -258,12 +265,11 @@ class StepwiseConfig(QuietOption):
 
 
 @dataclass(frozen=True)
-class RollingConfig(QuietOption):
-    """``superball rolling``."""
+class RollingConfig(RollingSearch, QuietOption):
+    """``superball rolling``: the search's settings (:class:`RollingSearch`) and the run's."""
 
     robot: str = robot_opt()
     out: str = out_opt("runs/rolling")
-    seed: int = seed_opt()
     configs: str | None = opt(
         None,
         "rolling configuration file to run, or with --search to start the search from (default: the packaged v1 data; the search starts from the stepwise configurations)",
@@ -271,19 +277,6 @@ class RollingConfig(QuietOption):
     search: bool = opt(
         False,
         "search the configurations anew (CMA-ES from the stepwise ones or --configs; with the defaults ~5 min on 2 cores, ~1.5 min with --detect state)",
-    )
-    generations: int = opt(50, "CMA-ES generations", minimum=1)
-    popsize: int = opt(16, "CMA-ES candidates per generation", minimum=1)
-    search_duration: float = opt(
-        20.0,
-        "simulated time of each candidate's rolls (from ring faces 0 and 3) [s]",
-        above=0,
-        maximum=1e6,
-    )
-    detect: str = opt(
-        "classifier",
-        "bottom face from the accelerometer classifier (as deployed) or from the simulator's true state (privileged: the MDGPS seed --init rolling-state)",
-        choices=("classifier", "state"),
     )
     resume: bool = opt(False, "continue the search saved in --out")
     workers: int | None = opt(None, "processes for the search (default: all cores)", minimum=1)

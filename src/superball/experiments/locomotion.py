@@ -32,7 +32,7 @@ from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import begin, write_json
 from superball.learning.coevolution import run
 from superball.learning.crater import run_study
-from superball.learning.rolling_search import RollingSearch, save_search, search_rolling
+from superball.learning.rolling_search import save_search, search_rolling
 from superball.learning.settings import CoevoConfig, CraterConfig
 from superball.learning.stepwise_search import SearchSettings, choose_timing, search_all
 from superball.model import get_robot
@@ -158,14 +158,12 @@ def cmd_rolling(args: RollingConfig) -> int:
     out = begin(args.out, args)
     search = None
     if args.search:
-        settings = RollingSearch(duration=args.search_duration, popsize=args.popsize, generations=args.generations,
-                                 seed=args.seed, detect=args.detect)  # fmt: skip
         ckpt = out / "search_state.pkl"
         if ckpt.exists() and not args.resume:
             ckpt.unlink()
         t0 = time.perf_counter()
         x0 = load_rolling(args.configs, robot) if args.configs else None  # default: the stepwise ones
-        search = search_rolling(robot, settings, x0, workers=args.workers, checkpoint=ckpt, progress=not args.quiet)
+        search = search_rolling(robot, args, x0, workers=args.workers, checkpoint=ckpt, progress=not args.quiet)
         search["wall_s"] = time.perf_counter() - t0
         save_search(search, out / "configurations.json")
         configs = {int(c["face"]): np.asarray(c["retraction"]) for c in search["configurations"]}

@@ -104,7 +104,7 @@ ENTRIES: tuple[Entry, ...] = (
           ("--duration", "8", "--quiet"), slow=True),
     Entry(("rolling",), configs.RollingConfig, f"{_LOCO}:cmd_rolling",
           "face-triggered rolling: ring-face configurations switched on landing, no relax; CMA-ES search for "
-          "speed under the static 250 N limit", LOCOMOTION, "", ("--duration", "6", "--detect", "state", "--quiet")),
+          "speed under the robot's static safe limit (v1: 250 N)", LOCOMOTION, "", ("--duration", "6", "--detect", "state", "--quiet")),
     Entry(("steer",), configs.SteerConfig, f"{_LOCO}:cmd_steer",
           "left / straight / right rolls by squeezing a flank face (§6.1.2)", LOCOMOTION, "Fig. 6.4",
           ("--duration", "8", "--quiet"), slow=True),

@@ -5,58 +5,27 @@ from __future__ import annotations
 import math
 import pickle
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 from superball.control.episode import run_controller
-from superball.control.rolling import DETECT, RollingController
+from superball.control.rolling import RollingController
 from superball.control.safety import SafetyModel
 from superball.control.stepwise import load_configs
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier
 from superball.extras import require
 from superball.io.runfolder import atomic_write, write_json
+from superball.learning.settings import RollingSearch
 from superball.model.structure import Tensegrity
 from superball.model.topology import require_ring
 from superball.parallel import ProcessCache, pool_context
 from superball.physics.mujoco_sim import Simulator
+from superball.settings import settings_of
 
 _SIMS = ProcessCache("rolling-search simulators")
-
-
-@dataclass(frozen=True)
-class RollingSearch:
-    """CMA-ES search of the six configurations (SI).
-
-    Attributes:
-        duration: simulated time per evaluation roll [s]; starts: ring-face indices each candidate
-            starts from (its cost is the mean over them).
-        popsize / generations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES and noise seed.
-        tension_limit: static (spring-net) tension limit of every configuration [N]; None: the robot's
-            :attr:`~superball.model.structure.Tensegrity.safe_limit` (v1 250 N, v2 1500 N).
-        detect: how the controller knows the bottom face: ``classifier`` (accelerometers, as
-            deployed) or ``state`` (the simulator's true face; the privileged MDGPS seed).
-    """
-
-    duration: float = 20.0
-    starts: tuple[int, ...] = (0, 3)
-    popsize: int = 16
-    generations: int = 50
-    sigma0: float = 0.05
-    seed: int = 3
-    tension_limit: float | None = None
-    detect: str = "classifier"
-
-    def __post_init__(self):
-        if self.detect not in DETECT:
-            raise UserError(f"detect = {self.detect!r}: allowed {DETECT}")
-        if not (self.duration > 0 and math.isfinite(self.duration)):
-            raise UserError(f"duration = {self.duration} s: must be > 0")
-        if self.popsize < 2 or self.generations < 1 or not self.sigma0 > 0 or not self.starts:
-            raise UserError(f"popsize = {self.popsize} (>= 2), generations = {self.generations} (>= 1), "
-                             f"sigma0 = {self.sigma0} m (> 0) and starts = {self.starts} (non-empty) are required")  # fmt: skip
 
 
 def evaluate_rolling(robot: Tensegrity, configs: dict, starts, duration: float, seed: int = 0,
@@ -81,14 +50,14 @@ def _as_configs(ring, x: np.ndarray, n: int) -> dict[int, np.ndarray]:
     return {int(f): x[k * n : (k + 1) * n] for k, f in enumerate(ring)}
 
 
-def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(), x0: dict | None = None,
+def search_rolling(robot: Tensegrity, settings: RollingSearch | None = None, x0: dict | None = None,
                    workers: int | None = None, checkpoint: str | Path | None = None, progress: bool = True) -> dict:  # fmt: skip
     """CMA-ES over the ring-face configurations; returns the search record (``configurations`` as
     in the stepwise files, plus ``history`` per generation and the best mean speed [m/min]).
 
     ``x0``: start configurations (default: the packaged stepwise ones). ``checkpoint``: a file the
     CMA-ES state is pickled to after every generation; an existing one is resumed (same settings;
-    only ``generations`` may grow).
+    only ``generations`` may grow). ``settings``: None = the defaults of :class:`RollingSearch`.
     ``workers``: processes evaluating candidates (default: all cores; 1 runs here).
     """
     import os
@@ -97,6 +66,8 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
     from tqdm.auto import tqdm
 
     ring = list(require_ring(robot, "the rolling search").faces)
+    # a command's config that extends RollingSearch: only the search's fields count
+    settings = RollingSearch() if settings is None else settings_of(settings, RollingSearch)
     if settings.tension_limit is None:
         settings = replace(settings, tension_limit=robot.safe_limit)
     n = len(robot.motors)
@@ -118,7 +89,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
             "seed": settings.seed, "verbose": -9, "maxiter": settings.generations})  # fmt: skip
         best, history = {"cost": math.inf, "x": start, "speeds": None}, []
         if safe.max_tension(start.reshape(len(ring), n))[0].max() < settings.tension_limit:  # the start itself
-            r = evaluate_rolling(robot, _as_configs(ring, start, n), settings.starts, settings.duration, settings.seed,
+            r = evaluate_rolling(robot, _as_configs(ring, start, n), settings.starts, settings.search_duration, settings.seed,
                                  detect=settings.detect)  # fmt: skip
             best = {"cost": -r["speed"], "x": start, "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
         start_speed = -best["cost"] if best["speeds"] is not None else None
@@ -134,7 +105,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch = RollingSearch(),
             over = np.maximum(T.max(axis=1) - settings.tension_limit, 0.0)
             costs = [100.0 + float(o) / 10 for o in over]
             todo = [i for i in range(len(xs)) if over[i] == 0]
-            args = [(robot, _as_configs(ring, xs[i], n), settings.starts, settings.duration, settings.seed, False,
+            args = [(robot, _as_configs(ring, xs[i], n), settings.starts, settings.search_duration, settings.seed, False,
                      settings.detect) for i in todo]  # fmt: skip
             res = (
                 list(pool.map(evaluate_rolling, *zip(*args))) if pool and args else [evaluate_rolling(*a) for a in args]

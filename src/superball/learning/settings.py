@@ -11,9 +11,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from superball.choices import EXPLORATIONS, MDGPS_INITS, OBS_MODES, REWARDS, RL_ALGOS, START_ACTIONS, STARTS, STEP_RULES
+from superball.choices import (
+    EXPLORATIONS,
+    MDGPS_INITS,
+    OBS_MODES,
+    REWARDS,
+    RL_ALGOS,
+    ROLLING_DETECT,
+    START_ACTIONS,
+    STARTS,
+    STEP_RULES,
+)
 from superball.errors import UserError
-from superball.settings import Checked, history_actions_opt, opt, robot_opt, safety_opt, seed_opt, terrain_opt
+from superball.settings import Checked, check, history_actions_opt, opt, robot_opt, safety_opt, seed_opt, terrain_opt
 from superball.specs import parse_randomize
 
 
@@ -456,3 +466,42 @@ class TrainConfig(Checked):
         if self.pretrain and self.init == "nominal":
             raise UserError(f"--pretrain {self.pretrain:g} s needs a seed controller (--init 'stepwise', 'rolling', "
                             "'rolling-state' or 'policy:PATH')")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RollingSearch(Checked):
+    """CMA-ES search of the rolling gait's ring-face configurations (SI); each field with a help text is also
+    the option of ``superball rolling --search`` of the same name.
+
+    Attributes:
+        search_duration: simulated time of each candidate's rolls [s]; starts: ring-face indices each
+            candidate starts from (its cost is the mean over them).
+        popsize / generations / sigma0: CMA-ES settings (sigma0 [m]); seed: CMA-ES and noise seed.
+        tension_limit: static (spring-net) tension limit of every configuration [N]; None: the robot's
+            :attr:`~superball.model.structure.Tensegrity.safe_limit` (v1 250 N, v2 1500 N).
+        detect: how the controller knows the bottom face: ``classifier`` (accelerometers, as
+            deployed) or ``state`` (the simulator's true face; the privileged MDGPS seed).
+    """
+
+    search_duration: float = opt(
+        20.0, "simulated time of each candidate's rolls (from ring faces 0 and 3) [s]", above=0, maximum=1e6
+    )
+    starts: tuple[int, ...] = (0, 3)
+    popsize: int = opt(16, "CMA-ES candidates per generation", minimum=2)
+    generations: int = opt(50, "CMA-ES generations", minimum=1)
+    sigma0: float = opt(0.05, "CMA-ES initial step of the retractions [m]", above=0)
+    seed: int = seed_opt(0, "seed of the search, the sensor noise and the rolls")
+    tension_limit: float | None = opt(
+        None, "static tension limit of every configuration [N] (default: the robot's safe limit)", above=0
+    )
+    detect: str = opt(
+        "classifier",
+        "bottom face from the accelerometer classifier (as deployed) or from the simulator's true state "
+        "(privileged: the MDGPS seed --init rolling-state)",
+        choices=ROLLING_DETECT,
+    )
+
+    def __post_init__(self):
+        check(self)
+        if not self.starts:
+            raise UserError("rolling search starts = (): give at least one ring-face index to start from")
