@@ -10,6 +10,7 @@ from superball.control.base import FunctionController, as_controller, check_cont
 from superball.control.gaits import StepSignals, save_policy
 from superball.control.policy_files import MLP
 from superball.control.registry import REGISTRY, make_controller
+from superball.control.safety import SAFETY_MODES, build_database, safe_wrapper
 from superball.experiments.reality_gap import Link
 from superball.physics.mujoco_sim import Simulator
 
@@ -54,6 +55,16 @@ def test_wrappers_pass_the_checker(v1):
     link = Link(make_controller("rolling:detect=state", v1), rest, lag_steps=1, loss=0.3, seed=4)
     check_controller(link, v1, state)
     assert as_controller(link) is link  # the episode runner resets the link and the controller inside it
+
+
+@pytest.mark.parametrize("mode", SAFETY_MODES)
+def test_the_safety_layer_passes_the_checker_in_every_mode(mode, v1, tmp_path):
+    build_database(v1, tmp_path / "db", rays=100, chunk=100, workers=1, progress=False)
+    spec = str(tmp_path / "db") if mode == "nearest" else f"{mode}:{tmp_path / 'db'}"
+    for inner in ("roll", "rolling:detect=state"):  # open loop and closed loop behind the layer
+        safe = safe_wrapper(make_controller(inner, v1), v1, spec)
+        check_controller(safe, v1, Simulator(v1).reset(seed=0))
+        assert safe.open_loop is False  # reach and stop read the motors' positions from the state
 
 
 def test_look_alikes_are_refused_not_wrapped(v1):
