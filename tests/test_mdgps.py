@@ -308,7 +308,7 @@ def test_superball_training_checkpoints_and_resumes_bit_identically(tmp_path):
     o1 = e1.gym.observation(e1.state)  # the accelerometers' period mean travels with the snapshot
     x1 = [e1.step(None, e1.sim.nominal_rest - 0.1) for _ in range(3)][-1]
     e2 = SuperballMDGPSEnv(T=5)
-    e2.starts = {0: snap}
+    e2.set_starts({0: snap})
     e2.reset(0, np.random.default_rng(0))
     assert np.array_equal(e2.gym.observation(e2.state), o1)
     x2 = [e2.step(None, e2.sim.nominal_rest - 0.1) for _ in range(3)][-1]

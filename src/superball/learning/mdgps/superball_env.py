@@ -14,6 +14,8 @@
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 import numpy as np
 
 from superball.control.safety import SafeController
@@ -42,7 +44,7 @@ class SuperballMDGPSEnv:
         self.dx, self.du = 6 * n + 2 * m, m
         self._obs_bounds = observation_bounds(self.sim.robot, obs_mode)
         self._corrupt = ObservationNoise(self.noise, self.dropout, observation_range(self.sim.robot, obs_mode))
-        self.starts: dict[int, Snapshot] = {}  # condition -> snapshot to start from (sequential local policies)
+        self._starts: dict[int, Snapshot] = {}  # condition -> snapshot to start from (sequential local policies)
         self.faces: dict = {}  # condition -> start face when there is no snapshot
         self.safety: SafeController | None = None  # the layer every sampled command passes (set_safety)
         self.clean_obs: np.ndarray | None = None  # the last observation before noise and drop-out
@@ -50,6 +52,19 @@ class SuperballMDGPSEnv:
     def set_conditions(self, faces: dict[int, int]) -> None:
         """Train the conditions ``faces`` names (condition -> the ring face it starts resting on)."""
         self.conditions, self.faces = tuple(faces), dict(faces)
+
+    @property
+    def starts(self) -> MappingProxyType[int, Snapshot]:
+        """Condition -> the snapshot it starts from (read-only; :meth:`set_start` / :meth:`set_starts`)."""
+        return MappingProxyType(self._starts)
+
+    def set_starts(self, starts: dict[int, Snapshot]) -> None:
+        """Start each condition of ``starts`` from its snapshot, the others from their faces."""
+        self._starts = dict(starts)
+
+    def set_start(self, condition: int, snapshot: Snapshot) -> None:
+        """Start ``condition`` from ``snapshot`` (the chain: where the previous condition ended)."""
+        self._starts[condition] = snapshot
 
     def set_safety(self, layer: SafeController | None) -> None:
         """Pass every sampled command through the safety layer ``layer`` (None: none)."""
@@ -65,8 +80,8 @@ class SuperballMDGPSEnv:
         ``condition`` itself when ``faces`` is not set)."""
         self._corrupt.use(rng)  # the training loop's generator draws the noise too
         seed = int(rng.integers(2**31))
-        if condition in self.starts:
-            state = self.restore(self.starts[condition])
+        if condition in self._starts:
+            state = self.restore(self._starts[condition])
         else:
             state = self.sim.reset(face=int(self.faces.get(condition, condition)), seed=seed)
         self.state = state

@@ -132,7 +132,9 @@ def _initial(env: SuperballMDGPSEnv, cfg: TrainConfig) -> dict:
         S = np.repeat((cfg.init_std**2 * np.eye(env.du))[None], cfg.T, 0)
         states[c] = ConditionState(LinearGaussianPolicy(K, cmds[c].copy(), S), cfg.kl_step)
         states[c].prior.max_tuples = cfg.prior_tuples
-    env.starts = {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c % cfg.conditions == 0)}
+    env.set_starts(
+        {c: s for c, s in enumerate(starts) if s is not None and (cfg.sequential or c % cfg.conditions == 0)}
+    )
     return states
 
 
@@ -236,12 +238,12 @@ def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy,
                 cs.prior.data = z[f"prior{c}"]
                 cs.prior.update(np.zeros((0, 2, env.dx)), np.zeros((0, 2, env.du)))  # refit the GMM on the kept data
             states[c] = cs
-        env.starts = {}
+        env.set_starts({})
         for c in range(cfg.total):
             keys = [k for k in z.files if k.startswith(f"start{c}_")]
             if keys:
                 named = {k[len(f"start{c}_") :]: z[k] for k in keys}
-                env.starts[c] = Snapshot.from_arrays(named, f"{out / 'state.npz'} start {c}")
+                env.set_start(c, Snapshot.from_arrays(named, f"{out / 'state.npz'} start {c}"))
     policy = MLPPolicy.load(out / "policy.npz")
     policy.epochs = cfg.epochs
     rng = np.random.default_rng()
@@ -315,7 +317,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
 
         def chain(c, s, dists=dists):
             if cfg.sequential and (c + 1) % cfg.conditions:
-                env.starts[c + 1] = env.snapshot()  # the next condition continues from here
+                env.set_start(c + 1, env.snapshot())  # the next condition continues from here
             dists[c] = _distance(env, s.X)
 
         phases: dict = {}
