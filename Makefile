@@ -46,6 +46,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_estimation.py
 	$(BIN)/python benchmarks/bench_mdgps.py
 	$(BIN)/python benchmarks/bench_rl_env.py
+	$(BIN)/python benchmarks/bench_io.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -246,7 +246,7 @@ def test_thesis_numbers_are_read_from_thesis_py():
 
 
 # calls whose one boolean argument is the whole meaning of the call (a default in opt(), a library's switch)
-BARE_BOOL_CALLS = {"opt", "enable_x64", "set_training_mode", "getattr"}
+BARE_BOOL_CALLS = {"opt", "enable_x64", "set_training_mode", "getattr", "set_blocking"}
 
 
 def test_no_call_passes_a_bare_boolean_positionally():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from superball.errors import UserError
 from superball.estimation.ukf import UKF, UKFParams, robust_cholesky
 from superball.model import builtin
 from superball.physics.mjcf import World
@@ -183,7 +184,7 @@ def test_corrupt_truncated_or_foreign_logs_give_a_clear_error(tmp_path):
         rl.write(sim.reset())
     with pytest.raises(ValueError, match="not a superball sensor log"):
         read_sensor_log(tmp_path / "run.mcap")
-    with pytest.raises(FileNotFoundError, match="no such sensor log"):
+    with pytest.raises(UserError, match="no such sensor log"):
         read_sensor_log(tmp_path / "missing.mcap")
 
 

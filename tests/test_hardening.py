@@ -150,3 +150,63 @@ def test_every_numeric_option_refuses_non_numbers_and_non_finite(tmp_path, capsy
         assert code == 2, (command, option, value)
         assert option in err and "Traceback" not in err, (command, option, err)
         assert not out.exists()
+
+
+def _metadata_value_at(data: bytes, text: bytes) -> int:
+    pos = data.find(text)
+    assert pos > 0, text  # the setup is stored outside the compressed chunks
+    return pos
+
+
+def test_sensor_log_integrity_covers_metadata_summary_and_the_end(tmp_path):
+    """One changed byte in the setup metadata (outside the chunks), in the summary section, bytes appended after
+    the footer, a cut, a log written without a data CRC, a FIFO: each refused by name, none read as valid."""
+    import os
+    import struct
+
+    from mcap.writer import Writer
+
+    from superball.io.sensor_log import read_sensor_log
+
+    log = tmp_path / "local.mcap"
+    assert main(["record", "--scenario", "local", "--duration", "2", "--out", str(tmp_path), "--quiet"]) == 0
+    data = log.read_bytes()
+    read_sensor_log(log)  # the good log reads
+    cases = {}
+    bad = bytearray(data)
+    pos = _metadata_value_at(data, b"anchors_measured")
+    pos = data.index(b".", pos) + 1  # the first decimal digit of a hand-measured anchor coordinate
+    bad[pos] = ord("9") if bad[pos] != ord("9") else ord("8")
+    cases["metadata.mcap"] = (bytes(bad), "corrupt")
+    summary_start = struct.unpack("<Q", data[-8 - 20 : -8 - 12])[0]
+    bad = bytearray(data)
+    bad[summary_start + 20] ^= 0x01
+    cases["summary.mcap"] = (bytes(bad), "summary")
+    cases["appended.mcap"] = (data + b"\x00garbage", "appended")
+    cases["cut.mcap"] = (data[: len(data) - 100], "truncated")
+    for name, (content, why) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(UserError, match=why) as e:
+            read_sensor_log(tmp_path / name)
+        assert name in str(e.value)
+    with open(tmp_path / "nocrc.mcap", "wb") as fh:  # an MCAP writer's defaults: no data-section CRC
+        w = Writer(fh)
+        w.start()
+        w.add_metadata("superball.sensors", {"schema": '"superball.sensors/1"'})
+        w.finish()
+    with pytest.raises(UserError, match="data-section CRC"):
+        read_sensor_log(tmp_path / "nocrc.mcap")
+    os.mkfifo(tmp_path / "fifo.mcap")
+    with pytest.raises(UserError, match="FIFO"):
+        read_sensor_log(tmp_path / "fifo.mcap")
+
+
+def test_a_log_whose_writing_fails_leaves_no_file(tmp_path):
+    from superball.io.sensor_log import UWB, SensorLogWriter
+
+    setup = {"robot": "superball-v1", "modules": [], "n_anchors": 0, "anchors_nominal": [], "sensor_offset": 0.1}
+    path = tmp_path / "torn.mcap"
+    with pytest.raises(OSError), SensorLogWriter(path, setup) as w:
+        w.write(UWB, {"time": 0.0, "ranges": []})
+        raise OSError(28, "No space left on device")
+    assert not path.exists() and not list(tmp_path.iterdir())

@@ -14,6 +14,10 @@ Channels (log time = simulated time since reset, in nanoseconds):
 from __future__ import annotations
 
 import json
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
@@ -25,9 +29,14 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
-from mcap.reader import NonSeekingReader
-from mcap.writer import Writer
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC, Writer
 from mcap_protobuf.schema import register_schema
+
+from superball.errors import UserError
+from superball.io.files import open_regular
 
 STATE_TOPIC, SCENE_TOPIC = "/superball/state", "/superball/scene"
 STATE_SCHEMA = {
@@ -67,21 +76,41 @@ class McapFile:
 
     def _open(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._fh: BinaryIO | None = open(self.path, "wb")
-        self._w = Writer(self._fh)
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self._fh: BinaryIO | None = open(self._tmp, "wb")
+        self._w = Writer(self._fh, enable_crcs=True, enable_data_crcs=True)  # the data CRC covers the metadata
         self._w.start(profile="", library="superball")
 
     def close(self) -> None:
+        """Finish the file and put it under its name (a log cut short by Ctrl-C is a whole, valid file)."""
         if self._fh is not None:
-            self._w.finish()
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            try:
+                self._w.finish()
+                fh.flush()
+                os.fsync(fh.fileno())
+            except BaseException:
+                fh.close()
+                self._tmp.unlink(missing_ok=True)
+                raise
+            fh.close()
+            os.replace(self._tmp, self.path)
+
+    def discard(self) -> None:
+        """Drop the file being written: nothing is left under its name or beside it."""
+        if self._fh is not None:
+            fh, self._fh = self._fh, None
+            fh.close()
+            self._tmp.unlink(missing_ok=True)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):
+            self.close()
+        else:  # a failure (a full disk, a crash): no torn log under the final name
+            self.discard()
 
 
 class RunLog(McapFile):
@@ -167,23 +196,113 @@ class RunLog(McapFile):
         return ent
 
 
-def checked_reader(fh):
-    """An MCAP reader that checks every chunk CRC and the data-section CRC while it reads (a flipped bit
-    anywhere in the data raises instead of decoding to wrong numbers)."""
-    return NonSeekingReader(fh, validate_crcs=True)
+#: the largest MCAP file a reader accepts [bytes], and the most its chunks may expand to
+MCAP_LIMIT, MCAP_EXPANDED_LIMIT = 4_000_000_000, 16_000_000_000
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, summary_crc
+
+
+@dataclass
+class McapContents:
+    """What :func:`read_mcap` read: the writing ``library`` (from the header), every metadata record
+    (``metadata[name]``: its key-value text) and the messages of the topics asked for, in file order, as
+    (topic, message encoding, log time [ns], data)."""
+
+    library: str
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: list[tuple[str, str, int, bytes]] = field(default_factory=list)
+
+
+def read_mcap(path: str | Path, what: str = "MCAP log", topics=None) -> McapContents:
+    """Read a whole MCAP file, checking its integrity first to last; a :class:`UserError` naming the file
+    when anything is wrong.
+
+    Checked: a regular file of at most :data:`MCAP_LIMIT` bytes; the footer and the closing magic at the
+    very end (no truncation, nothing appended); the summary section's CRC (its index and statistics);
+    every chunk's CRC and expanded size; the data section's CRC, which covers everything outside the
+    chunks as well, the metadata records included. A file written without a data-section or summary CRC
+    is refused, since its metadata (e.g. a sensor log's measured anchors) could change unseen.
+    ``topics``: the topics whose messages are kept (None: all).
+    """
+    path = Path(path)
+    keep = None if topics is None else set(topics)
+    try:
+        with open_regular(path, what, MCAP_LIMIT) as fh:
+            size = os.fstat(fh.fileno()).st_size
+            _check_ends(fh, path, size)
+            fh.seek(0)
+            out = McapContents(library="")
+            channels: dict[int, Channel] = {}
+            data_crc, expanded = None, 0
+            for rec in StreamReader(fh, validate_crcs=True, emit_chunks=True, record_size_limit=MCAP_LIMIT).records:
+                if isinstance(rec, Chunk):
+                    expanded += rec.uncompressed_size
+                    if expanded > MCAP_EXPANDED_LIMIT:
+                        raise UserError(f"{path}: its chunks expand to more than {MCAP_EXPANDED_LIMIT / 1e9:g} GB")
+                    records = breakup_chunk(rec, validate_crc=True)
+                else:
+                    records = [rec]
+                for r in records:
+                    if isinstance(r, Header):
+                        out.library = r.library
+                    elif isinstance(r, Channel):
+                        channels[r.id] = r
+                    elif isinstance(r, Message):
+                        ch = channels.get(r.channel_id)
+                        if ch is None:
+                            raise UserError(f"{path}: a message on channel {r.channel_id}, which is not declared")
+                        if keep is None or ch.topic in keep:
+                            out.messages.append((ch.topic, ch.message_encoding, r.log_time, r.data))
+                    elif isinstance(r, Metadata):
+                        out.metadata[r.name] = dict(r.metadata)
+                    elif isinstance(r, DataEnd):
+                        data_crc = r.data_section_crc
+                    elif isinstance(r, Footer):
+                        break
+            if fh.tell() != size:
+                raise UserError(f"{path}: {size - fh.tell()} bytes follow the MCAP footer; the file was appended to")
+            if not data_crc:
+                raise UserError(
+                    f"{path}: written without a data-section CRC, so its metadata cannot be checked; write it with "
+                    "superball (or an MCAP writer with data CRCs enabled)"
+                )
+    except CRCValidationError as e:
+        raise UserError(f"{path}: corrupt: {e}; the file changed after it was written (a damaged copy?)") from None
+    except UserError:
+        raise
+    except Exception as e:  # mcap raises its own error types for bad magic, records and truncation
+        raise UserError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e}); corrupt or truncated?") from None
+    return out
+
+
+def _check_ends(fh: BinaryIO, path: Path, size: int) -> None:
+    """The footer record and the closing magic end the file, and the summary CRC matches."""
+    if size < 2 * len(MCAP0_MAGIC) + _FOOTER.size:
+        raise UserError(f"{path}: {size} bytes, too short to be an MCAP file")
+    fh.seek(size - len(MCAP0_MAGIC) - _FOOTER.size)
+    tail = fh.read(_FOOTER.size + len(MCAP0_MAGIC))
+    if tail[-len(MCAP0_MAGIC) :] != MCAP0_MAGIC:
+        raise UserError(f"{path}: does not end with the MCAP closing magic: truncated, or bytes were appended")
+    opcode, length, summary_start, _, summary_crc = _FOOTER.unpack(tail[: _FOOTER.size])
+    footer_at = size - len(MCAP0_MAGIC) - _FOOTER.size
+    if opcode != Opcode.FOOTER or length != _FOOTER.size - 9 or summary_start > footer_at:
+        raise UserError(f"{path}: its footer record is damaged: truncated, or bytes were appended")
+    if summary_crc == 0:
+        raise UserError(f"{path}: written without a summary CRC; write it with superball (MCAP CRCs enabled)")
+    start = summary_start or footer_at
+    fh.seek(start)
+    covered = fh.read(footer_at + _FOOTER.size - 4 - start)  # through the footer's summary_offset_start
+    if zlib.crc32(covered) != summary_crc:
+        raise UserError(
+            f"{path}: corrupt: the summary section's CRC does not match; the file changed after it was written"
+        )
 
 
 def read_states(path: str | Path) -> list[dict]:
-    """The ``/superball/state`` messages of an MCAP log, in time order."""
-    with open(path, "rb") as fh:
-        reader = checked_reader(fh)
-        return [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[STATE_TOPIC])]
+    """The ``/superball/state`` messages of an MCAP log, in time order (the file checked by :func:`read_mcap`)."""
+    log = read_mcap(path, "run log", topics=[STATE_TOPIC])
+    return [json.loads(data) for _, _, _, data in log.messages]
 
 
 def read_metadata(path: str | Path) -> dict:
-    """The ``superball`` metadata record of a log."""
-    with open(path, "rb") as fh:
-        for rec in checked_reader(fh).iter_metadata():
-            if rec.name == "superball":
-                return dict(rec.metadata)
-    return {}
+    """The ``superball`` metadata record of a run log (the file checked by :func:`read_mcap`)."""
+    return read_mcap(path, "run log", topics=[]).metadata.get("superball", {})

@@ -32,10 +32,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.stream_reader import CRCValidationError
 
 from superball.errors import UserError
-from superball.io.mcap_log import McapFile, checked_reader
+from superball.io.mcap_log import McapFile, read_mcap
 
 SCHEMA = "superball.sensors/1"
 IMU, UWB, ENCODERS, TRUTH, ESTIMATE = (
@@ -134,35 +133,34 @@ class SensorLog:
 
 
 def read_sensor_log(path: str | Path, topics=None) -> SensorLog:
-    """Read and check a sensor log. Corrupt, truncated or foreign files raise ValueError naming the file."""
+    """Read and check a sensor log (every CRC, the metadata included, and nothing after the footer:
+    :func:`~superball.io.mcap_log.read_mcap`). Corrupt, truncated or foreign files raise a UserError
+    naming the file."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such sensor log")
-    setup, truth = None, None
-    messages: dict[str, list[dict]] = {}
+    log = read_mcap(path, "sensor log", topics)
     try:
-        with open(path, "rb") as fh:
-            for rec in checked_reader(fh).iter_metadata():
-                if rec.name == "superball.sensors":
-                    setup = {k: json.loads(v) for k, v in rec.metadata.items()}
-                elif rec.name == "superball.truth":
-                    truth = {k: json.loads(v) for k, v in rec.metadata.items()}
-        if setup is None:
-            raise UserError(
-                f"{path}: no 'superball.sensors' metadata record; not a superball sensor log (schema {SCHEMA})"
-            )
-        with open(path, "rb") as fh:
-            for _, channel, msg in checked_reader(fh).iter_messages(topics=topics):
-                if channel.message_encoding == "json":
-                    messages.setdefault(channel.topic, []).append(json.loads(msg.data))
-    except CRCValidationError as e:
-        raise UserError(f"{path}: corrupt: {e}; the file changed after it was written (a damaged copy?)") from None
+        setup = {k: json.loads(v) for k, v in log.metadata["superball.sensors"].items()}
+    except KeyError:
+        raise UserError(
+            f"{path}: no 'superball.sensors' metadata record; not a superball sensor log (schema {SCHEMA})"
+        ) from None
     except ValueError as e:
-        if str(e).startswith(str(path)):
-            raise
-        raise UserError(f"{path}: a message or record is not valid JSON ({e}); the log is corrupt") from None
-    except Exception as e:  # mcap raises its own error types for bad magic, CRCs, truncation
-        raise UserError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e}); corrupt or truncated?") from None
+        raise UserError(f"{path}: the 'superball.sensors' record is not valid JSON ({e}); the log is corrupt") from None
+    truth = None
+    if "superball.truth" in log.metadata:
+        try:
+            truth = {k: json.loads(v) for k, v in log.metadata["superball.truth"].items()}
+        except ValueError as e:
+            raise UserError(
+                f"{path}: the 'superball.truth' record is not valid JSON ({e}); the log is corrupt"
+            ) from None
+    messages: dict[str, list[dict]] = {}
+    for topic, encoding, _, data in log.messages:
+        if encoding == "json":
+            try:
+                messages.setdefault(topic, []).append(json.loads(data))
+            except ValueError as e:
+                raise UserError(f"{path}: a message on {topic} is not valid JSON ({e}); the log is corrupt") from None
     if setup.get("schema") != SCHEMA:
         raise UserError(f"{path}: field 'schema' = {setup.get('schema')!r}; this version reads {SCHEMA!r}")
     for topic, msgs in messages.items():

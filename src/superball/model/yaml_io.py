@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from superball.io.files import UnreadableFile, read_bounded
 from superball.model.robots import IcosahedronParams, icosahedron, probe_r1
 from superball.model.structure import Cable, Motor, Payload, RingPattern, Rod, Tensegrity, TensegrityError
 from superball.model.topology import equilateral_adjacency, faces, v1_actuation_pattern
@@ -109,14 +110,9 @@ def read_yaml(path: str | Path) -> object:
     """
     src = str(path)
     try:
-        size = Path(path).stat().st_size
-        if size > MAX_BYTES:
-            raise TensegrityError(
-                src, "file", f"{size} bytes", f"is larger than the {MAX_BYTES} bytes a robot file may have"
-            )
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise TensegrityError(src, "file", src, f"cannot be read ({e.strerror})") from None
+        text = read_bounded(path, "robot file", MAX_BYTES).decode("utf-8")
+    except UnreadableFile as e:
+        raise TensegrityError(src, "file", src, f"cannot be read: {e.reason}") from None
     except UnicodeDecodeError as e:
         raise TensegrityError(src, "file", f"byte {e.start}", "is not UTF-8 text") from None
     loader = None
