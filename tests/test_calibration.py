@@ -121,3 +121,39 @@ def test_a_recording_too_short_to_calibrate_says_so(tmp_path):
     cal = _recorded(tmp_path, 20.0, 13)
     assert not cal["trustworthy"]
     assert any("poorly determined" in w for w in cal["warnings"])
+
+
+@pytest.mark.parametrize("error", [0.0, 0.3, 1.0])
+def test_a_wrong_hand_measured_anchor_makes_the_fit_untrustworthy(error):
+    """Three tape-measured anchors fix the frame; one of them misread by ``error`` metres bends the held fit
+    (its residuals stay near the noise: the offsets absorb it), so the self-check refits with them free and
+    compares: 0.3 m and 1 m are caught and named, correct measurements pass."""
+    data, anchors, _, _, rng = _synthetic(60, 0.03, 0.2, seed=4)
+    measured = {k: anchors[k].copy() for k in (0, 1, 2)}
+    measured[1][0] += error
+    cal = calibrate(data, anchors + rng.normal(0, 0.3, anchors.shape), measured=measured)
+    contradiction = [w for w in cal.warnings if w.startswith("the hand-measured anchors contradict")]
+    if error == 0.0:
+        assert not contradiction and align(cal.anchors, anchors)[1] < 0.05
+    else:
+        assert contradiction and "anchor 1 is" in contradiction[0] and not cal.trustworthy
+
+
+@pytest.mark.slow
+def test_a_calibration_that_misses_the_logs_truth_is_untrustworthy(tmp_path):
+    """With a simulated log's truth at hand, the vs-truth check decides too: the same fit against a truth with
+    one anchor moved 0.3 m is more than 5 cm RMS off, and is flagged."""
+    from superball.estimation.logs import calibrate_log
+    from superball.experiments.record import RecordConfig, record
+    from superball.io.sensor_log import read_sensor_log
+
+    record(tmp_path / "cal.mcap", RecordConfig(scenario="calibration", seed=101, hardware_seed=1), progress=False)
+    log = read_sensor_log(tmp_path / "cal.mcap", topics=["/sensors/uwb"])
+    good = calibrate_log(log, builtin("superball-v1"))
+    assert good["trustworthy"], good["warnings"]
+    moved = np.asarray(log.truth["anchors"], float)
+    moved[5, 0] += 0.3
+    log.truth = {**log.truth, "anchors": moved.tolist()}
+    bad = calibrate_log(log, builtin("superball-v1"))
+    assert bad["truth"]["anchor_rms_aligned_m"] > 0.05 and not bad["trustworthy"]
+    assert any(w.startswith("against the log's truth") for w in bad["warnings"])

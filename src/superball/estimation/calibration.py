@@ -39,9 +39,15 @@ from superball.errors import UserError
 
 #: A fit whose robust residual scale exceeds this many range-noise sigmas did not reach the data.
 NOISE_FACTOR = 1.5
+#: The calibration's accuracy target: anchors within this RMS of the truth after rigid alignment [m].
+ANCHOR_TARGET = 0.05
 #: Largest standard error of an anchor position [m] before the recording counts as too poor to calibrate
 #: (twice it stays within the 5 cm target).
 MAX_ANCHOR_STD = 0.025
+#: Largest distance [m] between a hand-measured anchor and where the ranges alone put it, after the best rigid
+#: alignment of the two, before the measurements count as contradicting the recording (twice the 5 cm target:
+#: tape errors of a few centimetres pass, a misread or moved anchor does not).
+MAX_MEASURED_DISAGREEMENT = 0.10
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,15 @@ class RangeData:
         return self.m.shape
 
 
+#: the warnings that make a calibration untrustworthy (how each begins)
+UNTRUSTED = (
+    "the fit's robust",
+    "the anchors are poorly",
+    "the hand-measured anchors contradict",
+    "against the log's truth",
+)
+
+
 @dataclass(frozen=True)
 class Calibration:
     """Estimated anchors (n_anchors, 3) [m], offsets (n_modules, n_anchors) [m], module positions
@@ -87,8 +102,9 @@ class Calibration:
 
     @property
     def trustworthy(self) -> bool:
-        """The fit reached the range noise and determines every anchor (no warning of either kind)."""
-        return not any(w.startswith(("the fit's robust", "the anchors are poorly")) for w in self.warnings)
+        """The fit reached the range noise, determines every anchor and agrees with the hand-measured anchors
+        (no warning of any of these kinds)."""
+        return not any(w.startswith(UNTRUSTED) for w in self.warnings)
 
 
 def multilaterate(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, iterations: int = 30) -> np.ndarray:
@@ -276,6 +292,8 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     res = np.linalg.norm(A[i_idx] - X[t_idx, j_idx], axis=1) + Off[j_idx, i_idx] - m[t_idx, j_idx, i_idx]
     robust = float(1.4826 * np.median(np.abs(res - np.median(res))))
     std = problem.anchor_std(problem.g, X)
+    if len(measured) >= 3:
+        warn += _measured_check(problem, A, Off, X, measured, max_nfev)
     if robust > NOISE_FACTOR * sigma:
         warn.append(f"the fit's robust residual scale {robust * 100:.1f} cm is far above the {sigma * 100:g} cm range "
                     "noise: it did not converge to the data (a wrong local minimum or a wrong model)")  # fmt: skip
@@ -287,6 +305,28 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     return Calibration(A, Off, X, float(np.sqrt(np.mean(res**2))), len(res), nfev, tuple(warn), robust, std)
 
 
+def _measured_check(problem: _Problem, A, Off, X, measured: dict, max_nfev: int) -> list[str]:
+    """Refit with the hand-measured anchors free (the frame fixed by pinning anchors 0-2 as without
+    measurements), from the held fit's solution, and compare the measured anchors with where the ranges put
+    them after the best rigid alignment: a warning when one is more than :data:`MAX_MEASURED_DISAGREEMENT`
+    away (the held fit then bends the whole layout and the offsets to a wrong anchor)."""
+    fixed = np.zeros_like(problem.fixed)
+    fixed[0], fixed[1, 1:], fixed[2, 2] = True, True, True
+    free = problem.with_fixed(A, fixed)
+    A2, _, _, _ = free.solve(Off, X, max_nfev)
+    idx = sorted(measured)
+    M = np.array([measured[k] for k in idx])
+    aligned, _ = align(A2[idx], M)
+    gap = np.linalg.norm(aligned - M, axis=1)
+    worst = int(np.argmax(gap))
+    if gap[worst] <= MAX_MEASURED_DISAGREEMENT:
+        return []
+    return [f"the hand-measured anchors contradict the ranges: anchor {idx[worst]} is {gap[worst] * 100:.0f} cm from "
+            f"where the ranges put it after the best rigid alignment (limit {MAX_MEASURED_DISAGREEMENT * 100:g} cm; "
+            "all: " + ", ".join(f"{k}: {g * 100:.0f} cm" for k, g in zip(idx, gap)) + "); a misread or moved "
+            "anchor, or a changed file: check the measurements, or calibrate without them (--no-measured)"]  # fmt: skip
+
+
 class _Problem:
     """Levenberg–Marquardt on the calibration least squares with the Schur complement: the module
     positions are eliminated per sample (a 3 n_modules block), leaving a small dense system in the
@@ -294,6 +334,7 @@ class _Problem:
     reweighted least squares."""
 
     def __init__(self, m, use, A0, fixed, bars, bl, sigma, sigma_bar, loss, offsets="module", mm=None):
+        self._args = (m, use, bars, bl, sigma, sigma_bar, loss, offsets, mm)
         self.offsets = offsets
         self.T, self.nm, self.na = m.shape
         self.L = 3 * self.nm  # local unknowns per sample
@@ -338,6 +379,14 @@ class _Problem:
         if self.has_mm:
             self.mlcol = np.concatenate([self.mj[:, None] * 3 + np.arange(3), self.mk[:, None] * 3 + np.arange(3)], 1)
         self.local_first = 8  # first iterations move only the module positions (anchors, offsets held)
+
+    def with_fixed(self, A0: np.ndarray, fixed: np.ndarray) -> _Problem:
+        """The same recording from anchors ``A0`` with the coordinates ``fixed`` held, at this problem's robust
+        scale and tolerance, moving anchors and offsets from the first iteration (a warm start)."""
+        m, use, bars, bl, sigma, sigma_bar, loss, offsets, mm = self._args
+        p = _Problem(m, use, np.array(A0, float), fixed, bars, bl, sigma, sigma_bar, loss, offsets, mm)
+        p.f_scale, p.ftol, p.local_first = self.f_scale, self.ftol, 0
+        return p
 
     def _weights(self, r):
         if self.loss == "linear":

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.errors import UserError
-from superball.estimation.calibration import RangeData, align, calibrate
+from superball.estimation.calibration import ANCHOR_TARGET, UNTRUSTED, RangeData, align, calibrate
 from superball.estimation.tracker import CalibrationResult
 from superball.io.runfolder import write_json
 from superball.io.sensor_log import UWB, SensorLog
@@ -107,8 +107,16 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
         "iterations": int(cal.nfev), "warnings": list(cal.warnings), "measured_anchors": sorted(measured), "offset_model": offsets,
         "wall_s": wall,
     }  # fmt: skip
-    if log.truth is not None:
-        out["truth"] = compare_truth(out, log.truth, n)
+    if log.truth is not None:  # a simulated log: its truth decides too
+        vs = compare_truth(out, log.truth, n)
+        out["truth"] = vs
+        warns = list(cal.warnings)
+        if vs["anchor_rms_aligned_m"] > ANCHOR_TARGET:
+            warns.append(
+                f"against the log's truth the anchors are {vs['anchor_rms_aligned_m'] * 100:.1f} cm RMS off after "
+                f"alignment (target {ANCHOR_TARGET * 100:g} cm)"
+            )
+        out["warnings"], out["trustworthy"] = warns, not any(w.startswith(UNTRUSTED) for w in warns)
     return out
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.errors import UserError
+from superball.estimation.calibration import ANCHOR_TARGET
 from superball.estimation.logs import calibrate_log, load_calibration, save_calibration, truth_calibration
 from superball.estimation.settings import FilterSettings
 from superball.experiments.configs import (
@@ -83,7 +84,7 @@ def cmd_calibrate(args: CalibrateConfig) -> int:
     if "truth" in cal:
         t = cal["truth"]
         print(f"  vs truth: anchors {t['anchor_rms_aligned_m'] * 100:.1f} cm RMS after alignment "
-              f"(max {t['anchor_max_aligned_m'] * 100:.1f} cm; target <= 5 cm), anchor offsets "
+              f"(max {t['anchor_max_aligned_m'] * 100:.1f} cm; target <= {ANCHOR_TARGET * 100:g} cm), anchor offsets "
               f"{t['anchor_offset_rms_m'] * 100:.1f} cm RMS, module offsets {t['robot_offset_rms_m'] * 100:.1f} cm RMS; "
               f"thesis: self-calibrated anchors ~20 cm from tape measurements")  # fmt: skip
     if not cal["trustworthy"]:
