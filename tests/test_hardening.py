@@ -32,6 +32,11 @@ BAD_OPTIONS = [
     (["record", "--rejection", "0.95"], "--rejection"),
     (["mdgps", "reality-gap", "policy.npz", "--packet-loss", "1.5"], "--packet-loss"),
     (["landing", "orientations", "--count", "0"], "--count"),
+    (["landing", "orientations", "--count", "1000000000000"], "--count"),  # work without bound
+    (["safety", "build", "--rays", "1000000000000"], "--rays"),
+    (["sim", "--physics-dt", "1e-9"], "--physics-dt"),
+    (["landing", "drop", "--speed", "1500"], "--speed"),
+    (["landing", "xval", "--el-dt", "1e-9"], "--el-dt"),
 ]
 
 
@@ -210,3 +215,29 @@ def test_a_log_whose_writing_fails_leaves_no_file(tmp_path):
         w.write(UWB, {"time": 0.0, "ranges": []})
         raise OSError(28, "No space left on device")
     assert not path.exists() and not list(tmp_path.iterdir())
+
+
+def test_safety_build_samples_exactly_the_rays_asked_for(v1, tmp_path):
+    from superball.control.safety import build_database
+
+    manifest = build_database(v1, tmp_path / "db", rays=150, chunk=100, workers=1, progress=False)
+    assert manifest["rays"] == 150 and len(manifest["files"]) == 2
+
+
+def test_a_robot_with_too_many_parts_is_refused_before_the_structural_checks(tmp_path):
+    import time
+
+    from superball.model.validate import MAX_COUNTS
+
+    n = MAX_COUNTS["rods"] + 1
+    nodes = {f"a{i}": [float(i), 0.0, 0.0] for i in range(n)} | {f"b{i}": [float(i), 1.0, 1.0] for i in range(n)}
+    doc = {"name": "huge", "nodes": nodes,
+           "rods": [{"name": f"r{i}", "nodes": [f"a{i}", f"b{i}"], "mass": 1.0} for i in range(n)],
+           "cables": [{"name": f"c{i}", "ends": [f"a{i}", f"b{(i + 1) % n}"], "stiffness": 1000.0, "damping": 1.0,
+                       "rest_length": 1.0} for i in range(n)]}  # fmt: skip
+    path = tmp_path / "huge.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    t0 = time.perf_counter()
+    with pytest.raises(UserError, match="rods = '251 entries': at most 250"):
+        load_robot(path)
+    assert time.perf_counter() - t0 < 10

@@ -18,6 +18,12 @@ from superball.errors import UserError
 
 #: Largest magnitude any numeric option may have (a typo guard; each option also has its own range).
 LARGEST = 1e12
+#: The smallest physics step any command accepts [s]: 100 000 steps per simulated second (the landing
+#: cross-check needs 50 us; below 10 us a run of seconds takes hours).
+MIN_PHYSICS_DT = 1e-5
+#: The largest impact speed a drop accepts [m/s] (the thesis designs for 15 m/s; beyond 100 m/s no
+#: tensegrity lander survives and the contact model leaves its validated range).
+MAX_IMPACT_SPEED = 100.0
 
 
 def opt(default, help: str, *, flag: str | None = None, choices: tuple | None = None, metavar: str | tuple[str, ...] | None = None,

@@ -25,7 +25,17 @@ from superball.learning.settings import (
     RollingSearch,
     TrainConfig,
 )
-from superball.settings import Checked, check, opt, out_opt, robot_opt, safety_opt, seed_opt
+from superball.settings import (
+    MAX_IMPACT_SPEED,
+    MIN_PHYSICS_DT,
+    Checked,
+    check,
+    opt,
+    out_opt,
+    robot_opt,
+    safety_opt,
+    seed_opt,
+)
 from superball.thesis import XVAL_ROD_LENGTH, XVAL_SPEED
 
 if TYPE_CHECKING:
@@ -67,7 +77,7 @@ class WorldOptions(Checked):
         None,
         "physics step [s]; must divide the 0.1 s control period (default: the largest round step stable for the "
         "robot's stiffest cable and lightest end cap: 0.01 for superball-v1, 0.005 for v2, 0.00125 for the probe)",
-        above=0,
+        minimum=MIN_PHYSICS_DT,
     )
     integrator: str = opt("Euler", "MuJoCo integrator", choices=INTEGRATORS)
     mass_scale: float = opt(1.0, "multiply all masses, 'heavy robot'", above=0)
@@ -176,11 +186,11 @@ class LandingXvalConfig(DropOptions):
     """``superball landing xval``."""
 
     rod_length: float = opt(XVAL_ROD_LENGTH, "probe rod length [m]", above=0)
-    speed: float = opt(XVAL_SPEED, "impact speed [m/s] (thesis)", above=0)
-    physics_dt: float = opt(5e-05, "MuJoCo step [s]", above=0)
+    speed: float = opt(XVAL_SPEED, "impact speed [m/s] (thesis)", above=0, maximum=MAX_IMPACT_SPEED)
+    physics_dt: float = opt(5e-05, "MuJoCo step [s]", minimum=MIN_PHYSICS_DT)
     contact_timeconst: float = opt(0.0002, "ground contact time constant [s], >= 2 x physics-dt", above=0)
     out: str = out_opt("runs/landing-xval")
-    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s]", above=0)
+    el_dt: float = opt(5e-05, "Euler-Lagrange RK4 step [s]", minimum=MIN_PHYSICS_DT)
     quiet: bool = opt(False, "no progress bars (this command has none; accepted like everywhere)")
 
 
@@ -214,7 +224,12 @@ class LandingOrientationsConfig(DropOptions, ParallelOptions, QuietOption):
 
     rod_length: float = opt(4.0, "probe rod length [m]", above=0)
     out: str = out_opt("runs/landing-orientations")
-    count: int = opt(2000, "orientations, uniform over SO(3)", minimum=1)
+    count: int = opt(
+        2000,
+        "orientations, uniform over SO(3) (at most 1 million: about 6 h on 2 cores at the benchmarked 20 s per 1000)",
+        minimum=1,
+        maximum=1_000_000,
+    )
     seed: int = seed_opt(0, "sampling seed")
 
 
@@ -344,7 +359,12 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
 
     robot: str = robot_opt()
     out: str = out_opt("runs/safety", "database folder")
-    rays: int = opt(20000, "sampled rays, ~2 safe vectors each", minimum=1)
+    rays: int = opt(
+        20000,
+        "sampled rays, ~2 safe vectors each (at most 10 million: about 8 h on 2 cores at the benchmarked 700 vectors/s)",
+        minimum=1,
+        maximum=10_000_000,
+    )
     chunk: int = opt(2000, "rays per task / .npy chunk", minimum=1)
     limit: float | None = opt(
         None,

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from superball.choices import INTEGRATORS
 from superball.errors import UserError
-from superball.settings import Checked, check, opt
+from superball.settings import MAX_IMPACT_SPEED, MIN_PHYSICS_DT, Checked, check, opt
 from superball.thesis import SAFE_G
 
 
@@ -33,8 +33,13 @@ class DropConfig(Checked):
         g_limit: safe peak G load (thesis 25 G).
     """
 
-    speed: float = opt(15.0, "impact speed [m/s]", above=0)
-    physics_dt: float = opt(2.5e-4, "MuJoCo step [s]", above=0, maximum=1e-3)
+    speed: float = opt(
+        15.0,
+        "impact speed [m/s] (at most 100: beyond any landing a tensegrity survives)",
+        above=0,
+        maximum=MAX_IMPACT_SPEED,
+    )
+    physics_dt: float = opt(2.5e-4, "MuJoCo step [s]", minimum=MIN_PHYSICS_DT, maximum=1e-3)
     integrator: str = opt(
         "Euler", "MuJoCo integrator (Euler keeps qacc equal to each recorded state's acceleration)",
         choices=INTEGRATORS,

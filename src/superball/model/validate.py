@@ -264,8 +264,24 @@ def check_stable(t: Tensegrity) -> np.ndarray:
     return K
 
 
+#: The most rods, cables and payloads a description may have. The structural checks (self-stress null space
+#: and prestress stability of the 3 n x m equilibrium matrix) grow as the cube of the size: at these limits
+#: they take seconds; the largest tensegrity robots built have tens of struts.
+MAX_COUNTS = {"rods": 250, "cables": 2000, "payloads": 50}
+
+
+def _check_counts(t: Tensegrity) -> None:
+    for name, limit in MAX_COUNTS.items():
+        n = len(getattr(t, name))
+        if n > limit:
+            raise TensegrityError(t.source, name, f"{n} entries", f"at most {limit} are allowed (the structural "
+                                  "checks grow as the cube of the size)")  # fmt: skip
+
+
 def validate(t: Tensegrity) -> Tensegrity:
-    """Check ``t`` and return it; raise :class:`TensegrityError` naming the offending field."""
+    """Check ``t`` and return it; raise :class:`TensegrityError` naming the offending field. The counts
+    (:data:`MAX_COUNTS`) are checked first, before any work that grows with them."""
+    _check_counts(t)
     _check_names(t)
     _check_rods(t)
     if not t.cables:

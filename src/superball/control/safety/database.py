@@ -18,11 +18,11 @@ from superball.model.structure import Tensegrity
 from superball.parallel import run_tasks
 
 
-def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str) -> dict:
+def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str, stem: str) -> dict:
     model = SafetyModel(robot, limit)
     t0 = time.perf_counter()
     pts, tens = boundary_samples(model, n, seed)
-    path = Path(folder) / f"chunk-{seed}.npy"
+    path = Path(folder) / f"{stem}.npy"
     np.save(path, pts.astype(np.float32))
     return {"file": path.name, "count": int(len(pts)), "max_tension_N": float(tens.max()) if len(tens) else None,
             "rays": n, "wall_s": time.perf_counter() - t0}  # fmt: skip
@@ -31,14 +31,17 @@ def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str)
 def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2000, seed: int = 0,
                    limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
                    progress: bool = True) -> dict:  # fmt: skip
-    """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest."""
+    """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest.
+    ``rays`` are sampled exactly: chunks of ``chunk`` rays, the last one with the rest."""
 
     model = SafetyModel(robot, limit)
     ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
     out = guard(out, ident, "a safety database", "use another --out")
     n_chunks = max(1, math.ceil(rays / chunk))
-    tasks = [(f"chunk-{seed * 100003 + i}", (robot, model.limit, chunk, seed * 100003 + i, str(out)))
-             for i in range(n_chunks)]  # fmt: skip
+    sizes = [min(chunk, rays - i * chunk) for i in range(n_chunks)]
+    names = [f"chunk-{seed * 100003 + i}" + ("" if n == chunk else f"-{n}") for i, n in enumerate(sizes)]
+    tasks = [(name, (robot, model.limit, n, seed * 100003 + i, str(out), name))
+             for i, (name, n) in enumerate(zip(names, sizes))]  # fmt: skip
     t0 = time.perf_counter()
     res, fails = run_tasks(_chunk_task, tasks, workers=workers, ray_address=ray_address,
                            checkpoint=out / "chunks.jsonl", progress="safety database" if progress else None)  # fmt: skip
@@ -48,7 +51,7 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     chunks = [res[k] for k, _ in tasks]
     count = sum(c["count"] for c in chunks)
     manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
-                "files": [c["file"] for c in chunks], "count": count, "rays": n_chunks * chunk,
+                "files": [c["file"] for c in chunks], "count": count, "rays": sum(sizes),
                 "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
     write_json((out / "database.json"), manifest, indent=1)
     return manifest
