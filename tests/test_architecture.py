@@ -184,7 +184,11 @@ def test_empty_text_is_refused_before_anything_is_written(argv, tmp_path, monkey
 #: tensions [N] that are some robot's motor limit; they may be written only where the robots are described
 LIMIT_LITERALS = {250, 389, 1500}
 #: (module, the names whose values may hold such a number for another reason)
-LIMIT_LITERAL_HOMES = {"superball.model.robots": None, "superball.physics.mjcf": {"SUBSTEP_CHOICES"}}
+LIMIT_LITERAL_HOMES = {
+    "superball.model.robots": None,
+    "superball.physics.mjcf": {"SUBSTEP_CHOICES"},
+    "superball.model.validate": {"MAX_COUNTS"},  # 250 rods, not a tension
+}
 
 
 def test_motor_limits_have_one_home():

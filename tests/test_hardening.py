@@ -241,3 +241,36 @@ def test_a_robot_with_too_many_parts_is_refused_before_the_structural_checks(tmp
     with pytest.raises(UserError, match="rods = '251 entries': at most 250"):
         load_robot(path)
     assert time.perf_counter() - t0 < 10
+
+
+def test_a_second_run_into_a_busy_folder_is_refused_naming_the_first(tmp_path, capsys):
+    from superball.io.runfolder import run_lock
+
+    out = tmp_path / "run"
+    with run_lock(out, "superball sim --duration 100"):  # the first run, still writing
+        assert main(["sim", "--duration", "1", "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "another run is writing" in err and "superball sim --duration 100" in err and "Traceback" not in err
+        assert not (out / "summary.json").exists()
+    assert main(["sim", "--duration", "1", "--out", str(out), "--quiet"]) == 0  # free once it ended
+
+
+def test_ordinary_mistakes_are_one_line_errors_and_leave_nothing(tmp_path, capsys):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    cases = [
+        (["sim", "--duration", "1", "--out", str(a_file)], "a folder is needed"),
+        (["sim", "--duration", "1", "--out", "/dev/null"], "a folder is needed"),
+        (["estimate", str(tmp_path / "none.mcap"), "--calibration", "truth", "--out", str(tmp_path / "e")], "no such"),
+        (["simm"], "did you mean 'sim'"),
+        (["sim", "--duraton", "3"], "did you mean --duration"),
+        (["sim", "--integrator", "eular"], "did you mean 'Euler'"),
+    ]
+    for argv, message in cases:
+        try:
+            code = main(argv)
+        except SystemExit as e:  # argparse
+            code = e.code
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "e").exists()  # a refused run leaves no folder behind

@@ -2,21 +2,30 @@
 
 Building the parser imports only :mod:`superball.experiments.registry` and
 :mod:`superball.experiments.configs` (no numpy, no MuJoCo), so ``--help`` of any command is fast; the
-module that runs a command is imported when it runs. Only bad input (:class:`superball.errors.UserError`,
-a missing file) becomes a one-line message (exit 2); any other exception is a bug and keeps its traceback.
+module that runs a command is imported when it runs. Bad input (:class:`superball.errors.UserError`, a
+misspelt command, option or choice, with a "did you mean"), a missing extra, a file system refusal (a full
+disk, an ``--out`` that is a file, a permission) become one line on stderr and exit 2; SIGTERM is handled as
+Ctrl-C (the run stops cleanly, long studies keep their checkpoint; exit 130); a closed pipe (``| head``)
+ends quietly. Any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
+import errno
 import importlib
 import os
+import re
+import signal
 import sys
 import warnings
+from contextlib import nullcontext
 
 from superball.cli.options import add_options, config_from
 from superball.errors import UserError
 from superball.experiments.registry import ENTRIES, GROUPS, SI
+from superball.io.runfolder import run_lock
 
 
 def _version() -> str:
@@ -28,9 +37,37 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and a "did you mean" for a misspelt command, option or choice."""
+
+    def error(self, message: str):
+        hint = ""
+        m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if m:
+            options = [c.strip().strip("'") for c in m.group(2).split(",")]
+            close = difflib.get_close_matches(m.group(1), options, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+        m = re.search(r"unrecognized arguments: (\S+)", message)
+        if m and m.group(1).startswith("-"):
+            flag = m.group(1).split("=")[0]
+            close = difflib.get_close_matches(flag, sorted(_option_strings(self)), n=1)
+            hint = f"; did you mean {close[0]}?" if close else ""
+        self.exit(2, f"error: {self.prog}: {message}{hint} (see {self.prog} --help)\n")
+
+
+def _option_strings(p: argparse.ArgumentParser) -> set[str]:
+    """Every option of ``p`` and of its sub-commands (an unknown option is reported by the top parser)."""
+    out = set(p._option_string_actions)
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for sp in a.choices.values():
+                out |= _option_strings(sp)
+    return out
+
+
 def parser() -> argparse.ArgumentParser:
     """The parser of every command (see :data:`superball.experiments.registry.ENTRIES`)."""
-    p = argparse.ArgumentParser(prog="superball", description="SUPERball tensegrity toolkit.", epilog=SI)
+    p = _Parser(prog="superball", description="SUPERball tensegrity toolkit.", epilog=SI)
     p.add_argument("--version", action="version", version=f"superball {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     groups: dict = {}  # group name -> its sub-parsers
@@ -62,20 +99,63 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, for offscreen video
     warnings.formatwarning = lambda message, *args, **kwargs: f"warning: {message}\n"
     module, name = e.run.split(":")
-    run = getattr(importlib.import_module(module), name)
-    from superball.physics.mujoco_sim import SimulationUnstable
-
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return run(config)
-    except (UserError, FileNotFoundError) as err:
+        try:
+            run = getattr(importlib.import_module(module), name)
+        except UserError:  # a missing extra
+            raise
+        except (ImportError, AttributeError, OSError) as err:
+            gl = os.environ.get("MUJOCO_GL")
+            raise UserError(f"MuJoCo could not be loaded with MUJOCO_GL={gl} ({type(err).__name__}: {err}); install that "
+                            "OpenGL back-end (Debian: libegl1 for egl, libosmesa6 for osmesa) or set MUJOCO_GL=egl") from None  # fmt: skip
+        out = getattr(config, "out", None)
+        words = " ".join(["superball", *(sys.argv[1:] if argv is None else argv)])
+        with run_lock(out, words) if isinstance(out, str) and out != "-" else nullcontext():
+            code = run(config)
+        sys.stdout.flush()  # a closed pipe is met here, not in the interpreter's exit
+        return code
+    except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except SimulationUnstable as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+    except BrokenPipeError:  # the reader of our output went away (| head): end quietly, as a pipe's writer does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as err:
+        print(f"error: {_os_error(err)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as err:
+        print("terminated" if isinstance(err, Terminated) else "interrupted", file=sys.stderr)
         return 130
+    except Exception as err:
+        if type(err).__name__ == "SimulationUnstable":  # physics.mujoco_sim, not imported for --help
+            print(f"error: {err}", file=sys.stderr)
+            return 3
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that it stops as on Ctrl-C: logs closed, checkpoints kept."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def _os_error(err: OSError) -> str:
+    """One line for a file system refusal, naming the file and what to do."""
+    where = f"{err.filename}: " if err.filename else ""
+    if err.errno == errno.ENOSPC:
+        return (
+            f"{where}no space left on the device; free some or write elsewhere (--out); nothing was left half-written"
+        )
+    if err.errno == errno.EEXIST or isinstance(err, (FileExistsError, NotADirectoryError)):
+        return f"{where}{err.strerror}: a folder is needed there (--out names a folder); choose another --out"
+    if err.errno == errno.ELOOP:
+        return f"{where}too many levels of symbolic links (a link loop?); choose another path"
+    return f"{where}{err.strerror or err}"
 
 
 if __name__ == "__main__":

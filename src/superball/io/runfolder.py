@@ -3,7 +3,8 @@
 Every study writes into one folder (``--out DIR``). :func:`guard` records what the folder holds
 (``study.json``) and refuses a rerun with other settings, so a resumed study never mixes results of
 two; :func:`write_json` replaces a file only once its new content is complete (a temporary file, then
-a rename, :func:`atomic_write` for any writer), so a good file is never left half-written; :func:`meta` is the run's provenance.
+a rename, :func:`atomic_write` for any writer), so a good file is never left half-written; :func:`run_lock`
+keeps a second run out of a folder another run is writing; :func:`meta` is the run's provenance.
 """
 
 from __future__ import annotations
@@ -13,11 +14,59 @@ import json
 import os
 import platform
 import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: runs are not locked
+    fcntl = None  # type: ignore[assignment]
 
 from superball.errors import UserError
 
 GUARD = "study.json"
+#: the lock file a running command holds in its run folder (:func:`run_lock`)
+LOCK = ".superball.lock"
+
+
+@contextmanager
+def run_lock(out: str | Path, command: str) -> Iterator[Path]:
+    """Make the run folder ``out`` and hold an exclusive lock on it while the block runs: a second run into the
+    same folder is refused (a :class:`UserError` naming the run that holds it) instead of both doing all the work
+    and mixing their files. The lock is the kernel's (``flock``), so a killed run leaves nothing held. A folder
+    this call made and nothing else was written to is removed again.
+
+    Args:
+        command: the running command line, recorded for the message of a refused second run.
+    """
+    out = Path(out)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK
+    if fcntl is None:
+        yield out
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 1000).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise UserError(f"{out}: another run is writing to this folder ({holder}); wait for it to end, "
+                        "or choose another --out") from None  # fmt: skip
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()}: {command}, since {time.strftime('%Y-%m-%d %H:%M:%S')}".encode())
+        yield out
+    finally:
+        if created and os.listdir(out) == [LOCK]:  # nothing written: leave nothing behind
+            path.unlink()
+            os.close(fd)
+            out.rmdir()
+        else:
+            os.close(fd)
 
 
 def atomic_write(path: str | Path, write) -> Path:

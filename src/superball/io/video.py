@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.errors import UserError
 
-class RenderUnavailable(RuntimeError):
+
+class RenderUnavailable(UserError):
     """No OpenGL context could be made; the message says what to install or set."""
 
 
