@@ -367,3 +367,50 @@ def test_behind_the_layer_the_history_holds_the_commands_the_motors_received(v1,
         sent = layer(0.0, sim.reset(seed=0))  # a fresh policy's mid-stroke command, cut to one period of travel
         remembered = layer.controller.input.past_act[0, 0]
         assert np.allclose(remembered, normalized_action(sent, sim.rest_limits), atol=1e-6) == applied
+
+
+def _interrupted_then_resumed(out, settings, stop_after: int, monkeypatch) -> dict:
+    """Train ``settings`` into ``out``, interrupted (Ctrl-C, as SIGTERM is handled) after ``stop_after`` env steps
+    of 4 robots, then resume to the end; the final policy's parameters and the summary."""
+    from superball.learning.rl import SB3VecEnv
+
+    calls = {"n": 0}
+    original = SB3VecEnv.step_wait
+
+    def step_wait(self):
+        calls["n"] += 1
+        if calls["n"] == stop_after:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(SB3VecEnv, "step_wait", step_wait)
+    first = Trainer(settings, out).run(progress=False)
+    monkeypatch.setattr(SB3VecEnv, "step_wait", original)
+    assert first["interrupted"] and first["steps"] % 256 == 0  # back to where its last rollout started
+    done = Trainer(settings, out).run(progress=False)
+    from stable_baselines3 import PPO
+
+    weights = {k: v.clone() for k, v in PPO.load(out / "policy.zip", device="cpu").policy.state_dict().items()}
+    return {"summary": done, "weights": weights, "curve": json.loads((out / "checkpoint.json").read_text())["curve"]}
+
+
+def test_an_interrupt_anywhere_in_a_rollout_resumes_to_the_same_run(tmp_path, monkeypatch):
+    """PPO, 4 robots x 64 steps a rollout: interrupted 10 or 50 steps into the second rollout (collecting, not yet
+    trained on), the run goes back to where that rollout started, so its steps are counted once; both resumed
+    runs end at exactly the steps asked for with the same weights, curve and counters."""
+    s = RLSettings(envs=4, steps=768, episode_s=2.0, checkpoint_every=256, seed=0)
+    a = _interrupted_then_resumed(tmp_path / "a", s, 64 + 10, monkeypatch)
+    b = _interrupted_then_resumed(tmp_path / "b", s, 64 + 50, monkeypatch)
+    for r in (a, b):
+        assert r["summary"]["steps"] == 768 and not r["summary"]["interrupted"]
+        steps = [row["steps"] for row in r["curve"]]
+        assert steps == sorted(set(steps)) and steps[-1] == 768  # no row twice, none beyond what was learnt
+    assert a["summary"]["episodes"] == b["summary"]["episodes"]
+    assert all(torch_equal(a["weights"][k], b["weights"][k]) for k in a["weights"])
+    assert [r["mean_return_m"] for r in a["curve"]] == [r["mean_return_m"] for r in b["curve"]]
+
+
+def torch_equal(x, y) -> bool:
+    import torch
+
+    return bool(torch.equal(x, y))

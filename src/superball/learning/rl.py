@@ -15,6 +15,7 @@ deployable policy) and ``summary.json``; with in-run evaluations (``eval_every``
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import signal
@@ -228,7 +229,10 @@ def start_at_nominal(model, env) -> np.ndarray:
 
 class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3VecEnv
     """Learning-curve rows, checkpoints every ``checkpoint_every`` steps, evaluations every ``eval_every``, a
-    progress bar."""
+    progress bar. Rows, checkpoints and evaluations happen only where a rollout starts: there the weights have
+    learnt from every step counted (PPO trains after a rollout, SAC every ``train_freq`` steps), so a
+    checkpoint never counts a step it has not learnt from, and each start is marked for an interrupt to go
+    back to (:meth:`Trainer.mark`)."""
 
     def __init__(self, run: Trainer, bar):
         super().__init__()
@@ -236,10 +240,8 @@ class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3
         self.run, self.bar, self._next = run, bar, run.steps_done + s.checkpoint_every
         self._next_eval = run.steps_done + s.eval_every if s.eval_every else None
 
-    def _on_step(self) -> bool:
+    def _on_rollout_start(self) -> None:
         done = self.num_timesteps
-        if self.bar is not None:
-            self.bar.update(done - self.bar.n)
         evaluated = self._next_eval is not None and done >= self._next_eval
         if evaluated:
             self.run.evaluate(done)
@@ -248,6 +250,11 @@ class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3
             self.run.record(done)
             self.run.checkpoint(done)
             self._next = done + self.run.settings.checkpoint_every
+        self.run.mark()
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.num_timesteps - self.bar.n)
         return True
 
 
@@ -260,6 +267,7 @@ class Trainer:
         self.steps_done, self.wall_before = 0, 0.0
         self.evals: list[dict] = []  # in-run evaluations: steps, mean_m, std_m, peak_tension_N
         self._t0 = time.perf_counter()
+        self._mark: tuple | None = None  # the run where the current rollout started (mark)
 
     def _load_or_start(self):
         env = make_env(self.settings)
@@ -280,6 +288,24 @@ class Trainer:
         if self.settings.start_action == "nominal":
             start_at_nominal(model, env.env.unwrapped)
         return model, env
+
+    def mark(self) -> None:
+        """Remember the run as it is where a rollout starts (weights and optimisers, step count, the env's
+        counters, the curve and evaluations so far): what an interrupt before the next start goes back to."""
+        m = self.model
+        self._mark = (copy.deepcopy(m.get_parameters()), m.num_timesteps, m._n_updates, self.env.counters(),
+                      len(self.curve), len(self.evals))  # fmt: skip
+
+    def back_to_mark(self) -> None:
+        """Undo what happened since the last :meth:`mark` (a rollout cut short, a training pass cut in the
+        middle): the checkpoint an interrupt writes then holds only steps the weights have learnt from."""
+        if self._mark is None:
+            return
+        params, steps, updates, counters, n_curve, n_evals = self._mark
+        self.model.set_parameters(params, exact_match=True, device="cpu")
+        self.model.num_timesteps, self.model._n_updates = steps, updates
+        self.env.resume(**counters)
+        del self.curve[n_curve:], self.evals[n_evals:]
 
     def record(self, steps: int) -> None:
         eps = self.env.episodes[-4 * self.settings.envs :]
@@ -336,6 +362,7 @@ class Trainer:
                 self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
         except KeyboardInterrupt:
             interrupted = True
+            self.back_to_mark()
         finally:
             bar.close()
             if main:
