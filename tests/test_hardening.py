@@ -9,7 +9,7 @@ import yaml
 from superball.cli import main
 from superball.errors import UserError
 from superball.model import builtin, load_robot
-from superball.physics.mjcf import World
+from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.settings import option_name
 
@@ -274,3 +274,41 @@ def test_ordinary_mistakes_are_one_line_errors_and_leave_nothing(tmp_path, capsy
         err = capsys.readouterr().err
         assert code == 2 and message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "e").exists()  # a refused run leaves no folder behind
+
+
+def _prism_text(**swap) -> str:
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "prism-3bar.yaml").read_text()
+    for old, new in swap.items():
+        assert old in text
+        text = text.replace(old, new)
+    return text
+
+
+def test_what_a_file_may_say_but_a_robot_cannot_do_is_refused_or_reported(tmp_path, v1):
+    """A motor whose stall tension is below its cable's pretension is refused; pretensions out of equilibrium
+    are reported (the robot deforms as it settles); a mass scale beyond the plausible masses is refused; a gait
+    whose rest lengths leave the motors' travel is refused."""
+    weak = tmp_path / "weak.yaml"
+    weak.write_text(_prism_text(**{"max_tension: 200.0": "max_tension: 40.0"}))
+    with pytest.raises(UserError, match=r"max_tension = 40.*below the cable's own pretension 52.36 N"):
+        load_robot(weak)
+    skew = tmp_path / "skew.yaml"
+    skew.write_text(
+        _prism_text(
+            **{"{name: b1t0, ends: [b1, t0], pretension: 52.356}": "{name: b1t0, ends: [b1, t0], pretension: 80.0}"}
+        )
+    )
+    with pytest.warns(UserWarning, match="not in equilibrium.*cable"):
+        load_robot(skew)
+    with pytest.raises(UserError, match="--mass-scale"):
+        Simulator(v1, variant=Variant(mass_scale=1e12))
+    from superball.control.base import nominal_rest
+    from superball.control.gaits import StepSignals, load_policy, save_policy
+
+    rest = nominal_rest(v1)
+    far = tuple((float(r), float(r) - 5.0) for r in rest)  # 5 m in: beyond any motor's stroke
+    path = save_policy(tmp_path / "gait.json", StepSignals(far, 2.0), v1.name)
+    with pytest.raises(UserError, match=r"values\[0\] = .* rest length must stay within"):
+        load_policy(path, v1)

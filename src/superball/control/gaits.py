@@ -217,4 +217,11 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
         raise UserError(
             f"policy file {path} drives {n} motors (robot {d.get('robot')!r}) but {robot.name} has {len(robot.motors)}"
         )
+    if robot is not None and isinstance(pol, StepSignals):
+        lo, hi = length_bounds(robot)
+        for k, values in enumerate(pol.values):
+            bad = [v for v in values if not (lo[k] - 1e-9 <= v <= hi[k] + 1e-9)]
+            if bad:
+                raise UserError(f"policy file {path}: values[{k}] = {bad[0]:.4g} m: motor {k}'s rest length must stay "
+                                f"within {lo[k]:.4g}..{hi[k]:.4g} m (its stroke and extension)")  # fmt: skip
     return pol

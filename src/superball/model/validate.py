@@ -113,6 +113,13 @@ def _check_cable(t: Tensegrity, i: int, c: Cable) -> None:
             raise TensegrityError(
                 t.source, f"{where}.motor.node", m.node, f"must be one of the cable ends {list(c.ends)}"
             )
+        held = t.cable_pretension(c)
+        if held > m.max_tension:
+            raise TensegrityError(
+                t.source, f"{where}.motor.max_tension", m.max_tension,
+                f"is below the cable's own pretension {held:.4g} N: the motor could not hold the robot at rest "
+                "(it would stall from the start); raise the stall tension or lower the pretension",
+            )  # fmt: skip
 
 
 def _points(t: Tensegrity) -> tuple[list[str], np.ndarray]:
@@ -153,6 +160,11 @@ def equilibrium_matrix(pos: np.ndarray, members: list[tuple[int, int]]) -> np.nd
     return A
 
 
+#: Largest change [share of the largest pretension] between the given pretensions and the balanced ones they
+#: settle to before a warning says so.
+PRETENSION_TOLERANCE = 0.05
+
+
 def self_stress(t: Tensegrity) -> np.ndarray:
     """Member forces [N] of a state of self-stress that keeps every cable taut (cables, then rods).
 
@@ -180,6 +192,14 @@ def self_stress(t: Tensegrity) -> np.ndarray:
     coef, *_ = np.linalg.lstsq(Nc, wanted / max(scale, 1e-300), rcond=None)
     w = Nc @ coef
     if w.min() > 1e-3 * np.abs(w).max():
+        balanced = w * scale
+        off = np.abs(balanced - wanted)
+        k = int(np.argmax(off))
+        if off[k] > PRETENSION_TOLERANCE * max(float(np.abs(wanted).max()), 1e-300):
+            warnings.warn(StructureWarning(
+                f"{t.source}: the given pretensions are not in equilibrium with the design geometry, so the robot "
+                f"deforms as it settles; the nearest balanced pretensions differ by up to {off[k]:.4g} N (cable "
+                f"{cables[k]}: given {wanted[k]:.4g} N, balanced {balanced[k]:.4g} N)"), stacklevel=3)  # fmt: skip
         return (N / np.abs(N[:nc]).max()) @ coef * scale
     # maximise the number of taut cables: N_c c >= s, 0 <= s <= 1, |c| bounded
     s_dim = N.shape[1]

@@ -16,8 +16,9 @@ from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
 from superball.model.net import Net
-from superball.model.structure import Tensegrity
+from superball.model.structure import Tensegrity, TensegrityError
 from superball.model.topology import bottom_face, face_normals, faces, resting_face, stable_faces
+from superball.model.validate import validate
 from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, build_mjcf, rod_frame_quat
 from superball.physics.terrain import Flat, Terrain
 
@@ -233,7 +234,13 @@ class Simulator:
     def __init__(self, robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
                  variant: Variant | None = None, control_dt: float = 0.1):  # fmt: skip
         self.terrain, self.world, self.variant = terrain or Flat(), world or World(), variant or Variant()
-        self.robot = robot.scaled_mass(self.variant.mass_scale) if self.variant.mass_scale != 1.0 else robot
+        self.robot = robot
+        if self.variant.mass_scale != 1.0:  # a heavier robot is another robot: checked like any description
+            try:
+                self.robot = validate(robot.scaled_mass(self.variant.mass_scale))
+            except TensegrityError as e:
+                raise UserError(f"mass scale {self.variant.mass_scale:g} (--mass-scale) makes {robot.name} "
+                                f"implausible: {e}") from None  # fmt: skip
         self.control_dt = control_dt
         self.n_sub = substeps(control_dt, self.world.physics_dt)
 
