@@ -87,6 +87,8 @@ def parse_options(kind: str, spec: str, args: str, types: Mapping[str, Callable[
         if key not in types:
             allowed = ", ".join(sorted(types)) or "none"
             raise error(f"{kind} {spec!r}: unknown option {key!r}; parameters of {name}: {allowed}")
+        if key in out:
+            raise error(f"{kind} {spec!r}: {key} is given twice; give each option once")
         conv = types[key]
         try:
             value = conv(val.strip())

@@ -31,6 +31,7 @@ from superball.model.validate import validate
 
 #: Largest robot file read [bytes], deepest nesting, largest document after alias expansion [nodes].
 MAX_BYTES, MAX_DEPTH, MAX_NODES = 4_000_000, 40, 500_000
+MAX_INT_DIGITS = 30  # an integer longer than this is a typo (and beyond a float's range at 309)
 #: Version of the schema that :func:`to_yaml` writes (the optional top-level ``schema`` key).
 SCHEMA = 1
 
@@ -67,6 +68,12 @@ class _Loader(yaml.SafeLoader):
         finally:
             self.depth -= 1
 
+    def construct_yaml_int(self, node):
+        if len(node.value.lstrip("+-")) > MAX_INT_DIGITS:
+            raise _Refused(f"an integer of {len(node.value)} digits (line {node.start_mark.line + 1}); "
+                           f"numbers have at most {MAX_INT_DIGITS}")  # fmt: skip
+        return super().construct_yaml_int(node)
+
     def construct_mapping(self, node, deep=False):
         seen: dict = {}
         for key_node, _ in node.value:
@@ -82,6 +89,9 @@ class _Loader(yaml.SafeLoader):
             if first != key_node.start_mark.line + 1:
                 raise _Refused(f"duplicate key {key!r} (lines {first} and {key_node.start_mark.line + 1})")
         return super().construct_mapping(node, deep)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)
 
 
 def _expanded_size(node, memo: dict, busy: set) -> int:

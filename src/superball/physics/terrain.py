@@ -15,7 +15,7 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.ndimage import gaussian_filter
 
 from superball.errors import UserError
-from superball.specs import parse_options, split_spec
+from superball.specs import number, parse_options, split_spec
 
 
 class TerrainError(UserError):
@@ -192,11 +192,10 @@ def terrain_from_spec(spec: str) -> Terrain:
     cls = TERRAINS.get("slope" if sign is not None else name)
     if cls is None:
         raise TerrainError(f"unknown terrain {name!r}; choose one of flat, slope, uphill, downhill, rocky, crater")
-    params = {f.name: float for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    params = {f.name: number(int, minimum=0) if f.name == "seed" else float
+              for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}  # fmt: skip
     kwargs = parse_options("terrain", spec, args, params, TerrainError)
     if sign is not None:
         kwargs["angle"] = sign * abs(kwargs.get("angle", 5.0))
         name = "slope"
-    if "seed" in kwargs:
-        kwargs["seed"] = int(kwargs["seed"])
     return cls(**kwargs)
