@@ -312,3 +312,70 @@ def test_what_a_file_may_say_but_a_robot_cannot_do_is_refused_or_reported(tmp_pa
     path = save_policy(tmp_path / "gait.json", StepSignals(far, 2.0), v1.name)
     with pytest.raises(UserError, match=r"values\[0\] = .* rest length must stay within"):
         load_policy(path, v1)
+
+
+def _damaged_files(tmp_path, v1) -> dict[str, str]:
+    """controller spec or ``--safety`` folder -> the damaged or foreign file it names."""
+    import shutil
+    import zipfile
+    from pathlib import Path
+
+    from superball.control.base import nominal_rest
+    from superball.control.gaits import StepSignals, save_policy
+    from superball.control.policy_files import MLP
+    from superball.control.safety import build_database
+
+    out = {}
+    rl = Path(__file__).resolve().parents[1] / "docs" / "notes" / "issue-18" / "policies" / "limited-history8"
+    with zipfile.ZipFile(rl / "policy.zip") as zin, zipfile.ZipFile(tmp_path / "nodata.zip", "w") as zout:
+        for item in zin.infolist():
+            if item.filename != "data":
+                zout.writestr(item, zin.read(item.filename))
+    shutil.copy(rl / "policy.json", tmp_path / "nodata.json")
+    out["rl:" + str(tmp_path / "nodata.zip")] = "lacks data"
+    rng = np.random.default_rng(0)
+    for name, obs in (("mdgps.npz", 12), ("wide.npz", 20)):
+        pol = MLP(obs, 12, (8,))
+        pol.params = [(rng.normal(size=(obs, 8)), np.zeros(8)), (rng.normal(size=(8, 12)), np.zeros(12))]
+        pol.save(tmp_path / name, {"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    out["rl:" + str(tmp_path / "mdgps.npz")] = "expected the policy.zip"
+    out["policy:" + str(tmp_path / "wide.npz")] = "maps 20 inputs"
+    gait = save_policy(
+        tmp_path / "gait.json", StepSignals(tuple((float(r), float(r) - 0.05) for r in nominal_rest(v1)), 2.0), v1.name
+    )
+    for field, value, why in (("period", "fast", "'period' = 'fast'"), ("values", [["x"]], "'values' must be")):
+        d = json.loads(gait.read_text())
+        d[field] = value
+        (tmp_path / f"gait-{field}.json").write_text(json.dumps(d))
+        out["gait:" + str(tmp_path / f"gait-{field}.json")] = why
+    build_database(v1, tmp_path / "db", rays=200, chunk=100, workers=1, progress=False)
+
+    def database(name, change, why):
+        shutil.copytree(tmp_path / "db", tmp_path / name)
+        m = json.loads((tmp_path / name / "database.json").read_text())
+        change(tmp_path / name, m)
+        (tmp_path / name / "database.json").write_text(json.dumps(m))
+        out["safety:" + str(tmp_path / name)] = why
+
+    database("text-limit", lambda p, m: m.update(limit_N="250 N"), "'limit_N' = '250 N'")
+    database("reordered", lambda p, m: m.update(motors=m["motors"][::-1]), "in order")
+    database("count", lambda p, m: m.update(count=m["count"] + 5), "says")
+
+    def nan(p, m):
+        a = np.load(p / m["files"][0])
+        a[0, 0] = np.nan
+        np.save(p / m["files"][0], a)
+
+    database("nan", nan, "SHA-256")
+    return out
+
+
+def test_damaged_or_foreign_files_are_one_line_errors(tmp_path, capsys, v1):
+    pytest.importorskip("stable_baselines3")
+    for spec, why in _damaged_files(tmp_path, v1).items():
+        argv = ["sim", "--duration", "1", "--quiet", "--out", str(tmp_path / "run")]
+        argv += ["--controller", "roll", "--safety", spec[7:]] if spec.startswith("safety:") else ["--controller", spec]
+        assert main(argv) == 2, spec
+        err = capsys.readouterr().err
+        assert why in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (spec, err)
+    assert not (tmp_path / "run").exists()

@@ -207,8 +207,18 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
                                tuple(tuple(p) for p in d["params"]))  # fmt: skip
             n = len(pol.nominal)
         else:
-            steps = StepSignals(tuple(tuple(v) for v in d["values"]), float(d["period"]))
+            period, values = d["period"], d["values"]
+            if isinstance(period, bool) or not isinstance(period, (int, float)):
+                raise UserError(f"policy file {path}: field 'period' = {period!r}: must be a number of seconds")
+            if not isinstance(values, list) or not all(
+                isinstance(row, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
+                for row in values
+            ):
+                raise UserError(f"policy file {path}: field 'values' must be a table of rest lengths [m] (numbers)")
+            steps = StepSignals(tuple(tuple(v) for v in values), float(period))
             pol, n = steps, len(steps.values)
+    except UserError:
+        raise
     except KeyError as e:
         raise UserError(f"policy file {path}: missing field {e.args[0]!r} for kind {kind!r}") from None
     except (TypeError, ValueError) as e:

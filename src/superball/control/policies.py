@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superball.choices import RL_ALGOS
+from superball.choices import OBS_MODES, RL_ALGOS
 from superball.control.base import nominal_rest
 from superball.control.episode import run_controller
 from superball.control.policy_files import MLP
@@ -128,7 +128,14 @@ def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
         raise UserError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
     if info.get("robot") not in (robot.name, None):
         raise UserError(f"policy file {path}: field 'robot' = {info.get('robot')!r}, but the robot is {robot.name}")
-    return PolicyController(pol, robot, info["obs_mode"], noise, seed, info, dropout)
+    obs_mode = info.get("obs_mode")
+    if obs_mode not in OBS_MODES:
+        raise UserError(f"policy file {path}: field 'obs_mode' = {obs_mode!r}: allowed {', '.join(OBS_MODES)}")
+    n_obs = len(observation_bounds(robot, obs_mode)[0])
+    if (pol.obs_dim, pol.act_dim) != (n_obs, len(robot.motors)):
+        raise UserError(f"policy file {path}: maps {pol.obs_dim} inputs to {pol.act_dim} actions, but {robot.name} "
+                        f"gives {n_obs} inputs in mode {obs_mode} and has {len(robot.motors)} motors")  # fmt: skip
+    return PolicyController(pol, robot, obs_mode, noise, seed, info, dropout)
 
 
 class RLPolicyController:
@@ -157,10 +164,20 @@ class RLPolicyController:
             )
         sb3 = require("stable_baselines3", "rl")
         try:
+            with zipfile.ZipFile(zip_path) as z:
+                missing = {"data", "policy.pth"} - set(z.namelist())
+            if missing:
+                raise UserError(f"RL policy {zip_path}: the archive lacks {', '.join(sorted(missing))}; not a whole "
+                                "Stable-Baselines3 file (write it with `superball rl train`)")  # fmt: skip
             self.model = getattr(sb3, algo.upper()).load(str(zip_path), device="cpu")
-        except (OSError, EOFError, KeyError, ValueError, RuntimeError, zipfile.BadZipFile) as e:
+        except UserError:
+            raise
+        except Exception as e:  # noqa: BLE001 - SB3 and torch raise many types for a damaged archive
             raise UserError(f"RL policy {zip_path}: not a Stable-Baselines3 {algo.upper()} file "
                             f"({type(e).__name__}: {e})") from None  # fmt: skip
+        if self.model.action_space.shape != (len(robot.motors),):
+            raise UserError(f"RL policy {zip_path}: {self.model.action_space.shape} actions, but {robot.name} has "
+                            f"{len(robot.motors)} motors")  # fmt: skip
         self.robot, self.obs_mode, self.info, self.seed = robot, obs_mode, info, seed
         self.bounds = observation_bounds(robot, obs_mode)
         history = info.get("history", 0)

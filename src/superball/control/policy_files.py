@@ -86,6 +86,13 @@ class MLP:
                 pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
                 pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
                 pol.info = meta.get("info", {})
-        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as e:
             raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
+        sizes = [pol.obs_dim, *pol.hidden, pol.act_dim]
+        for i, (W, b) in enumerate(pol.params):
+            if W.shape != (sizes[i], sizes[i + 1]) or b.shape != (sizes[i + 1],):
+                raise UserError(f"policy file {path}: layer {i} has weights {W.shape} and biases {b.shape}, but its "
+                                f"metadata says {sizes[i]} -> {sizes[i + 1]}; the file is damaged")  # fmt: skip
+            if not (np.isfinite(W).all() and np.isfinite(b).all()):
+                raise UserError(f"policy file {path}: layer {i} holds numbers that are not finite")
         return pol

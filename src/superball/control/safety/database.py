@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -51,7 +52,8 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     chunks = [res[k] for k, _ in tasks]
     count = sum(c["count"] for c in chunks)
     manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
-                "files": [c["file"] for c in chunks], "count": count, "rays": sum(sizes),
+                "files": [c["file"] for c in chunks], "sha256": [_digest(out / c["file"]) for c in chunks],
+                "count": count, "rays": sum(sizes),
                 "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
     write_json((out / "database.json"), manifest, indent=1)
     return manifest
@@ -67,20 +69,57 @@ def manifest_file(folder: Path) -> Path:
     return mf
 
 
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
     """(safe motor positions (N, n_motors) float32 [m], manifest) of a database folder (or a safety
-    spec ``ray:FOLDER``, see :func:`parse_safety`)."""
+    spec ``ray:FOLDER``, see :func:`parse_safety`), checked against its manifest: a finite limit, each
+    chunk's SHA-256, the count, finite entries; with ``robot``: its name, its motors in the same order and every
+    entry within their travel."""
     folder, _ = parse_safety(folder)
     mf = manifest_file(folder)
+    where = f"safety database {folder}"
     try:
         manifest = json.loads(mf.read_text())
-        data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in manifest["files"]])
-    except (json.JSONDecodeError, KeyError, OSError, EOFError, ValueError) as e:
-        raise UserError(f"safety database {folder}: unreadable ({type(e).__name__}: {e})") from None
-    if robot is not None and manifest.get("robot") != robot.name:
-        raise UserError(f"safety database {folder} is for {manifest.get('robot')}, not {robot.name}")
-    if data.ndim != 2 or data.shape[1] != len(manifest["motors"]):
-        raise UserError(
-            f"safety database {folder}: data shape {data.shape} does not match {len(manifest['motors'])} motors"
-        )
+        if not isinstance(manifest, dict):
+            raise UserError(f"{where}: database.json holds {type(manifest).__name__}, not the manifest")
+        files, digests = manifest["files"], manifest.get("sha256")
+        if digests is not None and (not isinstance(digests, list) or len(digests) != len(files)):
+            raise UserError(f"{where}: database.json lists {len(files)} files but not one SHA-256 for each")
+        for k, f in enumerate(files):
+            if digests is not None and _digest(folder / f) != digests[k]:
+                raise UserError(f"{where}: {f} does not match its SHA-256 in database.json; the file changed "
+                                "after it was built (rebuild the database)")  # fmt: skip
+        data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in files])
+    except UserError:
+        raise
+    except (json.JSONDecodeError, KeyError, TypeError, OSError, EOFError, ValueError) as e:
+        raise UserError(f"{where}: unreadable ({type(e).__name__}: {e})") from None
+    limit = manifest.get("limit_N")
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (math.isfinite(limit) and limit > 0):
+        raise UserError(f"{where}: database.json field 'limit_N' = {limit!r}: must be a tension > 0 [N]")
+    motors = manifest.get("motors")
+    if not isinstance(motors, list) or data.ndim != 2 or data.shape[1] != len(motors):
+        raise UserError(f"{where}: data shape {data.shape} does not match the motors {motors!r} of database.json")
+    if manifest.get("count") != len(data):
+        raise UserError(f"{where}: database.json says {manifest.get('count')!r} entries, the files hold {len(data)}")
+    if not np.isfinite(data).all():
+        raise UserError(f"{where}: {int((~np.isfinite(data)).any(axis=1).sum())} entries are not finite numbers")
+    if robot is not None:
+        if manifest.get("robot") != robot.name:
+            raise UserError(f"{where} is for {manifest.get('robot')}, not {robot.name}")
+        names = [c.name for c in robot.motors]
+        if motors != names:
+            raise UserError(f"{where}: its motors {motors} are not {robot.name}'s, in order {names}")
+        lo = -np.array([c.drive.extension for c in robot.motors]) - 1e-6
+        hi = np.array([c.drive.stroke for c in robot.motors]) + 1e-6
+        out = ((data < lo) | (data > hi)).any(axis=1)
+        if out.any():
+            raise UserError(f"{where}: {int(out.sum())} entries put a motor outside its travel (-extension..stroke)")
     return data, manifest
