@@ -87,3 +87,31 @@ def test_ray_gives_the_same_episodes_as_sequential():
         ray.shutdown()
     seq, _ = evaluate(spec, jobs, 3.0, workers=1, progress=None)
     assert not fails and on_ray == seq
+
+
+def test_a_torn_last_line_is_cut_before_the_next_record(tmp_path):
+    """A run killed (or out of disk) mid-write leaves half a line; the next append must not glue its record to it."""
+    from superball.parallel import Checkpoint
+
+    ck = Checkpoint(tmp_path / "done.jsonl")
+    ck.append({"key": "a", "value": 1})
+    with open(ck.path, "ab") as f:
+        f.write(b'{"key": "b", "val')  # torn
+    assert set(ck.load()) == {"a"}
+    ck.append({"key": "c", "value": 3})
+    assert ck.load() == {"a": {"key": "a", "value": 1}, "c": {"key": "c", "value": 3}}
+    assert ck.path.read_bytes().count(b"\n") == 2
+
+
+def test_an_unreachable_ray_address_is_refused_quickly():
+    import time
+
+    from superball.errors import UserError
+    from superball.parallel import check_reachable
+
+    t0 = time.perf_counter()
+    with pytest.raises(UserError, match="--ray '127.0.0.1:1': no answer"):
+        check_reachable("127.0.0.1:1")  # nothing listens on port 1
+    with pytest.raises(UserError, match="HOST:PORT"):
+        check_reachable("my-cluster")
+    assert time.perf_counter() - t0 < 12

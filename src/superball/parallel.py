@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import pickle
+import socket
 import traceback
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -62,9 +63,20 @@ class Checkpoint:
         return done
 
     def append(self, entry: dict) -> None:
+        """Add one whole line (one write, then fsync). A torn last line (a run killed or out of disk mid-write) is
+        cut off first, so it cannot swallow the line written after it."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self.path.open("a") as f:
-            f.write(json.dumps(entry, separators=(",", ":")) + "\n")
+        line = (json.dumps(entry, separators=(",", ":")) + "\n").encode()
+        with self.path.open("ab+") as f:
+            size = f.seek(0, os.SEEK_END)
+            if size:
+                f.seek(max(0, size - 65536))
+                tail = f.read()
+                if not tail.endswith(b"\n"):
+                    cut = tail.rfind(b"\n")
+                    f.truncate(size - len(tail) + cut + 1 if cut >= 0 else (0 if size <= 65536 else size))
+            f.seek(0, os.SEEK_END)
+            f.write(line)
             f.flush()
             os.fsync(f.fileno())
 
@@ -174,9 +186,29 @@ def _run_pool(fn, todo, workers, record) -> None:
             raise
 
 
+#: seconds to wait for a Ray cluster's address to answer before the run is refused
+RAY_CONNECT_TIMEOUT = 10.0
+
+
+def check_reachable(address: str) -> None:
+    """Refuse a ``--ray HOST:PORT`` (or ``ray://HOST:PORT``) that does not accept a connection within
+    :data:`RAY_CONNECT_TIMEOUT` s, instead of waiting on it for minutes."""
+    if address in ("auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise UserError(f"--ray {address!r}: give 'auto', 'local' or an address HOST:PORT (e.g. 10.0.0.5:6379)")
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT).close()
+    except OSError as e:
+        raise UserError(f"--ray {address!r}: no answer within {RAY_CONNECT_TIMEOUT:g} s ({e.strerror or e}); is the "
+                        "cluster running (`ray start --head`) and the address right?") from None  # fmt: skip
+
+
 def _run_ray(fn, todo, address, record) -> None:
     ray = require("ray", "cluster")
     if not ray.is_initialized():
+        check_reachable(address)
         try:
             if address == "local":
                 ray.init(include_dashboard=False, log_to_driver=False)
