@@ -379,3 +379,41 @@ def test_damaged_or_foreign_files_are_one_line_errors(tmp_path, capsys, v1):
         err = capsys.readouterr().err
         assert why in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (spec, err)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_checkpoint_killed_at_any_moment_reopens_whole(tmp_path, monkeypatch):
+    """commit_checkpoint writes data as NAME.next, commits by replacing the metadata, then renames: a kill before the
+    commit reopens the previous checkpoint, one after it the new one; a changed data file is refused."""
+    import os
+
+    from superball.io.runfolder import commit_checkpoint, open_checkpoint
+
+    meta, data = tmp_path / "checkpoint.json", tmp_path / "weights.bin"
+    commit_checkpoint(meta, {"step": 1}, {data: lambda p: p.write_bytes(b"one")})
+    assert open_checkpoint(meta, (data,))["step"] == 1 and data.read_bytes() == b"one"
+
+    def killed_before_commit(p, obj, indent=1):
+        raise KeyboardInterrupt  # the data is written as .next, the metadata not yet replaced
+
+    monkeypatch.setattr("superball.io.runfolder.write_json", killed_before_commit)
+    with pytest.raises(KeyboardInterrupt):
+        commit_checkpoint(meta, {"step": 2}, {data: lambda p: p.write_bytes(b"two")})
+    monkeypatch.undo()
+    assert open_checkpoint(meta, (data,))["step"] == 1 and data.read_bytes() == b"one"
+    assert not (tmp_path / "weights.next.bin").exists()
+
+    real_replace = os.replace
+
+    def killed_after_commit(src, dst):
+        if str(src).endswith("weights.next.bin"):
+            raise KeyboardInterrupt  # committed, not yet renamed
+        return real_replace(src, dst)
+
+    monkeypatch.setattr("superball.io.runfolder.os.replace", killed_after_commit)
+    with pytest.raises(KeyboardInterrupt):
+        commit_checkpoint(meta, {"step": 3}, {data: lambda p: p.write_bytes(b"three")})
+    monkeypatch.undo()
+    assert open_checkpoint(meta, (data,))["step"] == 3 and data.read_bytes() == b"three"
+    data.write_bytes(b"changed")
+    with pytest.raises(UserError, match="does not match the checkpoint"):
+        open_checkpoint(meta, (data,))

@@ -10,12 +10,13 @@ keeps a second run out of a folder another run is writing; :func:`meta` is the r
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import platform
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -84,6 +85,66 @@ def atomic_write(path: str | Path, write) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def file_digest(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _next(path: Path) -> Path:
+    return path.with_name(f"{path.stem}.next{path.suffix}")
+
+
+def commit_checkpoint(meta_path: Path, meta: dict, files: dict[Path, Callable[[Path], object]]) -> None:
+    """Write a checkpoint of several files so that a kill at any moment leaves the last whole one.
+
+    Each data file is written (by its writer, given a temporary path) beside its final name as ``NAME.next``;
+    then the metadata file, with the SHA-256 of each data file, replaces the old one atomically: that is the
+    moment of commit; then the data files take their names. :func:`open_checkpoint` finishes a commit a kill
+    interrupted, or drops data files of one that never committed.
+    """
+    digests = {}
+    for path, writer in files.items():
+        atomic_write(_next(path), writer)
+        digests[path.name] = file_digest(_next(path))
+    write_json(meta_path, {**meta, "files_sha256": digests})
+    for path in files:
+        os.replace(_next(path), path)
+
+
+def open_checkpoint(meta_path: Path, files: tuple[Path, ...]) -> dict | None:
+    """The metadata of the last committed checkpoint (:func:`commit_checkpoint`), its data files in place under
+    their names; None when there is none. A data file that does not match its recorded SHA-256 (changed after
+    it was written) is a :class:`UserError` naming it."""
+    if not meta_path.exists():
+        for path in files:
+            _next(path).unlink(missing_ok=True)
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UserError(f"{meta_path}: unreadable checkpoint ({type(e).__name__}: {e}); use another --out") from None
+    if not isinstance(meta, dict):
+        raise UserError(f"{meta_path}: not a checkpoint; use another --out")
+    digests = meta.get("files_sha256") or {}
+    for path in files:
+        want, nxt = digests.get(path.name), _next(path)
+        if nxt.exists():  # committed but not yet renamed, or written but never committed
+            if want is not None and file_digest(nxt) == want:
+                os.replace(nxt, path)
+            else:
+                nxt.unlink()
+        if not path.exists():
+            return None
+        if want is not None and file_digest(path) != want:
+            raise UserError(f"{path}: does not match the checkpoint {meta_path.name} (its SHA-256 differs: the file "
+                            "changed after it was written); use another --out, or delete both to start over")  # fmt: skip
+    return meta
 
 
 def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:

@@ -36,7 +36,7 @@ from superball.choices import OBS_MODES, STARTS
 from superball.control.policies import RLPolicyController
 from superball.errors import UserError
 from superball.extras import require
-from superball.io.runfolder import atomic_write, write_json
+from superball.io.runfolder import commit_checkpoint, open_checkpoint, write_json
 from superball.learning.rl import (
     EVAL_SEED_OFFSET,
     PREDATED,
@@ -131,8 +131,8 @@ class Distiller:
         model = make_model(s.student(), env)
         self.robot_name = robot.name
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
-        if ck.exists() and meta.exists():
-            state = json.loads(meta.read_text())
+        state = open_checkpoint(meta, (ck, self.out / "dataset.npz"))
+        if state is not None:
             refuse_other_settings(
                 self.out, {**_jsonable(DistillSettings()), **PREDATED, **state["settings"]}, _jsonable(s), RESUMABLE
             )
@@ -179,11 +179,12 @@ class Distiller:
 
     def checkpoint(self, model, env) -> None:
         assert self.x is not None and self.y is not None, "a checkpoint follows a fit"
-        atomic_write(self.out / "dataset.npz", lambda tmp: np.savez(tmp, x=self.x, y=self.y))
-        atomic_write(self.out / "checkpoint.zip", lambda tmp: model.save(str(tmp)))
-        write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "iteration": self.iteration,
-                                                  "wall_s": self.wall(), "curve": self.curve, "evals": self.evals,
-                                                  "next_seed": env.next_seed})  # fmt: skip
+        x, y = self.x, self.y
+        meta = {"settings": _jsonable(self.settings), "iteration": self.iteration, "wall_s": self.wall(),
+                "curve": self.curve, "evals": self.evals, "next_seed": env.next_seed}  # fmt: skip
+        commit_checkpoint(self.out / "checkpoint.json", meta, {
+            self.out / "dataset.npz": lambda tmp: np.savez(tmp, x=x, y=y),
+            self.out / "checkpoint.zip": lambda tmp: model.save(str(tmp))})  # fmt: skip
 
     def run(self, progress: bool = True) -> dict:
         s = self.settings

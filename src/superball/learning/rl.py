@@ -35,7 +35,7 @@ from superball.envs import SafeActions, StaticTensionPenalty, SuperballRollVecEn
 from superball.errors import UserError
 from superball.extras import require
 from superball.io.figures import pyplot
-from superball.io.runfolder import atomic_write, write_json, write_text
+from superball.io.runfolder import atomic_write, commit_checkpoint, open_checkpoint, write_json, write_text
 from superball.learning.settings import RLSettings
 from superball.sensors.policy_input import (
     HISTORY_ACTIONS_BEFORE,
@@ -272,8 +272,8 @@ class Trainer:
     def _load_or_start(self):
         env = make_env(self.settings)
         ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
-        if ck.exists() and meta.exists():
-            state = json.loads(meta.read_text())
+        state = open_checkpoint(meta, (ck,))
+        if state is not None:
             # settings a checkpoint predates take the values the run then had
             saved = {**_jsonable(RLSettings()), **PREDATED, **(state.get("settings") or {})}
             refuse_other_settings(self.out, saved, _jsonable(self.settings), RESUMABLE)
@@ -338,10 +338,11 @@ class Trainer:
                                  seed=s.seed + EVAL_SEED_OFFSET, safety=s.safety)  # fmt: skip
 
     def checkpoint(self, steps: int) -> None:
-        atomic_write(self.out / "checkpoint.zip", lambda tmp: self.model.save(str(tmp)))
-        write_json(self.out / "checkpoint.json", {"settings": _jsonable(self.settings), "steps": steps,
-                                                  "wall_s": self.wall(), "curve": self.curve,
-                                                  **self.env.counters(), "evals": self.evals})  # fmt: skip
+        meta = {"settings": _jsonable(self.settings), "steps": steps, "wall_s": self.wall(), "curve": self.curve,
+                **self.env.counters(), "evals": self.evals}  # fmt: skip
+        commit_checkpoint(
+            self.out / "checkpoint.json", meta, {self.out / "checkpoint.zip": lambda tmp: self.model.save(str(tmp))}
+        )
 
     def run(self, progress: bool = True) -> dict:
         self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
