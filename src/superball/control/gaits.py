@@ -198,7 +198,7 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
     except (OSError, ValueError) as e:  # a folder, no permission, a NUL in the name
         raise UserError(f"policy file {str(path)!r} cannot be read: {e}") from None
     kind = d.get("kind") if isinstance(d, dict) else None
-    if kind not in POLICY_KINDS:
+    if not isinstance(kind, str) or kind not in POLICY_KINDS:
         raise UserError(f"policy file {path}: field 'kind' = {kind!r}: allowed {sorted(POLICY_KINDS)}")
     try:
         pol: SineClusters | StepSignals
@@ -217,8 +217,8 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
                 raise UserError(f"policy file {path}: field 'values' must be a table of rest lengths [m] (numbers)")
             steps = StepSignals(tuple(tuple(v) for v in values), float(period))
             pol, n = steps, len(steps.values)
-    except UserError:
-        raise
+    except UserError as e:
+        raise e if str(path) in str(e) else UserError(f"policy file {path}: {e}") from None
     except KeyError as e:
         raise UserError(f"policy file {path}: missing field {e.args[0]!r} for kind {kind!r}") from None
     except (TypeError, ValueError) as e:

@@ -81,11 +81,14 @@ class MLP:
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
+                _check_meta(path, meta)
                 pol = cls(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]), sigma=z["sigma"])
                 n = len(meta["hidden"]) + 1
                 pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
                 pol.stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
                 pol.info = meta.get("info", {})
+        except UserError:
+            raise
         except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as e:
             raise UserError(f"policy file {path}: not an MDGPS policy ({type(e).__name__}: {e})") from None
         sizes = [pol.obs_dim, *pol.hidden, pol.act_dim]
@@ -96,3 +99,21 @@ class MLP:
             if not (np.isfinite(W).all() and np.isfinite(b).all()):
                 raise UserError(f"policy file {path}: layer {i} holds numbers that are not finite")
         return pol
+
+
+def _whole(v, minimum: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and minimum <= v <= 1_000_000
+
+
+def _check_meta(path, meta) -> None:
+    """The metadata of a policy file: sizes as whole numbers, ``info`` a mapping."""
+    if not isinstance(meta, dict):
+        raise UserError(f"policy file {path}: its metadata is {type(meta).__name__}, not a mapping")
+    for k in ("obs_dim", "act_dim"):
+        if not _whole(meta.get(k), 1):
+            raise UserError(f"policy file {path}: metadata {k} = {meta.get(k)!r}: must be a whole number >= 1")
+    hidden = meta.get("hidden")
+    if not isinstance(hidden, list) or not all(_whole(h, 1) for h in hidden):
+        raise UserError(f"policy file {path}: metadata hidden = {hidden!r}: must list whole layer widths >= 1")
+    if not isinstance(meta.get("info", {}), dict):
+        raise UserError(f"policy file {path}: metadata info = {meta.get('info')!r}: must be a mapping")
