@@ -417,3 +417,14 @@ def test_a_checkpoint_killed_at_any_moment_reopens_whole(tmp_path, monkeypatch):
     data.write_bytes(b"changed")
     with pytest.raises(UserError, match="does not match the checkpoint"):
         open_checkpoint(meta, (data,))
+
+
+def test_an_untrustworthy_calibration_is_named_when_it_is_used(tmp_path):
+    from superball.estimation.logs import load_calibration
+
+    cal = {"schema": "superball.calibration/1", "anchors": np.eye(8, 3).tolist(), "trustworthy": False,
+           "anchor_offsets": np.zeros((12, 8)).tolist(), "robot_offsets": np.zeros((12, 12)).tolist(),
+           "warnings": ["the hand-measured anchors contradict the ranges: anchor 1 is 57 cm from ..."]}  # fmt: skip
+    (tmp_path / "cal.json").write_text(json.dumps(cal))
+    with pytest.warns(UserWarning, match="not trustworthy when it was fitted.*anchor 1 is 57 cm"):
+        load_calibration(tmp_path / "cal.json", 12, 8)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +174,10 @@ def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:
             raise UserError(f"{path}: field {k!r} has shape {arr[k].shape}; this log needs {shape}")
     if not np.isfinite(arr["anchors"]).all():
         raise UserError(f"{path}: field 'anchors' has non-finite values")
+    if d.get("trustworthy") is False:
+        why = "; ".join(w for w in d.get("warnings", []) if isinstance(w, str)) or "see its warnings"
+        warnings.warn(f"{path}: this calibration was not trustworthy when it was fitted ({why}); the estimates "
+                      "inherit its errors", stacklevel=2)  # fmt: skip
     return CalibrationResult(arr["anchors"], arr["anchor_offsets"], arr["robot_offsets"])
 
 
