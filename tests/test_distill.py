@@ -128,3 +128,39 @@ def test_a_teacher_with_memory_behind_the_layer_labels_as_it_acted_in_training(v
         cut |= not np.allclose(again.sent, a)
     assert cut  # the layer changed some command, so remembering the outputs instead would differ
     assert np.allclose(labels, np.concatenate(acted), atol=1e-5)
+
+
+@pytest.mark.slow
+def test_an_interrupted_distillation_resumes_to_the_uninterrupted_result(teacher, tmp_path, monkeypatch):
+    """Interrupted in the middle of its second fit (Ctrl-C; SIGTERM is handled alike), the run goes back to its last
+    checkpoint; resumed, it ends with the same student weights, dataset and curve as a run never interrupted."""
+    import torch
+
+    import superball.learning.distill as distill
+
+    s = DistillSettings(teacher=teacher, obs_mode="limited", history=2, iterations=2, envs=2, episode_s=1.0,
+                        epochs=3, eval_trials=1, seed=4)  # fmt: skip
+    Distiller(s, tmp_path / "whole").run(progress=False)
+    real_fit, calls = distill.fit, {"n": 0}
+
+    def fit(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real_fit(*a, **k)
+
+    monkeypatch.setattr(distill, "fit", fit)
+    cut = Distiller(s, tmp_path / "cut").run(progress=False)
+    assert cut["interrupted"] and cut["iterations"] == 1
+    monkeypatch.setattr(distill, "fit", real_fit)
+    assert Distiller(s, tmp_path / "cut").run(progress=False)["iterations"] == 2
+    from stable_baselines3 import PPO
+
+    a, b = (PPO.load(tmp_path / r / "policy.zip", device="cpu").policy.state_dict() for r in ("whole", "cut"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with np.load(tmp_path / "whole" / "dataset.npz") as x, np.load(tmp_path / "cut" / "dataset.npz") as y:
+        assert np.array_equal(x["x"], y["x"]) and np.array_equal(x["y"], y["y"])
+    curves = [json.loads((tmp_path / r / "checkpoint.json").read_text())["curve"] for r in ("whole", "cut")]
+    assert [{k: v for k, v in row.items() if k != "wall_s"} for row in curves[0]] == [
+        {k: v for k, v in row.items() if k != "wall_s"} for row in curves[1]
+    ]

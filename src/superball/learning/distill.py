@@ -212,10 +212,16 @@ class Distiller:
                                    "m_per_60s": dist / s.episode_s * 60, "eval_m": row["mean_m"]})  # fmt: skip
                 self.checkpoint(model, env)
                 bar.update(1)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # back to the last checkpoint: its student, counters, curve and evaluations
             interrupted = True
-            if self.iteration:  # the last whole iteration's student, not one halfway through a fit
+            state = open_checkpoint(
+                self.out / "checkpoint.json", (self.out / "checkpoint.zip", self.out / "dataset.npz")
+            )
+            if state is not None:
                 model.set_parameters(str(self.out / "checkpoint.zip"), exact_match=True, device="cpu")
+                self.iteration, self.curve, self.evals = state["iteration"], state["curve"], state["evals"]
+            else:
+                self.iteration, self.curve, self.evals = 0, [], []
         finally:
             bar.close()
             if main:
