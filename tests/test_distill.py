@@ -164,3 +164,35 @@ def test_an_interrupted_distillation_resumes_to_the_uninterrupted_result(teacher
     assert [{k: v for k, v in row.items() if k != "wall_s"} for row in curves[0]] == [
         {k: v for k, v in row.items() if k != "wall_s"} for row in curves[1]
     ]
+
+
+@pytest.mark.slow
+def test_a_killed_distillation_resumes_to_the_uninterrupted_result(teacher, tmp_path):
+    """SIGKILL (nothing handled, nothing flushed) once the first checkpoint is on disk, at whatever moment the run
+    is in: the same command resumes and ends with the weights and dataset of a run never killed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+    from stable_baselines3 import PPO
+
+    argv = ["rl", "distill", teacher, "--iterations", "3", "--envs", "2", "--episode", "1", "--epochs", "3",
+            "--eval-trials", "1", "--history", "2", "--seed", "5", "--quiet"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "superball.cli.main", *argv, "--out", str(cut)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 120
+    while not (cut / "checkpoint.json").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL  # killed mid-run, with iterations left to do
+    assert json.loads((cut / "checkpoint.json").read_text())["iteration"] < 3
+    assert main([*argv, "--out", str(cut)]) == 0
+    a, b = (PPO.load(tmp_path / r / "policy.zip", device="cpu").policy.state_dict() for r in ("whole", "cut"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with np.load(tmp_path / "whole" / "dataset.npz") as x, np.load(cut / "dataset.npz") as y:
+        assert np.array_equal(x["x"], y["x"])
