@@ -428,3 +428,34 @@ def test_an_untrustworthy_calibration_is_named_when_it_is_used(tmp_path):
     (tmp_path / "cal.json").write_text(json.dumps(cal))
     with pytest.warns(UserWarning, match="not trustworthy when it was fitted.*anchor 1 is 57 cm"):
         load_calibration(tmp_path / "cal.json", 12, 8)
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_torn_file(tmp_path, capsys, monkeypatch):
+    import errno
+
+    from superball.io.mcap_log import RunLog
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(self.path))
+
+    monkeypatch.setattr(RunLog, "write", full)
+    out = tmp_path / "run"
+    assert main(["sim", "--duration", "2", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "no space left on the device" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (out / "log.mcap").exists() and not list(out.glob(".*.tmp")) and not (out / "summary.json").exists()
+
+
+def test_a_missing_opengl_back_end_is_one_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    probe = subprocess.run([sys.executable, "-c", "import mujoco"], env=env, capture_output=True)
+    if probe.returncode == 0:
+        pytest.skip("OSMesa is installed here: the failure cannot be produced")
+    r = subprocess.run([sys.executable, "-m", "superball.cli.main", "sim", "--video", "--duration", "1", "--out",
+                        str(tmp_path / "run")], env=env, capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 2 and "MUJOCO_GL=osmesa" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
