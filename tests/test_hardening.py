@@ -450,12 +450,14 @@ def test_a_missing_opengl_back_end_is_one_line(tmp_path):
     import os
     import subprocess
     import sys
+    from pathlib import Path
 
-    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    env = {**{k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}, "MUJOCO_GL": "osmesa"}
     probe = subprocess.run([sys.executable, "-c", "import mujoco"], env=env, capture_output=True)
     if probe.returncode == 0:
         pytest.skip("OSMesa is installed here: the failure cannot be produced")
-    r = subprocess.run([sys.executable, "-m", "superball.cli.main", "sim", "--video", "--duration", "1", "--out",
-                        str(tmp_path / "run")], env=env, capture_output=True, text=True)  # fmt: skip
+    exe = str(Path(sys.executable).parent / "superball")  # the installed command
+    r = subprocess.run([exe, "sim", "--video", "--duration", "1", "--out", str(tmp_path / "run")], env=env,
+                       capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and "MUJOCO_GL=osmesa" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
