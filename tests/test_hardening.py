@@ -338,6 +338,10 @@ def _damaged_files(tmp_path, v1) -> dict[str, str]:
         pol = MLP(obs, 12, (8,))
         pol.params = [(rng.normal(size=(obs, 8)), np.zeros(8)), (rng.normal(size=(8, 12)), np.zeros(12))]
         pol.save(tmp_path / name, {"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    huge = MLP(12, 12, (8,))
+    huge.params = [(rng.normal(size=(12, 8)), np.full(8, 1e300)), (rng.normal(size=(8, 12)), np.zeros(12))]
+    huge.save(tmp_path / "huge.npz", {"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    out["policy:" + str(tmp_path / "huge.npz")] = "not finite on the observation range"  # found by the fuzzing
     out["rl:" + str(tmp_path / "mdgps.npz")] = "expected the policy.zip"
     out["policy:" + str(tmp_path / "wide.npz")] = "maps 20 inputs"
     gait = save_policy(

@@ -313,3 +313,23 @@ def test_motor_speed_variant_is_built_into_the_model(v1):
     assert np.allclose(reeled, slow.max_speed * slow.control_dt, rtol=1e-6)
     with pytest.raises(UserError, match="motor_speed"):
         Variant(motor_speed=0.0)
+
+
+def test_motor_variants_are_edits_of_the_nominal_models_actuators(v1):
+    """model_spec edits only the dead motors' actuator ranges of the nominal MjSpec: every other array of the
+    compiled model is the nominal model's, and the edited rows are zero (speed; force for a slack motor)."""
+    from superball.physics.mjcf import model_spec
+
+    names = [c.name for c in v1.motors]
+    nominal = model_spec(v1).compile()
+    dead = model_spec(v1, variant=Variant(dead_motors={names[0]: "held", names[1]: "slack"})).compile()
+    for field in ("body_mass", "body_inertia", "tendon_stiffness", "actuator_gainprm", "actuator_biasprm",
+                  "actuator_actrange", "geom_friction", "opt_timestep"):  # fmt: skip
+        a = getattr(nominal, field) if not field.startswith("opt_") else nominal.opt.timestep
+        b = getattr(dead, field) if not field.startswith("opt_") else dead.opt.timestep
+        assert np.array_equal(a, b), field
+    i0, i1 = (mujoco.mj_name2id(dead, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names[:2])
+    assert np.all(dead.actuator_ctrlrange[[i0, i1]] == 0) and np.all(dead.actuator_forcerange[i1] == 0)
+    assert np.array_equal(dead.actuator_forcerange[i0], nominal.actuator_forcerange[i0])
+    others = [k for k in range(nominal.nu) if k not in (i0, i1)]
+    assert np.array_equal(dead.actuator_ctrlrange[others], nominal.actuator_ctrlrange[others])

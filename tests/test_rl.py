@@ -226,7 +226,8 @@ def test_a_killed_run_saves_its_policy_and_checkpoint(tmp_path):
     assert proc.returncode == 130 and "interrupted" in stdout
     summary = json.loads((out / "summary.json").read_text())
     state = json.loads((out / "checkpoint.json").read_text())
-    assert summary["interrupted"] and 0 < summary["steps"] == state["steps"] < 1_000_000
+    # back to where its rollout started (2 robots x 1024 steps): only steps the weights learnt from count
+    assert summary["interrupted"] and summary["steps"] == state["steps"] < 1_000_000 and state["steps"] % 2048 == 0
     assert (out / "policy.zip").stat().st_size > 0
 
 
@@ -240,8 +241,9 @@ def test_the_learning_rate_setting_reaches_the_optimiser(algo):
 
 @pytest.mark.slow
 def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp_path):
-    """``eval_every``: the starting policy and every ``eval_every`` steps are evaluated as ``rl eval`` does;
-    ``best_policy.zip`` is the one of the best evaluation, and evaluating it again gives that number."""
+    """``eval_every``: the starting policy, then at the first rollout start after every ``eval_every`` steps (where the
+    weights have learnt from them) and at the end, the policy is evaluated as ``rl eval`` does; ``best_policy.zip`` is
+    the one of the best evaluation, and evaluating it again gives that number."""
     from superball.control.evaluation import evaluate_policy
     from superball.learning.rl import EVAL_SEED_OFFSET
 
@@ -250,7 +252,7 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
                    learning_rate=3e-3)  # fmt: skip
     first = Trainer(s, out).run(progress=False)
     evals = json.loads((out / "checkpoint.json").read_text())["evals"]
-    assert [e["steps"] for e in evals] == [0, 64, 128]
+    assert [e["steps"] for e in evals] == [0, 128]  # one PPO rollout of 2 x 64 steps
     best = max(evals, key=lambda e: e["mean_m"])
     assert first["best_eval"] == best and json.loads((out / "best_eval.json").read_text())["mean_m"] == best["mean_m"]
     again = evaluate_policy(out / "best_policy.zip", s.robot, s.episode_s, 2, noise=s.noise, seed=s.seed + EVAL_SEED_OFFSET,
@@ -259,7 +261,7 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
     assert json.loads((out / "best_policy.json").read_text())["steps"] == best["steps"]
     assert not list(out.glob("eval_policy.*")) and not list(out.glob("*.tmp*"))
     curve = (out / "curve.csv").read_text().splitlines()
-    assert curve[0].endswith(",eval_m") and len(curve) == 4  # steps 0, 64, 128
+    assert curve[0].endswith(",eval_m") and len(curve) == 3  # steps 0, 128
     # a checkpoint written before a setting existed resumes with its default (the value the run had)
     meta = json.loads((out / "checkpoint.json").read_text())
     del meta["settings"]["learning_rate"], meta["settings"]["eval_trials"], meta["settings"]["history_actions"]
@@ -269,7 +271,7 @@ def test_in_run_evaluations_keep_the_best_policy_and_a_run_resumes_with_them(tmp
     resumed = Trainer(RLSettings(**{**s.__dict__, "steps": 256, "learning_rate": 3e-4, "history_actions": "policy"}),
                       out).run(progress=False)  # fmt: skip
     steps = [e["steps"] for e in json.loads((out / "checkpoint.json").read_text())["evals"]]
-    assert resumed["steps"] == 256 and steps == [0, 64, 128, 192, 256]  # one more PPO rollout of 2 x 64 steps
+    assert resumed["steps"] == 256 and steps == [0, 128, 256]  # one more PPO rollout of 2 x 64 steps
 
 
 def test_policy_input_with_history_holds_the_past_observations_and_actions_in_order():

@@ -108,7 +108,10 @@ class PolicyController:
 
     def __call__(self, t: float, state) -> np.ndarray:
         o = self.corrupt(observe(self.robot, state, self.obs_mode, self.bounds).astype(float))
-        return np.clip(self.policy(o[None])[0], self.lo, self.hi)
+        u = self.policy(o[None])[0]
+        if not np.isfinite(u).all():
+            raise UserError(f"the MDGPS policy's action is not finite at t = {t:.2f} s (overflowing weights?)")
+        return np.clip(u, self.lo, self.hi)
 
 
 def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: int = 0, dropout: float = 0.0,
@@ -135,6 +138,13 @@ def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
     if (pol.obs_dim, pol.act_dim) != (n_obs, len(robot.motors)):
         raise UserError(f"policy file {path}: maps {pol.obs_dim} inputs to {pol.act_dim} actions, but {robot.name} "
                         f"gives {n_obs} inputs in mode {obs_mode} and has {len(robot.motors)} motors")  # fmt: skip
+    lo, hi = observation_bounds(robot, obs_mode)
+    probe = np.stack([lo, hi, (lo.astype(float) + hi) / 2])
+    with np.errstate(all="ignore"):
+        finite = np.isfinite(pol(probe)).all()
+    if not finite:
+        raise UserError(f"policy file {path}: its actions are not finite on the observation range (overflowing "
+                        "or damaged weights)")  # fmt: skip
     return PolicyController(pol, robot, obs_mode, noise, seed, info, dropout)
 
 

@@ -16,7 +16,7 @@ import os
 import platform
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -100,7 +100,7 @@ def _next(path: Path) -> Path:
     return path.with_name(f"{path.stem}.next{path.suffix}")
 
 
-def commit_checkpoint(meta_path: Path, meta: dict, files: dict[Path, Callable[[Path], object]]) -> None:
+def commit_checkpoint(meta_path: Path, meta: dict, files: Mapping[Path, Callable[[Path], object]]) -> None:
     """Write a checkpoint of several files so that a kill at any moment leaves the last whole one.
 
     Each data file is written (by its writer, given a temporary path) beside its final name as ``NAME.next``;
@@ -119,8 +119,9 @@ def commit_checkpoint(meta_path: Path, meta: dict, files: dict[Path, Callable[[P
 
 def open_checkpoint(meta_path: Path, files: tuple[Path, ...]) -> dict | None:
     """The metadata of the last committed checkpoint (:func:`commit_checkpoint`), its data files in place under
-    their names; None when there is none. A data file that does not match its recorded SHA-256 (changed after
-    it was written) is a :class:`UserError` naming it."""
+    their names; None when there is none. ``files``: every data file a checkpoint may hold; one it does not record
+    may be absent. A recorded file that is missing or does not match its SHA-256 (changed after it was written)
+    is a :class:`UserError` naming it."""
     if not meta_path.exists():
         for path in files:
             _next(path).unlink(missing_ok=True)
@@ -140,7 +141,10 @@ def open_checkpoint(meta_path: Path, files: tuple[Path, ...]) -> dict | None:
             else:
                 nxt.unlink()
         if not path.exists():
-            return None
+            if want is None:
+                continue  # not part of this checkpoint
+            raise UserError(f"{path}: missing from the checkpoint {meta_path.name}; use another --out, or delete "
+                            f"{meta_path.name} to start over")  # fmt: skip
         if want is not None and file_digest(path) != want:
             raise UserError(f"{path}: does not match the checkpoint {meta_path.name} (its SHA-256 differs: the file "
                             "changed after it was written); use another --out, or delete both to start over")  # fmt: skip

@@ -369,6 +369,14 @@ class Trainer:
             if main:
                 signal.signal(signal.SIGTERM, previous)
         steps = int(self.model.num_timesteps)
+        s = self.settings
+        if (
+            s.eval_every
+            and not interrupted
+            and steps > self.steps_done
+            and (not self.evals or self.evals[-1]["steps"] != steps)
+        ):
+            self.evaluate(steps)  # the trained end of the run (in-run evaluations are at rollout starts)
         if not self.curve or self.curve[-1]["steps"] != steps:
             self.record(steps)
         self.checkpoint(steps)

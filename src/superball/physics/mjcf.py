@@ -18,6 +18,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from superball.errors import UserError
@@ -192,17 +193,47 @@ def _terrain_xml(world_el: ET.Element, asset: ET.Element, terrain: Terrain) -> N
         raise TypeError(f"unknown terrain {terrain!r}")
 
 
+def model_spec(robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
+               variant: Variant | None = None) -> mujoco.MjSpec:  # fmt: skip
+    """The MuJoCo model of ``robot`` on ``terrain`` as an ``MjSpec``: the nominal model of the description
+    (:func:`nominal_mjcf`; a heavy robot is the description with its masses scaled), with the motor variants
+    edited into its actuators: a dead motor's cable speed (``ctrlrange``) is zero and a slack one's force
+    (``forcerange``) too; ``motor_speed`` scales every other motor's speed. Compile it with ``spec.compile()``."""
+    terrain, world, variant = terrain or Flat(), world or World(), variant or Variant()
+    if variant.mass_scale != 1.0:
+        robot = robot.scaled_mass(variant.mass_scale)
+    spec = mujoco.MjSpec.from_string(nominal_mjcf(robot, terrain, world))
+    modes = variant.motor_modes(robot)
+    for c in robot.motors:
+        act = spec.actuator(c.name)
+        mode = modes.get(c.name)
+        if mode:
+            act.ctrlrange = np.array([-0.0, 0.0])
+            if mode == "slack":
+                act.forcerange = np.array([-0.0, 0.0])
+        elif variant.motor_speed != 1.0:
+            act.ctrlrange = act.ctrlrange * variant.motor_speed
+    return spec
+
+
 def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
                variant: Variant | None = None) -> str:  # fmt: skip
-    """MJCF text of ``robot`` in its design geometry on ``terrain``.
+    """MJCF text of ``robot`` on ``terrain``: the nominal model's (:func:`nominal_mjcf`), or with a motor variant
+    MuJoCo's own XML of :func:`model_spec` (what the simulator compiles)."""
+    terrain, world, variant = terrain or Flat(), world or World(), variant or Variant()
+    if not variant.motor_modes(robot) and variant.motor_speed == 1.0:
+        return nominal_mjcf(robot.scaled_mass(variant.mass_scale) if variant.mass_scale != 1.0 else robot,
+                            terrain, world)  # fmt: skip
+    return model_spec(robot, terrain, world, variant).to_xml()
+
+
+def nominal_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None) -> str:
+    """MJCF text of ``robot`` in its design geometry on ``terrain``, every motor as the description gives it.
 
     Body and site names: ``rod<k>`` bodies, node sites ``<node>``, sensor sites
     ``<node>_sensor``, cap geoms ``<node>_cap``; tendons and actuators carry the cable names.
     """
-    terrain, world, variant = terrain or Flat(), world or World(), variant or Variant()
-    if variant.mass_scale != 1.0:
-        robot = robot.scaled_mass(variant.mass_scale)
-    modes = variant.motor_modes(robot)
+    terrain, world = terrain or Flat(), world or World()
     root = ET.Element("mujoco", model=robot.name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     g = -G * world.gravity_scale
@@ -259,13 +290,12 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
         for e in c.ends:
             ET.SubElement(sp, "site", site=e)
         k, damp, rest = c.stiffness, c.damping, robot.cable_rest_length(c)
-        mode = modes.get(c.name)
         # every cable: activation = rest length [m], control = rest-length rate [m/s]
         if c.actuated:
             m = c.drive
-            speed = 0.0 if mode else m.max_speed * variant.motor_speed
+            speed = m.max_speed
             lo, hi = rest - m.stroke, rest + m.extension
-            limit = 0.0 if mode == "slack" else m.max_tension
+            limit = m.max_tension
         else:
             speed, lo, hi, limit = 0.0, rest, rest, PASSIVE_FORCE_LIMIT
         ET.SubElement(

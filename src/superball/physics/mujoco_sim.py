@@ -19,7 +19,7 @@ from superball.model.net import Net
 from superball.model.structure import Tensegrity, TensegrityError
 from superball.model.topology import bottom_face, face_normals, faces, resting_face, stable_faces
 from superball.model.validate import validate
-from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, build_mjcf, rod_frame_quat
+from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, model_spec, rod_frame_quat
 from superball.physics.terrain import Flat, Terrain
 
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
@@ -247,9 +247,9 @@ class Simulator:
         if self.world.accelerometer not in ACCELEROMETER_MODELS:
             raise UserError(f"World.accelerometer = {self.world.accelerometer!r}: allowed {ACCELEROMETER_MODELS}")
         self._acc_mean: np.ndarray | None = None  # mean accelerometer reading over the last control period
-        self.xml = build_mjcf(robot, self.terrain, self.world, self.variant)
         try:
-            self.model = mujoco.MjModel.from_xml_string(self.xml)
+            self.spec = model_spec(robot, self.terrain, self.world, self.variant)
+            self.model = self.spec.compile()
         except ValueError as e:
             raise UserError(f"MuJoCo could not compile the model of {robot.name} ({robot.source}): {e}") from None
         self.data = mujoco.MjData(self.model)

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -14,7 +13,7 @@ import numpy as np
 from superball.control.safety.check import SafetyModel, boundary_samples
 from superball.control.safety.modes import parse_safety
 from superball.errors import UserError
-from superball.io.runfolder import guard, write_json
+from superball.io.runfolder import file_digest, guard, write_json
 from superball.model.structure import Tensegrity
 from superball.parallel import run_tasks
 
@@ -52,7 +51,7 @@ def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2
     chunks = [res[k] for k, _ in tasks]
     count = sum(c["count"] for c in chunks)
     manifest = {**ident, "motors": [c.name for c in robot.motors], "units": "motor position = cable reeled in [m]",
-                "files": [c["file"] for c in chunks], "sha256": [_digest(out / c["file"]) for c in chunks],
+                "files": [c["file"] for c in chunks], "sha256": [file_digest(out / c["file"]) for c in chunks],
                 "count": count, "rays": sum(sizes),
                 "build_wall_s": wall, "configurations_per_s": count / wall if wall > 0 else None}  # fmt: skip
     write_json((out / "database.json"), manifest, indent=1)
@@ -67,14 +66,6 @@ def manifest_file(folder: Path) -> Path:
             f"{folder} is not a safety database (no database.json); build one with `superball safety build`"
         )
     return mf
-
-
-def _digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[np.ndarray, dict]:
@@ -93,7 +84,7 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
         if digests is not None and (not isinstance(digests, list) or len(digests) != len(files)):
             raise UserError(f"{where}: database.json lists {len(files)} files but not one SHA-256 for each")
         for k, f in enumerate(files):
-            if digests is not None and _digest(folder / f) != digests[k]:
+            if digests is not None and file_digest(folder / f) != digests[k]:
                 raise UserError(f"{where}: {f} does not match its SHA-256 in database.json; the file changed "
                                 "after it was built (rebuild the database)")  # fmt: skip
         data = np.concatenate([np.load(folder / f, allow_pickle=False) for f in files])

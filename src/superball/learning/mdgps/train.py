@@ -35,7 +35,7 @@ from superball.control.evaluation import evaluate_policy
 from superball.control.registry import make_controller
 from superball.control.safety import load_database, safe_wrapper
 from superball.errors import UserError
-from superball.io.runfolder import atomic_write, write_json
+from superball.io.runfolder import atomic_write, commit_checkpoint, open_checkpoint, write_json
 from superball.learning.mdgps.algorithm import ConditionState, iteration
 from superball.learning.mdgps.global_policy import MLPPolicy
 from superball.learning.mdgps.lqr import LinearGaussianPolicy
@@ -170,17 +170,21 @@ def _save(out: Path, cfg: TrainConfig, it: int, states: dict, policy: MLPPolicy,
             arrays[f"prior{c}"] = cs.prior.data
     for c, snap in env.starts.items():
         arrays.update({f"start{c}_{k}": v for k, v in snap.arrays().items()})
-    atomic_write(out / "state.npz", lambda tmp: np.savez(tmp, **arrays))
     used = inherited + sum(h["env_steps"] for h in history)
     info = _policy_info(cfg, env, used)
-    atomic_write(out / "policy.npz", lambda tmp: policy.save(tmp, info=info))
+    files = {out / "state.npz": lambda tmp: np.savez(tmp, **arrays),
+             out / "policy.npz": lambda tmp: policy.save(tmp, info=info)}  # fmt: skip
     if anchor is not None:  # the clean anchor (TrainConfig.clean_anchor)
-        atomic_write(out / "anchor.npz", lambda tmp: anchor.save(tmp, info=info))
+        files[out / "anchor.npz"] = lambda tmp: anchor.save(tmp, info=info)
     meta = {"config": asdict(cfg), "iteration": it, "rng": rng.bit_generator.state, "history": history,
             "inherited_env_steps": inherited,
             "conditions": {str(c): {"epsilon": cs.epsilon, "last_cost": cs.last_cost, "eta": cs.eta,
                                     "predicted_cost": cs.predicted_cost, "anchor_cost": cs.anchor_cost} for c, cs in states.items()}}  # fmt: skip
-    write_json(out / "state.json", meta, indent=1)
+    commit_checkpoint(out / "state.json", meta, files)
+
+
+#: the data files of an MDGPS checkpoint (beside its state.json)
+CHECKPOINT_FILES = ("state.npz", "policy.npz", "anchor.npz")
 
 
 def _policy_info(cfg: TrainConfig, env, env_steps: int | None = None) -> dict:
@@ -219,7 +223,9 @@ def _load(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.ra
 
 
 def _load_state(out: Path, cfg: TrainConfig, env) -> tuple[int, dict, MLPPolicy, np.random.Generator, list]:
-    meta = json.loads((out / "state.json").read_text())
+    meta = open_checkpoint(out / "state.json", tuple(out / f for f in CHECKPOINT_FILES))
+    if meta is None:
+        raise UserError(f"{out}: no MDGPS checkpoint (state.json) to resume")
     saved = _saved_config(meta)
     ours = asdict(cfg)
     diff = {k: (v, ours.get(k)) for k, v in saved.items() if k != "iterations" and ours.get(k) != v}
