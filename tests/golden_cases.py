@@ -133,12 +133,13 @@ def _is_number(v) -> bool:
 
 def differences(expected, got, rtol: float = 0.0, atol: float = 0.0, where: str = "") -> list[str]:
     """Every place where ``got`` differs from ``expected`` by more than ``atol + rtol * |expected|`` (numbers) or
-    at all (keys, strings, booleans, lengths, hashes with tolerance 0), as ``key: expected -> got (by how much)``."""
+    at all (keys, strings, booleans, lengths, digests (keys ending in ``sha256``) with tolerance 0), as
+    ``key: expected -> got (by how much)``."""
     if isinstance(expected, dict) and isinstance(got, dict):
         out = [f"{where}.{k}: missing" for k in expected if k not in got]
         out += [f"{where}.{k}: new key = {short(got[k])}" for k in got if k not in expected]
         for k in expected:
-            if k in got and not (k == "sha256" and rtol + atol > 0):
+            if k in got and not (k.endswith("sha256") and rtol + atol > 0):  # digests: bit-exactness only
                 out += differences(expected[k], got[k], rtol, atol, f"{where}.{k}")
         return out
     if isinstance(expected, list) and isinstance(got, list):
