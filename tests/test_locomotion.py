@@ -233,3 +233,40 @@ def test_table61_rows_run_and_unknown_columns_are_refused(tmp_path):
         run_trial(TrialSpec("normal", "mdgps_full_6", seed=0, duration=1.0))
     with pytest.raises(ValueError, match="unknown conditions"):
         run_table(tmp_path, conditions=["mars"], progress=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_table61_stopped_by_a_signal_resumes_to_the_uninterrupted_table(tmp_path, sig):
+    """Table 6.1's trials run through the study executor: stopped by SIGTERM (handled as Ctrl-C) or SIGKILL (nothing
+    handled) once some trials are recorded, the same command resumes from trials.jsonl and writes the table of a run
+    never stopped."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from superball.cli import main
+
+    argv = ["table61", "--conditions", "normal,rocky", "--controllers", "stepwise", "--trials", "4", "--duration", "4",
+            "--workers", "2", "--quiet"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    exe = str(Path(sys.executable).parent / "superball")
+    proc = subprocess.Popen([exe, *argv, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline:
+        done = (cut / "trials.jsonl").read_text().count("\n") if (cut / "trials.jsonl").exists() else 0
+        if done >= 2:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, getattr(signal, sig))
+    code = proc.wait()
+    assert code in ((130,) if sig == "SIGTERM" else (-signal.SIGKILL,)), code
+    assert not (cut / "table61.json").exists()  # stopped before the table
+    assert main([*argv, "--out", str(cut)]) == 0
+    whole, resumed = (json.loads((tmp_path / r / "table61.json").read_text())["table"] for r in ("whole", "cut"))
+    assert whole == resumed
