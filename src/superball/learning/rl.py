@@ -52,6 +52,8 @@ callbacks = require("stable_baselines3.common.callbacks", "rl")
 torch = require("torch", "rl")
 
 #: Settings that may change when a run resumes.
+#: fewest environment steps between two marks an interrupt may go back to (:meth:`Trainer.mark`)
+MARK_EVERY = 256
 RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 #: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
 #: policy chosen on them can be checked on trials that did not choose it.
@@ -246,11 +248,14 @@ class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3
         if evaluated:
             self.run.evaluate(done)
             self._next_eval = done + self.run.settings.eval_every
-        if done >= self._next or evaluated:
+        checkpointed = done >= self._next or evaluated
+        if checkpointed:
             self.run.record(done)
             self.run.checkpoint(done)
             self._next = done + self.run.settings.checkpoint_every
-        self.run.mark()
+        # SAC starts a rollout every step; a copy of its weights takes 1.8 ms against a 9.3 ms step of 32 robots
+        if checkpointed or self.run.marked_at is None or done - self.run.marked_at >= MARK_EVERY:
+            self.run.mark()
 
     def _on_step(self) -> bool:
         if self.bar is not None:
@@ -289,9 +294,15 @@ class Trainer:
             start_at_nominal(model, env.env.unwrapped)
         return model, env
 
+    @property
+    def marked_at(self) -> int | None:
+        """The step count of the last :meth:`mark` (None before the first)."""
+        return None if self._mark is None else self._mark[1]
+
     def mark(self) -> None:
         """Remember the run as it is where a rollout starts (weights and optimisers, step count, the env's
-        counters, the curve and evaluations so far): what an interrupt before the next start goes back to."""
+        counters, the curve and evaluations so far): what an interrupt goes back to. Marks are at least
+        :data:`MARK_EVERY` steps apart (every PPO rollout; every few SAC steps), and at every checkpoint."""
         m = self.model
         self._mark = (copy.deepcopy(m.get_parameters()), m.num_timesteps, m._n_updates, self.env.counters(),
                       len(self.curve), len(self.evals))  # fmt: skip
