@@ -1,6 +1,7 @@
 """The study executor: same results in a pool, sequentially and on Ray; failures and resume."""
 
 import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,3 +116,53 @@ def test_an_unreachable_ray_address_is_refused_quickly():
     with pytest.raises(UserError, match="HOST:PORT"):
         check_reachable("my-cluster")
     assert time.perf_counter() - t0 < 12
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from Linux's /proc")
+def test_the_workers_of_a_killed_study_end_with_it(tmp_path):
+    """A study SIGKILLed (nothing of it runs) leaves no process behind: its pool workers (each waiting in a
+    task) and the fork server they came from end within seconds."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import time\nfrom superball.parallel import run_tasks\n"
+            "run_tasks(time.sleep, [(k, (60,)) for k in range(4)], workers=2, progress=None)\n")  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.time() + 60
+    while len(_descendants(proc.pid)) < 3 and time.time() < deadline:  # the fork server and two workers
+        time.sleep(0.05)
+    below = _descendants(proc.pid)
+    assert len(below) >= 3, below
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    while any(Path(f"/proc/{p}").exists() and "Z" not in _state(p) for p in below) and time.time() < deadline:
+        time.sleep(0.05)
+    left = [p for p in below if Path(f"/proc/{p}").exists() and "Z" not in _state(p)]
+    assert not left, f"processes left behind: {left}"
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"

@@ -19,7 +19,10 @@ import hashlib
 import json
 import os
 import pickle
+import select
 import socket
+import threading
+import time
 import traceback
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -161,12 +164,45 @@ def pool_context(*preload: str):
     return ctx
 
 
+def worker_pool(workers: int, module: str, initializer: Callable | None = None, initargs: tuple = ()):
+    """A process pool of ``workers`` (:func:`pool_context`, ``module`` preloaded) whose workers end with the
+    process that made it, also when that one is killed (SIGKILL: nothing of it runs). Without this a killed
+    study would leave its workers waiting for tasks and the fork server waiting for them, for ever.
+    ``initializer(*initargs)`` runs in each worker after that."""
+    return ProcessPoolExecutor(workers, mp_context=pool_context(module), initializer=_start_worker,
+                               initargs=(os.getpid(), initializer, initargs))  # fmt: skip
+
+
+def _start_worker(parent: int, initializer: Callable | None, initargs: tuple) -> None:
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True, name="superball-exit-with-parent").start()
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def _exit_with(pid: int) -> None:
+    """End this worker as soon as process ``pid`` has ended (Linux: a pidfd; else polled every second)."""
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):  # not Linux >= 5.3: poll
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            except PermissionError:
+                continue
+    else:
+        select.select([fd], [], [])
+    os._exit(1)
+
+
 def _run_pool(fn, todo, workers, record) -> None:
     args_of = dict(todo)
     pending = set()
     it = iter(todo)
-    context = pool_context(getattr(fn, "__module__", "superball.parallel"))  # the task function's module
-    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context) as pool:
+    # the task function's module preloaded
+    with worker_pool(min(workers, len(todo)), getattr(fn, "__module__", "superball.parallel")) as pool:
         try:
             for key, args in it:  # keep a bounded queue so Ctrl-C stops quickly
                 pending.add(pool.submit(_call, fn, key, args))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import pickle
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from superball.io.runfolder import atomic_write, write_json
 from superball.learning.settings import RollingSearch
 from superball.model.structure import Tensegrity
 from superball.model.topology import require_ring
-from superball.parallel import ProcessCache, pool_context
+from superball.parallel import ProcessCache, worker_pool
 from superball.physics.mujoco_sim import Simulator
 from superball.settings import settings_of
 
@@ -94,7 +93,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch | None = None, x0:
             best = {"cost": -r["speed"], "x": start, "speeds": r["speeds"], "peak_tension": r["peak_tension"]}
         start_speed = -best["cost"] if best["speeds"] is not None else None
     workers = workers or os.cpu_count() or 1
-    pool = ProcessPoolExecutor(workers, mp_context=pool_context(__name__)) if workers > 1 else None
+    pool = worker_pool(workers, __name__) if workers > 1 else None
     bar = tqdm(
         total=settings.generations, initial=len(history), desc="rolling search", unit="gen", disable=not progress
     )

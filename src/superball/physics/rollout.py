@@ -7,14 +7,13 @@ whole episodes with the same code as the sequential path, so results are bit-ide
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from superball.model.structure import Tensegrity
-from superball.parallel import pool_context
+from superball.parallel import worker_pool
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain
@@ -136,9 +135,7 @@ def rollout(spec: SimSpec, episodes: list[Episode], workers: int | None = None,
         return out
     chunk = max(1, len(episodes) // (workers * 8))
 
-    with ProcessPoolExecutor(
-        workers, initializer=_init_worker, initargs=(spec,), mp_context=pool_context(__name__)
-    ) as pool:
+    with worker_pool(workers, __name__, _init_worker, (spec,)) as pool:
         out = []
         for res in pool.map(_run_in_worker, episodes, chunksize=chunk):
             out.append(res)
