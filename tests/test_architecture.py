@@ -14,7 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "superball"
 #: floor of each top-level module or package, bottom up
 FLOORS = {
     "errors": 0,
-    "thesis": 1, "choices": 1, "extras": 1,
+    "thesis": 1, "choices": 1, "extras": 1, "seeding": 1,
     "specs": 2, "settings": 2, "parallel": 2, "io": 2,
     "model": 3,
     "physics": 4,

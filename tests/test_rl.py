@@ -1,6 +1,8 @@
 """RL baselines (Stable-Baselines3): the SB3 adapter, training that learns, resume, the rl:FILE controller."""
 
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -371,9 +373,23 @@ def test_behind_the_layer_the_history_holds_the_commands_the_motors_received(v1,
         assert np.allclose(remembered, normalized_action(sent, sim.rest_limits), atol=1e-6) == applied
 
 
-def _interrupted_then_resumed(out, settings, stop_after: int, monkeypatch) -> dict:
-    """Train ``settings`` into ``out``, interrupted (Ctrl-C, as SIGTERM is handled) after ``stop_after`` env steps
-    of 4 robots, then resume to the end; the final policy's parameters and the summary."""
+def _weights(out, algo: str) -> dict:
+    import stable_baselines3 as sb3
+
+    model = getattr(sb3, algo.upper()).load(out / "policy.zip", device="cpu")
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+def _curve(out) -> list[dict]:
+    """The learning curve of the run in ``out`` without its wall times."""
+    rows = json.loads((out / "checkpoint.json").read_text())["curve"]
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def _signalled_then_resumed(out, settings, at: tuple[int, ...], monkeypatch) -> dict:
+    """Train ``settings`` into ``out``, sent SIGINT (the handler SIGTERM shares) by the process itself during the
+    vector-env steps ``at`` (one: stop where the next rollout starts; two in a row: stop at once), then resume with
+    the same settings to the end; the stopped run's summary, the final summary, weights, curve and episodes."""
     from superball.learning.rl import SB3VecEnv
 
     calls = {"n": 0}
@@ -381,35 +397,92 @@ def _interrupted_then_resumed(out, settings, stop_after: int, monkeypatch) -> di
 
     def step_wait(self):
         calls["n"] += 1
-        if calls["n"] == stop_after:
-            raise KeyboardInterrupt
+        if calls["n"] in at:
+            os.kill(os.getpid(), signal.SIGINT)
         return original(self)
 
     monkeypatch.setattr(SB3VecEnv, "step_wait", step_wait)
-    first = Trainer(settings, out).run(progress=False)
+    stopped = Trainer(settings, out).run(progress=False)
     monkeypatch.setattr(SB3VecEnv, "step_wait", original)
-    assert first["interrupted"] and first["steps"] % 256 == 0  # back to where its last rollout started
+    assert stopped["interrupted"] and calls["n"] < settings.steps // settings.envs
     done = Trainer(settings, out).run(progress=False)
-    from stable_baselines3 import PPO
+    episodes = json.loads((out / "checkpoint.json").read_text())["episodes"]
+    return {"stopped": stopped, "summary": done, "weights": _weights(out, settings.algo), "curve": _curve(out),
+            "episodes": episodes}  # fmt: skip
 
-    weights = {k: v.clone() for k, v in PPO.load(out / "policy.zip", device="cpu").policy.state_dict().items()}
-    return {"summary": done, "weights": weights, "curve": json.loads((out / "checkpoint.json").read_text())["curve"]}
+
+def _never_stopped(out, settings) -> dict:
+    done = Trainer(settings, out).run(progress=False)
+    episodes = json.loads((out / "checkpoint.json").read_text())["episodes"]
+    return {"summary": done, "weights": _weights(out, settings.algo), "curve": _curve(out), "episodes": episodes}
 
 
-def test_an_interrupt_anywhere_in_a_rollout_resumes_to_the_same_run(tmp_path, monkeypatch):
-    """PPO, 4 robots x 64 steps a rollout: interrupted 10 or 50 steps into the second rollout (collecting, not yet
-    trained on), the run goes back to where that rollout started, so its steps are counted once; both resumed
-    runs end at exactly the steps asked for with the same weights, curve and counters."""
-    s = RLSettings(envs=4, steps=768, episode_s=2.0, checkpoint_every=256, seed=0)
-    a = _interrupted_then_resumed(tmp_path / "a", s, 64 + 10, monkeypatch)
-    b = _interrupted_then_resumed(tmp_path / "b", s, 64 + 50, monkeypatch)
-    for r in (a, b):
-        assert r["summary"]["steps"] == 768 and not r["summary"]["interrupted"]
-        steps = [row["steps"] for row in r["curve"]]
-        assert steps == sorted(set(steps)) and steps[-1] == 768  # no row twice, none beyond what was learnt
-    assert a["summary"]["episodes"] == b["summary"]["episodes"]
+def _assert_same_run(a: dict, b: dict) -> None:
+    assert a["summary"]["steps"] == b["summary"]["steps"] and not b["summary"]["interrupted"]
+    assert a["weights"].keys() == b["weights"].keys()
     assert all(torch_equal(a["weights"][k], b["weights"][k]) for k in a["weights"])
-    assert [r["mean_return_m"] for r in a["curve"]] == [r["mean_return_m"] for r in b["curve"]]
+    assert a["curve"] == b["curve"] and a["episodes"] == b["episodes"]
+
+
+#: sensor noise, a policy input with history and randomised masses: every random stream of the env is in play
+_EVERY_STREAM = dict(envs=32, episode_s=5.0, seed=3, noise=0.1, history=2, randomize="mass_scale=0.9:1.1")
+
+
+def test_a_run_stopped_by_a_signal_resumes_to_the_run_never_stopped(tmp_path, monkeypatch):
+    """PPO, 32 robots, two rollouts of 2 048 steps: a SIGINT during the first rollout stops the run where the
+    second starts, with a checkpoint of the whole run there; resumed, it ends with the weights, learning curve and
+    episodes of a run never stopped, bit for bit."""
+    s = RLSettings(steps=4096, checkpoint_every=4096, **_EVERY_STREAM)
+    ref = _never_stopped(tmp_path / "ref", s)
+    r = _signalled_then_resumed(tmp_path / "run", s, (10,), monkeypatch)
+    assert r["stopped"]["steps"] == 2048 and "stopped" not in r["stopped"]  # where the second rollout starts
+    _assert_same_run(ref, r)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo, exploration", [("ppo", "gsde"), ("sac", "gaussian"), ("sac", "gsde")])
+@pytest.mark.parametrize("at", [(70,), (70, 71)], ids=["next-rollout", "at-once"])
+def test_every_learner_stopped_by_a_signal_resumes_to_the_run_never_stopped(tmp_path, monkeypatch, algo, exploration,
+                                                                          at):  # fmt: skip
+    """PPO with gSDE (its exploration noise drawn where a rollout starts) and SAC (replay buffer, random warm-up
+    actions until 2 000 steps, then four gradient steps per env step; with and without gSDE), stopped by one signal
+    where the next rollout starts or by two at once (back to the last checkpoint, the steps since done again):
+    resumed, each ends with the weights, curve and episodes of a run never stopped."""
+    steps, every = (6144, 2048) if algo == "ppo" else (2400, 400)
+    s = RLSettings(algo=algo, exploration=exploration, steps=steps, checkpoint_every=every, **_EVERY_STREAM)
+    ref = _never_stopped(tmp_path / "ref", s)
+    r = _signalled_then_resumed(tmp_path / "run", s, at, monkeypatch)
+    assert (r["stopped"].get("stopped") == "at once") == (len(at) == 2)
+    _assert_same_run(ref, r)
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_to_the_run_never_stopped(tmp_path):
+    """`superball rl train` SIGKILLed once its first checkpoint is committed (nothing handled, nothing flushed):
+    the same command resumes from that checkpoint to the weights, curve and episodes of a run never stopped."""
+    import subprocess
+    import sys
+    import time
+
+    s = RLSettings(steps=6144, checkpoint_every=2048, **_EVERY_STREAM)
+    ref = _never_stopped(tmp_path / "ref", s)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "superball.cli.main", "rl", "train", "--steps", "6144", "--checkpoint-every", "2048",
+           "--envs", "32", "--episode", "5", "--seed", "3", "--noise", "0.1", "--history", "2",
+           "--randomize", "mass_scale=0.9:1.1", "--out", str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not (out / "checkpoint.json").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert json.loads((out / "checkpoint.json").read_text())["steps"] < 6144, "killed too late to test a resume"
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    episodes = json.loads((out / "checkpoint.json").read_text())["episodes"]
+    r = {"summary": json.loads((out / "summary.json").read_text()), "weights": _weights(out, "ppo"),
+         "curve": _curve(out), "episodes": episodes}  # fmt: skip
+    _assert_same_run(ref, r)
 
 
 def torch_equal(x, y) -> bool:

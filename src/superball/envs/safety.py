@@ -14,6 +14,8 @@ instead of leaning on the layer (a replaced command varies little with the polic
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorWrapper
@@ -100,6 +102,16 @@ class SafeActions(VectorWrapper):
         self.safety.reset()
         return super().reset(**kwargs)
 
+    def state(self) -> dict:
+        """The wrapped environment's :meth:`~superball.envs.SuperballRollVecEnv.state` and each robot's warm start
+        of the safety checks."""
+        return {"env": self.env.state(), "warm": copy.deepcopy(self.safety.warm)}
+
+    def set_state(self, state: dict) -> None:
+        """Continue from a :meth:`state`."""
+        self.env.set_state(state["env"])
+        self.safety.warm = copy.deepcopy(state["warm"])
+
     def step(self, actions):
         safe, replaced, shift = self.safety(actions)
         obs, reward, terminated, truncated, info = self.env.step(safe)
@@ -135,6 +147,15 @@ class StaticTensionPenalty(VectorWrapper):
     def reset(self, **kwargs):
         self._warm = None
         return super().reset(**kwargs)
+
+    def state(self) -> dict:
+        """The wrapped environment's state and each robot's warm start of the static solve."""
+        return {"env": self.env.state(), "warm": copy.deepcopy(self._warm)}
+
+    def set_state(self, state: dict) -> None:
+        """Continue from a :meth:`state`."""
+        self.env.set_state(state["env"])
+        self._warm = copy.deepcopy(state["warm"])
 
     def step(self, actions):
         obs, reward, terminated, truncated, info = self.env.step(actions)

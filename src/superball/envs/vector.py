@@ -12,7 +12,7 @@ reset seed), so the rest of the episode's random draws stay those of a single en
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import mujoco
@@ -31,6 +31,7 @@ from superball.physics.batch import BatchSimulator
 from superball.physics.mjcf import Variant, World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
+from superball.seeding import generator_from_state, generator_state
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
 from superball.sensors.policy_input import normalized_targets
@@ -220,6 +221,46 @@ class SuperballRollVecEnv(VectorEnv):
         if self.randomize:
             self.batch.set_models()
         return self._obs.copy(), {"bottom_face": faces, "_bottom_face": mask.copy()}
+
+    def state(self) -> dict[str, Any]:
+        """Everything that continues these episodes exactly (:meth:`set_state`), e.g. for a training run resumed
+        from a checkpoint: every robot's simulation state and randomised parameters, the random streams of its
+        starts, parameters and sensor noise, its observation, reward reference and step count."""
+        arrays = {k: getattr(self, k).copy() for k in self._state_arrays()}
+        return {"num_envs": self.num_envs, "params": [asdict(p) for p in self.params],
+                "rngs": [generator_state(r) for r in self._rngs],
+                "param_rngs": [generator_state(r) for r in self._param_rngs],
+                "noises": None if self.noises is None else [n.state() for n in self.noises],
+                "arrays": arrays, "batch": self.batch.state()}  # fmt: skip
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`state` of an environment made with the same arguments; a :class:`UserError`
+        when it is of another number of robots, observation or noise."""
+        if state.get("num_envs") != self.num_envs or (state.get("noises") is None) != (self.noises is None):
+            raise UserError(f"environment state of {state.get('num_envs')} robots does not fit this environment "
+                            f"of {self.num_envs}, or one has sensor noise and the other not")  # fmt: skip
+        for k in self._state_arrays():
+            if np.shape(state["arrays"].get(k)) != getattr(self, k).shape:
+                raise UserError(f"environment state: {k} of shape {np.shape(state['arrays'].get(k))} does not fit "
+                                f"this environment's {getattr(self, k).shape}")  # fmt: skip
+        for i in range(self.num_envs):
+            self._rngs[i] = generator_from_state(state["rngs"][i], f"environment state, robot {i}")
+            self._param_rngs[i] = generator_from_state(state["param_rngs"][i], f"environment state, robot {i}")
+            if self.noises is not None:
+                self.noises[i].set_state(state["noises"][i])
+            params = SimParams(**state["params"][i])
+            if params != self.params[i]:
+                self.params[i] = params
+                self.batch.sims[i] = self._simulator(params)
+        if self.randomize:
+            self.batch.set_models()
+        self.batch.set_state(state["batch"])
+        for k in self._state_arrays():
+            getattr(self, k)[...] = state["arrays"][k]
+
+    def _state_arrays(self) -> tuple[str, ...]:
+        keep = ("_clean", "_obs", "_com", "_start", "_steps", "_autoreset")
+        return keep + (("_priv",) if self.privileged_obs is not None else ())
 
     @property
     def privileged_observation(self) -> np.ndarray:

@@ -7,17 +7,25 @@ The batched environment (:class:`superball.envs.SuperballRollVecEnv`) is adapted
 normalised to about [-1, 1] with fixed scales (:func:`~superball.sensors.policy_input.rl_obs_scale`), so a
 policy needs no running statistics and runs as the ``rl:FILE`` controller.
 
-Ctrl-C or a SIGTERM stops a run with its checkpoint and policy saved. A run folder holds ``config.json``, ``checkpoint.zip`` (+ ``checkpoint.json``: steps, wall time, the
-curve so far), ``curve.csv`` / ``curve.png`` (learning curve), ``policy.zip`` + ``policy.json`` (the
+Ctrl-C or a SIGTERM stops a run where the next rollout starts (PPO: within one rollout; SAC: within one step),
+with a checkpoint of the whole run there, so a run resumed from it (the same command again) gives, bit for bit,
+the weights, learning curve and counters of a run never stopped; a second signal stops it at once, and the run
+then resumes from its last checkpoint (the steps since are done again, the same way). A kill leaves the last
+checkpoint, resumed alike. A run folder holds ``config.json``; the checkpoint ``checkpoint.json`` (steps, wall
+time, the curve so far, the SHA-256 of its files), ``checkpoint.zip`` (the learner), ``checkpoint_state.pkl``
+(the environments' simulations, episodes and random streams, the random generators) and, for SAC,
+``replay_buffer.npz``; ``curve.csv`` / ``curve.png`` (learning curve), ``policy.zip`` + ``policy.json`` (the
 deployable policy) and ``summary.json``; with in-run evaluations (``eval_every``) also ``best_policy.zip`` +
 ``best_policy.json`` and ``best_eval.json``, the policy of the best evaluation so far.
 """
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
+import pickle
+import random
+import shutil
 import signal
 import threading
 import time
@@ -37,6 +45,7 @@ from superball.extras import require
 from superball.io.figures import pyplot
 from superball.io.runfolder import atomic_write, commit_checkpoint, open_checkpoint, write_json, write_text
 from superball.learning.settings import RLSettings
+from superball.seeding import generator_state
 from superball.sensors.policy_input import (
     HISTORY_ACTIONS_BEFORE,
     PolicyInput,
@@ -52,8 +61,6 @@ callbacks = require("stable_baselines3.common.callbacks", "rl")
 torch = require("torch", "rl")
 
 #: Settings that may change when a run resumes.
-#: fewest environment steps between two marks an interrupt may go back to (:meth:`Trainer.mark`)
-MARK_EVERY = 256
 RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 #: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
 #: policy chosen on them can be checked on trials that did not choose it.
@@ -81,7 +88,8 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
         self.input = PolicyInput(len(low), env.single_action_space.shape[0], history, env.num_envs)
         obs_space = type(space)(*self.input.bounds(low, high), dtype=np.float32)
         super().__init__(env.num_envs, obs_space, env.single_action_space)
-        self.next_seed, self.pending, self.sent, self.applied = seed, None, None, applied
+        self.next_seed, self.pending, self.applied = seed, None, applied
+        self.sent: np.ndarray | None = None
         self._ret, self._len = np.zeros(env.num_envs), np.zeros(env.num_envs, int)
         self.episodes: list[tuple[float, int]] = []
         self.commands = self.replaced = 0  # actions sent, and those the safety layer replaced
@@ -98,6 +106,23 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
         self.commands, self.replaced = int(commands), int(replaced)
         if next_seed is not None:
             self.next_seed = int(next_seed)
+
+    def state(self) -> dict:
+        """Everything that continues this env exactly (:meth:`set_state`): the batched env's (and its wrappers')
+        :meth:`~superball.envs.SuperballRollVecEnv.state`, the policy input's past, the episodes' running returns
+        and lengths, the seed of the next full reset and the :meth:`counters`."""
+        return {"env": self.env.state(), "input": self.input.state(), "ret": self._ret.copy(), "len": self._len.copy(),
+                "next_seed": self.next_seed, "sent": None if self.sent is None else self.sent.copy(),
+                **self.counters()}  # fmt: skip
+
+    def set_state(self, state: dict) -> None:
+        """Continue from a :meth:`state` of an env made with the same settings."""
+        self.env.set_state(state["env"])
+        self.input.set_state(state["input"])
+        self._ret[:], self._len[:] = state["ret"], state["len"]
+        self.sent = None if state["sent"] is None else np.array(state["sent"], np.float32)
+        self.resume(episodes=state["episodes"], commands=state["commands"], replaced=state["replaced"],
+                    next_seed=state["next_seed"])  # fmt: skip
 
     def _norm(self, obs):
         return ((obs - self.centre) / self.half).astype(np.float32)
@@ -231,18 +256,21 @@ def start_at_nominal(model, env) -> np.ndarray:
 
 class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3VecEnv
     """Learning-curve rows, checkpoints every ``checkpoint_every`` steps, evaluations every ``eval_every``, a
-    progress bar. Rows, checkpoints and evaluations happen only where a rollout starts: there the weights have
-    learnt from every step counted (PPO trains after a rollout, SAC every ``train_freq`` steps), so a
-    checkpoint never counts a step it has not learnt from, and each start is marked for an interrupt to go
-    back to (:meth:`Trainer.mark`)."""
+    progress bar, and the stop a signal asks for. All of them happen only where a rollout starts: there the
+    weights have learnt from every step counted (PPO trains after a rollout, SAC every ``train_freq`` steps),
+    so a checkpoint holds the whole run (:meth:`Trainer.checkpoint`) and a run resumed from it continues as if
+    never stopped. A resumed run takes back the random generators' states (and gSDE's noise) at its first
+    rollout start, after Stable-Baselines3 has drawn its own."""
 
     def __init__(self, run: Trainer, bar):
         super().__init__()
         s = run.settings
         self.run, self.bar, self._next = run, bar, run.steps_done + s.checkpoint_every
         self._next_eval = run.steps_done + s.eval_every if s.eval_every else None
+        self._stop = False
 
     def _on_rollout_start(self) -> None:
+        self.run.take_back_randomness()
         done = self.num_timesteps
         evaluated = self._next_eval is not None and done >= self._next_eval
         if evaluated:
@@ -253,14 +281,15 @@ class _Progress(callbacks.BaseCallback):  # type: ignore[name-defined]  # as SB3
             self.run.record(done)
             self.run.checkpoint(done)
             self._next = done + self.run.settings.checkpoint_every
-        # SAC starts a rollout every step; a copy of its weights takes 1.8 ms against a 9.3 ms step of 32 robots
-        if checkpointed or self.run.marked_at is None or done - self.run.marked_at >= MARK_EVERY:
-            self.run.mark()
+        if self.run.stop_requested:  # no curve row here: the curve is that of a run never stopped
+            if not checkpointed:
+                self.run.checkpoint(done)
+            self.run.stopped_at, self._stop = done, True
 
     def _on_step(self) -> bool:
         if self.bar is not None:
             self.bar.update(self.num_timesteps - self.bar.n)
-        return True
+        return not self._stop
 
 
 class Trainer:
@@ -272,20 +301,35 @@ class Trainer:
         self.steps_done, self.wall_before = 0, 0.0
         self.evals: list[dict] = []  # in-run evaluations: steps, mean_m, std_m, peak_tension_N
         self._t0 = time.perf_counter()
-        self._mark: tuple | None = None  # the run where the current rollout started (mark)
+        self.stop_requested = False  # a signal asked to stop where the next rollout starts
+        self.stopped_at: int | None = None  # the step count where it stopped
+        self.committed: dict | None = None  # the last checkpoint's metadata (on disk)
+        self._randomness: dict | None = None  # a resumed run's random generators, taken back at its first rollout
+
+    def _files(self) -> tuple[Path, Path, Path]:
+        return self.out / "checkpoint.zip", self.out / "checkpoint_state.pkl", self.out / "replay_buffer.npz"
 
     def _load_or_start(self):
         env = make_env(self.settings)
-        ck, meta = self.out / "checkpoint.zip", self.out / "checkpoint.json"
-        state = open_checkpoint(meta, (ck,))
+        (ck, run_state, buffer), meta = self._files(), self.out / "checkpoint.json"
+        state = open_checkpoint(meta, (ck, run_state, buffer))
         if state is not None:
             # settings a checkpoint predates take the values the run then had
             saved = {**_jsonable(RLSettings()), **PREDATED, **(state.get("settings") or {})}
             refuse_other_settings(self.out, saved, _jsonable(self.settings), RESUMABLE)
-            model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu")
+            whole = run_state.exists()  # a checkpoint of the whole run (else weights and counters only)
+            model = getattr(sb3, self.settings.algo.upper()).load(str(ck), env=env, device="cpu", force_reset=not whole)
             self.curve, self.steps_done, self.wall_before = state["curve"], state["steps"], state["wall_s"]
-            self.evals = state.get("evals", [])
-            env.resume(**{k: state[k] for k in ("episodes", "commands", "replaced") if k in state})
+            self.evals, self.committed = state.get("evals", []), state
+            if whole:
+                kept = _read_state(run_state)
+                env.set_state(kept["env"])
+                self._randomness = {"rng": kept["rng"], "sde": kept["sde"]}
+                if buffer.exists():
+                    _set_replay_buffer(model.replay_buffer, buffer)
+            else:
+                tqdm.write(f"{self.out}: a checkpoint of weights and counters only; the run goes on with new episodes")
+                env.resume(**{k: state[k] for k in ("episodes", "commands", "replaced") if k in state})
             return model, env
         model = make_model(self.settings, env)
         if self.settings.init is not None:
@@ -294,33 +338,20 @@ class Trainer:
             start_at_nominal(model, env.env.unwrapped)
         return model, env
 
-    @property
-    def marked_at(self) -> int | None:
-        """The step count of the last :meth:`mark` (None before the first)."""
-        return None if self._mark is None else self._mark[1]
-
-    def mark(self) -> None:
-        """Remember the run as it is where a rollout starts (weights and optimisers, step count, the env's
-        counters, the curve and evaluations so far): what an interrupt goes back to. Marks are at least
-        :data:`MARK_EVERY` steps apart (every PPO rollout; every few SAC steps), and at every checkpoint."""
-        m = self.model
-        self._mark = (copy.deepcopy(m.get_parameters()), m.num_timesteps, m._n_updates, self.env.counters(),
-                      len(self.curve), len(self.evals))  # fmt: skip
-
-    def back_to_mark(self) -> None:
-        """Undo what happened since the last :meth:`mark` (a rollout cut short, a training pass cut in the
-        middle): the checkpoint an interrupt writes then holds only steps the weights have learnt from."""
-        if self._mark is None:
+    def take_back_randomness(self) -> None:
+        """At a resumed run's first rollout start: put back the random generators (PyTorch's, NumPy's, Python's,
+        the action space's) and gSDE's exploration noise as the checkpoint had them there."""
+        if self._randomness is None:
             return
-        params, steps, updates, counters, n_curve, n_evals = self._mark
-        self.model.set_parameters(params, exact_match=True, device="cpu")
-        self.model.num_timesteps, self.model._n_updates = steps, updates
-        self.env.resume(**counters)
-        del self.curve[n_curve:], self.evals[n_evals:]
+        _set_randomness(self.model, self._randomness["rng"], self._randomness["sde"])
+        self._randomness = None
+
+    def mean_return(self) -> float:
+        """Mean return [m] of the last 4 x envs finished episodes (NaN before the first)."""
+        return _mean_return(self.env.episodes, self.settings.envs)
 
     def record(self, steps: int) -> None:
-        eps = self.env.episodes[-4 * self.settings.envs :]
-        ret = float(np.mean([r for r, _ in eps])) if eps else float("nan")
+        ret = self.mean_return()
         self.curve.append({"steps": steps, "wall_s": round(self.wall(), 2), "episodes": len(self.env.episodes),
                            "mean_return_m": ret, "m_per_60s": ret / self.settings.episode_s * 60,
                            "safety_replaced": self.env.replaced / max(self.env.commands, 1),
@@ -349,11 +380,43 @@ class Trainer:
                                  seed=s.seed + EVAL_SEED_OFFSET, safety=s.safety)  # fmt: skip
 
     def checkpoint(self, steps: int) -> None:
+        """Commit the whole run where a rollout starts: the learner (weights, optimisers, counters, its last
+        observation), SAC's replay buffer, the env's :meth:`SB3VecEnv.state` and the random generators."""
         meta = {"settings": _jsonable(self.settings), "steps": steps, "wall_s": self.wall(), "curve": self.curve,
                 **self.env.counters(), "evals": self.evals}  # fmt: skip
-        commit_checkpoint(
-            self.out / "checkpoint.json", meta, {self.out / "checkpoint.zip": lambda tmp: self.model.save(str(tmp))}
-        )
+        ck, run_state, buffer = self._files()
+        kept = {"env": self.env.state(), "rng": _randomness(self.model), "sde": _sde_noise(self.model)}
+        files = {ck: lambda tmp: self.model.save(str(tmp)), run_state: lambda tmp: _write_state(tmp, kept)}
+        if getattr(self.model, "replay_buffer", None) is not None:
+            files[buffer] = lambda tmp: _write_replay_buffer(self.model.replay_buffer, tmp)
+        commit_checkpoint(self.out / "checkpoint.json", meta, files)
+        self.committed = meta
+
+    def _on_signal(self, signum, frame) -> None:
+        """The first SIGINT or SIGTERM asks the run to stop where the next rollout starts, with a checkpoint
+        there; the second stops it at once (:class:`KeyboardInterrupt`)."""
+        if self.stop_requested:
+            raise KeyboardInterrupt
+        self.stop_requested = True
+        rollout = getattr(self.model, "n_steps", 1) * self.model.n_envs  # PPO: n_steps per robot; SAC: one step
+        tqdm.write(f"rl train: stopping where the next rollout starts (at most {rollout} steps away), with a "
+                   "checkpoint there; signal again to stop at once and resume from the last checkpoint")  # fmt: skip
+
+    def _stopped_at_once(self) -> dict:
+        """The summary of a run stopped at once: what stands is the last checkpoint on disk (its policy is
+        copied to ``policy.zip``); the steps after it are lost."""
+        state = self.committed
+        steps = 0 if state is None else int(state["steps"])
+        summary = {"steps": steps, "wall_s": round(self.wall(), 1), "interrupted": True, "stopped": "at once",
+                   "episodes": 0 if state is None else len(state["episodes"]),
+                   "final_mean_return_m": _mean_return(state["episodes"] if state else [], self.settings.envs),
+                   "policy": None}  # fmt: skip
+        if state is not None:
+            atomic_write(self.out / "policy.zip", lambda tmp: shutil.copyfile(self._files()[0], tmp))
+            write_json(self.out / "policy.json", self.policy_info(steps))
+            summary["policy"] = str(self.out / "policy.zip")
+        write_json(self.out / "summary.json", summary, indent=2)
+        return summary
 
     def run(self, progress: bool = True) -> dict:
         self.model, self.env = self._load_or_start()  # robot, terrain and checkpoint checked before anything is written
@@ -362,10 +425,9 @@ class Trainer:
         left = self.settings.steps - self.steps_done
         bar = tqdm(total=self.settings.steps, initial=self.steps_done, desc=f"rl {self.settings.algo}", unit="step",
                    disable=not progress, leave=False)  # fmt: skip
-        interrupted = False
-        # a kill (SIGTERM: a scheduler, `kill`) stops the run as Ctrl-C does: checkpoint and policy saved
+        # Ctrl-C and a kill (SIGTERM: a scheduler, `kill`) stop the run where the next rollout starts, whole
         main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGTERM, _interrupt) if main else None
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
         try:
             if self.settings.eval_every and self.steps_done == 0 and not self.evals:
                 self.evaluate(0)  # the starting policy (e.g. --init's) is the first candidate for best_policy.zip
@@ -373,29 +435,25 @@ class Trainer:
             if left > 0:
                 self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
         except KeyboardInterrupt:
-            interrupted = True
-            self.back_to_mark()
+            return self._stopped_at_once()
         finally:
             bar.close()
-            if main:
-                signal.signal(signal.SIGTERM, previous)
-        steps = int(self.model.num_timesteps)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        interrupted = self.stopped_at is not None
+        steps = int(self.model.num_timesteps) if self.stopped_at is None else self.stopped_at
         s = self.settings
-        if (
-            s.eval_every
-            and not interrupted
-            and steps > self.steps_done
-            and (not self.evals or self.evals[-1]["steps"] != steps)
-        ):
-            self.evaluate(steps)  # the trained end of the run (in-run evaluations are at rollout starts)
-        if not self.curve or self.curve[-1]["steps"] != steps:
-            self.record(steps)
-        self.checkpoint(steps)
+        if not interrupted:
+            if s.eval_every and steps > self.steps_done and (not self.evals or self.evals[-1]["steps"] != steps):
+                self.evaluate(steps)  # the trained end of the run (in-run evaluations are at rollout starts)
+            if not self.curve or self.curve[-1]["steps"] != steps:
+                self.record(steps)
+            self.checkpoint(steps)
         self.save_policy("policy", steps)
         s = self.settings
         write_curve(self.curve, self.out, f"{s.algo.upper()}, {s.obs_mode} observation, {s.envs} robots", s.episode_s)
         summary = {"steps": steps, "wall_s": round(self.wall(), 1), "episodes": len(self.env.episodes),
-                   "final_mean_return_m": self.curve[-1]["mean_return_m"], "interrupted": interrupted,
+                   "final_mean_return_m": self.mean_return(), "interrupted": interrupted,
                    "policy": str(self.out / "policy.zip")}  # fmt: skip
         if self.evals:
             best = max(self.evals, key=lambda e: e["mean_m"])
@@ -448,8 +506,83 @@ def evaluate_and_keep(model, info: dict, out: Path, evals: list[dict], steps: in
     return row
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _mean_return(episodes, envs: int) -> float:
+    """Mean return [m] of the last 4 x ``envs`` of ``episodes`` (return, length) (NaN for none)."""
+    eps = list(episodes)[-4 * envs :]
+    return float(np.mean([r for r, _ in eps])) if eps else float("nan")
+
+
+def _randomness(model) -> dict:
+    """The random generators a learner draws from: PyTorch's, NumPy's and Python's global ones, and its action
+    space's (SAC's random warm-up actions)."""
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+            "action_space": generator_state(model.action_space.np_random)}  # fmt: skip
+
+
+def _sde_noise(model) -> dict | None:
+    """gSDE's current exploration noise (the matrices drawn where the rollout started), None without gSDE."""
+    dist = _sde_distribution(model)
+    if dist is None or getattr(dist, "exploration_mat", None) is None:
+        return None
+    return {"exploration_mat": dist.exploration_mat.detach().clone(),
+            "exploration_matrices": dist.exploration_matrices.detach().clone()}  # fmt: skip
+
+
+def _sde_distribution(model):
+    if not getattr(model, "use_sde", False):
+        return None
+    policy = model.actor if hasattr(model, "actor") else model.policy
+    return policy.action_dist
+
+
+def _set_randomness(model, rng: dict, sde: dict | None) -> None:
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["python"])
+    model.action_space.np_random.bit_generator.state = rng["action_space"]
+    dist = _sde_distribution(model)
+    if sde is not None and dist is not None:
+        dist.exploration_mat, dist.exploration_matrices = sde["exploration_mat"], sde["exploration_matrices"]
+
+
+def _write_state(path: Path, kept: dict) -> None:
+    with open(path, "wb") as f:
+        pickle.dump(kept, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _read_state(path: Path) -> dict:
+    """A checkpoint's ``checkpoint_state.pkl`` (its SHA-256 checked by :func:`open_checkpoint`)."""
+    try:
+        with open(path, "rb") as f:
+            kept = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as e:
+        raise UserError(f"{path}: unreadable ({type(e).__name__}: {e}); use another --out") from None
+    if not (isinstance(kept, dict) and {"env", "rng", "sde"} <= set(kept)):
+        raise UserError(f"{path}: not a run state (needs env, rng, sde); use another --out")
+    return kept
+
+
+#: a replay buffer's arrays a checkpoint keeps (the filled rows)
+_BUFFER = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _write_replay_buffer(buf, path: Path) -> None:
+    """The filled rows of a Stable-Baselines3 ``ReplayBuffer`` and its position, as ``.npz``."""
+    rows = buf.buffer_size if buf.full else buf.pos
+    arrays = {k: getattr(buf, k)[:rows] for k in _BUFFER if getattr(buf, k, None) is not None}
+    with open(path, "wb") as f:
+        np.savez(f, pos=buf.pos, full=buf.full, **arrays)
+
+
+def _set_replay_buffer(buf, path: Path) -> None:
+    with np.load(path) as z:
+        for k in _BUFFER:
+            if k in z.files:
+                rows = z[k]
+                if rows.shape[1:] != getattr(buf, k).shape[1:] or len(rows) > len(getattr(buf, k)):
+                    raise UserError(f"{path}: {k} of shape {rows.shape} does not fit this run's replay buffer")
+                getattr(buf, k)[: len(rows)] = rows
+        buf.pos, buf.full = int(z["pos"]), bool(z["full"])
 
 
 def _jsonable(s: RLSettings) -> dict:

@@ -22,6 +22,9 @@ from superball.errors import UserError
 from superball.physics.mujoco_sim import ENERGY_EVERY, ENERGY_MARGIN, SPEED_LIMIT, SPIN_LIMIT, Simulator
 
 _POS = int(mujoco.mjtStage.mjSTAGE_POS)
+#: what :meth:`BatchSimulator.state` keeps: MuJoCo's integration state in the batch and the checks' references
+_STATE = ("qpos", "qvel", "act", "ctrl", "warmstart", "mjtime", "acc_mean", "periods", "_v0", "_e0", "_e_scale",
+          "_power", "_t_base")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -105,16 +108,43 @@ class BatchSimulator:
         self.acc_mean[i] = d.sensordata[self.layout.acc_idx] if acc is None else acc
         self.periods[i] = 0
         self._v0[i] = 0.0
-        own = s.layout
-        self._mass[i] = np.concatenate([own.rod_mass, own.pay_mass])
-        self._inertia[i] = s.model.body_inertia[own.body_ids]
-        self._gravity[i] = s.model.opt.gravity
-        self._k[i], self._fmax[i] = own.stiffness, own.force_max
+        own = self._take_model(i)
         self.batch.forward([i], stage=_POS)  # the cable lengths of the loaded state, for its energy
         kinetic, potential, elastic = self._energy([i])
         self._e0[i] = kinetic[0] + potential[0] + elastic[0]
         self._e_scale[i] = kinetic[0] + elastic[0] + own.energy_scale
         self._power[i], self._t_base[i] = own.motor_power, self.mjtime[i]
+
+    def _take_model(self, i: int):
+        """Copy what the checks read of simulation ``i``'s model (masses, inertias, gravity, cable stiffness and
+        force limits) into the batch; returns its layout."""
+        s = self.sims[i]
+        own = s.layout
+        self._mass[i] = np.concatenate([own.rod_mass, own.pay_mass])
+        self._inertia[i] = s.model.body_inertia[own.body_ids]
+        self._gravity[i] = s.model.opt.gravity
+        self._k[i], self._fmax[i] = own.stiffness, own.force_max
+        return own
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Every simulation's full state in the batch, to continue from it exactly with :meth:`set_state`:
+        MuJoCo's integration state (time, qpos, qvel, act, ctrl, the solver's warm start), the accelerometer
+        means, the periods since each reset and the instability checks' references. Arrays with n rows."""
+        return {name: np.array(getattr(self, name), copy=True) for name in _STATE}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Put every simulation back into a :meth:`state` of a batch of the same size and layout, on each
+        simulator's current model (set a replaced model with :meth:`set_models` first)."""
+        for name in _STATE:
+            value = np.asarray(state.get(name))
+            if value.shape != getattr(self, name).shape:
+                raise UserError(f"batch state: {name} of shape {value.shape} does not fit this batch "
+                                f"({getattr(self, name).shape}): it was taken of another robot or batch size")  # fmt: skip
+        for i in range(self.n):
+            self._take_model(i)
+        for name in _STATE:
+            getattr(self, name)[...] = state[name]
+        self.batch.forward(np.arange(self.n), stage=_POS)  # positions and cable lengths of the restored state
 
     # ---- stepping --------------------------------------------------------------------
     def step(self, targets: np.ndarray | None, ids=None) -> BatchPeriod:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superball.errors import UserError
+from superball.seeding import generator_from_state, generator_state
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,18 @@ class ObservationNoise:
             self.seed = seed
         self.rng = np.random.default_rng(self.seed)
         self.last: np.ndarray | None = None
+
+    def state(self) -> dict:
+        """What continues this noise exactly (:meth:`set_state`): its seed, generator and held readings."""
+        return {"seed": self.seed, "rng": generator_state(self.rng),
+                "last": None if self.last is None else self.last.copy()}  # fmt: skip
+
+    def set_state(self, state: dict) -> None:
+        """Continue from a :meth:`state`."""
+        rng = generator_from_state(state["rng"], "observation noise")
+        assert rng is not None, "observation noise always has a generator"
+        self.seed, self.rng = state["seed"], rng
+        self.last = None if state["last"] is None else np.array(state["last"], float)
 
     def use(self, rng: np.random.Generator) -> None:
         """Draw from ``rng`` (shared with the caller, e.g. a training loop) and forget the held readings."""

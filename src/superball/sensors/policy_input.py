@@ -98,6 +98,19 @@ class PolicyInput:
         n = len(self.current)
         return np.concatenate([self.current, self.past_obs.reshape(n, -1), self.past_act.reshape(n, -1)], axis=1)
 
+    def state(self) -> dict[str, np.ndarray]:
+        """The remembered past and current observation, to continue exactly (:meth:`set_state`)."""
+        return {"past_obs": self.past_obs.copy(), "past_act": self.past_act.copy(), "current": self.current.copy()}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue from a :meth:`state` of an input of the same sizes."""
+        for name, value in state.items():
+            if np.shape(value) != getattr(self, name).shape:
+                raise UserError(f"policy input state: {name} of shape {np.shape(value)}, this input's "
+                                f"{getattr(self, name).shape}")  # fmt: skip
+        self.past_obs, self.past_act = np.array(state["past_obs"], np.float32), np.array(state["past_act"], np.float32)
+        self.current = np.array(state["current"], np.float32)
+
     def acted(self, actions: np.ndarray) -> None:
         """Remember the current observation and the ``actions`` (n, n_act) taken on it."""
         if self.history:
