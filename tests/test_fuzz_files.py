@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 from superball.control.base import nominal_rest
 from superball.control.gaits import StepSignals, load_policy, save_policy
 from superball.control.policies import policy_controller
-from superball.control.policy_files import MLP
+from superball.control.policy_files import MLP, arrays_digest
 from superball.control.safety import build_database, load_database
 from superball.errors import UserError
 from superball.estimation.logs import load_calibration
+from superball.io.runfolder import with_digest
 from superball.io.sensor_log import IMU, UWB, SensorLogWriter, read_sensor_log
 from superball.model import builtin
 
@@ -90,6 +91,11 @@ def test_a_policy_with_a_changed_array_runs_or_is_refused(files, tmp_path_factor
     else:
         shape = data.draw(st.lists(st.integers(0, 14), min_size=0, max_size=3))
         arrays[key] = np.asarray(data.draw(st.sampled_from([np.nan, 0.5, 1e300])), float) * np.ones(shape)
+    if data.draw(st.booleans()):  # written consistently (its digest of the changed arrays): the checks behind it
+        meta = json.loads(str(arrays["meta"]))
+        if isinstance(meta, dict):
+            meta["sha256"] = arrays_digest({k: v for k, v in arrays.items() if k != "meta"})
+            arrays["meta"] = np.array(json.dumps(meta))
     path = tmp_path_factory.mktemp("pol") / "policy.npz"
     np.savez(path, **arrays)
     try:
@@ -104,10 +110,12 @@ def test_a_policy_with_a_changed_array_runs_or_is_refused(files, tmp_path_factor
 
 
 @FUZZ
-@given(field=st.sampled_from(["kind", "values", "period", "robot"]), value=json_values)
-def test_a_gait_with_a_changed_field_loads_or_is_refused(files, tmp_path_factory, field, value):
+@given(field=st.sampled_from(["kind", "values", "period", "robot", "sha256"]), value=json_values, signed=st.booleans())
+def test_a_gait_with_a_changed_field_loads_or_is_refused(files, tmp_path_factory, field, value, signed):
     d = json.loads((files / "gait.json").read_text())
     d[field] = value
+    if signed:  # written consistently (its digest of the changed content): the checks behind it
+        d = with_digest(d)
     path = tmp_path_factory.mktemp("gait") / "gait.json"
     path.write_text(json.dumps(d))
     try:

@@ -465,3 +465,46 @@ def test_a_missing_opengl_back_end_is_one_line(tmp_path):
                        capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and "MUJOCO_GL=osmesa" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_a_number_changed_after_writing_is_found_in_policies_gaits_and_calibrations(tmp_path, v1):
+    """Each file carries the SHA-256 of its content: one number edited and the file written again consistently
+    (valid JSON, a valid .npz whose zip CRCs match) is refused naming the file; one written before files carried a
+    digest (no field) still loads."""
+    from superball.control.base import nominal_rest
+    from superball.control.gaits import StepSignals, load_policy, save_policy
+    from superball.control.policy_files import MLP
+    from superball.estimation.logs import load_calibration, save_calibration
+
+    gait = save_policy(
+        tmp_path / "gait.json", StepSignals(tuple((r, r - 0.05) for r in nominal_rest(v1)), 2.0), v1.name
+    )
+    cal = tmp_path / "cal.json"
+    save_calibration({"schema": "superball.calibration/1", "anchors": np.eye(8, 3).tolist(),
+                      "anchor_offsets": np.zeros((12, 8)).tolist(), "robot_offsets": np.zeros((12, 12)).tolist()}, cal)  # fmt: skip
+    pol = MLP(12, 12, (8,))
+    pol.params = [(np.ones((12, 8)), np.zeros(8)), (np.ones((8, 12)), np.zeros(12))]
+    npz = pol.save(tmp_path / "policy.npz", {"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    load_policy(gait, v1), load_calibration(cal, 12, 8), MLP.load(npz)  # as written: they load
+
+    d = json.loads(gait.read_text())
+    d["values"][0][1] += 0.01  # 1 cm more rest length in one motor's second step: still a valid gait
+    gait.write_text(json.dumps(d))
+    with pytest.raises(UserError, match="gait.json: its content does not match its sha256"):
+        load_policy(gait, v1)
+    del d["sha256"]
+    gait.write_text(json.dumps(d))
+    assert load_policy(gait, v1).values[0][1] == pytest.approx(nominal_rest(v1)[0] - 0.04)
+
+    c = json.loads(cal.read_text())
+    c["anchors"][2][1] = 1.0  # an anchor moved 1 m
+    cal.write_text(json.dumps(c))
+    with pytest.raises(UserError, match="cal.json: its content does not match its sha256"):
+        load_calibration(cal, 12, 8)
+
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["W1"] = arrays["W1"] * 1.01
+    np.savez(npz, **arrays)
+    with pytest.raises(UserError, match="policy.npz: its arrays do not match its sha256"):
+        MLP.load(npz)

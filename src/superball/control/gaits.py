@@ -17,7 +17,7 @@ import numpy as np
 
 from superball.control.base import Stateless, nominal_rest
 from superball.errors import UserError
-from superball.io.runfolder import write_json
+from superball.io.runfolder import check_digest, with_digest, write_json
 from superball.model.structure import Tensegrity
 from superball.model.topology import EQUILATERAL, cable_node_pairs, faces
 
@@ -182,7 +182,7 @@ def policy_to_dict(policy, robot: str, **extra) -> dict:
 def save_policy(path: str | Path, policy, robot: str, **extra) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, policy_to_dict(policy, robot, **extra), indent=1)
+    write_json(path, with_digest(policy_to_dict(policy, robot, **extra)), indent=1)
     return path
 
 
@@ -234,4 +234,5 @@ def load_policy(path: str | Path, robot: Tensegrity | None = None):
             if bad:
                 raise UserError(f"policy file {path}: values[{k}] = {bad[0]:.4g} m: motor {k}'s rest length must stay "
                                 f"within {lo[k]:.4g}..{hi[k]:.4g} m (its stroke and extension)")  # fmt: skip
+    check_digest(d, f"policy file {path}")  # last: a field that is wrong in itself is named as such
     return pol

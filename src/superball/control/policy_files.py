@@ -6,8 +6,10 @@ without pickle, and its metadata (robot, observation mode). Training it is
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -16,6 +18,7 @@ import numpy as np
 
 from superball.errors import UserError
 from superball.extras import require
+from superball.io.runfolder import DIGEST_FIELD
 
 
 def forward(params, x):
@@ -69,10 +72,11 @@ class MLP:
         arrays: dict[str, Any] = {f"W{i}": np.asarray(W) for i, (W, _) in enumerate(self.params)}
         arrays.update({f"b{i}": np.asarray(b) for i, (_, b) in enumerate(self.params)})
         arrays.update({f"stat_{k}": v for k, v in self.stats.items()})
+        arrays["sigma"] = np.asarray(self.sigma)
         meta = {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
-                "info": info if info is not None else self.info}  # fmt: skip
+                "info": info if info is not None else self.info, DIGEST_FIELD: arrays_digest(arrays)}  # fmt: skip
         with path.open("wb") as f:
-            np.savez(f, sigma=np.asarray(self.sigma), meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod
@@ -82,6 +86,7 @@ class MLP:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 _check_meta(path, meta)
+                digest = arrays_digest({k: z[k] for k in z.files if k != "meta"})
                 pol = cls(meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"]), sigma=z["sigma"])
                 n = len(meta["hidden"]) + 1
                 pol.params = [(z[f"W{i}"], z[f"b{i}"]) for i in range(n)]
@@ -98,7 +103,21 @@ class MLP:
                                 f"metadata says {sizes[i]} -> {sizes[i + 1]}; the file is damaged")  # fmt: skip
             if not (np.isfinite(W).all() and np.isfinite(b).all()):
                 raise UserError(f"policy file {path}: layer {i} holds numbers that are not finite")
+        want = meta.get(DIGEST_FIELD)  # none in a file written before policies carried one
+        if want is not None and want != digest:  # after the shapes: a layer wrong in itself is named as such
+            raise UserError(f"policy file {path}: its arrays do not match its {DIGEST_FIELD} (changed after it was "
+                            "written); train or save it again")  # fmt: skip
         return pol
+
+
+def arrays_digest(arrays: Mapping[str, np.ndarray]) -> str:
+    """The SHA-256 (hex) of named arrays: each one's name, dtype, shape and bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def _whole(v, minimum: int) -> bool:

@@ -19,7 +19,7 @@ import numpy as np
 from superball.errors import UserError
 from superball.estimation.calibration import ANCHOR_TARGET, UNTRUSTED, RangeData, align, calibrate
 from superball.estimation.tracker import CalibrationResult
-from superball.io.runfolder import write_json
+from superball.io.runfolder import check_digest, with_digest, write_json
 from superball.io.sensor_log import UWB, SensorLog
 from superball.model.structure import Tensegrity
 
@@ -146,7 +146,7 @@ def save_calibration(cal: dict, path: str | Path) -> None:
             return {k: clean(v) for k, v in x.items()}
         return x
 
-    write_json(Path(path), clean(cal), indent=1)
+    write_json(Path(path), with_digest(clean(cal)), indent=1)
 
 
 def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:
@@ -174,6 +174,7 @@ def load_calibration(path: str | Path, n: int, na: int) -> CalibrationResult:
             raise UserError(f"{path}: field {k!r} has shape {arr[k].shape}; this log needs {shape}")
     if not np.isfinite(arr["anchors"]).all():
         raise UserError(f"{path}: field 'anchors' has non-finite values")
+    check_digest(d, f"calibration file {path}")  # after the fields: one wrong in itself is named as such
     if d.get("trustworthy") is False:
         why = "; ".join(w for w in d.get("warnings", []) if isinstance(w, str)) or "see its warnings"
         warnings.warn(f"{path}: this calibration was not trustworthy when it was fitted ({why}); the estimates "

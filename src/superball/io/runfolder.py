@@ -96,6 +96,32 @@ def file_digest(path: str | Path) -> str:
     return h.hexdigest()
 
 
+#: the field of a written JSON file (a gait, a calibration) or of a policy's metadata that holds the SHA-256 of
+#: the rest of its content, so that a number changed after writing is found on reading
+DIGEST_FIELD = "sha256"
+
+
+def content_digest(obj: Mapping) -> str:
+    """The SHA-256 (hex) of a JSON mapping's content without its :data:`DIGEST_FIELD`, as JSON with sorted keys
+    (of the content as read back: NumPy values as the numbers and lists they are written as)."""
+    body = json.loads(json.dumps({k: v for k, v in obj.items() if k != DIGEST_FIELD}, default=_plain))
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def with_digest(obj: Mapping) -> dict:
+    """``obj`` with its :func:`content_digest` in :data:`DIGEST_FIELD`."""
+    return {**{k: v for k, v in obj.items() if k != DIGEST_FIELD}, DIGEST_FIELD: content_digest(obj)}
+
+
+def check_digest(obj: Mapping, what: str) -> None:
+    """Refuse a mapping read from ``what`` whose content does not match its :data:`DIGEST_FIELD` (a
+    :class:`UserError`); one without the field (written before files carried one) passes."""
+    want = obj.get(DIGEST_FIELD)
+    if want is not None and want != content_digest(obj):
+        raise UserError(f"{what}: its content does not match its {DIGEST_FIELD} (changed after it was written); "
+                        "write it again with the command that made it")  # fmt: skip
+
+
 def _next(path: Path) -> Path:
     return path.with_name(f"{path.stem}.next{path.suffix}")
 
