@@ -6,7 +6,8 @@ shared, noisy machine: compare ratios, not single numbers.
 Targets (issue #4): >= 200 filter updates per second on one core with 145 sigma points and 5 ms
 internal steps (one update = the spring-mass prediction over one 0.1 s message, 20 internal steps
 for all 145 sigma points, plus the measurement update with that message's ranges and IMU strut
-axes); self-calibration of 400 samples in <= 10 s. The process is pinned to one CPU.
+axes); self-calibration of 400 samples in <= 10 s; (issue #28) >= 200 messages per second end to end in steady state,
+the IMU preprocessing included (the one-off compile reported beside it). The process is pinned to one CPU.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from superball.estimation.logs import calibrate_log, truth_calibration
 from superball.estimation.tracker import FilterSettings
 from superball.experiments.estimation_study import run_filter
 from superball.experiments.record import RecordConfig, record
-from superball.io.sensor_log import read_sensor_log
+from superball.io.sensor_log import IMU, UWB, read_sensor_log
 from superball.model import get_robot
+from superball.sensors.imu import madgwick, triad
 
 
 def ukf_rate(log, robot, repeats: int, **kw) -> dict:
@@ -38,6 +40,44 @@ def ukf_rate(log, robot, repeats: int, **kw) -> dict:
         rates.append(1.0 / float(np.median(w)))
         err = ev["endcap_rmse_m"]
     return {"updates_per_s": statistics.median(rates), "runs": rates, "endcap_rmse_m": err}
+
+
+def ahrs_loop(t, acc, gyro, mag, gain=0.1):
+    """The IMU preprocessing as it was: every IMU through ``ahrs``'s Madgwick filter, sample by sample."""
+    from ahrs.filters import Madgwick
+
+    T, n, _ = acc.shape
+    out = np.full((T, n, 4), np.nan)
+    for i in range(n):
+        filt, q, last = Madgwick(gain=gain, frequency=100.0), triad(acc[0, i], mag[0, i]), t[0]
+        for k in range(T):
+            q = filt.updateMARG(q, gyro[k, i], acc[k, i], mag[k, i], dt=max(t[k] - last, 1e-4))
+            last = t[k]
+            out[k, i] = q
+    return out
+
+
+def madgwick_per_message(log, repeats: int) -> dict:
+    """Seconds of IMU preprocessing per UWB message (the samples between two messages), each backend after its
+    first call (JAX compiles once per recording length), and the ahrs loop on the first 200 samples."""
+    t, acc, gyro, mag = log.times(IMU), log.array(IMU, "acc"), log.array(IMU, "gyro"), log.array(IMU, "mag")
+    per_msg = len(t) / len(log.topic(UWB))
+    out = {"samples_per_message": per_msg}
+    for backend in ("jax", "numpy"):
+        t0 = time.perf_counter()
+        madgwick(t, acc, gyro, mag, backend=backend)
+        first = time.perf_counter() - t0
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            madgwick(t, acc, gyro, mag, backend=backend)
+            walls.append(time.perf_counter() - t0)
+        out[backend] = {"s_per_message": statistics.median(walls) / len(t) * per_msg, "first_call_s": first}
+    k = min(200, len(t))
+    t0 = time.perf_counter()
+    ahrs_loop(t[:k], acc[:k], gyro[:k], mag[:k])
+    out["ahrs"] = {"s_per_message": (time.perf_counter() - t0) / k * per_msg}
+    return out
 
 
 def main() -> int:
@@ -53,6 +93,7 @@ def main() -> int:
         record(g, RecordConfig(duration=args.duration, seed=3), progress=False)
         record(c, RecordConfig(scenario="calibration", duration=200.0, seed=1), progress=False)
         log = read_sensor_log(g)
+        mg = madgwick_per_message(log, args.repeats)  # first: its compile is the process's first JAX work
         res = {
             "jax_per_message": ukf_rate(log, robot, args.repeats, per_cycle=False),
             "jax_per_cycle": ukf_rate(log, robot, args.repeats),
@@ -76,12 +117,18 @@ def main() -> int:
          f"{pm['updates_per_s'] / nm['updates_per_s']:.1f}x"),
         ("UKF, one update per ranging cycle (default)",
          f"{pc['updates_per_s']:.0f} messages/s (end caps {pc['endcap_rmse_m'] * 100:.1f} cm)", "real time = 10 /s"),
+        (f"IMU preprocessing: Madgwick of 12 IMUs, {mg['samples_per_message']:.0f} samples per message (JAX scan)",
+         f"{mg['jax']['s_per_message'] * 1e3:.3f} ms per message (first call {mg['jax']['first_call_s']:.2f} s: JAX start and compile)",
+         f"NumPy loop {mg['numpy']['s_per_message'] * 1e3:.2f} ms; ahrs {mg['ahrs']['s_per_message'] * 1e3:.1f} ms"),
+        ("estimation end to end, steady state: IMU preprocessing + UKF per message",
+         f"{1 / (mg['jax']['s_per_message'] + 1 / pm['updates_per_s']):.0f} messages/s",
+         f">= 200 /s (with ahrs: {1 / (mg['ahrs']['s_per_message'] + 1 / pm['updates_per_s']):.0f} /s)"),
         (f"self-calibration, {cal['module']['samples']} samples, per-device delays",
          f"{cal['module']['wall_s']:.1f} s (anchors {cal['module']['anchor_rms_m'] * 100:.1f} cm)", "<= 10 s"),
         (f"self-calibration, {cal['pair']['samples']} samples, per-pair offsets",
          f"{cal['pair']['wall_s']:.1f} s (anchors {cal['pair']['anchor_rms_m'] * 100:.1f} cm)", "<= 10 s"),
     ]  # fmt: skip
-    report(rows, {"machine": machine(), "one_core": True, "ukf": res, "calibration": cal}, args.out,
+    report(rows, {"machine": machine(), "one_core": True, "ukf": res, "madgwick": mg, "calibration": cal}, args.out,
            footer=f"medians of {args.repeats} runs, one CPU")  # fmt: skip
     return 0
 

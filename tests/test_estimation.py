@@ -113,6 +113,73 @@ def test_triad_and_madgwick_recover_a_static_orientation():
     assert (est * R.inv()).magnitude() < np.radians(2)
 
 
+def _madgwick_by_ahrs(t, acc, gyro, mag, gain=0.1, q0=None):
+    """The reference: each IMU through ahrs's own Madgwick filter, sample by sample."""
+    from ahrs.filters import Madgwick
+
+    from superball.sensors.imu import triad
+
+    T, n, _ = acc.shape
+    out = np.full((T, n, 4), np.nan)
+    for i in range(n):
+        ok = np.isfinite(acc[:, i]).all(1) & np.isfinite(gyro[:, i]).all(1) & np.isfinite(mag[:, i]).all(1)
+        if not ok.any():
+            continue
+        filt, first = Madgwick(gain=gain, frequency=100.0), int(np.argmax(ok))
+        q, last = triad(acc[first, i], mag[first, i]) if q0 is None else q0[i], t[first]
+        for k in range(first, T):
+            if ok[k]:
+                g, dt = (gyro[k, i] if np.any(gyro[k, i]) else np.full(3, 1e-12)), max(t[k] - last, 1e-4)
+                if np.any(mag[k, i]):
+                    q = filt.updateMARG(q, g, acc[k, i], mag[k, i], dt=dt)
+                else:  # updateMARG would fall back to this update without passing dt on (it uses 1 / frequency)
+                    q = filt.updateIMU(q, g, acc[k, i], dt=dt)
+                last = t[k]
+            out[k, i] = q
+    return out
+
+
+@pytest.mark.parametrize("backend", ["numpy", "jax"])
+def test_the_vectorised_madgwick_equals_ahrs_and_so_do_the_bar_axes(backend):
+    """12 turning IMUs over 3 s at an uneven 100 Hz, with lost readings (one IMU never reads, one starts late, 5 % of
+    the samples lost), gyro readings of exactly zero and a magnetometer reading exactly zero (ahrs's IMU-only
+    update): from a start off the measurements the vectorised filter gives ahrs's quaternions to 1e-9, and the
+    strut axes those of ahrs's direction cosine matrices. From the default TRIAD start, whose first gradient is
+    round-off that ahrs normalises into an arbitrary step of gain x dt = 1e-5, the two stay within that step."""
+    from ahrs import Quaternion
+
+    from superball.sensors.imu import bar_axes, madgwick, triad
+
+    rng = np.random.default_rng(7)
+    T, n = 300, 12
+    t = np.cumsum(rng.uniform(0.008, 0.012, T))
+    spin = rng.normal(0, 1.5, (n, 3))  # rad/s
+    R = [Rotation.from_rotvec(spin * tk) for tk in t]  # each IMU turning at its own constant rate
+    field = np.array([22.5, 0.0, -42.5])
+    acc = np.stack([r.inv().apply([0, 0, 9.81]) for r in R]) + rng.normal(0, 0.3, (T, n, 3))
+    mag = np.stack([r.inv().apply(field) for r in R]) + rng.normal(0, 0.5, (T, n, 3))
+    gyro = np.broadcast_to(spin, (T, n, 3)) + rng.normal(0, 0.01, (T, n, 3))
+    acc[:, 3], gyro[:40, 5] = np.nan, np.nan  # IMU 3 never reads; IMU 5's gyro starts 0.4 s late
+    acc[rng.random((T, n)) < 0.05] = np.nan
+    gyro[10, 1], gyro[11, 2] = 0.0, 0.0
+    mag[20, 4] = 0.0
+    first = np.argmax(np.isfinite(acc).all(2) & np.isfinite(gyro).all(2), axis=0)
+    q0 = np.array([triad(acc[first[i], i], mag[first[i], i]) if i != 3 else [1.0, 0, 0, 0] for i in range(n)])
+    q0 += rng.normal(0, 0.05, q0.shape)  # off the measurements: a well-defined gradient from the first step
+    ours, theirs = madgwick(t, acc, gyro, mag, q0=q0, backend=backend), _madgwick_by_ahrs(t, acc, gyro, mag, q0=q0)
+    assert np.array_equal(np.isnan(ours), np.isnan(theirs)) and np.isnan(ours[:, 3]).all()
+    assert np.nanmax(np.abs(ours - theirs)) < 1e-9
+    bars = np.array([[2 * r, 2 * r + 1] for r in range(6)])
+    for k in (0, 150, T - 1):
+        z = np.full((n, 3), np.nan)
+        for i in np.flatnonzero(np.isfinite(ours[k]).all(1)):
+            z[i] = Quaternion(ours[k, i]).to_DCM()[:, 2]
+        ref = np.nanmean(z[bars], axis=1)
+        assert np.allclose(bar_axes(ours[k], bars), ref / np.linalg.norm(ref, axis=1, keepdims=True), atol=1e-12)
+    triad_ours, triad_theirs = madgwick(t, acc, gyro, mag, backend=backend), _madgwick_by_ahrs(t, acc, gyro, mag)
+    assert np.nanmax(np.abs(triad_ours - triad_theirs)) < 0.1 * 1e-4  # gain x the first step's 0.1 ms
+
+
 def test_imu_array_reads_gravity_and_the_field_at_rest(v1):
     from superball.sensors.imu import ImuArray, ImuModel
 

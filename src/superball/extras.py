@@ -3,7 +3,7 @@
 ==============  =====================================================================
 ``learning``    JAX + optax (MDGPS, learned policies, the JAX UKF backend), cma (CMA-ES searches)
 ``safety``      faiss (the safe-action lookup)
-``estimation``  ahrs (orientation filters of the IMU models)
+``estimation``  JAX (the compiled Madgwick filter of the IMUs, the UKF's default backend)
 ``cluster``     Ray (studies on a cluster)
 ``all``         everything above; ``make setup`` installs it
 ==============  =====================================================================

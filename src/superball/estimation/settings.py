@@ -37,7 +37,8 @@ class FilterSettings(UKFParams):
         q_pos / q_vel: process noise std per second^0.5 of positions [m] and velocities [m/s]
             (covariance q^2 dt I per prediction of dt seconds).
         gate: drop scalars whose |innovation| exceeds gate x predicted std (None or <= 0: no gating; kept as None).
-        internal_dt: spring-mass step [s]; backend: ``jax`` or ``numpy``.
+        internal_dt: spring-mass step [s]; backend: ``jax`` or ``numpy``, the array backend of the spring-mass model
+            and of the Madgwick filter of the IMUs.
         init: ``rigid`` (a rigid fit of the robot to the first message's anchor ranges) or ``design``
             (the design shape at ``init_position`` [m], a poor start).
         init_std: initial position std [m] (velocity std 0.5 m/s).
@@ -60,7 +61,9 @@ class FilterSettings(UKFParams):
     q_vel: float = opt(0.3, "process noise of velocities [m/s/sqrt(s)]", above=0)
     gate: float | None = opt(4.0, "drop a measurement whose innovation exceeds GATE predicted stds; <= 0 = no gating")
     internal_dt: float = opt(0.005, "spring-mass model step [s]", above=0, maximum=0.1)
-    backend: str = opt("jax", "spring-mass backend", choices=SPRING_BACKENDS)
+    backend: str = opt(
+        "jax", "array backend of the spring-mass model and the IMUs' Madgwick filter", choices=SPRING_BACKENDS
+    )
     init: str = opt(
         "rigid",
         "initial state: rigid fit to the first anchor ranges, or the design shape at --init-position (a poor start)",

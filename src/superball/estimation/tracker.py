@@ -170,7 +170,9 @@ class Tracker:
         quats = imu_t = None
         if s.use_imu and log.topic(IMU):
             imu_t = log.times(IMU)
-            quats = madgwick(imu_t, log.array(IMU, "acc"), log.array(IMU, "gyro"), log.array(IMU, "mag"))
+            quats = madgwick(
+                imu_t, log.array(IMU, "acc"), log.array(IMU, "gyro"), log.array(IMU, "mag"), backend=s.backend
+            )
         first = np.full((n, self.na), np.nan)
         for _, j, i, m in msgs[0]["ranges"]:
             if int(i) >= n and int(j) < n:
