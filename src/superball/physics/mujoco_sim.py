@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -26,6 +27,7 @@ from superball.physics.terrain import Flat, Terrain
 SPEED_LIMIT = 100.0  # m/s of any body centre, beyond the initial speed: a sure sign of blow-up
 SPIN_LIMIT = 5000.0  # rad/s (a thin rod may legitimately spin fast about its own axis)
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_NO_CONTACTS = np.zeros((0, 2), int)  # the contact geom pairs of a state without contacts
 #: Mechanical energy may exceed its start value plus the most the motors could have injected by this share
 #: of the robot's energy scale (kinetic + cable + the work of lifting it by its own size) before the
 #: integration counts as unstable: contact and integration error stay far below it, a blow-up far above.
@@ -136,9 +138,34 @@ class Snapshot:
                    None if acc is None else np.asarray(acc, float).ravel().copy())  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
+class _StateConstants:
+    """What turns a simulator's raw arrays into a :class:`SimState`: its model's addresses and constants."""
+
+    rod_qadr: np.ndarray
+    rod_vadr: np.ndarray
+    pay_qadr: np.ndarray
+    pay_dofs: np.ndarray
+    node_rod: np.ndarray
+    arm: np.ndarray  # each node's signed half rod length [m], (n_nodes, 1)
+    mass: np.ndarray  # rods then payloads [kg]
+    cable_ends: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    force_max: np.ndarray
+    actadr: np.ndarray
+    nominal_rest: np.ndarray
+    motor_index: np.ndarray
+    face_idx: np.ndarray
+    down: np.ndarray
+    cap_geoms: dict
+    terrain_geoms: frozenset
+
+
 class SimState:
-    """Full state after a step (all SI).
+    """Full state after a step (all SI), computed when first read: :meth:`Simulator.state` copies the raw
+    arrays (a few microseconds) and each attribute is derived from them on first access, then kept, so a state
+    costs only what is read of it.
 
     Attributes:
         time: simulated time since reset [s].
@@ -155,18 +182,86 @@ class SimState:
             physics substeps, with ``"last"`` the last substep (one physics step of latency).
     """
 
-    time: float
-    node_pos: np.ndarray
-    node_vel: np.ndarray
-    payload_pos: np.ndarray
-    com: np.ndarray
-    cable_length: np.ndarray
-    cable_tension: np.ndarray
-    rest_length: np.ndarray
-    motor_position: np.ndarray
-    contacts: tuple[str, ...]
-    bottom_face: int
-    imu_acc: np.ndarray | None = None
+    def __init__(self, time: float, qpos: np.ndarray, qvel: np.ndarray, rmat: np.ndarray, act: np.ndarray,
+                 contact_geoms: np.ndarray, imu_acc: np.ndarray | None, consts: _StateConstants):  # fmt: skip
+        self.time, self.imu_acc = time, imu_acc
+        self._q, self._v, self._rmat, self._act, self._geoms, self._c = qpos, qvel, rmat, act, contact_geoms, consts
+
+    def __repr__(self) -> str:
+        return f"SimState(time={self.time:.4g} s, com={self.com.round(3).tolist()}, bottom_face={self.bottom_face})"
+
+    @cached_property
+    def _centre(self) -> np.ndarray:
+        return self._q[self._c.rod_qadr[:, None] + np.arange(3)]
+
+    @cached_property
+    def node_pos(self) -> np.ndarray:
+        c = self._c
+        return self._centre[c.node_rod] + c.arm * self._rmat[c.node_rod, :, 2]
+
+    @cached_property
+    def node_vel(self) -> np.ndarray:
+        c, rmat, rod = self._c, self._rmat, self._c.node_rod
+        va = c.rod_vadr[:, None]
+        vel, omega_local = self._v[va + np.arange(3)], self._v[va + np.arange(3, 6)]
+        w_cross_z = omega_local[rod, 1:2] * rmat[rod, :, 0] - omega_local[rod, 0:1] * rmat[rod, :, 1]
+        return vel[rod] + c.arm * w_cross_z
+
+    @cached_property
+    def payload_pos(self) -> np.ndarray:
+        c = self._c
+        return self._q[c.pay_qadr[:, None] + np.arange(3)] if len(c.pay_qadr) else np.zeros((0, 3))
+
+    @cached_property
+    def _payload_vel(self) -> np.ndarray:
+        c = self._c
+        return self._v[c.pay_dofs[:, None] + np.arange(3)] if len(c.pay_dofs) else np.zeros((0, 3))
+
+    @cached_property
+    def com(self) -> np.ndarray:
+        mass = self._c.mass
+        return (mass[:, None] * np.vstack([self._centre, self.payload_pos])).sum(axis=0) / mass.sum()
+
+    @cached_property
+    def _cables(self) -> tuple[np.ndarray, np.ndarray]:
+        c = self._c
+        pts, pvel = np.vstack([self.node_pos, self.payload_pos]), np.vstack([self.node_vel, self._payload_vel])
+        delta = pts[c.cable_ends[:, 1]] - pts[c.cable_ends[:, 0]]
+        length = np.linalg.norm(delta, axis=1)
+        rate = np.einsum("ij,ij->i", delta, pvel[c.cable_ends[:, 1]] - pvel[c.cable_ends[:, 0]]) / length
+        tension = np.clip(c.stiffness * (length - self.rest_length) + c.damping * rate, 0.0, c.force_max)
+        return length, tension
+
+    @property
+    def cable_length(self) -> np.ndarray:
+        return self._cables[0]
+
+    @property
+    def cable_tension(self) -> np.ndarray:
+        return self._cables[1]
+
+    @cached_property
+    def rest_length(self) -> np.ndarray:
+        return self._act[self._c.actadr]
+
+    @cached_property
+    def motor_position(self) -> np.ndarray:
+        return self._c.nominal_rest - self.rest_length[self._c.motor_index]
+
+    @cached_property
+    def contacts(self) -> tuple[str, ...]:
+        caps, ter = self._c.cap_geoms, self._c.terrain_geoms
+        out = set()
+        for g1, g2 in self._geoms.tolist():
+            if g1 in caps and g2 in ter:
+                out.add(caps[g1])
+            elif g2 in caps and g1 in ter:
+                out.add(caps[g2])
+        return tuple(sorted(out))
+
+    @cached_property
+    def bottom_face(self) -> int:
+        return bottom_face(self.node_pos, self._c.face_idx, self._c.down)
 
 
 @dataclass(frozen=True)
@@ -261,6 +356,11 @@ class Simulator:
         tri = self.robot.node_positions[self._face_idx]
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self._face_sign = np.sign(((tri.mean(axis=1) - self.robot.node_positions.mean(axis=0)) * cross).sum(axis=1))
+        self._state_constants = _StateConstants(
+            self._rod_qadr, self._rod_vadr, self._pay_qadr, self.payload_dofs, self._node_rod,
+            (self._node_sign * self._half[self._node_rod])[:, None], np.concatenate([self._rod_mass, self._pay_mass]),
+            self.cable_ends, self._k, self._c, self._force_max, self._actadr, self.nominal_rest, self.motor_index,
+            self._face_idx, self._down, self._cap_geoms, frozenset(self.terrain_geoms))  # fmt: skip
         self.time = 0.0
 
     # ---- set-up ------------------------------------------------------------------
@@ -622,44 +722,13 @@ class Simulator:
 
     # ---- state -----------------------------------------------------------------------
     def state(self) -> SimState:
-        """The current full state (computed from qpos/qvel, so it is exact after a step)."""
+        """The current full state (from qpos/qvel, so it is exact after a step), derived when read (:class:`SimState`)."""
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them one step old)
-        qa, va = self._rod_qadr[:, None], self._rod_vadr[:, None]
-        centre = d.qpos[qa + np.arange(3)]
-        rmat = d.xmat[self._rod_body].reshape(-1, 3, 3)
-        vel = d.qvel[va + np.arange(3)]
-        omega_local = d.qvel[va + np.arange(3, 6)]
-        rod = self._node_rod
-        arm = (self._node_sign * self._half[rod])[:, None]
-        zaxis = rmat[rod, :, 2]
-        node_pos = centre[rod] + arm * zaxis
-        w_cross_z = omega_local[rod, 1:2] * rmat[rod, :, 0] - omega_local[rod, 0:1] * rmat[rod, :, 1]
-        node_vel = vel[rod] + arm * w_cross_z
-        pay_pos = d.qpos[self._pay_qadr[:, None] + np.arange(3)] if len(self._pay_qadr) else np.zeros((0, 3))
-        pay_vel = d.qvel[self.payload_dofs[:, None] + np.arange(3)] if len(self.payload_dofs) else np.zeros((0, 3))
-        mass = np.concatenate([self._rod_mass, self._pay_mass])
-        com = (mass[:, None] * np.vstack([centre, pay_pos])).sum(axis=0) / mass.sum()
-        pts, pvel = np.vstack([node_pos, pay_pos]), np.vstack([node_vel, pay_vel])
-        delta = pts[self.cable_ends[:, 1]] - pts[self.cable_ends[:, 0]]
-        length = np.linalg.norm(delta, axis=1)
-        rate = np.einsum("ij,ij->i", delta, pvel[self.cable_ends[:, 1]] - pvel[self.cable_ends[:, 0]]) / length
-        rest = d.act[self._actadr].copy()
-        tension = np.clip(self._k * (length - rest) + self._c * rate, 0.0, self._force_max)
-        return SimState(
-            time=self.time,
-            node_pos=node_pos,
-            node_vel=node_vel,
-            payload_pos=pay_pos,
-            com=com,
-            cable_length=length,
-            cable_tension=tension,
-            rest_length=rest,
-            motor_position=self.nominal_rest - rest[self.motor_index],
-            contacts=self._contacts(),
-            bottom_face=bottom_face(node_pos, self._face_idx, self._down),
-            imu_acc=self.imu_acc(),
-        )
+        geoms = np.asarray(d.contact.geom)[: d.ncon].copy() if d.ncon else _NO_CONTACTS
+        rmat = d.xmat[self._rod_body].reshape(-1, 3, 3)  # fancy indexing: a copy
+        return SimState(self.time, d.qpos.copy(), d.qvel.copy(), rmat, d.act.copy(), geoms, self.imu_acc(),
+                        self._state_constants)  # fmt: skip
 
     def imu_acc(self) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over
