@@ -414,6 +414,9 @@ class Simulator:
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
         self._acc_idx = (self._acc_adr[:, None] + np.arange(3)).ravel()
+        # a control period's substeps: accelerometers, actuator forces and MuJoCo times (see _substeps)
+        self._acc_buf = np.empty((self.n_sub, len(self._acc_idx)))
+        self._force_buf, self._time_buf = np.empty((self.n_sub, self.model.nu)), np.empty(self.n_sub)
         cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
         self._cap_geoms = cap
         self.terrain_geoms = {
@@ -626,38 +629,47 @@ class Simulator:
 
     def _substeps(self, peak: bool) -> float:
         """One control period of physics substeps: the accelerometer mean, the safe-limit record, the peak
-        tension when ``peak`` [N] (else 0), then the instability check."""
+        tension when ``peak`` [N] (else 0), then the instability check. Each substep only copies what these need
+        (accelerometers, actuator forces, time) into the period's buffers; they are worked out once per period."""
         m, d = self.model, self.data
         mean = self.world.accelerometer == "mean"
-        acc: np.ndarray | float = 0.0
-        top = 0.0
-        for _ in range(self.n_sub):
+        forces = peak or self._check_safe
+        acc_buf, force_buf, time_buf, acc_idx = self._acc_buf, self._force_buf, self._time_buf, self._acc_idx
+        for i in range(self.n_sub):
             mujoco.mj_step(m, d)
             if mean:
-                acc = acc + d.sensordata[self._acc_idx]
-            if peak:
-                top = max(top, -float(d.actuator_force[self._act].min()))
-            if self._check_safe:
-                self._record_safe()
+                acc_buf[i] = d.sensordata[acc_idx]
+            if forces:
+                force_buf[i] = d.actuator_force
+                time_buf[i] = d.time
         if mean:
-            self._acc_mean = np.asarray(acc) / self.n_sub
+            self._acc_mean = acc_buf.sum(axis=0) / self.n_sub  # row by row: the order of a running sum
+        top = -float(force_buf[:, self._act].min()) if peak else 0.0
+        if self._check_safe:
+            self._record_safe(force_buf, time_buf)
         self.check_stable()
         return top
 
-    def _record_safe(self) -> None:
-        if -self.data.actuator_force.min() <= self._safe_min:  # the common case: no cable above any limit
+    def _record_safe(self, force: np.ndarray, time: np.ndarray) -> None:
+        """Add a period's substeps to :attr:`limits`: actuator forces (n_sub, nu) [N], MuJoCo times (n_sub,) [s]."""
+        if -force.min() <= self._safe_min:  # the common case: no cable above any limit
             return
-        tension = -self.data.actuator_force[self._motor_act]
+        tension = -force[:, self._motor_act]  # (n_sub, n_motors)
         excess = tension - self._safe
-        k = int(np.argmax(excess))
-        if excess[k] <= 0:
+        k = excess.argmax(axis=1)  # each substep's cable furthest above its limit
+        rows = np.flatnonzero(excess[np.arange(len(k)), k] > 0)
+        if not len(rows):
             return
-        rec, now = self.limits, self._time_base + (self.data.time - self._t_base)
-        rec.substeps_over += 1
+        rec = self.limits
+        now = self._time_base + (time[rows] - self._t_base)
+        rec.substeps_over += len(rows)
         if rec.first_at_s is None:
-            rec.first_at_s = now
-        if rec.largest_N is None or tension[k] > rec.largest_N:
-            rec.largest_N, rec.largest_at_s, rec.largest_cable = float(tension[k]), now, self.motor_names[k]
+            rec.first_at_s = float(now[0])
+        top = tension[rows, k[rows]]
+        j = int(top.argmax())  # the first of the largest, as substep by substep
+        if rec.largest_N is None or top[j] > rec.largest_N:
+            rec.largest_N, rec.largest_at_s = float(top[j]), float(now[j])
+            rec.largest_cable = self.motor_names[int(k[rows[j]])]
 
     # ---- energy --------------------------------------------------------------------
     def mechanical_energy(self) -> float:
