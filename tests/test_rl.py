@@ -464,12 +464,21 @@ def test_a_killed_run_resumes_to_the_run_never_stopped(tmp_path):
     import sys
     import time
 
-    s = RLSettings(steps=6144, checkpoint_every=2048, **_EVERY_STREAM)
-    ref = _never_stopped(tmp_path / "ref", s)
+    def run_of(folder) -> dict:
+        episodes = json.loads((folder / "checkpoint.json").read_text())["episodes"]
+        return {"summary": json.loads((folder / "summary.json").read_text()), "weights": _weights(folder, "ppo"),
+                "curve": _curve(folder), "episodes": episodes}  # fmt: skip
+
+    argv = [sys.executable, "-m", "superball.cli.main", "rl", "train", "--steps", "6144", "--checkpoint-every", "2048",
+            "--envs", "32", "--episode", "5", "--seed", "3", "--noise", "0.1", "--history", "2",
+            "--randomize", "mass_scale=0.9:1.1", "--quiet", "--out"]  # fmt: skip
+    # the run never stopped also in a process of its own: PyTorch's thread count (which this test process may
+    # have had set by others, e.g. OMP_NUM_THREADS) moves float32 sums
+    whole = subprocess.run([*argv, str(tmp_path / "ref")], capture_output=True, text=True, timeout=600)
+    assert whole.returncode == 0, whole.stderr
+    ref = run_of(tmp_path / "ref")
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "superball.cli.main", "rl", "train", "--steps", "6144", "--checkpoint-every", "2048",
-           "--envs", "32", "--episode", "5", "--seed", "3", "--noise", "0.1", "--history", "2",
-           "--randomize", "mass_scale=0.9:1.1", "--out", str(out), "--quiet"]  # fmt: skip
+    cmd = [*argv, str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while not (out / "checkpoint.json").exists() and proc.poll() is None and time.time() < deadline:
@@ -479,10 +488,7 @@ def test_a_killed_run_resumes_to_the_run_never_stopped(tmp_path):
     assert json.loads((out / "checkpoint.json").read_text())["steps"] < 6144, "killed too late to test a resume"
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    episodes = json.loads((out / "checkpoint.json").read_text())["episodes"]
-    r = {"summary": json.loads((out / "summary.json").read_text()), "weights": _weights(out, "ppo"),
-         "curve": _curve(out), "episodes": episodes}  # fmt: skip
-    _assert_same_run(ref, r)
+    _assert_same_run(ref, run_of(out))
 
 
 def torch_equal(x, y) -> bool:
