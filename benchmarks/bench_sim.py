@@ -50,7 +50,8 @@ def batch(episodes: int, duration: float, workers: int) -> dict:
     robot = builtin("superball-v1")
     spec = SimSpec(robot)
     rng = np.random.default_rng(0)
-    ring = robot.meta["ring"]
+    assert robot.ring is not None, "v1 rolls along its ring"
+    ring = robot.ring.faces
     eps = []
     for i in range(episodes):
         k = int(rng.integers(6))

@@ -26,7 +26,7 @@ def main() -> None:
     for spec in args.controllers.split(","):
         records, peaks = [], []
         for reset in ring_starts(sim, args.starts):
-            start = {"start": robot.meta["ring"].index(reset["face"])} if spec == "roll" else {}
+            start = {"start": robot.ring.faces.index(reset["face"])} if spec == "roll" else {}
             ctrl = make_controller(spec + (f":start={start['start']}" if start else ""), robot)
             r = run_controller(sim, ctrl, args.duration, reset)
             records.append(r.safe_limit)

@@ -29,7 +29,8 @@ DATA = Path(control.__file__).parent / "data"
 
 def main() -> None:
     robot = get_robot("superball-v1")
-    ring = list(robot.meta["ring"])
+    assert robot.ring is not None, "the robot needs a ring actuation pattern"
+    ring = list(robot.ring.faces)
     for name in ("stepwise_v1", "rolling_v1"):
         configs = json.loads((DATA / f"{name}.json").read_text())["configurations"]
         for g in (2.0, 1.0, 0.5, 0.1):
