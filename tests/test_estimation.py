@@ -64,6 +64,25 @@ def test_batched_propagation_equals_a_loop_and_backends_agree(v1):
     assert np.abs(Xn - Xb).max() < 1e-10  # JAX runs in 64 bit
 
 
+def test_models_of_the_same_constants_share_one_compiled_propagation(v1):
+    """A filter made anew per run compiles once per process: models of equal constants share the jitted
+    function, and each model of other constants (stiffer cables, another step, other ground) gets its own, which
+    gives what the NumPy backend gives for that model."""
+    from superball.physics.springmass import Ground
+
+    a, b = SpringMass(v1, backend="jax"), SpringMass(v1, backend="jax")
+    assert a._jax_fn() is b._jax_fn()
+    rng = np.random.default_rng(2)
+    X = v1.node_positions - v1.node_positions.mean(0) + [0, 0, 0.8] + rng.normal(0, 0.02, (5, 12, 3))
+    V = rng.normal(0, 0.2, (5, 12, 3))
+    for kw in ({"robot": v1.scaled_stiffness(1.5)}, {"dt": 0.004}, {"ground": Ground(friction=0.3)}):
+        other = SpringMass(**{"robot": v1, **kw}, backend="jax")
+        assert other.constants_key() != a.constants_key() and other._jax_fn() is not a._jax_fn()
+        rest = other.rest_lengths(rng.uniform(0, 0.3, 12))
+        ref = SpringMass(**{"robot": v1, **kw}, backend="numpy").simulate(X, V, rest, 0.1)[0]
+        assert np.abs(other.simulate(X, V, rest, 0.1)[0] - ref).max() < 1e-10
+
+
 def test_ukf_equals_the_linear_kalman_filter():
     rng = np.random.default_rng(1)
     L, m = 6, 3

@@ -27,6 +27,7 @@ the mean weight is ~-5000).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,10 @@ from superball.model.net import Net
 from superball.model.structure import Tensegrity
 
 G = 9.81
+
+
+#: jitted propagation functions by :meth:`SpringMass.constants_key`
+_COMPILED: dict = {}
 
 
 @dataclass(frozen=True)
@@ -162,17 +167,32 @@ class SpringMass:
         return xp.concatenate([X.reshape(S, -1), V.reshape(S, -1)], axis=1)
 
     def _jax_fn(self):
-        """One jitted function for every step count (a dynamic loop bound: compiled once per batch shape)."""
+        """One jitted function for every step count (a dynamic loop bound: compiled once per batch shape), shared
+        by every model of the same constants (:meth:`constants_key`): a filter made anew for each run of a study
+        compiles once per process."""
         if "run" not in self._jit:
-            jax = require("jax", "learning")
-            jnp = require("jax.numpy", "learning")
+            key = self.constants_key()
+            if key not in _COMPILED:
+                jax = require("jax", "learning")
+                jnp = require("jax.numpy", "learning")
 
-            def run(states, rest, steps):
-                body = lambda _, s: self._step(jnp, s[0], s[1], rest)  # noqa: E731
-                return self._run(jnp, states, rest, steps, lambda X, V: jax.lax.fori_loop(0, steps, body, (X, V)))
+                def run(states, rest, steps):
+                    body = lambda _, s: self._step(jnp, s[0], s[1], rest)  # noqa: E731
+                    return self._run(jnp, states, rest, steps, lambda X, V: jax.lax.fori_loop(0, steps, body, (X, V)))
 
-            self._jit["run"] = jax.jit(run)
+                _COMPILED[key] = jax.jit(run)
+            self._jit["run"] = _COMPILED[key]
         return self._jit["run"]
+
+    def constants_key(self) -> str:
+        """SHA-256 of everything the compiled step reads of this model: the net (cable ends, stiffness, damping,
+        struts and their lengths, node masses, cap radii), the ground, gravity, the step and the sweeps."""
+        h = hashlib.sha256(repr((self.n, self.dt, self.gravity, self.sweeps, self.ground)).encode())
+        for a in (self.ends, self.k, self.c, self.bars, self.bar_length, self.mass, self.cap_radius):
+            arr = np.ascontiguousarray(a)
+            h.update(f"{arr.dtype.str}{arr.shape}".encode())
+            h.update(arr.tobytes())
+        return h.hexdigest()
 
     def propagate(self, states: np.ndarray, rest: np.ndarray, duration: float) -> np.ndarray:
         """UKF process function: states (S, 6n) = [positions, velocities] flattened -> (S, 6n), after
