@@ -43,7 +43,7 @@ def ukf_rate(log, robot, repeats: int, **kw) -> dict:
 
 
 def ahrs_loop(t, acc, gyro, mag, gain=0.1):
-    """The IMU preprocessing as it was: every IMU through ``ahrs``'s Madgwick filter, sample by sample."""
+    """The reference IMU preprocessing: every IMU through ``ahrs``'s Madgwick filter, sample by sample."""
     from ahrs.filters import Madgwick
 
     T, n, _ = acc.shape

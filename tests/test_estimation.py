@@ -64,6 +64,17 @@ def test_batched_propagation_equals_a_loop_and_backends_agree(v1):
     assert np.abs(Xn - Xb).max() < 1e-10  # JAX runs in 64 bit
 
 
+def test_madgwick_takes_an_empty_recording_and_refuses_an_unknown_backend():
+    from superball.errors import UserError
+    from superball.sensors.imu import madgwick
+
+    empty = np.zeros((0, 12, 3))
+    for backend in ("numpy", "jax"):
+        assert madgwick(np.zeros(0), empty, empty, empty, backend=backend).shape == (0, 12, 4)
+    with pytest.raises(UserError, match="backend = 'cuda': allowed jax, numpy"):
+        madgwick(np.zeros(1), np.ones((1, 12, 3)), np.ones((1, 12, 3)), np.ones((1, 12, 3)), backend="cuda")
+
+
 def test_models_of_the_same_constants_share_one_compiled_propagation(v1):
     """A filter made anew per run compiles once per process: models of equal constants share the jitted
     function, and each model of other constants (stiffer cables, another step, other ground) gets its own, which

@@ -779,16 +779,3 @@ class Simulator:
         ny = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
         nz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
         return int(np.argmax(-nz * self._face_sign / np.sqrt(nx * nx + ny * ny + nz * nz)))
-
-    def _contacts(self) -> tuple[str, ...]:
-        """End caps touching the terrain in the last physics step."""
-        d, caps, ter = self.data, self._cap_geoms, self.terrain_geoms
-        if d.ncon == 0:
-            return ()
-        out = set()
-        for g1, g2 in np.asarray(d.contact.geom)[: d.ncon].tolist():
-            if g1 in caps and g2 in ter:
-                out.add(caps[g1])
-            elif g2 in caps and g1 in ter:
-                out.add(caps[g2])
-        return tuple(sorted(out))
