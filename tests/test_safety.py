@@ -14,7 +14,7 @@ from superball.control.safety import (
 from superball.errors import UserError
 from superball.physics.mjcf import World
 from superball.physics.mujoco_sim import Simulator
-from superball.physics.springnet import SpringNet
+from superball.physics.springnet import G, SpringNet, Support
 
 
 def test_nominal_rest_lengths_give_the_design_pretension(v1):
@@ -38,6 +38,59 @@ def test_equilibrium_matches_mujoco_settled_tensions_without_gravity(v1):
         assert np.abs(state.cable_tension - eq.tension[i]).max() < 0.5  # N, of 130-360 N tensions
     # equilibrium: zero net force on every node (bars carry the cable forces)
     assert eq.residual.max() < 1e-3
+
+
+def test_on_the_ground_the_supports_carry_the_weight_and_every_face_is_found(v1):
+    """Nominal lengths on flat ground: on each of v1's 20 hull faces the ground forces add up to the weight, act only
+    on that face's three end caps, and the net's tensions rise from the 100 N pretension (the weight loads it)."""
+    net = SpringNet(v1)
+    free = net.equilibrium(net.rest)
+    res = net.resting(net.rest[None], free.nodes, Support(G))
+    assert len(res.face) == 20 and res.stays.all() and res.equilibrium.converged.all()
+    np.testing.assert_allclose(res.ground_force.sum(axis=1), v1.total_mass * G, rtol=1e-6)
+    for m, face in enumerate(res.face):
+        assert len(face) == 3 and set(np.flatnonzero(res.ground_force[m] > 0)) == set(face)
+    assert (res.equilibrium.tension.max(axis=1) > 120).all() and (res.equilibrium.tension.min(axis=1) > 0).all()
+    assert SafetyModel(v1).max_tension(np.zeros((1, 12)))[0][0] == pytest.approx(res.equilibrium.tension.max())
+
+
+def test_ground_statics_match_mujoco_settled_tensions_on_the_ground(v1):
+    """Configurations at the free-floating limit (250 N), driven to on the ground in MuJoCo and left to settle:
+    the largest tension of the face the robot ends on is the statics' for that face within 5 N (measured: within
+    2.2 N over 8 configurations), and above the free-floating check's. MuJoCo's contacts have friction, the statics'
+    none: single cables of a face without a cable side differ by up to ~17 N, the largest tension far less."""
+    free = SafetyModel(v1, statics="free")
+    pts, tens = boundary_samples(free, 12, seed=3)
+    edge = pts[:12][tens[:12] > 249.0][:4]
+    net = free.net
+    rest = net.rest_lengths(edge)
+    eq = net.equilibrium(rest)
+    res = net.resting(rest, eq.nodes, Support(G), max_iter=100)
+    sim = Simulator(v1)
+    rng = np.random.default_rng(0)
+    for b in range(len(edge)):
+        sim.reset(face=int(rng.integers(len(sim.faces))))
+        for _ in range(60):  # 6 s: the motors reach their targets, the robot comes to rest
+            state = sim.step(rest[b, net.motor_index])
+        tension = np.mean([sim.step(rest[b, net.motor_index]).cable_tension for _ in range(20)], axis=0)
+        down = {int(c[1:]) for c in state.contacts if c.startswith("n")}
+        (m,) = [m for m in np.flatnonzero(res.config == b) if set(res.face[m]) == down]
+        assert res.equilibrium.converged[m]
+        assert abs(tension.max() - res.equilibrium.tension[m].max()) < 5.0
+        assert tension.max() > free.limit + 2.0  # standing on a face, above the free-floating check's 250 N
+
+
+def test_the_ground_check_refuses_what_only_the_free_floating_check_passes(v1):
+    """The default check (on the ground, every face) is stricter than the thesis's free-floating one: configurations
+    at the free-floating boundary fail it, and its own database's entries pass both."""
+    free, ground = SafetyModel(v1, statics="free"), SafetyModel(v1)
+    pts, tens = boundary_samples(free, 20, seed=5)
+    near = pts[tens > 245.0]
+    assert len(near) and not ground.is_safe(near).any() and free.is_safe(near).all()
+    g_pts, g_tens = boundary_samples(ground, 20, seed=5)
+    assert ground.is_safe(g_pts).all() and free.is_safe(g_pts).all() and g_tens.max() > 0.97 * ground.limit
+    with pytest.raises(UserError, match="statics"):
+        SafetyModel(v1, statics="floor")
 
 
 def test_boundary_samples_are_safe_and_reach_the_limit(v1):

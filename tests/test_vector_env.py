@@ -171,7 +171,7 @@ def test_static_tension_penalty_charges_the_layers_exact_check_of_the_reached_co
 
     plain, charged = SuperballRollVecEnv(2), StaticTensionPenalty(SuperballRollVecEnv(2), penalty=0.01)
     plain.reset(seed=3), charged.reset(seed=3)
-    model = SafetyModel(v1)
+    model = SafetyModel(v1, statics="free")  # the penalty's check: free-floating
     a = np.stack([np.ones(12), -np.ones(12)]).astype(np.float32)  # every motor paying out; every one pulling in
     for _ in range(10):  # 0.2 m of travel: pulled in, the static tension passes the 250 N limit
         r0, (_, r1, _, _, info) = plain.step(a)[1], charged.step(a)

@@ -52,5 +52,9 @@ STEP_RULES = ("mdgps", "local")
 #: the seed controllers of MDGPS's initial local policies (besides ``policy:PATH``)
 MDGPS_INITS = ("stepwise", "rolling", "rolling-state", "nominal")
 
+#: statics of the safety layer's exact check: on flat ground under gravity on every face the robot can rest on
+#: and free-floating (``ground``), or free-floating only, the thesis's check (``free``)
+SAFETY_STATICS = ("ground", "free")
+
 #: MuJoCo integrators a world may use (``physics.mjcf.World.integrator``).
 INTEGRATORS = ("Euler", "implicitfast", "implicit", "RK4")

@@ -36,8 +36,9 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
             not at all).
 
     Returns:
-        ``trials`` (one dict per trial: distance, speed, peak tension, face changes, error, and behind a safety
-        layer the share of commands it replaced and their mean L1 shift) and over them ``mean_m``, ``std_m`` (the
+        ``trials`` (one dict per trial: distance, speed, peak tension, face changes, error, the share of physics
+        substeps in which some motor cable pulled above its safe tension, and behind a safety layer the share of
+        commands it replaced and their mean L1 shift) and over them ``mean_m``, ``std_m`` (the
         population standard deviation), ``se_m`` (standard error), ``median_m`` [m] and ``mean_m_per_min``.
     """
     out = []
@@ -51,8 +52,11 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
         layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
         replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
         shift = layer.moved_l1 / max(layer.replaced, 1) if layer else 0.0
+        substeps = max(round(r.duration / sim.world.physics_dt), 1)
+        over = r.safe_limit.get("substeps_over", 0) / substeps
         out.append({"distance_m": r.distance, "speed_m_per_min": r.speed_m_per_min, "peak_tension_N": r.peak_tension,
-                    "faces": len(r.faces) - 1, "error": r.error, "replaced": replaced, "mean_shift_l1_m": shift})  # fmt: skip
+                    "faces": len(r.faces) - 1, "error": r.error, "replaced": replaced, "mean_shift_l1_m": shift,
+                    "over_safe_limit": over})  # fmt: skip
     d = np.array([o["distance_m"] for o in out])
     return {
         "trials": out,

@@ -126,8 +126,9 @@ class StaticTensionPenalty(VectorWrapper):
 
     After every step the reward loses ``penalty`` [m/N] times the excess over the layer's limit of the
     largest static cable tension of the configuration the motors are in: the spring-net equilibrium
-    without gravity or ground of the current motor positions (:class:`superball.control.safety.SafetyModel`,
-    the safety layer's exact check; warm-started from the robot's previous step where its motors moved
+    without gravity or ground of the current motor positions (:class:`superball.control.safety.SafetyModel` with
+    ``"free"`` statics, the thesis's check: the check on the ground solves every face the robot can rest on and
+    costs ~30 times as much, too much for every step of every robot; warm-started from the robot's previous step where its motors moved
     little, :meth:`~superball.control.safety.SafetyModel.warm_start`). A policy trained with it learns to
     move through configurations that the safety layer lets through, without the layer's replacements in
     the loop. ``info["static_tension"]`` [N] per robot.
@@ -140,7 +141,7 @@ class StaticTensionPenalty(VectorWrapper):
 
     def __init__(self, env, penalty: float, limit: float | None = None):
         super().__init__(env)
-        self.model = SafetyModel(env.unwrapped.robot, limit)
+        self.model = SafetyModel(env.unwrapped.robot, limit, statics="free")
         self.penalty = _check_penalty(penalty)
         self._warm = None  # each robot's last motor positions and equilibrium, the next solve's start
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
-from superball.choices import INTEGRATORS, RECORD_SCENARIOS, TRACKER_SETTINGS, UWB_RANGING
+from superball.choices import INTEGRATORS, RECORD_SCENARIOS, SAFETY_STATICS, TRACKER_SETTINGS, UWB_RANGING
 from superball.errors import UserError
 from superball.estimation.settings import FilterSettings
 from superball.landing.settings import DropConfig
@@ -371,6 +371,14 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
         "tension limit [N] (default: the robot's safe limit, the smallest motor safe tension: 250 for v1, 1500 for v2)",
         above=0,
     )
+    statics: str = opt(
+        "ground",
+        "the exact check: ground = every tension below the limit both free-floating and resting under gravity on "
+        "flat ground on each face the robot can stand on (about 11 times the build time of free); free = "
+        "free-floating only, no gravity or ground (the thesis's check)",
+        choices=SAFETY_STATICS,
+    )
+    gravity: float = opt(1.0, "gravity of the ground check as a multiple of 9.81 m/s^2", above=0)
     seed: int = seed_opt()
 
 

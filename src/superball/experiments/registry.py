@@ -17,7 +17,9 @@ LANDING = ("All quantities are SI (m, kg, s, N); accelerations in G = 9.81 m/s^2
            "specific force |a - g| (what an accelerometer in it reads), SAE J211 CFC-filtered.")  # fmt: skip
 LOCOMOTION = "All quantities are SI (m, s, N). Same seed, same result; studies resume from their run folder."
 SAFETY = ("Motor position = cable reeled in from nominal [m]; tensions in N. The check is the static equilibrium "
-          "of the spring-net without gravity or ground.")  # fmt: skip
+          "of the spring-net, free-floating and (a database built with --statics ground, the default) resting "
+          "under gravity on flat, frictionless ground on every face the robot can stand on; a database records "
+          "its check, and the layer uses that one.")  # fmt: skip
 ESTIMATION = ("All quantities are SI (m, s, rad; magnetometer in uT). Sensor logs are MCAP (schema "
               "superball.sensors/1, see superball.io.sensor_log). Same seed, same result.")  # fmt: skip
 MDGPS = ("Actions are motor rest-length targets [m] at 10 Hz; distances in m, speeds in m/min. "

@@ -23,6 +23,7 @@ from superball.extras import require
 from superball.io.runfolder import atomic_write, write_json
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
+from superball.physics.springnet import G
 from superball.specs import float_list
 
 
@@ -30,11 +31,12 @@ def cmd_build(args: SafetyBuildConfig) -> int:
     robot = get_robot(args.robot)
     try:
         m = build_database(robot, args.out, args.rays, args.chunk, args.seed, args.limit, args.workers, args.ray,
-                           progress=not args.quiet)  # fmt: skip
+                           progress=not args.quiet, statics=args.statics, gravity=args.gravity * G)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished chunks are in {args.out}/chunks.jsonl - rerun the same command to resume")
         return 130
-    print(f"{robot.name}: {m['count']} safe motor-position vectors (max static tension < {m['limit_N']:g} N) from "
+    where = "on the ground on every face and free-floating" if m["statics"] == "ground" else "free-floating"
+    print(f"{robot.name}: {m['count']} safe motor-position vectors (max static tension {where} < {m['limit_N']:g} N) from "
           f"{m['rays']} rays in {m['build_wall_s']:.1f} s = {m['configurations_per_s']:.0f} configurations/s; "
           f"database in {args.out}/ (database.json + .npy chunks)")  # fmt: skip
     return 0
@@ -44,7 +46,7 @@ def _load(args):
     robot = get_robot(args.robot)
     data, manifest = load_database(args.database, robot)
     return (
-        SafetyModel(robot, manifest["limit_N"]),
+        SafetyModel.of_database(robot, manifest),
         SafeActionIndex(
             data, nprobe=args.nprobe, kind=args.index, ef=args.ef, M=args.M, ef_construction=args.ef_construction
         ),
@@ -141,7 +143,7 @@ def cmd_queries(args: SafetyQueriesConfig) -> int:
 
     robot = get_robot(args.robot)
     _, manifest = load_database(args.database, robot)
-    model = SafetyModel(robot, manifest["limit_N"])
+    model = SafetyModel.of_database(robot, manifest)
 
     noises = float_list(args.noise, "--noise", "0.1,0.2 (shares of the observation range)")
     sim, ring = Simulator(robot), list(robot.ring.faces if robot.ring else [None])

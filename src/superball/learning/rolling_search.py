@@ -71,7 +71,7 @@ def search_rolling(robot: Tensegrity, settings: RollingSearch | None = None, x0:
         settings = replace(settings, tension_limit=robot.safe_limit)
     n = len(robot.motors)
     stroke = np.array([c.drive.stroke for c in robot.motors])
-    safe = SafetyModel(robot, settings.tension_limit)
+    safe = SafetyModel(robot, settings.tension_limit, statics="free")  # the gait's constraint: the thesis's check
     x0 = load_configs(None, robot) if x0 is None else x0
     start = np.concatenate([np.clip(np.asarray(x0[f], float), 0, stroke) for f in ring])
     ckpt = Path(checkpoint) if checkpoint is not None else None

@@ -16,10 +16,11 @@ from superball.errors import UserError
 from superball.io.runfolder import file_digest, guard, write_json
 from superball.model.structure import Tensegrity
 from superball.parallel import run_tasks
+from superball.physics.springnet import G
 
 
-def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str, stem: str) -> dict:
-    model = SafetyModel(robot, limit)
+def _chunk_task(robot: Tensegrity, check: dict, n: int, seed: int, folder: str, stem: str) -> dict:
+    model = SafetyModel(robot, check["limit_N"], check["statics"], check["gravity_m_s2"])
     t0 = time.perf_counter()
     pts, tens = boundary_samples(model, n, seed)
     path = Path(folder) / f"{stem}.npy"
@@ -30,17 +31,18 @@ def _chunk_task(robot: Tensegrity, limit: float, n: int, seed: int, folder: str,
 
 def build_database(robot: Tensegrity, out: str | Path, rays: int, chunk: int = 2000, seed: int = 0,
                    limit: float | None = None, workers: int | None = None, ray_address: str | None = None,
-                   progress: bool = True) -> dict:  # fmt: skip
+                   progress: bool = True, statics: str = "ground", gravity: float = G) -> dict:  # fmt: skip
     """Build a safe-action database of about ``2 rays`` vectors into ``out`` (resumable); returns the manifest.
-    ``rays`` are sampled exactly: chunks of ``chunk`` rays, the last one with the rest."""
+    ``rays`` are sampled exactly: chunks of ``chunk`` rays, the last one with the rest. ``statics``, ``gravity``
+    [m/s^2]: the exact check's (:class:`SafetyModel`), recorded in the manifest."""
 
-    model = SafetyModel(robot, limit)
-    ident = {"robot": robot.name, "limit_N": model.limit, "seed": seed, "chunk": chunk}
+    model = SafetyModel(robot, limit, statics, gravity)
+    ident = {"robot": robot.name, **model.identity, "seed": seed, "chunk": chunk}
     out = guard(out, ident, "a safety database", "use another --out")
     n_chunks = max(1, math.ceil(rays / chunk))
     sizes = [min(chunk, rays - i * chunk) for i in range(n_chunks)]
     names = [f"chunk-{seed * 100003 + i}" + ("" if n == chunk else f"-{n}") for i, n in enumerate(sizes)]
-    tasks = [(name, (robot, model.limit, n, seed * 100003 + i, str(out), name))
+    tasks = [(name, (robot, model.identity, n, seed * 100003 + i, str(out), name))
              for i, (name, n) in enumerate(zip(names, sizes))]  # fmt: skip
     t0 = time.perf_counter()
     res, fails = run_tasks(_chunk_task, tasks, workers=workers, ray_address=ray_address,

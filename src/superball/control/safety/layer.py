@@ -203,7 +203,7 @@ def safe_wrapper(controller, robot: Tensegrity, database: str | Path, **index_op
 
     def build():
         data, manifest = load_database(folder, robot)
-        return SafetyModel(robot, manifest["limit_N"]), SafeActionIndex(data, **options)
+        return SafetyModel.of_database(robot, manifest), SafeActionIndex(data, **options)
 
     model, index = _LAYERS.get((str(folder.resolve()), robot, tuple(sorted(options.items()))), build)
     return SafeController(controller, model, index, mode)
