@@ -165,6 +165,19 @@ def safety_opt(what: str):
     )
 
 
+def dynamic_filter_opt():
+    """The ``--dynamic-filter MARGIN`` option (:class:`superball.control.safety.dynamic.DynamicFilter`)."""
+    return opt(
+        None,
+        "run behind the dynamic safety filter with this tension margin [N] below the motors' safe tension: each "
+        "command is simulated from the true state for one control period and one of holding, with candidates "
+        "scaled towards the current and the nominal rest lengths, and the closest one predicted under the limit "
+        "in every physics substep is sent (4-9 ms per control step on one core); after --safety if both are given",
+        minimum=0,
+        metavar="MARGIN",
+    )
+
+
 def settings_of(config, cls):
     """The ``cls`` part of a command's config that extends it (``RlTrainConfig`` -> ``RLSettings``): the same values,
     without the command's own options (``--out``, ``--quiet``)."""

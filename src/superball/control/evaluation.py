@@ -14,6 +14,7 @@ from superball.control.base import Controller
 from superball.control.episode import ring_starts, run_controller
 from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
 from superball.control.safety import SafeController
+from superball.control.safety.dynamic import DynamicFilter
 from superball.io.runfolder import atomic_write
 from superball.io.video import VideoWriter
 from superball.model import get_robot
@@ -49,9 +50,9 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
             r = _filmed(sim, ctrl, duration, reset, Path(video))
         else:
             r = run_controller(sim, ctrl, duration, reset)
-        layer = policy if isinstance(policy, SafeController) else None  # its counters are of the closed-loop run
+        layer = policy if isinstance(policy, (SafeController, DynamicFilter)) else None  # of the closed-loop run
         replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
-        shift = layer.moved_l1 / max(layer.replaced, 1) if layer else 0.0
+        shift = layer.moved_l1 / max(layer.replaced, 1) if isinstance(layer, SafeController) else 0.0
         substeps = max(round(r.duration / sim.world.physics_dt), 1)
         over = r.safe_limit.get("substeps_over", 0) / substeps
         out.append({"distance_m": r.distance, "speed_m_per_min": r.speed_m_per_min, "peak_tension_N": r.peak_tension,
@@ -70,17 +71,23 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
 
 def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int, *, terrain: str = "flat",
                     gravity: float = 1.0, noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
-                    kind: str | None = None, video: str | Path | None = None) -> dict:  # fmt: skip
+                    kind: str | None = None, video: str | Path | None = None,
+                    dynamic_filter: float | None = None) -> dict:  # fmt: skip
     """:func:`evaluate` of an MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``),
     told apart by ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix), on ``robot`` (or a robot name) on
     ``terrain`` at ``gravity`` x 9.81 m/s^2, trial k with input ``noise`` seeded ``seed + k``; with ``safety`` (a
-    database folder) behind the safety layer."""
+    database folder) behind the safety layer; with ``dynamic_filter`` (a margin [N]) behind
+    :class:`~superball.control.safety.dynamic.DynamicFilter` (after the layer)."""
     robot = get_robot(robot) if isinstance(robot, str) else robot
     sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
     rl = kind == "rl" if kind else Path(path).suffix in (".zip", ".json")
     load = load_rl_controller if rl else load_policy_controller
-    return evaluate(sim, lambda k: load(path, robot, noise=noise, seed=seed + k, safety=safety), duration, trials,
-                    seed, open_loop=open_loop, video=video)  # fmt: skip
+
+    def controller_for(k: int):
+        ctrl = load(path, robot, noise=noise, seed=seed + k, safety=safety)
+        return ctrl if dynamic_filter is None else DynamicFilter(ctrl, sim, margin=dynamic_filter)
+
+    return evaluate(sim, controller_for, duration, trials, seed, open_loop=open_loop, video=video)
 
 
 def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):

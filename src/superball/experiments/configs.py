@@ -30,6 +30,7 @@ from superball.settings import (
     MIN_PHYSICS_DT,
     Checked,
     check,
+    dynamic_filter_opt,
     opt,
     out_opt,
     robot_opt,
@@ -141,6 +142,7 @@ class RunConfig(Checked):
     yaw: str = opt("0", "heading offset at reset [deg], or 'random' (uniform, from --seed)", metavar="DEG")
     video: bool = opt(False, "also render video.mp4 offscreen (needs EGL or OSMesa)")
     safety: str | None = safety_opt("only commands with static cable tensions below its limit reach the motors")
+    dynamic_filter: float | None = dynamic_filter_opt()
 
     def __post_init__(self):
         super().__post_init__()
@@ -723,5 +725,6 @@ class RlEvalConfig(Checked):
     )
     seed: int = seed_opt()
     safety: str | None = safety_opt("run the policy behind the safety layer")
+    dynamic_filter: float | None = dynamic_filter_opt()
     video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
     out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")

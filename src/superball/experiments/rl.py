@@ -60,7 +60,8 @@ def cmd_eval(args: RlEvalConfig) -> int:
     folder = Path(args.out) if args.out else Path(args.policy).parent
     video = folder / "video.mp4" if args.video else None
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain, noise=args.noise,
-                          seed=args.seed, safety=args.safety, kind="rl", video=video)  # fmt: skip
+                          seed=args.seed, safety=args.safety, kind="rl", video=video,
+                          dynamic_filter=args.dynamic_filter)  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "eval.json", res, indent=2)
     peak = max(t["peak_tension_N"] for t in res["trials"])

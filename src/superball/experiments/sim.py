@@ -11,6 +11,7 @@ from tqdm.auto import tqdm
 
 from superball.control import make_controller
 from superball.control.safety import safe_wrapper
+from superball.control.safety.dynamic import DynamicFilter
 from superball.experiments.configs import RunConfig
 from superball.io.figures import pyplot
 from superball.io.mcap_log import RunLog
@@ -35,6 +36,8 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     controller = make_controller(spec, sim.robot)
     if cfg.safety:
         controller = safe_wrapper(controller, sim.robot, cfg.safety)
+    if cfg.dynamic_filter is not None:
+        controller = DynamicFilter(controller, sim, margin=cfg.dynamic_filter)
     out = Path(out)  # made once the inputs are known good
     out.mkdir(parents=True, exist_ok=True)
     config = {"robot": robot.name, "robot_source": robot.source, "terrain": repr(terrain), "world": asdict(world),

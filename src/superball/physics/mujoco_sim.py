@@ -190,6 +190,21 @@ class SimState:
     def __repr__(self) -> str:
         return f"SimState(time={self.time:.4g} s, com={self.com.round(3).tolist()}, bottom_face={self.bottom_face})"
 
+    @property
+    def qpos(self) -> np.ndarray:
+        """MuJoCo's generalised positions (nq,) (each rod's free joint: position [m], quaternion): a copy."""
+        return self._q.copy()
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """MuJoCo's generalised velocities (nv,) [m/s, rad/s]: a copy."""
+        return self._v.copy()
+
+    @property
+    def act(self) -> np.ndarray:
+        """MuJoCo's actuator activations (na,): every cable's rest length [m]: a copy."""
+        return self._act.copy()
+
     @cached_property
     def _centre(self) -> np.ndarray:
         return self._q[self._c.rod_qadr[:, None] + np.arange(3)]

@@ -14,19 +14,22 @@
   search (``faiss.IndexFlat`` with ``METRIC_L1``).
 * :class:`SafeController` (:class:`SafetyMode`) — wraps any controller: a command that passes the exact check goes
   through, otherwise the nearest safe database action is sent.
+* :class:`DynamicFilter` — wraps any closed-loop controller: each command is simulated ahead from the state through
+  ``mujoco.rollout`` with a few candidates, and the closest one predicted under the limit in every substep is sent.
 
 The package holds one concern per module: :mod:`.check` (the exact check), :mod:`.database`, :mod:`.index`,
-:mod:`.modes` (the modes and the ``[MODE:]DIR`` spec) and :mod:`.layer` (the wrapper).
+:mod:`.modes` (the modes and the ``[MODE:]DIR`` spec), :mod:`.layer` (the wrapper) and :mod:`.dynamic` (the filter).
 """
 
 from superball.control.safety.check import WARM_RADIUS, SafetyModel, boundary_samples
 from superball.control.safety.database import build_database, load_database, manifest_file
+from superball.control.safety.dynamic import DynamicFilter
 from superball.control.safety.index import INDEX_SETTINGS, SafeActionIndex, index_settings, index_tag
 from superball.control.safety.layer import REACH_PERIOD, STOP_BISECTIONS, SafeController, safe_wrapper
 from superball.control.safety.modes import SAFETY_MODES, SafetyMode, parse_safety
 
 __all__ = [
-    "INDEX_SETTINGS", "REACH_PERIOD", "SAFETY_MODES", "STOP_BISECTIONS", "WARM_RADIUS", "SafeActionIndex",
+    "INDEX_SETTINGS", "REACH_PERIOD", "SAFETY_MODES", "STOP_BISECTIONS", "WARM_RADIUS", "DynamicFilter", "SafeActionIndex",
     "SafeController", "SafetyMode", "SafetyModel", "boundary_samples", "build_database", "index_settings",
     "index_tag", "load_database", "manifest_file", "parse_safety", "safe_wrapper",
 ]  # fmt: skip
