@@ -41,6 +41,10 @@ HISTORY_ACTIONS = ("applied", "policy")
 EXPLORATIONS = ("gaussian", "gsde")
 #: episode starts of the RL environment
 STARTS = ("random", "ring")
+#: starts of an evaluation: Table 6.1's ring faces in turn, or held-out random faces and headings
+EVAL_STARTS = ("ring", "held-out")
+#: reset seeds of the held-out starts (random face and heading): report on these, train on seeds below the first
+HELD_OUT_SEEDS = tuple(range(2**31 - 30, 2**31))
 #: the progress term of the RL reward
 REWARDS = ("heading", "distance")
 #: a fresh RL policy's mean action

@@ -12,7 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from superball.choices import HELD_OUT_SEEDS
 from superball.control.base import Controller, as_controller
+from superball.errors import UserError
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 
 
@@ -74,6 +76,14 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
     dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
     t = (len(coms) - 1) * sim.control_dt
     return EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, peak, faces, error, t, sim.limits.as_dict())
+
+
+def held_out_starts(trials: int) -> list[dict]:
+    """Held-out resets: trial k on a random stable face with a random heading, drawn from reset seed
+    ``HELD_OUT_SEEDS[k]`` (:data:`superball.choices.HELD_OUT_SEEDS`, seeds no training run uses); at most 30."""
+    if not 1 <= trials <= len(HELD_OUT_SEEDS):
+        raise UserError(f"trials = {trials} with held-out starts: allowed 1..{len(HELD_OUT_SEEDS)}")
+    return [{"face": "random", "yaw": "random", "seed": HELD_OUT_SEEDS[k]} for k in range(trials)]
 
 
 def ring_starts(sim: Simulator, trials: int, seed: int = 0) -> list[dict]:

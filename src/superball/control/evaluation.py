@@ -10,11 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.choices import EVAL_STARTS
 from superball.control.base import Controller
-from superball.control.episode import ring_starts, run_controller
+from superball.control.episode import held_out_starts, ring_starts, run_controller
 from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
 from superball.control.safety import SafeController
 from superball.control.safety.dynamic import DynamicFilter
+from superball.errors import UserError
 from superball.io.runfolder import atomic_write
 from superball.io.video import VideoWriter
 from superball.model import get_robot
@@ -25,7 +27,7 @@ from superball.physics.terrain import terrain_from_spec
 
 
 def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], duration: float, trials: int, seed: int = 0,
-             *, open_loop: bool = False, video: str | Path | None = None) -> dict:  # fmt: skip
+             *, open_loop: bool = False, video: str | Path | None = None, starts: str = "ring") -> dict:  # fmt: skip
     """Distances [m] of ``trials`` runs of ``duration`` [s] on ``sim`` from its ring faces in turn (Table 6.1's
     protocol; trial k starts from :func:`~superball.control.episode.ring_starts` with ``seed``).
 
@@ -33,6 +35,8 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
         sim: the simulator (robot, terrain, world); controller_for: trial k -> its controller (e.g. a policy with
             input noise seeded ``seed + k``); duration [s]; trials; seed.
         open_loop: replay each trial's closed-loop actions open loop instead (:class:`OpenLoop`).
+        starts: ``"ring"`` (Table 6.1's: the ring faces in turn, seeded ``seed + k``) or ``"held-out"`` (random faces
+            and headings from reset seeds no training uses, :func:`~superball.control.episode.held_out_starts`).
         video: an ``.mp4`` path: the first trial is also rendered offscreen at the control rate (written whole or
             not at all).
 
@@ -43,7 +47,10 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
         population standard deviation), ``se_m`` (standard error), ``median_m`` [m] and ``mean_m_per_min``.
     """
     out = []
-    for k, reset in enumerate(ring_starts(sim, trials, seed)):
+    if starts not in EVAL_STARTS:
+        raise UserError(f"starts = {starts!r}: allowed {', '.join(EVAL_STARTS)}")
+    resets = ring_starts(sim, trials, seed) if starts == "ring" else held_out_starts(trials)
+    for k, reset in enumerate(resets):
         policy = controller_for(k)
         ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
         if video is not None and k == 0:
@@ -60,6 +67,7 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
                     "over_safe_limit": over})  # fmt: skip
     d = np.array([o["distance_m"] for o in out])
     return {
+        "starts": starts,
         "trials": out,
         "mean_m": float(d.mean()),
         "std_m": float(d.std()),
@@ -72,7 +80,7 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
 def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int, *, terrain: str = "flat",
                     gravity: float = 1.0, noise: float = 0.0, open_loop: bool = False, seed: int = 0, safety=None,
                     kind: str | None = None, video: str | Path | None = None,
-                    dynamic_filter: float | None = None) -> dict:  # fmt: skip
+                    dynamic_filter: float | None = None, starts: str = "ring") -> dict:  # fmt: skip
     """:func:`evaluate` of an MDGPS policy (``.npz``) or an RL policy (``.zip`` / ``.json`` of ``superball rl train``),
     told apart by ``kind`` (``"mdgps"`` or ``"rl"``; None: by the file's suffix), on ``robot`` (or a robot name) on
     ``terrain`` at ``gravity`` x 9.81 m/s^2, trial k with input ``noise`` seeded ``seed + k``; with ``safety`` (a
@@ -83,11 +91,22 @@ def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int,
     rl = kind == "rl" if kind else Path(path).suffix in (".zip", ".json")
     load = load_rl_controller if rl else load_policy_controller
 
+    seen: list[str] = []
+
     def controller_for(k: int):
         ctrl = load(path, robot, noise=noise, seed=seed + k, safety=safety)
+        inner = ctrl.controller if isinstance(ctrl, SafeController) else ctrl
+        seen.append(getattr(inner, "observation_set", None) or str(getattr(inner, "obs_mode", None)))
         return ctrl if dynamic_filter is None else DynamicFilter(ctrl, sim, margin=dynamic_filter)
 
-    return evaluate(sim, controller_for, duration, trials, seed, open_loop=open_loop, video=video)
+    res = evaluate(sim, controller_for, duration, trials, seed, open_loop=open_loop, video=video, starts=starts)
+    return {
+        "observation_set": seen[0] if seen else None,
+        "safety": None if safety is None else str(safety),
+        "dynamic_filter_margin_N": dynamic_filter,
+        "input_noise": noise,
+        **res,
+    }
 
 
 def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):

@@ -189,6 +189,10 @@ class RLPolicyController:
             raise UserError(f"RL policy {zip_path}: {self.model.action_space.shape} actions, but {robot.name} has "
                             f"{len(robot.motors)} motors")  # fmt: skip
         self.robot, self.obs_mode, self.info, self.seed = robot, obs_mode, info, seed
+        hist = info.get("history", 0)
+        #: the observation set as reported: ``full`` or ``limited`` (the accelerometers alone), with ``+memory<N>``
+        #: when the policy also reads its last N observations and commands (command memory is not the thesis's set)
+        self.observation_set = obs_mode + (f"+memory{hist}" if isinstance(hist, int) and hist > 0 else "")
         self.bounds = observation_bounds(robot, obs_mode)
         history = info.get("history", 0)
         if not isinstance(history, int) or history < 0:

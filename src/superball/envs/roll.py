@@ -38,9 +38,23 @@ from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe
-from superball.sensors.policy_input import normalized_action, normalized_targets
+from superball.sensors.policy_input import normalized_action, normalized_targets, rl_obs_scale
 
 ACTION_MODES = ("raw", "normalized")
+
+
+def normalized_bounds(low: np.ndarray, high: np.ndarray, scale) -> tuple[np.ndarray, np.ndarray]:
+    """Observation bounds (float32) after :func:`normalized_obs` with ``scale`` = (centre, half range) or None."""
+    if scale is None:
+        return low, high
+    return normalized_obs(low, scale), normalized_obs(high, scale)
+
+
+def normalized_obs(obs: np.ndarray, scale) -> np.ndarray:
+    """``(obs - centre) / half`` as float32 for ``scale`` = (centre, half range); ``obs`` itself for None."""
+    if scale is None:
+        return obs
+    return ((obs - scale[0]) / scale[1]).astype(np.float32)
 
 
 def check_settings(
@@ -104,6 +118,8 @@ class SuperballRollEnv(gym.Env):
         tension_penalty: reward penalty per newton above the safe tension [m/N] (default 0).
         reward: the progress term, ``"heading"`` (along ``heading``, the default) or ``"distance"`` (growth of
             the distance from the episode's start; :func:`progress`).
+        normalize_obs: observations as ``(o - centre) / half range``, about [-1, 1]
+            (:func:`~superball.sensors.policy_input.rl_obs_scale`), noise applied before; False: in SI units.
     """
 
     observation_space: spaces.Box
@@ -114,7 +130,8 @@ class SuperballRollEnv(gym.Env):
                  heading=(1.0, 0.0), world: World | None = None, variant: Variant | None = None,
                  control_dt: float = 0.1, random_start: bool = False, render_mode: str | None = None,
                  action_mode: str = "raw", input_noise: float = 0.0, dropout: float = 0.0,
-                 tension_penalty: float = 0.0, ring_start: bool = False, reward: str = "heading"):  # fmt: skip
+                 tension_penalty: float = 0.0, ring_start: bool = False, reward: str = "heading",
+                 normalize_obs: bool = False):  # fmt: skip
         check_settings(obs_mode, action_mode, tension_penalty, random_start, ring_start, reward)
         terrain = terrain_from_spec(terrain) if isinstance(terrain, str) else (terrain or Flat())
         robot = robot if isinstance(robot, Tensegrity) else get_robot(robot)
@@ -132,7 +149,10 @@ class SuperballRollEnv(gym.Env):
         else:
             self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         low, high = observation_bounds(self.sim.robot, obs_mode)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._raw_bounds = (low, high)
+        self.normalize_obs = bool(normalize_obs)
+        self._scale = rl_obs_scale(self.sim.robot, obs_mode) if self.normalize_obs else None
+        self.observation_space = spaces.Box(*normalized_bounds(low, high, self._scale), dtype=np.float32)
         self.noise = None
         if input_noise or dropout:
             self.noise = ObservationNoise(input_noise, dropout, observation_range(self.sim.robot, obs_mode))
@@ -177,11 +197,11 @@ class SuperballRollEnv(gym.Env):
     def observation(self, state) -> np.ndarray:
         """The observation of a ``SimState`` in this environment's mode (float32, within the observation space),
         with the environment's noise and drop-out when it has them."""
-        bounds = (self.observation_space.low, self.observation_space.high)
+        bounds = self._raw_bounds
         obs = observe(self.sim.robot, state, self.obs_mode, bounds)
-        if self.noise is None:
-            return obs
-        return np.clip(self.noise(obs), bounds[0], bounds[1]).astype(np.float32)
+        if self.noise is not None:
+            obs = np.clip(self.noise(obs), bounds[0], bounds[1]).astype(np.float32)
+        return normalized_obs(obs, self._scale)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

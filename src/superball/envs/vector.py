@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from superball.choices import OBS_MODES
-from superball.envs.roll import check_settings, progress, start_options
+from superball.envs.roll import check_settings, normalized_bounds, normalized_obs, progress, start_options
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -34,7 +34,7 @@ from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.seeding import generator_from_state, generator_state
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
-from superball.sensors.policy_input import normalized_targets
+from superball.sensors.policy_input import normalized_targets, rl_obs_scale
 from superball.specs import check_randomize
 
 
@@ -81,7 +81,7 @@ class SuperballRollVecEnv(VectorEnv):
                  action_mode: str = "normalized", input_noise: float = 0.0, dropout: float = 0.0,
                  tension_penalty: float = 0.0, max_episode_steps: int = 600, randomize: dict | None = None,
                  nthread: int | None = None, ring_start: bool = False, reward: str = "heading",
-                 privileged_obs: str | None = None):  # fmt: skip
+                 privileged_obs: str | None = None, normalize_obs: bool = False):  # fmt: skip
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise UserError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if not (isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1):
@@ -110,7 +110,9 @@ class SuperballRollVecEnv(VectorEnv):
         else:
             self.single_action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         low, high = observation_bounds(sims[0].robot, obs_mode)
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.normalize_obs = bool(normalize_obs)
+        self._scale = rl_obs_scale(sims[0].robot, obs_mode) if self.normalize_obs else None
+        self.single_observation_space = spaces.Box(*normalized_bounds(low, high, self._scale), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._bounds = (low, high)
@@ -159,7 +161,7 @@ class SuperballRollVecEnv(VectorEnv):
         return dict(robot=robot, terrain=terrain, world=world, variant=variant, control_dt=self.control_dt,
                     obs_mode=self.obs_mode, heading=tuple(self.heading), random_start=self.random_start,
                     ring_start=self.ring_start, reward=self.reward, action_mode=self.action_mode,
-                    tension_penalty=self.tension_penalty,
+                    tension_penalty=self.tension_penalty, normalize_obs=self.normalize_obs,
                     input_noise=self.noises[0].noise if self.noises else 0.0,
                     dropout=self.noises[0].dropout if self.noises else 0.0)  # fmt: skip
 
@@ -197,9 +199,9 @@ class SuperballRollVecEnv(VectorEnv):
         return {"bottom_face": state.bottom_face}
 
     def _noisy(self, i: int, clean: np.ndarray) -> np.ndarray:
-        if self.noises is None:
-            return clean
-        return np.clip(self.noises[i](clean), self._bounds[0], self._bounds[1]).astype(np.float32)
+        if self.noises is not None:
+            clean = np.clip(self.noises[i](clean), self._bounds[0], self._bounds[1]).astype(np.float32)
+        return normalized_obs(clean, self._scale)
 
     # ---- Gymnasium's vector API ----------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):

@@ -13,7 +13,14 @@ import math
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
-from superball.choices import INTEGRATORS, RECORD_SCENARIOS, SAFETY_STATICS, TRACKER_SETTINGS, UWB_RANGING
+from superball.choices import (
+    EVAL_STARTS,
+    INTEGRATORS,
+    RECORD_SCENARIOS,
+    SAFETY_STATICS,
+    TRACKER_SETTINGS,
+    UWB_RANGING,
+)
 from superball.errors import UserError
 from superball.estimation.settings import FilterSettings
 from superball.landing.settings import DropConfig
@@ -726,5 +733,11 @@ class RlEvalConfig(Checked):
     seed: int = seed_opt()
     safety: str | None = safety_opt("run the policy behind the safety layer")
     dynamic_filter: float | None = dynamic_filter_opt()
+    starts: str = opt(
+        "ring",
+        "ring: Table 6.1's starts, the ring faces in turn; held-out: random faces and headings "
+        "from 30 fixed reset seeds that no training run uses (at most 30 trials)",
+        choices=EVAL_STARTS,
+    )
     video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
     out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")

@@ -61,11 +61,15 @@ def cmd_eval(args: RlEvalConfig) -> int:
     video = folder / "video.mp4" if args.video else None
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain, noise=args.noise,
                           seed=args.seed, safety=args.safety, kind="rl", video=video,
-                          dynamic_filter=args.dynamic_filter)  # fmt: skip
+                          dynamic_filter=args.dynamic_filter, starts=args.starts)  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "eval.json", res, indent=2)
     peak = max(t["peak_tension_N"] for t in res["trials"])
-    print(f"{args.policy} ({args.terrain}, input noise {args.noise:.0%}): {res['mean_m']:.2f} +- {res['std_m']:.2f} m "
+    layer = args.safety or "no safety layer"
+    if args.dynamic_filter is not None:
+        layer += f", dynamic filter (margin {args.dynamic_filter:g} N)"
+    print(f"{args.policy} ({args.terrain}, input noise {args.noise:.0%}, observations {res['observation_set']}, "
+          f"{args.starts} starts, {layer}): {res['mean_m']:.2f} +- {res['std_m']:.2f} m "
           f"per {args.duration:g} s = {res['mean_m_per_min']:.1f} m/min over {args.trials} trials (standard error "
           f"{res['se_m']:.2f}, median {res['median_m']:.2f} m); peak tension "
           f"{peak:.0f} N; {time.perf_counter() - t0:.0f} s (thesis MDGPS: full {MDGPS_FULL_M:.1f}, limited "

@@ -71,7 +71,10 @@ PREDATED = {"history_actions": HISTORY_ACTIONS_BEFORE}
 
 class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported through require() for a clear error
     """:class:`SuperballRollVecEnv` (or a wrapper of it, e.g. :class:`superball.envs.SafeActions`) as
-    Stable-Baselines3's ``VecEnv``, observations normalised.
+    Stable-Baselines3's ``VecEnv``, observations normalised (unless the env normalises them, ``normalize_obs``).
+    Public: an outside training loop uses it with SB3 as with any ``VecEnv`` (``SB3VecEnv(gym.make_vec(
+    "superball/Table61-v1", 16), seed=0)``); ``history`` past observations and actions are appended to each
+    observation (:class:`~superball.sensors.policy_input.PolicyInput`).
 
     Episode statistics go into ``info["episode"]`` (``r`` return, ``l`` length, ``t`` wall time) at each
     episode end, as SB3's ``Monitor`` writes them, and into :attr:`episodes` (return, length, distance [m]).
@@ -83,6 +86,8 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
         self.env = env
         space = env.single_observation_space
         self.centre, self.half = rl_obs_scale(env.unwrapped.robot, env.unwrapped.obs_mode)
+        if env.unwrapped.normalize_obs:  # the env normalises already
+            self.centre, self.half = np.zeros_like(self.centre), np.ones_like(self.half)
         low = ((space.low - self.centre) / self.half).astype(np.float32)
         high = ((space.high - self.centre) / self.half).astype(np.float32)
         self.input = PolicyInput(len(low), env.single_action_space.shape[0], history, env.num_envs)

@@ -71,7 +71,8 @@ class BatchSimulator:
         self.layout = first.layout
         self.n_sub, self.control_dt, self.physics_dt = first.n_sub, first.control_dt, first.world.physics_dt
         self.mean_acc = first.world.accelerometer == "mean"
-        self.batch = mujoco.batch.Batch(first.model, self.n, nthread=int(nthread))
+        self.nthread = int(nthread)
+        self.batch = mujoco.batch.Batch(first.model, self.n, nthread=self.nthread)
         self.set_models()
         b = self.batch
         self.qpos, self.qvel, self.act, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl")
