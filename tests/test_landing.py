@@ -8,6 +8,7 @@ import pytest
 from scipy import stats
 
 from superball.cli import main
+from superball.landing import drop as drop_module
 from superball.landing import orientations as om
 from superball.landing.drop import DropConfig, cfc_filter, drop_test
 from superball.landing.xval import TARGETS, bottom_face_rotation, cross_validate
@@ -152,3 +153,17 @@ def test_landing_feature_classification(probe4):
     v = probe4.node_positions[0] - probe4.node_positions.mean(axis=0)
     r, _ = Rotation.align_vectors([[0, 0, -1]], [v])
     assert om.first_contact_kind(probe4, r.as_quat()[[3, 0, 1, 2]]) == "vertex"
+
+
+def test_a_drop_on_a_reused_simulator_is_the_drop_of_a_fresh_one():
+    """Drops reuse one compiled simulator per (robot, friction, world) in a process; after another drop it gives,
+    bit for bit, the series of a drop on a freshly built one."""
+    robot, cfg = builtin("probe", rod_length=1.5), DropConfig(max_duration=0.05)
+    first = drop_module.drop_test(robot, (35.0, 45.0), cfg, record=True)
+    drop_module.drop_test(robot, (10.0, 80.0), cfg)
+    again = drop_module.drop_test(robot, (35.0, 45.0), cfg, record=True)
+    drop_module.DROP_SIMULATORS.items.clear()
+    fresh = drop_module.drop_test(robot, (35.0, 45.0), cfg, record=True)
+    for k in first.series:
+        np.testing.assert_array_equal(again.series[k], first.series[k])
+        np.testing.assert_array_equal(fresh.series[k], first.series[k])

@@ -33,9 +33,14 @@ from scipy.spatial.transform import Rotation
 from superball.errors import UserError
 from superball.landing.settings import DropConfig
 from superball.model.structure import Tensegrity
+from superball.parallel import ProcessCache
 from superball.physics.mjcf import G, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat
+
+#: one compiled simulator per (robot, ground friction, world) in each process: a drop resets it entirely
+#: (``mj_resetData`` and a new placement), so a reused simulator gives the drop of a fresh one, bit for bit
+DROP_SIMULATORS = ProcessCache("drop-test simulators")
 
 
 def drop_world(cfg: DropConfig) -> World:
@@ -149,7 +154,9 @@ def drop_test(robot: Tensegrity, orientation=(35.0, 45.0), config: DropConfig | 
     if not robot.payloads:
         raise UserError(f"{robot.name} ({robot.source}): drop tests need a payload; this robot has none")
     rot = orientation_matrix(orientation)
-    sim = Simulator(robot, Flat(cfg.friction), drop_world(cfg), control_dt=cfg.physics_dt)
+    world = drop_world(cfg)
+    sim = DROP_SIMULATORS.get((robot, cfg.friction, world),
+                              lambda: Simulator(robot, Flat(cfg.friction), world, control_dt=cfg.physics_dt))  # fmt: skip
     sim.reset(orientation=rot, velocity=(0.0, 0.0, -cfg.speed), height=0.0, settle=False)
     m, d = sim.model, sim.data
     pay = robot.payloads[0]
