@@ -364,6 +364,8 @@ def _damaged_files(tmp_path, v1) -> dict[str, str]:
     database("text-limit", lambda p, m: m.update(limit_N="250 N"), "'limit_N' = '250 N'")
     database("reordered", lambda p, m: m.update(motors=m["motors"][::-1]), "in order")
     database("count", lambda p, m: m.update(count=m["count"] + 5), "says")
+    database("statics", lambda p, m: m.update(statics="floor"), "'statics' = 'floor'")
+    database("gravity", lambda p, m: m.update(gravity_m_s2=-9.81), "'gravity_m_s2' = -9.81")
 
     def nan(p, m):
         a = np.load(p / m["files"][0])

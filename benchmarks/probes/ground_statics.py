@@ -7,7 +7,9 @@ inside it are driven to in MuJoCo from a random resting face (6 s: the motors re
 rest), then held 2 s; the mean tension of those 2 s is compared with the frictionless ground statics of the
 face the robot ends on (:meth:`superball.physics.springnet.SpringNet.resting`). Prints, per configuration,
 the free-floating, the ground statics' and MuJoCo's largest tension; then the errors, how the free-floating
-boundary fares on the ground over every face, and the cost of each check per configuration (one thread).
+boundary fares on the ground over every face, the cost of each check per configuration (one thread), the
+nominal lengths on every face, the packaged rolling gait under both checks, and the database search's time
+for 100 rays with each.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from superball.control.rolling import load_rolling
 from superball.control.safety import SafetyModel, boundary_samples
 from superball.model import get_robot
 from superball.physics.mujoco_sim import Simulator
@@ -87,6 +90,21 @@ def main() -> None:
           f"{(T_ground >= 250).mean():.0%} fail the ground check")  # fmt: skip
     print(f"cost per configuration, one thread: free-floating {t_free * 1e3:.2f} ms, ground (every face) "
           f"{t_ground * 1e3:.1f} ms batched, {t_one * 1e3:.1f} ms one at a time")  # fmt: skip
+    nominal = net.resting(net.rest[None], net.equilibrium(net.rest).nodes, Support(G))
+    top = nominal.equilibrium.tension.max(axis=1)
+    print(
+        f"nominal lengths on each of {len(nominal.face)} faces: largest tension {top.min():.1f} .. {top.max():.1f} N; "
+        f"ground forces sum to {nominal.ground_force.sum(axis=1).min():.2f} N (weight {robot.total_mass * G:.2f} N)"
+    )
+    gait = np.array(list(load_rolling(None, robot, "state").values()))
+    print(f"packaged rolling gait ({len(gait)} configurations): free-floating {free.max_tension(gait)[0].min():.0f} .. "
+          f"{free.max_tension(gait)[0].max():.0f} N, on the ground {ground.max_tension(gait)[0].min():.0f} .. "
+          f"{ground.max_tension(gait)[0].max():.0f} N")  # fmt: skip
+    with threadpool_limits(1):
+        for model in (free, ground):
+            t0 = time.perf_counter()
+            boundary_samples(model, 100, seed=1)
+            print(f"boundary_samples, 100 rays, {model.statics} statics: {time.perf_counter() - t0:.2f} s")
 
 
 if __name__ == "__main__":

@@ -172,7 +172,7 @@ def dynamic_filter_opt():
         "run behind the dynamic safety filter with this tension margin [N] below the motors' safe tension: each "
         "command is simulated from the true state for one control period and one of holding, with candidates "
         "scaled towards the current and the nominal rest lengths, and the closest one predicted under the limit "
-        "in every physics substep is sent (4-9 ms per control step on one core); after --safety if both are given",
+        "in every physics substep is sent (about 5-11 ms per control step on one core); after --safety if both are given",
         minimum=0,
         metavar="MARGIN",
     )

@@ -29,6 +29,7 @@ from superball.sensors.policy_input import (
     PolicyInput,
     check_history_actions,
     normalized_action,
+    normalized_obs,
     normalized_targets,
     rest_limits,
     rl_obs_scale,
@@ -204,7 +205,7 @@ class RLPolicyController:
         if self.model.observation_space.shape != (self.input.size,):
             raise UserError(f"RL policy {zip_path}: inputs {self.model.observation_space.shape}, but {robot.name} "
                             f"gives ({self.input.size},) in mode {obs_mode} with history {history}")  # fmt: skip
-        self.centre, self.half = rl_obs_scale(robot, obs_mode)
+        self.scale = rl_obs_scale(robot, obs_mode)
         self.limits = rest_limits(robot)
         self.corrupt = ObservationNoise(noise, dropout, observation_range(robot, obs_mode), seed)
 
@@ -216,7 +217,7 @@ class RLPolicyController:
     def __call__(self, t: float, state) -> np.ndarray:
         o = self.corrupt(observe(self.robot, state, self.obs_mode, self.bounds).astype(float))
         o = np.clip(o, self.bounds[0], self.bounds[1])
-        x = self.input(((o - self.centre) / self.half).astype(np.float32)[None])
+        x = self.input(normalized_obs(o, self.scale)[None])
         action, _ = self.model.predict(x[0], deterministic=True)
         self.input.acted(action)
         return normalized_targets(action, self.limits)

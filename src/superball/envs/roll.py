@@ -38,23 +38,15 @@ from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe
-from superball.sensors.policy_input import normalized_action, normalized_targets, rl_obs_scale
+from superball.sensors.policy_input import (
+    normalized_action,
+    normalized_bounds,
+    normalized_obs,
+    normalized_targets,
+    rl_obs_scale,
+)
 
 ACTION_MODES = ("raw", "normalized")
-
-
-def normalized_bounds(low: np.ndarray, high: np.ndarray, scale) -> tuple[np.ndarray, np.ndarray]:
-    """Observation bounds (float32) after :func:`normalized_obs` with ``scale`` = (centre, half range) or None."""
-    if scale is None:
-        return low, high
-    return normalized_obs(low, scale), normalized_obs(high, scale)
-
-
-def normalized_obs(obs: np.ndarray, scale) -> np.ndarray:
-    """``(obs - centre) / half`` as float32 for ``scale`` = (centre, half range); ``obs`` itself for None."""
-    if scale is None:
-        return obs
-    return ((obs - scale[0]) / scale[1]).astype(np.float32)
 
 
 def check_settings(

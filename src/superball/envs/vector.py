@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from superball.choices import OBS_MODES
-from superball.envs.roll import check_settings, normalized_bounds, normalized_obs, progress, start_options
+from superball.envs.roll import check_settings, progress, start_options
 from superball.errors import UserError
 from superball.io.video import Camera
 from superball.model import Tensegrity, get_robot
@@ -34,7 +34,7 @@ from superball.physics.terrain import Flat, Terrain, terrain_from_spec
 from superball.seeding import generator_from_state, generator_state
 from superball.sensors.corrupt import ObservationNoise
 from superball.sensors.observation import observation_bounds, observation_range, observe, observe_batch
-from superball.sensors.policy_input import normalized_targets, rl_obs_scale
+from superball.sensors.policy_input import normalized_bounds, normalized_obs, normalized_targets, rl_obs_scale
 from superball.specs import check_randomize
 
 

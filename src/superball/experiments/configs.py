@@ -383,7 +383,7 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
     statics: str = opt(
         "ground",
         "the exact check: ground = every tension below the limit both free-floating and resting under gravity on "
-        "flat ground on each face the robot can stand on (about 11 times the build time of free); free = "
+        "flat ground on each face the robot can stand on (about 12 times the build time of free); free = "
         "free-floating only, no gravity or ground (the thesis's check)",
         choices=SAFETY_STATICS,
     )

@@ -49,7 +49,7 @@ from superball.learning.rl import (
 )
 from superball.learning.settings import DistillSettings
 from superball.model import get_robot
-from superball.sensors.policy_input import PolicyInput, rl_obs_scale
+from superball.sensors.policy_input import PolicyInput, normalized_obs, rl_obs_scale
 
 torch = require("torch", "rl")
 
@@ -66,13 +66,13 @@ class Teacher:
     def __init__(self, path: str, robot, n: int):
         ctrl = RLPolicyController(path, robot)  # checks the files, the robot and the input size
         self.model, self.obs_mode = ctrl.model, ctrl.obs_mode
-        self.centre, self.half = rl_obs_scale(robot, ctrl.obs_mode)
+        self.scale = rl_obs_scale(robot, ctrl.obs_mode)
         self.input = PolicyInput(ctrl.input.n_obs, ctrl.input.n_act, ctrl.input.history, n)
         self.applied = ctrl.history_actions == "applied"
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions (n, n_motors) in [-1, 1] on the clean observations ``obs`` (n, d)."""
-        a, _ = self.model.predict(self.input(((obs - self.centre) / self.half).astype(np.float32)), deterministic=True)
+        a, _ = self.model.predict(self.input(normalized_obs(obs, self.scale)), deterministic=True)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 

@@ -51,6 +51,8 @@ from superball.sensors.policy_input import (
     PolicyInput,
     check_history_actions,
     normalized_action,
+    normalized_bounds,
+    normalized_obs,
     rl_obs_scale,
 )
 from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M
@@ -85,11 +87,9 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
     def __init__(self, env, seed: int, history: int = 0, applied: bool = True):
         self.env = env
         space = env.single_observation_space
-        self.centre, self.half = rl_obs_scale(env.unwrapped.robot, env.unwrapped.obs_mode)
-        if env.unwrapped.normalize_obs:  # the env normalises already
-            self.centre, self.half = np.zeros_like(self.centre), np.ones_like(self.half)
-        low = ((space.low - self.centre) / self.half).astype(np.float32)
-        high = ((space.high - self.centre) / self.half).astype(np.float32)
+        base = env.unwrapped
+        self.scale = None if base.normalize_obs else rl_obs_scale(base.robot, base.obs_mode)  # None: the env does it
+        low, high = normalized_bounds(space.low, space.high, self.scale)
         self.input = PolicyInput(len(low), env.single_action_space.shape[0], history, env.num_envs)
         obs_space = type(space)(*self.input.bounds(low, high), dtype=np.float32)
         super().__init__(env.num_envs, obs_space, env.single_action_space)
@@ -130,7 +130,7 @@ class SB3VecEnv(vec_env.VecEnv):  # type: ignore[name-defined]  # SB3, imported 
                     next_seed=state["next_seed"])  # fmt: skip
 
     def _norm(self, obs):
-        return ((obs - self.centre) / self.half).astype(np.float32)
+        return normalized_obs(obs, self.scale)
 
     def reset(self):
         obs, _ = self.env.reset(seed=self.next_seed)

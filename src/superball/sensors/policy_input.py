@@ -21,6 +21,20 @@ def rl_obs_scale(robot, obs_mode: str) -> tuple[np.ndarray, np.ndarray]:
     return centre, observation_range(robot, obs_mode) / 2
 
 
+def normalized_bounds(low: np.ndarray, high: np.ndarray, scale) -> tuple[np.ndarray, np.ndarray]:
+    """Observation bounds (float32) after :func:`normalized_obs` with ``scale`` = (centre, half range) or None."""
+    if scale is None:
+        return low, high
+    return normalized_obs(low, scale), normalized_obs(high, scale)
+
+
+def normalized_obs(obs: np.ndarray, scale) -> np.ndarray:
+    """``(obs - centre) / half`` as float32 for ``scale`` = (centre, half range); ``obs`` itself for None."""
+    if scale is None:
+        return obs
+    return ((obs - scale[0]) / scale[1]).astype(np.float32)
+
+
 def normalized_targets(action, rest_limits: np.ndarray) -> np.ndarray:
     """Rest-length targets [m] of actions in [-1, 1] (..., n_motors), mapped affinely onto ``rest_limits``
     (2, n_motors): -1 fully retracted, +1 fully paid out (the action of ``superball/Roll-v1``)."""

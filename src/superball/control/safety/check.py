@@ -33,8 +33,8 @@ class SafetyModel:
         statics: ``"ground"`` — the largest tension of the free-floating net and of the net resting under
             ``gravity`` on flat, frictionless ground on each face it can stand on
             (:meth:`~superball.physics.springnet.SpringNet.resting`); ``"free"`` — the free-floating net only
-            (no gravity, no ground), the thesis's check (§6.3.3). On v1 a configuration at 250 N free-floating
-            carries 255-277 N standing on a face.
+            (no gravity, no ground), the thesis's check (§6.3.3). On v1 configurations at 250 N free-floating
+            carry 257-283 N in MuJoCo standing on a face (``benchmarks/probes/ground_statics.py``).
         gravity: gravitational acceleration [m/s^2] of ``"ground"``.
     """
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.choices import SAFETY_STATICS
 from superball.control.safety.check import SafetyModel, boundary_samples
 from superball.control.safety.modes import parse_safety
 from superball.errors import UserError
@@ -97,6 +98,17 @@ def load_database(folder: str | Path, robot: Tensegrity | None = None) -> tuple[
     limit = manifest.get("limit_N")
     if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (math.isfinite(limit) and limit > 0):
         raise UserError(f"{where}: database.json field 'limit_N' = {limit!r}: must be a tension > 0 [N]")
+    statics, gravity = manifest.get("statics", "free"), manifest.get("gravity_m_s2", G)
+    if statics not in SAFETY_STATICS:
+        raise UserError(f"{where}: database.json field 'statics' = {statics!r}: allowed {', '.join(SAFETY_STATICS)}")
+    if (
+        isinstance(gravity, bool)
+        or not isinstance(gravity, (int, float))
+        or not (math.isfinite(gravity) and gravity > 0)
+    ):
+        raise UserError(
+            f"{where}: database.json field 'gravity_m_s2' = {gravity!r}: must be an acceleration > 0 [m/s^2]"
+        )
     motors = manifest.get("motors")
     if not isinstance(motors, list) or data.ndim != 2 or data.shape[1] != len(motors):
         raise UserError(f"{where}: data shape {data.shape} does not match the motors {motors!r} of database.json")
