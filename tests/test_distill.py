@@ -12,6 +12,7 @@ from superball.errors import UserError
 from superball.learning.distill import Distiller, DistillSettings, Teacher
 from superball.learning.rl import RLSettings, Trainer
 from superball.model import builtin
+from superball.sensors.policy_input import normalized_obs
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +51,7 @@ def test_a_student_with_the_teachers_sensors_recovers_the_teacher(teacher, tmp_p
     errors, fresh = [], []
     for _ in range(15):
         a = teach(env.privileged_observation)
-        x = ((env.privileged_observation - student.centre) / student.half).astype(np.float32)
+        x = normalized_obs(env.privileged_observation, student.scale)
         errors.append(np.abs(student.model.predict(x, deterministic=True)[0] - a).mean())
         fresh.append(np.abs(a).mean())  # a fresh policy's actions are ~0
         obs, *_ = env.step(a)
