@@ -47,6 +47,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_mdgps.py
 	$(BIN)/python benchmarks/bench_rl_env.py
 	$(BIN)/python benchmarks/bench_io.py
+	$(BIN)/python benchmarks/bench_sysid.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -19,7 +19,7 @@ FLOORS = {
     "model": 3,
     "physics": 4,
     "sensors": 5,
-    "estimation": 6, "landing": 6,
+    "estimation": 6, "landing": 6, "sysid": 6,
     "control": 7,
     "envs": 8,
     "learning": 9,

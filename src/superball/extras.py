@@ -5,6 +5,7 @@
 ``safety``      faiss (the safe-action lookup)
 ``estimation``  JAX (the compiled Madgwick filter of the IMUs, the UKF's default backend)
 ``cluster``     Ray (studies on a cluster)
+``ros``         rosbags (ROS 2 bags to sensor logs: ``superball import-ros2``)
 ``all``         everything above; ``make setup`` installs it
 ==============  =====================================================================
 """

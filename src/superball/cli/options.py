@@ -1,7 +1,7 @@
 """Command-line options generated from a config dataclass (:mod:`superball.settings`).
 
 A field ``name: T = opt(default, help, ...)`` becomes ``--name`` (``bool``: a switch; ``tuple[T, ...]``: a
-repeatable option; ``tuple[T, T]``: an option taking that many values; a positional field: an argument); the
+repeatable option; ``tuple[T, T]``: an option taking that many values; a positional field: an argument, ``tuple[str, ...]`` one or more); the
 help gets the default appended unless it names one itself. A field declared without :func:`opt` (no help) is
 not an option: the command uses its default. :func:`config_from` turns the parsed options back into the config, which checks them.
 """
@@ -29,7 +29,8 @@ def add_options(p: argparse.ArgumentParser, cls) -> None:
         if "help" not in m:
             continue
         if m.get("positional"):
-            p.add_argument(f.name, help=m["help"], metavar=m.get("metavar") or f.name.upper())
+            many: dict = {"nargs": "+"} if kind.startswith("tuple") else {}
+            p.add_argument(f.name, help=m["help"], metavar=m.get("metavar") or f.name.upper(), **many)
             continue
         kw: dict = {"dest": f.name, "help": help_text(f)}
         if kind == "bool":  # a switch; a field that defaults to True is switched off by its (negative) flag

@@ -543,6 +543,55 @@ class CalibrateConfig(Checked):
 
 
 @dataclass(frozen=True)
+class ImportRos2Config(Checked):
+    """``superball import-ros2``."""
+
+    bag: str = opt(None, "MCAP file of ROS 2 messages (ros2 bag record -s mcap)", positional=True)
+    setup: str = opt(None, "setup file (YAML): robot, anchors, topic names (see docs/ros2.md); required",
+                     metavar="FILE")  # fmt: skip
+    max_gap: float = opt(1.0, "longest silence of a topic accepted [s]; a longer one is refused as a clock jump",
+                         above=0)  # fmt: skip
+    out: str | None = opt(None, "folder: writes DIR/BAGNAME.sensors.mcap (default: the bag's own folder)",
+                          metavar="DIR")  # fmt: skip
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.setup:
+            raise UserError("--setup FILE is required: the robot, the anchors and the topic names (see docs/ros2.md)")
+
+
+@dataclass(frozen=True)
+class SysidConfig(QuietOption):
+    """``superball sysid``."""
+
+    logs: tuple[str, ...] = opt((), "run logs (superball sim) or sensor logs (encoders with /estimate/state or "
+                                "/truth/state) to fit", positional=True, metavar="LOG")  # fmt: skip
+    robot: str = opt("superball-v1", "the model to fit: a built-in robot name or a robot YAML file")
+    params: str = opt(
+        "stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
+        "parameters NAME[:TARGET][=LOW:HIGH], comma-separated: stiffness, damping (multiples; TARGET passive, "
+        "actuated, a cable or *), rest_offset:CABLE [m], motor_speed, mass (multiples), end_mass_fraction, friction, "
+        "rolling_friction [m], contact_timeconst [s]",
+    )
+    held_out: tuple[str, ...] = opt((), "a log kept out of the fit, to test the identified model on; repeatable",
+                                    metavar="LOG")  # fmt: skip
+    terrain: str = opt("flat", "terrain spec the logs were recorded on (as for superball sim)")
+    chunk: float = opt(1.0, "length of each shooting interval [s]", above=0, maximum=60)
+    position_noise: float = opt(
+        0.005, "1-sigma node-position uncertainty of a log that states none [m] (added to an estimate's)", above=0
+    )
+    start_window: int = opt(
+        1,
+        "samples the chunk start positions are smoothed over (Savitzky-Golay, order 2; 1: as recorded; 5 or more "
+        "for noisy positions)",
+        minimum=1,
+    )
+    max_iter: int = opt(30, "least-squares iteration limit", minimum=1)
+    workers: int | None = opt(None, "worker processes (default: all cores)", minimum=1)
+    out: str = out_opt("runs/sysid")
+
+
+@dataclass(frozen=True)
 class EstimateConfig(FilterSettings, QuietOption):
     """``superball estimate``: the log, its calibration, the filter's settings (:class:`FilterSettings`) and the
     §5.3.3 configuration they are run in."""

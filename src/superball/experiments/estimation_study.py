@@ -25,7 +25,7 @@ from superball.estimation.tracker import SETTINGS, FilterSettings, Tracker, eval
 from superball.experiments.record import RecordConfig, record
 from superball.io.figures import pyplot as _plt
 from superball.io.runfolder import write_json
-from superball.io.sensor_log import ESTIMATE, TRUTH, UWB, SensorLog, SensorLogWriter, read_sensor_log
+from superball.io.sensor_log import ENCODERS, ESTIMATE, TRUTH, UWB, SensorLog, SensorLogWriter, read_sensor_log
 from superball.model import get_robot
 from superball.model.topology import faces
 
@@ -51,16 +51,18 @@ def run_filter(
 
 
 def write_estimate(path: Path, log: SensorLog, est: dict) -> None:
-    """The estimate as MCAP (``/estimate/state``, plus ``/truth/state`` of a simulated log)."""
-    channels = (ESTIMATE, TRUTH) if log.topic(TRUTH) else (ESTIMATE,)
+    """The estimate as MCAP (``/estimate/state``, with the log's ``/sensors/encoders`` and, of a simulated log,
+    ``/truth/state``): what ``superball sysid`` fits to."""
+    channels = (ESTIMATE, *(t for t in (ENCODERS, TRUTH) if log.topic(t)))
     with SensorLogWriter(path, log.setup, log.truth, channels=channels) as w:
         for k, t in enumerate(est["time"]):
             P = est["node_pos"][k]
             w.write(ESTIMATE, {"time": t, "node_pos": P, "node_vel": est["node_vel"][k], "com": P.mean(0),
                                "position_std": est["position_std"][k], "bottom_face": int(est["bottom_face"][k]),
                                "ranges_used": int(est["used"][k]), "ranges_gated": int(est["gated"][k])})  # fmt: skip
-        for m in log.topic(TRUTH):
-            w.write(TRUTH, m)
+        for topic in channels[1:]:
+            for m in log.topic(topic):
+                w.write(topic, m)
 
 
 # ---- figures ---------------------------------------------------------------------------------------

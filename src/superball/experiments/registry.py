@@ -22,6 +22,8 @@ SAFETY = ("Motor position = cable reeled in from nominal [m]; tensions in N. The
           "its check, and the layer uses that one.")  # fmt: skip
 ESTIMATION = ("All quantities are SI (m, s, rad; magnetometer in uT). Sensor logs are MCAP (schema "
               "superball.sensors/1, see superball.io.sensor_log). Same seed, same result.")  # fmt: skip
+SYSID = ("Parameters in their units (multiples are 1 at the model's value); positions in m. A parameter the logs "
+         "cannot determine is held at the model's value and named, with the motion that would show it.")  # fmt: skip
 MDGPS = ("Actions are motor rest-length targets [m] at 10 Hz; distances in m, speeds in m/min. "
          "Same seed, same result.")  # fmt: skip
 RL = ("Actions in [-1, 1] per motor, mapped onto its rest-length range, at 10 Hz; rewards and distances in m. "
@@ -137,6 +139,10 @@ ENTRIES: tuple[Entry, ...] = (
           ("--duration", "4", "--quiet"), ("global.mcap",)),
     Entry(("calibrate",), configs.CalibrateConfig, f"{_EST}:cmd_calibrate",
           "self-calibrate anchors and offsets from a sensor log (§5.1.3)", ESTIMATION, "§5.1.3"),
+    Entry(("import-ros2",), configs.ImportRos2Config, "superball.experiments.ros2_import:cmd_import_ros2",
+          "convert a ROS 2 MCAP bag (Imu, JointState, UWB ranges) to a sensor log", ESTIMATION),
+    Entry(("sysid",), configs.SysidConfig, "superball.experiments.sysid:cmd_sysid",
+          "fit the model's parameters to a robot's logs, with identifiability and intervals", SYSID),
     Entry(("estimate",), configs.EstimateConfig, f"{_EST}:cmd_estimate",
           "UKF state estimation of a sensor log (§5.2); estimates back as MCAP", ESTIMATION, "§5.2"),
     Entry(("estimation-study",), configs.EstimationStudyConfig, f"{_EST}:cmd_study",

@@ -557,6 +557,52 @@ class Simulator:
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self._energy_baseline()
 
+    def place(self, node_pos: np.ndarray, node_vel: np.ndarray, motor_rest: np.ndarray, time: float = 0.0) -> SimState:
+        """Put the robot into a measured state: each rod centred between its two end nodes and along them, moving
+        as their velocities say (the spin about a rod's own axis, which end positions cannot show, is zero), with
+        the motors' rest lengths ``motor_rest`` and every passive cable at its nominal rest length. This is how a
+        state from a log (a robot's node positions, estimated or tracked) becomes a simulation's start.
+
+        Args:
+            node_pos: (n_nodes, 3) node positions [m]; node_vel: (n_nodes, 3) node velocities [m/s].
+            motor_rest: (n_motors,) motor rest lengths [m], clipped to each motor's range.
+            time: the simulation time to start from [s].
+        """
+        r = self.robot
+        if r.payloads:
+            raise UserError(f"{r.name}: a state from node positions places the rods only; this robot has payloads "
+                            f"({', '.join(p.name for p in r.payloads)}) whose poses the nodes do not give")  # fmt: skip
+        pos, vel = np.asarray(node_pos, float), np.asarray(node_vel, float)
+        rest = np.asarray(motor_rest, float)
+        if pos.shape != (r.n_nodes, 3) or vel.shape != pos.shape or rest.shape != (self.n_motors,):
+            raise UserError(f"a placed state needs ({r.n_nodes}, 3) node positions and velocities and "
+                            f"{self.n_motors} motor rest lengths; got {pos.shape}, {vel.shape}, {rest.shape}")  # fmt: skip
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all() and np.isfinite(rest).all()):
+            raise UserError("a placed state must be finite (node positions, velocities, rest lengths)")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        idx = r.rod_node_index
+        quat, mat = np.empty(4), np.empty(9)
+        for k in range(len(r.rods)):
+            a, b = pos[idx[k, 0]], pos[idx[k, 1]]
+            q, v = self._rod_qadr[k], self._rod_vadr[k]
+            axis = b - a
+            quat[:] = rod_frame_quat(axis)
+            d.qpos[q : q + 3] = (a + b) / 2
+            d.qpos[q + 3 : q + 7] = quat
+            d.qvel[v : v + 3] = (vel[idx[k, 0]] + vel[idx[k, 1]]) / 2
+            omega = np.cross(axis, vel[idx[k, 1]] - vel[idx[k, 0]]) / float(axis @ axis)
+            mujoco.mju_quat2Mat(mat, quat)
+            d.qvel[v + 3 : v + 6] = mat.reshape(3, 3).T @ omega  # a free joint's angular velocity: body frame
+        d.act[self._actadr] = [r.cable_rest_length(c) for c in r.cables]
+        d.act[self._motor_actadr] = np.clip(rest, self.rest_limits[0], self.rest_limits[1])
+        d.time = time
+        mujoco.mj_forward(m, d)
+        self.time, self._acc_mean, self._v0 = time, None, float(np.abs(vel).max())
+        self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        self._energy_baseline()
+        return self.state()
+
     def _settle(self, duration: float) -> None:
         """Come to rest: 3/4 of ``duration`` with strong extra damping on the bodies, then free."""
         self.data.ctrl[:] = 0.0
