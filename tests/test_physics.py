@@ -72,6 +72,33 @@ def test_one_cable_mass_spring_quarter_period_and_pull_only():
     assert s.cable_tension[0] == 0.0
 
 
+def test_routing_friction_is_coulomb_friction_along_the_cable():
+    """With dry friction F along the cable (the robot file's ``routing_friction``) the contracting pair moves as a
+    Coulomb-damped oscillator: about the shifted rest point x = F/k, x(t) = F/k + (a - F/k) cos(omega t), so it
+    reaches the slack point later, t = arccos(-F / (k a - F)) / omega, and slower,
+    v = (a - F/k) omega sin(omega t)."""
+    k, m, a, F = 1000.0, 2.0, 0.1, 20.0
+    omega = math.sqrt(2 * k / m)
+    dt = 1e-4
+    robot = _two_rods(a, k, m)
+    robot = dataclasses.replace(robot, cables=(dataclasses.replace(robot.cables[0], routing_friction=F),))
+    sim = Simulator(robot, world=World(gravity_scale=0, physics_dt=dt, integrator="RK4", rod_angular_damping=0),
+                    control_dt=dt)  # fmt: skip
+    assert sim.model.tendon_frictionloss[0] == F
+    sim.reset(height=1.0, settle=False)
+    t = 0.0
+    while True:
+        s = sim.step()
+        t += dt
+        if s.cable_length[0] <= 0.9:
+            break
+    t_slack = math.acos(-F / (k * a - F)) / omega
+    assert t_slack > math.pi / (2 * omega) + 10 * dt  # later than without friction
+    assert t == pytest.approx(t_slack, abs=3 * dt)
+    rate = s.node_vel[2, 0] - s.node_vel[1, 0]
+    assert rate == pytest.approx(-(a - F / k) * omega * math.sin(omega * t_slack), rel=5e-3)
+
+
 def _energy(sim: Simulator) -> float:
     d, r = sim.data, sim.robot
     e = 0.0

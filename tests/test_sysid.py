@@ -21,14 +21,14 @@ WORLD = World()
 
 
 def _problem(robot, spec, truth, duration, controller="roll", seed=1, fitted=None):
-    """A noise-free recording of the robot with ``spec`` at ``truth``, posed as a fit of ``fitted`` (default the
-    same parameters)."""
+    """A noise-free recording of the robot with ``spec`` at ``truth`` (stated: 1 mm, 2 mm/s), posed as a fit of
+    ``fitted`` (default the same parameters) from its exact start states."""
     params = parse_params(spec, robot, WORLD)
     hw, world, terrain = apply(params, np.asarray(truth, float), robot, WORLD, Flat())
     rec = simulate(Simulator(hw, terrain, world), make_controller(controller, robot), duration, seed=seed)
-    rec = replace(rec, position_std=np.full(rec.position_std.shape, 0.005))
+    rec = replace(rec, position_std=np.full(rec.position_std.shape, 0.001))
     fit_params = params if fitted is None else parse_params(fitted, robot, WORLD)
-    return Problem(robot, WORLD, Flat(), fit_params, (rec,), chunks((rec,), 1.0))
+    return Problem(robot, WORLD, Flat(), fit_params, (rec,), chunks((rec,), 1.0), velocity_std=0.002, fit_starts=False)
 
 
 def test_placing_a_simulators_own_state_reproduces_its_motion(v1):
@@ -63,6 +63,33 @@ def test_a_fit_recovers_the_stiffness_damping_and_end_cap_mass_it_was_given(v1):
     assert res.residual_rms_after < 0.1 * res.residual_rms_before and not res.lacks_effect
 
 
+@pytest.mark.slow
+def test_with_sensor_noise_the_intervals_hold_the_truth_and_the_end_cap_share_is_held_back(v1):
+    """60 s of rolling seen with 5 mm position and 1 cm/s velocity noise per node, start states fitted: the
+    stiffnesses and the damping come back with 95 % intervals that contain the truth; the end caps' share of the
+    mass cannot be told from the noise and is held back (measured: 1.311, 0.7145, 2.991; share held)."""
+    params = parse_params("stiffness:passive,stiffness:actuated,damping,end_mass_fraction", v1, WORLD)
+    truth = np.array([1.3, 0.7, 3.0, 0.6])
+    hw, world, terrain = apply(params, truth, v1, WORLD, Flat())
+    rec = simulate(Simulator(hw, terrain, world), make_controller("roll", v1), 60.0, seed=1).with_noise(0.005, 0.01, 3)
+    res = fit(Problem(v1, WORLD, Flat(), params, (rec,), chunks((rec,), 1.0), velocity_std=0.01), workers=2)
+    for p, t in zip(res.params[:3], truth):
+        assert p.status == "identified" and p.interval[0] <= t <= p.interval[1], (p.name, p.value, p.interval)
+    assert res.params[3].status == "not identifiable" and not res.lacks_effect
+
+
+def test_a_fit_recovers_the_routing_friction_of_the_actuated_cables(v1):
+    """20 N of dry friction where the actuated cables run through the end caps (a model feature of the robot file,
+    MuJoCo's tendon frictionloss), with damping x2 and actuated stiffness +20 %: recovered from 15 s of rolling,
+    starting from no friction (on the parameter's lower bound)."""
+    problem = _problem(v1, "routing_friction:actuated,damping,stiffness:actuated", [20.0, 2.0, 1.2], 15.0)
+    res = fit(problem, workers=1)
+    got = [p.value for p in res.params]
+    # measured: 19.06 N, 1.936, 1.161
+    assert abs(got[0] - 20.0) < 2.0 and abs(got[1] - 2.0) < 0.2 and abs(got[2] - 1.2) < 0.06, got
+    assert res.residual_rms_after < 0.15 * res.residual_rms_before
+
+
 def test_what_a_robot_at_rest_cannot_show_is_held_and_named(v1):
     """Nothing slides or rolls under ``hold``: the friction parameters are not identifiable, are held at the
     model's values without an interval, and the report names the motion that would show them."""
@@ -75,11 +102,14 @@ def test_what_a_robot_at_rest_cannot_show_is_held_and_named(v1):
 
 
 def test_mass_stiffness_and_damping_scaled_together_are_confounded(v1):
-    problem = _problem(v1, "stiffness,damping,mass", [1.0, 1.0, 1.0], 2.0)
-    res = fit(problem, workers=1, max_iter=2)
+    problem = _problem(v1, "stiffness,damping,mass", [1.2, 1.5, 1.1], 6.0)
+    res = fit(problem, workers=1)
     mass = res.params[2]
     assert mass.status == "not identifiable" and set(mass.confounded) == {"stiffness", "damping"}
     assert "weigh the robot" in mass.excitation
+    for p, ratio in zip(res.params[:2], (1.2 / 1.1, 1.5 / 1.1)):  # right only if the mass is: the true ratios
+        assert p.status == "conditional" and p.confounded == ("mass",) and not p.confident
+        assert abs(p.value - ratio) < 0.05 * ratio, (p.name, p.value, ratio)  # measured: 1.087, 1.341
 
 
 def test_an_effect_the_fit_cannot_model_is_reported_not_hidden(v1):
@@ -183,12 +213,14 @@ def _prism(tmp_path):
 
 
 def test_the_identified_robot_file_round_trips(v1, tmp_path):
-    params = parse_params("stiffness:actuated,rest_offset:c1,motor_speed,end_mass_fraction", v1, WORLD)
-    robot, _, _ = apply(params, np.array([1.2, 0.01, 0.8, 0.7]), v1, WORLD, Flat())
+    params = parse_params("stiffness:actuated,rest_offset:c1,motor_speed,end_mass_fraction,routing_friction:c1", v1,
+                          WORLD)  # fmt: skip
+    robot, _, _ = apply(params, np.array([1.2, 0.01, 0.8, 0.7, 12.5]), v1, WORLD, Flat())
     (tmp_path / "r.yaml").write_text(to_yaml(robot))
     back = get_robot(str(tmp_path / "r.yaml"))
     c1 = next(c for c in back.cables if c.name == "c1")
-    assert c1.rest_length == pytest.approx(v1.cable_rest_length(v1.cables[1]) + 0.01)
+    assert c1.rest_length == pytest.approx(v1.cable_rest_length(v1.cables[1]) + 0.01) and c1.routing_friction == 12.5
+    assert all(c.routing_friction == 0 for c in back.cables if c.name != "c1")
     assert back.motors[0].stiffness == pytest.approx(1.2 * v1.motors[0].stiffness)
     assert back.motors[0].drive.max_speed == pytest.approx(0.8 * v1.motors[0].drive.max_speed)
     assert all(r.end_mass_fraction == 0.7 for r in back.rods) and stable_physics_dt(back) > 0

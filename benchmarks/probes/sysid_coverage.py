@@ -47,16 +47,17 @@ def one(k: int, args) -> dict:
         rec = simulate(sim, make_controller("roll", robot), args.duration, seed=seed, face=ring[seed % len(ring)])
         recs.append(rec.with_noise(args.noise, args.velocity_noise, seed) if args.noise > 0 else rec)
     window = args.start_window
-    problem = Problem(robot, world, terrain, params, (recs[0],), chunks((recs[0],), 1.0), window)
-    held = Problem(robot, world, terrain, params, (recs[1],), chunks((recs[1],), 1.0), window)
+    vel = args.velocity_noise if args.noise > 0 else 0.0
+    problem = Problem(robot, world, terrain, params, (recs[0],), chunks((recs[0],), 1.0), window, vel, seed=k)
+    held = Problem(robot, world, terrain, params, (recs[1],), chunks((recs[1],), 1.0), window, vel, seed=k)
     res = fit(problem, workers=args.workers)
     size = robot_size(robot)
     hb, ha = (float(np.sqrt(np.mean(np.concatenate(errors(held, v)) ** 2))) for v in (problem.nominal, res.values))
     rows = []
     for p, t in zip(res.params, truth):
-        inside = p.interval is not None and p.interval[0] <= t <= p.interval[1]
+        inside = None if p.interval is None else bool(p.interval[0] <= t <= p.interval[1])
         rows.append({"name": p.name, "truth": float(t), "value": p.value, "interval": p.interval, "status": p.status,
-                     "inside": bool(inside), "error": p.value - float(t)})  # fmt: skip
+                     "inside": inside, "error": p.value - float(t)})  # fmt: skip
     return {"robot": k, "params": rows, "chi2_after": res.chi2_after, "wall_s": res.wall_s,
             "residual_rms_after_m": res.residual_rms_after, "heldout_before_m": hb, "heldout_after_m": ha,
             "heldout_before_share": hb / size, "heldout_after_share": ha / size}  # fmt: skip
@@ -68,7 +69,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=30.0, help="length of each log [s] (default 30)")
     ap.add_argument("--noise", type=float, default=0.005, help="node-position noise, 1 sigma [m] (default 0.005)")
     ap.add_argument("--velocity-noise", type=float, default=0.01, help="node-velocity noise [m/s] (default 0.01)")
-    ap.add_argument("--start-window", type=int, default=5, help="start smoothing samples (default 5)")
+    ap.add_argument("--start-window", type=int, default=1, help="start smoothing samples (default 1: none)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out", default="runs/sysid-coverage", help="folder (default runs/sysid-coverage)")
     args = ap.parse_args()
@@ -79,13 +80,20 @@ def main() -> None:
     for k in range(args.robots):
         runs.append(one(k, args))
         r = runs[-1]
-        print(f"robot {k}: " + ", ".join(f"{p['name']} {p['truth']:.3f}->{p['value']:.3f}{'' if p['inside'] else ' (out)'}"
+        print(f"robot {k}: " + ", ".join(f"{p['name']} {p['truth']:.3f}->{p['value']:.3f}"
+                                         f"{'' if p['inside'] else (' (out)' if p['inside'] is False else ' (held)')}"
                                          for p in r["params"]) + f"; held out {r['heldout_before_share']:.2%} -> "
               f"{r['heldout_after_share']:.2%}, {r['wall_s']:.0f} s", flush=True)  # fmt: skip
     names = [p["name"] for p in runs[0]["params"]]
-    cover = {n: float(np.mean([r["params"][i]["inside"] for r in runs])) for i, n in enumerate(names)}
-    allp = float(np.mean([p["inside"] for r in runs for p in r["params"]]))
-    summary = {"settings": vars(args), "coverage": cover, "coverage_all": allp,
+
+    def share(flags):
+        flags = [f for f in flags if f is not None]
+        return float(np.mean(flags)) if flags else None
+
+    cover = {n: share([r["params"][i]["inside"] for r in runs]) for i, n in enumerate(names)}
+    held_back = {n: sum(r["params"][i]["inside"] is None for r in runs) for i, n in enumerate(names)}
+    allp = share([p["inside"] for r in runs for p in r["params"]])
+    summary = {"settings": vars(args), "coverage": cover, "coverage_all": allp, "not_identifiable": held_back,
                "abs_error_median": {n: float(np.median([abs(r["params"][i]["error"]) for r in runs]))
                                     for i, n in enumerate(names)},
                "heldout_after_share_median": float(np.median([r["heldout_after_share"] for r in runs])),
@@ -99,17 +107,23 @@ def main() -> None:
         for j, r in enumerate(runs):
             p = r["params"][i]
             lo, hi = p["interval"] or (p["value"], p["value"])
-            colour = "tab:blue" if p["inside"] else "tab:red"
+            colour = {True: "tab:blue", False: "tab:red", None: "0.6"}[p["inside"]]
             ax.plot([lo - p["truth"], hi - p["truth"]], [j, j], color=colour, lw=2)
             ax.plot(p["value"] - p["truth"], j, "o", color=colour, ms=3)
         ax.axvline(0, color="k", lw=0.8)
-        ax.set_title(f"{n}: {cover[n]:.0%} cover")
+        ax.set_title(
+            f"{n}: " + ("held back" if cover[n] is None else f"{cover[n]:.0%} cover") + f" ({held_back[n]} held)",
+            fontsize=9,
+        )
         ax.set_xlabel("identified - true")
         ax.set_ylabel("robot")
-    fig.suptitle(f"95 % intervals against the truth, {len(runs)} perturbed robots (blue: contains it)")
+    fig.suptitle(
+        f"95 % intervals against the truth, {len(runs)} perturbed robots (blue: contains it, red: not, "
+        "grey: held back as not identifiable)"
+    )
     fig.tight_layout()
     fig.savefig(out / "coverage.png", dpi=100)
-    print(f"coverage per parameter {cover}; all {allp:.0%}; held-out error median "
+    print(f"coverage per parameter {cover} (held back: {held_back}); all {allp}; held-out error median "
           f"{summary['heldout_before_share_median']:.2%} -> {summary['heldout_after_share_median']:.2%} of the "
           f"robot's size; {summary['total_s']:.0f} s -> {out}/coverage.json, coverage.png")  # fmt: skip
 

@@ -570,8 +570,8 @@ class SysidConfig(QuietOption):
     params: str = opt(
         "stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
         "parameters NAME[:TARGET][=LOW:HIGH], comma-separated: stiffness, damping (multiples; TARGET passive, "
-        "actuated, a cable or *), rest_offset:CABLE [m], motor_speed, mass (multiples), end_mass_fraction, friction, "
-        "rolling_friction [m], contact_timeconst [s]",
+        "actuated, a cable or *), routing_friction [N] (targets as for stiffness), rest_offset:CABLE [m], motor_speed, "
+        "mass (multiples), end_mass_fraction, friction, rolling_friction [m], contact_timeconst [s]",
     )
     held_out: tuple[str, ...] = opt((), "a log kept out of the fit, to test the identified model on; repeatable",
                                     metavar="LOG")  # fmt: skip
@@ -580,10 +580,18 @@ class SysidConfig(QuietOption):
     position_noise: float = opt(
         0.005, "1-sigma node-position uncertainty of a log that states none [m] (added to an estimate's)", above=0
     )
+    velocity_noise: float = opt(0.01, "1-sigma node-velocity noise of the logs [m/s] (how far fitted start states "
+                                "may move; the bootstrap draws it)", minimum=0)  # fmt: skip
+    bootstrap: int = opt(16, "replicates of the parametric bootstrap behind the intervals (0: chunk-robust only)",
+                         minimum=0)  # fmt: skip
+    seed: int = seed_opt(0, "seed of the bootstrap's noise")
+    start_states: str = opt(
+        "fitted", "fitted: the chunks' start states are as uncertain as the logs' noise says, and what a change of "
+        "them within it explains is projected out; recorded: they are exact (a simulator's run log)",
+        choices=("fitted", "recorded"))  # fmt: skip
     start_window: int = opt(
         1,
-        "samples the chunk start positions are smoothed over (Savitzky-Golay, order 2; 1: as recorded; 5 or more "
-        "for noisy positions)",
+        "samples the chunk start positions are smoothed over (Savitzky-Golay, order 2; 1: as recorded)",
         minimum=1,
     )
     max_iter: int = opt(30, "least-squares iteration limit", minimum=1)

@@ -34,7 +34,18 @@ def _problem(paths, robot, world, terrain, params, args: SysidConfig) -> Problem
     if not parts:
         raise UserError(f"{', '.join(map(str, paths))}: no chunk of --chunk {args.chunk:g} s with finite samples "
                         "fits in these logs; give longer logs or a shorter --chunk")  # fmt: skip
-    return Problem(robot, world, terrain, params, recs, parts, args.start_window)
+    return Problem(
+        robot,
+        world,
+        terrain,
+        params,
+        recs,
+        parts,
+        args.start_window,
+        args.velocity_noise,
+        args.seed,
+        fit_starts=args.start_states == "fitted",
+    )
 
 
 def cmd_sysid(args: SysidConfig) -> int:
@@ -50,7 +61,7 @@ def cmd_sysid(args: SysidConfig) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     say = None if args.quiet else (lambda line: print(f"  {line}", file=sys.stderr))
-    result = fit(problem, workers=args.workers, max_iter=args.max_iter, progress=say)
+    result = fit(problem, workers=args.workers, max_iter=args.max_iter, replicates_n=args.bootstrap, progress=say)
     report = write_outputs(out, args, problem, held, result)
     print_summary(report, out)
     return 0
@@ -71,7 +82,9 @@ def write_outputs(out: Path, args: SysidConfig, problem: Problem, held: Problem 
     report: dict = {
         "robot": robot.name, "robot_source": robot.source, "logs": [str(p) for p in args.logs],
         "log_kinds": [r.kind for r in problem.recordings], "chunk_s": args.chunk, "position_noise_m": args.position_noise,
-        "start_window": args.start_window, "robot_size_m": size, "fit": result.as_dict(),
+        "start_window": args.start_window, "velocity_noise_m_s": args.velocity_noise, "bootstrap": args.bootstrap,
+        "start_states": args.start_states,
+        "seed": args.seed, "robot_size_m": size, "fit": result.as_dict(),
         "chunk_rms_before_m": [float(np.sqrt(np.mean(e**2))) for e in before],
         "chunk_rms_after_m": [float(np.sqrt(np.mean(e**2))) for e in after],
         "files": ["robot.yaml", "world.json", "report.json", "report.html", "residuals.png", "params.png"],
@@ -214,7 +227,9 @@ def print_summary(report: dict, out: Path) -> None:
     for p in f["params"]:
         ci = "" if p["interval95"] is None else f"{p['interval95'][0]:10.4g} … {p['interval95'][1]:<10.4g}"
         print(f"{p['name']:24s} {p['nominal']:9.4g} {p['value']:11.4g} {ci:>23s}  {p['status']}")
-        if not p["confident"] and p["excitation"]:
+        if p["status"] == "conditional":
+            print(f"{'':24s} right if {', '.join(p['confounded_with'])} is (held at the model's value)")
+        elif not p["confident"] and p["excitation"]:
             partners = f" (confounded with {', '.join(p['confounded_with'])})" if p["confounded_with"] else ""
             print(f"{'':24s} needs {p['excitation']}{partners}")
     print(f"{f['chunks']} chunks: RMS error {f['residual_rms_before_m'] * 100:.2f} -> {f['residual_rms_after_m'] * 100:.2f} "

@@ -120,6 +120,10 @@ class Cable:
         rest_length: nominal rest length [m], or None.
         pretension: tension at the description's geometry [N], or None (v1: ~100 N, A.1.2).
         motor: the motor that actuates the cable, or None for a passive cable.
+        routing_friction: dry (Coulomb) friction where the cable runs through its end caps [N] (App. A.1.1,
+            Fig. A.1): a force along the cable, up to this size, opposing its change of length, so the cable
+            pulls harder while it is stretched than while it shortens (hysteresis). The MuJoCo model only (the
+            tendon's ``frictionloss``); the spring-net statics and the Euler-Lagrange model leave it out. v1: 0.
     """
 
     name: str
@@ -129,6 +133,7 @@ class Cable:
     rest_length: float | None = None
     pretension: float | None = None
     motor: Motor | None = None
+    routing_friction: float = 0.0
 
     @property
     def actuated(self) -> bool:

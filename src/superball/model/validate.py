@@ -92,6 +92,7 @@ def _check_cable(t: Tensegrity, i: int, c: Cable) -> None:
         raise TensegrityError(t.source, f"{where}.ends", list(c.ends), "a cable needs two different ends")
     _positive(t.source, f"{where}.stiffness", c.stiffness)
     _positive(t.source, f"{where}.damping", c.damping, allow_zero=True)
+    _positive(t.source, f"{where}.routing_friction", c.routing_friction, allow_zero=True)
     if (c.rest_length is None) == (c.pretension is None):
         raise TensegrityError(t.source, where, None, "give exactly one of rest_length and pretension")
     if c.rest_length is not None:
@@ -347,6 +348,7 @@ def _check_magnitudes(t: Tensegrity) -> None:
         where = f"cables[{i}] ({c.name})"
         _plausible(t, f"{where}.stiffness", "stiffness", c.stiffness)
         _plausible(t, f"{where}.damping", "damping", c.damping)
+        _plausible(t, f"{where}.routing_friction", "tension", c.routing_friction)
         _plausible(t, f"{where}.pretension", "tension", t.cable_pretension(c))
         if c.motor is not None:
             _plausible(t, f"{where}.motor.max_speed", "speed", c.drive.max_speed)

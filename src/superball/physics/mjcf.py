@@ -6,7 +6,7 @@ Modelling choices (measured defaults, see DESIGN.md):
   ``condim=6`` and rolling friction, so that caps do not roll freely under a pivoting strut;
 - every cable is a spatial tendon between node sites, driven by a ``general`` actuator whose
   force is ``k (L0 - l) - c dl/dt`` clamped to ``[-T_max, 0]``: pull-only, with damping only
-  while the cable pulls;
+  while the cable pulls; a cable's routing friction is the tendon's ``frictionloss``;
 - a motor is the same actuator with integrator dynamics: its activation is the rest length,
   its control the rest-length rate, so the cable-speed limit (``ctrlrange``) and the stroke
   (``actrange``) are enforced inside the engine.
@@ -287,6 +287,8 @@ def nominal_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World
     for c in robot.cables:
         sp = ET.SubElement(tendon, "spatial", name=c.name, width="0.006",
                            rgba="0.1 0.8 0.2 1" if c.actuated else "0.9 0.9 0.2 1")  # fmt: skip
+        if c.routing_friction > 0:  # dry friction of the routing through the end caps, along the cable
+            sp.set("frictionloss", f"{c.routing_friction:.10g}")
         for e in c.ends:
             ET.SubElement(sp, "site", site=e)
         k, damp, rest = c.stiffness, c.damping, robot.cable_rest_length(c)

@@ -11,6 +11,9 @@ name                        what it changes                                     
                             (one per cable)
 ``damping``                 every cable's damping, as a multiple; targets as above   1           0.1 : 10
 ``rest_offset``             a cable's rest length, added [m]; ``:CABLE`` or ``:*``   m           -0.05 : 0.05
+``routing_friction``        dry friction of a cable's routing through the end caps   N           0 : 50
+                            (the robot file's ``routing_friction``); targets as
+                            for stiffness
 ``motor_speed``             every motor's cable speed limit, as a multiple           1           0.2 : 2
 ``mass``                    every rod's mass, as a multiple                          1           0.5 : 2
 ``end_mass_fraction``       share of each rod's mass in its two end caps             1           0.2 : 0.95
@@ -47,6 +50,9 @@ class Kind:
     targets: str  # "none", "group" (passive/actuated/cable/*) or "cable" (cable/*)
     scale: bool = False
     world: bool = False
+    #: the finite-difference step of its Jacobian column, as a share of its span (dry friction's effect is
+    #: piecewise smooth at small scales: a larger step sees its trend)
+    fd_step: float = 2e-3
     #: the excitation a log needs for this parameter to show (said when it cannot be determined)
     excitation: str = ""
 
@@ -58,6 +64,8 @@ KINDS: dict[str, Kind] = {
                     excitation="fast cable motions: quick retract-and-release steps, impacts after a flop"),
     "rest_offset": Kind("m", -0.05, 0.05, "cable",
                         excitation="poses in which that cable carries load (it is taut)"),
+    "routing_friction": Kind("N", 0.0, 50.0, "group", fd_step=2e-2,
+                             excitation="cables that lengthen and shorten under load: motors reeling in and out"),
     "motor_speed": Kind("1", 0.2, 2.0, "none", scale=True,
                         excitation="commands that move the motors at full speed (steps larger than speed x 0.1 s)"),
     "mass": Kind("1", 0.5, 2.0, "none", scale=True,
@@ -65,10 +73,10 @@ KINDS: dict[str, Kind] = {
                             "(masses, stiffnesses and dampings scaled alike move the robot alike)"),
     "end_mass_fraction": Kind("1", 0.2, 0.95, "none",
                               excitation="rotations of the rods: flops and rolls onto new faces"),
-    "friction": Kind("1", 0.1, 2.0, "none", world=True,
+    "friction": Kind("1", 0.1, 2.0, "none", world=True, fd_step=2e-2,
                      excitation="motions in which end caps slide on the ground (a gait whose contact caps stick "
                                 "shows nothing of it): fast flops that drag the caps, or a slope"),
-    "rolling_friction": Kind("m", 0.0, 0.2, "none", world=True,
+    "rolling_friction": Kind("m", 0.0, 0.2, "none", world=True, fd_step=2e-2,
                              excitation="motions in which end caps roll on the ground while loaded: rolling gaits"),
     "contact_timeconst": Kind("s", 0.02, 0.1, "none", world=True,
                               excitation="impacts: flops onto a new face, drops"),
@@ -106,6 +114,11 @@ class Parameter:
     def excitation(self) -> str:
         return KINDS[self.kind].excitation
 
+    @property
+    def fd_step(self) -> float:
+        """The finite-difference step of its Jacobian column [its unit]."""
+        return KINDS[self.kind].fd_step * self.span
+
 
 def _bounds(item: str, kind: Kind, text: str) -> tuple[float, float]:
     if not text:
@@ -123,7 +136,10 @@ def _bounds(item: str, kind: Kind, text: str) -> tuple[float, float]:
     return low, high
 
 
-def _nominal(kind: str, robot: Tensegrity, world: World) -> float:
+def _nominal(kind: str, target: str, robot: Tensegrity, world: World) -> float:
+    if kind == "routing_friction":
+        probe = Parameter("", kind, target, 0.0, 0.0, 1.0)
+        return float(np.mean([c.routing_friction for c in robot.cables if applies_to(probe, c)]))
     if kind == "end_mass_fraction":
         return float(np.mean([r.end_mass_fraction for r in robot.rods]))
     if kind == "friction":
@@ -164,11 +180,11 @@ def parse_params(spec: str, robot: Tensegrity, world: World) -> tuple[Parameter,
             raise UserError(f"--params {item!r}: {target!r} is not a cable of {robot.name}; allowed {allowed}")
         else:
             names = [target]
-        nominal = _nominal(name, robot, world)
-        if not low <= nominal <= high:
-            raise UserError(f"--params {item!r}: the model's value {nominal:g} lies outside the bounds "
-                            f"{low:g}:{high:g}; the bounds must contain it")  # fmt: skip
         for t in names:
+            nominal = _nominal(name, t, robot, world)
+            if not low <= nominal <= high:
+                raise UserError(f"--params {item!r}: the model's value {nominal:g} lies outside the bounds "
+                                f"{low:g}:{high:g}; the bounds must contain it")  # fmt: skip
             out.append(Parameter(f"{name}:{t}" if t else name, name, t, nominal, low, high))
     if not out:
         raise UserError(f"--params {spec!r}: name at least one parameter; allowed {', '.join(KINDS)}")
@@ -183,14 +199,16 @@ def parse_params(spec: str, robot: Tensegrity, world: World) -> tuple[Parameter,
 
 def _check_overlap(spec: str, params: list[Parameter]) -> None:
     """A cable's stiffness or damping may be fitted once: by the shared multiple, its group's or its own."""
-    for kind in ("stiffness", "damping"):
+    for kind in ("stiffness", "damping", "routing_friction"):
         targets = [p.target for p in params if p.kind == kind]
         if "" in targets and len(targets) > 1:
             raise UserError(f"--params {spec!r}: {kind} (every cable) overlaps {kind}:{targets[-1]}; give one or "
                             "the other")  # fmt: skip
 
 
-def _cable_applies(p: Parameter, cable) -> bool:
+def applies_to(p: Parameter, cable) -> bool:
+    """Whether the per-cable parameter ``p`` (stiffness, damping, routing friction: every cable, a group or one)
+    acts on ``cable``."""
     if p.target == "":
         return True
     if p.target == "passive":
@@ -214,17 +232,23 @@ def apply(params: tuple[Parameter, ...], values: np.ndarray, robot: Tensegrity, 
     cables = []
     for c in robot.cables:
         k, damp, rest = c.stiffness, c.damping, robot.cable_rest_length(c)
-        motor = c.motor
+        motor, routing = c.motor, c.routing_friction
         for p, x in zip(params, v):
-            if p.kind == "stiffness" and _cable_applies(p, c):
+            if p.kind == "routing_friction" and applies_to(p, c):
+                routing = float(x)
+            elif p.kind == "stiffness" and applies_to(p, c):
                 k *= x
-            elif p.kind == "damping" and _cable_applies(p, c):
+            elif p.kind == "damping" and applies_to(p, c):
                 damp *= x
             elif p.kind == "rest_offset" and p.target == c.name:
                 rest += x
             elif p.kind == "motor_speed" and motor is not None:
                 motor = replace(motor, max_speed=motor.max_speed * x)
-        cables.append(replace(c, stiffness=k, damping=damp, rest_length=rest, pretension=None, motor=motor))
+        cables.append(
+            replace(
+                c, stiffness=k, damping=damp, rest_length=rest, pretension=None, motor=motor, routing_friction=routing
+            )
+        )
     rods = list(robot.rods)
     w, terr = world, terrain
     for p, x in zip(params, v):
