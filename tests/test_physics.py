@@ -10,6 +10,7 @@ import pytest
 from superball.control.flop import FlopSequence, SingleFlop
 from superball.errors import UserError
 from superball.model import Cable, Rod, Tensegrity, builtin, load_robot
+from superball.physics.batch import BatchSimulator
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator, Snapshot, substeps
 
@@ -97,6 +98,36 @@ def test_routing_friction_is_coulomb_friction_along_the_cable():
     assert t == pytest.approx(t_slack, abs=3 * dt)
     rate = s.node_vel[2, 0] - s.node_vel[1, 0]
     assert rate == pytest.approx(-(a - F / k) * omega * math.sin(omega * t_slack), rel=5e-3)
+
+
+def test_a_motor_lag_is_a_first_order_response_of_the_cable_speed(v1):
+    """With ``motor.lag`` tau each motor's cable speed approaches the commanded speed v as v (1 - exp(-t / tau)),
+    exactly per physics step: after n steps of dt the rest length has moved v dt sum_i (1 - exp(-i dt / tau)), within
+    one step's error of the continuous v (t - tau (1 - exp(-t / tau)))."""
+    tau = 0.05
+    lagged = dataclasses.replace(v1, cables=tuple(
+        dataclasses.replace(c, motor=dataclasses.replace(c.motor, lag=tau)) if c.motor else c for c in v1.cables))  # fmt: skip
+    sim, ideal = Simulator(lagged), Simulator(v1)
+    assert sim.lagged and not ideal.lagged
+    for s in (sim, ideal):
+        s.reset(seed=0)
+    start = sim.state().rest_length[sim.motor_index].copy()
+    v = sim.max_speed[0]
+    for s in (sim, ideal):
+        s.step(start - 1.0)  # far beyond one period's reach: the motors run at full speed
+    dt, n = sim.world.physics_dt, sim.n_sub
+    moved = start - sim.state().rest_length[sim.motor_index]
+    exact = v * dt * sum(1 - math.exp(-i * dt / tau) for i in range(1, n + 1))
+    assert np.allclose(moved, exact, rtol=1e-9)
+    t = n * dt
+    assert exact == pytest.approx(v * (t - tau * (1 - math.exp(-t / tau))), abs=v * dt)
+    assert np.allclose(start - ideal.state().rest_length[ideal.motor_index], v * t, rtol=1e-9)  # no lag: v t
+    snap = sim.snapshot()  # the motors' speeds are part of the state a snapshot holds
+    a = sim.step(start - 1.0).node_pos
+    sim.restore(snap)
+    assert np.array_equal(sim.step(start - 1.0).node_pos, a)
+    with pytest.raises(UserError, match="motors have a lag"):
+        BatchSimulator([sim])
 
 
 def _energy(sim: Simulator) -> float:

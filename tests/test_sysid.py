@@ -90,6 +90,17 @@ def test_a_fit_recovers_the_routing_friction_of_the_actuated_cables(v1):
     assert res.residual_rms_after < 0.15 * res.residual_rms_before
 
 
+def test_a_fit_recovers_a_50_ms_motor_lag(v1):
+    """The "hardware" motors answer with a 50 ms first-order lag (the robot file's ``motor.lag``), the actuated cables
+    are 20 % stiffer: recovered from 10 s of commands and positions, starting from an ideal motor (measured:
+    0.0496 s, 1.205)."""
+    problem = _problem(v1, "motor_lag,stiffness:actuated", [0.05, 1.2], 10.0)
+    res = fit(problem, workers=1)
+    lag, k = res.params
+    assert lag.status == "identified" and abs(lag.value - 0.05) < 0.005 and lag.interval[0] <= 0.05 <= lag.interval[1]
+    assert abs(k.value - 1.2) < 0.02
+
+
 def test_what_a_robot_at_rest_cannot_show_is_held_and_named(v1):
     """Nothing slides or rolls under ``hold``: the friction parameters are not identifiable, are held at the
     model's values without an interval, and the report names the motion that would show them."""
@@ -213,9 +224,9 @@ def _prism(tmp_path):
 
 
 def test_the_identified_robot_file_round_trips(v1, tmp_path):
-    params = parse_params("stiffness:actuated,rest_offset:c1,motor_speed,end_mass_fraction,routing_friction:c1", v1,
-                          WORLD)  # fmt: skip
-    robot, _, _ = apply(params, np.array([1.2, 0.01, 0.8, 0.7, 12.5]), v1, WORLD, Flat())
+    params = parse_params("stiffness:actuated,rest_offset:c1,motor_speed,end_mass_fraction,routing_friction:c1,"
+                          "motor_lag", v1, WORLD)  # fmt: skip
+    robot, _, _ = apply(params, np.array([1.2, 0.01, 0.8, 0.7, 12.5, 0.04]), v1, WORLD, Flat())
     (tmp_path / "r.yaml").write_text(to_yaml(robot))
     back = get_robot(str(tmp_path / "r.yaml"))
     c1 = next(c for c in back.cables if c.name == "c1")
@@ -224,3 +235,4 @@ def test_the_identified_robot_file_round_trips(v1, tmp_path):
     assert back.motors[0].stiffness == pytest.approx(1.2 * v1.motors[0].stiffness)
     assert back.motors[0].drive.max_speed == pytest.approx(0.8 * v1.motors[0].drive.max_speed)
     assert all(r.end_mass_fraction == 0.7 for r in back.rods) and stable_physics_dt(back) > 0
+    assert all(c.drive.lag == 0.04 for c in back.motors)

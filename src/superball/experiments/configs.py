@@ -571,7 +571,7 @@ class SysidConfig(QuietOption):
         "stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
         "parameters NAME[:TARGET][=LOW:HIGH], comma-separated: stiffness, damping (multiples; TARGET passive, "
         "actuated, a cable or *), routing_friction [N] (targets as for stiffness), rest_offset:CABLE [m], motor_speed, "
-        "mass (multiples), end_mass_fraction, friction, rolling_friction [m], contact_timeconst [s]",
+        "mass (multiples), motor_lag [s], end_mass_fraction, friction, rolling_friction [m], contact_timeconst [s]",
     )
     held_out: tuple[str, ...] = opt((), "a log kept out of the fit, to test the identified model on; repeatable",
                                     metavar="LOG")  # fmt: skip

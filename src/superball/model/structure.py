@@ -50,6 +50,8 @@ class Motor:
             (v1: 3.5 N m peak gearbox torque / 9 mm spool radius = 389 N).
         safe_tension: tension that controllers must stay under [N] (v1: 250 N, §6.3.3).
         node: name of the end cap that carries the motor.
+        lag: time constant of the motor's response [s]: its cable speed follows the commanded one as a
+            first-order lag (v1: 0, an ideal motor). Modelled by the one-by-one simulator only.
     """
 
     max_speed: float
@@ -58,6 +60,7 @@ class Motor:
     node: str
     extension: float = 0.0
     safe_tension: float = math.inf
+    lag: float = 0.0
 
 
 @dataclass(frozen=True)

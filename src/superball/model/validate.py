@@ -106,6 +106,9 @@ def _check_cable(t: Tensegrity, i: int, c: Cable) -> None:
         m = c.motor
         _positive(t.source, f"{where}.motor.max_speed", m.max_speed)
         _positive(t.source, f"{where}.motor.stroke", m.stroke, allow_zero=True)
+        _positive(t.source, f"{where}.motor.lag", m.lag, allow_zero=True)
+        if m.lag > 10.0:
+            raise TensegrityError(t.source, f"{where}.motor.lag", m.lag, "implausible: a motor lag is seconds at most")
         _positive(t.source, f"{where}.motor.extension", m.extension, allow_zero=True)
         _positive(t.source, f"{where}.motor.max_tension", m.max_tension)
         if m.stroke >= t.cable_rest_length(c):

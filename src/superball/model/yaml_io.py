@@ -39,7 +39,7 @@ FORMS = {"nodes", "rods", "cables", "payloads", "defaults", "actuation_pattern"}
 TOP_KEYS = {"schema", "name", "description", "icosahedron", "probe", "start_face"} | FORMS
 ROD_KEYS = {"name", "nodes", "mass", "end_mass_fraction", "radius", "cap_radius", "sensor_offset"}
 CABLE_KEYS = {"name", "ends", "stiffness", "damping", "rest_length", "pretension", "motor", "routing_friction"}
-MOTOR_KEYS = {"max_speed", "stroke", "extension", "max_tension", "safe_tension", "node"}
+MOTOR_KEYS = {"max_speed", "stroke", "extension", "max_tension", "safe_tension", "node", "lag"}
 PAYLOAD_KEYS = {"name", "mass", "radius", "position"}
 PATTERN_KEYS = {"flank", "ring", "ring_cables"}
 NUMBER_FIELDS = {
@@ -408,5 +408,6 @@ def _cable_doc(c: Cable) -> dict:
         d["routing_friction"] = float(c.routing_friction)
     if c.motor:
         m = dataclasses.asdict(c.motor)
-        d["motor"] = {k: _plain(v) for k, v in m.items() if not (k == "safe_tension" and math.isinf(v))}
+        d["motor"] = {k: _plain(v) for k, v in m.items()
+                      if not (k == "safe_tension" and math.isinf(v)) and not (k == "lag" and v == 0)}  # fmt: skip
     return d

@@ -62,6 +62,9 @@ class BatchSimulator:
         for k, s in enumerate(sims):
             if any(getattr(s.model, n) != getattr(first.model, n) for n in sizes) or s.n_sub != first.n_sub:
                 raise UserError(f"simulation {k} has another model layout or physics step than simulation 0")
+            if s.lagged:
+                raise UserError(f"simulation {k}: {s.robot.name}'s motors have a lag (motor.lag), which only the "
+                                "one-by-one Simulator models; set it to 0 for batched simulation")  # fmt: skip
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         if int(nthread) < 1:

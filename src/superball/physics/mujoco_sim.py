@@ -415,6 +415,11 @@ class Simulator:
         self._safe = np.array([r.cables[k].drive.safe_tension for k in self.motor_index], float)
         self._check_safe = bool(np.isfinite(self._safe).any())
         self._safe_min = float(self._safe.min()) if len(self._safe) else math.inf
+        lags = np.array([r.cables[k].drive.lag for k in self.motor_index], float)
+        #: per motor, the share of the gap to the commanded speed closed in one physics step (1: no lag)
+        self._lag_gain = np.where(lags > 0, -np.expm1(-self.world.physics_dt / np.maximum(lags, 1e-12)), 1.0)
+        self.lagged = bool((lags > 0).any())
+        self._rate_cmd = np.zeros(len(self.motor_index))
         self._motor_power = float(
             sum(r.cables[k].drive.max_tension * r.cables[k].drive.max_speed for k in self.motor_index)
             * self.variant.motor_speed
@@ -552,12 +557,14 @@ class Simulator:
             d.qpos[q + 3 : q + 7] = Rotation.from_matrix(rot).as_quat()[[3, 0, 1, 2]]
             d.qvel[v : v + 3] = velocity
         d.act[self._actadr] = [r.cable_rest_length(c) for c in r.cables]
+        self._rate_cmd = np.zeros(self.n_motors)
         mujoco.mj_forward(m, d)
         self._v0 = float(np.linalg.norm(velocity))
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self._energy_baseline()
 
-    def place(self, node_pos: np.ndarray, node_vel: np.ndarray, motor_rest: np.ndarray, time: float = 0.0) -> SimState:
+    def place(self, node_pos: np.ndarray, node_vel: np.ndarray, motor_rest: np.ndarray, time: float = 0.0,
+              motor_rate: np.ndarray | None = None) -> SimState:  # fmt: skip
         """Put the robot into a measured state: each rod centred between its two end nodes and along them, moving
         as their velocities say (the spin about a rod's own axis, which end positions cannot show, is zero), with
         the motors' rest lengths ``motor_rest`` and every passive cable at its nominal rest length. This is how a
@@ -567,6 +574,8 @@ class Simulator:
             node_pos: (n_nodes, 3) node positions [m]; node_vel: (n_nodes, 3) node velocities [m/s].
             motor_rest: (n_motors,) motor rest lengths [m], clipped to each motor's range.
             time: the simulation time to start from [s].
+            motor_rate: (n_motors,) the motors' cable speeds [m/s] (rest-length rates; what lagged motors start
+                from, clipped to their speed limits), or None: at rest.
         """
         r = self.robot
         if r.payloads:
@@ -597,6 +606,12 @@ class Simulator:
         d.act[self._actadr] = [r.cable_rest_length(c) for c in r.cables]
         d.act[self._motor_actadr] = np.clip(rest, self.rest_limits[0], self.rest_limits[1])
         d.time = time
+        self._rate_cmd = np.zeros(self.n_motors)
+        if motor_rate is not None:
+            rate = np.asarray(motor_rate, float)
+            if rate.shape != (self.n_motors,) or not np.isfinite(rate).all():
+                raise UserError(f"a placed state needs {self.n_motors} finite motor rates; got shape {rate.shape}")
+            d.ctrl[self._motor_act] = np.clip(rate, -self.max_speed, self.max_speed)
         mujoco.mj_forward(m, d)
         self.time, self._acc_mean, self._v0 = time, None, float(np.abs(vel).max())
         self._warn0 = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
@@ -606,6 +621,7 @@ class Simulator:
     def _settle(self, duration: float) -> None:
         """Come to rest: 3/4 of ``duration`` with strong extra damping on the bodies, then free."""
         self.data.ctrl[:] = 0.0
+        self._rate_cmd = np.zeros(self.n_motors)
         damping = self.model.dof_damping.copy()
         heavy = np.concatenate([self._rod_mass, self._pay_mass])
         for adr, mass in zip(np.concatenate([self._rod_vadr, self.payload_dofs]), heavy):
@@ -681,9 +697,13 @@ class Simulator:
                 raise UserError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
             t = np.minimum(np.maximum(t, self.rest_limits[0]), self.rest_limits[1])
             rate = (t - self.data.act[self._motor_actadr]) / self.control_dt
-            self.data.ctrl[self._motor_act] = np.minimum(np.maximum(rate, -self.max_speed), self.max_speed)
+            rate = np.minimum(np.maximum(rate, -self.max_speed), self.max_speed)
         else:
-            self.data.ctrl[:] = 0.0
+            rate = np.zeros(self.n_motors)
+        if self.lagged:  # the motors' speeds (d.ctrl, so snapshots hold them) follow this command each substep
+            self._rate_cmd = rate
+        else:
+            self.data.ctrl[self._motor_act] = rate
 
     def _advance(self) -> None:
         self._substeps(peak=False)
@@ -696,7 +716,10 @@ class Simulator:
         mean = self.world.accelerometer == "mean"
         forces = peak or self._check_safe
         acc_buf, force_buf, time_buf, acc_idx = self._acc_buf, self._force_buf, self._time_buf, self._acc_idx
+        lagged, act, gain, cmd = self.lagged, self._motor_act, self._lag_gain, self._rate_cmd
         for i in range(self.n_sub):
+            if lagged:  # first-order lag: exact over the step for a command held through it
+                d.ctrl[act] += gain * (cmd - d.ctrl[act])
             mujoco.mj_step(m, d)
             if mean:
                 acc_buf[i] = d.sensordata[acc_idx]

@@ -188,7 +188,8 @@ def predict(problem: Problem, values: np.ndarray, which: range | list[int] | Non
             delta = np.zeros((len(problem.robot.rods), START_DOF))
             delta.flat[offset[0]] = offset[1]
         pos, vel = problem.start_state(c, delta)
-        sim.place(pos, vel, rest[s], float(rec.time[s]))
+        rate = (rest[s] - rest[s - 1]) / dt if s > 0 else None  # lagged motors start at their measured speed
+        sim.place(pos, vel, rest[s], float(rec.time[s]), rate)
         pred = np.empty((c.steps, problem.robot.n_nodes, 3))
         for j in range(c.steps):
             try:

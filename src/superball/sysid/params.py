@@ -15,6 +15,7 @@ name                        what it changes                                     
                             (the robot file's ``routing_friction``); targets as
                             for stiffness
 ``motor_speed``             every motor's cable speed limit, as a multiple           1           0.2 : 2
+``motor_lag``               every motor's first-order response time (``motor.lag``)  s           0 : 0.3
 ``mass``                    every rod's mass, as a multiple                          1           0.5 : 2
 ``end_mass_fraction``       share of each rod's mass in its two end caps             1           0.2 : 0.95
 ``friction``                sliding friction, end caps on the ground                 1           0.1 : 2
@@ -50,8 +51,8 @@ class Kind:
     targets: str  # "none", "group" (passive/actuated/cable/*) or "cable" (cable/*)
     scale: bool = False
     world: bool = False
-    #: the finite-difference step of its Jacobian column, as a share of its span (dry friction's effect is
-    #: piecewise smooth at small scales: a larger step sees its trend)
+    #: the finite-difference step of its Jacobian column, as a share of its span: larger where the effect is
+    #: smooth only at larger scales (dry friction) or flat near the model's value (a lag below one physics step)
     fd_step: float = 2e-3
     #: the excitation a log needs for this parameter to show (said when it cannot be determined)
     excitation: str = ""
@@ -66,6 +67,9 @@ KINDS: dict[str, Kind] = {
                         excitation="poses in which that cable carries load (it is taut)"),
     "routing_friction": Kind("N", 0.0, 50.0, "group", fd_step=2e-2,
                              excitation="cables that lengthen and shorten under load: motors reeling in and out"),
+    "motor_lag": Kind("s", 0.0, 0.3, "none", fd_step=0.1,
+                      excitation="commands that start and stop the motors often (steps of the rest-length targets), "
+                                 "in a run log that records the commands"),
     "motor_speed": Kind("1", 0.2, 2.0, "none", scale=True,
                         excitation="commands that move the motors at full speed (steps larger than speed x 0.1 s)"),
     "mass": Kind("1", 0.5, 2.0, "none", scale=True,
@@ -142,6 +146,8 @@ def _nominal(kind: str, target: str, robot: Tensegrity, world: World) -> float:
         return float(np.mean([c.routing_friction for c in robot.cables if applies_to(probe, c)]))
     if kind == "end_mass_fraction":
         return float(np.mean([r.end_mass_fraction for r in robot.rods]))
+    if kind == "motor_lag":
+        return float(np.mean([c.drive.lag for c in robot.motors])) if robot.motors else 0.0
     if kind == "friction":
         return world.cap_friction
     if kind == "rolling_friction":
@@ -244,6 +250,8 @@ def apply(params: tuple[Parameter, ...], values: np.ndarray, robot: Tensegrity, 
                 rest += x
             elif p.kind == "motor_speed" and motor is not None:
                 motor = replace(motor, max_speed=motor.max_speed * x)
+            elif p.kind == "motor_lag" and motor is not None:
+                motor = replace(motor, lag=float(x))
         cables.append(
             replace(
                 c, stiffness=k, damping=damp, rest_length=rest, pretension=None, motor=motor, routing_friction=routing

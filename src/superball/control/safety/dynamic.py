@@ -57,6 +57,9 @@ class DynamicFilter:
             raise UserError(f"dynamic filter scales = {scales}: each must lie in (0, 1)")
         if hold_periods < 0:
             raise UserError(f"dynamic filter hold_periods = {hold_periods}: must be >= 0")
+        if sim.lagged:
+            raise UserError(f"the dynamic filter predicts with mujoco.rollout, which does not model {sim.robot.name}'s "
+                            "motor lag (motor.lag); set it to 0 to filter")  # fmt: skip
         self.controller = None if controller is None else as_controller(controller)
         self.margin, self.scales, self.hold_periods = float(margin), scales, int(hold_periods)
         spec = sim.spec.copy()
