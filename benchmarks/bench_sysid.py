@@ -23,7 +23,7 @@ from superball.physics.mjcf import World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat
 from superball.sysid import Problem, apply, chunks, fit, parse_params, simulate
-from superball.sysid.identify import errors
+from superball.sysid.identify import prediction_error
 
 TARGET_S = 120.0
 
@@ -57,9 +57,7 @@ def main() -> int:
     held_problem = Problem(robot, world, terrain, params, (held,), chunks((held,), 1.0))
     res = fit(problem, workers=args.workers)
     size = robot_size(robot)
-    hb, ha = (
-        float(np.sqrt(np.mean(np.concatenate(errors(held_problem, v)) ** 2))) for v in (problem.nominal, res.values)
-    )
+    hb, ha = (prediction_error(held_problem, v) for v in (problem.nominal, res.values))
     rows = [(f"fit {len(params)} parameters to {args.duration:g} s ({res.chunks} chunks), {args.workers} workers",
              f"{res.wall_s:.0f} s", f"<= {TARGET_S:.0f} s: {'met' if res.wall_s <= TARGET_S else 'NOT met'}")]  # fmt: skip
     for p, t in zip(res.params, truth):

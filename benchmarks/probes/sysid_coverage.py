@@ -25,7 +25,7 @@ from superball.physics.mjcf import World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat
 from superball.sysid import Problem, apply, chunks, fit, parse_params, simulate
-from superball.sysid.identify import errors
+from superball.sysid.identify import prediction_error
 
 SPEC = "stiffness:passive,stiffness:actuated,damping,end_mass_fraction"
 #: the range each true value is drawn from (uniform)
@@ -52,7 +52,7 @@ def one(k: int, args) -> dict:
     held = Problem(robot, world, terrain, params, (recs[1],), chunks((recs[1],), 1.0), window, vel, seed=k)
     res = fit(problem, workers=args.workers)
     size = robot_size(robot)
-    hb, ha = (float(np.sqrt(np.mean(np.concatenate(errors(held, v)) ** 2))) for v in (problem.nominal, res.values))
+    hb, ha = (prediction_error(held, v) for v in (problem.nominal, res.values))
     rows = []
     for p, t in zip(res.params, truth):
         inside = None if p.interval is None else bool(p.interval[0] <= t <= p.interval[1])

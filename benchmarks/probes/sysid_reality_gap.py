@@ -25,7 +25,7 @@ from superball.physics.mjcf import World, stable_physics_dt
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat
 from superball.sysid import Problem, apply, chunks, fit, parse_params, simulate
-from superball.sysid.identify import errors
+from superball.sysid.identify import prediction_error
 
 SPEC = "friction,rolling_friction,mass,motor_speed"
 TRUTH = np.array([0.7, 0.06, 1.1, 0.8])
@@ -57,7 +57,7 @@ def main() -> None:
     held = [simulate(Simulator(hw[0], hw[2], hw[1]), make_controller("stepwise", robot), 20.0, seed=50)]
     hp = Problem(robot, world, terrain, params, tuple(held), chunks(tuple(held), 1.0))
     size = robot_size(robot)
-    fit_err = {k: float(np.sqrt(np.mean(np.concatenate(errors(hp, v)) ** 2))) / size
+    fit_err = {k: prediction_error(hp, v) / size
                for k, v in (("nominal", problem.nominal), ("identified", res.values))}  # fmt: skip
     rows: dict = {}
     for name in args.controllers.split(","):

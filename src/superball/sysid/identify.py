@@ -738,12 +738,6 @@ def bootstrap(problem: Problem, values: np.ndarray, J: np.ndarray, free: list[in
     return steps.mean(axis=0), steps.std(axis=0, ddof=1)
 
 
-def prediction_error(problem: Problem, values: np.ndarray, workers: int | None = None) -> float:
-    """RMS node-position error [m] of the model with ``values`` over every chunk of ``problem``."""
-    with Evaluator(problem, workers) as ev:
-        return rms_m(problem, ev([np.asarray(values, float)])[0])
-
-
 def errors(problem: Problem, values: np.ndarray) -> list[np.ndarray]:
     """Per chunk, the (steps,) RMS node-position error [m] at each step of the prediction, for ``values``."""
     out = []
@@ -752,3 +746,9 @@ def errors(problem: Problem, values: np.ndarray) -> list[np.ndarray]:
         diff = pred - rec.node_pos[c.start + 1 : c.start + c.steps + 1]
         out.append(np.sqrt((diff**2).sum(axis=2).mean(axis=1)))
     return out
+
+
+def prediction_error(problem: Problem, values: np.ndarray) -> float:
+    """RMS node-position error [m] (the distance of each node from its recorded position) of the model with
+    ``values`` over every step of every chunk of ``problem``."""
+    return float(np.sqrt(np.mean(np.concatenate(errors(problem, values)) ** 2)))
