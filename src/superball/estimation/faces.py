@@ -154,6 +154,19 @@ def train(robot: Tensegrity, samples_per_face: int = 20, seed: int = 0, k: int =
 _CLASSIFIERS = ProcessCache("default face classifiers")
 
 
+def default_classifier_cached(robot: Tensegrity, path: str | Path) -> FaceClassifier:
+    """:func:`default_classifier`, kept in the file ``path``: read from it when it exists (a restarted process
+    skips the training), else trained and written there. The process's default classifier is this one after."""
+    path = Path(path)
+    if path.exists():
+        clf = FaceClassifier.load(path, robot)
+        return _CLASSIFIERS.get((robot,), lambda: clf)
+    clf = default_classifier(robot)
+    tmp = clf.save(path.with_name(path.name + ".part.npz"))
+    tmp.replace(path)
+    return clf
+
+
 def default_classifier(robot: Tensegrity) -> FaceClassifier:
     """The classifier the controllers use by default: :func:`train` with 20 flat-ground poses per face and
     seed 0 (~4 s the first time in a process for a robot; the same robot gets the same classifier)."""
