@@ -6,6 +6,8 @@
 ``estimation``  JAX (the compiled Madgwick filter of the IMUs, the UKF's default backend)
 ``cluster``     Ray (studies on a cluster)
 ``ros``         rosbags (ROS 2 bags to sensor logs: ``superball import-ros2``)
+``runtime``     eclipse-zenoh + rosbags (the robot runtime: ``superball runtime up``)
+``live``        foxglove-sdk (the live view in Foxglove: ``--live`` of ``sim`` and ``runtime up``)
 ``all``         everything above; ``make setup`` installs it
 ==============  =====================================================================
 """

@@ -87,7 +87,7 @@ def sim(args: SimConfig) -> int:
     robot, terrain, world, variant = _build(args)
     controller = args.controller or ("roll" if robot.ring else "hold")
     out = Path(args.out)
-    s = simulate(robot, terrain, world, variant, args, out, progress=not args.quiet)
+    s = simulate(robot, terrain, world, variant, args, out, progress=not args.quiet, live_port=args.live)
     print(f"{s.robot} on {s.terrain}, controller {controller}: {s.simulated_time_s:.1f} s simulated "
           f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
     print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "

@@ -183,6 +183,8 @@ class SimConfig(WorldOptions, RunConfig, QuietOption):
     """``superball sim``."""
 
     out: str = out_opt("runs/sim")
+    live: int | None = opt(None, "stream the run live to Foxglove on ws://127.0.0.1:PORT, paced to real time (0: a "
+                           "free port; needs superball[live])", metavar="PORT", minimum=0, maximum=65535)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -798,3 +800,43 @@ class RlEvalConfig(Checked):
     )
     video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
     out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")
+
+
+@dataclass(frozen=True)
+class RuntimeUpConfig(QuietOption):
+    """``superball runtime up``."""
+
+    plant: str = opt("sim", "sim: this machine simulates the robot and runs its 12 end-cap nodes; none: the end caps "
+                     "are elsewhere (a robot's, or another machine's, joining by --listen)", choices=("sim", "none"))  # fmt: skip
+    controller: str = opt("stepwise", "controller spec, as for superball sim (stepwise, rolling, roll, gait:FILE, "
+                          "policy:FILE, ...)")  # fmt: skip
+    state: str = opt("sensors", "what the controller reads: sensors (the end caps' IMUs and encoders, as on a robot) "
+                     "or truth (also the simulated plant's node positions)", choices=("sensors", "truth"))  # fmt: skip
+    robot: str = robot_opt()
+    terrain: str = opt("flat", "terrain spec of the simulated plant (as for superball sim)")
+    face: int | None = opt(None, "the plant's starting face (default: the robot's)", minimum=0)
+    duration: float = opt(60.0, "run length [s] of wall-clock time", above=0, maximum=86400)
+    packet_loss: float = opt(0.0, "probability that a message between an end cap and the laptop is lost, each "
+                             "independently", minimum=0, below=1)  # fmt: skip
+    latency: float = opt(0.0, "delay added to every message between an end cap and the laptop [s]", minimum=0,
+                         maximum=10)  # fmt: skip
+    jitter: float = opt(0.0, "standard deviation of a further half-normal delay of those messages [s]", minimum=0,
+                        maximum=10)  # fmt: skip
+    clock_offset: float = opt(0.0, "each node's clock is off by a uniform draw in +-this [s] (its stamps carry it)",
+                              minimum=0, maximum=3600)  # fmt: skip
+    watchdog: float = opt(0.5, "silence of the controller or the supervisor after which every end cap holds its "
+                          "motors [s]", above=0, maximum=60)  # fmt: skip
+    tension_limit: float | None = opt(None, "tension above which an end cap refuses to reel in [N] (default: the "
+                                      "motor's stall tension)", above=0)  # fmt: skip
+    faults: str | None = opt(None, "scheduled faults, comma-separated: kill:NODE@S, restart:NODE@S (NODE: controller, "
+                      "recorder or an end cap), estop@S, release@S; S = run time [s]")  # fmt: skip
+    imu_noise: float = opt(0.0, "IMU noise of the simulated plant, a multiple of superball record's model (0: "
+                           "exact readings)", minimum=0, maximum=100)  # fmt: skip
+    seed: int = seed_opt(0, "seed of the plant's start, its sensor noise, the link models and the clock offsets")
+    live: int | None = opt(None, "stream the plant's scene and tensions live to Foxglove on ws://127.0.0.1:PORT (0: a "
+                           "free port; needs superball[live])", metavar="PORT", minimum=0, maximum=65535)  # fmt: skip
+    listen: str | None = opt(None, "Zenoh endpoint of this run's router (default: a free port on 127.0.0.1); "
+                             "e.g. tcp/0.0.0.0:7447 lets a second machine's nodes join", metavar="ENDPOINT")  # fmt: skip
+    connect: tuple[str, ...] = opt((), "another router to join (a second machine's --listen); repeatable",
+                                   metavar="ENDPOINT")  # fmt: skip
+    out: str = out_opt("runs/runtime")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -14,6 +15,7 @@ from superball.control.safety import safe_wrapper
 from superball.control.safety.dynamic import DynamicFilter
 from superball.experiments.configs import RunConfig
 from superball.io.figures import pyplot
+from superball.io.live import LiveView
 from superball.io.mcap_log import RunLog
 from superball.io.runfolder import meta, write_json
 from superball.io.video import VideoWriter
@@ -24,9 +26,10 @@ from superball.physics.terrain import Terrain
 
 
 def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant, cfg: RunConfig,
-             out: str | Path, progress: bool = True) -> SimSummary:  # fmt: skip
+             out: str | Path, progress: bool = True, live_port: int | None = None) -> SimSummary:  # fmt: skip
     """Run ``cfg.controller`` (None: ``roll`` on a robot with a ring pattern, else ``hold``) on ``robot`` for
-    ``cfg.duration`` s; write the run folder; return the summary.
+    ``cfg.duration`` s; write the run folder; return the summary. With ``live_port`` the run is streamed to
+    Foxglove on that port (:class:`~superball.io.live.LiveView`) and paced to real time.
 
     On Ctrl-C the files written so far are closed properly and the summary says ``interrupted``.
     """
@@ -49,6 +52,10 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
     video = None
     if cfg.video:
         video = VideoWriter(out / "video.mp4", sim, fps=int(round(1 / sim.control_dt)))
+    live = None
+    if live_port is not None:
+        live = LiveView(sim.robot, sim.cable_ends, sim.terrain, port=live_port)
+        print(f"live view: open {live.url} in Foxglove (Open connection -> Foxglove WebSocket)", file=sys.stderr)
     t0 = time.perf_counter()
     with RunLog(out / "log.mcap", sim) as log:
         targets = controller(0.0, state)
@@ -58,6 +65,11 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
                 targets = controller(sim.time, state)
                 state = sim.step(targets)
                 log.write(state, targets)
+                if live is not None:
+                    live.show(state.time, state.node_pos, state.payload_pos, state.cable_tension, state.com)
+                    ahead = state.time - (time.perf_counter() - t0)
+                    if ahead > 0:
+                        time.sleep(ahead)
                 if video:
                     video.capture()
                 coms.append(state.com)
@@ -71,6 +83,8 @@ def simulate(robot: Tensegrity, terrain: Terrain, world: World, variant: Variant
         finally:
             if video:
                 video.close()
+            if live is not None:
+                live.close()
     wall = time.perf_counter() - t0
     path = np.array(coms)
     summary = _summary(robot, sim, path, faces, peak, wall, error, interrupted)

@@ -113,6 +113,70 @@ class McapFile:
             self.discard()
 
 
+class Scene:
+    """The 3D scene of a robot as ``foxglove.SceneUpdate`` messages: rods, end caps, payloads, and cables coloured
+    by tension (green at none, red at the safe limit; a robot without one: at twice its largest pretension), with
+    the terrain around the start in the first update (``terrain`` None: no terrain entity)."""
+
+    def __init__(self, robot, cable_ends: np.ndarray, terrain=None, terrain_extent: float = 10.0):
+        self.robot, self.terrain, self._extent = robot, terrain, terrain_extent
+        pretension = max((robot.cable_pretension(c) for c in robot.cables), default=1.0)
+        self._limit = robot.safe_limit if np.isfinite(robot.safe_limit) else max(2.0 * pretension, 1.0)
+        self._ends = cable_ends
+        self._rod_idx = robot.rod_node_index
+        self._radii = [rod.cap_radius for rod in robot.rods for _ in range(2)]
+        self._count = 0
+
+    def update(self, time: float, node_pos: np.ndarray, payload_pos: np.ndarray, tension: np.ndarray,
+               com: np.ndarray) -> SceneUpdate:  # fmt: skip
+        """The scene at ``time`` [s]: node positions (n, 3) [m], payload positions (p, 3) [m], cable tensions [N],
+        centre of mass (3,) [m] (where the terrain is centred)."""
+        pts = np.vstack([node_pos, np.asarray(payload_pos, float).reshape(-1, 3)])
+        ent = SceneEntity(frame_id="world", id="robot")
+        ent.timestamp.FromNanoseconds(_ns(time))
+        rods = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.035, color=Color(r=0.75, g=0.75, b=0.8, a=1))
+        rods.points.extend(_pt(pts[i]) for pair in self._rod_idx for i in pair)
+        cables = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.008)
+        for (a, b), t in zip(self._ends, tension):
+            cables.points.extend([_pt(pts[a]), _pt(pts[b])])
+            cables.colors.extend([_tension_color(t, self._limit)] * 2)
+        ent.lines.extend([rods, cables])
+        for p, r in zip(node_pos, self._radii):
+            ent.spheres.append(_sphere(p, r, Color(r=0.9, g=0.45, b=0.1, a=1)))
+        for p, pay in zip(np.asarray(payload_pos, float).reshape(-1, 3), self.robot.payloads):
+            ent.spheres.append(_sphere(p, pay.radius, Color(r=0.2, g=0.6, b=0.9, a=1)))
+        update = SceneUpdate(entities=[ent])
+        if self._count == 0 and self.terrain is not None:
+            update.entities.append(self._terrain_entity(time, com))
+        self._count += 1
+        return update
+
+    def _terrain_entity(self, time: float, com: np.ndarray) -> SceneEntity:
+        """Terrain mesh around the start (lifetime 0 = kept for the whole replay)."""
+        ent = SceneEntity(frame_id="world", id="terrain")
+        ent.timestamp.FromNanoseconds(_ns(time))
+        n, e = 41, self._extent
+        ax = np.linspace(-e, e, n)
+        gx, gy = np.meshgrid(ax + com[0], ax + com[1])
+        gz = self.terrain.height(gx, gy)
+        tri = TriangleListPrimitive(color=Color(r=0.45, g=0.5, b=0.55, a=1))
+        tri.pose.orientation.w = 1.0
+        for i in range(n - 1):
+            for j in range(n - 1):
+                q = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j), (i + 1, j + 1), (i, j + 1)]
+                tri.points.extend(Point3(x=gx[a, b], y=gy[a, b], z=gz[a, b]) for a, b in q)
+        ent.triangles.append(tri)
+        return ent
+
+
+def _sphere(p, radius: float, color: Color) -> SpherePrimitive:
+    s = SpherePrimitive(color=color)
+    s.pose.position.x, s.pose.position.y, s.pose.position.z = (float(v) for v in p)
+    s.pose.orientation.w = 1.0
+    s.size.x = s.size.y = s.size.z = 2 * radius
+    return s
+
+
 class RunLog(McapFile):
     """Writes a run to MCAP. Use as a context manager; call :meth:`write` once per control step."""
 
@@ -128,13 +192,7 @@ class RunLog(McapFile):
         self._state_ch = self._w.register_channel(STATE_TOPIC, "json", sid)
         self._scene_ch = self._w.register_channel(SCENE_TOPIC, "protobuf", register_schema(self._w, SceneUpdate))
         self._seq = 0
-        # the colour scale of the cables: green at no tension, red at the safe limit (a robot without one: at
-        # twice its largest pretension)
-        pretension = max((robot.cable_pretension(c) for c in robot.cables), default=1.0)
-        self._limit = robot.safe_limit if np.isfinite(robot.safe_limit) else max(2.0 * pretension, 1.0)
-        self._extent = terrain_extent
-        self._ends = sim.cable_ends
-        self._rod_idx = robot.rod_node_index
+        self.scene = Scene(robot, sim.cable_ends, sim.terrain, terrain_extent)
 
     def write(self, state, targets=None) -> None:
         """Log ``state`` (a SimState) and the commanded ``targets`` [m]."""
@@ -147,53 +205,9 @@ class RunLog(McapFile):
         }  # fmt: skip
         t = _ns(state.time)
         self._w.add_message(self._state_ch, t, json.dumps(msg).encode(), t, self._seq)
-        self._w.add_message(self._scene_ch, t, self._scene(state).SerializeToString(), t, self._seq)
+        scene = self.scene.update(state.time, state.node_pos, state.payload_pos, state.cable_tension, state.com)
+        self._w.add_message(self._scene_ch, t, scene.SerializeToString(), t, self._seq)
         self._seq += 1
-
-    def _scene(self, state) -> SceneUpdate:
-        pts = np.vstack([state.node_pos, state.payload_pos])
-        ent = SceneEntity(frame_id="world", id="robot")
-        ent.timestamp.FromNanoseconds(_ns(state.time))
-        rods = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.035, color=Color(r=0.75, g=0.75, b=0.8, a=1))
-        rods.points.extend(_pt(pts[i]) for pair in self._rod_idx for i in pair)
-        cables = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.008)
-        for (a, b), tension in zip(self._ends, state.cable_tension):
-            cables.points.extend([_pt(pts[a]), _pt(pts[b])])
-            cables.colors.extend([_tension_color(tension, self._limit)] * 2)
-        ent.lines.extend([rods, cables])
-        for p, r in zip(state.node_pos, [rod.cap_radius for rod in self.sim.robot.rods for _ in range(2)]):
-            s = SpherePrimitive(color=Color(r=0.9, g=0.45, b=0.1, a=1))
-            s.pose.position.x, s.pose.position.y, s.pose.position.z = (float(v) for v in p)
-            s.pose.orientation.w = 1.0
-            s.size.x = s.size.y = s.size.z = 2 * r
-            ent.spheres.append(s)
-        for p, pay in zip(state.payload_pos, self.sim.robot.payloads):
-            s = SpherePrimitive(color=Color(r=0.2, g=0.6, b=0.9, a=1))
-            s.pose.position.x, s.pose.position.y, s.pose.position.z = (float(v) for v in p)
-            s.pose.orientation.w = 1.0
-            s.size.x = s.size.y = s.size.z = 2 * pay.radius
-            ent.spheres.append(s)
-        update = SceneUpdate(entities=[ent])
-        if self._seq == 0:
-            update.entities.append(self._terrain_entity(state))
-        return update
-
-    def _terrain_entity(self, state) -> SceneEntity:
-        """Terrain mesh around the start (lifetime 0 = kept for the whole replay)."""
-        ent = SceneEntity(frame_id="world", id="terrain")
-        ent.timestamp.FromNanoseconds(_ns(state.time))
-        n, e = 41, self._extent
-        ax = np.linspace(-e, e, n)
-        gx, gy = np.meshgrid(ax + state.com[0], ax + state.com[1])
-        gz = self.sim.terrain.height(gx, gy)
-        tri = TriangleListPrimitive(color=Color(r=0.45, g=0.5, b=0.55, a=1))
-        tri.pose.orientation.w = 1.0
-        for i in range(n - 1):
-            for j in range(n - 1):
-                q = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j), (i + 1, j + 1), (i, j + 1)]
-                tri.points.extend(Point3(x=gx[a, b], y=gy[a, b], z=gz[a, b]) for a, b in q)
-        ent.triangles.append(tri)
-        return ent
 
 
 #: the largest MCAP file a reader accepts [bytes], and the most its chunks may expand to
