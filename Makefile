@@ -21,7 +21,8 @@ test: setup
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -n 2 -q
+	$(BIN)/python -m pytest -n 2 -q -m "not slow and not realtime"
+	$(BIN)/python -m pytest -q -m "realtime and not slow"
 
 test-slow: setup
 	$(BIN)/python -m pytest -n 2 -q -m slow
@@ -48,6 +49,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_rl_env.py
 	$(BIN)/python benchmarks/bench_io.py
 	$(BIN)/python benchmarks/bench_sysid.py
+	$(BIN)/python benchmarks/bench_runtime.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

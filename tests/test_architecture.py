@@ -22,7 +22,7 @@ FLOORS = {
     "estimation": 6, "landing": 6, "sysid": 6,
     "control": 7,
     "envs": 8,
-    "learning": 9,
+    "learning": 9, "runtime": 9,
     "experiments": 10,
     "cli": 11,
 }  # fmt: skip

@@ -29,6 +29,10 @@ MDGPS = ("Actions are motor rest-length targets [m] at 10 Hz; distances in m, sp
 RL = ("Actions in [-1, 1] per motor, mapped onto its rest-length range, at 10 Hz; rewards and distances in m. "
       "Needs superball[rl]. Same seed, same result on one machine.")  # fmt: skip
 
+RUNTIME = ("Messages are ROS 2 types in CDR on rmw_zenoh's key layout; motor positions = cable reeled in from nominal "
+           "[m]; times in s of wall clock. Loopback endpoints unless --listen/--connect say otherwise; multicast "
+           "scouting off. Needs superball[runtime].")  # fmt: skip
+
 #: command groups (``superball GROUP COMMAND``) and their help
 GROUPS = {
     "landing": ("landing studies: E-L cross-validation, drop tests, rod sweep, orientation map (thesis ch. 3)",
@@ -36,6 +40,7 @@ GROUPS = {
     "faces": ("k-NN face detection from IMU data (§6.2)", LOCOMOTION),
     "safety": ("safe-action database and nearest-safe-action lookup (§6.3.3)", SAFETY),
     "mdgps": ("Mirror Descent Guided Policy Search (§6.3.3): train, evaluate, reality gap", MDGPS),
+    "runtime": ("the robot runtime: end-cap, plant, controller and recorder nodes over Zenoh", RUNTIME),
     "rl": ("reinforcement-learning baselines (Stable-Baselines3 PPO, SAC) on superball/Roll-v1", RL),
 }  # fmt: skip
 
@@ -143,6 +148,9 @@ ENTRIES: tuple[Entry, ...] = (
           "convert a ROS 2 MCAP bag (Imu, JointState, UWB ranges) to a sensor log", ESTIMATION),
     Entry(("sysid",), configs.SysidConfig, "superball.experiments.sysid:cmd_sysid",
           "fit the model's parameters to a robot's logs, with identifiability and intervals", SYSID),
+    Entry(("runtime", "up"), configs.RuntimeUpConfig, "superball.experiments.runtime:cmd_runtime_up",
+          "start the end-cap, plant, controller and recorder nodes, run, stop them all; a run folder with the log",
+          RUNTIME, "ch. 4, App. A.3"),
     Entry(("estimate",), configs.EstimateConfig, f"{_EST}:cmd_estimate",
           "UKF state estimation of a sensor log (§5.2); estimates back as MCAP", ESTIMATION, "§5.2"),
     Entry(("estimation-study",), configs.EstimationStudyConfig, f"{_EST}:cmd_study",

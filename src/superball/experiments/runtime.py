@@ -1,0 +1,235 @@
+"""``superball runtime up``: every node of the robot runtime on this machine (or the laptop's, with ``--plant
+none``), a run of ``--duration`` s with the link faults and the fault schedule asked for, and a run folder:
+``summary.json`` (distance, per-topic message counts, losses and their accounting, latencies, watchdog and e-stop
+events, CPU), ``runtime.mcap`` (every ROS 2 message the laptop received, with schemas: Foxglove and ROS 2 tools open
+it), ``runtime.png``, ``nodes/*.json`` (each node's statistics) and ``logs/``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from superball.errors import UserError
+from superball.experiments.configs import RuntimeUpConfig
+from superball.io.figures import pyplot
+from superball.io.runfolder import begin, meta, write_json
+from superball.model import get_robot
+from superball.runtime import messages as m
+from superball.runtime.bus import LinkModel
+from superball.runtime.nodes import LINK_DROPS, end_cap_motors
+from superball.runtime.spec import Fault, RuntimeSpec
+from superball.runtime.supervisor import Supervisor
+
+FAULT_KINDS = ("kill", "restart", "estop", "release")
+
+
+def parse_faults(text: str, nodes: list[str], duration: float) -> tuple[Fault, ...]:
+    """``kill:NODE@S,restart:NODE@S,estop@S,release@S`` -> faults; UserError naming the bad item."""
+    out = []
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        head, at_s, at = item.partition("@")
+        kind, _, node = head.partition(":")
+        if not at_s or kind not in FAULT_KINDS:
+            raise UserError(f"--faults {item!r}: write kill:NODE@S, restart:NODE@S, estop@S or release@S")
+        try:
+            t = float(at)
+        except ValueError:
+            raise UserError(f"--faults {item!r}: {at!r} is not a time in seconds") from None
+        if not (0 <= t <= duration):
+            raise UserError(f"--faults {item!r}: time {t:g} s outside the run (0 .. {duration:g} s)")
+        if kind in ("kill", "restart") and node not in nodes:
+            raise UserError(f"--faults {item!r}: node {node!r}; allowed {', '.join(nodes)}")
+        if kind in ("estop", "release") and node:
+            raise UserError(f"--faults {item!r}: {kind} takes no node (it reaches every end cap)")
+        out.append(Fault(kind, t, node))
+    return tuple(out)
+
+
+def spec_of(args: RuntimeUpConfig) -> RuntimeSpec:
+    robot = get_robot(args.robot)
+    if not robot.motors:
+        raise UserError(f"--robot {args.robot}: {robot.name} has no motors to drive")
+    nodes = ["controller", "recorder", *robot.node_names]
+    rng = np.random.default_rng(args.seed)
+    offsets = {n: float(rng.uniform(-args.clock_offset, args.clock_offset)) if args.clock_offset else 0.0
+               for n in [*nodes, "plant", "supervisor"]}  # fmt: skip
+    return RuntimeSpec(robot=args.robot, controller=args.controller, duration=args.duration, connect=[],
+                       out=str(Path(args.out).resolve()), state=args.state, terrain=args.terrain, face=args.face,
+                       seed=args.seed, imu_noise=args.imu_noise,
+                       radio=LinkModel(args.packet_loss, args.latency, args.jitter), clock_offsets=offsets,
+                       watchdog=args.watchdog, tension_limit=args.tension_limit,
+                       faults=parse_faults(args.faults or "", nodes, args.duration), live=args.live)  # fmt: skip
+
+
+def read_log(path: Path) -> dict:
+    """Per topic: messages, publishers, duplicated sequence numbers, and sequence numbers missing between a
+    publisher's first and last that the recorder's link drops (the log's :data:`LINK_DROPS`) do not explain."""
+    seqs: dict[tuple[str, str], list[int]] = {}
+    drops: dict[tuple[str, str], set[int]] = {}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        for _, channel, message in reader.iter_messages():
+            seqs.setdefault((channel.topic, channel.metadata.get("publisher_gid", "")), []).append(message.sequence)
+        for record in reader.iter_metadata():
+            if record.name == LINK_DROPS:
+                for key, text in record.metadata.items():
+                    topic, _, gid = key.rpartition(" ")
+                    drops[(topic, gid)] = {int(v) for v in text.split()}
+    topics: dict[str, dict] = {}
+    for topic, gid in set(seqs) | set(drops):
+        a, lost = np.array(seqs.get((topic, gid), []), int), drops.get((topic, gid), set())
+        if not len(a) and not lost:
+            continue
+        seen = set(a.tolist()) | lost
+        t = topics.setdefault(topic, {"messages": 0, "publishers": 0, "duplicates": 0, "dropped": 0,
+                                      "unexplained_missing": 0})  # fmt: skip
+        t["messages"] += len(a)
+        t["publishers"] += int(len(a) > 0)
+        t["duplicates"] += int(len(a) - len(np.unique(a))) + len(lost & set(a.tolist()))
+        t["dropped"] += len(lost)
+        t["unexplained_missing"] += max(seen) - min(seen) + 1 - len(seen)
+    return topics
+
+
+def _flows(stats: dict, part: str) -> list[dict]:
+    return [f for name, f in stats.get("flows", {}).items() if part in name]
+
+
+def summarise(spec: RuntimeSpec, info: dict) -> dict:
+    out = Path(spec.out)
+    nodes = {p.stem: json.loads(p.read_text()) for p in sorted((out / "nodes").glob("*.json"))}
+    robot = get_robot(spec.robot)
+    caps = [n for n in robot.node_names if n in nodes]
+    plant = nodes.get("plant", {})
+    lat = np.concatenate([np.array(f["latency_sample_ms"]) for c in caps for f in _flows(nodes[c], "motor/command")]
+                         or [np.zeros(0)])  # fmt: skip
+    log = read_log(out / "runtime.mcap") if (out / "runtime.mcap").exists() else {}
+    rec = nodes.get("recorder", {})
+    everything = f"{m.DOMAIN}/** :: "  # the recorder's subscription to every topic (the log's)
+    dropped_rec = sum(f["dropped"] for k, f in rec.get("flows", {}).items() if k.startswith(everything))
+    flows = [f for s in nodes.values() for f in s.get("flows", {}).values()]
+    holds = {c: [e for e in nodes[c]["events"] if e["event"] in ("hold", "resume", "estop", "estop released")]
+             for c in caps}  # fmt: skip
+    cpu = {name: s.get("cpu_run_s") for name, s in nodes.items()}
+    run_wall = max((s.get("run_wall_s") or 0.0) for s in nodes.values()) if nodes else 0.0
+    serving = [cpu[n] for n in ["plant", *caps] if cpu.get(n) is not None]
+    summary = {
+        "controller": spec.controller, "robot": robot.name, "duration_s": spec.duration,
+        "radio": {"packet_loss": spec.radio.loss, "latency_s": spec.radio.latency, "jitter_s": spec.radio.jitter},
+        "faults": [f.__dict__ for f in spec.faults], "interrupted": bool(info.get("interrupted")),
+        "distance_m": plant.get("distance_m"), "sim_time_s": plant.get("sim_time_s"),
+        "peak_tension_N": plant.get("peak_tension_N"),
+        "plant_late_ticks": plant.get("late_ticks"), "plant_ticks": plant.get("ticks"),
+        "start_s": info.get("start_s"), "endpoint": info.get("endpoint"),
+        "run_start_unix_s": info.get("run_start_unix_s"),
+        "topics": log,
+        "losses": {"dropped_by_links": sum(f["dropped"] for f in flows),
+                   "received": sum(f["received"] for f in flows),
+                   "duplicates": sum(f["duplicates"] for f in flows),
+                   "unexplained_missing": sum(f["unexplained_missing"] for f in flows),
+                   "log_dropped": sum(t["dropped"] for t in log.values()),
+                   "log_unexplained_missing": sum(t["unexplained_missing"] for t in log.values()),
+                   "log_duplicates": sum(t["duplicates"] for t in log.values()),
+                   "recorder_dropped": dropped_rec},
+        "command_latency_ms": {"median": float(np.median(lat)) if len(lat) else None,
+                               "p99": float(np.percentile(lat, 99)) if len(lat) else None, "samples": len(lat)},
+        "watchdog": {c: h for c, h in holds.items() if h},
+        "cpu_cores": {"plant_and_end_caps": (sum(serving) / run_wall) if run_wall and serving else None,
+                      **{n: (c / run_wall if c is not None and run_wall else None) for n, c in cpu.items()}},
+        "events": info.get("events", []), "exits": info.get("exits", {}),
+        "left_running": info.get("left_running", []),
+        "controller_error": nodes.get("controller", {}).get("error"),
+    }  # fmt: skip
+    loss = summary["losses"]
+    loss["accounted"] = (
+        bool(log)
+        and loss["log_dropped"] == dropped_rec
+        and not any(loss[k] for k in ("unexplained_missing", "duplicates", "log_unexplained_missing", "log_duplicates"))
+    )
+    summary["meta"] = meta()
+    return summary
+
+
+def plot(path: Path, spec: RuntimeSpec, summary: dict) -> None:
+    out = Path(spec.out)
+    plant = json.loads((out / "nodes" / "plant.json").read_text()) if (out / "nodes" / "plant.json").exists() else {}
+    p = np.array(plant.get("path", [])).reshape(-1, 4)
+    plt = pyplot()
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
+    if len(p):
+        ax[0].plot(p[:, 1], p[:, 2], color="#0072B2", label="centre of mass")
+        ax[0].plot(*p[0, 1:3], "o", color="#009E73", label="start")
+        ax[0].plot(*p[-1, 1:3], "s", color="#D55E00", label="end")
+        ax[0].set_aspect("equal", adjustable="datalim")
+        d = np.linalg.norm(p[:, 1:3] - p[0, 1:3], axis=1)
+        ax[1].plot(p[:, 0], d, color="#0072B2", label="distance from start")
+    for e in summary["events"]:
+        ax[1].axvline(e["run_time"], color="#CC79A7", ls="--", lw=1)
+        ax[1].text(e["run_time"], 0, f" {e['event']} {e['node']}".rstrip(), rotation=90, va="bottom", fontsize=8)
+    ax[0].set(title="Path on the ground (plant truth)", xlabel="x [m]", ylabel="y [m]")
+    ax[0].legend(fontsize=8)
+    ax[1].set(title=f"Distance, {summary['radio']['packet_loss']:.0%} packet loss", xlabel="run time [s]",
+              ylabel="distance [m]")  # fmt: skip
+    ax[1].legend(fontsize=8, loc="upper left")
+    robot = get_robot(spec.robot)
+    caps = [c for c in robot.node_names if end_cap_motors(robot)[c]]
+    colours = {"e-stop": "#D55E00", "controller silent": "#E69F00", "supervisor silent": "#56B4E9"}
+    for i, c in enumerate(caps):
+        start = None
+        reason = ""
+        for e in summary["watchdog"].get(c, []):
+            if e["event"] == "hold":
+                start, reason = e["run_time"], e.get("reason", "")
+            elif e["event"] == "resume" and start is not None:
+                ax[2].broken_barh([(start, e["run_time"] - start)], (i - 0.4, 0.8), color=colours.get(reason, "grey"))
+                start = None
+        if start is not None:
+            ax[2].broken_barh([(start, spec.duration - start)], (i - 0.4, 0.8), color=colours.get(reason, "grey"))
+    for reason, col in colours.items():
+        ax[2].bar(0, 0, color=col, label=f"holding: {reason}")
+    ax[2].set(title="End caps holding their motors", xlabel="run time [s]", xlim=(0, spec.duration),
+              yticks=range(len(caps)), yticklabels=caps)  # fmt: skip
+    ax[2].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"superball runtime: {spec.controller} on {robot.name}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def print_summary(s: dict, out: Path) -> None:
+    lat = s["command_latency_ms"]
+    loss = s["losses"]
+    dist = "n/a" if s["distance_m"] is None else f"{s['distance_m']:.2f} m"
+    print(f"runtime: {s['controller']} on {s['robot']}, {s['duration_s']:g} s, {s['radio']['packet_loss']:.0%} loss: "
+          f"distance {dist}")  # fmt: skip
+    if lat["median"] is not None:
+        print(f"  command latency controller -> end cap: median {lat['median']:.2f} ms, p99 {lat['p99']:.2f} ms")
+    print(f"  messages: {sum(t['messages'] for t in s['topics'].values())} logged on {len(s['topics'])} topics; "
+          f"{loss['dropped_by_links']} dropped by the links, all accounted: {loss['accounted']}")  # fmt: skip
+    holds = sum(1 for h in s["watchdog"].values() for e in h if e["event"] == "hold")
+    print(f"  watchdog / e-stop holds: {holds} over {len(s['watchdog'])} end caps")
+    if s["cpu_cores"]["plant_and_end_caps"] is not None:
+        print(f"  plant + end caps: {s['cpu_cores']['plant_and_end_caps']:.2f} cores")
+    if s["controller_error"]:
+        print(f"  controller stopped: {s['controller_error']}")
+    print(f"  -> {out}/summary.json, runtime.mcap, runtime.png")
+
+
+def cmd_runtime_up(args: RuntimeUpConfig) -> int:
+    spec = spec_of(args)
+    out = begin(args.out, args)
+    info = Supervisor(spec, listen=args.listen, connect=args.connect, plant=args.plant,
+                      progress=not args.quiet).run()  # fmt: skip
+    summary = summarise(spec, info)
+    write_json(out / "summary.json", summary, indent=1)
+    plot(out / "runtime.png", spec, summary)
+    print_summary(summary, out)
+    if info.get("interrupted"):
+        print("interrupted: every node was stopped; the run folder holds what was done", file=sys.stderr)
+        return 130
+    return 1 if summary["controller_error"] else 0

@@ -1,0 +1,166 @@
+"""The robot runtime: messages a ROS 2 system reads, the link model's accounting, and whole runs on loopback (the
+networked stepwise roll against the in-process one, loss, a killed and restarted controller, the e-stop, no process
+left behind)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+from mcap.reader import make_reader  # noqa: E402
+from mcap.records import Schema  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+
+from superball.cli.main import main  # noqa: E402
+from superball.control.episode import run_controller  # noqa: E402
+from superball.control.registry import make_controller  # noqa: E402
+from superball.model import get_robot  # noqa: E402
+from superball.physics.mujoco_sim import Simulator  # noqa: E402
+from superball.runtime import messages as m  # noqa: E402
+from superball.runtime.bus import LinkModel, Node, open_session  # noqa: E402
+from superball.runtime.supervisor import free_endpoint  # noqa: E402
+
+WATCHDOG = 0.5
+
+
+def test_keys_and_attachment_follow_rmw_zenoh():
+    # the key rmw_zenoh gives /chatter (std_msgs/String) in domain 0, as its documentation and tests print it
+    key = m.Topic("/chatter", "std_msgs/msg/String").key()
+    assert (
+        key
+        == "0/chatter/std_msgs::msg::dds_::String_/RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+    )
+    assert m.topic_of_key(m.imu_topic("n3").key()) == m.imu_topic("n3")
+    zext = pytest.importorskip("zenoh.ext")
+    gid = bytes(range(16))
+    ours = m.attachment(7, 123456789, gid)
+    theirs = zext.z_serialize((zext.Int64(7), zext.Int64(123456789), tuple(zext.UInt8(b) for b in gid))).to_bytes()
+    assert ours == theirs  # zenoh-ext's serialisation of (int64, int64, uint8[16]), as rmw_zenoh writes it
+    assert m.read_attachment(ours) == (7, 123456789, gid)
+
+
+def test_messages_decode_with_foxglove_s_ros2_decoder():
+    msgs = [m.imu(12.5, "n0_imu", [0.1, 0.2, 9.8], [0.0, 0.01, 0.0]),
+            m.joint_state(3.0, ["ac0", "ac1"], [0.1, 0.2], [0.0, 0.0], [120.0, 130.0]),
+            m.heartbeat(4.0, "controller", m.RUNNING, 2.5), m.boolean(True),
+            m.net_state(5.0, np.arange(6.0), np.zeros(6), [100.0], [1.0, 2.0, 0.5])]  # fmt: skip
+    factory = DecoderFactory()
+    for k, msg in enumerate(msgs):
+        schema = Schema(id=k + 1, name=msg.__msgtype__, encoding="ros2msg", data=m.definition(msg.__msgtype__).encode())
+        decoded = factory.decoder_for("cdr", schema)(m.encode(msg))
+        if msg.__msgtype__ == m.IMU_TYPE:
+            assert decoded.linear_acceleration.z == pytest.approx(9.8) and decoded.header.frame_id == "n0_imu"
+            assert decoded.header.stamp.sec == 12 and decoded.header.stamp.nanosec == 500_000_000
+        elif msg.__msgtype__ == m.JOINTS_TYPE:
+            assert list(decoded.name) == ["ac0", "ac1"] and list(decoded.effort) == [120.0, 130.0]
+        elif msg.__msgtype__ == m.HEARTBEAT_TYPE:
+            assert decoded.node == "controller" and decoded.state == m.RUNNING and decoded.run_time == 2.5
+        elif msg.__msgtype__ == m.NET_STATE_TYPE:
+            assert list(decoded.position) == list(range(6)) and list(decoded.com) == [1.0, 2.0, 0.5]
+        else:
+            assert decoded.data is True
+
+
+def test_the_link_model_drops_what_it_says_and_accounts_for_every_message():
+    endpoint = free_endpoint()
+    router = open_session([], [endpoint], mode="router")
+    a = Node("a", [endpoint], seed=1)
+    b = Node("b", [endpoint], seed=2)
+    link = LinkModel(loss=0.3, latency=0.004, jitter=0.002)
+    try:
+        sub = b.subscribe(m.ESTOP, lambda _t: link)
+        pub = a.publisher(m.ESTOP)
+        time.sleep(0.5)
+        n = 2000
+        for _ in range(n):
+            pub.put(m.boolean(False))
+            time.sleep(0.0005)
+        time.sleep(0.3)
+        got = sub.take()
+        (flow,) = sub.flows.values()
+        assert flow.received == len(got) and flow.received + flow.dropped == n  # every message: delivered or dropped
+        assert flow.seqs | flow.dropped_seqs == set(range(1, n + 1)) and not (flow.seqs & flow.dropped_seqs)
+        assert flow.duplicates == 0 and flow.summary()["unexplained_missing"] == 0
+        assert abs(flow.dropped / n - 0.3) < 4 * np.sqrt(0.3 * 0.7 / n)  # binomial, 4 sigma
+        assert min(r.latency for r in got) >= 0.004  # the injected latency is a floor
+    finally:
+        for s in (a, b):
+            s.close()
+        router.close()
+
+
+def _run(out: Path, *args: str) -> dict:
+    code = main(["runtime", "up", "--quiet", "--out", str(out), *args])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    left = subprocess.run(["pgrep", "-f", str(out / "runtime.json")], capture_output=True, text=True).stdout.split()
+    assert not left and not summary["left_running"], f"processes left running: {left}"
+    return summary
+
+
+def _motor_positions(log: Path) -> dict[str, list[tuple[float, float]]]:
+    """End cap -> [(stamp [s], its first motor's encoder [m])] from the recorded JointStates, decoded by Foxglove's
+    ROS 2 decoder from the schemas in the file."""
+    out: dict[str, list] = {}
+    with open(log, "rb") as fh:
+        for _schema, channel, _msg, decoded in make_reader(
+            fh, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            if channel.topic.endswith("/motor/state"):
+                out.setdefault(channel.topic.split("/")[2], []).append((m.stamp_of(decoded), decoded.position[0]))
+    return out
+
+
+@pytest.mark.realtime
+def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
+    duration = 12.0
+    s = _run(tmp_path / "rt", "--duration", str(duration))
+    robot = get_robot("superball-v1")
+    ref = run_controller(Simulator(robot), make_controller("stepwise", robot), duration, {"seed": 0})
+    # stated tolerance: 5 % of the in-process distance + 5 cm (wall-clock timing of the nodes against exact steps)
+    assert abs(s["distance_m"] - ref.distance) <= 0.05 * ref.distance + 0.05, (s["distance_m"], ref.distance)
+    assert ref.distance > 1.0
+    loss = s["losses"]
+    assert loss["dropped_by_links"] == 0 and loss["accounted"]
+    assert not s["watchdog"] or all(e["event"] == "resume" for h in s["watchdog"].values() for e in h)
+    # the log opens with ROS 2 schemas: every end cap's IMU at ~100 Hz, encoders at ~10 Hz
+    for cap in robot.node_names:
+        imu = s["topics"][f"/superball/{cap}/imu"]["messages"]
+        assert imu >= 0.9 * 100 * duration
+    enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
+    assert set(enc) == {c.drive.node for c in robot.motors}
+
+
+@pytest.mark.realtime
+def test_loss_a_killed_controller_its_restart_and_the_estop(tmp_path):
+    kill, restart, estop, duration = 5.0, 7.0, 15.0, 19.0
+    s = _run(tmp_path / "rt", "--duration", str(duration), "--packet-loss", "0.3", "--watchdog", str(WATCHDOG),
+             "--faults", f"kill:controller@{kill},restart:controller@{restart},estop@{estop}")  # fmt: skip
+    assert s["distance_m"] > 0.5  # it still rolls at 30 % loss
+    loss = s["losses"]
+    assert loss["dropped_by_links"] > 0 and loss["accounted"]  # every loss accounted for, nothing duplicated
+    robot = get_robot("superball-v1")
+    caps = sorted({c.drive.node for c in robot.motors})
+    tick = 0.1  # the supervisor's schedule runs at 10 Hz
+    enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
+    for cap in caps:
+        ev = s["watchdog"][cap]
+        # (a hold before the kill is the watchdog doing its job on a lossy start: the controller not heard yet)
+        held = [e for e in ev if e["event"] == "hold" and e["reason"] == "controller silent" and e["run_time"] >= kill]
+        assert held and kill <= held[0]["run_time"] <= kill + WATCHDOG + tick + 0.05, ev  # tripped in time
+        resumed = [e for e in ev if e["event"] == "resume" and held[0]["run_time"] < e["run_time"] < estop]
+        assert resumed, f"{cap}: the restarted controller did not resume it: {ev}"
+        stopped = [e for e in ev if e["event"] == "hold" and e["reason"] == "e-stop"]
+        assert stopped and estop <= stopped[0]["run_time"] <= estop + 1.0, ev
+        assert not [e for e in ev if e["event"] == "resume" and e["run_time"] > stopped[0]["run_time"]]
+        # the motor holds: its encoder does not move from 0.2 s after each hold until the next resume / the end
+        start = s["run_start_unix_s"]
+        for a, b in ((held[0]["run_time"], resumed[0]["run_time"]), (stopped[0]["run_time"], duration)):
+            pos = [p for t, p in enc[cap] if a + 0.2 < t - start < b - 0.1]
+            assert pos and np.ptp(pos) < 1e-4, (cap, a, b, np.ptp(pos))
