@@ -135,6 +135,20 @@ def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
         assert imu >= 0.9 * 100 * duration
     enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
     assert set(enc) == {c.drive.node for c in robot.motors}
+    # the estimator node (UKF, ranges only, true calibration) against the plant's truth: the thesis's 5 cm
+    assert s["estimate"]["estimates"] >= 0.9 * 10 * duration and s["estimate"]["rmse_median_m"] < 0.05
+
+
+@pytest.mark.realtime
+def test_a_controller_on_the_estimated_state_rolls(tmp_path):
+    duration = 12.0
+    s = _run(tmp_path / "rt", "--duration", str(duration), "--controller", "rolling:detect=state", "--state",
+             "estimate")  # fmt: skip
+    robot = get_robot("superball-v1")
+    ref = run_controller(Simulator(robot), make_controller("rolling:detect=state", robot), duration, {"seed": 0})
+    # the gait switches on the bottom face of the estimate instead of the truth: same order of distance
+    assert s["distance_m"] > 0.5 * ref.distance and ref.distance > 2.0, (s["distance_m"], ref.distance)
+    assert s["estimate"]["rmse_median_m"] < 0.05
 
 
 @pytest.mark.realtime

@@ -160,7 +160,7 @@ class Tracker:
             return self._run(log, progress)
 
     def _run(self, log: SensorLog, progress: bool) -> dict:
-        n, s = self.n, self.s
+        s = self.s
         msgs = log.topic(UWB)
         if not msgs:
             raise UserError(f"{log.path}: no {UWB} messages to filter")
@@ -173,67 +173,82 @@ class Tracker:
             quats = madgwick(
                 imu_t, log.array(IMU, "acc"), log.array(IMU, "gyro"), log.array(IMU, "mag"), backend=s.backend
             )
-        first = np.full((n, self.na), np.nan)
-        for _, j, i, m in msgs[0]["ranges"]:
-            if int(i) >= n and int(j) < n:
-                first[int(j), int(i) - n] = m
-        x0, P0 = self.initial_state(first)
-        self.ukf = ukf = UKF(x0, P0, self._q(0.1), s.ukf)
-        t_prev = float(msgs[0]["time"])
+        self.begin(float(msgs[0]["time"]), msgs[0]["ranges"])
         out: dict[str, list] = {k: [] for k in ("time", "node_pos", "node_vel", "position_std", "bottom_face", "used",
                                                 "gated")}  # fmt: skip
-        wall, window, reinits = [], [], []
+        wall = []
         for msg in tqdm(msgs, desc="UKF", unit="update", disable=not progress, mininterval=0.5):
             t = float(msg["time"])
             w0 = _time.perf_counter()
             k = int(np.searchsorted(enc_t, t, side="right")) - 1
-            rest = self.model.rest_lengths(enc[max(k, 0)])
-            ranges = np.asarray(msg["ranges"], float).reshape(-1, 4)
-            # one update per ranging cycle, at the cycle's own time; the IMU axes with the last one
-            groups = [ranges[ranges[:, 0] == tc] for tc in np.unique(ranges[:, 0])] if s.per_cycle else [ranges]
-            times = [float(g[0, 0]) if s.per_cycle and len(g) else t for g in groups] or [t]
-            used_n = gated_n = 0
-            for gi, (g, tg) in enumerate(zip(groups or [ranges], times)):
-                last = gi == len(times) - 1
-                tg = t if last else max(tg, t_prev)
-                dt = tg - t_prev
-                if dt > 1e-9:
-                    ukf.predict(lambda X, dt=dt, rest=rest: self.model.propagate(X, rest, dt), self._q(dt))
-                    t_prev = tg
-                axes = None
-                if last and quats is not None and imu_t is not None:
-                    q = quats[min(int(np.searchsorted(imu_t, t)), len(imu_t) - 1)]
-                    axes = bar_axes(q, self.bars)
-                z, h, Rv, n_anchor = self.measurement(g, axes)
-                used = ukf.update(z, h, Rv, gate=s.gate)
-                used_n += int(used.sum())
-                gated_n += int((~used).sum())
-                if n_anchor:
-                    window.append(float(np.median(np.abs(ukf.last_innovation[:n_anchor]))))
-                if s.reinit_after and len(window) >= s.reinit_after and min(window[-s.reinit_after :]) > s.reinit_level:
-                    # the filter sits in a wrong state: restart from a rigid fit to this cycle's anchor ranges
-                    cur = np.full((n, self.na), np.nan)
-                    for _, j, i, m in g:
-                        if n <= int(i) < n + self.na and int(j) < n:
-                            cur[int(j), int(i) - n] = m
-                    if np.isfinite(cur[:, self.anchor_used]).sum() >= 6:
-                        x0, P0 = self.initial_state(cur, force_rigid=True)
-                        ukf.x, ukf.P = x0, P0
-                        window.clear()
-                        reinits.append(tg)
+            axes = None
+            if quats is not None and imu_t is not None:
+                axes = bar_axes(quats[min(int(np.searchsorted(imu_t, t)), len(imu_t) - 1)], self.bars)
+            est = self.step(t, msg["ranges"], enc[max(k, 0)], axes)
             wall.append(_time.perf_counter() - w0)
-            P = ukf.x[: 3 * n].reshape(n, 3)
-            out["time"].append(t)
-            out["node_pos"].append(P.copy())
-            out["node_vel"].append(ukf.x[3 * n :].reshape(n, 3).copy())
-            out["position_std"].append(np.sqrt(np.diag(ukf.P)[: 3 * n].reshape(n, 3).sum(1)))
-            out["bottom_face"].append(bottom_face(P, self._face_idx, np.array([0.0, 0.0, -1.0])))
-            out["used"].append(used_n)
-            out["gated"].append(gated_n)
+            for key in out:
+                out[key].append(t if key == "time" else est[key])
         res = {k: np.array(v) for k, v in out.items()}
         res["wall_per_update_s"] = np.array(wall)
-        res["reinit_times"] = np.array(reinits)
+        res["reinit_times"] = np.array(self.reinit_times)
         return res
+
+    def begin(self, t: float, ranges) -> None:
+        """Start the filter at time ``t`` [s] from the first message's ranges [[t, reporter, other, m], ...]."""
+        n = self.n
+        first = np.full((n, self.na), np.nan)
+        for _, j, i, m in ranges:
+            if int(i) >= n and int(j) < n:
+                first[int(j), int(i) - n] = m
+        x0, P0 = self.initial_state(first)
+        self.ukf = UKF(x0, P0, self._q(0.1), self.s.ukf)
+        self._t_prev = t
+        self._window: list[float] = []
+        self.reinit_times: list[float] = []
+
+    def step(self, t: float, ranges, motor_position: np.ndarray, axes: np.ndarray | None = None) -> dict:
+        """One fused ranging message at ``t`` [s] (after :meth:`begin`): ``ranges`` [[t, reporter, other, m], ...],
+        the encoders (n_motors,) [m] in force over it, the strut axes (n_rods, 3) from the IMUs or None. Returns the
+        estimate: node_pos, node_vel (n, 3), position_std (n,) [m], bottom_face, and the ranges used and gated."""
+        n, s, ukf = self.n, self.s, self.ukf
+        if ukf is None:
+            raise RuntimeError("Tracker.step before Tracker.begin")
+        rest = self.model.rest_lengths(motor_position)
+        ranges = np.asarray(ranges, float).reshape(-1, 4)
+        # one update per ranging cycle, at the cycle's own time; the IMU axes with the last one
+        groups = [ranges[ranges[:, 0] == tc] for tc in np.unique(ranges[:, 0])] if s.per_cycle else [ranges]
+        times = [float(g[0, 0]) if s.per_cycle and len(g) else t for g in groups] or [t]
+        used_n = gated_n = 0
+        window = self._window
+        for gi, (g, tg) in enumerate(zip(groups or [ranges], times)):
+            last = gi == len(times) - 1
+            tg = t if last else max(tg, self._t_prev)
+            dt = tg - self._t_prev
+            if dt > 1e-9:
+                ukf.predict(lambda X, dt=dt, rest=rest: self.model.propagate(X, rest, dt), self._q(dt))
+                self._t_prev = tg
+            z, h, Rv, n_anchor = self.measurement(g, axes if last else None)
+            used = ukf.update(z, h, Rv, gate=s.gate)
+            used_n += int(used.sum())
+            gated_n += int((~used).sum())
+            if n_anchor:
+                window.append(float(np.median(np.abs(ukf.last_innovation[:n_anchor]))))
+            if s.reinit_after and len(window) >= s.reinit_after and min(window[-s.reinit_after :]) > s.reinit_level:
+                # the filter sits in a wrong state: restart from a rigid fit to this cycle's anchor ranges
+                cur = np.full((n, self.na), np.nan)
+                for _, j, i, m in g:
+                    if n <= int(i) < n + self.na and int(j) < n:
+                        cur[int(j), int(i) - n] = m
+                if np.isfinite(cur[:, self.anchor_used]).sum() >= 6:
+                    x0, P0 = self.initial_state(cur, force_rigid=True)
+                    ukf.x, ukf.P = x0, P0
+                    window.clear()
+                    self.reinit_times.append(tg)
+        P = ukf.x[: 3 * n].reshape(n, 3)
+        return {"node_pos": P.copy(), "node_vel": ukf.x[3 * n :].reshape(n, 3).copy(),
+                "position_std": np.sqrt(np.diag(ukf.P)[: 3 * n].reshape(n, 3).sum(1)),
+                "bottom_face": bottom_face(P, self._face_idx, np.array([0.0, 0.0, -1.0])), "used": used_n,
+                "gated": gated_n}  # fmt: skip
 
 
 def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: np.ndarray, settle: float = 5.0,

@@ -810,8 +810,9 @@ class RuntimeUpConfig(QuietOption):
                      "are elsewhere (a robot's, or another machine's, joining by --listen)", choices=("sim", "none"))  # fmt: skip
     controller: str = opt("stepwise", "controller spec, as for superball sim (stepwise, rolling, roll, gait:FILE, "
                           "policy:FILE, ...)")  # fmt: skip
-    state: str = opt("sensors", "what the controller reads: sensors (the end caps' IMUs and encoders, as on a robot) "
-                     "or truth (also the simulated plant's node positions)", choices=("sensors", "truth"))  # fmt: skip
+    state: str = opt("sensors", "what the controller reads: sensors (the end caps' IMUs and encoders, as on a robot), "
+                     "estimate (also the estimator's node positions) or truth (also the simulated plant's positions "
+                     "and tensions)", choices=("sensors", "estimate", "truth"))  # fmt: skip
     robot: str = robot_opt()
     terrain: str = opt("flat", "terrain spec of the simulated plant (as for superball sim)")
     face: int | None = opt(None, "the plant's starting face (default: the robot's)", minimum=0)
@@ -833,6 +834,8 @@ class RuntimeUpConfig(QuietOption):
     imu_noise: float = opt(0.0, "IMU noise of the simulated plant, a multiple of superball record's model (0: "
                            "exact readings)", minimum=0, maximum=100)  # fmt: skip
     seed: int = seed_opt(0, "seed of the plant's start, its sensor noise, the link models and the clock offsets")
+    estimator: str = opt("truth", "the estimator node's calibration: truth (the simulated plant's anchors and antenna "
+                         "offsets), a calibration file from superball calibrate, or none (no estimator node)")  # fmt: skip
     live: int | None = opt(None, "stream the plant's scene and tensions live to Foxglove on ws://127.0.0.1:PORT (0: a "
                            "free port; needs superball[live])", metavar="PORT", minimum=0, maximum=65535)  # fmt: skip
     listen: str | None = opt(None, "Zenoh endpoint of this run's router (default: a free port on 127.0.0.1); "

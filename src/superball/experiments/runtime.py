@@ -54,7 +54,11 @@ def spec_of(args: RuntimeUpConfig) -> RuntimeSpec:
     robot = get_robot(args.robot)
     if not robot.motors:
         raise UserError(f"--robot {args.robot}: {robot.name} has no motors to drive")
-    nodes = ["controller", "recorder", *robot.node_names]
+    nodes = ["controller", "recorder", "estimator", *robot.node_names]
+    if args.state == "estimate" and args.estimator == "none":
+        raise UserError("--state estimate needs the estimator node: give --estimator truth or a calibration file")
+    if args.estimator not in ("truth", "none") and not Path(args.estimator).is_file():
+        raise UserError(f"--estimator {args.estimator}: no such calibration file (or give truth or none)")
     rng = np.random.default_rng(args.seed)
     offsets = {n: float(rng.uniform(-args.clock_offset, args.clock_offset)) if args.clock_offset else 0.0
                for n in [*nodes, "plant", "supervisor"]}  # fmt: skip
@@ -63,7 +67,8 @@ def spec_of(args: RuntimeUpConfig) -> RuntimeSpec:
                        seed=args.seed, imu_noise=args.imu_noise,
                        radio=LinkModel(args.packet_loss, args.latency, args.jitter), clock_offsets=offsets,
                        watchdog=args.watchdog, tension_limit=args.tension_limit,
-                       faults=parse_faults(args.faults or "", nodes, args.duration), live=args.live)  # fmt: skip
+                       faults=parse_faults(args.faults or "", nodes, args.duration), live=args.live,
+                       estimator=None if args.estimator == "none" else args.estimator)  # fmt: skip
 
 
 def read_log(path: Path) -> dict:
@@ -94,6 +99,33 @@ def read_log(path: Path) -> dict:
         t["dropped"] += len(lost)
         t["unexplained_missing"] += max(seen) - min(seen) + 1 - len(seen)
     return topics
+
+
+def estimate_error(path: Path, run_start: float | None, settle: float = 5.0) -> dict | None:
+    """The estimator's node-position error against the plant's truth in the log: each estimate against the truth
+    published nearest before it (source timestamps), RMS over the nodes [m]; median and 95th percentile after
+    ``settle`` s of the run."""
+    truth: list[tuple[int, np.ndarray]] = []
+    est: list[tuple[int, np.ndarray]] = []
+    with open(path, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages(topics=[m.TRUTH.name, m.ESTIMATE.name]):
+            msg = m.decode(message.data, m.NET_STATE_TYPE)
+            (truth if channel.topic == m.TRUTH.name else est).append((message.publish_time,
+                                                                      np.asarray(msg.position).reshape(-1, 3)))  # fmt: skip
+    if not truth or not est:
+        return None
+    truth.sort(key=lambda r: r[0])
+    tt = np.array([r[0] for r in truth])
+    errs, times = [], []
+    for t, p in est:
+        k = int(np.searchsorted(tt, t, side="right")) - 1
+        if k >= 0:
+            errs.append(float(np.sqrt(np.mean(np.sum((p - truth[k][1]) ** 2, axis=1)))))
+            times.append(t * 1e-9 - (run_start or 0.0))
+    e = np.array(errs)[np.array(times) >= settle] if errs else np.zeros(0)
+    return {"estimates": len(est), "settle_s": settle,
+            "rmse_median_m": float(np.median(e)) if len(e) else None,
+            "rmse_p95_m": float(np.percentile(e, 95)) if len(e) else None}  # fmt: skip
 
 
 def _flows(stats: dict, part: str) -> list[dict]:
@@ -136,13 +168,15 @@ def summarise(spec: RuntimeSpec, info: dict) -> dict:
                    "log_unexplained_missing": sum(t["unexplained_missing"] for t in log.values()),
                    "log_duplicates": sum(t["duplicates"] for t in log.values()),
                    "recorder_dropped": dropped_rec},
+        "estimate": estimate_error(out / "runtime.mcap", info.get("run_start_unix_s"))
+        if (out / "runtime.mcap").exists() else None,
         "command_latency_ms": {"median": float(np.median(lat)) if len(lat) else None,
                                "p99": float(np.percentile(lat, 99)) if len(lat) else None, "samples": len(lat)},
         "watchdog": {c: h for c, h in holds.items() if h},
         "cpu_cores": {"plant_and_end_caps": (sum(serving) / run_wall) if run_wall and serving else None,
                       **{n: (c / run_wall if c is not None and run_wall else None) for n, c in cpu.items()}},
         "events": info.get("events", []), "exits": info.get("exits", {}),
-        "left_running": info.get("left_running", []),
+        "left_running": info.get("left_running", []), "crashed": info.get("crashed", {}),
         "controller_error": nodes.get("controller", {}).get("error"),
     }  # fmt: skip
     loss = summary["losses"]
@@ -213,10 +247,16 @@ def print_summary(s: dict, out: Path) -> None:
           f"{loss['dropped_by_links']} dropped by the links, all accounted: {loss['accounted']}")  # fmt: skip
     holds = sum(1 for h in s["watchdog"].values() for e in h if e["event"] == "hold")
     print(f"  watchdog / e-stop holds: {holds} over {len(s['watchdog'])} end caps")
+    if s.get("estimate") and s["estimate"]["rmse_median_m"] is not None:
+        e = s["estimate"]
+        print(f"  estimate: {e['estimates']} at 10 Hz, node RMSE after {e['settle_s']:g} s: median "
+              f"{e['rmse_median_m'] * 100:.1f} cm, 95 % {e['rmse_p95_m'] * 100:.1f} cm")  # fmt: skip
     if s["cpu_cores"]["plant_and_end_caps"] is not None:
         print(f"  plant + end caps: {s['cpu_cores']['plant_and_end_caps']:.2f} cores")
     if s["controller_error"]:
         print(f"  controller stopped: {s['controller_error']}")
+    for name, code in s["crashed"].items():
+        print(f"  node {name} exited with code {code} during the run: see {out}/logs/{name}.log", file=sys.stderr)
     print(f"  -> {out}/summary.json, runtime.mcap, runtime.png")
 
 
@@ -232,4 +272,4 @@ def cmd_runtime_up(args: RuntimeUpConfig) -> int:
     if info.get("interrupted"):
         print("interrupted: every node was stopped; the run folder holds what was done", file=sys.stderr)
         return 130
-    return 1 if summary["controller_error"] else 0
+    return 1 if summary["controller_error"] or summary["crashed"] else 0

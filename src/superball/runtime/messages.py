@@ -11,10 +11,14 @@ topic (``{module}``: an end cap)   type                               content
                                                                       [m/s], ``effort`` = cable tension [N]
 ``/superball/{module}/motor/command`` ``sensor_msgs/msg/JointState`` the controller's target ``position`` [m]
                                                                       for each named motor
-``/superball/heartbeat``           ``superball_msgs/msg/Heartbeat``   every node, 10 Hz (:data:`HEARTBEAT_MSG`)
+``/superball/heartbeat``           ``superball_msgs/msg/Heartbeat``   every node (:data:`HEARTBEAT_MSG`): the
+                                                                      controller and supervisor 10 Hz, others 2 Hz
 ``/superball/estop``               ``std_msgs/msg/Bool``              ``true`` stops every motor until ``false``
 ``/superball/truth/state``         ``superball_msgs/msg/NetState``    the simulated plant's true state, 10 Hz
                                                                       (:data:`NET_STATE_MSG`; a robot has none)
+``/superball/estimate/state``      ``superball_msgs/msg/NetState``    the estimator's node positions, 10 Hz
+``/superball/uwb/ranges``          ``superball_msgs/msg/UwbRanges``   one end cap's ranges of a cycle, 10 Hz
+                                                                      (:data:`UWB_RANGES_MSG`)
 =================================  =================================  ==========================================
 
 Key expression of a topic: ``<domain>/<topic without its leading '/'>/<package>::msg::dds_::<Type>_/<RIHS01 type
@@ -57,6 +61,17 @@ float64[] position      # node positions [m], n_nodes x 3, row-major, in the rob
 float64[] velocity      # node velocities [m/s], same layout
 float64[] tension       # cable tensions [N], in the robot's cable order
 float64[3] com          # centre of mass [m]
+float64[] position_std  # 1-sigma position uncertainty of each node [m] (an estimate; empty for the truth)
+"""
+UWB_RANGES_TYPE = "superball_msgs/msg/UwbRanges"
+#: one end cap's ranging cycle: every range it measured (one message per cycle, not per range)
+UWB_RANGES_MSG = """\
+# The two-way UWB ranges one module measured in one ranging cycle.
+# Modules 0 .. n_robot-1 are the end caps (in the robot's node order), n_robot + a is anchor a.
+std_msgs/Header header  # stamp: when the cycle was measured
+uint16 reporter         # the module that measured the ranges
+uint16[] other          # the module each range is to
+float64[] distance      # raw distances [m], antenna delays not removed
 """
 BOOL_TYPE = "std_msgs/msg/Bool"
 DOMAIN = 0
@@ -68,7 +83,8 @@ def typestore():
     """The ROS 2 (Humble) type store with superball's message types registered."""
     typesys = require("rosbags.typesys", "runtime")
     store = ros2_typestore()
-    for text, name in ((HEARTBEAT_MSG, HEARTBEAT_TYPE), (NET_STATE_MSG, NET_STATE_TYPE)):
+    for text, name in ((HEARTBEAT_MSG, HEARTBEAT_TYPE), (NET_STATE_MSG, NET_STATE_TYPE),
+                       (UWB_RANGES_MSG, UWB_RANGES_TYPE)):  # fmt: skip
         store.register(typesys.get_types_from_msg(text, name))
     return store
 
@@ -118,6 +134,8 @@ def motor_command_topic(module: str) -> Topic:
 HEARTBEAT = Topic("/superball/heartbeat", HEARTBEAT_TYPE)
 ESTOP = Topic("/superball/estop", BOOL_TYPE)
 TRUTH = Topic("/superball/truth/state", NET_STATE_TYPE)
+ESTIMATE = Topic("/superball/estimate/state", NET_STATE_TYPE)
+UWB = Topic("/superball/uwb/ranges", UWB_RANGES_TYPE)
 READY, RUNNING, STOPPING = 0, 1, 2
 
 
@@ -181,7 +199,7 @@ def imu(stamp: float, frame: str, acc, gyro):
 
 def joint_state(stamp: float, names, position=(), velocity=(), effort=()):
     """``sensor_msgs/JointState``: one entry per motor cable."""
-    f = lambda v: np.asarray(v, float).reshape(-1)  # noqa: E731
+    f = lambda v: np.ascontiguousarray(v, float).reshape(-1)  # noqa: E731
     return _types()[JOINTS_TYPE](header=header(stamp), name=list(names), position=f(position), velocity=f(velocity),
                                  effort=f(effort))  # fmt: skip
 
@@ -194,10 +212,16 @@ def boolean(value: bool):
     return _types()[BOOL_TYPE](data=bool(value))
 
 
-def net_state(stamp: float, position, velocity, tension, com):
-    f = lambda v: np.asarray(v, float).reshape(-1)  # noqa: E731
+def net_state(stamp: float, position, velocity, tension, com, position_std=()):
+    f = lambda v: np.ascontiguousarray(v, float).reshape(-1)  # noqa: E731
     return _types()[NET_STATE_TYPE](header=header(stamp), position=f(position), velocity=f(velocity),
-                                    tension=f(tension), com=f(com))  # fmt: skip
+                                    tension=f(tension), com=f(com), position_std=f(position_std))  # fmt: skip
+
+
+def uwb_ranges(stamp: float, reporter: int, other, distance):
+    return _types()[UWB_RANGES_TYPE](header=header(stamp), reporter=int(reporter),
+                                     other=np.ascontiguousarray(other, np.uint16).reshape(-1),
+                                     distance=np.ascontiguousarray(distance, float).reshape(-1))  # fmt: skip
 
 
 def encode(msg) -> bytes:

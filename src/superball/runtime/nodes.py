@@ -22,11 +22,15 @@ from pathlib import Path
 
 import numpy as np
 from mcap.writer import Writer as McapWriter
+from threadpoolctl import threadpool_limits
 
 from superball.control.base import nominal_rest
 from superball.control.registry import make_controller
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier_cached
+from superball.estimation.logs import load_calibration
+from superball.estimation.settings import FilterSettings
+from superball.estimation.tracker import CalibrationResult, Tracker
 from superball.io.live import LiveView
 from superball.model import get_robot
 from superball.model.net import Net
@@ -34,7 +38,16 @@ from superball.model.structure import Tensegrity
 from superball.model.topology import bottom_face, faces
 from superball.runtime import messages as m
 from superball.runtime.bus import LinkModel, Node
-from superball.runtime.plant import READING_KEY, SETPOINT_KEY, SimPlant, pack_reading, unpack_reading
+from superball.runtime.plant import (
+    READING_KEY,
+    SETPOINT_KEY,
+    UWB_KEY,
+    SimPlant,
+    pack_reading,
+    unpack_reading,
+    uwb_network,
+)
+from superball.runtime.plant import UWB_RATE as UWB_RATE_HZ
 from superball.runtime.spec import LAPTOP, RuntimeSpec
 
 #: seconds of supervisor silence after which a node that is not an end cap gives up and exits
@@ -64,6 +77,8 @@ def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
         from_cap = len(parts) > 2 and parts[2] in modules
         if topic.name == m.HEARTBEAT.name:
             from_cap = False  # a heartbeat's sender is in the message; treated as from the laptop
+        if topic.name == m.UWB.name:
+            from_cap = True  # every end cap's radio publishes its ranges there
         return spec.radio if from_cap != on_cap else None
 
     return link_of
@@ -213,6 +228,9 @@ class PlantProcess(Process):
                 continue
             reading = self.plant.advance(self.setpoints.copy())
             self.ticks += 1
+            ranges = self.plant.ranging()
+            if ranges is not None:
+                self.node.session.put(UWB_KEY, ranges.astype("<f8").tobytes())
             self.peak = max(self.peak, float(reading.tension.max()))
             self.publish(reading)
             if self.ticks % every == 0:
@@ -267,6 +285,8 @@ class EndCapProcess(Process):
         self.stale = 0
         self._last_cmd: dict[bytes, int] = {}
         self.readings = self.node.subscribe_raw(READING_KEY)
+        self.radio = self.node.subscribe_raw(UWB_KEY)
+        self.uwb_pub = self.node.publisher(m.UWB)
         self._index = r.node_names.index(name)
         self.cmd = self.node.subscribe(m.motor_command_topic(name), self.link_of)
         self.stop_sub = self.node.subscribe(m.ESTOP, self.link_of)
@@ -340,6 +360,12 @@ class EndCapProcess(Process):
             data = self.readings.wait(0.05)
             self.listen()
             self.take_commands()
+            cycle = self.radio.wait(0.0)
+            if cycle is not None:  # this end cap's ranges of the cycle, as its radio reports them
+                rows = np.frombuffer(cycle, "<f8").reshape(-1, 4)
+                mine = rows[rows[:, 1] == self._index]
+                if len(mine):
+                    self.uwb_pub.put(m.uwb_ranges(self.node.now(), self._index, mine[:, 2], mine[:, 3]))
             if data is None:
                 self.beat(END_CAP_BEAT)
                 continue
@@ -368,8 +394,8 @@ class BusState:
         time: run time [s].
         imu_acc: (n_nodes, 3) mean accelerometer reading of each end cap since the last control step [m/s^2].
         motor_position: (n_motors,) the encoders [m].
-    With ``--state truth`` also ``node_pos``, ``node_vel`` (n_nodes, 3), ``com`` (3,), ``cable_tension`` and
-    ``bottom_face``, from the simulated plant.
+    With ``--state estimate`` also ``node_pos``, ``node_vel`` (n_nodes, 3), ``com`` (3,) and ``bottom_face`` from
+    the estimator; with ``--state truth`` those and ``cable_tension`` from the simulated plant.
     """
 
     def __init__(self, time: float, imu_acc: np.ndarray, motor_position: np.ndarray, truth: dict | None,
@@ -380,9 +406,10 @@ class BusState:
     def __getattr__(self, name: str):
         truth = self.__dict__.get("_truth")
         if name in ("node_pos", "node_vel", "com", "cable_tension", "bottom_face"):
-            if truth is None:
-                raise UserError(f"the controller reads state.{name}, which a robot's sensors do not give: run it "
-                                "with --state truth (simulated plant only)")  # fmt: skip
+            if truth is None or (name not in truth and name != "bottom_face"):
+                raise UserError(f"the controller reads state.{name}, which this run's state does not give: node "
+                                "positions need --state estimate (or truth, simulated plant only), cable tensions "
+                                "--state truth")  # fmt: skip
             if name == "bottom_face":
                 return bottom_face(truth["node_pos"], self._face_idx, np.array([0.0, 0.0, -1.0]))
             return truth[name]
@@ -408,7 +435,8 @@ class ControllerProcess(Process):
         self.modules = list(r.node_names)
         self.imu = [self.node.subscribe(m.imu_topic(mod), self.link_of) for mod in self.modules]
         self.enc = [self.node.subscribe(m.motor_state_topic(mod), self.link_of) for mod in self.modules]
-        self.truth_sub = self.node.subscribe(m.TRUTH) if spec.state == "truth" else None
+        source = {"truth": m.TRUTH, "estimate": m.ESTIMATE}.get(spec.state)
+        self.truth_sub = None if source is None else self.node.subscribe(source)
         self.pubs = {mod: self.node.publisher(m.motor_command_topic(mod)) for mod in self.modules if self.caps[mod]}
         self.names = [c.name for c in r.motors]
         self.acc = np.zeros((len(self.modules), 3))
@@ -432,9 +460,13 @@ class ControllerProcess(Process):
         if self.truth_sub is not None:
             for r in self.truth_sub.take():
                 msg = m.decode(r.data, m.NET_STATE_TYPE)
-                self.truth = {"node_pos": np.asarray(msg.position).reshape(-1, 3),
-                              "node_vel": np.asarray(msg.velocity).reshape(-1, 3), "com": np.asarray(msg.com),
-                              "cable_tension": np.asarray(msg.tension)}  # fmt: skip
+                self.truth = {
+                    "node_pos": np.asarray(msg.position).reshape(-1, 3),
+                    "node_vel": np.asarray(msg.velocity).reshape(-1, 3),
+                    "com": np.asarray(msg.com),
+                }
+                if len(msg.tension):  # the truth has tensions; an estimate has none
+                    self.truth["cable_tension"] = np.asarray(msg.tension)
 
     def loop(self) -> None:
         period = 1.0 / self.spec.control_rate
@@ -453,6 +485,8 @@ class ControllerProcess(Process):
                 time.sleep(wait)
             self._k = k
             self.gather()
+            if self.truth_sub is not None and self.truth is None:
+                continue  # no state yet (the estimator's first estimate is on its way): the end caps hold
             t = k * period
             state = BusState(t, self.acc.copy(), self.motor_position.copy(), self.truth, self.face_idx)
             try:
@@ -472,6 +506,82 @@ class ControllerProcess(Process):
 
     def extra(self) -> dict:
         return {"steps": self.steps, "error": self.error}
+
+
+class EstimatorProcess(Process):
+    """The UKF of §5.2 on the bus: every end cap's ranges and encoders in, ``/superball/estimate/state`` out once
+    per ranging cycle (10 Hz). Ranges only (the §5.3.3 ``no_imu`` setting): the IMU strut axes need the Madgwick
+    filter run online, which this node does not do. Calibration: ``truth`` (the simulated plant's anchors and
+    antenna offsets) or a file of ``superball calibrate``."""
+
+    role = "estimator"
+
+    def __init__(self, spec: RuntimeSpec, name: str = "estimator", incarnation: int = 0):
+        super().__init__(spec, name, incarnation)
+        r = self.robot
+        net = uwb_network(r, spec.seed)
+        n, na = r.n_nodes, len(net.anchors)
+        if spec.estimator == "truth":
+            calib = CalibrationResult(net.anchors, net.offsets[:n, n:], net.offsets[:n, :n])
+        else:
+            calib = load_calibration(str(spec.estimator), n, na)
+        self.tracker = Tracker(r, calib, FilterSettings().preset("no_imu", na))
+        # warm up (the JAX spring-mass model compiles on its first call) on exact ranges of the design pose
+        rows = [[0.0, q.reporter, q.other, q.m] for q in net.measure(0.0, self.tracker.sites(r.node_positions),
+                                                                     exact=True)]  # fmt: skip
+        with threadpool_limits(1):
+            self.tracker.begin(0.0, rows)
+            for k in (1, 2):
+                self.tracker.step(k * 0.1, [[k * 0.1, *row[1:]] for row in rows], np.zeros(len(r.motors)))
+        self.names = [c.name for c in r.motors]
+        self.motor_position = np.zeros(len(self.names))
+        self.ranges = self.node.subscribe(m.UWB, self.link_of)
+        self.enc = [self.node.subscribe(m.motor_state_topic(mod), self.link_of) for mod in r.node_names]
+        self.pub = self.node.publisher(m.ESTIMATE)
+        self.period = 1.0 / UWB_RATE_HZ
+        self.started = False
+        self.updates = 0
+        self.wall: list[float] = []
+
+    def loop(self) -> None:
+        k = 0
+        while not self.stopping and not self.orphaned():
+            self.listen()
+            self.beat(END_CAP_BEAT)
+            if self.state != m.RUNNING:
+                time.sleep(0.05)
+                continue
+            k = max(k + 1, int(np.ceil(self.run_time() / self.period - 1e-6)))
+            wait = k * self.period - self.run_time()
+            if wait > 0:
+                time.sleep(wait)
+            for sub in self.enc:
+                for r in sub.take():
+                    msg = m.decode(r.data, m.JOINTS_TYPE)
+                    for nm, p in zip(msg.name, msg.position):
+                        self.motor_position[self.names.index(nm)] = p
+            t = k * self.period
+            rows = []
+            for r in self.ranges.take():  # every range of the cycle, fused at the cycle's time
+                msg = m.decode(r.data, m.UWB_RANGES_TYPE)
+                rows += [[t, msg.reporter, o, d] for o, d in zip(msg.other, msg.distance)]
+            if not rows:
+                continue
+            w0 = time.perf_counter()
+            with threadpool_limits(1):
+                if not self.started:
+                    self.tracker.begin(t, rows)
+                    self.started = True
+                est = self.tracker.step(t, rows, self.motor_position)
+            self.wall.append(time.perf_counter() - w0)
+            self.updates += 1
+            com = est["node_pos"].mean(axis=0)
+            self.pub.put(m.net_state(self.node.now(), est["node_pos"], est["node_vel"], (), com, est["position_std"]))
+
+    def extra(self) -> dict:
+        w = np.array(self.wall) if self.wall else np.zeros(1)
+        return {"updates": self.updates, "update_ms_median": float(np.median(w) * 1e3),
+                "reinit_times": list(getattr(self.tracker, "reinit_times", []))}  # fmt: skip
 
 
 #: the MCAP metadata record of the sequence numbers the recorder's links dropped: "TOPIC GID" -> "seq seq ..."
@@ -545,7 +655,7 @@ class RecorderProcess(Process):
 
 
 ROLES = {"plant": PlantProcess, "endcap": EndCapProcess, "controller": ControllerProcess,
-         "recorder": RecorderProcess}  # fmt: skip
+         "recorder": RecorderProcess, "estimator": EstimatorProcess}  # fmt: skip
 
 
 def run_node(role: str, name: str, spec_file: str, incarnation: int = 0) -> int:

@@ -8,6 +8,8 @@ Over the bus the plant process serves the end caps on internal keys that stand f
 * ``superball/hw/<module>/setpoint`` (end cap -> plant): float64 little-endian, the position setpoint [m] of each
   motor the end cap carries (``robot.motors`` order), sent when it changes and every 0.5 s; the motor drives to it
   at up to its speed within its stroke;
+* ``superball/hw/uwb`` (radios -> end caps, every ranging cycle): float64 little-endian rows ``[time, reporter,
+  other, raw distance]`` of the cycle's ranges (modules: end caps in node order, then anchors);
 * ``superball/hw/reading`` (plant -> end caps, every tick): float64 little-endian ``[time, acc (n_nodes x 3), gyro
   (n_nodes x 3), motor position (n_motors), velocity (n_motors), tension (n_motors)]`` (time [s] of the plant's clock,
   acceleration [m/s^2] and angular velocity [rad/s] in each sensor frame, position [m] reeled in from nominal,
@@ -25,8 +27,19 @@ from superball.model.structure import Tensegrity
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.sensors.imu import ImuArray, ImuModel
+from superball.sensors.uwb import UWBNetwork, default_anchors
+
+
+def uwb_network(robot: Tensegrity, seed: int) -> UWBNetwork:
+    """The simulated plant's UWB network: broadcast ranging at :data:`UWB_RATE` to the default eight anchors, its
+    hardware (clocks, antenna offsets) drawn from ``seed`` (so an oracle estimator can rebuild its calibration)."""
+    return UWBNetwork(robot.n_nodes, default_anchors(), rate=UWB_RATE, seed=seed)
+
 
 SETPOINT_KEY = "superball/hw/{module}/setpoint"
+UWB_KEY = "superball/hw/uwb"
+#: the ranging cycle of the runtime's UWB network [Hz] (one fused estimate per cycle)
+UWB_RATE = 10.0
 READING_KEY = "superball/hw/reading"
 
 
@@ -93,6 +106,8 @@ class SimPlant:
                          gyro_sigma=base.gyro_sigma * imu_noise, gyro_bias=base.gyro_bias * imu_noise)  # fmt: skip
         self._imu = ImuArray(self.sim, model, seed=seed)
         self._last = self.sim.state().motor_position
+        self.uwb = uwb_network(robot, seed)
+        self._next_range = 0.0
 
     @property
     def time(self) -> float:
@@ -113,6 +128,14 @@ class SimPlant:
     def advance(self, setpoints: np.ndarray) -> Reading:
         self.sim.advance(self.sim.nominal_rest - np.asarray(setpoints, float))
         return self.read()
+
+    def ranging(self) -> np.ndarray | None:
+        """The ranges [[time, reporter, other, m], ...] of a cycle due at the current time, else None."""
+        if self.sim.time + 1e-9 < self._next_range:
+            return None
+        self._next_range += 1.0 / self.uwb.rate
+        rows = [[r.t, r.reporter, r.other, r.m] for r in self.uwb.measure(self.sim.time, self._imu.site_positions())]
+        return np.array(rows, float).reshape(-1, 4)
 
     def truth(self) -> Truth:
         s = self.sim.state()

@@ -9,7 +9,7 @@ from pathlib import Path
 from superball.runtime.bus import LinkModel
 
 #: the nodes that live on the laptop (the rest are the end caps)
-LAPTOP = ("controller", "recorder", "supervisor")
+LAPTOP = ("controller", "estimator", "recorder", "supervisor")
 
 
 @dataclass(frozen=True)
@@ -28,8 +28,8 @@ class RuntimeSpec:
     Attributes:
         robot: built-in robot name or robot YAML file.
         controller: controller spec (superball.control.registry).
-        state: what the controller's state holds: ``sensors`` (the end caps' IMUs and encoders, as on a robot) or
-            ``truth`` (also the simulated plant's true node positions).
+        state: what the controller's state holds: ``sensors`` (the end caps' IMUs and encoders, as on a robot),
+            ``estimate`` (also the estimator's node positions) or ``truth`` (also the simulated plant's).
         terrain / face / seed / imu_noise: the simulated plant's terrain, start face (None: default), seed, IMU
             noise scale.
         duration: run length [s].
@@ -41,6 +41,8 @@ class RuntimeSpec:
         control_rate / imu_rate / state_rate: Hz.
         out: the run folder.
         faults: the fault schedule.
+        estimator: the estimator node's calibration: ``truth`` (the simulated plant's), a calibration file, or None
+            (no estimator node).
         live: the port the recorder streams the plant's scene and tensions to Foxglove on (None: no live view).
     """
 
@@ -63,6 +65,7 @@ class RuntimeSpec:
     state_rate: float = 10.0
     faults: tuple[Fault, ...] = ()
     live: int | None = None
+    estimator: str | None = "truth"
 
     def write(self, path: Path) -> None:
         path.write_text(json.dumps(asdict(self), indent=1))

@@ -63,12 +63,15 @@ class Supervisor:
         self.roles: dict[str, str] = {}
         self.events: list[dict] = []
         self.exits: dict[str, list[int]] = {}
+        self.crashed: dict[str, int] = {}
         self._logs: list = []
 
     # ---- processes ---------------------------------------------------------------------------------------------
     def nodes(self) -> dict[str, str]:
         """name -> role of every node this machine starts."""
         out = {"recorder": "recorder", "controller": "controller"}
+        if self.spec.estimator is not None:
+            out["estimator"] = "estimator"
         if self.plant == "sim":
             out["plant"] = "plant"
             out.update({n: "endcap" for n in self.robot.node_names})
@@ -164,7 +167,7 @@ class Supervisor:
                 self.exits.setdefault(name, []).append(p.returncode)
             bus.close()
             router.close()
-        info["events"], info["exits"] = self.events, self.exits
+        info["events"], info["exits"], info["crashed"] = self.events, self.exits, self.crashed
         return info
 
     def _clock(self, bus: Node, beats, stop) -> dict:
@@ -193,6 +196,11 @@ class Supervisor:
             beats.put(m.heartbeat(bus.now(), "supervisor", m.RUNNING, t))
             if estop or t < release_until:  # repeated (a release for 1 s), so that a lossy link still carries it
                 stop.put(m.boolean(estop))
+            for name, p in self.procs.items():  # a node that died on its own: said once, the run goes on
+                if p.poll() is not None and name not in self.crashed and not any(
+                        e["node"] == name and e["event"] in ("kill", "restart") for e in self.events):  # fmt: skip
+                    self.crashed[name] = p.returncode
+                    self.events.append({"run_time": round(t, 3), "event": f"exited ({p.returncode})", "node": name})
             if "plant" in self.procs and self.procs["plant"].poll() is not None:
                 raise UserError(f"the plant exited (code {self.procs['plant'].returncode}); see {self.out / 'logs'}")
             if int(t) > shown:
