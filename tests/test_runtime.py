@@ -5,7 +5,9 @@ left behind)."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -178,3 +180,46 @@ def test_loss_a_killed_controller_its_restart_and_the_estop(tmp_path):
         for a, b in ((held[0]["run_time"], resumed[0]["run_time"]), (stopped[0]["run_time"], duration)):
             pos = [p for t, p in enc[cap] if a + 0.2 < t - start < b - 0.1]
             assert pos and np.ptp(pos) < 1e-4, (cap, a, b, np.ptp(pos))
+
+
+def _started(out: Path, n: int, timeout: float = 180.0) -> list[str]:
+    """Wait until ``n`` node processes of the run in ``out`` run and every one has written to its log."""
+    end = time.time() + timeout
+    while time.time() < end:
+        pids = subprocess.run(["pgrep", "-f", str(out / "runtime.json")], capture_output=True, text=True).stdout.split()
+        if len(pids) >= n and (out / "runtime.mcap.part").exists():
+            return pids
+        time.sleep(0.5)
+    raise AssertionError(f"the nodes of {out} did not start")
+
+
+def _gone(out: Path, timeout: float) -> bool:
+    end = time.time() + timeout
+    while time.time() < end:
+        if not subprocess.run(["pgrep", "-f", str(out / "runtime.json")], capture_output=True).stdout.split():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+@pytest.mark.realtime
+def test_ctrl_c_and_a_killed_supervisor_leave_no_process_behind(tmp_path):
+    cmd = [sys.executable, "-m", "superball.cli.main", "runtime", "up", "--quiet", "--duration", "300",
+           "--estimator", "none"]  # fmt: skip
+    # Ctrl-C: the supervisor stops every node, writes its run folder and exits 130
+    out = tmp_path / "int"
+    proc = subprocess.Popen([*cmd, "--out", str(out)])
+    _started(out, 15)
+    time.sleep(3)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    assert _gone(out, 1.0)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and (out / "runtime.mcap").exists()
+    # the supervisor killed outright: each node dies with it (the kernel's parent-death signal)
+    out = tmp_path / "kill"
+    proc = subprocess.Popen([*cmd, "--out", str(out)])
+    _started(out, 15)
+    proc.kill()
+    proc.wait(timeout=10)
+    assert _gone(out, 5.0), "nodes outlived their supervisor"

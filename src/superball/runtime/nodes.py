@@ -85,12 +85,18 @@ def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
 
 
 class Process:
-    """What every node does: its bus node, heartbeats in and out, the run clock, stopping, its statistics."""
+    """What every node does: its bus node, heartbeats in and out, the run clock, stopping, its statistics.
+
+    ``niceness``: how much this node yields the CPU to the others (the estimator's and the recorder's work can
+    wait a few milliseconds; the end caps' and the controller's cannot)."""
 
     role = "node"
+    niceness = 0
 
     def __init__(self, spec: RuntimeSpec, name: str, incarnation: int = 0):
         self.spec, self.name, self.incarnation = spec, name, incarnation
+        if self.niceness:
+            os.nice(self.niceness)
         self.robot = get_robot(spec.robot)
         self.node = Node(name, spec.connect, clock_offset=spec.clock_offsets.get(name, 0.0),
                          seed=spec.seed * 1000 + incarnation)  # fmt: skip
@@ -515,6 +521,7 @@ class EstimatorProcess(Process):
     antenna offsets) or a file of ``superball calibrate``."""
 
     role = "estimator"
+    niceness = 10
 
     def __init__(self, spec: RuntimeSpec, name: str = "estimator", incarnation: int = 0):
         super().__init__(spec, name, incarnation)
@@ -594,6 +601,7 @@ class RecorderProcess(Process):
     the metadata record :data:`LINK_DROPS`."""
 
     role = "recorder"
+    niceness = 5
 
     def __init__(self, spec: RuntimeSpec, name: str = "recorder", incarnation: int = 0):
         super().__init__(spec, name, incarnation)

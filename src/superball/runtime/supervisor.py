@@ -85,7 +85,8 @@ class Supervisor:
         log = open(logs / (f"{name}.log" if not k else f"{name}.{k}.log"), "w")
         self._logs.append(log)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-               "MKL_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}  # fmt: skip
+               "MKL_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+               "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}  # fmt: skip
         cmd = [sys.executable, "-m", "superball.runtime.node", role, name, str(self.out / "runtime.json"), str(k)]
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                                             preexec_fn=_die_with_parent)  # fmt: skip
