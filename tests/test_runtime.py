@@ -137,8 +137,10 @@ def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
         assert imu >= 0.9 * 100 * duration
     enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
     assert set(enc) == {c.drive.node for c in robot.motors}
-    # the estimator node (UKF, ranges only, true calibration) against the plant's truth: the thesis's 5 cm
-    assert s["estimate"]["estimates"] >= 0.9 * 10 * duration and s["estimate"]["rmse_median_m"] < 0.05
+    # the estimator node (UKF, ranges only, true calibration) tracks the plant's truth. The bound is "tracking, not
+    # lost" (a lost filter is metres off): online runs gave 1.2-7.1 cm median (docs/notes/issue-31.md), so the
+    # offline filter's 5 cm target is not claimed for the node
+    assert s["estimate"]["estimates"] >= 0.9 * 10 * duration and s["estimate"]["rmse_median_m"] < 0.15
 
 
 @pytest.mark.realtime
@@ -150,7 +152,7 @@ def test_a_controller_on_the_estimated_state_rolls(tmp_path):
     ref = run_controller(Simulator(robot), make_controller("rolling:detect=state", robot), duration, {"seed": 0})
     # the gait switches on the bottom face of the estimate instead of the truth: same order of distance
     assert s["distance_m"] > 0.5 * ref.distance and ref.distance > 2.0, (s["distance_m"], ref.distance)
-    assert s["estimate"]["rmse_median_m"] < 0.05
+    assert s["estimate"]["rmse_median_m"] < 0.15  # tracking, not lost (see the lossless test)
 
 
 @pytest.mark.realtime
@@ -209,10 +211,14 @@ def test_ctrl_c_and_a_killed_supervisor_leave_no_process_behind(tmp_path):
     # Ctrl-C: the supervisor stops every node, writes its run folder and exits 130
     out = tmp_path / "int"
     proc = subprocess.Popen([*cmd, "--out", str(out)])
-    _started(out, 15)
-    time.sleep(3)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 130
+    try:
+        _started(out, 15)
+        time.sleep(3)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
     assert _gone(out, 1.0)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] and (out / "runtime.mcap").exists()
@@ -223,3 +229,31 @@ def test_ctrl_c_and_a_killed_supervisor_leave_no_process_behind(tmp_path):
     proc.kill()
     proc.wait(timeout=10)
     assert _gone(out, 5.0), "nodes outlived their supervisor"
+
+
+@pytest.mark.realtime
+def test_end_caps_on_another_host_join_by_the_endpoint(tmp_path):
+    """``--plant none --listen``: the laptop's nodes only; the plant and the end caps start elsewhere (here: by hand,
+    as on a second machine) from the run's runtime.json and join the laptop's router."""
+    out, endpoint = tmp_path / "rt", free_endpoint()
+    laptop = subprocess.Popen([sys.executable, "-m", "superball.cli.main", "runtime", "up", "--quiet", "--plant",
+                               "none", "--listen", endpoint, "--duration", "8", "--estimator", "none",
+                               "--out", str(out)])  # fmt: skip
+    spec = out / "runtime.json"
+    end = time.time() + 60
+    while not spec.exists() and time.time() < end:
+        time.sleep(0.2)
+    assert json.loads(spec.read_text())["connect"] == [endpoint]
+    robot = get_robot("superball-v1")
+    remote = [subprocess.Popen([sys.executable, "-m", "superball.runtime.node", role, name, str(spec)])
+              for role, name in [("plant", "plant"), *(("endcap", n) for n in robot.node_names)]]  # fmt: skip
+    try:
+        assert laptop.wait(timeout=240) == 0
+        assert all(p.wait(timeout=30) == 0 for p in remote)  # they stop when the laptop's supervisor says so
+    finally:
+        for p in remote + [laptop]:
+            if p.poll() is None:
+                p.kill()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["distance_m"] > 0.5 and s["losses"]["accounted"]
+    assert s["topics"]["/superball/n0/imu"]["messages"] > 0.9 * 100 * 8

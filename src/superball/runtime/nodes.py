@@ -569,9 +569,11 @@ class EstimatorProcess(Process):
                         self.motor_position[self.names.index(nm)] = p
             t = k * self.period
             rows = []
-            for r in self.ranges.take():  # every range of the cycle, fused at the cycle's time
+            for r in self.ranges.take():  # each range at its cycle's time (a late step may hold several cycles)
                 msg = m.decode(r.data, m.UWB_RANGES_TYPE)
-                rows += [[t, msg.reporter, o, d] for o, d in zip(msg.other, msg.distance)]
+                sent = r.source_ns * 1e-9 + self.node.clock_offset - (self.run_start or 0.0)
+                cycle = min(t, round(sent / self.period) * self.period)
+                rows += [[cycle, msg.reporter, o, d] for o, d in zip(msg.other, msg.distance)]
             if not rows:
                 continue
             w0 = time.perf_counter()

@@ -120,8 +120,8 @@ class Supervisor:
         """Start, run for ``spec.duration`` s, stop; returns what happened (events, exits, wall times)."""
         spec = self.spec
         self.out.mkdir(parents=True, exist_ok=True)
-        spec.write(self.out / "runtime.json")
         router = open_session(self.extra_connect, [self.listen], mode="router")
+        spec.write(self.out / "runtime.json")  # once the router listens: a node started from it can connect
         bus = Node("supervisor", spec.connect, clock_offset=spec.clock_offsets.get("supervisor", 0.0), seed=spec.seed)
         beats = bus.publisher(m.HEARTBEAT)
         stop = bus.publisher(m.ESTOP)
@@ -129,6 +129,8 @@ class Supervisor:
         heard: dict[str, float] = {}
         info: dict = {"endpoint": self.listen, "interrupted": False}
         prev = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        # Ctrl-C stops the run even when this process inherited SIGINT ignored (a background job of a shell)
+        prev_int = signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             t0 = time.time()
             for name, role in self.nodes().items():
@@ -158,6 +160,7 @@ class Supervisor:
             info["interrupted"] = True
         finally:
             signal.signal(signal.SIGTERM, prev)
+            signal.signal(signal.SIGINT, prev_int)
             end = time.time() + STOP_TIMEOUT
             while self.alive() and time.time() < end:
                 beats.put(m.heartbeat(bus.now(), "supervisor", m.STOPPING, 0.0))
