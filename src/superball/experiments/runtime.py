@@ -225,10 +225,18 @@ def plot(path: Path, spec: RuntimeSpec, summary: dict) -> None:
         if start is not None:
             ax[2].broken_barh([(start, spec.duration - start)], (i - 0.4, 0.8), color=colours.get(reason, "grey"))
     for reason, col in colours.items():
-        ax[2].bar(0, 0, color=col, label=f"holding: {reason}")
+        ax[2].bar(0, 0, color=col, label=reason)
     ax[2].set(title="End caps holding their motors", xlabel="run time [s]", xlim=(0, spec.duration),
-              yticks=range(len(caps)), yticklabels=caps)  # fmt: skip
-    ax[2].legend(fontsize=8, loc="upper right")
+              ylim=(-0.6, len(caps) + 1.4), yticks=range(len(caps)), yticklabels=caps)  # fmt: skip
+    ax[2].legend(
+        fontsize=8,
+        loc="upper center",
+        ncol=3,
+        handlelength=1.2,
+        columnspacing=0.8,
+        title="holding: why",
+        title_fontsize=8,
+    )  # above the bars
     fig.suptitle(f"superball runtime: {spec.controller} on {robot.name}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
