@@ -15,6 +15,7 @@ pytest.importorskip("foxglove")
 ws_client = pytest.importorskip("websockets.sync.client")
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate  # noqa: E402
 
+from superball.cli.main import main  # noqa: E402
 from superball.io.live import TENSION_TOPIC, LiveView  # noqa: E402
 from superball.io.mcap_log import SCENE_TOPIC  # noqa: E402
 from superball.model import get_robot  # noqa: E402
@@ -64,3 +65,11 @@ def test_a_foxglove_client_receives_the_scene_and_the_tensions():
     assert len(robot_entity.lines[1].points) == 2 * len(robot.cables)
     t = json.loads(got[2])
     assert t["largest"] == pytest.approx(260.0) and len(t["tension"]) == len(robot.cables) and t["limit"] == 250.0
+
+
+def test_sim_live_streams_a_run_paced_to_real_time(tmp_path, capsys):
+    t0 = time.perf_counter()
+    assert main(["sim", "--duration", "1.5", "--live", "0", "--quiet", "--out", str(tmp_path / "s")]) == 0
+    assert time.perf_counter() - t0 >= 1.5  # paced: a person watches it at the speed it happens
+    assert "ws://127.0.0.1:" in capsys.readouterr().err
+    assert json.loads((tmp_path / "s" / "summary.json").read_text())["simulated_time_s"] == pytest.approx(1.5)
