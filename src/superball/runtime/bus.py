@@ -123,6 +123,7 @@ class Subscription:
         self._heap: list = []
         self._lock = threading.Condition()
         self._count = 0
+        self._closed = False
         self.flows: dict[tuple[str, str], Flow] = {}
         self.key = key
         self._sub = node.session.declare_subscriber(key, self._on_sample)
@@ -138,6 +139,8 @@ class Subscription:
             return  # not a runtime message
         link = self._link_of(topic)
         with self._lock:
+            if self._closed:
+                return
             flow = self.flows.setdefault((topic.name, gid.hex()), Flow())
             if seq in flow.seqs or seq in flow.dropped_seqs:
                 flow.duplicates += 1
@@ -157,7 +160,10 @@ class Subscription:
             self._lock.notify_all()
 
     def close(self) -> None:
-        """Receive nothing more (what is in flight is still delivered by :meth:`take` once due)."""
+        """Receive nothing more: a message whose callback runs after this is neither counted nor delivered (what
+        was received before is still delivered by :meth:`take` once due)."""
+        with self._lock:
+            self._closed = True
         self._sub.undeclare()
 
     def take(self, *, everything: bool = False) -> list[Received]:

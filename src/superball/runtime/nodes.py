@@ -87,8 +87,8 @@ def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
 class Process:
     """What every node does: its bus node, heartbeats in and out, the run clock, stopping, its statistics.
 
-    ``niceness``: how much this node yields the CPU to the others (the recorder's work can wait a few milliseconds;
-    the end caps', the controller's and the estimator's, which has a 10 Hz deadline, cannot)."""
+    ``niceness``: how much this node yields the CPU to the others (the estimator's and the recorder's work can
+    wait; the end caps' and the controller's cannot: a starved estimator skips cycles instead)."""
 
     role = "node"
     niceness = 0
@@ -521,6 +521,7 @@ class EstimatorProcess(Process):
     antenna offsets) or a file of ``superball calibrate``."""
 
     role = "estimator"
+    niceness = 10
 
     def __init__(self, spec: RuntimeSpec, name: str = "estimator", incarnation: int = 0):
         super().__init__(spec, name, incarnation)
@@ -558,8 +559,9 @@ class EstimatorProcess(Process):
                 time.sleep(0.05)
                 continue
             # cycle k is ranged at k * period; fuse it half a period later, once every end cap's report is in. A late
-            # step does not skip cycles: the next ones follow at once until the filter is back on time
-            k = int(np.ceil(self.run_time() / self.period - 0.5 - 1e-6)) if k is None else k + 1
+            # step skips to the current cycle (the ranges of the skipped ones are fused with it)
+            now_k = int(np.ceil(self.run_time() / self.period - 0.5 - 1e-6))
+            k = now_k if k is None else max(k + 1, now_k)
             wait = (k + 0.5) * self.period - self.run_time()
             if wait > 0:
                 time.sleep(wait)
