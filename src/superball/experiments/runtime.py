@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from superball.control.registry import make_controller
 from superball.errors import UserError
+from superball.estimation.faces import default_classifier_cached
 from superball.experiments.configs import RuntimeUpConfig
 from superball.io.figures import pyplot
 from superball.io.runfolder import begin, meta, write_json
@@ -271,6 +273,12 @@ def print_summary(s: dict, out: Path) -> None:
 def cmd_runtime_up(args: RuntimeUpConfig) -> int:
     spec = spec_of(args)
     out = begin(args.out, args)
+    # the controller spec is checked here, before any node starts (a bad one is a UserError naming it); the face
+    # classifier this builds is the one the controller node then reads from the run folder
+    robot = get_robot(args.robot)
+    if args.controller.split(":")[0] in ("stepwise", "rolling"):
+        default_classifier_cached(robot, spec.classifier_cache())
+    make_controller(args.controller, robot)
     info = Supervisor(spec, listen=args.listen, connect=args.connect, plant=args.plant,
                       progress=not args.quiet).run()  # fmt: skip
     summary = summarise(spec, info)

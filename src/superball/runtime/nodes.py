@@ -87,8 +87,8 @@ def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
 class Process:
     """What every node does: its bus node, heartbeats in and out, the run clock, stopping, its statistics.
 
-    ``niceness``: how much this node yields the CPU to the others (the estimator's and the recorder's work can
-    wait; the end caps' and the controller's cannot: a starved estimator skips cycles instead)."""
+    ``niceness``: how much this node yields the CPU to the others (the recorder's work can wait; the end caps',
+    the controller's and the estimator's cannot: a late estimator skips to the current cycle)."""
 
     role = "node"
     niceness = 0
@@ -433,7 +433,7 @@ class ControllerProcess(Process):
         super().__init__(spec, name, incarnation)
         r = self.robot
         if spec.controller.split(":")[0] in ("stepwise", "rolling"):  # a restart reads the classifier, not trains it
-            default_classifier_cached(r, Path(spec.out) / "cache" / "face_classifier.npz")
+            default_classifier_cached(r, spec.classifier_cache())
         self.controller = make_controller(spec.controller, r)
         self.controller.reset()
         self.nominal = nominal_rest(r)
@@ -521,7 +521,6 @@ class EstimatorProcess(Process):
     antenna offsets) or a file of ``superball calibrate``."""
 
     role = "estimator"
-    niceness = 10
 
     def __init__(self, spec: RuntimeSpec, name: str = "estimator", incarnation: int = 0):
         super().__init__(spec, name, incarnation)

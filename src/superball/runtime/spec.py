@@ -79,3 +79,7 @@ class RuntimeSpec:
 
     def nodes_dir(self) -> Path:
         return Path(self.out) / "nodes"
+
+    def classifier_cache(self) -> Path:
+        """Where the run keeps the default face classifier, so a (re)started controller reads it, not trains it."""
+        return Path(self.out) / "cache" / "face_classifier.npz"
