@@ -15,11 +15,13 @@ Checkpoint format (one JSON object per line)::
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import os
 import pickle
 import select
+import signal
 import socket
 import threading
 import time
@@ -82,6 +84,20 @@ class Checkpoint:
             f.write(line)
             f.flush()
             os.fsync(f.fileno())
+
+
+PR_SET_PDEATHSIG = 1  #: prctl(2) option: the signal a child gets when its parent dies
+
+
+def die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """``preexec_fn`` of a child process: it is killed when its parent dies (Linux; elsewhere nothing), and it leads
+    its own process group, so that Ctrl-C in the terminal reaches the parent only and the parent stops its children
+    in order."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except OSError:
+        pass
+    os.setpgrp()
 
 
 def _call(fn, key, args) -> tuple[str, object, tuple[str, str] | None]:

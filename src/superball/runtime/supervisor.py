@@ -5,7 +5,6 @@ kernel to kill it when its parent dies).
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import socket
@@ -19,6 +18,7 @@ from tqdm import tqdm
 
 from superball.errors import UserError
 from superball.model import get_robot
+from superball.parallel import die_with_parent
 from superball.runtime import messages as m
 from superball.runtime.bus import Node, open_session
 from superball.runtime.nodes import end_cap_motors, radio_for
@@ -28,15 +28,6 @@ from superball.runtime.spec import RuntimeSpec
 START_TIMEOUT = 180.0
 #: seconds the nodes get to write their statistics and exit after STOPPING
 STOP_TIMEOUT = 15.0
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except OSError:
-        pass
-    os.setpgrp()  # Ctrl-C in the terminal reaches the supervisor only; it stops the nodes in order
 
 
 def free_endpoint() -> str:
@@ -89,7 +80,7 @@ class Supervisor:
                "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}  # fmt: skip
         cmd = [sys.executable, "-m", "superball.runtime.node", role, name, str(self.out / "runtime.json"), str(k)]
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                            preexec_fn=_die_with_parent)  # fmt: skip
+                                            preexec_fn=die_with_parent)  # fmt: skip
 
     def kill(self, name: str) -> None:
         p = self.procs.get(name)
