@@ -89,7 +89,11 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``superball ARGV``; returns the exit code (0 ok, 2 bad input, 3 unstable simulation, 4 a fit that did
     not reach its noise or determine its unknowns, 130 Ctrl-C)."""
-    args = parser().parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    if not words:  # plain `superball`: what it can do
+        parser().print_help()
+        return 0
+    args = parser().parse_args(words)
     e = args.entry
     try:
         config = config_from(e.config, args)
@@ -110,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UserError(f"MuJoCo could not be loaded with MUJOCO_GL={gl} ({type(err).__name__}: {err}); install that "
                             "OpenGL back-end (Debian: libegl1 for egl, libosmesa6 for osmesa) or set MUJOCO_GL=egl") from None  # fmt: skip
         out = getattr(config, "out", None)
-        words = " ".join(["superball", *(sys.argv[1:] if argv is None else argv)])
-        with run_lock(out, words) if isinstance(out, str) and out != "-" else nullcontext():
+        line = " ".join(["superball", *words])
+        with run_lock(out, line) if isinstance(out, str) and out != "-" else nullcontext():
             code = run(config)
         sys.stdout.flush()  # a closed pipe is met here, not in the interpreter's exit
         return code

@@ -82,6 +82,13 @@ def export_mjcf(args: ExportMjcfConfig) -> int:
     return 0
 
 
+def _times(factor: float | None) -> str:
+    """A real-time factor as people read it: 240x, 3.2x, 0.41x; "-" when not measured."""
+    if not factor:
+        return "-"
+    return f"{factor:.0f}x" if factor >= 10 else f"{factor:.2g}x"
+
+
 def sim(args: SimConfig) -> int:
     """``superball sim``: a run folder; exit 3 when the simulation became unstable, 130 on Ctrl-C."""
     robot, terrain, world, variant = _build(args)
@@ -89,9 +96,9 @@ def sim(args: SimConfig) -> int:
     out = Path(args.out)
     s = simulate(robot, terrain, world, variant, args, out, progress=not args.quiet, live_port=args.live)
     print(f"{s.robot} on {s.terrain}, controller {controller}: {s.simulated_time_s:.1f} s simulated "
-          f"in {s.wall_time_s:.2f} s ({s.real_time_factor or 0:.0f}x real time)")  # fmt: skip
+          f"in {s.wall_time_s:.2f} s ({_times(s.real_time_factor)} real time)")  # fmt: skip
     print(f"  distance {s.distance_m:.2f} m ({s.speed_m_per_min:.2f} m/min), {s.face_changes} face changes, "
-          f"peak cable tension {s.peak_tension_N:.0f} N (safe limit "
+          f"peak cable tension {max(s.peak_tension_N, (s.safe_limit or {}).get('largest_N') or 0):.0f} N (safe limit "
           f"{'none' if s.safe_tension_N is None else format(s.safe_tension_N, 'g') + ' N'})")  # fmt: skip
     files = ["summary.json", "config.json", "meta.json", "log.mcap", "com_path.png"] + (
         ["video.mp4"] if args.video else []
