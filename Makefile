@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow lint typecheck format bench docs clean
+.PHONY: setup demo reproduce test test-slow lint typecheck format bench docs clean
 
 setup: $(STAMP)
 
@@ -16,6 +16,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 demo: setup
 	$(BIN)/superball sim --robot superball-v1 --terrain flat --controller roll --duration 30 --seed 0 --out runs/demo
+
+reproduce: setup
+	$(BIN)/superball reproduce --budget quick --out runs/reproduce --browser-check
 
 test: setup
 	$(BIN)/ruff check src tests benchmarks

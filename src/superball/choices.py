@@ -12,6 +12,11 @@ from enum import StrEnum
 TRACKER_SETTINGS = ("full", "no_imu", "constant_offsets", "four_anchors")
 #: recording scenarios (``superball record --scenario``)
 RECORD_SCENARIOS = ("global", "local", "calibration")
+#: budgets of ``superball reproduce``
+REPRODUCE_BUDGETS = ("smoke", "quick", "full")
+#: its thesis items (``--only``), in thesis order (``superball.experiments.reproduce_items.ITEMS``)
+REPRODUCE_ITEMS = ("fig3.4", "sec3.4", "fig3.7", "fig3.8", "sec6.2", "fig6.5", "fig6.4", "sec6.3.1", "fig6.10",
+                   "table6.1", "sec6.3.3", "ch5")  # fmt: skip
 #: UWB ranging schedules: every module broadcasts in its slot, or one two-way exchange per pair
 UWB_RANGING = ("broadcast", "pairwise")
 #: how the state estimator starts: a rigid fit to the first anchor ranges, or the design shape at a given place

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.control.base import Stateless, nominal_rest
+from superball.control.packaged import resolve
 from superball.errors import UserError
 from superball.io.runfolder import check_digest, with_digest, write_json
 from superball.model.structure import Tensegrity
@@ -187,8 +188,8 @@ def save_policy(path: str | Path, policy, robot: str, **extra) -> Path:
 
 
 def load_policy(path: str | Path, robot: Tensegrity | None = None):
-    """Read a policy file written by :func:`save_policy`; checks it fits ``robot`` if given."""
-    path = Path(path)
+    """Read a policy file written by :func:`save_policy` (or ``packaged:NAME``); checks it fits ``robot`` if given."""
+    path = resolve(path)
     try:
         d = json.loads(path.read_text())
     except FileNotFoundError:

@@ -17,6 +17,7 @@ import numpy as np
 from superball.choices import OBS_MODES, RL_ALGOS
 from superball.control.base import nominal_rest
 from superball.control.episode import run_controller
+from superball.control.packaged import resolve
 from superball.control.policy_files import MLP
 from superball.control.safety import safe_wrapper
 from superball.errors import UserError
@@ -126,7 +127,7 @@ def load_policy_controller(path: str | Path, robot, noise: float = 0.0, seed: in
 
 
 def policy_controller(path, robot, noise, seed, dropout) -> PolicyController:
-    pol = MLP.load(path)
+    pol = MLP.load(resolve(path))
     info = pol.info or {}
     if info.get("kind") != "mdgps":
         raise UserError(f"policy file {path}: no MDGPS metadata (field 'kind'); write it with `superball mdgps train`")
@@ -157,7 +158,7 @@ class RLPolicyController:
     open_loop = False
 
     def __init__(self, path: str | Path, robot: Tensegrity, noise: float = 0.0, seed: int = 0, dropout: float = 0.0):
-        path = Path(path)
+        path = resolve(path)
         if path.suffix not in (".zip", ".json"):
             raise UserError(f"RL policy {path}: expected the policy.zip (or policy.json) of `superball rl train`")
         zip_path, meta_path = path.with_suffix(".zip"), path.with_suffix(".json")

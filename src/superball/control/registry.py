@@ -11,7 +11,7 @@
 ``rolling``    the face-triggered rolling gait: ``seed``, ``configs=FILE``, ``detect=classifier|state``
 ``gait:FILE``  a saved open-loop gait (``best_gait.json`` of coevolve, ``best_policy.json`` of crater)
 ``policy:FILE`` a learned MDGPS policy (``policy.npz`` of ``superball mdgps train``)
-``rl:FILE``     a Stable-Baselines3 policy (``policy.zip`` of ``superball rl train``)
+``rl:FILE``     a Stable-Baselines3 policy (``policy.zip`` of ``superball rl train``, or ``packaged:NAME``)
 =============  =====================================================================================
 """
 

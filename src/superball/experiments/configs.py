@@ -17,6 +17,8 @@ from superball.choices import (
     EVAL_STARTS,
     INTEGRATORS,
     RECORD_SCENARIOS,
+    REPRODUCE_BUDGETS,
+    REPRODUCE_ITEMS,
     SAFETY_STATICS,
     TRACKER_SETTINGS,
     UWB_RANGING,
@@ -141,7 +143,7 @@ class RunConfig(Checked):
 
     controller: str | None = opt(
         None,
-        "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); hold (default: roll on a robot with a ring actuation pattern, else hold)",
+        "roll[:amount=M,move_time=S,relax_time=S,start=K] (open-loop flops along the v1 ring; defaults 0.35 m, 2 s, 2 s, 0); flop[:cable=NAME,amount=M,start=S] (single flop); sines[:amplitude=M,frequency=HZ]; stepwise[:move_time=S,relax_time=S,steer=M,steer_face=K] (closed-loop v1 stepwise controller, packaged configurations); rolling[:seed=N,configs=FILE,detect=classifier|state] (face-triggered rolling gait, superball rolling); gait:FILE (a saved open-loop policy, e.g. best_gait.json from superball coevolve); policy:FILE (a learned MDGPS policy.npz from superball mdgps train); rl:FILE (a Stable-Baselines3 policy.zip from superball rl train, or rl:packaged:ppo-full-v1, shipped); hold (default: roll on a robot with a ring actuation pattern, else hold)",
     )
     duration: float = opt(30.0, "simulated time [s]", above=0, maximum=1e6)
     seed: int = seed_opt(0, "seed for random reset choices")
@@ -354,7 +356,11 @@ class Table61Config(ParallelOptions, QuietOption):
     open_loop_policy: str | None = opt(
         None, "policy whose normal-condition actions are replayed open loop (column open_loop_mean)", metavar="FILE"
     )
-    policy_rl: str | None = opt(None, "policy.zip of column rl, from superball rl train", metavar="FILE")
+    policy_rl: str | None = opt(
+        None,
+        "policy.zip of column rl, from superball rl train, or packaged:ppo-full-v1 (shipped)",
+        metavar="FILE",
+    )
     safety: str | None = safety_opt(
         "the learned columns run behind the safety layer, static cable tensions < its limit"
     )
@@ -778,7 +784,11 @@ class RlDistillConfig(DistillSettings, QuietOption):
 class RlEvalConfig(Checked):
     """``superball rl eval``."""
 
-    policy: str = opt(None, "policy.zip from superball rl train", positional=True)
+    policy: str = opt(
+        None,
+        "policy.zip from superball rl train, or packaged:ppo-full-v1 (shipped with superball)",
+        positional=True,
+    )
     robot: str = robot_opt()
     duration: float = opt(60.0, "trial length [s]", above=0, maximum=1e6)
     trials: int = opt(6, "trials, starting on the ring faces in turn", minimum=1)
@@ -800,6 +810,23 @@ class RlEvalConfig(Checked):
     )
     video: bool = opt(False, "also render the first trial as DIR/video.mp4 offscreen (needs EGL or OSMesa)")
     out: str | None = opt(None, "write DIR/eval.json (and DIR/video.mp4) (default: next to the policy)", metavar="DIR")
+
+
+@dataclass(frozen=True)
+class ReproduceConfig(QuietOption):
+    """``superball reproduce``."""
+
+    budget: str = opt("quick", "smoke: seconds per item (what the tests run); quick: every item in about 15 min on 2 "
+                      "cores, sizes reduced where the report says; full: the thesis's sizes (hours)",
+                      choices=REPRODUCE_BUDGETS)  # fmt: skip
+    only: str | None = opt(None, "comma-separated items, e.g. fig3.7,table6.1 (default: all; the list: "
+                           + ", ".join(REPRODUCE_ITEMS) + ")")  # fmt: skip
+    workers: int = opt(2, "worker processes in all: items run side by side, each study given its share", minimum=1)
+    ray: str | None = opt(None, "run each study on a Ray cluster, one item at a time: 'auto', 'local' or an address "
+                          "(needs superball[cluster]) (default: local processes)", metavar="ADDRESS")  # fmt: skip
+    browser_check: bool = opt(False, "open report.html in headless Chromium: check that every figure loaded and "
+                              "nothing overflows the window, save report.png (needs Debian's chromium)")  # fmt: skip
+    out: str = out_opt("runs/reproduce")
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.control.evaluation import evaluate_policy
+from superball.control.packaged import default_folder
 from superball.errors import UserError
 from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig, MdgpsTrainConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
@@ -51,7 +52,7 @@ def cmd_eval(args: MdgpsEvalConfig) -> int:
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain,
                           gravity=args.gravity, noise=args.noise, open_loop=args.open_loop, seed=args.seed,
                           safety=args.safety)  # fmt: skip
-    folder = Path(args.out) if args.out else Path(args.policy).parent
+    folder = Path(args.out) if args.out else default_folder(args.policy)
     if args.out:
         folder.mkdir(parents=True, exist_ok=True)
         write_json(folder / "eval.json", res)

@@ -26,6 +26,7 @@ import numpy as np
 from superball.choices import GAP_CONTROLLERS
 from superball.control.base import Controller, as_controller
 from superball.control.episode import EpisodeResult, run_controller
+from superball.control.packaged import resolve
 from superball.control.policies import OpenLoop, load_policy_controller
 from superball.control.safety import index_tag
 from superball.errors import UserError
@@ -141,7 +142,7 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
                     workers: int | None = None, progress: bool = True, seed: int = 0) -> dict:  # fmt: skip
     """Every (controller, trial) into ``out`` (resumable: ``trials.jsonl``); returns the summary."""
 
-    if not Path(policy).is_file():
+    if not resolve(policy).is_file():
         raise FileNotFoundError(f"policy file {policy}: no such file")
     load_policy_controller(policy, get_robot("superball-v1"), safety=safety)  # clear errors before the workers
     bad = [c for c in controllers if c not in CONTROLLERS]

@@ -33,6 +33,10 @@ RUNTIME = ("Messages are ROS 2 types in CDR on rmw_zenoh's key layout; motor pos
            "[m]; times in s of wall clock. Loopback endpoints unless --listen/--connect say otherwise; multicast "
            "scouting off. Needs superball[runtime].")  # fmt: skip
 
+REPRODUCE = ("Each item runs its registry commands (listed in the report, with the command that reruns the item alone); "
+             "verdicts compare ours with the thesis's numbers within the tolerance stated per row. Rerun the same "
+             "command to resume.")  # fmt: skip
+
 #: command groups (``superball GROUP COMMAND``) and their help
 GROUPS = {
     "landing": ("landing studies: E-L cross-validation, drop tests, rod sweep, orientation map (thesis ch. 3)",
@@ -148,6 +152,8 @@ ENTRIES: tuple[Entry, ...] = (
           "convert a ROS 2 MCAP bag (Imu, JointState, UWB ranges) to a sensor log", ESTIMATION),
     Entry(("sysid",), configs.SysidConfig, "superball.experiments.sysid:cmd_sysid",
           "fit the model's parameters to a robot's logs, with identifiability and intervals", SYSID),
+    Entry(("reproduce",), configs.ReproduceConfig, "superball.experiments.reproduce:cmd_reproduce",
+          "run every thesis figure and table and write a report (report.html, report.md); resumable", REPRODUCE),
     Entry(("runtime", "up"), configs.RuntimeUpConfig, "superball.experiments.runtime:cmd_runtime_up",
           "start the end-cap, plant, controller and recorder nodes, run, stop them all; a run folder with the log",
           RUNTIME, "ch. 4, App. A.3"),

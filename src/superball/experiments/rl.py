@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from superball.control.evaluation import evaluate_policy
+from superball.control.packaged import default_folder
 from superball.experiments.configs import RlDistillConfig, RlEvalConfig, RlTrainConfig
 from superball.io.runfolder import write_json
 from superball.learning.distill import Distiller
@@ -57,7 +58,7 @@ def cmd_distill(args: RlDistillConfig) -> int:
 
 def cmd_eval(args: RlEvalConfig) -> int:
     t0 = time.perf_counter()
-    folder = Path(args.out) if args.out else Path(args.policy).parent
+    folder = Path(args.out) if args.out else default_folder(args.policy)
     video = folder / "video.mp4" if args.video else None
     res = evaluate_policy(args.policy, args.robot, args.duration, args.trials, terrain=args.terrain, noise=args.noise,
                           seed=args.seed, safety=args.safety, kind="rl", video=video,

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.control.episode import run_controller
+from superball.control.packaged import resolve
 from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
 from superball.control.rolling import RollingController, load_rolling
 from superball.control.safety import index_tag, load_database, parse_safety
@@ -164,11 +165,11 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     for k, v in policies.items():
         if k not in COLUMNS or k in FIXED:
             raise UserError(f"policy for column {k!r}: allowed {[c for c in COLUMNS if c not in FIXED]}")
-        if not Path(v).is_file():
+        if not resolve(v).is_file():
             raise FileNotFoundError(f"policy file {v} (column {k}): no such file")
     available = set(AVAILABLE) | set(policies)
     # a trial's key names its policy file's content: a resumed folder never mixes two policies
-    digests = {k: hashlib.sha1(Path(v).read_bytes()).hexdigest()[:10] for k, v in policies.items()}
+    digests = {k: hashlib.sha1(resolve(v).read_bytes()).hexdigest()[:10] for k, v in policies.items()}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conditions = list(conditions or CONDITIONS)
