@@ -19,13 +19,14 @@ import os
 import re
 import signal
 import sys
+import time
 import warnings
 from contextlib import nullcontext
 
 from superball.cli.options import add_options, config_from
 from superball.errors import UserError
 from superball.experiments.registry import ENTRIES, GROUPS, SI
-from superball.io.runfolder import run_lock
+from superball.io.runfolder import complete, run_lock
 
 
 def _version() -> str:
@@ -115,8 +116,12 @@ def main(argv: list[str] | None = None) -> int:
                             "OpenGL back-end (Debian: libegl1 for egl, libosmesa6 for osmesa) or set MUJOCO_GL=egl") from None  # fmt: skip
         out = getattr(config, "out", None)
         line = " ".join(["superball", *words])
-        with run_lock(out, line) if isinstance(out, str) and out != "-" else nullcontext():
+        folder = out if isinstance(out, str) and out != "-" else None
+        t0 = time.perf_counter()
+        with run_lock(folder, line) if folder else nullcontext():
             code = run(config)
+            if folder and code in (0, 1, 4):  # a finished run (4: a fit that did not converge, still written)
+                complete(folder, config, line, code, time.perf_counter() - t0)
         sys.stdout.flush()  # a closed pipe is met here, not in the interpreter's exit
         return code
     except UserError as err:

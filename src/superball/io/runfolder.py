@@ -211,6 +211,22 @@ def begin(out: str | Path, config, **extra) -> Path:
     return out
 
 
+def complete(out: str | Path, config, command: str, exit_code: int, wall_s: float) -> None:
+    """Keep the run-folder promise after a command ran into ``out``: ``config.json`` (its options) and
+    ``summary.json`` are there. A command that wrote its own keeps them; otherwise ``summary.json`` records the
+    command line, its exit code, its wall time [s] and the files it wrote. Nothing is written into a folder the
+    command did not make."""
+    out = Path(out)
+    if not out.is_dir():
+        return
+    if not (out / "config.json").exists():
+        begin(out, config)
+    if not (out / "summary.json").exists():
+        files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and p.name != LOCK)
+        write_json(out / "summary.json", {"command": command, "exit_code": exit_code, "wall_s": wall_s,
+                                          "files": files})  # fmt: skip
+
+
 def guard(out: str | Path, ident: dict, what: str, hint: str = "use a new --out folder or the same options") -> Path:
     """Make ``out`` and record ``ident`` in its ``study.json``; refuse a folder that holds a study with other settings.
 
