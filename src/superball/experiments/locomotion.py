@@ -105,9 +105,10 @@ def _stepwise_setup(args, robot, out):
 def _plot_paths(paths: dict, path: Path, title: str) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 6))
-    for label, p in paths.items():
-        ax.plot(p[:, 0], p[:, 1], label=label)
-        ax.plot(p[-1, 0], p[-1, 1], "o", ms=4)
+    for k, (label, p) in enumerate(paths.items()):
+        (line,) = ax.plot(p[:, 0], p[:, 1], label=label)
+        ax.plot(p[0, 0], p[0, 1], "s", ms=6, mfc="white", color=line.get_color(), label="start" if k == 0 else None)
+        ax.plot(p[-1, 0], p[-1, 1], "o", ms=6, color=line.get_color(), label="end" if k == 0 else None)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

@@ -163,9 +163,9 @@ def plot_com_path(coms: np.ndarray, path: Path, title: str) -> None:
     plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(coms[:, 0], coms[:, 1], lw=1.5)
-    ax.plot(coms[0, 0], coms[0, 1], "go", label="start")
-    ax.plot(coms[-1, 0], coms[-1, 1], "rs", label="end")
+    (line,) = ax.plot(coms[:, 0], coms[:, 1], label="centre of mass")
+    ax.plot(coms[0, 0], coms[0, 1], "s", ms=6, mfc="white", color=line.get_color(), label="start")
+    ax.plot(coms[-1, 0], coms[-1, 1], "o", ms=6, color=line.get_color(), label="end")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")

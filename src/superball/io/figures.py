@@ -1,13 +1,20 @@
-"""Figures: matplotlib with the off-screen Agg backend (runs on machines without a display)."""
+"""Figures: matplotlib with the off-screen Agg backend (runs on machines without a display) and the package's
+style sheet (``superball.mplstyle``: colour-blind-safe colours, fonts readable at 100 % zoom, grids, tight bounds)."""
+
+from importlib import resources
+
+STYLE = resources.files("superball.io") / "superball.mplstyle"
 
 
 def pyplot():
-    """``matplotlib.pyplot`` on the Agg backend, imported on first use (studies import it lazily)."""
+    """``matplotlib.pyplot`` on the Agg backend with the package's style, imported on first use (studies import it
+    lazily)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    plt.style.use(str(STYLE))
     return plt
 
 
