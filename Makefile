@@ -1,8 +1,10 @@
-# superball: `make demo` and `make test` work on a fresh machine (they call `make setup`).
+# superball: `make demo` and `make test` work on a fresh machine (`make demo` installs the core, `make test` calls
+# `make setup`, every extra).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+CORE := $(VENV)/.core-installed
 
 .PHONY: setup demo reproduce test test-slow lint typecheck format bench docs clean
 
@@ -14,7 +16,14 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
-demo: setup
+# the demo needs only the core install (no PyTorch, JAX or Ray); make setup adds every extra
+$(CORE): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
+	touch $(CORE)
+
+demo: $(CORE)
 	$(BIN)/superball sim --robot superball-v1 --terrain flat --controller roll --duration 30 --seed 0 --out runs/demo
 
 reproduce: setup
