@@ -193,8 +193,10 @@ def _crater(d: Path) -> list[Row]:
     lo, hi = wilson(g0["successes"], g0["episodes"])
     ok = lo <= thesis.CRATER["gen0_success"] <= hi
     why = ("random sine-cluster policies barely move our v2 model (median "
-           f"{g0['median_distance_m'] or 0:.1f} m in {s['duration_s']:g} s); the thesis gives neither the crater's "
-           f"geometry nor NTRT's v2 mass distribution. Hypotheses: {RESULTS} (Locomotion) and docs/notes/issue-32.md")  # fmt: skip
+           f"{g0['median_distance_m'] or 0:.1f} m in {s['duration_s']:g} s); on flat ground none of 200 reaches 25 m "
+           "either, commanding 0.3-20 Hz at the physics rate does not help, twice the motors' speed does (the "
+           "probes in docs/notes/issue-32.md). The thesis gives neither the crater's geometry nor NTRT's v2 mass "
+           f"distribution; see {RESULTS} (Locomotion)")  # fmt: skip
     return [Row(f"crater escape ({s['escape_m']:g} m), generation 0 random policies",
                 f"{thesis.CRATER['gen0_success']:.0%} (110 of 1000)",
                 f"{g0['successes']} of {g0['episodes']} ({g0['success_rate']:.1%}; 95 % interval {lo:.1%}-{hi:.1%})",
