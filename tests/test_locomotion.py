@@ -18,6 +18,7 @@ from superball.control.gaits import (
     save_policy,
 )
 from superball.control.stepwise import load_configs, load_timing
+from superball.estimation import faces
 from superball.estimation.faces import FaceClassifier, collect, train
 from superball.learning.coevolution import CoevoConfig, run
 from superball.learning.crater import CraterConfig, perturb, run_study
@@ -270,3 +271,14 @@ def test_table61_stopped_by_a_signal_resumes_to_the_uninterrupted_table(tmp_path
     assert main([*argv, "--out", str(cut)]) == 0
     whole, resumed = (json.loads((tmp_path / r / "table61.json").read_text())["table"] for r in ("whole", "cut"))
     assert whole == resumed
+
+
+def test_the_shipped_face_classifier_is_what_training_gives(v1):
+    shipped = faces.shipped_classifier_file(v1)
+    assert shipped is not None, "superball-v1's default classifier is not shipped"
+    packaged = faces.FaceClassifier.load(shipped, v1)
+    fresh = faces.train(v1, samples_per_face=20, seed=0, progress=False)
+    # if this fails the model changed: re-ship faces.train(v1, 20, seed=0).save(shipped)
+    assert packaged.robot == fresh.robot and np.array_equal(packaged.y, fresh.y)
+    np.testing.assert_allclose(packaged.X, fresh.X, rtol=0, atol=1e-9)
+    assert np.array_equal(faces.default_classifier(v1).X, packaged.X)  # the default is the shipped one

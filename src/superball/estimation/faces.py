@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,25 @@ def default_classifier_cached(robot: Tensegrity, path: str | Path) -> FaceClassi
     return clf
 
 
+def shipped_classifier_file(robot: Tensegrity) -> Path | None:
+    """The packaged default classifier of a built-in robot (``estimation/data/faces-NAME.npz``, NAME with the
+    model's revision), or None for other robots."""
+    if robot.source != "built-in":
+        return None
+    path = Path(str(resources.files("superball.estimation") / "data" / f"faces-{robot.name}.npz"))
+    return path if path.is_file() else None
+
+
 def default_classifier(robot: Tensegrity) -> FaceClassifier:
     """The classifier the controllers use by default: :func:`train` with 20 flat-ground poses per face and
-    seed 0 (~4 s the first time in a process for a robot; the same robot gets the same classifier)."""
-    return _CLASSIFIERS.get((robot,), lambda: train(robot, samples_per_face=20, seed=0, progress=False))
+    seed 0. A built-in robot's ships with the package (``tests/test_locomotion.py`` checks it equals a fresh
+    training); any other robot's is trained the first time in a process (4-10 s). The same robot gets the same
+    classifier."""
+
+    def make() -> FaceClassifier:
+        shipped = shipped_classifier_file(robot)
+        if shipped is not None:
+            return FaceClassifier.load(shipped, robot)
+        return train(robot, samples_per_face=20, seed=0, progress=False)
+
+    return _CLASSIFIERS.get((robot,), make)
