@@ -101,9 +101,15 @@ def test_orientation_map_resumes_without_recomputing(tmp_path, monkeypatch, prob
     assert len(calls) == 5
     assert [r["peak_g"] for r in resumed.rows] == [r["peak_g"] for r in full.rows]
     assert resumed.summary()["safe_fraction"] == full.summary()["safe_fraction"]
-    # a different study in the same folder is refused
+    # a larger count extends the map (orientation i is the same at any count); a different study is refused
+    calls.clear()
+    more = om.orientation_map(probe4, n=9, seed=1, workers=1, out=tmp_path / "b", progress=False)
+    assert len(calls) == 1 and [r["peak_g"] for r in more.rows[:8]] == [r["peak_g"] for r in full.rows]
     with pytest.raises(ValueError, match="different study"):
-        om.orientation_map(probe4, n=9, seed=1, workers=1, out=tmp_path / "b", progress=False)
+        om.orientation_map(probe4, n=9, seed=2, workers=1, out=tmp_path / "b", progress=False)
+    rec = json.loads((tmp_path / "b" / "study.json").read_text())
+    (tmp_path / "b" / "study.json").write_text(json.dumps({**rec, "count": 9}))  # a record that named its count
+    assert len(om.orientation_map(probe4, n=9, seed=1, workers=1, out=tmp_path / "b", progress=False).rows) == 9
 
 
 def test_cli_rods_and_orientations(tmp_path, capsys):

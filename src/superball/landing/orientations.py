@@ -14,6 +14,7 @@ orientation is appended to ``results.jsonl`` so an interrupted map resumes witho
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -23,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from superball.errors import UserError
 from superball.io.figures import pyplot
-from superball.io.runfolder import guard
+from superball.io.runfolder import GUARD, guard, write_json
 from superball.landing.drop import DropConfig, drop_test
 from superball.model.structure import Tensegrity
 from superball.model.topology import faces
@@ -159,9 +160,21 @@ def orientation_map(robot: Tensegrity, n: int = 2000, seed: int = 0, config: Dro
 
 
 def _check_resume(folder: Path, robot: Tensegrity, n: int, seed: int, cfg: DropConfig) -> None:
-    """Refuse to mix results of a different study into an existing checkpoint."""
-    ident = {"robot": robot.name, "robot_source": robot.source, "count": n, "seed": seed, "drop": asdict(cfg)}
-    guard(folder, ident, "a different study (landing orientations)")
+    """Refuse to mix results of a different study into an existing checkpoint. The count is not part of the
+    study: orientation i is the same for every count > i (one random stream), so a larger ``--count`` extends a
+    map and a smaller one reports its first orientations."""
+    old = folder / GUARD
+    if old.exists():  # a record that named its count: the same study at any count
+        try:
+            rec = json.loads(old.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            rec = None
+        if isinstance(rec, dict) and "count" in rec:
+            rec.pop("count")
+            write_json(old, rec)
+    ident = {"robot": robot.name, "robot_source": robot.source, "seed": seed, "drop": asdict(cfg)}
+    guard(folder, ident, "a different study (landing orientations)", "use a new --out folder or the same options; "
+          "--count may grow")  # fmt: skip
 
 
 def write_csv(result: MapResult, path: str | Path) -> None:
