@@ -338,7 +338,10 @@ class CoevolveConfig(CoevoConfig, ParallelOptions, QuietOption):
     """``superball coevolve``: :class:`~superball.learning.settings.CoevoConfig` and where and how the run goes."""
 
     out: str = out_opt("runs/coevolve")
-    resume: bool = opt(False, "continue the run in --out")
+    resume: bool = opt(
+        False,
+        "continue the run in --out (a rerun into a folder that holds a run does so anyway; other settings are refused)",
+    )
 
 
 @dataclass(frozen=True)
@@ -648,7 +651,11 @@ class MdgpsTrainConfig(TrainConfig, QuietOption):
     """``superball mdgps train``: :class:`~superball.learning.settings.TrainConfig` and where the run goes."""
 
     out: str = out_opt("runs/mdgps")
-    resume: bool = opt(False, "continue the run in --out from its last iteration")
+    resume: bool = opt(
+        False,
+        "continue the run in --out from its last iteration (a rerun into a folder that holds a "
+        "run does so anyway; other settings are refused)",
+    )
 
 
 @dataclass(frozen=True)

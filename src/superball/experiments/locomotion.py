@@ -290,9 +290,13 @@ def cmd_coevolve(args: CoevolveConfig) -> int:
     cfg = settings_of(args, CoevoConfig)
     out = begin(args.out, args)
     try:
-        s = run(cfg, out, resume=args.resume, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
+        resume = args.resume or (out / "state.json").exists()  # a rerun continues (same settings, or refused)
+        s = run(cfg, out, resume=resume, workers=args.workers, ray_address=args.ray, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"\ninterrupted; state saved after the last generation in {out}/state.json - rerun with --resume")
+        print(
+            f"\ninterrupted; state saved after the last generation in {out}/state.json - rerun the same command "
+            "to continue"
+        )
         return 130
     first, last = s["first_generation"], s["last_generation"]
     print(f"co-evolution ({cfg.robot}, n = {cfg.n_sub}, period {cfg.period:g} s): {s['generations_run']} generations, "

@@ -9,7 +9,6 @@ import numpy as np
 
 from superball.control.evaluation import evaluate_policy
 from superball.control.packaged import default_folder
-from superball.errors import UserError
 from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig, MdgpsTrainConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
 from superball.experiments.signals import signals_figure
@@ -23,12 +22,11 @@ from superball.thesis import MDGPS_FULL_M, MDGPS_LIMITED_M, TABLE_6_1
 def cmd_train(args: MdgpsTrainConfig) -> int:
     cfg = settings_of(args, TrainConfig)
     out = Path(args.out)
-    if (out / "state.json").exists() and not args.resume:
-        raise UserError(f"{out} already holds a run (state.json); pass --resume to continue it or choose another --out")
+    resume = args.resume or (out / "state.json").exists()  # a rerun continues the run (same settings, or refused)
     try:
-        s = train(cfg, out, resume=args.resume, progress=not args.quiet)
+        s = train(cfg, out, resume=resume, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"\ninterrupted; the last finished iteration is saved in {out} - rerun with --resume to continue")
+        print(f"\ninterrupted; the last finished iteration is saved in {out} - rerun the same command to continue")
         return 130
     h = s["history"]
     if h:
