@@ -183,6 +183,11 @@ def cmd_drop(args: LandingDropConfig) -> int:
     print(f"drop {robot.name} at {args.speed:g} m/s, orientation {args.orientation}:")
     print(f"  {_drop_line(r)}")
     print(f"  thesis: {G_AT_1P5_M_RODS} G at 1.5 m rods, no collision (their orientation frame is not published)")
+    if r.payload_contact is not None and r.contact_time is not None:
+        print(f"  here the payload hits {r.payload_contact} at {r.contact_time * 1e3:.0f} ms after contact, having seen "
+              f"{r.peak_g_before_contact:.1f} G until then: the cables of this probe do not stop the payload before it "
+              "reaches the structure or the ground (the Euler-Lagrange model says the same: superball landing xval "
+              "--speed 15 --rod-length 1.5); longer rods do (superball landing rods)")  # fmt: skip
     print(f"  files in {out}/: summary.json, config.json, timeseries.csv, drop.png")
     return 0
 

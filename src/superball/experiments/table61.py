@@ -219,7 +219,7 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
         "except in the input-noise rows.\n"
     )
     note += f"The learned columns ran behind the safety layer of {safety}.\n" if safety else ""
-    write_text(out / "table61.md", format_table(table) + note)
+    write_text(out / "table61.md", format_table(table, duration) + note)
     _plot_paths(res, tasks, out / "paths.png")
 
     for col, pol in policies.items():  # Fig. 6.11 for each learned column
@@ -228,8 +228,8 @@ def run_table(out: str | Path, controllers=AVAILABLE, conditions=None, trials: i
     return summary
 
 
-def format_table(table: dict) -> str:
-    """Markdown table: ours (mean ± std) / thesis per column."""
+def format_table(table: dict, duration: float = 60.0) -> str:
+    """Markdown table: ours (mean ± std over trials of ``duration`` [s]) / thesis (per 60 s) per column."""
     head = "| condition | " + " | ".join(COLUMNS) + " |\n|---|" + "---|" * len(COLUMNS) + "\n"
     rows = []
     for cond, row in table.items():
@@ -240,7 +240,16 @@ def format_table(table: dict) -> str:
             th = "–" if r["thesis_m"] is None else f"{r['thesis_m']:.2f}"
             cells.append(f"{ours} / {th}")
         rows.append(f"| {cond} | " + " | ".join(cells) + " |")
-    return head + "\n".join(rows) + "\n\nEach cell: ours (mean ± std over the trials, m per 60 s) / thesis.\n"
+    if duration == 60.0:
+        return head + "\n".join(rows) + "\n\nEach cell: ours (mean ± std over the trials, m per 60 s) / thesis.\n"
+    return (
+        head
+        + "\n".join(rows)
+        + (
+            f"\n\nEach cell: ours (mean ± std over the trials, m per {duration:g} s trial) / "
+            "thesis (m per 60 s trial: not comparable at another trial length).\n"
+        )
+    )
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:
