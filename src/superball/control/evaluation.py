@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from superball.choices import EVAL_STARTS
 from superball.control.base import Controller
@@ -116,9 +117,17 @@ def _filmed(sim: Simulator, ctrl, duration: float, reset: dict, path: Path):
 
     def film(tmp: Path) -> None:
         writer = VideoWriter(tmp, sim, fps=int(round(1 / sim.control_dt)))
+        bar = tqdm(total=int(round(duration / sim.control_dt)), desc=f"rendering {path.name}", unit="frame",
+                   dynamic_ncols=True)  # fmt: skip
+
+        def capture(*args, **kwargs):
+            writer.capture(*args, **kwargs)
+            bar.update()
+
         try:
-            result.append(run_controller(sim, ctrl, duration, reset, on_step=writer.capture))
+            result.append(run_controller(sim, ctrl, duration, reset, on_step=capture))
         finally:
+            bar.close()
             writer.close()
 
     atomic_write(path, film)
