@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
 
 from superball.errors import UserError
 
@@ -216,7 +217,7 @@ def _frame_check(anchors: np.ndarray) -> list[str]:
 
 def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray = 3.8, measured: dict | None = None,
               sigma: float = 0.03, sigma_bar: float = 0.01, loss: str = "cauchy", max_nfev: int = 300,
-              offsets: str = "module") -> Calibration:  # fmt: skip
+              offsets: str = "module", progress: bool = False) -> Calibration:  # fmt: skip
     """Jointly estimate anchors, offsets and module positions (see the module docstring).
 
     Args:
@@ -230,6 +231,7 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
         loss: robust loss: ``cauchy`` (default; redescending, so the late non-line-of-sight packets
             that pass the signal-power test barely pull; solved after a soft-L1 stage, from its
             result), ``soft_l1``, ``huber`` or ``linear``.
+        progress: show a progress bar counting the solver's iterations.
     """
     m = np.asarray(data.m, float)
     T, nm, na = m.shape
@@ -277,6 +279,16 @@ def calibrate(data: RangeData, anchors0: np.ndarray, offset0: float | np.ndarray
     if offsets not in ("module", "pair"):
         raise UserError(f"offsets = {offsets!r}: allowed 'module' (o_ja = d_j + d_a), 'pair' (one per pair)")
     problem = _Problem(m, use, A0, fixed, bars, bl, sigma, sigma_bar, loss, offsets, data.mm)
+    problem.bar = tqdm(desc="calibration", unit="iteration", disable=not progress, dynamic_ncols=True)
+    try:
+        return _fit(problem, m, use, Off0, X0, max_nfev, loss, measured, sigma, warn)
+    finally:
+        problem.bar.close()
+
+
+def _fit(problem: _Problem, m, use, Off0, X0, max_nfev: int, loss: str, measured: dict, sigma: float,
+         warn: list) -> Calibration:  # fmt: skip
+    """The fit of :func:`calibrate` (its robust stages, residuals, checks and warnings)."""
     if loss == "cauchy":
         # graduated non-convexity: the Cauchy scale shrinks 30 -> 10 -> 3 sigma, each stage from the
         # last one's result (at 3 sigma from a rough layout every residual looks like an outlier)
@@ -335,6 +347,7 @@ class _Problem:
 
     def __init__(self, m, use, A0, fixed, bars, bl, sigma, sigma_bar, loss, offsets="module", mm=None):
         self._args = (m, use, bars, bl, sigma, sigma_bar, loss, offsets, mm)
+        self.bar: tqdm | None = None  # a progress bar that counts the iterations of every solve
         self.offsets = offsets
         self.T, self.nm, self.na = m.shape
         self.L = 3 * self.nm  # local unknowns per sample
@@ -385,7 +398,7 @@ class _Problem:
         scale and tolerance, moving anchors and offsets from the first iteration (a warm start)."""
         m, use, bars, bl, sigma, sigma_bar, loss, offsets, mm = self._args
         p = _Problem(m, use, np.array(A0, float), fixed, bars, bl, sigma, sigma_bar, loss, offsets, mm)
-        p.f_scale, p.ftol, p.local_first = self.f_scale, self.ftol, 0
+        p.f_scale, p.ftol, p.local_first, p.bar = self.f_scale, self.ftol, 0, self.bar
         return p
 
     def _weights(self, r):
@@ -524,6 +537,8 @@ class _Problem:
         T, ng, L = self.T, self.n_g, self.L
         eye = np.eye(L)
         for it in range(1, max_iter + 1):
+            if self.bar is not None:
+                self.bar.update()
             U, bg, V, blv, W = self._normal(g, X)
             W2 = W.transpose(1, 0, 2).reshape(ng, -1)
             while True:

@@ -72,8 +72,10 @@ def module_ranges(rr: list, n: int) -> np.ndarray:
 
 
 def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_measured: bool = True,
-                  max_iter: int = 300, loss: str = "cauchy", offsets: str = "module") -> dict:  # fmt: skip
-    """Self-calibrate anchors and offsets from a recording (§5.1.3). Returns the calibration file dict."""
+                  max_iter: int = 300, loss: str = "cauchy", offsets: str = "module",
+                  progress: bool = False) -> dict:  # fmt: skip
+    """Self-calibrate anchors and offsets from a recording (§5.1.3), with a progress bar if ``progress``. Returns
+    the calibration file dict."""
     setup = log.setup
     n, na = len(setup["modules"]), int(setup["n_anchors"])
     if n != robot.n_nodes:
@@ -87,7 +89,7 @@ def calibrate_log(log: SensorLog, robot: Tensegrity, period: float = 0.5, use_me
     measured = {int(k): v for k, v in setup.get("anchors_measured", {}).items()} if use_measured else {}
     t0 = time.perf_counter()
     cal = calibrate(RangeData(m, bars, bl, body, module_ranges(rr, n)), A0, 3.8, measured=measured, loss=loss,
-                    max_nfev=max_iter, offsets=offsets)  # fmt: skip
+                    max_nfev=max_iter, offsets=offsets, progress=progress)  # fmt: skip
     wall = time.perf_counter() - t0
     # module-module offsets from the calibrated module positions of the same cycles
     res: dict[tuple[int, int], list] = {}

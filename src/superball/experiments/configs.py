@@ -534,7 +534,7 @@ class RecordingConfig(RecordConfig, QuietOption):
 
 
 @dataclass(frozen=True)
-class CalibrateConfig(Checked):
+class CalibrateConfig(QuietOption):
     """``superball calibrate``."""
 
     log: str = opt(None, "sensor log (.mcap) with a few minutes of motion", positional=True)

@@ -71,7 +71,8 @@ def cmd_record(args: RecordingConfig) -> int:
 def cmd_calibrate(args: CalibrateConfig) -> int:
     log = read_sensor_log(args.log, topics=["/sensors/uwb"])
     robot = get_robot(args.robot or log.setup["robot"])
-    cal = calibrate_log(log, robot, args.period, not args.no_measured, args.max_iter, args.loss, args.offsets)
+    cal = calibrate_log(log, robot, args.period, not args.no_measured, args.max_iter, args.loss, args.offsets,
+                        progress=not args.quiet)  # fmt: skip
     out = Path(args.out or Path(args.log).parent) / (Path(args.log).stem + ".calibration.json")
     save_calibration(cal, out)
     for w in cal["warnings"]:
