@@ -24,3 +24,15 @@ def test_api_example_runs_as_a_script(k, tmp_path):
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip(), "an example prints what it computed"
+
+
+def test_every_link_in_the_docs_resolves_inside_the_repository():
+    bad = []
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if target.startswith(("http://", "https://", "mailto:")):
+                continue
+            path = (page.parent / target).resolve()
+            if not path.exists() or ROOT.resolve() not in path.parents:
+                bad.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not bad, "links that do not resolve inside the repository:\n" + "\n".join(bad)
