@@ -84,7 +84,7 @@ def test_v1_penalises_tension_above_the_safe_limit():
 
     env = gym.make("superball.envs:" + ENV_ID_V1, tension_penalty=0.01).unwrapped
     env.reset(seed=0)
-    sines = make_controller("sines", env.sim.robot)  # pulls above 250 N (README's table)
+    sines = make_controller("sines", env.sim.robot)  # pulls above 250 N (docs/usage.md table)
     steps = [env.step(env.action(sines(env.sim.time, None))) for _ in range(50)]
     excess = [info["tension_excess"] for *_, info in steps]
     assert max(excess) > 0 and sum(info["substeps_over_safe"] for *_, info in steps) > 0
