@@ -110,7 +110,7 @@ def test_terrain_specs_build_or_are_refused_cleanly(name, items):
 
 numbers = st.one_of(st.sampled_from(["0", "-1", "-0", "nan", "inf", "-inf", "1e308", "abc", "", "1e-300"]),
                     st.floats(allow_nan=True, allow_infinity=True).map(repr))  # fmt: skip
-SIM_OPTIONS = ["--duration", "--gravity", "--physics-dt", "--mass-scale", "--yaw", "--seed"]
+SIM_OPTIONS = ["--duration", "--gravity-scale", "--physics-dt", "--mass-scale", "--yaw", "--seed"]
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -82,7 +82,8 @@ class WorldOptions(Checked):
         "flat",
         "terrain spec NAME[:key=value,...]: flat; uphill:angle=DEG / downhill:angle=DEG (default 5 deg); slope:angle=DEG (+ rises along +x); rocky:roughness=M,feature_size=M,seed=N,extent=M (defaults 0.05 m, 0.5 m, 0, 25 m); crater:radius=M,depth=M,wall_angle=DEG (defaults 5 m, 1 m, 20 deg)",
     )
-    gravity_scale: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", flag="--gravity", minimum=0)
+    gravity_scale: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2 (0.1 is Table 6.1's lowest gravity)",
+                               flag="--gravity-scale", minimum=0)  # fmt: skip
     physics_dt: float | None = opt(
         None,
         "physics step [s]; must divide the 0.1 s control period (default: the largest round step stable for the "
@@ -398,7 +399,8 @@ class SafetyBuildConfig(ParallelOptions, QuietOption):
         "free-floating only, no gravity or ground (the thesis's check)",
         choices=SAFETY_STATICS,
     )
-    gravity: float = opt(1.0, "gravity of the ground check as a multiple of 9.81 m/s^2", above=0)
+    gravity: float = opt(1.0, "gravity of the ground check as a multiple of 9.81 m/s^2", flag="--gravity-scale",
+                         above=0)  # fmt: skip
     seed: int = seed_opt()
 
 
@@ -667,7 +669,7 @@ class MdgpsEvalConfig(Checked):
     duration: float = opt(60.0, "trial length [s]", above=0, maximum=1e6)
     trials: int = opt(5, "trials, starting on the ring faces in turn", minimum=1)
     terrain: str = opt("flat", "terrain spec")
-    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", minimum=0)
+    gravity: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", flag="--gravity-scale", minimum=0)
     noise: float = opt(
         0.1,
         "input noise: std as a share of each observation's range (2 g for limited); 0.1 is Table 6.1's normal condition (the thesis's training conditions)",

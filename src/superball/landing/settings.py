@@ -16,7 +16,7 @@ from superball.thesis import SAFE_G
 @dataclass(frozen=True)
 class DropConfig(Checked):
     """Numerical and physical settings of one drop; each field is also the ``superball landing`` option of the
-    same name (``gravity_scale`` is ``--gravity``).
+    same name (``gravity_scale`` is ``--gravity-scale``).
 
     Attributes:
         speed: impact speed [m/s] (thesis: 15; 11.4 = Titan terminal velocity in the cross-check).
@@ -47,7 +47,7 @@ class DropConfig(Checked):
     contact_timeconst: float = opt(1e-3, "ground contact time constant [s], >= 2 x physics-dt", above=0)
     contact_dampratio: float = opt(1.0, "ground contact damping ratio", above=0)
     friction: float = opt(1.0, "ground friction coefficient", minimum=0)
-    gravity_scale: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", flag="--gravity", minimum=0)
+    gravity_scale: float = opt(1.0, "gravity as a multiple of 9.81 m/s^2", flag="--gravity-scale", minimum=0)
     max_duration: float = opt(0.6, "longest simulated time per drop [s]", above=0, maximum=1e6)
     after_rebound: float = opt(0.05, "time simulated once the payload moves up again [s]", minimum=0)
     cfc: float = opt(60.0, "SAE J211 channel frequency class of the acceleration filter [Hz], 0 = raw", minimum=0)
