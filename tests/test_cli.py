@@ -144,3 +144,12 @@ def test_record_and_landing_commands_are_their_library_settings_and_a_pair_takes
         parser().parse_args(["record", "--start", "1.5"])
     assert "--start: expected 2 arguments" in capsys.readouterr().err
     assert "imu" not in vars(args)  # a field without opt() is not an option
+
+
+def test_a_command_that_writes_no_summary_gets_one_in_its_run_folder(tmp_path):
+    out = tmp_path / "rec"
+    assert main(["record", "--scenario", "local", "--duration", "2", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_code"] == 0 and summary["wall_s"] > 0 and "local.mcap" in summary["files"]
+    assert summary["command"].startswith("superball record --scenario local")
+    assert json.loads((out / "config.json").read_text())["duration"] == 2.0

@@ -106,6 +106,30 @@ def test_ctrl_c_stops_the_running_commands_and_a_rerun_finishes(tmp_path):
     assert json.loads((out / "reproduce.json").read_text())["items"]["fig6.4"]["status"] == "done"
 
 
+def test_a_killed_reproduce_takes_its_commands_with_it_and_a_damaged_record_is_refused(tmp_path, capsys):
+    out = tmp_path / "r"
+    cmd = [sys.executable, "-m", "superball.cli", "reproduce", "--budget", "smoke", "--only", "fig6.4", "--out",
+           str(out), "--quiet"]  # fmt: skip
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = out / "items" / "fig6.4" / "steer.log"
+    deadline = time.monotonic() + 60
+    while not log.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.kill()
+    p.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        left = subprocess.run(["pgrep", "-f", f"--out {out}/items"], capture_output=True, text=True).stdout.split()
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, f"commands left running after the kill: {left}"
+    (out / "reproduce.json").write_text("{damaged")
+    assert main(["reproduce", "--budget", "smoke", "--only", "fig6.4", "--out", str(out)]) == 2
+    assert "reproduce.json: not a reproduce record" in capsys.readouterr().err
+
+
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (.ci/run installs it)")
 def test_browser_check_finds_a_broken_image_and_an_overflow(tmp_path):
     good = tmp_path / "good.html"

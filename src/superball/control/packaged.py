@@ -2,7 +2,7 @@
 
 Each :class:`Artefact` is versioned with the robot model it was trained on (``-v1``: ``superball-v1``; a new
 robot version gets new artefacts, old ones stay) and records the result it reached, with the command that
-measures it and the tolerance within which ``tests/test_packaged.py`` holds it.
+measures it and the tolerance within which ``tests/test_reproduce.py`` holds it.
 
 =====================  ===============================================================================
 ``ppo-full-v1``        PPO (Stable-Baselines3), full observation (motor positions + bar angles from the

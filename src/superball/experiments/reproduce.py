@@ -121,25 +121,27 @@ class Reproduction:
                 rec.update(status="failed", exit=rc, error=" / ".join(tail), wall_s=time.perf_counter() - t0)
                 break
         else:
-            try:
-                rows = item.compare(folder)
-                rec.update(status="done", rows=[dataclasses.asdict(r) for r in rows])
-            except (OSError, KeyError, ValueError, TypeError, IndexError) as e:
-                rec.update(status="failed", error=f"results unreadable: {type(e).__name__}: {e}")
+            rec["status"] = "done"
+            self.compare(item, rec)
             rec["wall_s"] = time.perf_counter() - t0
         with self.lock:
             self.state["items"][item.key] = rec
         self.save()
+
+    def compare(self, item: Item, rec: dict) -> None:
+        """Put ``item``'s compared rows, read from its run folders, into its record ``rec`` (failed when its results
+        cannot be read)."""
+        try:
+            rec["rows"] = [dataclasses.asdict(r) for r in item.compare(self.out / "items" / item.key)]
+        except (OSError, KeyError, ValueError, TypeError, IndexError) as e:
+            rec.update(status="failed", error=f"results unreadable: {type(e).__name__}: {e}")
 
     def refresh(self) -> None:
         """Compare every finished item again from its run folders (the rows follow the comparison's definition)."""
         for item in self.items:
             rec = self.state["items"].get(item.key, {})
             if rec.get("status") == "done":
-                try:
-                    rec["rows"] = [dataclasses.asdict(r) for r in item.compare(self.out / "items" / item.key)]
-                except (OSError, KeyError, ValueError, TypeError, IndexError) as e:
-                    rec.update(status="failed", error=f"results unreadable: {type(e).__name__}: {e}")
+                self.compare(item, rec)
 
     def stop(self) -> None:
         """Stop the running commands as Ctrl-C would, then kill what has not ended in ``STOP_TIMEOUT``."""

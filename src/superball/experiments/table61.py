@@ -240,16 +240,12 @@ def format_table(table: dict, duration: float = 60.0) -> str:
             th = "–" if r["thesis_m"] is None else f"{r['thesis_m']:.2f}"
             cells.append(f"{ours} / {th}")
         rows.append(f"| {cond} | " + " | ".join(cells) + " |")
-    if duration == 60.0:
-        return head + "\n".join(rows) + "\n\nEach cell: ours (mean ± std over the trials, m per 60 s) / thesis.\n"
-    return (
-        head
-        + "\n".join(rows)
-        + (
-            f"\n\nEach cell: ours (mean ± std over the trials, m per {duration:g} s trial) / "
-            "thesis (m per 60 s trial: not comparable at another trial length).\n"
-        )
+    per = (
+        "m per 60 s) / thesis."
+        if duration == 60.0
+        else f"m per {duration:g} s trial) / thesis (m per 60 s trial: not comparable at another trial length)."
     )
+    return head + "\n".join(rows) + f"\n\nEach cell: ours (mean ± std over the trials, {per}\n"
 
 
 def _plot_paths(res: dict, tasks, path: Path) -> None:

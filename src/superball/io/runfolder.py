@@ -214,10 +214,10 @@ def begin(out: str | Path, config, **extra) -> Path:
 def complete(out: str | Path, config, command: str, exit_code: int, wall_s: float) -> None:
     """Keep the run-folder promise after a command ran into ``out``: ``config.json`` (its options) and
     ``summary.json`` are there. A command that wrote its own keeps them; otherwise ``summary.json`` records the
-    command line, its exit code, its wall time [s] and the files it wrote. Nothing is written into a folder the
-    command did not make."""
+    command line, its exit code, its wall time [s] and the files it wrote. Nothing is written where the command
+    wrote nothing (no folder, or only the run lock: :func:`run_lock` then removes the folder it made)."""
     out = Path(out)
-    if not out.is_dir():
+    if not out.is_dir() or all(p.name == LOCK for p in out.iterdir()):
         return
     if not (out / "config.json").exists():
         begin(out, config)
