@@ -12,7 +12,15 @@ from superball.errors import UserError
 from superball.model import Cable, Rod, Tensegrity, builtin, load_robot
 from superball.physics.batch import BatchSimulator
 from superball.physics.mjcf import Variant, World
-from superball.physics.mujoco_sim import SimulationUnstable, Simulator, Snapshot, substeps
+from superball.physics.mujoco_sim import (
+    ENERGY_EVERY,
+    SPEED_LIMIT,
+    SPIN_LIMIT,
+    SimulationUnstable,
+    Simulator,
+    Snapshot,
+    substeps,
+)
 
 G = 9.81
 
@@ -255,6 +263,42 @@ def test_motor_limits_enforced(v1):
     for _ in range(40):
         s = sim.step(target)
     assert s.motor_position[j] == pytest.approx(0.4, abs=1e-9)  # stroke
+
+
+def test_targets_refused_only_when_not_finite(v1):
+    sim = Simulator(v1)
+    sim.reset()
+    for bad in (np.nan, np.inf, -np.inf):
+        t = sim.nominal_rest.copy()
+        t[3] = bad
+        with pytest.raises(UserError, match="finite rest lengths"):
+            sim.step(t)
+    tiny = np.full(sim.n_motors, -1e308)  # finite: clamped to the stroke, not refused
+    reeled = sim.step(tiny).motor_position  # moved at the motors' speed towards the stroke's end
+    assert np.allclose(reeled, sim.max_speed * sim.control_dt)
+    with pytest.raises(UserError, match="finite rest lengths"):
+        sim.step(sim.nominal_rest[:-1])
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [("nan", "non-finite"), ("speed", "a body reached"), ("spin", "a body spins"), ("energy", "mechanical energy")],
+)
+def test_each_instability_is_named(v1, edit, reason):
+    sim = Simulator(v1)
+    sim.reset()
+    d = sim.data
+    if edit == "nan":
+        d.qpos[2] = np.nan
+    elif edit == "speed":
+        d.qvel[0] = 2 * SPEED_LIMIT
+    elif edit == "spin":
+        d.qvel[3] = 2 * SPIN_LIMIT
+    else:  # every body rising at 30 m/s (below the speed limit): energy from nowhere, seen at an energy check
+        d.qvel[sim.layout.lin_dofs[2::3]] = 30.0
+    with pytest.raises(SimulationUnstable, match=reason):
+        for _ in range(ENERGY_EVERY):
+            sim.check_stable()
 
 
 def test_dead_motor_ignores_commands(v1):

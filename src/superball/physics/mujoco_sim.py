@@ -434,9 +434,21 @@ class Simulator:
         acc = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_acc") for n in r.node_names]
         self._acc_adr = np.array([m.sensor_adr[i] for i in acc], dtype=int)
         self._acc_idx = (self._acc_adr[:, None] + np.arange(3)).ravel()
-        # a control period's substeps: accelerometers, actuator forces and MuJoCo times (see _substeps)
+        # a control period's substeps: accelerometers and actuator forces (see _substeps)
         self._acc_buf = np.empty((self.n_sub, len(self._acc_idx)))
-        self._force_buf, self._time_buf = np.empty((self.n_sub, self.model.nu)), np.empty(self.n_sub)
+        self._force_buf = np.empty((self.n_sub, self.model.nu))
+        # views of the data's arrays, bound once (each attribute read of MjData builds a new array object)
+        d = self.data
+        self._qpos, self._qvel, self._sens, self._aforce = d.qpos, d.qvel, d.sensordata, d.actuator_force
+        self._act_state, self._ctrl = d.act, d.ctrl
+        self._rest_lo, self._rest_hi, self._neg_speed = self.rest_limits[0], self.rest_limits[1], -self.max_speed
+        #: every degree of freedom is a free body's linear or angular one, so a non-finite velocity shows in the speeds
+        self._dofs_all_free = len(self._lin_dofs) + len(self._ang_dofs) == m.nv
+        self._vabs = np.empty(m.nv)
+        body6 = np.arange(m.nv).reshape(-1, 6) if m.nv % 6 == 0 else None
+        in_order = body6 is not None and np.array_equal(np.sort(self._lin_dofs), body6[:, :3].ravel()) and (
+            np.array_equal(np.sort(self._ang_dofs), body6[:, 3:].ravel()))  # fmt: skip
+        self._free6 = self._vabs.reshape(-1, 6) if in_order else None
         cap = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_cap"): n for n in r.node_names}
         self._cap_geoms = cap
         self.terrain_geoms = {
@@ -693,17 +705,17 @@ class Simulator:
         """Set the motor rate controls that move the rest lengths towards ``targets`` [m] in one period."""
         if targets is not None:
             t = np.asarray(targets, float)
-            if t.shape != (self.n_motors,) or not np.all(np.isfinite(t)):
+            if t.shape != (self.n_motors,) or not np.isfinite(t).all():
                 raise UserError(f"targets must be {self.n_motors} finite rest lengths [m], got shape {t.shape}")
-            t = np.minimum(np.maximum(t, self.rest_limits[0]), self.rest_limits[1])
-            rate = (t - self.data.act[self._motor_actadr]) / self.control_dt
-            rate = np.minimum(np.maximum(rate, -self.max_speed), self.max_speed)
+            t = np.minimum(np.maximum(t, self._rest_lo), self._rest_hi)
+            rate = (t - self._act_state[self._motor_actadr]) / self.control_dt
+            rate = np.minimum(np.maximum(rate, self._neg_speed), self.max_speed)
         else:
             rate = np.zeros(self.n_motors)
         if self.lagged:  # the motors' speeds (d.ctrl, so snapshots hold them) follow this command each substep
             self._rate_cmd = rate
         else:
-            self.data.ctrl[self._motor_act] = rate
+            self._ctrl[self._motor_act] = rate
 
     def _advance(self) -> None:
         self._substeps(peak=False)
@@ -711,49 +723,74 @@ class Simulator:
     def _substeps(self, peak: bool) -> float:
         """One control period of physics substeps: the accelerometer mean, the safe-limit record, the peak
         tension when ``peak`` [N] (else 0), then the instability check. Each substep only copies what these need
-        (accelerometers, actuator forces, time) into the period's buffers; they are worked out once per period."""
+        (accelerometers, actuator forces) into the period's buffers; they are worked out once per period."""
         m, d = self.model, self.data
         mean = self.world.accelerometer == "mean"
         forces = peak or self._check_safe
-        acc_buf, force_buf, time_buf, acc_idx = self._acc_buf, self._force_buf, self._time_buf, self._acc_idx
-        lagged, act, gain, cmd = self.lagged, self._motor_act, self._lag_gain, self._rate_cmd
-        for i in range(self.n_sub):
-            if lagged:  # first-order lag: exact over the step for a command held through it
-                d.ctrl[act] += gain * (cmd - d.ctrl[act])
-            mujoco.mj_step(m, d)
-            if mean:
-                acc_buf[i] = d.sensordata[acc_idx]
-            if forces:
-                force_buf[i] = d.actuator_force
-                time_buf[i] = d.time
+        acc_buf, force_buf, acc_idx, sens, aforce = (
+            self._acc_buf,
+            self._force_buf,
+            self._acc_idx,
+            self._sens,
+            self._aforce,
+        )
+        t0 = d.time
+        if self.lagged:
+            act, gain, cmd, ctrl = self._motor_act, self._lag_gain, self._rate_cmd, d.ctrl
+            for i in range(self.n_sub):  # first-order lag: exact over the step for a command held through it
+                ctrl[act] += gain * (cmd - ctrl[act])
+                mujoco.mj_step(m, d)
+                if mean:
+                    acc_buf[i] = sens[acc_idx]
+                if forces:
+                    force_buf[i] = aforce
+        elif mean and forces:  # the common case, without a branch per substep
+            for i in range(self.n_sub):
+                mujoco.mj_step(m, d)
+                acc_buf[i] = sens[acc_idx]
+                force_buf[i] = aforce
+        else:
+            for i in range(self.n_sub):
+                mujoco.mj_step(m, d)
+                if mean:
+                    acc_buf[i] = sens[acc_idx]
+                if forces:
+                    force_buf[i] = aforce
         if mean:
             self._acc_mean = acc_buf.sum(axis=0) / self.n_sub  # row by row: the order of a running sum
         top = -float(force_buf[:, self._act].min()) if peak else 0.0
         if self._check_safe:
-            self._record_safe(force_buf, time_buf)
+            self._record_safe(force_buf, t0)
         self.check_stable()
         return top
 
-    def _record_safe(self, force: np.ndarray, time: np.ndarray) -> None:
-        """Add a period's substeps to :attr:`limits`: actuator forces (n_sub, nu) [N], MuJoCo times (n_sub,) [s]."""
+    def _record_safe(self, force: np.ndarray, t0: float) -> None:
+        """Add a period's substeps to :attr:`limits`: actuator forces (n_sub, nu) [N]; ``t0``, MuJoCo's time
+        before the period [s] (each substep adds the physics step to it, as MuJoCo does)."""
         if -force.min() <= self._safe_min:  # the common case: no cable above any limit
             return
-        tension = -force[:, self._motor_act]  # (n_sub, n_motors)
-        excess = tension - self._safe
-        k = excess.argmax(axis=1)  # each substep's cable furthest above its limit
-        rows = np.flatnonzero(excess[np.arange(len(k)), k] > 0)
-        if not len(rows):
+        f = force[:, self._motor_act]  # (n_sub, n_motors): minus the motor cables' tensions
+        below = f + self._safe  # < 0 where a cable pulls above its limit (exactly minus tension - limit)
+        over = below.min(axis=1) < 0
+        n = int(np.count_nonzero(over))
+        if not n:
             return
         rec = self.limits
-        now = self._time_base + (time[rows] - self._t_base)
-        rec.substeps_over += len(rows)
+        rec.substeps_over += n
+        if rec.first_at_s is not None and rec.largest_N is not None and -f.min() <= rec.largest_N:
+            return  # on the ground the common case: nothing new to record
+        rows = np.flatnonzero(over)
+        k = below[rows].argmin(axis=1)  # each such substep's cable furthest above its limit
+        dt = np.full(len(force), self.model.opt.timestep)
+        dt[0] += t0
+        now = self._time_base + (np.cumsum(dt)[rows] - self._t_base)  # MuJoCo's times, summed in its order
         if rec.first_at_s is None:
             rec.first_at_s = float(now[0])
-        top = tension[rows, k[rows]]
+        top = -f[rows, k]
         j = int(top.argmax())  # the first of the largest, as substep by substep
         if rec.largest_N is None or top[j] > rec.largest_N:
             rec.largest_N, rec.largest_at_s = float(top[j]), float(now[j])
-            rec.largest_cable = self.motor_names[int(k[rows[j]])]
+            rec.largest_cable = self.motor_names[int(k[j])]
 
     # ---- energy --------------------------------------------------------------------
     def mechanical_energy(self) -> float:
@@ -788,25 +825,38 @@ class Simulator:
         return (self.mechanical_energy() - self._e0 - injected) / self._e_scale
 
     def check_stable(self) -> None:
+        """Raise :class:`SimulationUnstable` with advice when MuJoCo reset the state, a state is not finite, a
+        body moves or spins faster than any robot can, or (every ``ENERGY_EVERY``-th call) the mechanical
+        energy grew beyond what the motors could inject."""
         d = self.data
-        bad = int(d.warning[_BADQACC].number) > self._warn0
-        reason = None
-        if bad or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            reason = "non-finite accelerations (MuJoCo reset the state)"
+        vabs = np.abs(self._qvel, out=self._vabs)
+        if self._free6 is not None:  # every body free, its 6 dofs in order: strided views, no copies
+            speed, spin = self._free6[:, :3].max(), self._free6[:, 3:].max()
         else:
-            speed = np.abs(d.qvel[self._lin_dofs]).max()
-            spin = np.abs(d.qvel[self._ang_dofs]).max()
-            if speed > SPEED_LIMIT + 2 * self._v0:
-                reason = f"a body reached {speed:.3g} m/s (limit {SPEED_LIMIT + 2 * self._v0:.3g})"
-            elif spin > SPIN_LIMIT:
-                reason = f"a body spins at {spin:.3g} rad/s (limit {SPIN_LIMIT:g})"
-            elif self._energy_due():
-                excess = self.energy_excess()
-                if excess > ENERGY_MARGIN:
-                    reason = (
-                        f"the mechanical energy grew {excess:.3g} x the robot's energy scale "
-                        f"({self._e_scale:.3g} J) beyond what the motors could inject"
-                    )
+            speed, spin = vabs[self._lin_dofs].max(), vabs[self._ang_dofs].max()
+        limit = SPEED_LIMIT + 2 * self._v0
+        calm = speed <= limit and spin <= SPIN_LIMIT  # False for a non-finite speed too
+        finite = math.isfinite(self._qpos.sum()) and (self._dofs_all_free or math.isfinite(self._qvel.sum()))
+        if calm and finite and int(d.warning[_BADQACC].number) <= self._warn0:
+            if not self._energy_due():
+                return
+            excess = self.energy_excess()
+            if excess <= ENERGY_MARGIN:
+                return
+        reason = None
+        if int(d.warning[_BADQACC].number) > self._warn0 or not (
+            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
+        ):
+            reason = "non-finite accelerations (MuJoCo reset the state)"
+        elif speed > limit:
+            reason = f"a body reached {speed:.3g} m/s (limit {limit:.3g})"
+        elif spin > SPIN_LIMIT:
+            reason = f"a body spins at {spin:.3g} rad/s (limit {SPIN_LIMIT:g})"
+        elif calm:
+            reason = (
+                f"the mechanical energy grew {excess:.3g} x the robot's energy scale "
+                f"({self._e_scale:.3g} J) beyond what the motors could inject"
+            )
         if reason:
             w = self.world
             raise SimulationUnstable(
