@@ -338,7 +338,7 @@ def test_substeps_checked():
         substeps(0.1, 0.03)
 
 
-def test_fast_bottom_face_equals_the_reference_along_a_tumbling_rollout():
+def test_the_state_bottom_face_equals_the_topology_reference_along_a_tumbling_rollout():
     from superball.control.gaits import SineClusters
     from superball.model.topology import bottom_face
 

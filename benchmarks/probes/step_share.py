@@ -4,7 +4,8 @@ Usage: python benchmarks/probes/step_share.py [--periods 300] [--repeats 7]
 v1 on flat ground, all 12 motors following sine waves, one core. Times, per 0.1 s control period: raw
 `mujoco.mj_step` x n_sub on the simulator's own model and data (the motors' controls set as `advance` sets
 them); `Simulator.advance`; `Simulator.step` (the state built, nothing of it read); `step` with its centre
-of mass and bottom face read. Alternates the four, `--repeats` times, and prints medians and each path's share
+of mass and bottom face read; `step` with what an episode reads (centre of mass, bottom face, cable
+tensions). Alternates the five, `--repeats` times, and prints medians and each path's share
 of raw. Also the median time of `Simulator.state()` alone.
 """
 
@@ -53,7 +54,13 @@ def main() -> None:
             s = sim.step(tg)
             s.com, s.bottom_face  # noqa: B018 (read: computed on first access)
 
-    paths = {"raw mj_step": raw, "advance": advance, "step": step, "step + com, bottom face": step_read}
+    def episode_read():  # what run_controller reads of every state
+        for tg in targets:
+            s = sim.step(tg)
+            s.com, s.bottom_face, s.cable_tension  # noqa: B018
+
+    paths = {"raw mj_step": raw, "advance": advance, "step": step, "step + com, bottom face": step_read,
+             "step + com, face, tensions": episode_read}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in paths}
     for _ in range(args.repeats):
         for name, fn in paths.items():

@@ -26,7 +26,8 @@ class EpisodeResult:
         distance: centre-of-mass displacement in the ground plane, start to end [m].
         speed_m_per_min: ``distance`` per minute of simulated time [m/min].
         path: (n_steps + 1, 3) centre of mass at every control step [m].
-        peak_tension: largest cable tension, over every physics substep when ``exact_peak`` [N].
+        peak_tension: largest cable tension MuJoCo applied [N], over every physics substep when ``exact_peak``,
+            else over the last substep of each control step.
         faces: bottom faces visited, in order (a face repeats only after another).
         error: the instability message if the simulation became unstable (the episode stops there), else None.
         duration: simulated time [s].
@@ -48,8 +49,8 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
                    exact_peak: bool = True, on_step: Callable[[], None] | None = None) -> EpisodeResult:  # fmt: skip
     """Run ``controller`` closed loop for ``duration`` [s] from ``sim.reset(**reset)``.
 
-    The controller is reset first (its own seed). With ``exact_peak`` the peak tension is taken over
-    every physics substep, otherwise at the control rate. ``on_step`` (e.g. a video frame grab) is
+    The controller is reset first (its own seed). With ``exact_peak`` the peak tension is MuJoCo's
+    largest cable force over every physics substep, otherwise over the last substep of each control step. ``on_step`` (e.g. a video frame grab) is
     called after every control step.
     """
     controller = as_controller(controller)
@@ -63,8 +64,8 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
                 peak = max(peak, sim.advance_peak(targets))
             else:
                 sim.advance(targets)
+                peak = max(peak, sim.peak_tension())
             state = sim.state()
-            peak = max(peak, float(state.cable_tension.max()))
             path.append(state.com)
             if on_step is not None:
                 on_step()

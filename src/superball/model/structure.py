@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import reprlib
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -273,10 +274,21 @@ class Tensegrity:
         ]
         return float(min(limits)) if limits else math.inf
 
-    @property
+    @cached_property
     def rod_node_index(self) -> np.ndarray:
-        """(n_rods, 2) node indices of each rod's ends."""
-        return np.array([[self.node_index(a), self.node_index(b)] for a, b in (r.nodes for r in self.rods)])
+        """(n_rods, 2) node indices of each rod's ends (read-only: computed once)."""
+        idx = np.array([[self.node_index(a), self.node_index(b)] for a, b in (r.nodes for r in self.rods)], dtype=int)
+        idx.setflags(write=False)
+        return idx.reshape(-1, 2)
+
+    @cached_property
+    def other_end(self) -> np.ndarray:
+        """(n_nodes,) each node's other end on its rod (-1 for a node that ends no rod; read-only)."""
+        idx = self.rod_node_index
+        other = np.full(self.n_nodes, -1)
+        other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
+        other.setflags(write=False)
+        return other
 
     @property
     def cap_radii(self) -> np.ndarray:

@@ -116,10 +116,58 @@ def _face_array(fcs: tuple[Face, ...]) -> np.ndarray:
 
 
 def bottom_face(positions: np.ndarray, fcs, down=(0.0, 0.0, -1.0)) -> int:
-    """Index of the face whose outward normal points most along ``down`` (gravity); -1 without faces."""
-    if len(fcs) == 0:
-        return -1
-    return int(np.argmax(face_normals(positions, fcs) @ np.asarray(down, float)))
+    """Index of the face whose outward normal points most along ``down`` (gravity) for node ``positions``
+    (n, 3) [m]; -1 without faces (a :class:`BottomFace` test of one configuration)."""
+    positions = np.asarray(positions, float)
+    idx = fcs if isinstance(fcs, np.ndarray) else _face_array(fcs)
+    return int(BottomFace.of(idx, len(positions), down)(positions[None])[0])
+
+
+@dataclass(frozen=True, eq=False)
+class BottomFace:
+    """The bottom-face test over many configurations: which face's outward normal points most along ``down``.
+
+    A face's outward side is the one away from the net's centre, tested for every face in every configuration
+    (not fixed from the design geometry). One matrix product gives every face's two edge vectors and its
+    centroid's offset from the centre, so a test costs a few NumPy calls.
+
+    Attributes:
+        edges: (3 F, n_nodes): rows b - a, c - a and a + b + c - 3 centre of each face (a, b, c).
+        n_faces: F; down: gravity's direction, (3,).
+    """
+
+    edges: np.ndarray
+    n_faces: int
+    down: np.ndarray
+
+    @classmethod
+    def of(cls, face_idx: np.ndarray, n_nodes: int, down=(0.0, 0.0, -1.0)) -> BottomFace:
+        """For faces as an (F, 3) node-index array of a net of ``n_nodes`` nodes."""
+        idx = np.asarray(face_idx, int).reshape(-1, 3)
+        f = len(idx)
+        m = np.zeros((3 * f, n_nodes))
+        rows = np.arange(f)
+        np.add.at(m, (rows, idx[:, 1]), 1.0)
+        np.add.at(m, (rows, idx[:, 0]), -1.0)
+        np.add.at(m, (f + rows, idx[:, 2]), 1.0)
+        np.add.at(m, (f + rows, idx[:, 0]), -1.0)
+        for k in range(3):
+            np.add.at(m, (2 * f + rows, idx[:, k]), 1.0)
+        m[2 * f :] -= 3.0 / max(n_nodes, 1)
+        return cls(m, f, np.asarray(down, float))
+
+    def __call__(self, positions: np.ndarray) -> np.ndarray:
+        """Bottom face of each configuration: node positions (w, n_nodes, 3) [m] -> (w,) (-1 without faces)."""
+        f, down = self.n_faces, self.down
+        if f == 0:
+            return np.full(len(positions), -1)
+        e = self.edges @ positions  # (w, 3 F, 3)
+        u, v, d = e[:, :f], e[:, f : 2 * f], e[:, 2 * f :]
+        ux, uy, uz, vx, vy, vz = u[..., 0], u[..., 1], u[..., 2], v[..., 0], v[..., 1], v[..., 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx  # a normal, either side
+        outward = np.sign(d[..., 0] * nx + d[..., 1] * ny + d[..., 2] * nz)
+        along = (nx * down[0] + ny * down[1] + nz * down[2]) * outward / np.sqrt(nx * nx + ny * ny + nz * nz)
+        return along.argmax(axis=1)
 
 
 def equilateral_adjacency(t: Tensegrity) -> dict[int, set[int]]:

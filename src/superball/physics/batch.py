@@ -19,6 +19,7 @@ import mujoco.batch
 import numpy as np
 
 from superball.errors import UserError
+from superball.physics import extract
 from superball.physics.mujoco_sim import ENERGY_EVERY, ENERGY_MARGIN, SPEED_LIMIT, SPIN_LIMIT, Simulator
 
 _POS = int(mujoco.mjtStage.mjSTAGE_POS)
@@ -86,7 +87,9 @@ class BatchSimulator:
         self._v0 = np.zeros(self.n)
         lay = self.layout
         self._check_safe = bool(np.isfinite(lay.safe_tension).any())
+        self.index = first.state_index
         self._mass = np.tile(np.concatenate([lay.rod_mass, lay.pay_mass]), (self.n, 1))  # per simulation [kg]
+        self._weights = np.tile(self.index.weights, (self.n, 1))  # each body's share of its simulation's mass
         nb, nc = len(lay.body_ids), len(lay.cable_act)
         self._inertia, self._gravity = np.zeros((self.n, nb, 3)), np.zeros((self.n, 3))
         self._k, self._fmax = np.zeros((self.n, nc)), np.zeros((self.n, nc))
@@ -125,6 +128,7 @@ class BatchSimulator:
         s = self.sims[i]
         own = s.layout
         self._mass[i] = np.concatenate([own.rod_mass, own.pay_mass])
+        self._weights[i] = self._mass[i] / np.sum(self._mass[i])  # as StateIndex.build computes them
         self._inertia[i] = s.model.body_inertia[own.body_ids]
         self._gravity[i] = s.model.opt.gravity
         self._k[i], self._fmax[i] = own.stiffness, own.force_max
@@ -245,29 +249,20 @@ class BatchSimulator:
 
     # ---- state -----------------------------------------------------------------------
     def com(self, ids=None) -> np.ndarray:
-        """Centre of mass [m], (n, 3), as :class:`~superball.physics.mujoco_sim.SimState` computes it."""
-        lay = self.layout
+        """Centre of mass [m], (n, 3), as :attr:`~superball.physics.mujoco_sim.SimState.com` computes it."""
         ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
-        centre = self.qpos[ids][:, lay.rod_qadr[:, None] + np.arange(3)]
-        if len(lay.pay_qadr):
-            centre = np.concatenate([centre, self.qpos[ids][:, lay.pay_qadr[:, None] + np.arange(3)]], axis=1)
-        mass = self._mass[ids]
-        return (mass[:, :, None] * centre).sum(axis=1) / mass.sum(axis=1)[:, None]
+        return extract.com(self.index, self.qpos[ids], self._weights[ids])
 
     def node_pos(self, ids=None) -> np.ndarray:
         """End-cap positions [m], (n, n_nodes, 3), as :class:`SimState` computes them."""
-        lay = self.layout
         ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
-        centre = self.qpos[ids][:, lay.rod_qadr[:, None] + np.arange(3)]  # (n, n_rods, 3)
-        zaxis = self.xmat[ids].reshape(len(ids), -1, 3, 3)[:, :, :, 2][:, lay.rod_body]  # (n, n_rods, 3)
-        arm = (lay.node_sign * lay.half_length[lay.node_rod])[:, None]
-        return centre[:, lay.node_rod] + arm * zaxis[:, lay.node_rod]
+        rmat = self.xmat[ids].reshape(len(ids), -1, 3, 3)[:, self.layout.rod_body]  # (n, n_rods, 3, 3)
+        return extract.node_pos(self.index, self.qpos[ids], rmat)
 
     def motor_position(self, ids=None) -> np.ndarray:
         """Cable reeled in by each motor relative to nominal [m], (n, n_motors)."""
         ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
-        rest = self.act[ids][:, self.layout.motor_actadr]
-        return self.layout.nominal_rest - rest
+        return extract.motor_position(self.index, self.act[ids])
 
     def imu_acc(self, ids=None) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n, n_nodes, 3), as :meth:`Simulator.imu_acc`."""

@@ -18,8 +18,9 @@ from scipy.spatial.transform import Rotation
 from superball.errors import UserError
 from superball.model.net import Net
 from superball.model.structure import Tensegrity, TensegrityError
-from superball.model.topology import bottom_face, face_normals, faces, resting_face, stable_faces
+from superball.model.topology import face_normals, faces, resting_face, stable_faces
 from superball.model.validate import validate
+from superball.physics import extract
 from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, model_spec, rod_frame_quat
 from superball.physics.terrain import Flat, Terrain
 
@@ -138,30 +139,6 @@ class Snapshot:
                    None if acc is None else np.asarray(acc, float).ravel().copy())  # fmt: skip
 
 
-@dataclass(frozen=True, eq=False)
-class _StateConstants:
-    """What turns a simulator's raw arrays into a :class:`SimState`: its model's addresses and constants."""
-
-    rod_qadr: np.ndarray
-    rod_vadr: np.ndarray
-    pay_qadr: np.ndarray
-    pay_dofs: np.ndarray
-    node_rod: np.ndarray
-    arm: np.ndarray  # each node's signed half rod length [m], (n_nodes, 1)
-    mass: np.ndarray  # rods then payloads [kg]
-    cable_ends: np.ndarray
-    stiffness: np.ndarray
-    damping: np.ndarray
-    force_max: np.ndarray
-    actadr: np.ndarray
-    nominal_rest: np.ndarray
-    motor_index: np.ndarray
-    face_idx: np.ndarray
-    down: np.ndarray
-    cap_geoms: dict
-    terrain_geoms: frozenset
-
-
 class SimState:
     """Full state after a step (all SI), computed when first read: :meth:`Simulator.state` copies the raw
     arrays (a few microseconds) and each attribute is derived from them on first access, then kept, so a state
@@ -183,9 +160,11 @@ class SimState:
     """
 
     def __init__(self, time: float, qpos: np.ndarray, qvel: np.ndarray, rmat: np.ndarray, act: np.ndarray,
-                 contact_geoms: np.ndarray, imu_acc: np.ndarray | None, consts: _StateConstants):  # fmt: skip
+                 contact_geoms: np.ndarray, imu_acc: np.ndarray | None, index: extract.StateIndex,
+                 contact_names: tuple[dict, frozenset]):  # fmt: skip
         self.time, self.imu_acc = time, imu_acc
-        self._q, self._v, self._rmat, self._act, self._geoms, self._c = qpos, qvel, rmat, act, contact_geoms, consts
+        self._q, self._v, self._rmat, self._act, self._geoms, self._c = qpos, qvel, rmat, act, contact_geoms, index
+        self._caps, self._terrain = contact_names
 
     def __repr__(self) -> str:
         return f"SimState(time={self.time:.4g} s, com={self.com.round(3).tolist()}, bottom_face={self.bottom_face})"
@@ -206,46 +185,34 @@ class SimState:
         return self._act.copy()
 
     @cached_property
-    def _centre(self) -> np.ndarray:
-        return self._q[self._c.rod_qadr[:, None] + np.arange(3)]
+    def _world(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """qpos, qvel, rotations and activations as a batch of one world (views)."""
+        return self._q[None], self._v[None], self._rmat[None], self._act[None]
 
     @cached_property
     def node_pos(self) -> np.ndarray:
-        c = self._c
-        return self._centre[c.node_rod] + c.arm * self._rmat[c.node_rod, :, 2]
+        q, _, r, _ = self._world
+        return extract.node_pos(self._c, q, r)[0]
 
     @cached_property
     def node_vel(self) -> np.ndarray:
-        c, rmat, rod = self._c, self._rmat, self._c.node_rod
-        va = c.rod_vadr[:, None]
-        vel, omega_local = self._v[va + np.arange(3)], self._v[va + np.arange(3, 6)]
-        w_cross_z = omega_local[rod, 1:2] * rmat[rod, :, 0] - omega_local[rod, 0:1] * rmat[rod, :, 1]
-        return vel[rod] + c.arm * w_cross_z
+        _, v, r, _ = self._world
+        return extract.node_vel(self._c, v, r)[0]
 
     @cached_property
     def payload_pos(self) -> np.ndarray:
         c = self._c
-        return self._q[c.pay_qadr[:, None] + np.arange(3)] if len(c.pay_qadr) else np.zeros((0, 3))
-
-    @cached_property
-    def _payload_vel(self) -> np.ndarray:
-        c = self._c
-        return self._v[c.pay_dofs[:, None] + np.arange(3)] if len(c.pay_dofs) else np.zeros((0, 3))
+        return self._q[c.body_qidx[len(c.body_qidx) - c.n_payloads :]]
 
     @cached_property
     def com(self) -> np.ndarray:
-        mass = self._c.mass
-        return (mass[:, None] * np.vstack([self._centre, self.payload_pos])).sum(axis=0) / mass.sum()
+        return extract.com(self._c, self._world[0])[0]
 
     @cached_property
     def _cables(self) -> tuple[np.ndarray, np.ndarray]:
-        c = self._c
-        pts, pvel = np.vstack([self.node_pos, self.payload_pos]), np.vstack([self.node_vel, self._payload_vel])
-        delta = pts[c.cable_ends[:, 1]] - pts[c.cable_ends[:, 0]]
-        length = np.linalg.norm(delta, axis=1)
-        rate = np.einsum("ij,ij->i", delta, pvel[c.cable_ends[:, 1]] - pvel[c.cable_ends[:, 0]]) / length
-        tension = np.clip(c.stiffness * (length - self.rest_length) + c.damping * rate, 0.0, c.force_max)
-        return length, tension
+        q, v, r, a = self._world
+        length, tension = extract.cables(self._c, q, v, r, a, nodes=self.node_pos[None])
+        return length[0], tension[0]
 
     @property
     def cable_length(self) -> np.ndarray:
@@ -261,11 +228,11 @@ class SimState:
 
     @cached_property
     def motor_position(self) -> np.ndarray:
-        return self._c.nominal_rest - self.rest_length[self._c.motor_index]
+        return extract.motor_position(self._c, self._world[3])[0]
 
     @cached_property
     def contacts(self) -> tuple[str, ...]:
-        caps, ter = self._c.cap_geoms, self._c.terrain_geoms
+        caps, ter = self._caps, self._terrain
         out = set()
         for g1, g2 in self._geoms.tolist():
             if g1 in caps and g2 in ter:
@@ -276,7 +243,7 @@ class SimState:
 
     @cached_property
     def bottom_face(self) -> int:
-        return bottom_face(self.node_pos, self._c.face_idx, self._c.down)
+        return int(extract.bottom_face(self._c, self.node_pos[None])[0])
 
 
 @dataclass(frozen=True)
@@ -367,15 +334,12 @@ class Simulator:
         self.faces = faces(self.robot)
         self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
         self._down = np.array([0.0, 0.0, -1.0])
-        # winding sign that makes cross(b - a, c - a) point outwards (fixed for a convex structure)
-        tri = self.robot.node_positions[self._face_idx]
-        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        self._face_sign = np.sign(((tri.mean(axis=1) - self.robot.node_positions.mean(axis=0)) * cross).sum(axis=1))
-        self._state_constants = _StateConstants(
+        self.state_index = extract.StateIndex.build(
             self._rod_qadr, self._rod_vadr, self._pay_qadr, self.payload_dofs, self._node_rod,
-            (self._node_sign * self._half[self._node_rod])[:, None], np.concatenate([self._rod_mass, self._pay_mass]),
+            self._node_sign * self._half[self._node_rod], np.concatenate([self._rod_mass, self._pay_mass]),
             self.cable_ends, self._k, self._c, self._force_max, self._actadr, self.nominal_rest, self.motor_index,
-            self._face_idx, self._down, self._cap_geoms, frozenset(self.terrain_geoms))  # fmt: skip
+            self._face_idx, self._down)  # fmt: skip
+        self._contact_names = (self._cap_geoms, frozenset(self.terrain_geoms))
         self.time = 0.0
 
     # ---- set-up ------------------------------------------------------------------
@@ -874,7 +838,7 @@ class Simulator:
         geoms = np.asarray(d.contact.geom)[: d.ncon].copy() if d.ncon else _NO_CONTACTS
         rmat = d.xmat[self._rod_body].reshape(-1, 3, 3)  # fancy indexing: a copy
         return SimState(self.time, d.qpos.copy(), d.qvel.copy(), rmat, d.act.copy(), geoms, self.imu_acc(),
-                        self._state_constants)  # fmt: skip
+                        self.state_index, self._contact_names)  # fmt: skip
 
     def imu_acc(self) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over
@@ -885,31 +849,14 @@ class Simulator:
         return self.data.sensordata[self._acc_idx].reshape(-1, 3).copy()
 
     def com(self) -> np.ndarray:
-        """Centre of mass [m], (3,), from qpos (cheap)."""
-        d = self.data
-        centre = d.qpos[self._rod_qadr[:, None] + np.arange(3)]
-        total = self._rod_mass @ centre
-        if len(self._pay_qadr):
-            total = total + self._pay_mass @ d.qpos[self._pay_qadr[:, None] + np.arange(3)]
-        return total / (self._rod_mass.sum() + self._pay_mass.sum())
+        """Centre of mass [m], (3,), from qpos (cheap), as :attr:`SimState.com`."""
+        return extract.com(self.state_index, self._qpos[None])[0]
 
     def peak_tension(self) -> float:
         """Largest cable tension of the last physics step [N] (the engine's clamped force)."""
         return float(-self.data.actuator_force[self._act].min())
 
     def current_bottom_face(self) -> int:
-        """Bottom face of the current configuration."""
+        """Bottom face of the current configuration, as :attr:`SimState.bottom_face`."""
         mujoco.mj_kinematics(self.model, self.data)
-        return self._bottom_face(self.data.site_xpos[self.node_sites])
-
-    def _bottom_face(self, node_pos: np.ndarray) -> int:
-        """Fast path of :func:`~superball.model.topology.bottom_face` for node positions (n, 3) [m]:
-        the faces' winding is fixed once from the design geometry (a test checks both agree)."""
-        if len(self._face_idx) == 0:
-            return -1
-        a = node_pos[self._face_idx[:, 0]]
-        u, v = node_pos[self._face_idx[:, 1]] - a, node_pos[self._face_idx[:, 2]] - a
-        nx = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-        ny = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-        nz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        return int(np.argmax(-nz * self._face_sign / np.sqrt(nx * nx + ny * ny + nz * nz)))
+        return int(extract.bottom_face(self.state_index, self.data.site_xpos[self.node_sites][None])[0])

@@ -50,37 +50,31 @@ def observation_range(robot, obs_mode: str) -> np.ndarray:
 
 def observe(robot, state, obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The observation of a ``SimState`` (float32), clipped to ``bounds``; the same for the Gymnasium
-    environment, MDGPS training and a learned policy running as a controller."""
-    if obs_mode == ObsMode.LIMITED:
-        acc = state.imu_acc[:, 2]  # site z = bar axis
-        return np.clip(acc, bounds[0], bounds[1]).astype(np.float32)
-    idx = robot.rod_node_index
-    other = np.empty(robot.n_nodes, int)
-    other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
-    axis = state.node_pos - state.node_pos[other]
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    elevation = np.arcsin(np.clip(axis[:, 2], -1, 1))
-    rotation = np.arctan2(axis[:, 1], axis[:, 0])
-    obs = np.concatenate([state.motor_position, elevation, rotation])
-    return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)
+    environment, MDGPS training and a learned policy running as a controller (:func:`observe_batch` of one)."""
+    if obs_mode == ObsMode.LIMITED:  # only the accelerometers are read
+        return observe_batch(robot, None, None, state.imu_acc[None], obs_mode, bounds)[0]
+    return observe_batch(robot, state.node_pos[None], state.motor_position[None], None, obs_mode, bounds)[0]
 
 
-def observe_batch(robot, node_pos: np.ndarray, motor_position: np.ndarray, imu_acc: np.ndarray, obs_mode: str,
-                  bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
-    """:func:`observe` of n states at once (float32, (n, d)), element for element the same numbers.
+def observe_batch(robot, node_pos: np.ndarray | None, motor_position: np.ndarray | None, imu_acc: np.ndarray | None,
+                  obs_mode: str, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
+    """The observations of n states at once (float32, (n, d)), the one implementation :func:`observe` uses.
 
     Args:
-        node_pos: end-cap positions [m], (n, n_nodes, 3); motor_position: [m], (n, n_motors);
-        imu_acc: accelerometer readings [m/s^2], (n, n_nodes, 3).
+        node_pos: end-cap positions [m], (n, n_nodes, 3); motor_position: [m], (n, n_motors) (``full`` reads these);
+        imu_acc: accelerometer readings [m/s^2], (n, n_nodes, 3) (``limited`` reads these).
     """
     if obs_mode == ObsMode.LIMITED:
-        return np.clip(imu_acc[:, :, 2], bounds[0], bounds[1]).astype(np.float32)
-    idx = robot.rod_node_index
-    other = np.empty(robot.n_nodes, int)
-    other[idx[:, 0]], other[idx[:, 1]] = idx[:, 1], idx[:, 0]
-    axis = node_pos - node_pos[:, other]
-    axis /= np.linalg.norm(axis, axis=2, keepdims=True)
-    elevation = np.arcsin(np.clip(axis[:, :, 2], -1, 1))
+        if imu_acc is None:
+            raise UserError("observe_batch: the limited observation needs imu_acc")
+        return np.minimum(np.maximum(imu_acc[:, :, 2], bounds[0]), bounds[1]).astype(np.float32)
+    if obs_mode != ObsMode.FULL:
+        raise UserError(f"obs_mode = {obs_mode!r}: allowed {OBS_MODES}")
+    if node_pos is None or motor_position is None:
+        raise UserError("observe_batch: the full observation needs node_pos and motor_position")
+    axis = node_pos - node_pos[:, robot.other_end]  # each bar's axis, pointing to the end cap
+    axis /= np.sqrt((axis * axis).sum(axis=2, keepdims=True))
+    elevation = np.arcsin(np.minimum(np.maximum(axis[:, :, 2], -1.0), 1.0))
     rotation = np.arctan2(axis[:, :, 1], axis[:, :, 0])
     obs = np.concatenate([motor_position, elevation, rotation], axis=1)
-    return np.clip(obs, bounds[0], bounds[1]).astype(np.float32)
+    return np.minimum(np.maximum(obs, bounds[0]), bounds[1]).astype(np.float32)
