@@ -55,6 +55,7 @@ format: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_paths.py
+	$(BIN)/python benchmarks/bench_studies.py
 	$(BIN)/python benchmarks/bench_landing.py
 	$(BIN)/python benchmarks/bench_locomotion.py
 	$(BIN)/python benchmarks/bench_estimation.py

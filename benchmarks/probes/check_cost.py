@@ -1,8 +1,9 @@
 """Cost of the per-step checks (safe-limit record, instability with the energy balance) against the physics.
 
 Usage: python benchmarks/probes/check_cost.py [--repeat N]
-Times, in one process, the median of repeated blocks: one MuJoCo substep, the safe-limit record per substep,
-the stability check and the energy balance, and reports the checks' share of one 10 Hz control period.
+Times, in one process, the median of repeated blocks: one MuJoCo substep, the safe-limit record of a period's
+substeps (the resting robot's forces), the stability check and the energy balance, and reports the checks' share
+of one 10 Hz control period.
 """
 
 import argparse
@@ -10,6 +11,7 @@ import statistics
 import timeit
 
 import mujoco
+import numpy as np
 
 from superball.model import builtin
 from superball.physics.mujoco_sim import ENERGY_EVERY, Simulator
@@ -23,11 +25,12 @@ def main() -> None:
     sim.reset()
     d, m = sim.data, sim.model
     sim._energy_due = lambda: False  # the stability check without the energy balance, timed apart
-    calls = {"mj_step": lambda: mujoco.mj_step(m, d), "safe-limit record": sim._record_safe,
+    force = np.repeat(d.actuator_force[None], sim.n_sub, axis=0)  # a period's substeps of the resting robot
+    calls = {"mj_step": lambda: mujoco.mj_step(m, d), "safe-limit record": lambda: sim.record_safe(force, d.time),
              "check_stable (no energy)": sim.check_stable, "energy balance": sim.energy_excess}  # fmt: skip
     t = {k: statistics.median(timeit.repeat(f, number=1000, repeat=args.repeat)) * 1e3 for k, f in calls.items()}
     step = sim.n_sub * t["mj_step"]
-    checks = sim.n_sub * t["safe-limit record"] + t["check_stable (no energy)"] + t["energy balance"] / ENERGY_EVERY
+    checks = t["safe-limit record"] + t["check_stable (no energy)"] + t["energy balance"] / ENERGY_EVERY
     for k, v in t.items():
         print(f"{k:26s} {v:7.2f} us per call")
     print(

@@ -7,7 +7,7 @@ returns an :class:`EpisodeResult`; :func:`ring_starts` gives the resets of Table
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +15,8 @@ import numpy as np
 from superball.choices import HELD_OUT_SEEDS
 from superball.control.base import Controller, as_controller
 from superball.errors import UserError
+from superball.physics import extract
+from superball.physics.batch import BatchSimulator
 from superball.physics.mujoco_sim import SimulationUnstable, Simulator
 
 
@@ -77,6 +79,70 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
     dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
     t = (len(coms) - 1) * sim.control_dt
     return EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, peak, faces, error, t, sim.limits.as_dict())
+
+
+def run_batch(sims: Sequence[Simulator], controllers: Sequence[Controller], duration: float,
+              resets: Sequence[dict | None], *, nthread: int | None = None) -> list[EpisodeResult]:  # fmt: skip
+    """:func:`run_controller` of episode k = (``sims[k]``, ``controllers[k]``, ``resets[k]``) for every k, side by
+    side: each control period asks every running episode's controller for its targets, then steps them all in one
+    :class:`~superball.physics.batch.BatchSimulator` call on ``nthread`` threads (default: the CPU cores this
+    process may use). Each result equals :func:`run_controller`'s, bit for bit (exact peak tension); an unstable
+    episode stops there with its error, as there. The simulators must share a model layout (parameters may differ)
+    and may not be stepped by their controllers; the states the controllers see carry no contacts."""
+    n = len(sims)
+    if not (len(controllers) == len(resets) == n) or n == 0:
+        raise UserError(f"run_batch: {n} simulators, {len(controllers)} controllers and {len(resets)} resets: "
+                        "give one of each per episode (at least one)")  # fmt: skip
+    ctrls = [as_controller(c) for c in controllers]
+    for c in ctrls:
+        c.reset()
+    states = [s.reset(**(r or {})) for s, r in zip(sims, resets, strict=True)]
+    batch = BatchSimulator(sims, nthread)
+    for i in range(n):
+        batch.load(i)
+    dt, steps = sims[0].control_dt, int(round(duration / sims[0].control_dt))
+    paths = [[st.com] for st in states]
+    faces = [[st.bottom_face] for st in states]
+    peak, time = np.zeros(n), [s.time for s in sims]
+    errors: list[str | None] = [None] * n
+    running = list(range(n))
+    for _ in range(steps):
+        if not running:
+            break
+        asked = [ctrls[i](time[i], states[i]) for i in running]
+        if all(a is None for a in asked):
+            targets = None
+        else:  # None holds the rest lengths: a target at the current rest length commands exactly zero speed
+            rest = batch.act[running][:, batch.layout.motor_actadr]
+            targets = np.stack([rest[k] if a is None else np.asarray(a, float) for k, a in enumerate(asked)])
+        period = batch.step(targets, running, record_limits=True)
+        still = []
+        for k, i in enumerate(running):
+            why = period.unstable[k]
+            if why is not None:  # as the simulator raises it, before the period's peak counts
+                errors[i] = str(sims[i].unstable(why, time[i] + float(batch.mjtime[i])))
+                continue
+            peak[i] = max(peak[i], float(period.peak_tension[k]))
+            time[i] += dt
+            still.append(i)
+        if still:  # the paths and faces of all at once, as each one's SimState computes them
+            coms = batch.com(still)
+            down = extract.bottom_face(batch.index, batch.node_pos(still))
+            for j, i in enumerate(still):
+                states[i] = sims[i].state_from(time[i], batch.qpos[i], batch.qvel[i], batch.xmat[i], batch.act[i],
+                                               batch.acc_mean[i].reshape(-1, 3).copy())  # fmt: skip
+                paths[i].append(coms[j])
+                if down[j] != faces[i][-1]:
+                    faces[i].append(int(down[j]))
+        running = still
+    out = []
+    for i in range(n):
+        coms = np.array(paths[i])
+        dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
+        t = (len(coms) - 1) * dt
+        out.append(EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, float(peak[i]), faces[i], errors[i], t,
+                                 sims[i].limits.as_dict()))  # fmt: skip
+    return out
 
 
 def held_out_starts(trials: int) -> list[dict]:

@@ -13,7 +13,7 @@ from tqdm.auto import tqdm
 
 from superball.choices import EVAL_STARTS
 from superball.control.base import Controller
-from superball.control.episode import held_out_starts, ring_starts, run_controller
+from superball.control.episode import held_out_starts, ring_starts, run_batch, run_controller
 from superball.control.policies import OpenLoop, load_policy_controller, load_rl_controller
 from superball.control.safety import SafeController
 from superball.control.safety.dynamic import DynamicFilter
@@ -28,7 +28,8 @@ from superball.physics.terrain import terrain_from_spec
 
 
 def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], duration: float, trials: int, seed: int = 0,
-             *, open_loop: bool = False, video: str | Path | None = None, starts: str = "ring") -> dict:  # fmt: skip
+             *, open_loop: bool = False, video: str | Path | None = None, starts: str = "ring", batch: bool = True,
+             nthread: int | None = None) -> dict:  # fmt: skip
     """Distances [m] of ``trials`` runs of ``duration`` [s] on ``sim`` from its ring faces in turn (Table 6.1's
     protocol; trial k starts from :func:`~superball.control.episode.ring_starts` with ``seed``).
 
@@ -40,6 +41,10 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
             and headings from reset seeds no training uses, :func:`~superball.control.episode.held_out_starts`).
         video: an ``.mp4`` path: the first trial is also rendered offscreen at the control rate (written whole or
             not at all).
+        batch: run the trials side by side (:func:`~superball.control.episode.run_batch`, one simulator per trial
+            made with :meth:`Simulator.twin`, on ``nthread`` threads, default the CPU cores this process may use);
+            the results equal the one-by-one runs bit for bit. One by one all the same with a video, a single
+            trial, or controllers that step a simulator of their own (:class:`DynamicFilter`).
 
     Returns:
         ``trials`` (one dict per trial: distance, speed, peak tension, face changes, error, the share of physics
@@ -51,13 +56,20 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
     if starts not in EVAL_STARTS:
         raise UserError(f"starts = {starts!r}: allowed {', '.join(EVAL_STARTS)}")
     resets = ring_starts(sim, trials, seed) if starts == "ring" else held_out_starts(trials)
-    for k, reset in enumerate(resets):
-        policy = controller_for(k)
-        ctrl = OpenLoop.record(policy, sim, duration, reset) if open_loop else policy
-        if video is not None and k == 0:
-            r = _filmed(sim, ctrl, duration, reset, Path(video))
-        else:
-            r = run_controller(sim, ctrl, duration, reset)
+    policies = [controller_for(k) for k in range(len(resets))]
+    ctrls = [OpenLoop.record(p, sim, duration, r) if open_loop else p for p, r in zip(policies, resets, strict=True)]
+    side_by_side = batch and video is None and len(resets) > 1 and not any(isinstance(p, DynamicFilter)
+                                                                           for p in policies)  # fmt: skip
+    if side_by_side:
+        results = run_batch([sim.twin() for _ in resets], ctrls, duration, resets, nthread=nthread)
+    else:
+        results = []
+        for k, (ctrl, reset) in enumerate(zip(ctrls, resets, strict=True)):
+            if video is not None and k == 0:
+                results.append(_filmed(sim, ctrl, duration, reset, Path(video)))
+            else:
+                results.append(run_controller(sim, ctrl, duration, reset))
+    for policy, r in zip(policies, results, strict=True):
         layer = policy if isinstance(policy, (SafeController, DynamicFilter)) else None  # of the closed-loop run
         replaced = layer.replaced / max(layer.calls, 1) if layer else 0.0
         shift = layer.moved_l1 / max(layer.replaced, 1) if isinstance(layer, SafeController) else 0.0

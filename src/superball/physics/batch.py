@@ -114,7 +114,7 @@ class BatchSimulator:
         acc = s.snapshot().acc_mean
         self.acc_mean[i] = d.sensordata[self.layout.acc_idx] if acc is None else acc
         self.periods[i] = 0
-        self._v0[i] = 0.0
+        self._v0[i] = s.start_speed  # the speed check's allowance, as the simulator's
         own = self._take_model(i)
         self.batch.forward([i], stage=_POS)  # the cable lengths of the loaded state, for its energy
         kinetic, potential, elastic = self._energy([i])
@@ -155,9 +155,11 @@ class BatchSimulator:
         self.batch.forward(np.arange(self.n), stage=_POS)  # positions and cable lengths of the restored state
 
     # ---- stepping --------------------------------------------------------------------
-    def step(self, targets: np.ndarray | None, ids=None) -> BatchPeriod:
+    def step(self, targets: np.ndarray | None, ids=None, *, record_limits: bool = False) -> BatchPeriod:
         """One control period of simulations ``ids`` (default all) towards rest-length ``targets`` [m],
-        (len(ids), n_motors) (None: hold the rest lengths), as :meth:`Simulator.advance_peak` does."""
+        (len(ids), n_motors) (None: hold the rest lengths), as :meth:`Simulator.advance_peak` does. With
+        ``record_limits`` each simulation's :attr:`Simulator.limits` also gets the period's safe-limit exceedances,
+        as its own stepping records them."""
         lay = self.layout
         ids = np.arange(self.n) if ids is None else np.asarray(ids, int)
         ctrl = np.zeros((len(ids), self.ctrl.shape[1]))
@@ -170,7 +172,8 @@ class BatchSimulator:
             rate = (t - self.act[ids][:, lay.motor_actadr]) / self.control_dt
             ctrl[:, lay.motor_act] = np.minimum(np.maximum(rate, -lay.max_speed), lay.max_speed)
         self.ctrl[ids] = ctrl
-        t_end = self.mjtime[ids] + self.n_sub * self.physics_dt
+        t_start = self.mjtime[ids].copy()
+        t_end = t_start + self.n_sub * self.physics_dt
         rec = self.batch.rollout(self.n_sub, record=("sensordata", "actuator_force"), ids=ids)
         force = rec["actuator_force"]  # (n, n_sub, nu)
         if self.mean_acc:
@@ -184,7 +187,15 @@ class BatchSimulator:
         over = np.zeros(len(ids), int)
         if self._check_safe:
             tension = -force[:, :, lay.motor_act]  # (n, n_sub, n_motors)
-            over = ((tension - lay.safe_tension).max(axis=2) > 0).sum(axis=1)
+            over = ((tension - lay.safe_tension).max(axis=2) > 0).sum(axis=1).astype(int)
+            if record_limits:  # each simulation's record, as its own stepping keeps it
+                top = tension.max(axis=(1, 2))
+                for j in np.flatnonzero(over).tolist():
+                    sim = self.sims[int(ids[j])]
+                    if sim.limits.holds(float(top[j])):
+                        sim.limits.substeps_over += int(over[j])
+                    else:
+                        sim.record_safe(force[j], float(t_start[j]))
         self.batch.forward(ids, stage=_POS)
         self.periods[ids] += 1
         unstable = self._check(ids, t_end)
@@ -216,8 +227,8 @@ class BatchSimulator:
             elif spin[k] > SPIN_LIMIT:
                 out[k] = f"a body spins at {spin[k]:.3g} rad/s (limit {SPIN_LIMIT:g})"
             elif excess is not None and excess[k] > ENERGY_MARGIN:
-                out[k] = (f"the mechanical energy grew {excess[k]:.3g} x the robot's energy scale beyond what the "
-                          "motors could inject")  # fmt: skip
+                out[k] = (f"the mechanical energy grew {excess[k]:.3g} x the robot's energy scale "
+                          f"({self._e_scale[i]:.3g} J) beyond what the motors could inject")  # fmt: skip
         return tuple(out)
 
     def mechanical_energy(self, ids=None) -> np.ndarray:

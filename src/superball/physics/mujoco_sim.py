@@ -59,6 +59,11 @@ class SafeLimitRecord:
     def as_dict(self) -> dict:
         return dict(self.__dict__)
 
+    def holds(self, tension: float) -> bool:
+        """Whether a period with exceedances whose largest motor tension is ``tension`` [N] leaves the first and
+        the largest exceedance as they are (then only :attr:`substeps_over` grows)."""
+        return self.first_at_s is not None and self.largest_N is not None and tension <= self.largest_N
+
     @staticmethod
     def merge(records) -> dict:
         """One summary of several runs' records (records, their dicts, or merged summaries): runs, runs over,
@@ -160,7 +165,7 @@ class SimState:
     """
 
     def __init__(self, time: float, qpos: np.ndarray, qvel: np.ndarray, rmat: np.ndarray, act: np.ndarray,
-                 contact_geoms: np.ndarray, imu_acc: np.ndarray | None, index: extract.StateIndex,
+                 contact_geoms: np.ndarray | None, imu_acc: np.ndarray | None, index: extract.StateIndex,
                  contact_names: tuple[dict, frozenset]):  # fmt: skip
         self.time, self.imu_acc = time, imu_acc
         self._q, self._v, self._rmat, self._act, self._geoms, self._c = qpos, qvel, rmat, act, contact_geoms, index
@@ -232,6 +237,9 @@ class SimState:
 
     @cached_property
     def contacts(self) -> tuple[str, ...]:
+        if self._geoms is None:
+            raise UserError("this state was built without its contacts (a batched episode does not record them): "
+                            "step the robot with Simulator.step to read SimState.contacts")  # fmt: skip
         caps, ter = self._caps, self._terrain
         out = set()
         for g1, g2 in self._geoms.tolist():
@@ -311,6 +319,7 @@ class Simulator:
     def __init__(self, robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
                  variant: Variant | None = None, control_dt: float = 0.1):  # fmt: skip
         self.terrain, self.world, self.variant = terrain or Flat(), world or World(), variant or Variant()
+        self._made_with = (robot, self.terrain, self.world, self.variant, control_dt)
         self.robot = robot
         if self.variant.mass_scale != 1.0:  # a heavier robot is another robot: checked like any description
             try:
@@ -422,6 +431,17 @@ class Simulator:
     @property
     def n_motors(self) -> int:
         return len(self.motor_index)
+
+    def twin(self) -> Simulator:
+        """A new simulator of the same robot, terrain, world, variant and control period (its own model and data)."""
+        robot, terrain, world, variant, control_dt = self._made_with
+        return Simulator(robot, terrain, world, variant, control_dt)
+
+    @property
+    def start_speed(self) -> float:
+        """The speed given at the last reset or placement [m/s]; the instability check allows bodies up to
+        ``SPEED_LIMIT`` plus twice it."""
+        return self._v0
 
     @property
     def layout(self) -> Layout:
@@ -724,13 +744,14 @@ class Simulator:
             self._acc_mean = acc_buf.sum(axis=0) / self.n_sub  # row by row: the order of a running sum
         top = -float(force_buf[:, self._act].min()) if peak else 0.0
         if self._check_safe:
-            self._record_safe(force_buf, t0)
+            self.record_safe(force_buf, t0)
         self.check_stable()
         return top
 
-    def _record_safe(self, force: np.ndarray, t0: float) -> None:
-        """Add a period's substeps to :attr:`limits`: actuator forces (n_sub, nu) [N]; ``t0``, MuJoCo's time
-        before the period [s] (each substep adds the physics step to it, as MuJoCo does)."""
+    def record_safe(self, force: np.ndarray, t0: float) -> None:
+        """Add a control period's substeps to :attr:`limits`: actuator forces (n_sub, nu) [N]; ``t0``, MuJoCo's
+        time before the period [s] (each substep adds the physics step to it, as MuJoCo does). The simulator calls
+        it each period; :class:`~superball.physics.batch.BatchSimulator` calls it with the batch's forces."""
         if -force.min() <= self._safe_min:  # the common case: no cable above any limit
             return
         f = force[:, self._motor_act]  # (n_sub, n_motors): minus the motor cables' tensions
@@ -741,7 +762,7 @@ class Simulator:
             return
         rec = self.limits
         rec.substeps_over += n
-        if rec.first_at_s is not None and rec.largest_N is not None and -f.min() <= rec.largest_N:
+        if rec.holds(-f.min()):
             return  # on the ground the common case: nothing new to record
         rows = np.flatnonzero(over)
         k = below[rows].argmin(axis=1)  # each such substep's cable furthest above its limit
@@ -822,13 +843,17 @@ class Simulator:
                 f"({self._e_scale:.3g} J) beyond what the motors could inject"
             )
         if reason:
-            w = self.world
-            raise SimulationUnstable(
-                f"{self.robot.name} on {self.terrain.name}: simulation unstable at t = {self.time + d.time:.3f} s: "
-                f"{reason}. Physics step {w.physics_dt * 1e3:g} ms, integrator {w.integrator}. "
-                f"Try a smaller step (--physics-dt {w.physics_dt / 4:g}), the implicitfast integrator, "
-                "softer contact (contact_timeconst >= 2 x step), or lower cable stiffness/damping."
-            )
+            raise self.unstable(reason, self.time + d.time)
+
+    def unstable(self, reason: str, at: float) -> SimulationUnstable:
+        """The error of an instability found at time ``at`` [s], for ``reason``, with advice."""
+        w = self.world
+        return SimulationUnstable(
+            f"{self.robot.name} on {self.terrain.name}: simulation unstable at t = {at:.3f} s: "
+            f"{reason}. Physics step {w.physics_dt * 1e3:g} ms, integrator {w.integrator}. "
+            f"Try a smaller step (--physics-dt {w.physics_dt / 4:g}), the implicitfast integrator, "
+            "softer contact (contact_timeconst >= 2 x step), or lower cable stiffness/damping."
+        )
 
     # ---- state -----------------------------------------------------------------------
     def state(self) -> SimState:
@@ -836,9 +861,16 @@ class Simulator:
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them one step old)
         geoms = np.asarray(d.contact.geom)[: d.ncon].copy() if d.ncon else _NO_CONTACTS
-        rmat = d.xmat[self._rod_body].reshape(-1, 3, 3)  # fancy indexing: a copy
-        return SimState(self.time, d.qpos.copy(), d.qvel.copy(), rmat, d.act.copy(), geoms, self.imu_acc(),
-                        self.state_index, self._contact_names)  # fmt: skip
+        return self.state_from(self.time, d.qpos, d.qvel, d.xmat, d.act, self.imu_acc(), geoms)
+
+    def state_from(self, time: float, qpos: np.ndarray, qvel: np.ndarray, xmat: np.ndarray, act: np.ndarray,
+                   imu_acc: np.ndarray, contact_geoms: np.ndarray | None = None) -> SimState:  # fmt: skip
+        """A :class:`SimState` of this robot from MuJoCo's arrays of one world (copied): ``time`` [s], qpos (nq,),
+        qvel (nv,), every body's rotation ``xmat`` (nbody, 9), act (na,), the accelerometers (n_nodes, 3) [m/s^2]
+        and the contacts' geom pairs (None: not recorded, and reading ``contacts`` says so)."""
+        rmat = xmat[self._rod_body].reshape(-1, 3, 3)  # fancy indexing: a copy
+        return SimState(time, qpos.copy(), qvel.copy(), rmat, act.copy(), contact_geoms, imu_acc, self.state_index,
+                        self._contact_names)  # fmt: skip
 
     def imu_acc(self) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over
