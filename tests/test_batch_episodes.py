@@ -83,3 +83,19 @@ def test_the_evaluation_side_by_side_is_the_evaluation_one_by_one():
     ]
     assert runs[0] == runs[1]
     assert {t["faces"] for t in runs[0]["trials"]} != {0}
+
+
+def test_lagged_motors_in_a_batch_are_the_simulators_lagged_motors():
+    """Motor lags of 0.05 and 0.2 s beside a robot without one, in one batch: each episode as alone."""
+    v1 = builtin("superball-v1")
+
+    def lagged(tau):
+        return dataclasses.replace(v1, cables=tuple(
+            dataclasses.replace(c, motor=dataclasses.replace(c.motor, lag=tau)) if c.motor else c for c in v1.cables))  # fmt: skip
+
+    robots = [lagged(0.05), v1, lagged(0.2)]
+    resets = ring_starts(Simulator(v1), 3, seed=1)
+    batched = run_batch([Simulator(r) for r in robots], [controllers(r, 2) for r in robots], 3.0, resets, nthread=2)
+    for k, r in enumerate(robots):
+        same(batched[k], run_controller(Simulator(r), controllers(r, 2), 3.0, resets[k]))
+    assert batched[0].distance != batched[1].distance  # the lag changed the motion

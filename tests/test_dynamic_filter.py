@@ -1,5 +1,7 @@
 """The dynamic safety filter (issue 29, item 2): predictions through mujoco.rollout, and the filter in closed loop."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,11 +12,15 @@ from superball.errors import UserError
 from superball.physics.mujoco_sim import Simulator
 
 
-def test_the_prediction_is_the_plants_next_period(v1):
+@pytest.mark.parametrize("lag", [0.0, 0.1])
+def test_the_prediction_is_the_plants_next_period(v1, lag):
     """From the plant's state, the filter's rollout of a command gives the plant's own motor-cable forces (to the
     constraint solver's warm start, which the state does not carry), and counts the substeps the plant's safe-limit
-    record counts above 250 N."""
-    sim = Simulator(v1)
+    record counts above 250 N; with lagged motors (``motor.lag``) too, from the speeds the state carries."""
+    robot = dataclasses.replace(v1, cables=tuple(
+        dataclasses.replace(c, motor=dataclasses.replace(c.motor, lag=lag)) if c.motor else c for c in v1.cables))  # fmt: skip
+    sim = Simulator(robot)
+    assert sim.lagged == (lag > 0)
     state = sim.reset(face=0)
     filt = DynamicFilter(None, sim, hold_periods=0)
     rng = np.random.default_rng(0)

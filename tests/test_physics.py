@@ -10,7 +10,6 @@ import pytest
 from superball.control.flop import FlopSequence, SingleFlop
 from superball.errors import UserError
 from superball.model import Cable, Rod, Tensegrity, builtin, load_robot
-from superball.physics.batch import BatchSimulator
 from superball.physics.mjcf import Variant, World
 from superball.physics.mujoco_sim import (
     ENERGY_EVERY,
@@ -134,8 +133,10 @@ def test_a_motor_lag_is_a_first_order_response_of_the_cable_speed(v1):
     a = sim.step(start - 1.0).node_pos
     sim.restore(snap)
     assert np.array_equal(sim.step(start - 1.0).node_pos, a)
-    with pytest.raises(UserError, match="motors have a lag"):
-        BatchSimulator([sim])
+    # the state carries the speed each motor has reached: -v (1 - exp(-t / tau)) after a period from rest
+    sim.reset(seed=0)
+    speed = sim.step(start - 1.0).motor_speed
+    assert np.allclose(speed, -v * (1 - math.exp(-t / tau)), rtol=1e-9)
 
 
 def _energy(sim: Simulator) -> float:

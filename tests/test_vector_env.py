@@ -1,5 +1,7 @@
 """The batched ``superball/Roll-v1`` (mujoco.batch) against single environments, bit for bit."""
 
+import dataclasses
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -8,6 +10,7 @@ from gymnasium.wrappers import TimeLimit
 
 from superball.envs import ENV_ID_V1, SuperballRollEnv, SuperballRollVecEnv
 from superball.errors import UserError
+from superball.model import builtin
 
 ALL = {"mass_scale": (0.8, 1.2), "stiffness_scale": (0.9, 1.1), "cap_friction": (0.6, 1.2),
        "gravity_scale": (0.9, 1.1), "terrain_seed": (0, 100)}  # fmt: skip
@@ -188,3 +191,20 @@ def test_the_randomizable_names_are_the_fields_of_simparams():
     from superball.envs import SimParams
 
     assert RANDOMIZABLE == tuple(f.name for f in fields(SimParams))
+
+
+def test_a_robot_with_lagged_motors_steps_in_the_batch_as_alone():
+    """``motor.lag`` (e.g. an identified robot's) in the batched env: each sub-environment equals a single one."""
+    v1 = builtin("superball-v1")
+    lagged = dataclasses.replace(v1, cables=tuple(
+        dataclasses.replace(c, motor=dataclasses.replace(c.motor, lag=0.1)) if c.motor else c for c in v1.cables))  # fmt: skip
+    vec = SuperballRollVecEnv(2, robot=lagged)
+    singles = [TimeLimit(SuperballRollEnv(**vec.single_kwargs(i)), 600) for i in range(2)]
+    o1, _ = vec.reset(seed=4)
+    assert np.array_equal(o1, np.stack([e.reset(seed=4 + i)[0] for i, e in enumerate(singles)]))
+    rng = np.random.default_rng(2)
+    for _ in range(12):
+        a = rng.uniform(-1, 1, vec.action_space.shape).astype(np.float32)
+        r1, r2 = vec.step(a), [e.step(a[i]) for i, e in enumerate(singles)]
+        for k in range(4):
+            assert np.array_equal(r1[k], np.stack([x[k] for x in r2]))

@@ -130,7 +130,7 @@ def run_batch(sims: Sequence[Simulator], controllers: Sequence[Controller], dura
             down = extract.bottom_face(batch.index, batch.node_pos(still))
             for j, i in enumerate(still):
                 states[i] = sims[i].state_from(time[i], batch.qpos[i], batch.qvel[i], batch.xmat[i], batch.act[i],
-                                               batch.acc_mean[i].reshape(-1, 3).copy())  # fmt: skip
+                                               batch.ctrl[i], batch.acc_mean[i].reshape(-1, 3).copy())  # fmt: skip
                 paths[i].append(coms[j])
                 if down[j] != faces[i][-1]:
                     faces[i].append(int(down[j]))

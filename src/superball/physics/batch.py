@@ -23,6 +23,7 @@ from superball.physics import extract
 from superball.physics.mujoco_sim import ENERGY_EVERY, ENERGY_MARGIN, SPEED_LIMIT, SPIN_LIMIT, Simulator
 
 _POS = int(mujoco.mjtStage.mjSTAGE_POS)
+_CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
 #: what :meth:`BatchSimulator.state` keeps: MuJoCo's integration state in the batch and the checks' references
 _STATE = ("qpos", "qvel", "act", "ctrl", "warmstart", "mjtime", "acc_mean", "periods", "_v0", "_e0", "_e_scale",
           "_power", "_t_base")  # fmt: skip
@@ -51,7 +52,8 @@ class BatchSimulator:
     Args:
         sims: one simulator per simulation; their models may differ in parameters (masses, friction,
             stiffness, gravity, terrain heights) but not in sizes, motor limits or rest lengths. Each is placed with its own
-            :meth:`Simulator.reset` and copied in with :meth:`load`.
+            :meth:`Simulator.reset` and copied in with :meth:`load`. Motors with a lag (``motor.lag``) follow
+            their commanded speeds substep by substep, as in the simulator.
         nthread: threads of the batch (default: the CPU cores this process may use).
     """
 
@@ -63,9 +65,6 @@ class BatchSimulator:
         for k, s in enumerate(sims):
             if any(getattr(s.model, n) != getattr(first.model, n) for n in sizes) or s.n_sub != first.n_sub:
                 raise UserError(f"simulation {k} has another model layout or physics step than simulation 0")
-            if s.lagged:
-                raise UserError(f"simulation {k}: {s.robot.name}'s motors have a lag (motor.lag), which only the "
-                                "one-by-one Simulator models; set it to 0 for batched simulation")  # fmt: skip
         if nthread is None:
             nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         if int(nthread) < 1:
@@ -77,6 +76,9 @@ class BatchSimulator:
         self.mean_acc = first.world.accelerometer == "mean"
         self.nthread = int(nthread)
         self.batch = mujoco.batch.Batch(first.model, self.n, nthread=self.nthread)
+        #: per simulation whether its motors lag, and each motor's lag gain (:attr:`Simulator.lag_gain`)
+        self.lagged = np.array([s.lagged for s in self.sims])
+        self.lag_gain = np.stack([s.lag_gain for s in self.sims])
         self.set_models()
         b = self.batch
         self.qpos, self.qvel, self.act, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl")
@@ -171,10 +173,23 @@ class BatchSimulator:
             t = np.minimum(np.maximum(t, lay.rest_limits[0]), lay.rest_limits[1])
             rate = (t - self.act[ids][:, lay.motor_actadr]) / self.control_dt
             ctrl[:, lay.motor_act] = np.minimum(np.maximum(rate, -lay.max_speed), lay.max_speed)
-        self.ctrl[ids] = ctrl
         t_start = self.mjtime[ids].copy()
         t_end = t_start + self.n_sub * self.physics_dt
-        rec = self.batch.rollout(self.n_sub, record=("sensordata", "actuator_force"), ids=ids)
+        lag = self.lagged[ids]
+        if lag.any():  # each substep's controls: a lagged motor's speed follows its command, as in the simulator
+            seq = np.repeat(ctrl[:, None, :], self.n_sub, axis=1)  # (n, n_sub, nu); without a lag, held
+            speed = self.ctrl[ids[lag]][:, lay.motor_act]
+            command, gain = ctrl[lag][:, lay.motor_act], self.lag_gain[ids[lag]]
+            rows = np.flatnonzero(lag)
+            for k in range(self.n_sub):
+                speed = speed + gain * (command - speed)
+                seq[rows[:, None], k, lay.motor_act] = speed
+            rec = self.batch.rollout(self.n_sub, control=seq, control_spec=_CTRL,
+                                     record=("sensordata", "actuator_force"), ids=ids)  # fmt: skip
+            self.ctrl[ids] = seq[:, -1]
+        else:
+            self.ctrl[ids] = ctrl
+            rec = self.batch.rollout(self.n_sub, record=("sensordata", "actuator_force"), ids=ids)
         force = rec["actuator_force"]  # (n, n_sub, nu)
         if self.mean_acc:
             acc = 0.0

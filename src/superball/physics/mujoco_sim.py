@@ -156,6 +156,8 @@ class SimState:
         com: centre of mass of the whole robot [m], (3,).
         cable_length / cable_tension / rest_length: per cable [m] / [N] / [m], (n_cables,).
         motor_position: cable reeled in by each motor relative to nominal [m], (n_motors,).
+        motor_speed: each motor's rest-length rate [m/s], (n_motors,): the commanded rate of the last period, or
+            with ``motor.lag`` the lagged speed it has reached.
         contacts: names of the end caps touching the terrain.
         bottom_face: index into ``Simulator.faces`` of the face pointing along gravity.
         imu_acc: end-cap accelerometer readings [m/s^2], (n_nodes, 3): specific force in each
@@ -166,8 +168,8 @@ class SimState:
 
     def __init__(self, time: float, qpos: np.ndarray, qvel: np.ndarray, rmat: np.ndarray, act: np.ndarray,
                  contact_geoms: np.ndarray | None, imu_acc: np.ndarray | None, index: extract.StateIndex,
-                 contact_names: tuple[dict, frozenset]):  # fmt: skip
-        self.time, self.imu_acc = time, imu_acc
+                 contact_names: tuple[dict, frozenset], motor_speed: np.ndarray):  # fmt: skip
+        self.time, self.imu_acc, self.motor_speed = time, imu_acc, motor_speed
         self._q, self._v, self._rmat, self._act, self._geoms, self._c = qpos, qvel, rmat, act, contact_geoms, index
         self._caps, self._terrain = contact_names
 
@@ -436,6 +438,12 @@ class Simulator:
         """A new simulator of the same robot, terrain, world, variant and control period (its own model and data)."""
         robot, terrain, world, variant, control_dt = self._made_with
         return Simulator(robot, terrain, world, variant, control_dt)
+
+    @property
+    def lag_gain(self) -> np.ndarray:
+        """Per motor, the share of the gap to the commanded cable speed closed in one physics step (1: no lag),
+        (n_motors,): each substep the speed becomes ``speed + lag_gain * (command - speed)`` (a copy)."""
+        return self._lag_gain.copy()
 
     @property
     def start_speed(self) -> float:
@@ -861,16 +869,16 @@ class Simulator:
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them one step old)
         geoms = np.asarray(d.contact.geom)[: d.ncon].copy() if d.ncon else _NO_CONTACTS
-        return self.state_from(self.time, d.qpos, d.qvel, d.xmat, d.act, self.imu_acc(), geoms)
+        return self.state_from(self.time, d.qpos, d.qvel, d.xmat, d.act, d.ctrl, self.imu_acc(), geoms)
 
     def state_from(self, time: float, qpos: np.ndarray, qvel: np.ndarray, xmat: np.ndarray, act: np.ndarray,
-                   imu_acc: np.ndarray, contact_geoms: np.ndarray | None = None) -> SimState:  # fmt: skip
+                   ctrl: np.ndarray, imu_acc: np.ndarray, contact_geoms: np.ndarray | None = None) -> SimState:  # fmt: skip
         """A :class:`SimState` of this robot from MuJoCo's arrays of one world (copied): ``time`` [s], qpos (nq,),
-        qvel (nv,), every body's rotation ``xmat`` (nbody, 9), act (na,), the accelerometers (n_nodes, 3) [m/s^2]
-        and the contacts' geom pairs (None: not recorded, and reading ``contacts`` says so)."""
+        qvel (nv,), every body's rotation ``xmat`` (nbody, 9), act (na,), ctrl (nu,), the accelerometers
+        (n_nodes, 3) [m/s^2] and the contacts' geom pairs (None: not recorded, and reading ``contacts`` says so)."""
         rmat = xmat[self._rod_body].reshape(-1, 3, 3)  # fancy indexing: a copy
         return SimState(time, qpos.copy(), qvel.copy(), rmat, act.copy(), contact_geoms, imu_acc, self.state_index,
-                        self._contact_names)  # fmt: skip
+                        self._contact_names, ctrl[self._motor_act])  # fmt: skip
 
     def imu_acc(self) -> np.ndarray:
         """End-cap accelerometer readings [m/s^2], (n_nodes, 3), see :class:`SimState`: the mean over

@@ -57,9 +57,6 @@ class DynamicFilter:
             raise UserError(f"dynamic filter scales = {scales}: each must lie in (0, 1)")
         if hold_periods < 0:
             raise UserError(f"dynamic filter hold_periods = {hold_periods}: must be >= 0")
-        if sim.lagged:
-            raise UserError(f"the dynamic filter predicts with mujoco.rollout, which does not model {sim.robot.name}'s "
-                            "motor lag (motor.lag); set it to 0 to filter")  # fmt: skip
         self.controller = None if controller is None else as_controller(controller)
         self.margin, self.scales, self.hold_periods = float(margin), scales, int(hold_periods)
         spec = sim.spec.copy()
@@ -80,6 +77,7 @@ class DynamicFilter:
         self.rest_limits, self.max_speed = sim.rest_limits.copy(), sim.max_speed.copy()
         self.nominal = sim.nominal_rest.copy()
         self.control_dt, self.n_sub = sim.control_dt, sim.n_sub
+        self.lagged, self.lag_gain = sim.lagged, sim.lag_gain  # lagged motors: speeds follow commands per substep
         self._state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
         self.replaced = self.calls = self.predicted_over = 0
         self.open_loop = False
@@ -120,7 +118,14 @@ class DynamicFilter:
         rate = np.clip((targets - rest) / self.control_dt, -self.max_speed, self.max_speed)
         n = self.n_sub * (1 + self.hold_periods)
         ctrl = np.zeros((K, n, self.model.nu))
-        ctrl[:, : self.n_sub, self.motor_act] = rate[:, None, :]
+        if self.lagged:  # each substep the speed closes lag_gain of its gap to the command, as the plant's motors do
+            speed = np.repeat(state.motor_speed[None], K, axis=0)
+            for k in range(n):
+                command = rate if k < self.n_sub else 0.0
+                speed = speed + self.lag_gain * (command - speed)
+                ctrl[:, k, self.motor_act] = speed
+        else:
+            ctrl[:, : self.n_sub, self.motor_act] = rate[:, None, :]
         _, sensor = rollout.rollout(self.model, self._datas, self._initial_state(state)[None], ctrl)
         return -sensor[:, :, self.force_adr]
 
