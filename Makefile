@@ -61,6 +61,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_estimation.py
 	$(BIN)/python benchmarks/bench_mdgps.py
 	$(BIN)/python benchmarks/bench_rl_env.py
+	$(BIN)/python benchmarks/bench_rl_train.py
 	$(BIN)/python benchmarks/bench_io.py
 	$(BIN)/python benchmarks/bench_sysid.py
 	$(BIN)/python benchmarks/bench_runtime.py

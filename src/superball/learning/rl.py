@@ -62,6 +62,12 @@ vec_env = require("stable_baselines3.common.vec_env", "rl")
 callbacks = require("stable_baselines3.common.callbacks", "rl")
 torch = require("torch", "rl")
 
+#: torch's intra-op threads while learning: the policy (two layers of 128 or 256) and its minibatches are too small
+#: to gain from splitting, and MuJoCo's batch already keeps every core busy stepping the robots. With one thread
+#: `rl train` learned 1.2-1.3x faster on 2 cores (``benchmarks/bench_rl_train.py``); it also makes a seed's result
+#: independent of the machine's core count.
+TORCH_THREADS = 1
+
 #: Settings that may change when a run resumes.
 RESUMABLE = ("steps", "checkpoint_every", "eval_every", "eval_trials")
 #: The in-run evaluations start on ``seed + EVAL_SEED_OFFSET``, apart from ``rl eval``'s default seed, so that a
@@ -438,7 +444,12 @@ class Trainer:
                 self.evaluate(0)  # the starting policy (e.g. --init's) is the first candidate for best_policy.zip
                 self.record(0)
             if left > 0:
-                self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
+                threads = torch.get_num_threads()
+                torch.set_num_threads(TORCH_THREADS)
+                try:
+                    self.model.learn(left, callback=_Progress(self, bar), reset_num_timesteps=self.steps_done == 0)
+                finally:
+                    torch.set_num_threads(threads)
         except KeyboardInterrupt:
             return self._stopped_at_once()
         finally:
