@@ -62,16 +62,31 @@ def test_an_unstable_episode_stops_alone_with_the_same_error():
     world = World(physics_dt=0.02)  # far too coarse for the probe's stiff payload cables
     resets = [{"velocity": (0, 0, -15.0), "height": 0.01}, {"height": 0.5}]
     sims = [Simulator(probe, world=world, control_dt=0.1) for _ in range(2)]
-    batched = run_batch(sims, [lambda t, s: None] * 2, 2.0, resets, nthread=1)
+    batched = run_batch(sims, [lambda t, s: None, lambda t, s: None], 2.0, resets, nthread=1)
     alone = run_controller(Simulator(probe, world=world, control_dt=0.1), lambda t, s: None, 2.0, resets[0])
     assert alone.error is not None and "smaller step" in alone.error
     same(batched[0], alone)
 
 
 def test_batch_inputs_are_checked():
-    sim = Simulator(builtin("superball-v1"))
+    robot = builtin("superball-v1")
+    sim = Simulator(robot)
     with pytest.raises(UserError, match="one of each per episode"):
         run_batch([sim], [], 1.0, [None])
+    shared = controllers(robot, 2)
+    with pytest.raises(UserError, match="same controller object"):
+        run_batch([sim, sim.twin()], [shared, shared], 1.0, [None, None])
+    with pytest.raises(UserError, match="same simulator"):
+        run_batch([sim, sim], [controllers(robot, 2), controllers(robot, 2)], 1.0, [None, None])
+
+
+def test_one_controller_for_every_trial_is_evaluated_one_by_one():
+    """``controller_for`` returning one object (reset before each trial) gives what it gave before, not a mix."""
+    robot = builtin("superball-v1")
+    sim, shared = Simulator(robot), controllers(robot, 0)
+    got = evaluate(sim, lambda k: shared, 2.0, 3, batch=True)
+    alone = [run_controller(sim, shared, 2.0, r) for r in ring_starts(sim, 3)]
+    assert [t["distance_m"] for t in got["trials"]] == [r.distance for r in alone]
 
 
 def test_the_evaluation_side_by_side_is_the_evaluation_one_by_one():

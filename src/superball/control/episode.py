@@ -93,6 +93,11 @@ def run_batch(sims: Sequence[Simulator], controllers: Sequence[Controller], dura
     if not (len(controllers) == len(resets) == n) or n == 0:
         raise UserError(f"run_batch: {n} simulators, {len(controllers)} controllers and {len(resets)} resets: "
                         "give one of each per episode (at least one)")  # fmt: skip
+    if len({id(c) for c in controllers}) < n:
+        raise UserError("run_batch: the same controller object drives two episodes; give each episode its own "
+                        "(a controller keeps the state of one episode)")  # fmt: skip
+    if len({id(s) for s in sims}) < n:
+        raise UserError("run_batch: the same simulator appears twice; give each episode its own (Simulator.twin)")
     ctrls = [as_controller(c) for c in controllers]
     for c in ctrls:
         c.reset()

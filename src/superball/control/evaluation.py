@@ -44,7 +44,8 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
         batch: run the trials side by side (:func:`~superball.control.episode.run_batch`, one simulator per trial
             made with :meth:`Simulator.twin`, on ``nthread`` threads, default the CPU cores this process may use);
             the results equal the one-by-one runs bit for bit. One by one all the same with a video, a single
-            trial, or controllers that step a simulator of their own (:class:`DynamicFilter`).
+            trial, one controller object for several trials, or controllers that step a simulator of their own
+            (:class:`DynamicFilter`).
 
     Returns:
         ``trials`` (one dict per trial: distance, speed, peak tension, face changes, error, the share of physics
@@ -58,8 +59,9 @@ def evaluate(sim: Simulator, controller_for: Callable[[int], Controller], durati
     resets = ring_starts(sim, trials, seed) if starts == "ring" else held_out_starts(trials)
     policies = [controller_for(k) for k in range(len(resets))]
     ctrls = [OpenLoop.record(p, sim, duration, r) if open_loop else p for p, r in zip(policies, resets, strict=True)]
-    side_by_side = batch and video is None and len(resets) > 1 and not any(isinstance(p, DynamicFilter)
-                                                                           for p in policies)  # fmt: skip
+    own = len({id(p) for p in policies}) == len(policies)  # one controller object per trial
+    side_by_side = batch and video is None and len(resets) > 1 and own and not any(isinstance(p, DynamicFilter)
+                                                                                  for p in policies)  # fmt: skip
     if side_by_side:
         results = run_batch([sim.twin() for _ in resets], ctrls, duration, resets, nthread=nthread)
     else:
