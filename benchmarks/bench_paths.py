@@ -7,7 +7,7 @@ medians and each path's share of raw (raw time / path time, both medians).
 
 Paths: `Simulator.advance` (rollouts); `Simulator.step` (state built, nothing read); the closed-loop episode
 runner `run_controller` (exact peak tension, centre of mass and bottom face every period; the controller's own
-cost excluded by replaying its targets); one `superball/Roll-v1` Gymnasium environment step (observation,
+cost excluded by replaying its targets with `OpenLoop`); one `superball/Roll-v1` Gymnasium environment step (observation,
 reward and the tension record included). The batched paths are measured by `bench_rl_env.py`.
 
 Targets (issue 28): `step()` and the single environment >= 0.90 of raw; `advance()` >= 0.95.
@@ -28,25 +28,10 @@ from report import machine, report
 from superball.control.base import open_loop_targets
 from superball.control.episode import run_controller
 from superball.control.flop import SineWaves
+from superball.control.policies import OpenLoop
 from superball.envs import ENV_ID_V1
 from superball.model import builtin
 from superball.physics.mujoco_sim import Simulator
-
-
-class Replay:
-    """A controller that returns recorded targets: the episode runner's cost without a controller's."""
-
-    open_loop = False  # it answers every state, as a closed-loop controller is asked
-
-    def __init__(self, targets: np.ndarray):
-        self.targets, self.k = targets, 0
-
-    def reset(self, seed: int | None = None) -> None:
-        self.k = 0
-
-    def __call__(self, t: float, state=None) -> np.ndarray:
-        self.k += 1
-        return self.targets[min(self.k - 1, len(self.targets) - 1)]
 
 
 def main() -> None:
@@ -96,7 +81,7 @@ def main() -> None:
 
     def episode():
         t0 = time.perf_counter()
-        run_controller(sim, Replay(targets), a.periods * sim.control_dt, reset={"seed": 0})
+        run_controller(sim, OpenLoop(targets, sim.control_dt), a.periods * sim.control_dt, reset={"seed": 0})
         return time.perf_counter() - t0
 
     def env_step():

@@ -5,7 +5,7 @@ process, alternated `--repeats` times; medians. Three measurements of the same e
 
 - raw: the episodes' placed robots in one `mujoco.batch.Batch`, each period the rate controls towards the
   episodes' targets and the substeps, nothing else, on all the process's cores;
-- `run_batch`: the closed-loop runner, the targets replayed by a controller that costs nothing (its own cost
+- `run_batch`: the closed-loop runner, the targets replayed by `OpenLoop` (a controller that costs nothing: its own cost
   excluded), on the same threads; its share of raw is the issue's measure;
 - one by one: `run_controller` of each episode in turn, one core, as the evaluations ran before.
 
@@ -28,26 +28,11 @@ from superball.control.base import open_loop_targets
 from superball.control.episode import ring_starts, run_batch, run_controller
 from superball.control.evaluation import evaluate
 from superball.control.flop import SineWaves
+from superball.control.policies import OpenLoop
 from superball.experiments.table61 import stepwise_controller
 from superball.model import builtin
 from superball.physics.batch import BatchSimulator
 from superball.physics.mujoco_sim import Simulator
-
-
-class Replay:
-    """Recorded targets as a closed-loop controller that costs nothing."""
-
-    open_loop = False
-
-    def __init__(self, targets: np.ndarray):
-        self.targets, self.k = targets, 0
-
-    def reset(self, seed: int | None = None) -> None:
-        self.k = 0
-
-    def __call__(self, t: float, state=None) -> np.ndarray:
-        self.k += 1
-        return self.targets[min(self.k - 1, len(self.targets) - 1)]
 
 
 def main() -> None:
@@ -86,13 +71,13 @@ def main() -> None:
 
     def batched() -> float:
         t0 = time.perf_counter()
-        run_batch(sims, [Replay(w) for w in shift], a.duration, resets, nthread=cores)
+        run_batch(sims, [OpenLoop(w, sims[0].control_dt) for w in shift], a.duration, resets, nthread=cores)
         return time.perf_counter() - t0
 
     def one_by_one() -> float:
         t0 = time.perf_counter()
         for s, w, r in zip(sims, shift, resets, strict=True):
-            run_controller(s, Replay(w), a.duration, r)
+            run_controller(s, OpenLoop(w, s.control_dt), a.duration, r)
         return time.perf_counter() - t0
 
     def table(side: bool) -> float:
