@@ -83,16 +83,26 @@ def test_smoke_run_writes_a_self_contained_report_and_resumes(tmp_path, capsys):
     assert "another budget" in capsys.readouterr().err
 
 
+def running_command(out, timeout: float = 120.0) -> list[str]:
+    """Wait until a command of the reproduce run writing into ``out`` is running; its process ids (the test fails when
+    none starts, so that a stop is never tested on a run that has already ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pids = subprocess.run(
+            ["pgrep", "-f", "--", f"--out {out}/items"], capture_output=True, text=True
+        ).stdout.split()
+        if pids:
+            return pids
+        time.sleep(0.05)
+    raise AssertionError(f"no command of the reproduce run into {out} started within {timeout:g} s")
+
+
 def test_ctrl_c_stops_the_running_commands_and_a_rerun_finishes(tmp_path):
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "superball.cli", "reproduce", "--budget", "smoke", "--only", "fig6.4,sec3.4",
            "--workers", "1", "--out", str(out), "--quiet"]  # fmt: skip
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    log = out / "items" / "fig6.4" / "steer.log"
-    deadline = time.monotonic() + 60
-    while not log.exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)  # the steer command is running
+    running_command(out)  # the steer command has started (it then imports for seconds before it steps)
     p.send_signal(signal.SIGINT)
     text, _ = p.communicate(timeout=120)
     assert p.returncode == 130, text
@@ -100,7 +110,7 @@ def test_ctrl_c_stops_the_running_commands_and_a_rerun_finishes(tmp_path):
     state = json.loads((out / "reproduce.json").read_text())
     assert "fig6.4" not in state["items"]  # not recorded as done, nor as failed
     assert "not run yet" in (out / "report.md").read_text()
-    left = subprocess.run(["pgrep", "-f", f"--out {out}/items"], capture_output=True, text=True).stdout.split()
+    left = subprocess.run(["pgrep", "-f", "--", f"--out {out}/items"], capture_output=True, text=True).stdout.split()
     assert not left, f"processes left behind: {left}"
     assert main(["reproduce", "--budget", "smoke", "--only", "fig6.4,sec3.4", "--out", str(out), "--quiet"]) == 0
     assert json.loads((out / "reproduce.json").read_text())["items"]["fig6.4"]["status"] == "done"
@@ -111,16 +121,14 @@ def test_a_killed_reproduce_takes_its_commands_with_it_and_a_damaged_record_is_r
     cmd = [sys.executable, "-m", "superball.cli", "reproduce", "--budget", "smoke", "--only", "fig6.4", "--out",
            str(out), "--quiet"]  # fmt: skip
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    log = out / "items" / "fig6.4" / "steer.log"
-    deadline = time.monotonic() + 60
-    while not log.exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(1.0)
+    running_command(out)
     p.kill()
     p.wait(timeout=30)
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
-        left = subprocess.run(["pgrep", "-f", f"--out {out}/items"], capture_output=True, text=True).stdout.split()
+        left = subprocess.run(
+            ["pgrep", "-f", "--", f"--out {out}/items"], capture_output=True, text=True
+        ).stdout.split()
         if not left:
             break
         time.sleep(0.2)

@@ -46,6 +46,16 @@ class EpisodeResult:
     duration: float
     safe_limit: dict = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, path: list, control_dt: float, peak: float, faces: list[int], error: str | None,
+           safe_limit: dict) -> EpisodeResult:  # fmt: skip
+        """The result of an episode whose centre of mass went through ``path`` (one (3,) point per control step
+        and the start) [m], at ``control_dt`` [s] per step."""
+        coms = np.array(path)
+        dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
+        t = (len(coms) - 1) * control_dt
+        return cls(dist, dist / t * 60 if t else 0.0, coms, peak, faces, error, t, safe_limit)
+
 
 def run_controller(sim: Simulator, controller: Controller, duration: float, reset: dict | None = None,
                    exact_peak: bool = True, on_step: Callable[[], None] | None = None) -> EpisodeResult:  # fmt: skip
@@ -75,10 +85,7 @@ def run_controller(sim: Simulator, controller: Controller, duration: float, rese
                 faces.append(state.bottom_face)
     except SimulationUnstable as e:
         error = str(e)
-    coms = np.array(path)
-    dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
-    t = (len(coms) - 1) * sim.control_dt
-    return EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, peak, faces, error, t, sim.limits.as_dict())
+    return EpisodeResult.of(path, sim.control_dt, peak, faces, error, sim.limits.as_dict())
 
 
 def run_batch(sims: Sequence[Simulator], controllers: Sequence[Controller], duration: float,
@@ -140,14 +147,8 @@ def run_batch(sims: Sequence[Simulator], controllers: Sequence[Controller], dura
                 if down[j] != faces[i][-1]:
                     faces[i].append(int(down[j]))
         running = still
-    out = []
-    for i in range(n):
-        coms = np.array(paths[i])
-        dist = float(np.linalg.norm(coms[-1, :2] - coms[0, :2]))
-        t = (len(coms) - 1) * dt
-        out.append(EpisodeResult(dist, dist / t * 60 if t else 0.0, coms, float(peak[i]), faces[i], errors[i], t,
-                                 sims[i].limits.as_dict()))  # fmt: skip
-    return out
+    return [EpisodeResult.of(paths[i], dt, float(peak[i]), faces[i], errors[i], sims[i].limits.as_dict())
+            for i in range(n)]  # fmt: skip
 
 
 def held_out_starts(trials: int) -> list[dict]:
