@@ -83,6 +83,12 @@ def test_smoke_run_writes_a_self_contained_report_and_resumes(tmp_path, capsys):
     assert "another budget" in capsys.readouterr().err
 
 
+def ctrl_c_able() -> None:
+    """In the child before it starts: SIGINT at its default, as in a terminal's foreground job. A test run started
+    in the background of a shell without job control inherits SIGINT ignored, and Python then keeps ignoring it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def running_command(out, timeout: float = 120.0) -> list[str]:
     """Wait until a command of the reproduce run writing into ``out`` is running; its process ids (the test fails when
     none starts, so that a stop is never tested on a run that has already ended)."""
@@ -101,7 +107,7 @@ def test_ctrl_c_stops_the_running_commands_and_a_rerun_finishes(tmp_path):
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "superball.cli", "reproduce", "--budget", "smoke", "--only", "fig6.4,sec3.4",
            "--workers", "1", "--out", str(out), "--quiet"]  # fmt: skip
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_able)
     running_command(out)  # the steer command has started (it then imports for seconds before it steps)
     p.send_signal(signal.SIGINT)
     text, _ = p.communicate(timeout=120)
