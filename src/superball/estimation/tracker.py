@@ -30,7 +30,7 @@ from superball.estimation.settings import FilterSettings
 from superball.estimation.ukf import UKF
 from superball.io.sensor_log import ENCODERS, IMU, UWB, SensorLog
 from superball.model.structure import Tensegrity
-from superball.model.topology import bottom_face, faces
+from superball.model.topology import BottomFace, faces
 from superball.physics.springmass import SpringMass
 from superball.sensors.imu import bar_axes, madgwick
 
@@ -79,6 +79,7 @@ class Tracker:
             self.site_frac[[a, b]] = so / blen[k]
         self.faces = faces(robot)
         self._face_idx = np.array([f.nodes for f in self.faces], dtype=int).reshape(-1, 3)
+        self._bottom = BottomFace.of(self._face_idx, robot.n_nodes)  # the bottom-face test, built once
         self.ukf: UKF | None = None
 
     # ---- geometry --------------------------------------------------------------------------------
@@ -247,7 +248,7 @@ class Tracker:
         P = ukf.x[: 3 * n].reshape(n, 3)
         return {"node_pos": P.copy(), "node_vel": ukf.x[3 * n :].reshape(n, 3).copy(),
                 "position_std": np.sqrt(np.diag(ukf.P)[: 3 * n].reshape(n, 3).sum(1)),
-                "bottom_face": bottom_face(P, self._face_idx, np.array([0.0, 0.0, -1.0])), "used": used_n,
+                "bottom_face": int(self._bottom(np.asarray(P, float)[None])[0]), "used": used_n,
                 "gated": gated_n}  # fmt: skip
 
 

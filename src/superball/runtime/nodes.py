@@ -35,7 +35,7 @@ from superball.io.live import LiveView
 from superball.model import get_robot
 from superball.model.net import Net
 from superball.model.structure import Tensegrity
-from superball.model.topology import bottom_face, faces
+from superball.model.topology import BottomFace, faces
 from superball.runtime import messages as m
 from superball.runtime.bus import LinkModel, Node
 from superball.runtime.plant import (
@@ -405,9 +405,9 @@ class BusState:
     """
 
     def __init__(self, time: float, imu_acc: np.ndarray, motor_position: np.ndarray, truth: dict | None,
-                 face_idx: np.ndarray):  # fmt: skip
+                 bottom: BottomFace):  # fmt: skip
         self.time, self.imu_acc, self.motor_position = time, imu_acc, motor_position
-        self._truth, self._face_idx = truth, face_idx
+        self._truth, self._bottom = truth, bottom
 
     def __getattr__(self, name: str):
         truth = self.__dict__.get("_truth")
@@ -417,7 +417,7 @@ class BusState:
                                 "positions need --state estimate (or truth, simulated plant only), cable tensions "
                                 "--state truth")  # fmt: skip
             if name == "bottom_face":
-                return bottom_face(truth["node_pos"], self._face_idx, np.array([0.0, 0.0, -1.0]))
+                return int(self._bottom(np.asarray(truth["node_pos"], float)[None])[0])
             return truth[name]
         raise UserError(f"the controller reads state.{name}, which the runtime does not provide (it gives time, "
                         "imu_acc, motor_position, and with --state truth node_pos, node_vel, com, cable_tension, "
@@ -448,7 +448,7 @@ class ControllerProcess(Process):
         self.acc = np.zeros((len(self.modules), 3))
         self.motor_position = np.zeros(len(self.names))
         self.truth: dict | None = None
-        self.face_idx = np.array([f.nodes for f in faces(r)], dtype=int).reshape(-1, 3)
+        self.bottom = BottomFace.of(np.array([f.nodes for f in faces(r)], dtype=int).reshape(-1, 3), r.n_nodes)
         self.steps = 0
         self.error: str | None = None
 
@@ -494,7 +494,7 @@ class ControllerProcess(Process):
             if self.truth_sub is not None and self.truth is None:
                 continue  # no state yet (the estimator's first estimate is on its way): the end caps hold
             t = k * period
-            state = BusState(t, self.acc.copy(), self.motor_position.copy(), self.truth, self.face_idx)
+            state = BusState(t, self.acc.copy(), self.motor_position.copy(), self.truth, self.bottom)
             try:
                 targets = np.asarray(self.controller(t, state), dtype=np.float64)  # type: ignore[arg-type]
             except UserError as e:
