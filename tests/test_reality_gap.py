@@ -105,3 +105,45 @@ def test_policy_behind_the_safety_layer_on_the_perturbed_robot(v1, tmp_path):
         run_table(
             tmp_path / "t61", ["mdgps_limited_6"], ["normal"], policies={"mdgps_limited_6": path}, safety=tmp_path
         )
+
+
+def test_a_model_identified_at_the_truth_is_the_perturbed_robot_bit_for_bit(v1):
+    from superball.control import make_controller
+    from superball.control.episode import run_controller
+    from superball.experiments.reality_gap import Model
+
+    p = Perturbation(friction=0.6, rolling_friction=0.07, mass_scale=1.2, motor_speed=0.7)
+    truth = Model("identified", "friction,rolling_friction,mass,motor_speed", (0.6, 0.07, 1.2, 0.7))
+    paths = [run_controller(sim, make_controller("rolling", v1), 4.0, {"seed": 1, "face": v1.ring.faces[0]}).path
+             for sim in (_simulator(v1, p), truth.simulator(v1), Model("nominal").simulator(v1), _simulator(v1, None))]  # fmt: skip
+    assert np.array_equal(paths[0], paths[1]) and np.array_equal(paths[2], paths[3])
+    assert not np.allclose(paths[0], paths[2], atol=1e-2)  # the perturbation shows in 4 s
+
+
+def test_identify_fits_runs_on_the_perturbed_robot_and_predicts_with_both_models(v1, tmp_path):
+    from superball.learning.mdgps.global_policy import MLPPolicy
+
+    pol = MLPPolicy(12, 12, (8, 8, 8), seed=0)
+    pol.params = [(W, b + (0.3 if i == len(pol.params) - 1 else 0.0)) for i, (W, b) in enumerate(pol.params)]
+    path = pol.save(tmp_path / "policy.npz", info={"kind": "mdgps", "robot": v1.name, "obs_mode": "limited"})
+    # only the mass differs from the model (a perturbation's defaults change friction and motor speed too)
+    p = Perturbation(friction=1.0, rolling_friction=0.04, mass_scale=1.3, motor_speed=1.0, lag=0.0, packet_loss=0.0,
+                     sensor_noise=0.0)  # fmt: skip
+    kw = dict(trials=1, duration=2.0, perturbation=p, controllers=["policy"], workers=1, progress=False,
+              identify="mass", identify_logs=1, identify_duration=3.0)  # fmt: skip
+    s = run_reality_gap(path, tmp_path / "gap", **kw)
+    assert set(s["results"]) == {"policy", "policy@nominal", "policy@identified"}
+    ident = s["identification"]
+    (mass,) = ident["fit"]["params"]
+    assert mass["name"] == "mass" and mass["value"] == pytest.approx(1.3, rel=0.02)  # the truth it was given
+    assert mass["confident"] and mass["interval95"][0] <= 1.3 <= mass["interval95"][1]
+    assert set(ident["gap"]) == {"nominal", "identified"}
+    assert (tmp_path / "gap" / "identified_robot.yaml").exists()
+    stamp = (tmp_path / "gap" / "identify.json").stat().st_mtime_ns
+    again = run_reality_gap(path, tmp_path / "gap", **kw)  # the same settings: the identification is reused
+    assert (tmp_path / "gap" / "identify.json").stat().st_mtime_ns == stamp
+    assert again["identification"]["values"] == ident["values"]
+    with pytest.raises(ValueError, match="must include policy"):
+        run_reality_gap(path, tmp_path / "gap3", **{**kw, "controllers": ["stepwise"]})
+    with pytest.raises(ValueError, match="nope"):
+        run_reality_gap(path, tmp_path / "gap4", **{**kw, "identify": "nope"})

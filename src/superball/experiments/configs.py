@@ -761,6 +761,16 @@ class MdgpsRealityGapConfig(QuietOption):
         _PERTURBED.sensor_noise, "extra input noise, share of the observation range (model 0)", minimum=0
     )
     safety: str | None = safety_opt("run the policy behind this safety database")
+    identify: str | None = opt(
+        None,
+        "first identify the perturbed robot: fit these superball sysid parameters (e.g. "
+        "friction,rolling_friction,mass,motor_speed) to runs of the policy on it (seeds from 10000, through the "
+        "same link); the policy then also runs on the nominal and on the identified model, and the summary gives "
+        "each one's gap to the perturbed robot (default: none)",
+        metavar="PARAMS",
+    )
+    identify_logs: int = opt(2, "runs of the policy on the perturbed robot that --identify fits", minimum=1)
+    identify_duration: float = opt(30.0, "length of each run that --identify fits [s]", above=0, maximum=1e4)
     workers: int | None = opt(None, "local worker processes (default: all cores)", minimum=1)
     out: str = out_opt("runs/reality-gap")
 

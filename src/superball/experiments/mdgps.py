@@ -86,12 +86,14 @@ def cmd_gap(args: MdgpsRealityGapConfig) -> int:
     t0 = time.perf_counter()
     try:
         s = run_reality_gap(args.policy, args.out, args.trials, args.duration, p, ctls, args.safety, args.workers,
-                            progress=not args.quiet, seed=args.seed)  # fmt: skip
+                            progress=not args.quiet, seed=args.seed, identify=args.identify,
+                            identify_logs=args.identify_logs, identify_duration=args.identify_duration)  # fmt: skip
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished trials are in {args.out}/trials.jsonl - rerun the same command to resume")
         return 130
     print(format_summary(s))
     print(
         f"{time.perf_counter() - t0:.0f} s; files in {args.out}/: reality_gap.json, reality_gap_paths.png, trials.jsonl"
+        + (", identify.json, identified_robot.yaml" if args.identify else "")
     )
     return 0
