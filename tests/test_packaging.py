@@ -25,6 +25,8 @@ def test_the_wheel_holds_the_package_data(tmp_path):
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
                    check=True, timeout=600)  # fmt: skip
-    code = ("import sys; sys.path.insert(0, sys.argv[1]); from superball.control.packaged import resolve; "
-            "p = resolve('packaged:ppo-full-v1'); assert str(p).startswith(sys.argv[1]) and p.is_file(), p")  # fmt: skip
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from superball.control.packaged import ARTEFACTS, resolve\n"
+            "for name in ARTEFACTS:\n"
+            "    p = resolve('packaged:' + name); assert str(p).startswith(sys.argv[1]) and p.exists(), p\n"
+            "    assert p.is_file() or (p / 'database.json').is_file(), p")  # fmt: skip
     subprocess.run([sys.executable, "-c", code, str(target)], check=True, timeout=120)

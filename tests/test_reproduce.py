@@ -170,12 +170,14 @@ def test_packaged_names_resolve_and_an_unknown_one_is_refused():
         resolve("packaged:nope")
 
 
-@pytest.mark.parametrize("name", sorted(ARTEFACTS))
+@pytest.mark.parametrize("name", sorted(n for n, a in ARTEFACTS.items() if a.command))
 def test_each_packaged_policy_still_reaches_its_recorded_result(name, tmp_path):
-    pytest.importorskip("stable_baselines3")
     a = ARTEFACTS[name]
+    for module in a.needs:
+        pytest.importorskip(module)
     words = a.command.format(path=f"packaged:{name}").split() + ["--out", str(tmp_path)]
     assert main(words) == 0
+    assert a.recorded is not None
     key, recorded = a.recorded
     got = json.loads((tmp_path / "eval.json").read_text())[key]
     assert abs(got - recorded) <= a.tolerance * recorded, f"{name}: {key} {got:.3f}, recorded {recorded}"

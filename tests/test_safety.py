@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from superball.control.packaged import resolve
 from superball.control.safety import (
     SafeActionIndex,
     SafeController,
@@ -10,6 +11,7 @@ from superball.control.safety import (
     boundary_samples,
     build_database,
     load_database,
+    parse_safety,
 )
 from superball.errors import UserError
 from superball.physics.mjcf import World
@@ -99,6 +101,25 @@ def test_boundary_samples_are_safe_and_reach_the_limit(v1):
     assert len(pts) >= 60 and np.all(tens < model.limit)
     assert model.is_safe(pts).all()
     assert tens.max() > 0.98 * model.limit  # the bisection gets to the boundary
+
+
+def test_the_shipped_database_is_the_thesis_check_and_its_entries_pass_it(v1):
+    folder, mode = parse_safety("ray:packaged:safety-free-v1")
+    assert mode == "ray" and folder == resolve("packaged:safety-free-v1") and folder.is_dir()
+    data, manifest = load_database("packaged:safety-free-v1", v1)  # digests, travel, robot checked on load
+    assert (manifest["statics"], manifest["limit_N"], manifest["count"], len(data)) == ("free", 250.0, 10000, 10000)
+    model = SafetyModel.of_database(v1, manifest)
+    rows = np.random.default_rng(0).choice(len(data), 300, replace=False)
+    tens = model.max_tension(data[rows].astype(float), ground=False)[0]
+    assert np.all(tens < 250.0) and tens.max() > 245.0  # inside the set, and the bisection reached its boundary
+
+
+@pytest.mark.slow
+def test_the_shipped_database_is_what_safety_build_gives_afresh(v1, tmp_path):
+    build_database(v1, tmp_path / "db", rays=2000, chunk=2000, workers=1, progress=False, statics="free")
+    fresh = np.load(tmp_path / "db" / "chunk-0.npy")
+    shipped = np.load(resolve("packaged:safety-free-v1") / "chunk-0.npy")
+    np.testing.assert_allclose(fresh, shipped, rtol=0, atol=1e-6)
 
 
 def test_index_returns_the_exact_l1_neighbour_on_a_small_database(v1):

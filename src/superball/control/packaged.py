@@ -1,13 +1,20 @@
-"""Artefacts shipped with the package, loaded by name: ``packaged:NAME`` wherever a policy file is asked for.
+"""Artefacts shipped with the package, loaded by name: ``packaged:NAME`` wherever a policy file or a safety database
+is asked for.
 
 Each :class:`Artefact` is versioned with the robot model it was trained on (``-v1``: ``superball-v1``; a new
 robot version gets new artefacts, old ones stay) and records the result it reached, with the command that
 measures it and the tolerance within which ``tests/test_reproduce.py`` holds it.
 
-=====================  ===============================================================================
-``ppo-full-v1``        PPO (Stable-Baselines3), full observation (motor positions + bar angles from the
-                       accelerometers), trained behind the ``reach`` safety layer with 10 % input noise
-=====================  ===============================================================================
+=========================  ===========================================================================
+``ppo-full-v1``            PPO (Stable-Baselines3), full observation (motor positions + bar angles from the
+                           accelerometers), trained behind the ``reach`` safety layer with 10 % input noise
+``mdgps-full-v1``          MDGPS global policy, full observation, six chained ring faces, trained behind the
+                           ``ray`` layer of ``safety-free-v1``'s check with 10 % input noise and drop-out
+``mdgps-limited-v1``       the same with the limited observation (the 12 bar-axis accelerations)
+``mdgps-limited-1-v1``     limited observation, one initial state (Table 6.1's "limited 1" column)
+``safety-free-v1``         a safe-action database of the thesis's check: free-floating static tensions below
+                           250 N (``superball safety build --statics free --rays 5000``)
+=========================  ===========================================================================
 """
 
 from __future__ import annotations
@@ -30,18 +37,21 @@ class Artefact:
         file: its path inside ``superball/control/data``.
         robot: the robot model it belongs to.
         what: one line for the docs.
-        command: the command (``{path}`` = this artefact's spec) whose result is recorded.
-        recorded: that result's key in the command's JSON output and its value [m per trial].
+        command: the command (``{path}`` = this artefact's spec) whose result is recorded; it writes ``eval.json``
+            into its ``--out``. None for a safety database, whose test checks its entries instead.
+        recorded: that result's key in ``eval.json`` and its value [m per trial].
         tolerance: the relative tolerance the test holds it to (the trial-to-trial spread over few trials).
+        needs: the modules the command imports beyond the core (the extra they come with).
     """
 
     name: str
     file: str
     robot: str
     what: str
-    command: str
-    recorded: tuple[str, float]
+    command: str | None
+    recorded: tuple[str, float] | None
     tolerance: float
+    needs: tuple[str, ...] = ()
 
 
 ARTEFACTS: dict[str, Artefact] = {
@@ -49,7 +59,22 @@ ARTEFACTS: dict[str, Artefact] = {
     for a in (
         Artefact("ppo-full-v1", "policies/ppo-full-v1/policy.zip", "superball-v1",
                  "PPO, full observation, trained behind the reach safety layer, 10 % input noise",
-                 "rl eval {path} --trials 2 --duration 20 --seed 0", ("mean_m", 9.69), 0.1),
+                 "rl eval {path} --trials 2 --duration 20 --seed 0", ("mean_m", 9.69), 0.1,
+                 ("torch", "stable_baselines3")),
+        Artefact("mdgps-full-v1", "policies/mdgps-full-v1/policy.npz", "superball-v1",
+                 "MDGPS, full observation, 6 ring-face starts, trained behind the ray layer of the thesis's check",
+                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
+                 ("mean_m", 8.78), 0.1),
+        Artefact("mdgps-limited-v1", "policies/mdgps-limited-v1/policy.npz", "superball-v1",
+                 "MDGPS, limited observation (12 bar-axis accelerations), 6 ring-face starts, behind the ray layer",
+                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
+                 ("mean_m", 8.11), 0.1),
+        Artefact("mdgps-limited-1-v1", "policies/mdgps-limited-1-v1/policy.npz", "superball-v1",
+                 "MDGPS, limited observation, one initial state (Table 6.1's limited 1), behind the ray layer",
+                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
+                 ("mean_m", 8.68), 0.1),
+        Artefact("safety-free-v1", "safety/free-v1", "superball-v1",
+                 "safe-action database, the thesis's free-floating check, static tensions < 250 N", None, None, 0.0),
     )
 }  # fmt: skip
 

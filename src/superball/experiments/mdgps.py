@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from superball.control.evaluation import evaluate_policy
-from superball.control.packaged import default_folder
+from superball.control.packaged import PREFIX, default_folder, is_packaged
 from superball.experiments.configs import MdgpsEvalConfig, MdgpsRealityGapConfig, MdgpsTrainConfig
 from superball.experiments.reality_gap import Perturbation, format_summary, run_reality_gap
 from superball.experiments.signals import signals_figure
@@ -54,7 +54,8 @@ def cmd_eval(args: MdgpsEvalConfig) -> int:
     if args.out:
         folder.mkdir(parents=True, exist_ok=True)
         write_json(folder / "eval.json", res)
-    fig = Path(args.figure) if args.figure else folder / (Path(args.policy).stem + "_signals.png")
+    stem = str(args.policy)[len(PREFIX) :] if is_packaged(args.policy) else Path(args.policy).stem
+    fig = Path(args.figure) if args.figure else folder / (stem + "_signals.png")
     signals_figure(args.policy, args.robot, fig, safety=args.safety, seed=args.seed)
     mode = "open-loop mean actions" if args.open_loop else "closed loop"
     print(f"{args.policy} ({mode}, {args.terrain}, gravity x{args.gravity:g}, input noise {args.noise:.0%}): "

@@ -128,6 +128,11 @@ def cmd_bench(args: SafetyBenchConfig) -> int:
         Path(args.out).mkdir(parents=True, exist_ok=True)
         write_json(Path(args.out) / "bench.json", s)
     if args.save:
+        if "packaged:" in str(args.database):
+            raise UserError(
+                f"--save with --database {args.database}: a shipped database is read-only; copy its "
+                "folder (superball.control.packaged.resolve) and --save into the copy"
+            )
         mf = manifest_file(parse_safety(args.database)[0])
         manifest = json.loads(mf.read_text())
         manifest["index"] = ({"kind": "hnsw", "M": args.M, "ef": args.ef, "ef_construction": args.ef_construction}

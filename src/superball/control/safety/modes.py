@@ -5,6 +5,7 @@ from __future__ import annotations
 from enum import StrEnum
 from pathlib import Path
 
+from superball.control.packaged import resolve
 from superball.errors import UserError
 
 
@@ -26,11 +27,12 @@ def parse_safety(spec) -> tuple[Path, SafetyMode]:
     towards nominal until it is safe, the database only as a fallback), ``reach:DIR`` (each command
     first cut to what the motors reach in one control period, then checked as ``ray``) or ``stop:DIR``
     (cut as ``reach``; an unsafe one is replaced by the farthest safe point on the way to it from the
-    motors' positions). Returns (folder, mode)."""
+    motors' positions). ``DIR`` may be a shipped database, ``packaged:NAME`` (e.g. ``ray:packaged:safety-free-v1``).
+    Returns (folder, mode)."""
     text = str(spec)
     mode, sep, rest = text.partition(":")
     if sep and mode in SAFETY_MODES:
         text = rest
     if not text.strip():
         raise UserError(f"safety spec {str(spec)!r}: names no database folder (DIR, ray:DIR, reach:DIR or stop:DIR)")
-    return Path(text), SafetyMode(mode) if sep and mode in SAFETY_MODES else SafetyMode.NEAREST
+    return resolve(text), SafetyMode(mode) if sep and mode in SAFETY_MODES else SafetyMode.NEAREST
