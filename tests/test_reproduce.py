@@ -53,6 +53,29 @@ def test_verdict_rules():
     assert item_verdict({}, []) == "not run yet"
 
 
+def test_table61_compares_every_learned_cell_the_thesis_has_and_says_why_one_differs(tmp_path):
+    from superball.experiments.reproduce_items import ITEMS
+    from superball.thesis import TABLE_6_1
+
+    def cell(m):
+        return {"mean_m": m, "std_m": 0.5, "trials": 2}
+
+    table = {c: {"stepwise": {**cell(10.0), "thesis_m": TABLE_6_1[c]["stepwise"]},
+                 "mdgps_full_6": {**cell(TABLE_6_1[c]["mdgps_full_6"] * 1.1), "thesis_m": TABLE_6_1[c]["mdgps_full_6"]},
+                 "mdgps_limited_1": {**cell(1.0), "thesis_m": TABLE_6_1[c]["mdgps_limited_1"]}}
+             for c in ("normal", "uphill", "input noise 0 %")}  # fmt: skip
+    for step in ("table61", "mdgps"):
+        (tmp_path / step).mkdir()
+        (tmp_path / step / "table61.json").write_text(json.dumps({"table": table}))
+    (item,) = [i for i in ITEMS if i.key == "table6.1"]
+    rows = {r.quantity: r for r in item.compare(tmp_path)}
+    full = [r for q, r in rows.items() if "MDGPS full" in q]
+    assert len(full) == 3 and all(r.verdict == "reproduced" and not r.why for r in full)  # 10 % off: within 20 %
+    one = [r for q, r in rows.items() if "1 initial state" in q]
+    assert len(one) == 2 and all(r.verdict == "differs" and r.why for r in one)  # no thesis cell at 0 % noise: none
+    assert "slope" in rows["Table 6.1 uphill, MDGPS limited, 1 initial state (packaged:mdgps-limited-1-v1)"].why
+
+
 def test_a_bad_only_names_what_is_allowed(tmp_path, capsys):
     assert main(["reproduce", "--only", "fig9.9", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err

@@ -10,7 +10,7 @@
                ``steer`` [m], ``steer_face``, ``seed``
 ``rolling``    the face-triggered rolling gait: ``seed``, ``configs=FILE``, ``detect=classifier|state``
 ``gait:FILE``  a saved open-loop gait (``best_gait.json`` of coevolve, ``best_policy.json`` of crater)
-``policy:FILE`` a learned MDGPS policy (``policy.npz`` of ``superball mdgps train``)
+``policy:FILE`` a learned MDGPS policy (``policy.npz`` of ``superball mdgps train``, or ``packaged:NAME``)
 ``rl:FILE``     a Stable-Baselines3 policy (``policy.zip`` of ``superball rl train``, or ``packaged:NAME``)
 =============  =====================================================================================
 """

@@ -213,6 +213,22 @@ def _coevolve(d: Path) -> list[Row]:
                 "" if ok else "fewer generations than the thesis's run at this budget; `--budget full` runs 100")]  # fmt: skip
 
 
+LEARNED = {"mdgps_full_6": ("MDGPS full, 6 initial states", "packaged:mdgps-full-v1"),
+           "mdgps_limited_6": ("MDGPS limited, 6 initial states", "packaged:mdgps-limited-v1"),
+           "mdgps_limited_1": ("MDGPS limited, 1 initial state", "packaged:mdgps-limited-1-v1"),
+           "open_loop_mean": ("open-loop mean of the full policy", "packaged:mdgps-full-v1")}  # fmt: skip
+#: the safety layer the MDGPS columns run behind: the thesis's check, unsafe commands scaled towards nominal
+LEARNED_SAFETY = "ray:packaged:safety-free-v1"
+LOW_GRAVITY_WHY = (
+    "in our model the face tips slow down at low gravity as a rigid body's fall about an edge does, "
+    "which the thesis's numbers do not show (docs/notes/issue-32.md, low gravity)"
+)
+UPHILL_WHY = ("the thesis gives no slope angle; ours is 5 degrees. Neither the safety layer nor the tilted inputs hold the "
+              "policy back, and at the gentler slope where our stepwise controller keeps the thesis's share of its flat "
+              "distance the policy keeps the thesis's share too (benchmarks/probes/uphill_mdgps.py, "
+              "docs/notes/issue-32.md, uphill)")  # fmt: skip
+
+
 def _table61(d: Path) -> list[Row]:
     s = read(d / "table61" / "table61.json")
     rows = []
@@ -227,6 +243,8 @@ def _table61(d: Path) -> list[Row]:
         rows.append(Row(f"Table 6.1 {cond}, hand-engineered", f"{cell['thesis_m']:.2f} m",
                         f"{cell['mean_m']:.2f} +- {cell['std_m']:.2f} m ({cell['trials']} trials)", "+-20 %", ok,
                         "" if ok == REPRODUCED else why))  # fmt: skip
+    if (d / "mdgps" / "table61.json").exists():
+        rows += _table61_learned(read(d / "mdgps" / "table61.json"))
     for cond, row in s["table"].items():
         cell = row.get("rl", {})
         if cell.get("mean_m") is None:
@@ -235,6 +253,23 @@ def _table61(d: Path) -> list[Row]:
         rows.append(Row(f"Table 6.1 {cond}, PPO (ours, packaged:ppo-full-v1, no safety layer)",
                         f"MDGPS full: {ref:.2f} m", f"{cell['mean_m']:.2f} +- {cell['std_m']:.2f} m "
                         f"({cell['trials']} trials)", "-", NOT_COMPARED))  # fmt: skip
+    return rows
+
+
+def _table61_learned(s: dict) -> list[Row]:
+    """The learned columns: the shipped MDGPS policies behind the thesis's safety check, against the thesis's."""
+    rows = []
+    for col, (name, policy) in LEARNED.items():
+        for cond, row in s["table"].items():
+            cell = row.get(col, {})
+            if cell.get("mean_m") is None or cell.get("thesis_m") is None:
+                continue
+            ok = within(cell["mean_m"], cell["thesis_m"], 0.2)
+            why = (UPHILL_WHY if cond == "uphill" else LOW_GRAVITY_WHY if cond in ("gravity 10 %", "gravity 50 %")
+                   else f"learned in our model, not NTRT's; see {RESULTS} (Table 6.1)")  # fmt: skip
+            rows.append(Row(f"Table 6.1 {cond}, {name} ({policy})", f"{cell['thesis_m']:.2f} m",
+                            f"{cell['mean_m']:.2f} +- {cell['std_m']:.2f} m ({cell['trials']} trials)", "+-20 %", ok,
+                            "" if ok == REPRODUCED else why))  # fmt: skip
     return rows
 
 
@@ -312,11 +347,18 @@ ITEMS: tuple[Item, ...] = (
          (Step("table61", ("table61",), {
              "smoke": ("--conditions", "normal,rocky", "--controllers", "stepwise", "--trials", "1", "--duration", "5"),
              "quick": ("--controllers", "stepwise,rl", "--policy-rl", "packaged:ppo-full-v1", "--trials", "2"),
-             "full": ("--controllers", "stepwise,rolling,rl", "--policy-rl", "packaged:ppo-full-v1")}),),
-         _table61, ("table61/paths.png",),
-         {"smoke": "2 conditions, 1 trial of 5 s", "quick": "11 conditions, 2 trials of 60 s (thesis 5)",
-          "full": "11 conditions, 5 trials of 60 s"}, needs=(("torch", "rl"), ("stable_baselines3", "rl")),
-         cost={"quick": 180}),
+             "full": ("--controllers", "stepwise,rolling,rl", "--policy-rl", "packaged:ppo-full-v1")}),
+          Step("mdgps", ("table61",), {
+              "smoke": ("--conditions", "normal", "--controllers", "mdgps_full_6", "--policy-full", LEARNED["mdgps_full_6"][1],
+                        "--safety", LEARNED_SAFETY, "--trials", "1", "--duration", "5"),
+              **{b: ("--controllers", ",".join(LEARNED), "--policy-full", LEARNED["mdgps_full_6"][1],
+                     "--policy-limited", LEARNED["mdgps_limited_6"][1], "--policy-limited-1",
+                     LEARNED["mdgps_limited_1"][1], "--open-loop-policy", LEARNED["open_loop_mean"][1],
+                     "--safety", LEARNED_SAFETY, "--trials", t) for b, t in (("quick", "2"), ("full", "5"))}})),
+         _table61, ("table61/paths.png", "mdgps/paths.png"),
+         {"smoke": "2 conditions, 1 trial of 5 s; MDGPS full 1 trial", "quick": "11 conditions, 2 trials of 60 s "
+          "(thesis 5), the shipped MDGPS policies behind the thesis's check", "full": "11 conditions, 5 trials of 60 s"},
+         needs=(("torch", "rl"), ("stable_baselines3", "rl")), cost={"quick": 400}),
     Item("sec6.3.3", "§6.3.3", "the nearest-safe-action lookup",
          (Step("db", ("safety", "build"), {"smoke": ("--statics", "free", "--rays", "200", "--chunk", "100"),
                                            "quick": ("--statics", "free", "--rays", "10000"),
