@@ -53,8 +53,31 @@ def test_behind_the_filter_the_rolling_gait_keeps_its_cables_under_the_limit_far
 def test_the_filter_refuses_bad_settings_and_open_loop_use(v1):
     sim = Simulator(v1)
     for kwargs, field in (({"margin": -1.0}, "margin"), ({"scales": (0.5, 1.0)}, "scales"),
-                          ({"hold_periods": -1}, "hold_periods")):  # fmt: skip
+                          ({"hold_periods": -1}, "hold_periods"), ({"search": -1}, "search")):  # fmt: skip
         with pytest.raises(UserError, match=field):
             DynamicFilter(None, sim, **kwargs)
     with pytest.raises(UserError, match="closed loop"):
         DynamicFilter(lambda t, s: sim.nominal_rest, sim)(0.0, None)
+
+
+def test_the_search_sends_nothing_less_safe_and_only_runs_where_no_candidate_is_safe(v1):
+    """Where a candidate is predicted safe the search does not run and the command sent is the same; where none is,
+    the command sent with the search is predicted no less safe than without it (its candidates are a superset)."""
+    sim = Simulator(v1)
+    plain, searching = DynamicFilter(None, sim), DynamicFilter(None, sim, search=3, seed=1)
+    state = sim.reset(face=0)
+    rng = np.random.default_rng(2)
+    unsafe = 0
+    for _ in range(30):
+        command = sim.nominal_rest - rng.uniform(0.0, 0.45, 12)  # far reels: often unsafe from the start
+        before = plain.predicted_over
+        a, _ = plain.filter(command, state)
+        b, _ = searching.filter(command, state)
+        ea, eb = plain.predict(state, np.stack([a, b]))
+        if plain.predicted_over == before:  # a candidate was safe: no search
+            assert np.array_equal(a, b) and ea <= 0
+        else:
+            unsafe += 1
+            assert eb <= ea
+        state = sim.step(a)
+    assert unsafe > 0 and searching.searched == unsafe and 0 <= searching.found <= unsafe

@@ -1,6 +1,6 @@
 """The dynamic safety filter in closed loop: substeps above the safe tension, distance, and cost per control step.
 
-    python benchmarks/probes/dynamic_filter.py [--duration 60] [--trials 2] [--policy POLICY.zip]
+    python benchmarks/probes/dynamic_filter.py [--duration 60] [--trials 2] [--policy POLICY.zip] [--search N]
 
 superball-v1 on flat ground. Controllers: the packaged rolling gait (``rolling``, state detection), and with
 ``--policy`` an RL policy from ``superball rl train`` (10 % input noise). Each runs unfiltered and behind
@@ -9,7 +9,8 @@ error: every rod displaced by ``sigma`` [m] and its velocity by ``10 sigma`` [m/
 margins 0 and 20 N. Prints per row: distance [m], share of physics substeps in which a motor cable pulled above
 its 250 N safe tension, the peak [N], the share of commands replaced, the filter's wall time per control
 step [ms] (one thread; the plant's own step excluded), and the share of steps where no candidate was predicted
-safe (the least unsafe one was sent).
+safe (the least unsafe one was sent). With ``--search N`` the rows are the filter from the true state and from a
+1 cm error, each without and with N rounds of its cross-entropy search.
 """
 
 from __future__ import annotations
@@ -68,27 +69,32 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="trial length [s] (default 60)")
     ap.add_argument("--trials", type=int, default=2, help="trials per row, from the ring faces in turn (default 2)")
     ap.add_argument("--policy", default=None, help="an RL policy.zip to add (default: the rolling gait only)")
+    ap.add_argument("--search", type=int, default=0, help="compare the filter without and with N search rounds")
     args = ap.parse_args()
     robot = get_robot("superball-v1")
     sim = Simulator(robot)
     makers = {"rolling gait": lambda k: make_controller("rolling:detect=state", robot)}
     if args.policy:
         makers["RL policy"] = lambda k: load_rl_controller(args.policy, robot, noise=0.1, seed=k)
-    rows = [("unfiltered", None, 0.0), ("filter, true state", 0.0, 0.0), ("filter, 1 cm error", 0.01, 0.0),
-            ("filter, 1 cm error, 20 N margin", 0.01, 20.0), ("filter, 3 cm error, 20 N margin", 0.03, 20.0)]  # fmt: skip
+    rows = [("unfiltered", None, 0.0, 0), ("filter, true state", 0.0, 0.0, 0), ("filter, 1 cm error", 0.01, 0.0, 0),
+            ("filter, 1 cm error, 20 N margin", 0.01, 20.0, 0), ("filter, 3 cm error, 20 N margin", 0.03, 20.0, 0)]  # fmt: skip
+    if args.search:
+        n = args.search
+        rows = [("filter, true state", 0.0, 0.0, 0), (f"filter, true state, search {n}", 0.0, 0.0, n),
+                ("filter, 1 cm error", 0.01, 0.0, 0), (f"filter, 1 cm error, search {n}", 0.01, 0.0, n)]  # fmt: skip
     substeps = int(round(args.duration / sim.world.physics_dt))
     print(f"{'controller':14s} {'row':34s} {'distance [m]':>13s} {'>250 N':>8s} {'peak [N]':>9s} "
           f"{'replaced':>9s} {'filter [ms/step]':>17s} {'none safe':>9s}")  # fmt: skip
     with threadpool_limits(1):
         for name, make in makers.items():
-            for label, sigma, margin in rows:
+            for label, sigma, margin, search in rows:
                 dist, over, peak, repl, cost, none = [], [], [], [], [], []
                 for k, reset in enumerate(ring_starts(sim, args.trials, 0)):
                     ctrl = make(k)
                     if sigma is None:
                         r = run_controller(sim, ctrl, args.duration, reset)
                     else:
-                        filt = DynamicFilter(ctrl, sim, margin=margin)
+                        filt = DynamicFilter(ctrl, sim, margin=margin, search=search, seed=k)
                         wrapped = _Noisy(filt, sigma, sim, k)
                         r = run_controller(sim, wrapped, args.duration, reset)
                         repl.append(filt.replaced / max(filt.calls, 1))

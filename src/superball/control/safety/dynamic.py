@@ -9,7 +9,11 @@ in), and sends the candidate closest (L1) to the controller's command whose pred
 at or below each motor's safe tension, minus ``margin``, in every physics substep. The candidates are the
 command, the command scaled towards the motors' current rest lengths, holding, and moving half or all the way
 towards the nominal rest lengths (which carry only the pretension: the way out of a configuration that is
-unsafe even at rest); when none is predicted safe, the one with the smallest predicted excess is sent.
+unsafe even at rest). When none is predicted safe and ``search`` > 0, a cross-entropy search looks further: each
+of its ``search`` rounds rolls out :data:`SEARCH_SAMPLES` motor-speed commands drawn around the least unsafe one
+so far (Gaussian in each motor's share of its top speed, the spread taken from the :data:`SEARCH_ELITES` least
+unsafe), and the closest command predicted safe is sent as soon as one is found; when none is, the one with the
+smallest predicted excess.
 
 With the plant's true state the prediction is the plant's own next periods, up to the constraint solver's warm
 start, which the state does not carry. Behind an estimated state the prediction is only as good as the estimate:
@@ -31,6 +35,10 @@ from superball.physics.mujoco_sim import SimState, Simulator
 SCALES = (0.75, 0.5, 0.25)
 #: How far towards the nominal rest lengths the relaxing candidates move from the current ones.
 RELAX = (0.5, 1.0)
+#: Commands rolled out per round of the cross-entropy search, and the least unsafe ones its next draw centres on.
+SEARCH_SAMPLES, SEARCH_ELITES = 16, 4
+#: The first round's spread, in shares of each motor's top speed.
+SEARCH_SPREAD = 0.5
 
 
 class DynamicFilter:
@@ -44,12 +52,16 @@ class DynamicFilter:
         margin: tension margin [N] below each motor's safe tension, room for the state's error (>= 0).
         scales: scales of the command towards the current rest lengths tried after it, each in (0, 1).
         hold_periods: control periods of holding simulated after each candidate's period (>= 0).
+        search: rounds of the cross-entropy search when no candidate is predicted safe (0: none).
+        seed: of the search's draws.
 
     Attributes:
-        replaced / calls: commands replaced / filtered; predicted_over: calls where no candidate was predicted safe.
+        replaced / calls: commands replaced / filtered; predicted_over: calls where nothing sent was predicted safe;
+        searched / found: calls that searched / whose search found a command predicted safe.
     """
 
-    def __init__(self, controller, sim: Simulator, margin: float = 0.0, scales=SCALES, hold_periods: int = 1):
+    def __init__(self, controller, sim: Simulator, margin: float = 0.0, scales=SCALES, hold_periods: int = 1,
+                 search: int = 0, seed: int = 0):  # fmt: skip
         if not (np.isfinite(margin) and margin >= 0):
             raise UserError(f"dynamic filter margin = {margin} N: must be a finite tension >= 0")
         scales = tuple(float(s) for s in scales)
@@ -57,6 +69,9 @@ class DynamicFilter:
             raise UserError(f"dynamic filter scales = {scales}: each must lie in (0, 1)")
         if hold_periods < 0:
             raise UserError(f"dynamic filter hold_periods = {hold_periods}: must be >= 0")
+        if search < 0:
+            raise UserError(f"dynamic filter search = {search}: must be a number of rounds >= 0")
+        self.search, self.seed, self.rng = int(search), seed, np.random.default_rng(seed)
         self.controller = None if controller is None else as_controller(controller)
         self.margin, self.scales, self.hold_periods = float(margin), scales, int(hold_periods)
         spec = sim.spec.copy()
@@ -79,14 +94,15 @@ class DynamicFilter:
         self.control_dt, self.n_sub = sim.control_dt, sim.n_sub
         self.lagged, self.lag_gain = sim.lagged, sim.lag_gain  # lagged motors: speeds follow commands per substep
         self._state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
-        self.replaced = self.calls = self.predicted_over = 0
+        self.replaced = self.calls = self.predicted_over = self.searched = self.found = 0
         self.open_loop = False
 
     def reset(self, seed: int | None = None) -> None:
-        """Reset the wrapped controller and the counters."""
+        """Reset the wrapped controller, the counters and the search's draws (``seed``: its seed, else the one given)."""
         if self.controller is not None:
             self.controller.reset(seed)
-        self.replaced = self.calls = self.predicted_over = 0
+        self.replaced = self.calls = self.predicted_over = self.searched = self.found = 0
+        self.rng = np.random.default_rng(self.seed if seed is None else seed)
 
     def _initial_state(self, state: SimState) -> np.ndarray:
         d = self.data
@@ -134,6 +150,8 @@ class DynamicFilter:
         rest = state.act[self.motor_actadr]
         cands = self.candidates(targets, rest)
         excess = self.predict(state, cands)
+        if not (excess <= 0).any() and self.search:
+            cands, excess = self._search(state, rest, cands, excess)
         ok = np.flatnonzero(excess <= 0)
         if len(ok):
             k = int(ok[np.argmin(np.abs(cands[ok] - cands[0]).sum(axis=1))])
@@ -141,6 +159,27 @@ class DynamicFilter:
             self.predicted_over += 1
             k = int(np.argmin(excess))
         return cands[k], k != 0
+
+    def _search(self, state: SimState, rest: np.ndarray, cands: np.ndarray,
+                excess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The cross-entropy search (see the module docstring): ``cands`` and ``excess`` with every command it rolled
+        out appended, stopping after the round that finds one predicted safe."""
+        self.searched += 1
+        step = self.max_speed * self.control_dt  # [m] each motor's travel in one period at top speed
+        u = np.clip((cands - rest) / step, -1.0, 1.0)  # each candidate as shares of top speed
+        order = np.argsort(excess)
+        mean, spread = u[order[0]], np.full(u.shape[1], SEARCH_SPREAD)
+        for _ in range(self.search):
+            draw = np.clip(mean + spread * self.rng.standard_normal((SEARCH_SAMPLES, len(mean))), -1.0, 1.0)
+            new = np.clip(rest + draw * step, self.rest_limits[0], self.rest_limits[1])
+            e = self.predict(state, new)
+            cands, excess, u = np.vstack([cands, new]), np.concatenate([excess, e]), np.vstack([u, draw])
+            if (e <= 0).any():
+                self.found += 1
+                break
+            elite = u[np.argsort(excess)[:SEARCH_ELITES]]
+            mean, spread = elite[0], np.maximum(elite.std(axis=0), 0.05)
+        return cands, excess
 
     def __call__(self, t: float, state=None) -> np.ndarray:
         if self.controller is None:
