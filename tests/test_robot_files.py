@@ -258,3 +258,19 @@ def test_cables_no_equilibrium_can_tension_warn_but_the_robot_runs(tmp_path):
     for _ in range(20):
         state = sim.step()
     assert np.isfinite(state.node_pos).all() and np.isfinite(state.payload_pos).all()
+
+
+def test_a_robot_given_no_world_runs_at_its_stable_physics_step():
+    """Every path that builds a simulator without a world (the studies' SimSpec, the MJCF export) steps the robot at
+    its stable step: SUPERball v2's stiffer, faster net needs 5 ms where v1 takes 10 ms. At 10 ms v2's co-evolved
+    best gait went 46 m in 60 s against 15 m at 1.25 ms (the integration error was the gait's lever)."""
+    from superball.physics.mjcf import nominal_mjcf
+    from superball.physics.rollout import SimSpec
+
+    for name, dt in (("superball-v1", 0.01), ("superball-v2", 0.005)):
+        robot = builtin(name)
+        assert stable_physics_dt(robot) == dt
+        assert Simulator(robot).world.physics_dt == dt and SimSpec(robot).make().world.physics_dt == dt
+        assert f'timestep="{dt:g}"' in nominal_mjcf(robot)
+    v2 = builtin("superball-v2")
+    assert Simulator(v2, world=World(physics_dt=0.0025)).world.physics_dt == 0.0025  # a given world is kept

@@ -6,6 +6,7 @@ builds them from a policy file for the commands and the learners.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,7 @@ from superball.io.runfolder import atomic_write
 from superball.io.video import VideoWriter
 from superball.model import get_robot
 from superball.model.structure import Tensegrity
-from superball.physics.mjcf import World
+from superball.physics.mjcf import default_world
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import terrain_from_spec
 
@@ -102,7 +103,7 @@ def evaluate_policy(path, robot: Tensegrity | str, duration: float, trials: int,
     database folder) behind the safety layer; with ``dynamic_filter`` (a margin [N]) behind
     :class:`~superball.control.safety.dynamic.DynamicFilter` (after the layer)."""
     robot = get_robot(robot) if isinstance(robot, str) else robot
-    sim = Simulator(robot, terrain_from_spec(terrain), World(gravity_scale=gravity))
+    sim = Simulator(robot, terrain_from_spec(terrain), replace(default_world(robot), gravity_scale=gravity))
     rl = kind == "rl" if kind else Path(path).suffix in (".zip", ".json")
     load = load_rl_controller if rl else load_policy_controller
 

@@ -26,7 +26,7 @@ robot's distances, per trial and in the mean.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +44,7 @@ from superball.io.figures import paths_figure
 from superball.io.runfolder import atomic_write, write_json
 from superball.model import get_robot, to_yaml
 from superball.parallel import run_tasks
-from superball.physics.mjcf import Variant, World
+from superball.physics.mjcf import Variant, default_world
 from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import Flat
 from superball.sensors.corrupt import CommandLink
@@ -108,7 +108,7 @@ class Model:
     def simulator(self, robot) -> Simulator:
         if self.name == "nominal":
             return Simulator(robot)
-        world = World()
+        world = default_world(robot)
         r, w, t = apply(parse_params(self.params, robot, world), np.array(self.values), robot, world, Flat())
         return Simulator(r, t, w)
 
@@ -130,7 +130,9 @@ class GapTrial:
 def _simulator(robot, p: Perturbation | None):
     if p is None:
         return Simulator(robot)
-    world = World(cap_friction=p.friction, rolling_friction=p.rolling_friction)  # MuJoCo takes the larger coefficient
+    world = replace(
+        default_world(robot), cap_friction=p.friction, rolling_friction=p.rolling_friction
+    )  # MuJoCo takes the larger coefficient
     return Simulator(
         robot, Flat(friction=p.friction), world, Variant(mass_scale=p.mass_scale, motor_speed=p.motor_speed)
     )
@@ -188,7 +190,8 @@ def identify_hardware(policy: str, spec: str, perturbation: Perturbation, count:
                       safety: str | None, workers: int | None, progress: bool) -> FitResult:  # fmt: skip
     """The perturbed robot identified from :func:`hardware_logs` (the parameters of ``spec``, from the nominal
     model, 1 s chunks)."""
-    robot, world = get_robot("superball-v1"), World()
+    robot = get_robot("superball-v1")
+    world = default_world(robot)
     params = parse_params(spec, robot, world)
     logs = hardware_logs(policy, perturbation, count, duration, safety)
     parts = chunks(logs, IDENTIFY_CHUNK)
@@ -213,7 +216,8 @@ def _identified(out: Path, policy: str, spec: str, perturbation: Perturbation, c
         if old.get("settings") == tag:
             return old
     res = identify_hardware(policy, spec, perturbation, count, duration, safety, workers, progress)
-    robot, world = get_robot("superball-v1"), World()
+    robot = get_robot("superball-v1")
+    world = default_world(robot)
     fitted = apply(parse_params(spec, robot, world), res.values, robot, world, Flat())[0]
     atomic_write(out / "identified_robot.yaml", lambda f: f.write_text(to_yaml(fitted)))
     entry = {"settings": tag, "values": [float(v) for v in res.values], "fit": res.as_dict()}
@@ -245,7 +249,9 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
     if trials < 1 or not duration > 0:
         raise UserError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     if identify is not None:
-        parse_params(identify, get_robot("superball-v1"), World())  # a bad spec is refused before anything runs
+        parse_params(
+            identify, get_robot("superball-v1"), default_world(get_robot("superball-v1"))
+        )  # a bad spec is refused before anything runs
         if identify_logs < 1 or not identify_duration > 0:
             raise UserError(f"--identify-logs {identify_logs}, --identify-duration {identify_duration} s: need >= 1 "
                             "run of > 0 s")  # fmt: skip

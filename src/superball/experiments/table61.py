@@ -22,7 +22,7 @@ are reported missing.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +41,7 @@ from superball.io.runfolder import write_json, write_text
 from superball.model import get_robot
 from superball.model.topology import require_ring
 from superball.parallel import run_tasks
-from superball.physics.mjcf import Variant, World
+from superball.physics.mjcf import Variant, default_world
 from superball.physics.mujoco_sim import SafeLimitRecord, Simulator
 from superball.physics.terrain import terrain_from_spec
 from superball.thesis import TABLE_6_1
@@ -112,7 +112,7 @@ def run_trial(spec: TrialSpec) -> dict:
         raise UserError(f"controller {spec.controller!r} needs a policy file; available without one: {AVAILABLE}")
     cond = CONDITIONS[spec.condition]
     robot = get_robot("superball-v1")
-    world = World(gravity_scale=cond.gravity)
+    world = replace(default_world(robot), gravity_scale=cond.gravity)
     variant = Variant(mass_scale=cond.mass_scale, failed_end_caps=cond.failed_end_caps)
     sim = Simulator(robot, terrain_from_spec(cond.terrain), world, variant)
     rng = np.random.default_rng(spec.seed)

@@ -31,7 +31,7 @@ from superball.io.runfolder import guard, write_json
 from superball.learning.executor import EpisodeJob, Outcome, evaluate
 from superball.learning.settings import CraterConfig
 from superball.model import get_robot
-from superball.physics.mjcf import Variant, World
+from superball.physics.mjcf import Variant
 from superball.physics.rollout import SimSpec
 from superball.physics.terrain import Crater
 from superball.thesis import CRATER
@@ -71,7 +71,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
     robot = get_robot(cfg.robot)
     clusters = equilateral_clusters(robot)
     n_par = 4 * len(clusters)
-    spec = SimSpec(robot, crater_terrain(cfg), World())
+    spec = SimSpec(robot, crater_terrain(cfg))
     ckpt = out / "episodes.jsonl"
     kw: dict[str, Any] = dict(stop_distance=cfg.escape, workers=workers, ray_address=ray_address, checkpoint=ckpt)
     label = (lambda s: s) if progress else (lambda s: None)
@@ -102,7 +102,7 @@ def run_study(cfg: CraterConfig, out: str | Path, workers: int | None = None, ra
         Xc = SineClusters.unit_to_physical(rng.random((cfg.compare, n_par)))
         names = [c.name for c in robot.motors]
         dead = sorted(rng.choice(names, int(round(cfg.dead_fraction * len(names))), replace=False).tolist())
-        half = SimSpec(robot, crater_terrain(cfg), World(), Variant(dead_motors={n: "passive" for n in dead}))
+        half = SimSpec(robot, crater_terrain(cfg), None, Variant(dead_motors={n: "passive" for n in dead}))
         cmp_full, _ = evaluate(
             spec, _jobs("cf-", robot, Xc, cfg.seed, clusters), cfg.duration, progress=label("compare, all"), **kw
         )

@@ -62,13 +62,20 @@ def stable_physics_dt(robot: Tensegrity, control_dt: float = 0.1, courant: float
     return control_dt / SUBSTEP_CHOICES[-1]
 
 
+def default_world(robot: Tensegrity) -> World:
+    """The :class:`World` a robot runs in when none is given: the defaults, with the robot's stable physics step at
+    the 10 Hz control rate (:func:`stable_physics_dt`; 10 ms for SUPERball v1, 5 ms for v2)."""
+    return World(physics_dt=stable_physics_dt(robot))
+
+
 @dataclass(frozen=True)
 class World:
     """World and numerical settings.
 
     Attributes:
         gravity_scale: multiple of Earth gravity 9.81 m/s^2 (Table 6.1: 0.1, 0.5, 2).
-        physics_dt: physics step [s] (default 10 ms; use <= 0.5 ms for 15 m/s landings).
+        physics_dt: physics step [s] (default 10 ms, v1's stable step; a simulator given no world takes its robot's,
+            :func:`default_world`; use <= 0.5 ms for 15 m/s landings).
         integrator: MuJoCo integrator name (``implicitfast``, ``Euler``, ``RK4``, ``implicit``).
         contact_timeconst: contact spring time constant [s] (soft foam caps); >= 2 physics_dt.
         contact_dampratio: contact damping ratio.
@@ -199,7 +206,7 @@ def model_spec(robot: Tensegrity, terrain: Terrain | None = None, world: World |
     (:func:`nominal_mjcf`; a heavy robot is the description with its masses scaled), with the motor variants
     edited into its actuators: a dead motor's cable speed (``ctrlrange``) is zero and a slack one's force
     (``forcerange``) too; ``motor_speed`` scales every other motor's speed. Compile it with ``spec.compile()``."""
-    terrain, world, variant = terrain or Flat(), world or World(), variant or Variant()
+    terrain, world, variant = terrain or Flat(), world or default_world(robot), variant or Variant()
     if variant.mass_scale != 1.0:
         robot = robot.scaled_mass(variant.mass_scale)
     spec = mujoco.MjSpec.from_string(nominal_mjcf(robot, terrain, world))
@@ -220,7 +227,7 @@ def build_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World |
                variant: Variant | None = None) -> str:  # fmt: skip
     """MJCF text of ``robot`` on ``terrain``: the nominal model's (:func:`nominal_mjcf`), or with a motor variant
     MuJoCo's own XML of :func:`model_spec` (what the simulator compiles)."""
-    terrain, world, variant = terrain or Flat(), world or World(), variant or Variant()
+    terrain, world, variant = terrain or Flat(), world or default_world(robot), variant or Variant()
     if not variant.motor_modes(robot) and variant.motor_speed == 1.0:
         return nominal_mjcf(robot.scaled_mass(variant.mass_scale) if variant.mass_scale != 1.0 else robot,
                             terrain, world)  # fmt: skip
@@ -233,7 +240,7 @@ def nominal_mjcf(robot: Tensegrity, terrain: Terrain | None = None, world: World
     Body and site names: ``rod<k>`` bodies, node sites ``<node>``, sensor sites
     ``<node>_sensor``, cap geoms ``<node>_cap``; tendons and actuators carry the cable names.
     """
-    terrain, world = terrain or Flat(), world or World()
+    terrain, world = terrain or Flat(), world or default_world(robot)
     root = ET.Element("mujoco", model=robot.name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     g = -G * world.gravity_scale

@@ -21,7 +21,14 @@ from superball.model.structure import Tensegrity, TensegrityError
 from superball.model.topology import face_normals, faces, resting_face, stable_faces
 from superball.model.validate import validate
 from superball.physics import extract
-from superball.physics.mjcf import ACCELEROMETER_MODELS, Variant, World, model_spec, rod_frame_quat
+from superball.physics.mjcf import (
+    ACCELEROMETER_MODELS,
+    Variant,
+    World,
+    default_world,
+    model_spec,
+    rod_frame_quat,
+)
 from superball.physics.terrain import Flat, Terrain
 
 #: Any body moving faster than this [m/s] (beyond the initial speed) means the integration blew up.
@@ -313,14 +320,16 @@ class Simulator:
     Args:
         robot: the tensegrity description.
         terrain: ground (default flat).
-        world: gravity and numerical settings.
+        world: gravity and numerical settings (default: :func:`~superball.physics.mjcf.default_world`, the
+            robot's stable physics step; a given world's step is used as given).
         variant: heavy robot, dead motors, failed end caps.
         control_dt: control period [s] (default 0.1 = 10 Hz).
     """
 
     def __init__(self, robot: Tensegrity, terrain: Terrain | None = None, world: World | None = None,
                  variant: Variant | None = None, control_dt: float = 0.1):  # fmt: skip
-        self.terrain, self.world, self.variant = terrain or Flat(), world or World(), variant or Variant()
+        self.terrain, self.variant = terrain or Flat(), variant or Variant()
+        self.world = world or default_world(robot)
         self._made_with = (robot, self.terrain, self.world, self.variant, control_dt)
         self.robot = robot
         if self.variant.mass_scale != 1.0:  # a heavier robot is another robot: checked like any description

@@ -25,7 +25,7 @@ class SimSpec:
 
     robot: Tensegrity
     terrain: Terrain = field(default_factory=Flat)
-    world: World = field(default_factory=World)
+    world: World | None = None  # None: the robot's stable step (:func:`superball.physics.mjcf.default_world`)
     variant: Variant = field(default_factory=Variant)
     control_dt: float = 0.1
 
