@@ -3,7 +3,8 @@
 allow it, 60 s episodes:
 
 - ``ours``: the study's policy class, frequencies 0.3-5 Hz commanded at 10 Hz;
-- ``physics rate``: frequencies 0.3-20 Hz commanded at every 10 ms physics step, as the 2017 release allowed;
+- ``100 Hz commands``: frequencies 0.3-20 Hz commanded every 10 ms, as the 2017 release allowed (the physics
+  steps at v2's stable 5 ms in every arm);
 - ``fast motors``: ours with the motors' cable speed x2;
 - ``flat ground``: ours without the crater (how far the class moves at all).
 
@@ -25,7 +26,7 @@ from superball.learning.crater import crater_terrain
 from superball.learning.executor import EpisodeJob, evaluate
 from superball.learning.settings import CraterConfig
 from superball.model import get_robot
-from superball.physics.mjcf import Variant, World
+from superball.physics.mjcf import Variant
 from superball.physics.rollout import SimSpec
 from superball.physics.terrain import Flat
 
@@ -47,8 +48,8 @@ def main() -> None:
     crater = crater_terrain(cfg)
     arms = {
         "ours (0.3-5 Hz at 10 Hz)": (SimSpec(robot, crater), 5.0),
-        "physics rate (0.3-20 Hz at 100 Hz)": (SimSpec(robot, crater, World(), Variant(), control_dt=0.01), 20.0),
-        "fast motors (x2 cable speed)": (SimSpec(robot, crater, World(), Variant(motor_speed=2.0)), 5.0),
+        "100 Hz commands (0.3-20 Hz at 100 Hz)": (SimSpec(robot, crater, None, Variant(), control_dt=0.01), 20.0),
+        "fast motors (x2 cable speed)": (SimSpec(robot, crater, None, Variant(motor_speed=2.0)), 5.0),
         "flat ground (no crater)": (SimSpec(robot, Flat()), 5.0),
     }
     print(f"{robot.name}, crater rim {cfg.radius:g} m, depth {cfg.depth:g} m, walls {cfg.wall_angle:g} deg; "

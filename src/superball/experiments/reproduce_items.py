@@ -193,8 +193,8 @@ def _crater(d: Path) -> list[Row]:
     lo, hi = wilson(g0["successes"], g0["episodes"])
     ok = lo <= thesis.CRATER["gen0_success"] <= hi
     why = ("random sine-cluster policies barely move our v2 model (median "
-           f"{g0['median_distance_m'] or 0:.1f} m in {s['duration_s']:g} s); on flat ground none of 200 reaches 25 m "
-           "either, commanding 0.3-20 Hz at the physics rate does not help, twice the motors' speed does (the "
+           f"{g0['median_distance_m'] or 0:.1f} m in {s['duration_s']:g} s); on flat ground none of 100 reaches 25 m "
+           "either, commanding 0.3-20 Hz at 100 Hz does not help, twice the motors' speed helps most (the "
            "probes in docs/notes/issue-32.md). The thesis gives neither the crater's geometry nor NTRT's v2 mass "
            f"distribution; see {RESULTS} (Locomotion)")  # fmt: skip
     return [Row(f"crater escape ({s['escape_m']:g} m), generation 0 random policies",
