@@ -202,7 +202,7 @@ def test_each_packaged_policy_still_reaches_its_recorded_result(name, tmp_path):
     assert main(words) == 0
     assert a.recorded is not None
     key, recorded = a.recorded
-    got = json.loads((tmp_path / "eval.json").read_text())[key]
+    got = json.loads((tmp_path / a.output).read_text())[key]
     assert abs(got - recorded) <= a.tolerance * recorded, f"{name}: {key} {got:.3f}, recorded {recorded}"
 
 

@@ -12,6 +12,8 @@ measures it and the tolerance within which ``tests/test_reproduce.py`` holds it.
                            ``ray`` layer of ``safety-free-v1``'s check with 10 % input noise and drop-out
 ``mdgps-limited-v1``       the same with the limited observation (the 12 bar-axis accelerations)
 ``mdgps-limited-1-v1``     limited observation, one initial state (Table 6.1's "limited 1" column)
+``gait-coevolved-v2``      the best open-loop step gait of ``superball coevolve`` (100 generations, seed 0) for
+                           superball-v2, replayed from its start
 ``safety-free-v1``         a safe-action database of the thesis's check: free-floating static tensions below
                            250 N (``superball safety build --statics free --rays 5000``)
 =========================  ===========================================================================
@@ -37,11 +39,12 @@ class Artefact:
         file: its path inside ``superball/control/data``.
         robot: the robot model it belongs to.
         what: one line for the docs.
-        command: the command (``{path}`` = this artefact's spec) whose result is recorded; it writes ``eval.json``
+        command: the command (``{path}`` = this artefact's spec) whose result is recorded; it writes ``output``
             into its ``--out``. None for a safety database, whose test checks its entries instead.
-        recorded: that result's key in ``eval.json`` and its value [m per trial].
+        recorded: that result's key in ``output`` and its value [m per trial].
         tolerance: the relative tolerance the test holds it to (the trial-to-trial spread over few trials).
         needs: the modules the command imports beyond the core (the extra they come with).
+        output: the JSON file of the command's ``--out`` that holds the result.
     """
 
     name: str
@@ -52,6 +55,7 @@ class Artefact:
     recorded: tuple[str, float] | None
     tolerance: float
     needs: tuple[str, ...] = ()
+    output: str = "eval.json"
 
 
 ARTEFACTS: dict[str, Artefact] = {
@@ -73,6 +77,10 @@ ARTEFACTS: dict[str, Artefact] = {
                  "MDGPS, limited observation, one initial state (Table 6.1's limited 1), behind the ray layer",
                  "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
                  ("mean_m", 8.68), 0.1),
+        Artefact("gait-coevolved-v2", "policies/gait-coevolved-v2/best_gait.json", "superball-v2",
+                 "the best open-loop step gait of a 100-generation co-evolution (superball coevolve, seed 0)",
+                 "sim --robot superball-v2 --controller gait:{path} --duration 60", ("distance_m", 47.57), 0.1,
+                 output="summary.json"),
         Artefact("safety-free-v1", "safety/free-v1", "superball-v1",
                  "safe-action database, the thesis's free-floating check, static tensions < 250 N", None, None, 0.0),
     )

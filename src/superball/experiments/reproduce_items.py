@@ -203,14 +203,23 @@ def _crater(d: Path) -> list[Row]:
                 "thesis inside our 95 % interval", verdict(ok), "" if ok else why)]  # fmt: skip
 
 
+SHIPPED_GAIT = "packaged:gait-coevolved-v2"
+
+
 def _coevolve(d: Path) -> list[Row]:
     s = read(d / "coevolve" / "summary.json")
     best = s["best_distance_m"]
     ok = best > thesis.COEVOLUTION_M
-    return [Row("co-evolved step gait, 24 actuators, distance in 60 s", f"> {thesis.COEVOLUTION_M:g} m",
+    rows = [Row("co-evolved step gait, 24 actuators, distance in 60 s", f"> {thesis.COEVOLUTION_M:g} m",
                 f"{best:.1f} m after {s['generations_run']} generations ({s['episodes']} episodes)",
                 f"> {thesis.COEVOLUTION_M:g} m", verdict(ok),
                 "" if ok else "fewer generations than the thesis's run at this budget; `--budget full` runs 100")]  # fmt: skip
+    if (d / "shipped" / "summary.json").exists():
+        m = read(d / "shipped" / "summary.json")["distance_m"]
+        rows.append(Row(f"the shipped co-evolved gait ({SHIPPED_GAIT}, 100 generations), replayed 60 s from its start",
+                        f"> {thesis.COEVOLUTION_M:g} m", f"{m:.1f} m", f"> {thesis.COEVOLUTION_M:g} m",
+                        verdict(m > thesis.COEVOLUTION_M)))  # fmt: skip
+    return rows
 
 
 LEARNED = {"mdgps_full_6": ("MDGPS full, 6 initial states", "packaged:mdgps-full-v1"),
@@ -340,7 +349,10 @@ ITEMS: tuple[Item, ...] = (
          (Step("coevolve", ("coevolve",), {
              "smoke": ("--generations", "1", "--population", "2", "--replace", "1", "--evaluations", "2",
                        "--duration", "4"),
-             "quick": ("--generations", "20"), "full": ()}),), _coevolve, ("coevolve/learning_curve.png",),
+             "quick": ("--generations", "20"), "full": ()}),
+          Step("shipped", ("sim",), {b: ("--robot", "superball-v2", "--controller", f"gait:{SHIPPED_GAIT}",
+                                          "--duration", "60") for b in BUDGETS})), _coevolve,
+         ("coevolve/learning_curve.png", "shipped/com_path.png"),
          {"smoke": "1 generation of 2", "quick": "20 generations of 50 episodes (thesis 100)",
           "full": "100 generations of 50 episodes"}, cost={"quick": 310}),
     Item("table6.1", "Table 6.1", "distance per 60 s trial across conditions",
