@@ -58,6 +58,14 @@ class Artefact:
     output: str = "eval.json"
 
 
+#: the recorded check of a shipped MDGPS policy: Table 6.1's protocol behind the shipped database's ray layer
+MDGPS_EVAL = "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1"
+
+
+def _mdgps(name: str, what: str, mean_m: float) -> Artefact:
+    return Artefact(name, f"policies/{name}/policy.npz", "superball-v1", what, MDGPS_EVAL, ("mean_m", mean_m), 0.1)
+
+
 ARTEFACTS: dict[str, Artefact] = {
     a.name: a
     for a in (
@@ -65,18 +73,12 @@ ARTEFACTS: dict[str, Artefact] = {
                  "PPO, full observation, trained behind the reach safety layer, 10 % input noise",
                  "rl eval {path} --trials 2 --duration 20 --seed 0", ("mean_m", 9.69), 0.1,
                  ("torch", "stable_baselines3")),
-        Artefact("mdgps-full-v1", "policies/mdgps-full-v1/policy.npz", "superball-v1",
-                 "MDGPS, full observation, 6 ring-face starts, trained behind the ray layer of the thesis's check",
-                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
-                 ("mean_m", 8.78), 0.1),
-        Artefact("mdgps-limited-v1", "policies/mdgps-limited-v1/policy.npz", "superball-v1",
-                 "MDGPS, limited observation (12 bar-axis accelerations), 6 ring-face starts, behind the ray layer",
-                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
-                 ("mean_m", 8.11), 0.1),
-        Artefact("mdgps-limited-1-v1", "policies/mdgps-limited-1-v1/policy.npz", "superball-v1",
-                 "MDGPS, limited observation, one initial state (Table 6.1's limited 1), behind the ray layer",
-                 "mdgps eval {path} --trials 2 --duration 20 --seed 0 --safety ray:packaged:safety-free-v1",
-                 ("mean_m", 8.68), 0.1),
+        _mdgps("mdgps-full-v1", "MDGPS, full observation, 6 ring-face starts, trained behind the ray layer of the "
+               "thesis's check", 8.78),
+        _mdgps("mdgps-limited-v1", "MDGPS, limited observation (12 bar-axis accelerations), 6 ring-face starts, "
+               "behind the ray layer", 8.11),
+        _mdgps("mdgps-limited-1-v1", "MDGPS, limited observation, one initial state (Table 6.1's limited 1), "
+               "behind the ray layer", 8.68),
         Artefact("gait-coevolved-v2", "policies/gait-coevolved-v2/best_gait.json", "superball-v2",
                  "the best open-loop step gait of a 100-generation co-evolution (superball coevolve, seed 0)",
                  "sim --robot superball-v2 --controller gait:{path} --duration 60", ("distance_m", 47.57), 0.1,
