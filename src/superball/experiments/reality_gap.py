@@ -249,9 +249,11 @@ def run_reality_gap(policy: str | Path, out: str | Path, trials: int = 3, durati
     if trials < 1 or not duration > 0:
         raise UserError(f"trials = {trials}, duration = {duration} s: need >= 1 trial of > 0 s")
     if identify is not None:
-        parse_params(
-            identify, get_robot("superball-v1"), default_world(get_robot("superball-v1"))
-        )  # a bad spec is refused before anything runs
+        v1 = get_robot("superball-v1")
+        try:  # a bad spec is refused before anything runs, naming this command's option
+            parse_params(identify, v1, default_world(v1))
+        except UserError as e:
+            raise UserError(str(e).replace("--params", "--identify", 1)) from None
         if identify_logs < 1 or not identify_duration > 0:
             raise UserError(f"--identify-logs {identify_logs}, --identify-duration {identify_duration} s: need >= 1 "
                             "run of > 0 s")  # fmt: skip
