@@ -319,6 +319,31 @@ def test_ukf_tracks_a_rolling_robot_with_the_true_calibration(global_log, v1):
     assert ev_c["endcap_rmse_m"] > ev["endcap_rmse_m"]
 
 
+def test_a_log_that_opens_without_ranges_is_filtered_from_its_first_range(global_log, v1, tmp_path):
+    """A robot's log may open with IMU and encoders before the radios range (the runtime's does): the filter starts
+    at the first message with ranges, as the runtime's estimator node does, not from an empty first message."""
+    from superball.estimation.logs import truth_calibration
+    from superball.estimation.tracker import FilterSettings
+    from superball.experiments.estimation_study import run_filter
+    from superball.io.sensor_log import ENCODERS, IMU, TRUTH, UWB, SensorLogWriter, read_sensor_log
+
+    log = read_sensor_log(global_log)
+    late = tmp_path / "late.mcap"
+    with SensorLogWriter(late, log.setup, log.truth) as w:
+        for topic in (IMU, ENCODERS, TRUTH, UWB):
+            for k, msg in enumerate(log.topic(topic)):
+                w.write(topic, {**msg, "ranges": []} if topic == UWB and k < 20 else msg)
+    est, ev = run_filter(read_sensor_log(late), v1, truth_calibration(log), FilterSettings(use_imu=False))
+    assert est["time"][0] == pytest.approx(log.topic(UWB)[20]["time"]) and len(est["time"]) == 119 - 20
+    assert ev["endcap_rmse_m"] < 0.06  # as from the full log
+    with pytest.raises(UserError, match="no ranges in its 119 /sensors/uwb messages"):
+        with SensorLogWriter(late, log.setup, log.truth) as w:
+            for topic in (ENCODERS, UWB):
+                for msg in log.topic(topic):
+                    w.write(topic, {**msg, "ranges": []} if topic == UWB else msg)
+        run_filter(read_sensor_log(late), v1, truth_calibration(log), FilterSettings(use_imu=False))
+
+
 def test_estimate_cli_writes_mcap_and_reports_bad_input(global_log, tmp_path, capsys):
     from superball.cli import main
     from superball.io.sensor_log import ESTIMATE, read_sensor_log

@@ -138,10 +138,22 @@ def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
     enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
     assert set(enc) == {c.drive.node for c in robot.motors}
     # the estimator node (UKF, ranges only, true calibration) tracks the plant's truth. The bound is "tracking, not
-    # lost" (a lost filter is metres off): online runs gave 1.2-7.1 cm median (docs/notes/issue-31.md), so the
-    # offline filter's 5 cm target is not claimed for the node. It yields the CPU to the control path and skips
-    # cycles when starved: 96-119 estimates per 12 s were seen, so at least 3/4 of the 10 Hz cycles are asserted
+    # lost" (a lost filter is metres off): 1.4-2.1 cm median were seen over two runs of this test and two of the
+    # estimated-state one (each estimate at its ranges' time against the truth interpolated there), but the node
+    # yields the CPU to the control path and skips cycles when starved, so the offline filter's 5 cm target is not
+    # claimed for it: 96-119 estimates per 12 s were seen, so at least 3/4 of the 10 Hz cycles are asserted
     assert s["estimate"]["estimates"] >= 0.75 * 10 * duration and s["estimate"]["rmse_median_m"] < 0.15
+    # the run's log is a robot's bag: import-ros2 makes a sensor log of it (encoders per end cap merged, UwbRanges
+    # cycles, the plant's truth), and the offline filter with the plant's true calibration tracks the truth within
+    # the bound of the recorded logs' test (test_estimation: 4-5 cm seen there; 2.2-4.7 cm over 4 runs here)
+    run = tmp_path / "rt"
+    assert main(["import-ros2", str(run / "runtime.mcap"), "--setup", str(run / "sensors.yaml"), "--out",
+                 str(tmp_path / "imp")]) == 0  # fmt: skip
+    log = tmp_path / "imp" / "runtime.sensors.mcap"
+    assert main(["estimate", str(log), "--calibration", str(run / "calibration-truth.json"), "--quiet", "--out",
+                 str(tmp_path / "est")]) == 0  # fmt: skip
+    acc = json.loads((tmp_path / "est" / "summary.json").read_text())["accuracy"]
+    assert acc["endcap_rmse_m"] < 0.06 and acc["bottom_face_correct"] > 0.85, acc
 
 
 @pytest.mark.realtime

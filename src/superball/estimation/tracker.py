@@ -163,8 +163,12 @@ class Tracker:
     def _run(self, log: SensorLog, progress: bool) -> dict:
         s = self.s
         msgs = log.topic(UWB)
-        if not msgs:
-            raise UserError(f"{log.path}: no {UWB} messages to filter")
+        # the filter starts at the first message with ranges (as the runtime's estimator node does): a log may
+        # open with the robot's other sensors before its radios range
+        start = next((k for k, msg in enumerate(msgs) if len(msg["ranges"])), None)
+        if start is None:
+            raise UserError(f"{log.path}: no ranges in its {len(msgs)} {UWB} messages; nothing to filter")
+        msgs = msgs[start:]
         enc_t, enc = log.times(ENCODERS), log.array(ENCODERS, "motor_position")
         if len(enc_t) == 0:
             raise UserError(f"{log.path}: no {ENCODERS} messages (the filter needs the cable rest lengths)")
@@ -252,9 +256,19 @@ class Tracker:
                 "gated": gated_n}  # fmt: skip
 
 
+def truth_at(truth_t: np.ndarray, truth_pos: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The true node positions (T, n, 3) [m] at times ``t`` (T,) [s], interpolated linearly between the truth's
+    samples ``truth_t`` (K,) / ``truth_pos`` (K, n, 3) (held beyond its ends): a robot's truth and its estimates are
+    stamped by different clocks, and a truth sample up to a period away is centimetres off on a rolling robot."""
+    truth_pos = np.asarray(truth_pos, float)
+    flat = truth_pos.reshape(len(truth_pos), -1)
+    return np.stack([np.interp(t, truth_t, col) for col in flat.T], axis=-1).reshape(len(t), *truth_pos.shape[1:])
+
+
 def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: np.ndarray, settle: float = 5.0,
              threshold: float = 0.1) -> dict:  # fmt: skip
-    """Accuracy of an estimate against the truth (both at the message times).
+    """Accuracy of an estimate against the truth: positions interpolated to the estimate's times (:func:`truth_at`),
+    the bottom face of the truth sample nearest in time.
 
     Returns end-cap RMSE [m] after ``settle`` seconds and over the whole run, centre-of-mass error
     (mean, RMS, max) [m] after ``settle``, time to converge [s] (after which the 1 s running
@@ -270,8 +284,11 @@ def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: 
             f"the log holds {span:.1f} s of messages; the accuracy is measured after the first {settle:g} s "
             "(the filter's convergence), so the log must be longer"
         )
-    idx = np.clip(np.searchsorted(truth_t, est["time"] - 1e-6), 0, len(truth_t) - 1)
-    P, T = est["node_pos"], truth_pos[idx]
+    P, T = est["node_pos"], truth_at(truth_t, truth_pos, est["time"])
+    after = np.clip(np.searchsorted(truth_t, est["time"]), 1, max(len(truth_t) - 1, 1))
+    before = after - 1
+    idx = np.where(np.abs(truth_t[np.minimum(after, len(truth_t) - 1)] - est["time"]) <
+                   np.abs(truth_t[before] - est["time"]), np.minimum(after, len(truth_t) - 1), before)  # fmt: skip
     err = np.linalg.norm(P - T, axis=-1)  # (K, n)
     t = est["time"] - est["time"][0]
     late = t >= settle

@@ -11,6 +11,7 @@ from superball.errors import UserError
 from superball.experiments.configs import ImportRos2Config
 from superball.io.ros2 import Ros2Topics, convert_ros2
 from superball.model import get_robot
+from superball.model.topology import BottomFace, faces
 from superball.model.yaml_io import read_yaml
 
 SETUP_KEYS = {"robot", "modules", "n_anchors", "anchors_nominal", "anchors_measured", "sensor_offset", "ranging",
@@ -63,6 +64,14 @@ def read_setup(path: str | Path) -> tuple[dict, list[str], Ros2Topics]:
     allowed = set(Ros2Topics.__dataclass_fields__)
     if not isinstance(topics_doc, dict) or set(topics_doc) - allowed:
         raise UserError(f"{src}: field 'topics': a mapping with keys among {', '.join(sorted(allowed))}")
+    for key, name in topics_doc.items():
+        optional = key in ("mag", "truth")
+        ok = (name is None and optional) or (isinstance(name, str) and name.startswith("/") and
+                                             ("{module}" in name or key not in ("imu", "mag")))  # fmt: skip
+        if not ok:
+            need = "a topic name with {module}" if key in ("imu", "mag") else "a topic name (starting with /)"
+            raise UserError(f"{src}: field 'topics.{key}' = {name!r:.80}: give {need}"
+                            + (", or null for none" if optional else ""))  # fmt: skip
     topics = Ros2Topics(**topics_doc)
     setup = {"robot": str(doc["robot"]), "modules": [str(m) for m in modules], "n_anchors": len(anchors),
              "anchors_nominal": anchors, "anchors_measured": measured_pts, "sensor_offset": float(offset),
@@ -75,7 +84,11 @@ def read_setup(path: str | Path) -> tuple[dict, list[str], Ros2Topics]:
 def cmd_import_ros2(args: ImportRos2Config) -> int:
     setup, motors, topics = read_setup(args.setup)
     out = Path(args.out or Path(args.bag).parent) / (Path(args.bag).stem + ".sensors.mcap")
-    counts = convert_ros2(args.bag, out, setup, motors, topics, max_gap=args.max_gap)
+    robot = get_robot(setup["robot"])
+    face_test = BottomFace.of(np.array([f.nodes for f in faces(robot)], int).reshape(-1, 3), robot.n_nodes)
+    counts = convert_ros2(args.bag, out, setup, motors, topics, max_gap=args.max_gap, bottom_face=face_test)
+    truth = f", {counts['truth']} true states" if counts["truth"] else ""
     print(f"{args.bag}: {counts['imu']} IMU samples, {counts['encoders']} encoder readings, {counts['ranges']} ranges "
-          f"in {counts['uwb_messages']} fused messages -> {out} (superball calibrate / estimate / sysid read it)")  # fmt: skip
+          f"in {counts['uwb_messages']} fused messages{truth} -> {out} (superball calibrate / estimate / sysid read "
+          "it)")  # fmt: skip
     return 0

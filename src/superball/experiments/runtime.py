@@ -2,7 +2,9 @@
 none``), a run of ``--duration`` s with the link faults and the fault schedule asked for, and a run folder:
 ``summary.json`` (distance, per-topic message counts, losses and their accounting, latencies, watchdog and e-stop
 events, CPU), ``runtime.mcap`` (every ROS 2 message the laptop received, with schemas: Foxglove and ROS 2 tools open
-it), ``runtime.png``, ``nodes/*.json`` (each node's statistics) and ``logs/``.
+it), ``runtime.png``, ``nodes/*.json`` (each node's statistics) and ``logs/``. With the simulated plant also
+``sensors.yaml`` (the ``superball import-ros2`` setup of ``runtime.mcap``: the plant's anchors, ranging and IMU rate,
+the runtime's topic names) and ``calibration-truth.json`` (the plant's true UWB hardware as a calibration file).
 """
 
 from __future__ import annotations
@@ -12,18 +14,22 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 from mcap.reader import make_reader
 
 from superball.control.registry import make_controller
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier_cached
+from superball.estimation.logs import CAL_SCHEMA, save_calibration
+from superball.estimation.tracker import truth_at
 from superball.experiments.configs import RuntimeUpConfig
 from superball.io.figures import pyplot
-from superball.io.runfolder import begin, meta, write_json
+from superball.io.runfolder import atomic_write, begin, meta, write_json
 from superball.model import get_robot
 from superball.runtime import messages as m
 from superball.runtime.bus import LinkModel
 from superball.runtime.nodes import LINK_DROPS, end_cap_motors
+from superball.runtime.plant import UWB_RATE, uwb_network
 from superball.runtime.spec import Fault, RuntimeSpec
 from superball.runtime.supervisor import Supervisor
 
@@ -103,29 +109,29 @@ def read_log(path: Path) -> dict:
     return topics
 
 
-def estimate_error(path: Path, run_start: float | None, settle: float = 5.0) -> dict | None:
-    """The estimator's node-position error against the plant's truth in the log: each estimate against the truth
-    published nearest before it (source timestamps), RMS over the nodes [m]; median and 95th percentile after
-    ``settle`` s of the run."""
-    truth: list[tuple[int, np.ndarray]] = []
-    est: list[tuple[int, np.ndarray]] = []
+def estimate_error(path: Path, run_start: float | None, settle: float = 5.0, clock_offset: float = 0.0) -> dict | None:
+    """The estimator's node-position error against the plant's truth in the log: each estimate at the time it is of
+    (its stamp, less the estimator's ``clock_offset`` [s]) against the truth interpolated to that time (the truth
+    at its source timestamps), RMS over the nodes [m]; median and 95th percentile after ``settle`` s of the run."""
+    truth_t, truth_p, est_t, est_p = [], [], [], []
     with open(path, "rb") as fh:
         for _, channel, message in make_reader(fh).iter_messages(topics=[m.TRUTH.name, m.ESTIMATE.name]):
             msg = m.decode(message.data, m.NET_STATE_TYPE)
-            (truth if channel.topic == m.TRUTH.name else est).append((message.publish_time,
-                                                                      np.asarray(msg.position).reshape(-1, 3)))  # fmt: skip
-    if not truth or not est:
+            if channel.topic == m.TRUTH.name:
+                truth_t.append(message.publish_time * 1e-9)
+                truth_p.append(np.asarray(msg.position).reshape(-1, 3))
+            else:
+                est_t.append(m.stamp_of(msg) - clock_offset)
+                est_p.append(np.asarray(msg.position).reshape(-1, 3))
+    if not truth_t or not est_t:
         return None
-    truth.sort(key=lambda r: r[0])
-    tt = np.array([r[0] for r in truth])
-    errs, times = [], []
-    for t, p in est:
-        k = int(np.searchsorted(tt, t, side="right")) - 1
-        if k >= 0:
-            errs.append(float(np.sqrt(np.mean(np.sum((p - truth[k][1]) ** 2, axis=1)))))
-            times.append(t * 1e-9 - (run_start or 0.0))
-    e = np.array(errs)[np.array(times) >= settle] if errs else np.zeros(0)
-    return {"estimates": len(est), "settle_s": settle,
+    order = np.argsort(truth_t)
+    tt, tp, et = np.asarray(truth_t)[order], np.asarray(truth_p)[order], np.asarray(est_t)
+    inside = (et >= tt[0]) & (et <= tt[-1])
+    true = truth_at(tt, tp, et[inside])
+    errs = np.sqrt(np.mean(np.sum((np.asarray(est_p)[inside] - true) ** 2, axis=-1), axis=-1))
+    e = errs[et[inside] - (run_start or 0.0) >= settle]
+    return {"estimates": len(est_t), "settle_s": settle,
             "rmse_median_m": float(np.median(e)) if len(e) else None,
             "rmse_p95_m": float(np.percentile(e, 95)) if len(e) else None}  # fmt: skip
 
@@ -170,7 +176,8 @@ def summarise(spec: RuntimeSpec, info: dict) -> dict:
                    "log_unexplained_missing": sum(t["unexplained_missing"] for t in log.values()),
                    "log_duplicates": sum(t["duplicates"] for t in log.values()),
                    "recorder_dropped": dropped_rec},
-        "estimate": estimate_error(out / "runtime.mcap", info.get("run_start_unix_s"))
+        "estimate": estimate_error(out / "runtime.mcap", info.get("run_start_unix_s"),
+                                   clock_offset=spec.clock_offsets.get("estimator", 0.0))
         if (out / "runtime.mcap").exists() else None,
         "command_latency_ms": {"median": float(np.median(lat)) if len(lat) else None,
                                "p99": float(np.percentile(lat, 99)) if len(lat) else None, "samples": len(lat)},
@@ -268,6 +275,33 @@ def print_summary(s: dict, out: Path) -> None:
     for name, code in s["crashed"].items():
         print(f"  node {name} exited with code {code} during the run: see {out}/logs/{name}.log", file=sys.stderr)
     print(f"  -> {out}/summary.json, runtime.mcap, runtime.png")
+    if (out / "sensors.yaml").exists():
+        print(f"  sensor log of the run: superball import-ros2 {out}/runtime.mcap --setup {out}/sensors.yaml "
+              f"(then estimate --calibration {out}/calibration-truth.json)")  # fmt: skip
+
+
+def write_sensor_setup(out: Path, spec: RuntimeSpec) -> None:
+    """``out/sensors.yaml`` and ``out/calibration-truth.json`` for the simulated plant of ``spec``: ``superball
+    import-ros2 out/runtime.mcap --setup out/sensors.yaml`` makes a sensor log of the run, and ``superball estimate
+    LOG --calibration out/calibration-truth.json`` filters it with the plant's true anchors and antenna offsets."""
+    robot = get_robot(spec.robot)
+    net = uwb_network(robot, spec.seed)
+    n = robot.n_nodes
+    setup = {"robot": spec.robot, "modules": list(robot.node_names), "anchors_nominal": net.anchors.tolist(),
+             "sensor_offset": float(robot.rods[0].sensor_offset), "ranging": {"mode": "broadcast", "rate": UWB_RATE},
+             "imu_rate": float(spec.imu_rate), "scenario": "runtime",
+             "topics": {"imu": m.imu_topic("{module}").name, "mag": None,
+                        "encoders": m.motor_state_topic("{module}").name, "uwb": m.UWB.name,
+                        "truth": m.TRUTH.name}}  # fmt: skip
+    text = "# superball import-ros2 runtime.mcap --setup sensors.yaml (the simulated plant's sensors)\n"
+    atomic_write(
+        out / "sensors.yaml",
+        lambda p: p.write_text(text + yaml.safe_dump(setup, sort_keys=False, default_flow_style=None)),
+    )
+    cal = {"schema": CAL_SCHEMA, "log": None, "source": "the simulated plant's true UWB hardware",
+           "anchors": net.anchors.tolist(), "anchor_offsets": net.offsets[:n, n:].tolist(),
+           "robot_offsets": net.offsets[:n, :n].tolist(), "trustworthy": True, "warnings": []}  # fmt: skip
+    save_calibration(cal, out / "calibration-truth.json")
 
 
 def cmd_runtime_up(args: RuntimeUpConfig) -> int:
@@ -282,6 +316,8 @@ def cmd_runtime_up(args: RuntimeUpConfig) -> int:
     info = Supervisor(spec, listen=args.listen, connect=args.connect, plant=args.plant,
                       progress=not args.quiet).run()  # fmt: skip
     summary = summarise(spec, info)
+    if args.plant == "sim":
+        write_sensor_setup(out, spec)
     write_json(out / "summary.json", summary, indent=1)
     plot(out / "runtime.png", spec, summary)
     print_summary(summary, out)

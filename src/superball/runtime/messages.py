@@ -15,10 +15,10 @@ topic (``{module}``: an end cap)   type                               content
                                                                       controller and supervisor 10 Hz, others 2 Hz
 ``/superball/estop``               ``std_msgs/msg/Bool``              ``true`` stops every motor until ``false``
 ``/superball/truth/state``         ``superball_msgs/msg/NetState``    the simulated plant's true state, 10 Hz
-                                                                      (:data:`NET_STATE_MSG`; a robot has none)
+                                                                      (:data:`superball.io.ros2.NET_STATE_MSG`; a robot has none)
 ``/superball/estimate/state``      ``superball_msgs/msg/NetState``    the estimator's node positions, 10 Hz
 ``/superball/uwb/ranges``          ``superball_msgs/msg/UwbRanges``   one end cap's ranges of a cycle, 10 Hz
-                                                                      (:data:`UWB_RANGES_MSG`)
+                                                                      (:data:`superball.io.ros2.UWB_RANGES_MSG`)
 =================================  =================================  ==========================================
 
 Key expression of a topic: ``<domain>/<topic without its leading '/'>/<package>::msg::dds_::<Type>_/<RIHS01 type
@@ -37,7 +37,7 @@ import numpy as np
 
 from superball.errors import UserError
 from superball.extras import require
-from superball.io.ros2 import IMU_TYPE, JOINTS_TYPE
+from superball.io.ros2 import IMU_TYPE, JOINTS_TYPE, NET_STATE_TYPE, UWB_RANGES_TYPE
 from superball.io.ros2 import typestore as ros2_typestore
 
 HEARTBEAT_TYPE = "superball_msgs/msg/Heartbeat"
@@ -52,27 +52,6 @@ string node             # the sender (e.g. controller, supervisor, n3)
 uint8 state             # READY, RUNNING or STOPPING
 float64 run_time        # seconds since the run started, by the sender's clock (0 before)
 """
-NET_STATE_TYPE = "superball_msgs/msg/NetState"
-#: the state of the whole net (the simulated plant's truth)
-NET_STATE_MSG = """\
-# The state of a tensegrity's net in the world frame.
-std_msgs/Header header  # stamp: the time the state is of
-float64[] position      # node positions [m], n_nodes x 3, row-major, in the robot's node order
-float64[] velocity      # node velocities [m/s], same layout
-float64[] tension       # cable tensions [N], in the robot's cable order
-float64[3] com          # centre of mass [m]
-float64[] position_std  # 1-sigma position uncertainty of each node [m] (an estimate; empty for the truth)
-"""
-UWB_RANGES_TYPE = "superball_msgs/msg/UwbRanges"
-#: one end cap's ranging cycle: every range it measured (one message per cycle, not per range)
-UWB_RANGES_MSG = """\
-# The two-way UWB ranges one module measured in one ranging cycle.
-# Modules 0 .. n_robot-1 are the end caps (in the robot's node order), n_robot + a is anchor a.
-std_msgs/Header header  # stamp: when the cycle was measured
-uint16 reporter         # the module that measured the ranges
-uint16[] other          # the module each range is to
-float64[] distance      # raw distances [m], antenna delays not removed
-"""
 BOOL_TYPE = "std_msgs/msg/Bool"
 DOMAIN = 0
 ATTACHMENT = struct.Struct("<qq16s")
@@ -80,12 +59,11 @@ ATTACHMENT = struct.Struct("<qq16s")
 
 @functools.cache
 def typestore():
-    """The ROS 2 (Humble) type store with superball's message types registered."""
+    """The ROS 2 (Humble) type store with superball's message types registered (the sensor types of
+    :func:`superball.io.ros2.typestore` and the heartbeat)."""
     typesys = require("rosbags.typesys", "runtime")
     store = ros2_typestore()
-    for text, name in ((HEARTBEAT_MSG, HEARTBEAT_TYPE), (NET_STATE_MSG, NET_STATE_TYPE),
-                       (UWB_RANGES_MSG, UWB_RANGES_TYPE)):  # fmt: skip
-        store.register(typesys.get_types_from_msg(text, name))
+    store.register(typesys.get_types_from_msg(HEARTBEAT_MSG, HEARTBEAT_TYPE))
     return store
 
 

@@ -299,8 +299,9 @@ class EndCapProcess(Process):
         self.imu_pub = self.node.publisher(m.imu_topic(name))
         self.state_pub = self.node.publisher(m.motor_state_topic(name))
         self._setpoint_key = SETPOINT_KEY.format(module=name)
-        self._state_every = max(1, round(spec.imu_rate / spec.state_rate))
-        self._n = 0
+        # the encoders go out at state_rate by this node's clock, whatever the readings' rate (10 Hz before the start)
+        self._state_period = 1.0 / spec.state_rate - 0.5 / spec.imu_rate
+        self._state_due = 0.0
         self._resend = 0.0
 
     def take_commands(self) -> None:
@@ -383,8 +384,8 @@ class EndCapProcess(Process):
             self.step()
             stamp = self.node.now()
             self.imu_pub.put(m.imu(stamp, f"{self.name}_imu", acc, gyro))
-            self._n += 1
-            if self._n % self._state_every == 0:
+            if stamp >= self._state_due:
+                self._state_due = stamp + self._state_period
                 self.state_pub.put(m.joint_state(stamp, self.motor_names, self.position, self.velocity, self.tension))
             self.beat(END_CAP_BEAT)
 
@@ -571,9 +572,11 @@ class EstimatorProcess(Process):
                         self.motor_position[self.names.index(nm)] = p
             t = k * self.period
             rows = []
+            measured = None  # the latest cycle's time by the radios' clocks (this node's clock) [s]
             for r in self.ranges.take():  # each range at its cycle's time (a late step may hold several cycles)
                 msg = m.decode(r.data, m.UWB_RANGES_TYPE)
                 sent = r.source_ns * 1e-9 + self.node.clock_offset - (self.run_start or 0.0)
+                measured = sent if measured is None else max(measured, sent)
                 cycle = min(t, round(sent / self.period) * self.period)
                 rows += [[cycle, msg.reporter, o, d] for o, d in zip(msg.other, msg.distance)]
             if not rows:
@@ -587,7 +590,10 @@ class EstimatorProcess(Process):
             self.wall.append(time.perf_counter() - w0)
             self.updates += 1
             com = est["node_pos"].mean(axis=0)
-            self.pub.put(m.net_state(self.node.now(), est["node_pos"], est["node_vel"], (), com, est["position_std"]))
+            # stamped with the time the state is of (when its latest ranges were sent, on this node's clock), not
+            # the time it is published
+            self.pub.put(m.net_state((self.run_start or 0.0) + (measured or t), est["node_pos"], est["node_vel"], (),
+                                     com, est["position_std"]))  # fmt: skip
 
     def extra(self) -> dict:
         w = np.array(self.wall) if self.wall else np.zeros(1)
