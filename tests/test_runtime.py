@@ -154,6 +154,10 @@ def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
                  str(tmp_path / "est")]) == 0  # fmt: skip
     acc = json.loads((tmp_path / "est" / "summary.json").read_text())["accuracy"]
     assert acc["endcap_rmse_m"] < 0.06 and acc["bottom_face_correct"] > 0.85, acc
+    # and sysid fits the model to the estimate (the path a lab's log takes); the robot file it writes loads
+    assert main(["sysid", str(tmp_path / "est" / "estimate.mcap"), "--params", "stiffness", "--quiet", "--out",
+                 str(tmp_path / "sysid")]) == 0  # fmt: skip
+    assert get_robot(str(tmp_path / "sysid" / "robot.yaml")).n_nodes == robot.n_nodes
 
 
 @pytest.mark.realtime

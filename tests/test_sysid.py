@@ -190,14 +190,14 @@ def test_sysid_runs_on_a_run_log_and_writes_a_robot_every_command_reads(tmp_path
     assert main(["sysid", str(tmp_path / "nothing.mcap"), "--out", str(out)]) == 2
 
 
-def _sensor_log(path, robot, times, with_encoders=True):
+def _sensor_log(path, robot, times, with_encoders=True, encoders_from=0):
     setup = {"robot": robot.name, "modules": list(robot.node_names), "n_anchors": 0, "anchors_nominal": [],
              "sensor_offset": 0.1}  # fmt: skip
     with SensorLogWriter(path, setup) as w:
         for t in times:
             w.write(TRUTH, {"time": t, "node_pos": robot.node_positions.tolist(), "node_vel": [[0.0] * 3] * 12,
                             "com": [0.0] * 3, "bottom_face": 0})  # fmt: skip
-            if with_encoders:
+            if with_encoders and t >= times[encoders_from]:
                 w.write(ENCODERS, {"time": t, "motor_position": [0.0] * 12})
 
 
@@ -208,6 +208,12 @@ def test_bad_sensor_logs_are_refused_naming_the_channel(tmp_path, v1):
     _sensor_log(tmp_path / "jump.mcap", v1, [0.0, 0.1, 0.2, 0.3, 1.3, 1.4, 1.5])
     with pytest.raises(UserError, match=r"/truth/state: the clock jumps from 0.3000 s to 1.3000 s"):
         read_recording(tmp_path / "jump.mcap", v1, 0.005)
+    _sensor_log(tmp_path / "late.mcap", v1, np.arange(10) * 0.1, encoders_from=3)  # the radios start first
+    rec = read_recording(tmp_path / "late.mcap", v1, 0.005)
+    assert rec.kind == "sensor log (truth; 3 states outside the encoders' span left out)" and len(rec.time) == 7
+    _sensor_log(tmp_path / "short.mcap", v1, np.arange(10) * 0.1, encoders_from=8)
+    with pytest.raises(UserError, match=r"/sensors/encoders covers 0.80-0.90 s but /truth/state 0.00-0.90 s"):
+        read_recording(tmp_path / "short.mcap", v1, 0.005)
     _sensor_log(tmp_path / "noenc.mcap", v1, np.arange(10) * 0.1, with_encoders=False)
     with pytest.raises(UserError, match="channel /sensors/encoders is missing"):
         read_recording(tmp_path / "noenc.mcap", v1, 0.005)

@@ -29,7 +29,8 @@ class Recording:
 
     Attributes:
         source: the file (or a description of a simulated recording), for messages and reports.
-        kind: ``run log``, ``sensor log (estimate)`` or ``sensor log (truth)``.
+        kind: ``run log``, ``sensor log (estimate)`` or ``sensor log (truth)`` (with the count of states left out
+            outside the encoders' span, if any).
         time: (T,) sample times [s], one control period apart.
         node_pos: (T, n_nodes, 3) node positions [m]; node_vel: (T, n_nodes, 3) node velocities [m/s].
         position_std: (T, n_nodes) 1-sigma uncertainty of each node position [m] (the estimator's, or the
@@ -110,7 +111,8 @@ def read_recording(path: str | Path, robot: Tensegrity, position_noise: float) -
     A run log gives node positions, velocities, motor positions, rest lengths and the commanded targets. A sensor
     log gives its encoders and the node positions of ``/estimate/state`` (with the estimator's ``position_std``)
     or, in a simulated log without an estimate, of ``/truth/state``; encoder readings are taken at the state's
-    times (linear interpolation).
+    times (linear interpolation), and states before the first or after the last encoder reading are left out (the
+    recording's ``kind`` says how many).
 
     Args:
         position_noise: the 1-sigma node-position uncertainty [m] of a log that states none.
@@ -157,11 +159,16 @@ def read_recording(path: str | Path, robot: Tensegrity, position_noise: float) -
         std = np.full((len(t), n), float(position_noise))
     te = _stack(source, ENCODERS, enc, "time", ())
     mp = _stack(source, ENCODERS, enc, "motor_position", (nm,))
-    if t[0] < te[0] - 1e-9 or t[-1] > te[-1] + 1e-9:
+    inside = (t >= te[0] - 1e-9) & (t <= te[-1] + 1e-9)  # the states with motor positions known on both sides
+    if inside.sum() < 3:
         raise UserError(f"{source}: {ENCODERS} covers {te[0]:.2f}-{te[-1]:.2f} s but {topic} "
                         f"{t[0]:.2f}-{t[-1]:.2f} s; the encoders must cover the state's times")  # fmt: skip
+    left_out = int(len(t) - inside.sum())
+    t, pos, vel, std = t[inside], pos[inside], vel[inside], std[inside]
     mpos = np.column_stack([np.interp(t, te, mp[:, j]) for j in range(nm)])
     kind = "sensor log (estimate)" if topic == ESTIMATE else "sensor log (truth)"
+    if left_out:
+        kind = f"{kind[:-1]}; {left_out} states outside the encoders' span left out)"
     return Recording(source, kind, t, pos, vel, std, mpos)
 
 
