@@ -344,6 +344,21 @@ def test_a_log_that_opens_without_ranges_is_filtered_from_its_first_range(global
         run_filter(read_sensor_log(late), v1, truth_calibration(log), FilterSettings(use_imu=False))
 
 
+def test_ranges_stamped_a_few_ms_apart_are_one_cycle():
+    """Each radio stamps its own reports: a cycle's stamps spread a few ms (the runtime's: 3 ms median), cycles are
+    >= 60 ms apart. One UKF update per cycle (per reporter, a runtime log's filter was lost in 1 of 6 runs: 118 cm)."""
+    from superball.estimation.tracker import CYCLE_GAP, cycles
+
+    rows = np.array([[0.100, 0, 12, 3.0], [0.103, 1, 12, 3.1], [0.111, 2, 13, 2.9], [0.166, 0, 12, 3.0],
+                     [0.1665, 3, 14, 2.0]])  # fmt: skip
+    groups, times = cycles(rows)
+    assert [len(g) for g in groups] == [3, 2] and times == [0.111, 0.1665]
+    assert np.array_equal(np.concatenate(groups), rows)
+    assert cycles(np.zeros((0, 4))) == ([], [])
+    same = np.array([[0.2, 0, 12, 3.0], [0.2, 1, 13, 3.0], [0.2 + 3 * CYCLE_GAP, 0, 12, 3.0]])
+    assert [len(g) for g in cycles(same)[0]] == [2, 1]  # a recorded log's cycles (one stamp each) stay as they were
+
+
 def test_estimate_cli_writes_mcap_and_reports_bad_input(global_log, tmp_path, capsys):
     from superball.cli import main
     from superball.io.sensor_log import ESTIMATE, read_sensor_log

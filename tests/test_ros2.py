@@ -39,7 +39,7 @@ def write_bag(log, folder: Path, *, skip_topic: str | None = None, wrong_type: s
     """The sensor log as a ROS 2 bag (MCAP storage): one Imu and MagneticField per end cap and reading, one
     JointState per encoder reading, one UwbRange per range; with ``runtime`` the runtime's layout instead: one
     JointState per end cap with its motors (stamped ``cap_delay`` s x the end cap's index late), one UwbRanges per
-    reporter and ranging time, the truth as NetState. Returns the .mcap file."""
+    reporter and ranging time on the reporter's topic, the truth as NetState. Returns the .mcap file."""
     store = typestore()
     Imu, Mag, Joints, Uwb = (store.types[t] for t in (IMU_TYPE, MAG_TYPE, JOINTS_TYPE, UWB_RANGE_TYPE))
     Cycle, Net = store.types[UWB_RANGES_TYPE], store.types[NET_STATE_TYPE]
@@ -84,7 +84,8 @@ def write_bag(log, folder: Path, *, skip_topic: str | None = None, wrong_type: s
         for t, rep, other, dist in m["ranges"]:
             cycles.setdefault((t, int(rep)), []).append((int(other), float(dist)))
         for (t, rep), rows in cycles.items():
-            out.append(("/superball/uwb/ranges", UWB_RANGES_TYPE, t, Cycle(
+            assert rep < len(modules)  # end caps report; anchors only answer
+            out.append((f"/superball/{modules[rep]}/uwb/ranges", UWB_RANGES_TYPE, t, Cycle(
                 header=_header(store, t, "uwb"), reporter=rep, other=np.array([r[0] for r in rows], np.uint16),
                 distance=np.array([r[1] for r in rows]))))  # fmt: skip
     if runtime:
@@ -151,7 +152,7 @@ def test_a_ros2_bag_of_a_recorded_log_converts_back_to_the_same_readings(recorde
     ]
 
 
-RUNTIME_TOPICS = {"encoders": "/superball/{module}/motor/state", "uwb": "/superball/uwb/ranges", "mag": None}
+RUNTIME_TOPICS = {"encoders": "/superball/{module}/motor/state", "uwb": "/superball/{module}/uwb/ranges", "mag": None}
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.004])

@@ -22,10 +22,15 @@ from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from superball.cli.main import main  # noqa: E402
 from superball.control.episode import run_controller  # noqa: E402
 from superball.control.registry import make_controller  # noqa: E402
+from superball.control.safety import safe_wrapper  # noqa: E402
+from superball.errors import UserError  # noqa: E402
+from superball.experiments.runtime import parse_links  # noqa: E402
 from superball.model import get_robot  # noqa: E402
 from superball.physics.mujoco_sim import Simulator  # noqa: E402
 from superball.runtime import messages as m  # noqa: E402
 from superball.runtime.bus import LinkModel, Node, open_session  # noqa: E402
+from superball.runtime.nodes import radio_for  # noqa: E402
+from superball.runtime.spec import RuntimeSpec  # noqa: E402
 from superball.runtime.supervisor import free_endpoint  # noqa: E402
 
 WATCHDOG = 0.5
@@ -97,6 +102,66 @@ def test_the_link_model_drops_what_it_says_and_accounts_for_every_message():
         router.close()
 
 
+def test_each_end_cap_s_link_applies_to_its_messages_both_ways():
+    robot = get_robot("superball-v1")
+    own, default = LinkModel(0.5, 0.02), LinkModel(0.1)
+    spec = RuntimeSpec(robot="superball-v1", controller="stepwise", duration=1.0, connect=[], out="unused",
+                       radio=default, links={"n3": own})  # fmt: skip
+    laptop, n3, n4 = (radio_for(spec, robot, r) for r in ("controller", "n3", "n4"))
+    assert laptop(m.imu_topic("n3")) == laptop(m.uwb_topic("n3")) == laptop(m.motor_state_topic("n3")) == own
+    assert laptop(m.imu_topic("n4")) == default
+    assert n3(m.motor_command_topic("n3")) == n3(m.ESTOP) == n3(m.HEARTBEAT) == own  # the laptop's, over n3's radio
+    assert n4(m.motor_command_topic("n4")) == n4(m.ESTOP) == default
+    assert laptop(m.motor_command_topic("n3")) is None  # the laptop's own command, seen on the laptop
+    assert laptop(m.HEARTBEAT) is None and laptop(m.TRUTH) is None and n3(m.TRUTH) is None
+    # on the bus: the laptop's subscription to every end cap's IMU drops each end cap's share
+    endpoint = free_endpoint()
+    router = open_session([], [endpoint], mode="router")
+    caps = [Node(c, [endpoint], seed=k) for k, c in enumerate(("n3", "n4"))]
+    lap = Node("controller", [endpoint], seed=9)
+    try:
+        sub = lap.subscribe(f"{m.DOMAIN}/superball/*/imu/**", laptop)
+        pubs = [c.publisher(m.imu_topic(c.name)) for c in caps]
+        time.sleep(0.5)
+        n = 1000
+        for _ in range(n):
+            for pub in pubs:
+                pub.put(m.boolean(False))
+            time.sleep(0.0005)
+        time.sleep(0.3)
+        got = {name.split("/")[2]: flow for (name, _gid), flow in sub.flows.items()}
+        for cap, link in (("n3", own), ("n4", default)):
+            assert got[cap].received + got[cap].dropped == n
+            assert abs(got[cap].dropped / n - link.loss) < 4 * np.sqrt(link.loss * (1 - link.loss) / n)  # 4 sigma
+    finally:
+        for node in (*caps, lap):
+            node.close()
+        router.close()
+
+
+def test_bad_link_options_are_refused_naming_the_option():
+    caps = list(get_robot("superball-v1").node_names)
+    default = LinkModel(0.2, 0.01)
+    assert parse_links(("n3:loss=0.5", "n7:latency=0.1,jitter=0.02"), caps, default) == {
+        "n3": LinkModel(0.5, 0.01), "n7": LinkModel(0.2, 0.1, 0.02)}  # fmt: skip
+    for item, message in [("n99:loss=0.5", "'n99' is not an end cap; allowed n0, "),
+                          ("n3:loss=1.5", r"--link 'n3:loss=1.5': packet loss 1.5: allowed 0 <= loss < 1"),
+                          ("n3:speed=2", "field 'speed=2'; write CAP:loss=...,latency=...,jitter=..."),
+                          ("n3:loss=lots", "loss = 'lots' is not a number"), ("n3", "give at least one of loss")]:  # fmt: skip
+        with pytest.raises(UserError, match=message):
+            parse_links((item,), caps, default)
+    with pytest.raises(UserError, match="end cap n3 is given twice"):
+        parse_links(("n3:loss=0.1", "n3:loss=0.2"), caps, default)
+
+
+def test_a_bad_safety_database_or_controller_is_refused_before_the_run_folder_is_touched(tmp_path, capsys):
+    for args, message in [(["--safety", str(tmp_path / "none")], "is not a safety database"),
+                          (["--controller", "nonsense"], "unknown controller 'nonsense'"),
+                          (["--link", "n3:loss=2"], "--link 'n3:loss=2': packet loss 2.0")]:  # fmt: skip
+        assert main(["runtime", "up", "--quiet", "--duration", "1", "--out", str(tmp_path / "rt"), *args]) == 2
+        assert message in capsys.readouterr().err and not (tmp_path / "rt").exists()
+
+
 def _run(out: Path, *args: str) -> dict:
     code = main(["runtime", "up", "--quiet", "--out", str(out), *args])
     assert code == 0
@@ -138,14 +203,14 @@ def test_a_lossless_networked_roll_matches_the_in_process_one(tmp_path):
     enc = _motor_positions(tmp_path / "rt" / "runtime.mcap")
     assert set(enc) == {c.drive.node for c in robot.motors}
     # the estimator node (UKF, ranges only, true calibration) tracks the plant's truth. The bound is "tracking, not
-    # lost" (a lost filter is metres off): 1.4-2.1 cm median were seen over two runs of this test and two of the
-    # estimated-state one (each estimate at its ranges' time against the truth interpolated there), but the node
-    # yields the CPU to the control path and skips cycles when starved, so the offline filter's 5 cm target is not
-    # claimed for it: 96-119 estimates per 12 s were seen, so at least 3/4 of the 10 Hz cycles are asserted
+    # lost" (a lost filter is metres off): 1.4-2.1 cm median in most runs (each estimate at its ranges' time against
+    # the truth interpolated there); one of ten was lost (55 cm) when the machine was starved (the plant late in 92
+    # ticks), since the node times its cycles by the wall clock. The offline filter's 5 cm target is not claimed for
+    # it: 96-119 estimates per 12 s were seen, so at least 3/4 of the 10 Hz cycles are asserted
     assert s["estimate"]["estimates"] >= 0.75 * 10 * duration and s["estimate"]["rmse_median_m"] < 0.15
     # the run's log is a robot's bag: import-ros2 makes a sensor log of it (encoders per end cap merged, UwbRanges
     # cycles, the plant's truth), and the offline filter with the plant's true calibration tracks the truth within
-    # the bound of the recorded logs' test (test_estimation: 4-5 cm seen there; 2.2-4.7 cm over 4 runs here)
+    # the bound of the recorded logs' test (test_estimation: 4-5 cm seen there; 1.6-5.4 cm over 6 runs here)
     run = tmp_path / "rt"
     assert main(["import-ros2", str(run / "runtime.mcap"), "--setup", str(run / "sensors.yaml"), "--out",
                  str(tmp_path / "imp")]) == 0  # fmt: skip
@@ -170,6 +235,21 @@ def test_a_controller_on_the_estimated_state_rolls(tmp_path):
     # the gait switches on the bottom face of the estimate instead of the truth: same order of distance
     assert s["distance_m"] > 0.5 * ref.distance and ref.distance > 2.0, (s["distance_m"], ref.distance)
     assert s["estimate"]["rmse_median_m"] < 0.15  # tracking, not lost (see the lossless test)
+
+
+@pytest.mark.realtime
+def test_a_learned_policy_behind_the_safety_layer_drives_the_robot_on_its_sensors(tmp_path):
+    """The shipped limited MDGPS policy reads the accelerometers only (what the end caps send), behind the thesis's
+    safety check: the networked run rolls as the in-process one does."""
+    duration, policy, safety = 12.0, "policy:packaged:mdgps-limited-v1", "ray:packaged:safety-free-v1"
+    s = _run(tmp_path / "rt", "--duration", str(duration), "--controller", policy, "--safety", safety,
+             "--estimator", "none")  # fmt: skip
+    robot = get_robot("superball-v1")
+    ref = run_controller(Simulator(robot), safe_wrapper(make_controller(policy, robot), robot, safety), duration,
+                         {"seed": 0})  # fmt: skip
+    assert s["safety"] == safety and not s["controller_error"]
+    # the in-process run rolled 5.3 m in 12 s; the networked one is paced by the wall clock, so the same order
+    assert ref.distance > 3.0 and s["distance_m"] > 0.5 * ref.distance, (s["distance_m"], ref.distance)
 
 
 @pytest.mark.realtime

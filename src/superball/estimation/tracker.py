@@ -221,8 +221,8 @@ class Tracker:
         rest = self.model.rest_lengths(motor_position)
         ranges = np.asarray(ranges, float).reshape(-1, 4)
         # one update per ranging cycle, at the cycle's own time; the IMU axes with the last one
-        groups = [ranges[ranges[:, 0] == tc] for tc in np.unique(ranges[:, 0])] if s.per_cycle else [ranges]
-        times = [float(g[0, 0]) if s.per_cycle and len(g) else t for g in groups] or [t]
+        groups, times = cycles(ranges) if s.per_cycle else ([ranges], [t])
+        times = times or [t]
         used_n = gated_n = 0
         window = self._window
         for gi, (g, tg) in enumerate(zip(groups or [ranges], times)):
@@ -254,6 +254,23 @@ class Tracker:
                 "position_std": np.sqrt(np.diag(ukf.P)[: 3 * n].reshape(n, 3).sum(1)),
                 "bottom_face": int(self._bottom(np.asarray(P, float)[None])[0]), "used": used_n,
                 "gated": gated_n}  # fmt: skip
+
+
+#: ranges stamped less than this apart [s] belong to one ranging cycle: each radio stamps its reports of a cycle
+#: itself, a few ms apart (the runtime's twelve end caps: 3 ms median), while cycles are >= 60 ms apart
+CYCLE_GAP = 0.02
+
+
+def cycles(ranges: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
+    """The ranges [[t, reporter, other, m], ...] (R, 4) split into ranging cycles (stamps within :data:`CYCLE_GAP`
+    of the previous), in time order, and each cycle's time (its latest stamp) [s]."""
+    if not len(ranges):
+        return [], []
+    u = np.unique(ranges[:, 0])
+    label = np.cumsum(np.concatenate([[True], np.diff(u) > CYCLE_GAP])) - 1
+    of_range = label[np.searchsorted(u, ranges[:, 0])]
+    return ([ranges[of_range == k] for k in range(label[-1] + 1)],
+            [float(u[label == k].max()) for k in range(label[-1] + 1)])  # fmt: skip
 
 
 def truth_at(truth_t: np.ndarray, truth_pos: np.ndarray, t: np.ndarray) -> np.ndarray:

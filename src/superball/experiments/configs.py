@@ -856,6 +856,7 @@ class RuntimeUpConfig(QuietOption):
                      "are elsewhere (a robot's, or another machine's, joining by --listen)", choices=("sim", "none"))  # fmt: skip
     controller: str = opt("stepwise", "controller spec, as for superball sim (stepwise, rolling, roll, gait:FILE, "
                           "policy:FILE, ...)")  # fmt: skip
+    safety: str | None = safety_opt("the controller node sends only commands the layer passes")
     state: str = opt("sensors", "what the controller reads: sensors (the end caps' IMUs and encoders, as on a robot), "
                      "estimate (also the estimator's node positions) or truth (also the simulated plant's positions "
                      "and tensions)", choices=("sensors", "estimate", "truth"))  # fmt: skip
@@ -869,6 +870,9 @@ class RuntimeUpConfig(QuietOption):
                          maximum=10)  # fmt: skip
     jitter: float = opt(0.0, "standard deviation of a further half-normal delay of those messages [s]", minimum=0,
                         maximum=10)  # fmt: skip
+    link: tuple[str, ...] = opt((), "one end cap's own radio link, in place of the three options above: "
+                                "CAP:loss=P,latency=S,jitter=S (fields left out take those options' values), e.g. "
+                                "n3:loss=0.5; repeatable", metavar="CAP:FIELD=VALUE,...")  # fmt: skip
     clock_offset: float = opt(0.0, "each node's clock is off by a uniform draw in +-this [s] (its stamps carry it)",
                               minimum=0, maximum=3600)  # fmt: skip
     watchdog: float = opt(0.5, "silence of the controller or the supervisor after which every end cap holds its "

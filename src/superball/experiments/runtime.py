@@ -18,6 +18,7 @@ import yaml
 from mcap.reader import make_reader
 
 from superball.control.registry import make_controller
+from superball.control.safety import safe_wrapper
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier_cached
 from superball.estimation.logs import CAL_SCHEMA, save_calibration
@@ -58,6 +59,38 @@ def parse_faults(text: str, nodes: list[str], duration: float) -> tuple[Fault, .
     return tuple(out)
 
 
+LINK_FIELDS = {"loss": "packet loss (0 <= P < 1)", "latency": "latency [s]", "jitter": "jitter [s]"}
+
+
+def parse_links(items: tuple[str, ...], caps: list[str], default: LinkModel) -> dict[str, LinkModel]:
+    """``--link CAP:loss=P,latency=S,jitter=S`` (repeatable) -> end cap -> its link model; fields left out take
+    ``default``'s."""
+    out: dict[str, LinkModel] = {}
+    for item in items:
+        cap, _, body = item.partition(":")
+        if cap not in caps:
+            raise UserError(f"--link {item!r}: {cap!r} is not an end cap; allowed {', '.join(caps)}")
+        if cap in out:
+            raise UserError(f"--link {item!r}: end cap {cap} is given twice")
+        values = {"loss": default.loss, "latency": default.latency, "jitter": default.jitter}
+        for field in filter(None, body.split(",")):
+            key, eq, text = field.partition("=")
+            if key not in LINK_FIELDS or not eq:
+                raise UserError(f"--link {item!r}: field {field!r}; write CAP:" + ",".join(f"{k}=..." for k in
+                                LINK_FIELDS) + f" ({', '.join(f'{k}: {v}' for k, v in LINK_FIELDS.items())})")  # fmt: skip
+            try:
+                values[key] = float(text)
+            except ValueError:
+                raise UserError(f"--link {item!r}: {key} = {text!r} is not a number") from None
+        if not body:
+            raise UserError(f"--link {item!r}: give at least one of {', '.join(LINK_FIELDS)}, e.g. {cap}:loss=0.5")
+        try:
+            out[cap] = LinkModel(**values)
+        except UserError as e:
+            raise UserError(f"--link {item!r}: {e}") from None
+    return out
+
+
 def spec_of(args: RuntimeUpConfig) -> RuntimeSpec:
     robot = get_robot(args.robot)
     if not robot.motors:
@@ -67,13 +100,15 @@ def spec_of(args: RuntimeUpConfig) -> RuntimeSpec:
         raise UserError("--state estimate needs the estimator node: give --estimator truth or a calibration file")
     if args.estimator not in ("truth", "none") and not Path(args.estimator).is_file():
         raise UserError(f"--estimator {args.estimator}: no such calibration file (or give truth or none)")
+    radio = LinkModel(args.packet_loss, args.latency, args.jitter)
     rng = np.random.default_rng(args.seed)
     offsets = {n: float(rng.uniform(-args.clock_offset, args.clock_offset)) if args.clock_offset else 0.0
                for n in [*nodes, "plant", "supervisor"]}  # fmt: skip
-    return RuntimeSpec(robot=args.robot, controller=args.controller, duration=args.duration, connect=[],
+    return RuntimeSpec(robot=args.robot, controller=args.controller, safety=args.safety, duration=args.duration,
+                       connect=[],
                        out=str(Path(args.out).resolve()), state=args.state, terrain=args.terrain, face=args.face,
                        seed=args.seed, imu_noise=args.imu_noise,
-                       radio=LinkModel(args.packet_loss, args.latency, args.jitter), clock_offsets=offsets,
+                       radio=radio, links=parse_links(args.link, list(robot.node_names), radio), clock_offsets=offsets,
                        watchdog=args.watchdog, tension_limit=args.tension_limit,
                        faults=parse_faults(args.faults or "", nodes, args.duration), live=args.live,
                        estimator=None if args.estimator == "none" else args.estimator)  # fmt: skip
@@ -140,6 +175,26 @@ def _flows(stats: dict, part: str) -> list[dict]:
     return [f for name, f in stats.get("flows", {}).items() if part in name]
 
 
+def link_losses(spec: RuntimeSpec, nodes: dict[str, dict], caps: list[str]) -> dict[str, dict]:
+    """Per end cap: its link's set loss and the share of messages its link dropped each way, counted where they
+    were received (down: at the end cap; up: at the laptop's nodes, from the topics that name the end cap)."""
+    laptop = [s for name, s in nodes.items() if name not in caps and name != "plant"]
+    out = {}
+    for cap in caps:
+        link = spec.links.get(cap, spec.radio)
+        down = [f for f in nodes[cap].get("flows", {}).values()]
+        up = [f for s in laptop for key, f in s.get("flows", {}).items()
+              if f"/superball/{cap}/" in key and "/motor/command" not in key]  # fmt: skip
+
+        def share(fl: list[dict]) -> float | None:
+            n = sum(f["received"] + f["dropped"] for f in fl)
+            return sum(f["dropped"] for f in fl) / n if n else None
+
+        out[cap] = {"loss": link.loss, "latency_s": link.latency, "jitter_s": link.jitter,
+                    "dropped_down": share(down), "dropped_up": share(up)}  # fmt: skip
+    return out
+
+
 def summarise(spec: RuntimeSpec, info: dict) -> dict:
     out = Path(spec.out)
     nodes = {p.stem: json.loads(p.read_text()) for p in sorted((out / "nodes").glob("*.json"))}
@@ -159,8 +214,9 @@ def summarise(spec: RuntimeSpec, info: dict) -> dict:
     run_wall = max((s.get("run_wall_s") or 0.0) for s in nodes.values()) if nodes else 0.0
     serving = [cpu[n] for n in ["plant", *caps] if cpu.get(n) is not None]
     summary = {
-        "controller": spec.controller, "robot": robot.name, "duration_s": spec.duration,
-        "radio": {"packet_loss": spec.radio.loss, "latency_s": spec.radio.latency, "jitter_s": spec.radio.jitter},
+        "controller": spec.controller, "safety": spec.safety, "robot": robot.name, "duration_s": spec.duration,
+        "radio": {"packet_loss": spec.radio.loss, "latency_s": spec.radio.latency, "jitter_s": spec.radio.jitter,
+                  "links": link_losses(spec, nodes, caps)},
         "faults": [f.__dict__ for f in spec.faults], "interrupted": bool(info.get("interrupted")),
         "distance_m": plant.get("distance_m"), "sim_time_s": plant.get("sim_time_s"),
         "peak_tension_N": plant.get("peak_tension_N"),
@@ -256,12 +312,20 @@ def print_summary(s: dict, out: Path) -> None:
     lat = s["command_latency_ms"]
     loss = s["losses"]
     dist = "n/a" if s["distance_m"] is None else f"{s['distance_m']:.2f} m"
-    print(f"runtime: {s['controller']} on {s['robot']}, {s['duration_s']:g} s, {s['radio']['packet_loss']:.0%} loss: "
-          f"distance {dist}")  # fmt: skip
+    behind = f" behind {s['safety']}" if s.get("safety") else ""
+    print(f"runtime: {s['controller']}{behind} on {s['robot']}, {s['duration_s']:g} s, {s['radio']['packet_loss']:.0%} "
+          f"loss: distance {dist}")  # fmt: skip
     if lat["median"] is not None:
         print(f"  command latency controller -> end cap: median {lat['median']:.2f} ms, p99 {lat['p99']:.2f} ms")
     print(f"  messages: {sum(t['messages'] for t in s['topics'].values())} logged on {len(s['topics'])} topics; "
           f"{loss['dropped_by_links']} dropped by the links, all accounted: {loss['accounted']}")  # fmt: skip
+    pct = lambda v: "n/a" if v is None else f"{v:.1%}"  # noqa: E731
+    for cap, link in s["radio"]["links"].items():
+        if link["loss"] != s["radio"]["packet_loss"] or link["latency_s"] != s["radio"]["latency_s"] or \
+                link["jitter_s"] != s["radio"]["jitter_s"]:  # fmt: skip
+            print(f"  link {cap}: loss {link['loss']:.0%}, latency {link['latency_s'] * 1e3:g} ms, jitter "
+                  f"{link['jitter_s'] * 1e3:g} ms; dropped {pct(link['dropped_down'])} down, "
+                  f"{pct(link['dropped_up'])} up")  # fmt: skip
     holds = sum(1 for h in s["watchdog"].values() for e in h if e["event"] == "hold")
     print(f"  watchdog / e-stop holds: {holds} over {len(s['watchdog'])} end caps")
     if s.get("estimate") and s["estimate"]["rmse_median_m"] is not None:
@@ -291,7 +355,7 @@ def write_sensor_setup(out: Path, spec: RuntimeSpec) -> None:
              "sensor_offset": float(robot.rods[0].sensor_offset), "ranging": {"mode": "broadcast", "rate": UWB_RATE},
              "imu_rate": float(spec.imu_rate), "scenario": "runtime",
              "topics": {"imu": m.imu_topic("{module}").name, "mag": None,
-                        "encoders": m.motor_state_topic("{module}").name, "uwb": m.UWB.name,
+                        "encoders": m.motor_state_topic("{module}").name, "uwb": m.uwb_topic("{module}").name,
                         "truth": m.TRUTH.name}}  # fmt: skip
     text = "# superball import-ros2 runtime.mcap --setup sensors.yaml (the simulated plant's sensors)\n"
     atomic_write(
@@ -306,13 +370,15 @@ def write_sensor_setup(out: Path, spec: RuntimeSpec) -> None:
 
 def cmd_runtime_up(args: RuntimeUpConfig) -> int:
     spec = spec_of(args)
-    out = begin(args.out, args)
-    # the controller spec is checked here, before any node starts (a bad one is a UserError naming it); the face
-    # classifier this builds is the one the controller node then reads from the run folder
+    # the controller spec and the safety database are checked here, before the run folder is touched or any node
+    # starts (a bad one is a UserError naming it)
     robot = get_robot(args.robot)
-    if args.controller.split(":")[0] in ("stepwise", "rolling"):
+    controller = make_controller(args.controller, robot)
+    if args.safety:
+        safe_wrapper(controller, robot, args.safety)
+    out = begin(args.out, args)
+    if args.controller.split(":")[0] in ("stepwise", "rolling"):  # the classifier the controller node then reads
         default_classifier_cached(robot, spec.classifier_cache())
-    make_controller(args.controller, robot)
     info = Supervisor(spec, listen=args.listen, connect=args.connect, plant=args.plant,
                       progress=not args.quiet).run()  # fmt: skip
     summary = summarise(spec, info)

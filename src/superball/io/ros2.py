@@ -15,7 +15,8 @@ topic                          type                            read as
                                                                in from nominal [m] (the encoders); a name with
                                                                ``{module}`` reads one JointState topic per end cap
 ``/superball/uwb``             ``superball_msgs/msg/UwbRange``  one two-way range (:data:`UWB_RANGE_MSG`), or
-                               or ``.../UwbRanges``            one module's ranging cycle (:data:`UWB_RANGES_MSG`)
+                               or ``.../UwbRanges``            one module's ranging cycle (:data:`UWB_RANGES_MSG`);
+                                                               a name with ``{module}``: one topic per end cap
 ``/superball/truth/state``     ``superball_msgs/msg/NetState``  a simulated plant's true node positions (optional;
                                                                :data:`NET_STATE_MSG`)
 =============================  ==============================  ===================================================
@@ -195,11 +196,14 @@ def convert_ros2(bag: str | Path, out: str | Path, setup: dict, motors: list[str
     enc_topics = [t for t in enc_topics if t in types] or enc_topics[:1]  # none there: name the first as missing
     for name in enc_topics:
         _expect(bag, types, name, JOINTS_TYPE)
-    _expect(bag, types, topics.uwb, UWB_RANGE_TYPE, UWB_RANGES_TYPE)
+    uwb_topics = [topics.uwb.format(module=m) for m in modules] if "{module}" in topics.uwb else [topics.uwb]
+    uwb_topics = [t for t in uwb_topics if t in types] or uwb_topics[:1]
+    for name in uwb_topics:
+        _expect(bag, types, name, UWB_RANGE_TYPE, UWB_RANGES_TYPE)
     truth_topic = topics.truth if topics.truth and topics.truth in types else None
     if truth_topic:
         _expect(bag, types, truth_topic, NET_STATE_TYPE)
-    wanted = {*imu_topics, *mag_topics, *enc_topics, topics.uwb, *([truth_topic] if truth_topic else [])}
+    wanted = {*imu_topics, *mag_topics, *enc_topics, *uwb_topics, *([truth_topic] if truth_topic else [])}
     clock = _Clock(bag, max_gap)
     imu: dict[int, dict[str, np.ndarray]] = {}
     encoders: list[tuple[float, list[float]]] = []

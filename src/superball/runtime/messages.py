@@ -17,7 +17,7 @@ topic (``{module}``: an end cap)   type                               content
 ``/superball/truth/state``         ``superball_msgs/msg/NetState``    the simulated plant's true state, 10 Hz
                                                                       (:data:`superball.io.ros2.NET_STATE_MSG`; a robot has none)
 ``/superball/estimate/state``      ``superball_msgs/msg/NetState``    the estimator's node positions, 10 Hz
-``/superball/uwb/ranges``          ``superball_msgs/msg/UwbRanges``   one end cap's ranges of a cycle, 10 Hz
+``/superball/{module}/uwb/ranges`` ``superball_msgs/msg/UwbRanges``   the end cap's ranges of a cycle, 10 Hz
                                                                       (:data:`superball.io.ros2.UWB_RANGES_MSG`)
 =================================  =================================  ==========================================
 
@@ -109,11 +109,16 @@ def motor_command_topic(module: str) -> Topic:
     return Topic(f"/superball/{module}/motor/command", JOINTS_TYPE)
 
 
+def uwb_topic(module: str) -> Topic:
+    return Topic(f"/superball/{module}/uwb/ranges", UWB_RANGES_TYPE)
+
+
 HEARTBEAT = Topic("/superball/heartbeat", HEARTBEAT_TYPE)
 ESTOP = Topic("/superball/estop", BOOL_TYPE)
 TRUTH = Topic("/superball/truth/state", NET_STATE_TYPE)
 ESTIMATE = Topic("/superball/estimate/state", NET_STATE_TYPE)
-UWB = Topic("/superball/uwb/ranges", UWB_RANGES_TYPE)
+#: every end cap's ranging cycles (a key expression to subscribe to)
+UWB_KEYS = f"{DOMAIN}/superball/*/uwb/ranges/**"
 READY, RUNNING, STOPPING = 0, 1, 2
 
 

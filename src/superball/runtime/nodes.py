@@ -26,6 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from superball.control.base import nominal_rest
 from superball.control.registry import make_controller
+from superball.control.safety import safe_wrapper
 from superball.errors import UserError
 from superball.estimation.faces import default_classifier_cached
 from superball.estimation.logs import load_calibration
@@ -65,8 +66,12 @@ def end_cap_motors(robot: Tensegrity) -> dict[str, list[int]]:
 
 
 def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
-    """``link_of(topic)`` for a node: the radio link model between an end cap and the laptop, None within one side
-    (the laptop's nodes talk over its loopback; the plant's truth is not a radio message)."""
+    """``link_of(topic)`` for a node: the model of the radio link between an end cap and the laptop (that end cap's
+    entry of ``spec.links``, else ``spec.radio``), None within one side (the laptop's nodes talk over its loopback;
+    the plant's truth is not a radio message).
+
+    An end cap sends what its topics name it for (``/superball/{module}/imu``, ``motor/state``, ``uwb/ranges``)
+    and receives its ``motor/command`` and the laptop's topics (heartbeat, e-stop) over its link."""
     modules = set(robot.node_names)
     on_cap = receiver in modules
 
@@ -74,12 +79,14 @@ def radio_for(spec: RuntimeSpec, robot: Tensegrity, receiver: str):
         if topic.name == m.TRUTH.name:
             return None
         parts = topic.name.split("/")
-        from_cap = len(parts) > 2 and parts[2] in modules
-        if topic.name == m.HEARTBEAT.name:
-            from_cap = False  # a heartbeat's sender is in the message; treated as from the laptop
-        if topic.name == m.UWB.name:
-            from_cap = True  # every end cap's radio publishes its ranges there
-        return spec.radio if from_cap != on_cap else None
+        cap = parts[2] if len(parts) > 3 and parts[2] in modules else None
+        if cap is not None and "/".join(parts[3:]) == "motor/command":
+            from_cap = False  # the laptop's command to that end cap
+        else:
+            from_cap = cap is not None and topic.name != m.HEARTBEAT.name
+        if from_cap == on_cap:
+            return None
+        return spec.links.get(receiver if on_cap else str(cap), spec.radio)
 
     return link_of
 
@@ -292,7 +299,7 @@ class EndCapProcess(Process):
         self._last_cmd: dict[bytes, int] = {}
         self.readings = self.node.subscribe_raw(READING_KEY)
         self.radio = self.node.subscribe_raw(UWB_KEY)
-        self.uwb_pub = self.node.publisher(m.UWB)
+        self.uwb_pub = self.node.publisher(m.uwb_topic(name))
         self._index = r.node_names.index(name)
         self.cmd = self.node.subscribe(m.motor_command_topic(name), self.link_of)
         self.stop_sub = self.node.subscribe(m.ESTOP, self.link_of)
@@ -302,6 +309,7 @@ class EndCapProcess(Process):
         # the encoders go out at state_rate by this node's clock, whatever the readings' rate (10 Hz before the start)
         self._state_period = 1.0 / spec.state_rate - 0.5 / spec.imu_rate
         self._state_due = 0.0
+        self._clock_minus_plant: float | None = None
         self._resend = 0.0
 
     def take_commands(self) -> None:
@@ -371,8 +379,10 @@ class EndCapProcess(Process):
             if cycle is not None:  # this end cap's ranges of the cycle, as its radio reports them
                 rows = np.frombuffer(cycle, "<f8").reshape(-1, 4)
                 mine = rows[rows[:, 1] == self._index]
-                if len(mine):
-                    self.uwb_pub.put(m.uwb_ranges(self.node.now(), self._index, mine[:, 2], mine[:, 3]))
+                if len(mine):  # stamped when the ranges were measured (the plant's time on this node's clock)
+                    stamp = self.node.now() if self._clock_minus_plant is None else \
+                        float(mine[:, 0].max()) + self._clock_minus_plant  # fmt: skip
+                    self.uwb_pub.put(m.uwb_ranges(stamp, self._index, mine[:, 2], mine[:, 3]))
             if data is None:
                 self.beat(END_CAP_BEAT)
                 continue
@@ -383,6 +393,7 @@ class EndCapProcess(Process):
             self.position, self.velocity, self.tension = mot[:, 0], mot[:, 1], mot[:, 2]
             self.step()
             stamp = self.node.now()
+            self._clock_minus_plant = stamp - t  # maps the plant's times (the radio's) to this node's clock
             self.imu_pub.put(m.imu(stamp, f"{self.name}_imu", acc, gyro))
             if stamp >= self._state_due:
                 self._state_due = stamp + self._state_period
@@ -436,6 +447,8 @@ class ControllerProcess(Process):
         if spec.controller.split(":")[0] in ("stepwise", "rolling"):  # a restart reads the classifier, not trains it
             default_classifier_cached(r, spec.classifier_cache())
         self.controller = make_controller(spec.controller, r)
+        if spec.safety:
+            self.controller = safe_wrapper(self.controller, r, spec.safety)
         self.controller.reset()
         self.nominal = nominal_rest(r)
         self.caps = end_cap_motors(r)
@@ -542,7 +555,7 @@ class EstimatorProcess(Process):
                 self.tracker.step(k * 0.1, [[k * 0.1, *row[1:]] for row in rows], np.zeros(len(r.motors)))
         self.names = [c.name for c in r.motors]
         self.motor_position = np.zeros(len(self.names))
-        self.ranges = self.node.subscribe(m.UWB, self.link_of)
+        self.ranges = self.node.subscribe(m.UWB_KEYS, self.link_of)
         self.enc = [self.node.subscribe(m.motor_state_topic(mod), self.link_of) for mod in r.node_names]
         self.pub = self.node.publisher(m.ESTIMATE)
         self.period = 1.0 / UWB_RATE_HZ

@@ -28,6 +28,7 @@ class RuntimeSpec:
     Attributes:
         robot: built-in robot name or robot YAML file.
         controller: controller spec (superball.control.registry).
+        safety: the safety layer the controller runs behind (a ``--safety`` spec), or None.
         state: what the controller's state holds: ``sensors`` (the end caps' IMUs and encoders, as on a robot),
             ``estimate`` (also the estimator's node positions) or ``truth`` (also the simulated plant's).
         terrain / face / seed / imu_noise: the simulated plant's terrain, start face (None: default), seed, IMU
@@ -35,6 +36,7 @@ class RuntimeSpec:
         duration: run length [s].
         connect: the Zenoh endpoints every node connects to (the supervisor's router).
         radio: the link model between the end caps and the laptop.
+        links: end cap -> its own link model, in place of ``radio``.
         clock_offsets: node -> clock error [s].
         watchdog: silence of the controller or the supervisor after which an end cap holds its motors [s].
         tension_limit: tension above which an end cap refuses to reel in [N] (None: the motor's stall tension).
@@ -52,11 +54,13 @@ class RuntimeSpec:
     connect: list[str]
     out: str
     state: str = "sensors"
+    safety: str | None = None
     terrain: str = "flat"
     face: int | None = None
     seed: int = 0
     imu_noise: float = 0.0
     radio: LinkModel = LinkModel()
+    links: dict[str, LinkModel] = field(default_factory=dict)
     clock_offsets: dict[str, float] = field(default_factory=dict)
     watchdog: float = 0.5
     tension_limit: float | None = None
@@ -74,6 +78,7 @@ class RuntimeSpec:
     def read(cls, path: str | Path) -> RuntimeSpec:
         d = json.loads(Path(path).read_text())
         d["radio"] = LinkModel(**d["radio"])
+        d["links"] = {cap: LinkModel(**v) for cap, v in d.get("links", {}).items()}
         d["faults"] = tuple(Fault(**f) for f in d["faults"])
         return cls(**d)
 
