@@ -242,3 +242,20 @@ def test_the_identified_robot_file_round_trips(v1, tmp_path):
     assert back.motors[0].drive.max_speed == pytest.approx(0.8 * v1.motors[0].drive.max_speed)
     assert all(r.end_mass_fraction == 0.7 for r in back.rods) and stable_physics_dt(back) > 0
     assert all(c.drive.lag == 0.04 for c in back.motors)
+
+
+def test_the_plan_picks_the_motion_that_shows_the_damping_and_names_what_none_shows(tmp_path, capsys):
+    """A robot at rest shows nothing of the cables' damping; fast sine waves on every motor show it. Friction of the
+    end caps shows in neither (no cap slides), and the plan says what motion it needs."""
+    out = tmp_path / "plan"
+    assert main(["sysid-plan", "--params", "damping,friction", "--candidates", "hold;sines:amplitude=0.1,frequency=3",
+                 "--duration", "4", "--workers", "2", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    plan = json.loads((out / "plan.json").read_text())
+    rows = {r["controller"]: r for r in plan["candidates"]}
+    assert plan["best"] == "sines:amplitude=0.1,frequency=3" and rows[plan["best"]]["identifiable"] == ["damping"]
+    assert rows["hold"]["identifiable"] == [] and all(r["safe"] for r in rows.values())
+    err = capsys.readouterr().out
+    assert "friction: no candidate determines it; it needs motions in which end caps slide" in err
+    assert "record it: superball sim --robot superball-v1 --terrain flat --controller 'sines:amplitude=0.1," in err
+    assert main(["sysid-plan", "--candidates", "hold;nonsense", "--out", str(tmp_path / "bad")]) == 2
+    assert "--candidates: unknown controller 'nonsense'" in capsys.readouterr().err and not (tmp_path / "bad").exists()

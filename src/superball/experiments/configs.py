@@ -612,6 +612,31 @@ class SysidConfig(QuietOption):
     out: str = out_opt("runs/sysid")
 
 
+#: the motions ``superball sysid-plan`` compares by default: the gaits, open-loop flops, and sine waves on every
+#: motor from slow to fast
+PLAN_CANDIDATES = ("stepwise", "rolling", "roll", "sines:amplitude=0.05,frequency=0.5",
+                   "sines:amplitude=0.08,frequency=1.5", "sines:amplitude=0.1,frequency=3")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SysidPlanConfig(QuietOption):
+    """``superball sysid-plan``."""
+
+    robot: str = opt("superball-v1", "the model the logs will be fitted to: a built-in robot name or a robot YAML file")
+    params: str = opt("stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
+                      "the parameters to determine, as for superball sysid --params")  # fmt: skip
+    candidates: str = opt(";".join(PLAN_CANDIDATES), "the motions to compare: controller specs (as for superball "
+                          "sim), separated by ';'")  # fmt: skip
+    duration: float = opt(20.0, "length of each planned log [s]", above=0, maximum=3600)
+    terrain: str = opt("flat", "terrain spec the logs will be recorded on (as for superball sim)")
+    chunk: float = opt(1.0, "length of each shooting interval of the fit [s]", above=0, maximum=60)
+    position_noise: float = opt(0.005, "1-sigma node-position noise of the logs [m]", above=0)
+    velocity_noise: float = opt(0.01, "1-sigma node-velocity noise of the logs [m/s]", minimum=0)
+    seed: int = seed_opt(0, "seed of the start pose and of the simulated noise")
+    workers: int | None = opt(None, "worker processes (default: all cores)", minimum=1)
+    out: str = out_opt("runs/sysid-plan")
+
+
 @dataclass(frozen=True)
 class EstimateConfig(FilterSettings, QuietOption):
     """``superball estimate``: the log, its calibration, the filter's settings (:class:`FilterSettings`) and the

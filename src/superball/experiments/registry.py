@@ -152,6 +152,8 @@ ENTRIES: tuple[Entry, ...] = (
           "convert a ROS 2 MCAP bag (Imu, JointState, UWB ranges) to a sensor log", ESTIMATION),
     Entry(("sysid",), configs.SysidConfig, "superball.experiments.sysid:cmd_sysid",
           "fit the model's parameters to a robot's logs, with identifiability and intervals", SYSID),
+    Entry(("sysid-plan",), configs.SysidPlanConfig, "superball.experiments.sysid:cmd_sysid_plan",
+          "plan the logs to record: which motion determines which parameters, before the robot moves", SYSID),
     Entry(("reproduce",), configs.ReproduceConfig, "superball.experiments.reproduce:cmd_reproduce",
           "run every thesis figure and table and write a report (report.html, report.md); resumable", REPRODUCE),
     Entry(("runtime", "up"), configs.RuntimeUpConfig, "superball.experiments.runtime:cmd_runtime_up",

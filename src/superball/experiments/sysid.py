@@ -11,14 +11,29 @@ from pathlib import Path
 
 import numpy as np
 
+from superball.control.episode import run_controller
+from superball.control.registry import make_controller
 from superball.errors import UserError
-from superball.experiments.configs import SysidConfig
+from superball.experiments.configs import SysidConfig, SysidPlanConfig
 from superball.io.figures import pyplot
 from superball.io.runfolder import atomic_write, meta, write_json, write_text
 from superball.model import get_robot, to_yaml
 from superball.physics.mjcf import World, stable_physics_dt
+from superball.physics.mujoco_sim import Simulator
 from superball.physics.terrain import terrain_from_spec
-from superball.sysid import FitResult, Problem, apply, chunks, fit, parse_params, read_recording
+from superball.sysid import (
+    KINDS,
+    Evaluator,
+    FitResult,
+    Problem,
+    apply,
+    assess,
+    chunks,
+    fit,
+    parse_params,
+    read_recording,
+    simulate,
+)
 from superball.sysid.identify import errors
 
 
@@ -244,3 +259,92 @@ def print_summary(report: dict, out: Path) -> None:
         print(f"held out: RMS error {h['rms_before_m'] * 100:.2f} -> {h['rms_after_m'] * 100:.2f} cm "
               f"({h['rms_before_share']:.2%} -> {h['rms_after_share']:.2%} of the robot's diameter)")  # fmt: skip
     print(f"-> {out}/robot.yaml, world.json, report.json, report.html, figures")
+
+
+# ---- planning the logs ---------------------------------------------------------------------------------------------
+def plan_candidate(spec: str, robot, world, terrain, params, cfg: SysidPlanConfig) -> dict:
+    """One candidate motion of ``superball sysid-plan``: simulated on the nominal model for ``cfg.duration`` s, its
+    peak cable tension, and what a log of it would tell about each parameter (the fit's own identifiability
+    analysis, on the simulated log with the stated noise)."""
+    controller = make_controller(spec, robot)
+    peak = run_controller(Simulator(robot, terrain, world), controller, cfg.duration, {"seed": cfg.seed}).peak_tension
+    controller = make_controller(spec, robot)
+    rec = simulate(Simulator(robot, terrain, world), controller, cfg.duration, seed=cfg.seed, source=spec)
+    rec = rec.with_noise(cfg.position_noise, cfg.velocity_noise, cfg.seed)
+    parts = chunks((rec,), cfg.chunk)
+    if not parts:
+        raise UserError(f"--duration {cfg.duration:g}: no chunk of --chunk {cfg.chunk:g} s fits; give a longer log")
+    problem = Problem(robot, world, terrain, params, (rec,), parts, velocity_std=cfg.velocity_noise, seed=cfg.seed)
+    with Evaluator(problem, cfg.workers) as ev:
+        ident = assess(problem, ev).identifiability
+    rel = [float(s / p.span) for s, p in zip(ident.predicted_std, params)]
+    # the score: parameters determined first, then how well (the mean log of each predicted error per span)
+    score = (int(ident.identifiable.sum()), -float(np.mean(np.log10(np.clip(rel, 1e-6, 1e3)))))
+    safe = not np.isfinite(robot.safe_limit) or peak <= robot.safe_limit
+    return {"controller": spec, "peak_tension_N": float(peak), "safe": bool(safe), "chunks": len(parts),
+            "identifiable": [p.name for p, ok in zip(params, ident.identifiable) if ok],
+            "params": [{"name": p.name, "unit": p.unit, "predicted_std": _finite(float(s)), "per_span": _finite(r),
+                        "identifiable": bool(ok), "partners": list(partners),
+                        "needs": "" if ok else KINDS[p.kind].excitation}
+                       for p, s, r, ok, partners in zip(params, ident.predicted_std, rel, ident.identifiable,
+                                                        ident.partners)],
+            "score": [score[0], score[1]]}  # fmt: skip
+
+
+def _finite(x: float) -> float | None:
+    return x if np.isfinite(x) else None
+
+
+def cmd_sysid_plan(args: SysidPlanConfig) -> int:
+    robot = get_robot(args.robot)
+    terrain = terrain_from_spec(args.terrain)
+    world = World(physics_dt=stable_physics_dt(robot))
+    params = parse_params(args.params, robot, world)
+    specs = [c.strip() for c in args.candidates.split(";") if c.strip()]
+    if not specs:
+        raise UserError(f"--candidates {args.candidates!r}: give controller specs separated by ';'")
+    for spec in specs:  # every spec checked before the first simulation
+        try:
+            make_controller(spec, robot)
+        except UserError as e:
+            raise UserError(f"--candidates: {e}") from None
+    rows = []
+    for k, spec in enumerate(specs):
+        if not args.quiet:
+            print(f"  [{k + 1}/{len(specs)}] {spec}", file=sys.stderr)
+        rows.append(plan_candidate(spec, robot, world, terrain, params, args))
+    ranked = sorted(rows, key=lambda r: (not r["safe"], [-r["score"][0], -r["score"][1]]))
+    best = ranked[0]
+    record = (f"superball sim --robot {args.robot} --terrain {args.terrain} --controller '{best['controller']}' "
+              f"--duration {args.duration:g} --out runs/excite")  # fmt: skip
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"robot": robot.name, "params": [p.name for p in params], "duration_s": args.duration,
+              "position_noise_m": args.position_noise, "velocity_noise_m_s": args.velocity_noise, "seed": args.seed,
+              "safe_tension_N": robot.safe_limit if np.isfinite(robot.safe_limit) else None,
+              "candidates": ranked, "best": best["controller"], "record": record, "meta": meta()}  # fmt: skip
+    write_json(out / "plan.json", report, indent=1)
+    names = [p.name for p in params]
+    width = max(len(r["controller"]) for r in ranked)
+    print(f"{'motion':{width}s}  peak [N]  " + "  ".join(f"{n[:14]:>14s}" for n in names))
+    for r in ranked:
+        cells = []
+        for q in r["params"]:
+            cells.append(f"{'—' if q['per_span'] is None else format(q['per_span'], '.2%'):>13s}"
+                         f"{'*' if q['identifiable'] else ' '}")  # fmt: skip
+        flag = "" if r["safe"] else "  over the safe tension"
+        print(f"{r['controller']:{width}s}  {r['peak_tension_N']:8.0f}  " + "  ".join(cells) + flag)
+    print(f"(each cell: the predicted 1-sigma error of that parameter per its span from a {args.duration:g} s log; "
+          "* = determined)")  # fmt: skip
+    print(f"best: {best['controller']} determines {len(best['identifiable'])} of {len(params)}"
+          + ("" if best["safe"] else " (no candidate stays under the safe tension)"))  # fmt: skip
+    for q in best["params"]:
+        if q["identifiable"]:
+            continue
+        others = [r["controller"] for r in ranked if r["safe"] and q["name"] in r["identifiable"]]
+        if others:
+            print(f"  {q['name']}: determined by {others[0]} instead (record both: superball sysid fits several logs)")
+        else:
+            print(f"  {q['name']}: no candidate determines it; it needs {q['needs']}")
+    print(f"record it: {record}  (on a robot: drive it with that controller and log it) -> {out}/plan.json")
+    return 0

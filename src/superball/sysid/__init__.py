@@ -5,10 +5,13 @@ from superball.sysid.data import Chunk, Recording, chunks, read_recording, simul
 from superball.sysid.identify import (
     ADEQUATE_CHI2,
     IDENTIFIABLE_SHARE,
+    Assessment,
+    Evaluator,
     FitResult,
     Identifiability,
     ParameterResult,
     Problem,
+    assess,
     fit,
     identifiability,
     predict,
@@ -18,7 +21,7 @@ from superball.sysid.identify import (
 from superball.sysid.params import KINDS, Parameter, apply, parse_params
 
 __all__ = [
-    "ADEQUATE_CHI2", "IDENTIFIABLE_SHARE", "KINDS", "Chunk", "FitResult", "Identifiability", "Parameter",
-    "ParameterResult", "Problem", "Recording", "apply", "chunks", "fit", "identifiability", "parse_params",
+    "ADEQUATE_CHI2", "IDENTIFIABLE_SHARE", "KINDS", "Assessment", "Chunk", "Evaluator", "FitResult", "Identifiability", "Parameter",
+    "ParameterResult", "Problem", "Recording", "apply", "assess", "chunks", "fit", "identifiability", "parse_params",
     "predict", "prediction_error", "read_recording", "robust_covariance", "simulate",
 ]  # fmt: skip

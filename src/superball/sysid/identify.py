@@ -555,6 +555,36 @@ def force_scale_confounded(params: tuple[Parameter, ...], robot: Tensegrity) -> 
     return tuple(names)
 
 
+@dataclass
+class Assessment:
+    """What a problem's recordings tell before any fit, at the nominal values: the residuals ``r0``, the
+    start-state projection (None: the starts as recorded), the Jacobian ``J0`` (central differences) and the
+    :class:`Identifiability` of the parameters (a mass parameter confounded with the force scale held back)."""
+
+    r0: np.ndarray
+    projection: StartProjection | None
+    J0: np.ndarray
+    identifiability: Identifiability
+
+    def reduce(self, a: np.ndarray) -> np.ndarray:
+        """Residuals (or Jacobian rows) with the start-state directions projected out."""
+        return a if self.projection is None else self.projection.reduce(a)
+
+
+def assess(problem: Problem, ev: Evaluator) -> Assessment:
+    """The :class:`Assessment` of ``problem``, its residuals evaluated by ``ev``."""
+    params, x0 = problem.params, problem.nominal
+    r0 = ev([x0])[0]
+    proj = start_projection(problem, ev, x0, r0) if problem.fit_starts else None
+    J0 = jacobian(ev, x0, r0, params, list(range(len(params))), central=True)
+    ident = identifiability(J0 if proj is None else proj.reduce(J0), params, len(problem.chunks))
+    confounded = force_scale_confounded(params, problem.robot)
+    for i, prm in enumerate(params):
+        if prm.kind == "mass" and confounded:
+            ident.identifiable[i], ident.partners[i] = False, confounded
+    return Assessment(r0, proj, J0, ident)
+
+
 def fit(problem: Problem, *, workers: int | None = None, max_iter: int = 30, replicates_n: int = BOOTSTRAP,
         progress: Callable[[str], None] | None = None) -> FitResult:  # fmt: skip
     """Identify ``problem.params`` from its recordings (see the module docstring).
@@ -570,20 +600,10 @@ def fit(problem: Problem, *, workers: int | None = None, max_iter: int = 30, rep
     say = progress or (lambda _line: None)
     params, x0 = problem.params, problem.nominal
     with Evaluator(problem, workers) as ev:
-        r0 = ev([x0])[0]
-        proj = start_projection(problem, ev, x0, r0) if problem.fit_starts else None
-
-        def reduce(a: np.ndarray) -> np.ndarray:
-            return a if proj is None else proj.reduce(a)
-
+        a = assess(problem, ev)
+        r0, proj, before, reduce = a.r0, a.projection, a.identifiability, a.reduce
         if proj is not None:
             say(f"start states: {sum(Q.shape[1] for Q in proj.bases)} directions of the chunks' starts projected out")
-        J0 = jacobian(ev, x0, r0, params, list(range(len(params))), central=True)
-        before = identifiability(reduce(J0), params, len(problem.chunks))
-        confounded = force_scale_confounded(params, problem.robot)
-        for i, prm in enumerate(params):
-            if prm.kind == "mass" and confounded:
-                before.identifiable[i], before.partners[i] = False, confounded
         free = [i for i in range(len(params)) if before.identifiable[i]]
         say(f"identifiability: {len(free)} of {len(params)} parameters determined by these recordings")
         x = x0.copy()
