@@ -302,10 +302,9 @@ def evaluate(est: dict, truth_t: np.ndarray, truth_pos: np.ndarray, truth_face: 
             "(the filter's convergence), so the log must be longer"
         )
     P, T = est["node_pos"], truth_at(truth_t, truth_pos, est["time"])
-    after = np.clip(np.searchsorted(truth_t, est["time"]), 1, max(len(truth_t) - 1, 1))
-    before = after - 1
-    idx = np.where(np.abs(truth_t[np.minimum(after, len(truth_t) - 1)] - est["time"]) <
-                   np.abs(truth_t[before] - est["time"]), np.minimum(after, len(truth_t) - 1), before)  # fmt: skip
+    hi = np.minimum(np.clip(np.searchsorted(truth_t, est["time"]), 1, None), len(truth_t) - 1)
+    lo = np.maximum(hi - 1, 0)
+    idx = np.where(np.abs(truth_t[hi] - est["time"]) < np.abs(truth_t[lo] - est["time"]), hi, lo)  # nearest sample
     err = np.linalg.norm(P - T, axis=-1)  # (K, n)
     t = est["time"] - est["time"][0]
     late = t >= settle

@@ -573,6 +573,10 @@ class ImportRos2Config(Checked):
             raise UserError("--setup FILE is required: the robot, the anchors and the topic names (see docs/ros2.md)")
 
 
+#: the parameters ``superball sysid`` fits and ``sysid-plan`` plans for by default
+SYSID_PARAMS = "stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction"
+
+
 @dataclass(frozen=True)
 class SysidConfig(QuietOption):
     """``superball sysid``."""
@@ -581,7 +585,7 @@ class SysidConfig(QuietOption):
                                 "/truth/state) to fit", positional=True, metavar="LOG")  # fmt: skip
     robot: str = opt("superball-v1", "the model to fit: a built-in robot name or a robot YAML file")
     params: str = opt(
-        "stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
+        SYSID_PARAMS,
         "parameters NAME[:TARGET][=LOW:HIGH], comma-separated: stiffness, damping (multiples; TARGET passive, "
         "actuated, a cable or *), routing_friction [N] (targets as for stiffness), rest_offset:CABLE [m], motor_speed, "
         "mass (multiples), motor_lag [s], end_mass_fraction, friction, rolling_friction [m], contact_timeconst [s]",
@@ -623,7 +627,7 @@ class SysidPlanConfig(QuietOption):
     """``superball sysid-plan``."""
 
     robot: str = opt("superball-v1", "the model the logs will be fitted to: a built-in robot name or a robot YAML file")
-    params: str = opt("stiffness:passive,stiffness:actuated,damping,end_mass_fraction,friction",
+    params: str = opt(SYSID_PARAMS,
                       "the parameters to determine, as for superball sysid --params")  # fmt: skip
     candidates: str = opt(";".join(PLAN_CANDIDATES), "the motions to compare: controller specs (as for superball "
                           "sim), separated by ';'")  # fmt: skip

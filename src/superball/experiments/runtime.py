@@ -30,7 +30,7 @@ from superball.model import get_robot
 from superball.runtime import messages as m
 from superball.runtime.bus import LinkModel
 from superball.runtime.nodes import LINK_DROPS, end_cap_motors
-from superball.runtime.plant import UWB_RATE, uwb_network
+from superball.runtime.plant import uwb_network
 from superball.runtime.spec import Fault, RuntimeSpec
 from superball.runtime.supervisor import Supervisor
 
@@ -352,7 +352,7 @@ def write_sensor_setup(out: Path, spec: RuntimeSpec) -> None:
     net = uwb_network(robot, spec.seed)
     n = robot.n_nodes
     setup = {"robot": spec.robot, "modules": list(robot.node_names), "anchors_nominal": net.anchors.tolist(),
-             "sensor_offset": float(robot.rods[0].sensor_offset), "ranging": {"mode": "broadcast", "rate": UWB_RATE},
+             "sensor_offset": float(robot.rods[0].sensor_offset), "ranging": {"mode": net.mode, "rate": net.rate},
              "imu_rate": float(spec.imu_rate), "scenario": "runtime",
              "topics": {"imu": m.imu_topic("{module}").name, "mag": None,
                         "encoders": m.motor_state_topic("{module}").name, "uwb": m.uwb_topic("{module}").name,

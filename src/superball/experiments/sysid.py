@@ -34,7 +34,7 @@ from superball.sysid import (
     read_recording,
     simulate,
 )
-from superball.sysid.identify import errors
+from superball.sysid.identify import errors, finite_or_none
 
 
 def robot_size(robot) -> float:
@@ -283,16 +283,12 @@ def plan_candidate(spec: str, robot, world, terrain, params, cfg: SysidPlanConfi
     safe = not np.isfinite(robot.safe_limit) or peak <= robot.safe_limit
     return {"controller": spec, "peak_tension_N": float(peak), "safe": bool(safe), "chunks": len(parts),
             "identifiable": [p.name for p, ok in zip(params, ident.identifiable) if ok],
-            "params": [{"name": p.name, "unit": p.unit, "predicted_std": _finite(float(s)), "per_span": _finite(r),
+            "params": [{"name": p.name, "unit": p.unit, "predicted_std": finite_or_none(float(s)), "per_span": finite_or_none(r),
                         "identifiable": bool(ok), "partners": list(partners),
                         "needs": "" if ok else KINDS[p.kind].excitation}
                        for p, s, r, ok, partners in zip(params, ident.predicted_std, rel, ident.identifiable,
                                                         ident.partners)],
             "score": [score[0], score[1]]}  # fmt: skip
-
-
-def _finite(x: float) -> float | None:
-    return x if np.isfinite(x) else None
 
 
 def cmd_sysid_plan(args: SysidPlanConfig) -> int:

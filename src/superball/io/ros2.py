@@ -137,6 +137,16 @@ def _expect(bag: Path, types: dict[str, str], topic: str, *msgtypes: str) -> Non
         raise UserError(f"{bag}: topic {topic} has type {types[topic]}; expected {' or '.join(msgtypes)}")
 
 
+def _present(bag: Path, types: dict[str, str], name: str, modules: list[str], *msgtypes: str) -> list[str]:
+    """The topics of ``name`` in the bag, each of one of ``msgtypes``: one per end cap with ``{module}`` in it (those
+    the bag has; refused when it has none), else ``name`` itself."""
+    names = [name.format(module=m) for m in modules] if "{module}" in name else [name]
+    names = [t for t in names if t in types] or names[:1]  # none there: the first is named as missing
+    for topic in names:
+        _expect(bag, types, topic, *msgtypes)
+    return names
+
+
 class _Clock:
     """Checks the stamps of each topic's publisher (each channel of a topic): never backwards, no gap above
     ``max_gap`` s."""
@@ -192,14 +202,8 @@ def convert_ros2(bag: str | Path, out: str | Path, setup: dict, motors: list[str
     for name in mag_topics:
         _expect(bag, types, name, MAG_TYPE)
     per_cap = "{module}" in topics.encoders
-    enc_topics = [topics.encoders.format(module=m) for m in modules] if per_cap else [topics.encoders]
-    enc_topics = [t for t in enc_topics if t in types] or enc_topics[:1]  # none there: name the first as missing
-    for name in enc_topics:
-        _expect(bag, types, name, JOINTS_TYPE)
-    uwb_topics = [topics.uwb.format(module=m) for m in modules] if "{module}" in topics.uwb else [topics.uwb]
-    uwb_topics = [t for t in uwb_topics if t in types] or uwb_topics[:1]
-    for name in uwb_topics:
-        _expect(bag, types, name, UWB_RANGE_TYPE, UWB_RANGES_TYPE)
+    enc_topics = _present(bag, types, topics.encoders, modules, JOINTS_TYPE)
+    uwb_topics = _present(bag, types, topics.uwb, modules, UWB_RANGE_TYPE, UWB_RANGES_TYPE)
     truth_topic = topics.truth if topics.truth and topics.truth in types else None
     if truth_topic:
         _expect(bag, types, truth_topic, NET_STATE_TYPE)

@@ -421,12 +421,13 @@ class ParameterResult:
     def as_dict(self) -> dict:
         return {"name": self.name, "unit": self.unit, "nominal": self.nominal, "bounds": [self.low, self.high],
                 "value": self.value, "std": self.std, "interval95": None if self.interval is None else list(self.interval),
-                "status": self.status, "confident": self.confident, "predicted_std": _finite(self.predicted_std),
+                "status": self.status, "confident": self.confident, "predicted_std": finite_or_none(self.predicted_std),
                 "sensitivity": self.sensitivity, "excitation": self.excitation if not self.confident else "",
                 "confounded_with": list(self.confounded), "least_squares_value": self.fitted, "bias": self.bias}  # fmt: skip
 
 
-def _finite(x: float) -> float | None:
+def finite_or_none(x: float) -> float | None:
+    """``x`` as a float, or None where it is not finite (JSON has no inf or NaN)."""
     return float(x) if np.isfinite(x) else None
 
 
